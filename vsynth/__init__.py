@@ -1,0 +1,15 @@
+"""vsynth: model-based talking faces.
+
+Active appearance models of one speaker, AAM tracking of recordings into parameter
+trajectories, and concatenative visual speech synthesis from those trajectories
+(after "Towards videorealistic synthetic visual speech").
+
+The package is layered (see DESIGN.md): ``geometry`` <- ``model`` <- ``fit``, ``render`` <-
+``codebook``, ``synth``; ``speech`` and ``codec`` stand alone; ``evaluate`` and the CLI sit on
+top.
+"""
+
+from vsynth.errors import VsynthError
+
+__all__ = ["VsynthError", "__version__"]
+__version__ = "0.1.0"

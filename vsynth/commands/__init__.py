@@ -1,0 +1,1 @@
+"""Subcommands of the ``vsynth`` CLI; each module exposes ``register(subparsers)``."""

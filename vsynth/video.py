@@ -1,0 +1,179 @@
+"""Reading and writing video files (PyAV): frames are ``(H, W, 3)`` uint8 BGR arrays.
+
+BGR matches OpenCV, which does the image processing everywhere else.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+
+from vsynth.errors import VideoError
+from vsynth.npzfile import atomic_path
+
+__all__ = ["read_frames", "iter_frames", "video_info", "VideoWriter", "write_video"]
+
+
+def iter_frames(path: str | os.PathLike) -> Iterator[np.ndarray]:
+    """Yield the frames of a video file in order.
+
+    Yields
+    ------
+    frame : ndarray, shape (H, W, 3), uint8, BGR, C-contiguous
+
+    Raises
+    ------
+    VideoError
+        If the file is missing, is not a video, or its stream is corrupt.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise VideoError(f"{path}: no such file")
+    try:
+        with av.open(str(path)) as c:
+            if not c.streams.video:
+                raise VideoError(f"{path}: no video stream")
+            stream = c.streams.video[0]
+            stream.thread_type = "AUTO"
+            for frame in c.decode(stream):
+                yield np.ascontiguousarray(frame.to_ndarray(format="bgr24"))
+    except av.error.FFmpegError as e:
+        raise VideoError(f"{path}: cannot decode video ({e})") from e
+
+
+def read_frames(path: str | os.PathLike, min_frames: int = 1) -> np.ndarray:
+    """Read every frame of a video.
+
+    Returns
+    -------
+    frames : ndarray, shape (n_frames, H, W, 3), uint8, BGR
+
+    Raises
+    ------
+    VideoError
+        As :func:`iter_frames`, or if fewer than ``min_frames`` frames decode.
+    """
+    frames = list(iter_frames(path))
+    if len(frames) < min_frames:
+        raise VideoError(f"{path}: only {len(frames)} frames decoded (need {min_frames})")
+    return np.stack(frames)
+
+
+def video_info(path: str | os.PathLike) -> dict:
+    """Return ``{"width", "height", "fps", "frames"}`` from the container (frames may be 0)."""
+    try:
+        with av.open(str(path)) as c:
+            s = c.streams.video[0]
+            return {"width": s.codec_context.width, "height": s.codec_context.height,
+                    "fps": float(s.average_rate or s.guessed_rate or 25), "frames": s.frames}
+    except (av.error.FFmpegError, IndexError) as e:
+        raise VideoError(f"{path}: cannot read video header ({e})") from e
+
+
+class VideoWriter:
+    """Write frames to an H.264 MP4 (yuv420p, browser-playable), optionally with audio.
+
+    The file is written to a temporary name and renamed into place on :meth:`close`, so a
+    crash never leaves a half-written video under the final name.
+
+    Parameters
+    ----------
+    path : path-like
+    fps : float
+    crf : int
+        x264 constant rate factor (lower is better quality).
+    audio : ndarray, shape (n_samples,) or (n_samples, n_channels), optional
+        float32 in [-1, 1] or int16; muxed as AAC.
+    sample_rate : int
+    """
+
+    def __init__(self, path, fps: float = 25.0, crf: int = 20, preset: str = "veryfast",
+                 audio: np.ndarray | None = None, sample_rate: int = 16000):
+        self._tmp, self._final = atomic_path(path, Path(path).suffix or ".mp4")
+        self._fps = Fraction(fps).limit_denominator(1001)
+        self._opts = {"crf": str(crf), "preset": preset}
+        self._c = av.open(str(self._tmp), mode="w", format="mp4")
+        self._v = None
+        self._audio, self._rate = audio, sample_rate
+        self.n_frames = 0
+
+    def write(self, frame: np.ndarray) -> None:
+        """Append one ``(H, W, 3)`` uint8 BGR frame (H and W even)."""
+        if self._v is None:
+            h, w = frame.shape[:2]
+            self._v = self._c.add_stream("libx264", rate=self._fps, options=self._opts)
+            self._v.width, self._v.height, self._v.pix_fmt = w - w % 2, h - h % 2, "yuv420p"
+            if self._audio is not None:  # every stream must exist before the first mux
+                self._a = self._c.add_stream("aac", rate=self._rate, layout=self._layout())
+        vf = av.VideoFrame.from_ndarray(
+            np.ascontiguousarray(frame[: self._v.height, : self._v.width]), format="bgr24")
+        for pkt in self._v.encode(vf):
+            self._c.mux(pkt)
+        self.n_frames += 1
+
+    def _layout(self) -> str:
+        return "mono" if np.ndim(self._audio) == 1 or np.shape(self._audio)[1] == 1 else "stereo"
+
+    def _mux_audio(self) -> None:
+        a = np.asarray(self._audio)
+        if a.dtype != np.int16:
+            a = (np.clip(a, -1, 1) * 32767).astype(np.int16)
+        if a.ndim == 1:
+            a = a[:, None]
+        layout, s = self._layout(), self._a
+        chunk = 1024
+        for i in range(0, len(a), chunk):
+            part = np.ascontiguousarray(a[i:i + chunk].T.reshape(1, -1))
+            af = av.AudioFrame.from_ndarray(part, format="s16", layout=layout)
+            af.sample_rate = self._rate
+            af.pts = i
+            for pkt in s.encode(af):
+                self._c.mux(pkt)
+        for pkt in s.encode(None):
+            self._c.mux(pkt)
+
+    def close(self) -> Path:
+        """Flush, close and move the file into place; returns the final path."""
+        try:
+            if self._v is None:
+                raise VideoError(f"{self._final}: no frames were written")
+            if self._audio is not None:
+                self._mux_audio()
+            for pkt in self._v.encode(None):
+                self._c.mux(pkt)
+            self._c.close()
+            os.replace(self._tmp, self._final)
+        except BaseException:
+            self._c.close()
+            self._tmp.unlink(missing_ok=True)
+            raise
+        return self._final
+
+    def abort(self) -> None:
+        """Close and delete the temporary file."""
+        try:
+            self._c.close()
+        finally:
+            self._tmp.unlink(missing_ok=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+def write_video(path, frames, fps: float = 25.0, **kw) -> Path:
+    """Write an iterable of BGR frames to an MP4; see :class:`VideoWriter`."""
+    with VideoWriter(path, fps, **kw) as w:
+        for f in frames:
+            w.write(f)
+    return Path(path)
