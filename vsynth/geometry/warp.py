@@ -1,0 +1,186 @@
+"""Fast piecewise-affine warps between an image and a fixed reference frame.
+
+What is fixed per model is precomputed once: the reference frame's mask pixels, the triangle
+each lies in and its barycentric coordinates (stored as a sparse matrix taking the shape's
+vertices to every pixel's source position). Per frame only what depends on the shape is
+computed, and OpenCV does the pixel work (``cv2.remap``, ``cv2.fillConvexPoly``).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy import sparse
+
+__all__ = ["ReferenceFrame"]
+
+
+class ReferenceFrame:
+    """The shape-free frame: a reference shape drawn in a small image, and the warps to it.
+
+    Parameters
+    ----------
+    shape : ndarray, shape (n_points, 2)
+        The reference (mean) shape in reference-frame pixels.
+    triangles : ndarray, shape (n_triangles, 3), int
+    size : (height, width)
+
+    Attributes
+    ----------
+    pixels : ndarray, shape (n_pixels, 2), int32
+        ``(x, y)`` of the mask pixels, row-major order.
+    mask : ndarray, shape (height, width), bool
+    """
+
+    def __init__(self, shape: np.ndarray, triangles: np.ndarray, size: tuple[int, int]):
+        self.shape = np.asarray(shape, np.float64)
+        self.triangles = np.asarray(triangles, np.int32)
+        self.size = (int(size[0]), int(size[1]))
+        h, w = self.size
+        ids = _triangle_ids(self.shape, self.triangles, (0, 0, w, h))
+        ys, xs = np.nonzero(ids >= 0)
+        self.mask = ids >= 0
+        self.pixels = np.stack([xs, ys], 1).astype(np.int32)
+        t = ids[ys, xs]
+        bary = _barycentric(self.shape[self.triangles[t]], self.pixels.astype(np.float64))
+        m, n = len(xs), len(self.shape)
+        rows = np.repeat(np.arange(m), 3)
+        cols = self.triangles[t].ravel()
+        # (n_pixels, n_points): pixel source position = W @ shape.
+        self._W = sparse.csr_matrix((bary.ravel(), (rows, cols)), shape=(m, n))
+        # For a ring of pixels outside the mask, the nearest mask pixel: rendering pads the
+        # texture with it so bilinear lookups at the outline never blend in black.
+        dist, labels = cv2.distanceTransformWithLabels(
+            (~self.mask).astype(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL)
+        lab_of_mask = labels[ys, xs]
+        lookup = np.zeros(labels.max() + 1, np.int64)
+        lookup[lab_of_mask] = np.arange(m)
+        ring = (dist > 0) & (dist <= 3)
+        self._ring = np.nonzero(ring)
+        self._ring_src = lookup[labels[ring]]
+        self._flat = ys * w + xs
+
+    @property
+    def n_pixels(self) -> int:
+        return len(self.pixels)
+
+    def sample(self, image: np.ndarray, shape: np.ndarray) -> np.ndarray:
+        """Sample ``image`` into the reference frame (image -> shape-free texture).
+
+        Parameters
+        ----------
+        image : ndarray, shape (H, W) or (H, W, C)
+        shape : ndarray, shape (n_points, 2)
+            The face's landmarks in ``image``.
+
+        Returns
+        -------
+        texture : ndarray, shape (n_pixels, C), float32 (C = 1 for a grey image)
+        """
+        src = (self._W @ np.asarray(shape, np.float64)).astype(np.float32)
+        mx = src[:, 0].reshape(1, -1)
+        my = src[:, 1].reshape(1, -1)
+        out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return out.reshape(self.n_pixels, -1).astype(np.float32)
+
+    def texture_image(self, texture: np.ndarray) -> np.ndarray:
+        """Scatter a texture (n_pixels, C) into a (height, width, C) image, padded at the edge."""
+        h, w = self.size
+        c = texture.shape[1]
+        img = np.zeros((h * w, c), np.float32)
+        img[self._flat] = texture
+        img = img.reshape(h, w, c)
+        img[self._ring] = texture[self._ring_src]
+        return img
+
+    def render(self, texture: np.ndarray, shape: np.ndarray, out: np.ndarray,
+               alpha: np.ndarray | None = None) -> np.ndarray:
+        """Warp a shape-free texture onto ``out`` at ``shape`` (reference -> image), in place.
+
+        Parameters
+        ----------
+        texture : ndarray, shape (n_pixels, C)
+        shape : ndarray, shape (n_points, 2)
+            Where the face goes in ``out``.
+        out : ndarray, shape (H, W, C), uint8
+            Background; overwritten inside the face.
+        alpha : ndarray, shape (n_pixels,), optional
+            Per-reference-pixel opacity in [0, 1] (feathered edges, mouth-only compositing).
+
+        Returns
+        -------
+        out : the same array.
+        """
+        H, W = out.shape[:2]
+        shape = np.asarray(shape, np.float64)
+        x0, y0 = np.floor(shape.min(0)).astype(int)
+        x1, y1 = np.ceil(shape.max(0)).astype(int) + 1
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
+        if x1 <= x0 or y1 <= y0:
+            return out
+        ids = _triangle_ids(shape, self.triangles, (x0, y0, x1, y1))
+        inside = ids >= 0
+        A = _affines(shape[self.triangles], self.shape[self.triangles])  # image -> ref
+        ys, xs = np.nonzero(inside)
+        a = A[ids[ys, xs]]
+        fx, fy = (xs + x0).astype(np.float32), (ys + y0).astype(np.float32)
+        mx = np.full(ids.shape, -1, np.float32)
+        my = np.full(ids.shape, -1, np.float32)
+        mx[ys, xs] = a[:, 0] * fx + a[:, 1] * fy + a[:, 2]
+        my[ys, xs] = a[:, 3] * fx + a[:, 4] * fy + a[:, 5]
+        tex = self.texture_image(np.clip(texture, 0, 255))
+        if alpha is not None:
+            tex = np.concatenate([tex, self.texture_image(alpha[:, None].astype(np.float32))], 2)
+        warped = cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        roi = out[y0:y1, x0:x1]
+        if warped.ndim == 2:
+            warped = warped[..., None]
+        if alpha is None:
+            roi[inside] = (warped[inside] + 0.5).astype(np.uint8).reshape(roi[inside].shape)
+        else:
+            c = out.shape[2] if out.ndim == 3 else 1
+            w_ = warped[inside]
+            k = np.clip(w_[:, c:c + 1], 0, 1)
+            cur = roi[inside].reshape(-1, c).astype(np.float32)
+            roi[inside] = (cur + k * (w_[:, :c] - cur) + 0.5).astype(np.uint8).reshape(
+                roi[inside].shape)
+        return out
+
+    def coverage(self, shape: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+        """Boolean (H, W) mask of the pixels ``render`` would draw at ``shape``."""
+        H, W = size
+        return _triangle_ids(np.asarray(shape, np.float64), self.triangles, (0, 0, W, H)) >= 0
+
+
+_SHIFT = 4  # sub-pixel bits for cv2.fillConvexPoly
+
+
+def _triangle_ids(shape, triangles, box) -> np.ndarray:
+    """Per-pixel triangle index over ``box = (x0, y0, x1, y1)``, -1 outside every triangle."""
+    x0, y0, x1, y1 = box
+    ids = np.full((y1 - y0, x1 - x0), -1, np.int32)
+    pts = np.round((shape - (x0, y0)) * (1 << _SHIFT)).astype(np.int32)
+    for t, tri in enumerate(triangles):
+        cv2.fillConvexPoly(ids, pts[tri], t, lineType=cv2.LINE_8, shift=_SHIFT)
+    return ids
+
+
+def _barycentric(tri: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates (m, 3) of points p (m, 2) in triangles tri (m, 3, 2)."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    v0, v1, v2 = b - a, c - a, p - a
+    den = v0[:, 0] * v1[:, 1] - v1[:, 0] * v0[:, 1]
+    den = np.where(np.abs(den) < 1e-12, 1e-12, den)
+    l1 = (v2[:, 0] * v1[:, 1] - v1[:, 0] * v2[:, 1]) / den
+    l2 = (v0[:, 0] * v2[:, 1] - v2[:, 0] * v0[:, 1]) / den
+    return np.stack([1 - l1 - l2, l1, l2], 1)
+
+
+def _affines(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Affine maps (t, 6) taking triangles src (t, 3, 2) onto dst (t, 3, 2), row-major 2x3."""
+    t = len(src)
+    S = np.concatenate([src, np.ones((t, 3, 1))], 2)  # (t, 3, 3)
+    det = np.linalg.det(S)
+    S[np.abs(det) < 1e-9] += np.eye(3) * 1e-6  # collapsed triangle: any finite map will do
+    M = np.linalg.solve(S, dst)  # (t, 3, 2): [x y 1] @ M = dst
+    return np.ascontiguousarray(M.transpose(0, 2, 1).reshape(t, 6)).astype(np.float32)
