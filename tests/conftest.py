@@ -35,3 +35,29 @@ def landmarks_dir() -> Path:
 @pytest.fixture(scope="session")
 def yunet_path() -> Path:
     return _need(DATA / "models" / "face_detection_yunet_2026may.onnx")
+
+
+@pytest.fixture(scope="session")
+def grid_calibration(grid_dir, tmp_path_factory):
+    """100 dlib-labelled frames from every 8th GRID clip (as ``vsynth calibrate`` does).
+
+    Returns ``(folder, names, images, shapes, train_clip_names)``.
+    """
+    pytest.importorskip("dlib", reason="calibration needs the dlib extra")
+    from vsynth.calibrate import label_videos, read_labelled
+    from vsynth.corpus import list_clips
+
+    clips = list_clips(grid_dir)[::8]
+    folder = tmp_path_factory.mktemp("calibration")
+    label_videos([c.video for c in clips], folder, n_frames=100, stride=5)
+    names, images, shapes = read_labelled(folder)
+    return folder, names, images, shapes, {c.name for c in clips}
+
+
+@pytest.fixture(scope="session")
+def grid_model(grid_calibration):
+    """A face model built from the 100 calibrated GRID frames."""
+    from vsynth.model import build_face_model
+
+    _, _, images, shapes, _ = grid_calibration
+    return build_face_model(images, shapes)

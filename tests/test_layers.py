@@ -8,7 +8,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 # For each vsynth subpackage, the vsynth subpackages it may import (besides the base modules).
-BASE = {"errors", "npzfile", "progress", "video", "__init__"}
+BASE = {"errors", "npzfile", "progress", "video", "speaker", "__init__"}
 ALLOWED = {
     "geometry": set(),
     "model": {"geometry"},
@@ -17,6 +17,7 @@ ALLOWED = {
     "speech": set(),
     "codec": set(),
     "corpus": {"speech"},
+    "calibrate": {"geometry", "model", "corpus"},
     "codebook": {"geometry", "model", "speech", "render"},
     "synth": {"geometry", "model", "render", "speech", "codebook"},
     "evaluate": {"geometry", "model", "fit", "render", "speech", "codebook", "synth", "corpus"},

@@ -19,6 +19,9 @@ from vsynth.errors import FormatError
 
 __all__ = ["save_npz", "load_npz", "atomic_write_bytes", "atomic_path"]
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
 
 def atomic_path(path: str | os.PathLike, suffix: str = "") -> tuple[Path, Path]:
     """Return ``(tmp, final)``: write ``tmp`` then ``os.replace(tmp, final)``.
@@ -29,6 +32,7 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> tuple[Path, Path]:
     final.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp" + suffix, dir=final.parent)
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the file the usual mode
     return Path(tmp), final
 
 

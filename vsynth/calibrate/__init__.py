@@ -10,5 +10,5 @@ from vsynth.calibrate.label import DlibLabeller
 from vsynth.calibrate.select import select_frames
 from vsynth.calibrate.store import draw_landmarks, montage, read_labelled, write_labelled
 
-__all__ = ["label_videos", "DlibLabeller", "select_frames", "draw_landmarks", "montage", "read_labelled",
-           "write_labelled"]
+__all__ = ["label_videos", "DlibLabeller", "select_frames", "draw_landmarks", "montage",
+           "read_labelled", "write_labelled"]

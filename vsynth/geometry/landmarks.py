@@ -114,8 +114,11 @@ def write_pts(path: str | os.PathLike, points: np.ndarray) -> None:
     atomic_write_bytes(path, text.encode())
 
 
-def read_ljson(path: str | os.PathLike) -> np.ndarray:
+def read_ljson(path: str | os.PathLike, group: str | None = None) -> np.ndarray:
     """Read a menpo ``.ljson`` file (points stored as ``[y, x]``).
+
+    Version 3 files hold named groups (``groups.NAME.landmarks.points``): ``group`` picks one,
+    by default the first. Version 2 files hold ``landmarks.points``.
 
     Returns
     -------
@@ -127,10 +130,16 @@ def read_ljson(path: str | os.PathLike) -> np.ndarray:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise LandmarkError(f"{path}: not readable JSON ({e})") from e
     try:
-        raw = doc["landmarks"]["points"]
+        if "groups" in doc:
+            groups = doc["groups"]
+            name = group if group is not None else next(iter(groups))
+            raw = groups[name]["landmarks"]["points"]
+        else:
+            raw = doc["landmarks"]["points"]
         arr = np.array(raw, dtype=np.float64)
-    except (KeyError, TypeError, ValueError) as e:
-        raise LandmarkError(f"{path}: no numeric landmarks.points array ({e})") from e
+    except (KeyError, TypeError, ValueError, StopIteration) as e:
+        raise LandmarkError(f"{path}: no numeric landmarks.points array "
+                            f"({type(e).__name__}: {e})") from e
     if arr.ndim != 2 or arr.shape[1] != 2:
         raise LandmarkError(f"{path}: landmarks.points must be [[y, x], ...], got {arr.shape}")
     return _check(arr[:, ::-1], path)
@@ -139,8 +148,8 @@ def read_ljson(path: str | os.PathLike) -> np.ndarray:
 def write_ljson(path: str | os.PathLike, points: np.ndarray) -> None:
     """Write ``points`` (n, 2) ``(x, y)`` as menpo ``.ljson`` (``[y, x]``), atomically."""
     p = _check(points, path)
-    doc = {"version": 2, "labels": [], "landmarks": {
-        "points": p[:, ::-1].tolist(), "connectivity": []}}
+    doc = {"version": 3, "groups": {"LJSON": {"labels": [], "landmarks": {
+        "points": p[:, ::-1].tolist(), "connectivity": []}}}}
     atomic_write_bytes(path, json.dumps(doc).encode())
 
 

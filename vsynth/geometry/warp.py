@@ -119,31 +119,25 @@ class ReferenceFrame:
         if x1 <= x0 or y1 <= y0:
             return out
         ids = _triangle_ids(shape, self.triangles, (x0, y0, x1, y1))
-        inside = ids >= 0
-        A = _affines(shape[self.triangles], self.shape[self.triangles])  # image -> ref
-        ys, xs = np.nonzero(inside)
-        a = A[ids[ys, xs]]
-        fx, fy = (xs + x0).astype(np.float32), (ys + y0).astype(np.float32)
-        mx = np.full(ids.shape, -1, np.float32)
-        my = np.full(ids.shape, -1, np.float32)
-        mx[ys, xs] = a[:, 0] * fx + a[:, 1] * fy + a[:, 2]
-        my[ys, xs] = a[:, 3] * fx + a[:, 4] * fy + a[:, 5]
-        tex = self.texture_image(np.clip(texture, 0, 255))
-        if alpha is not None:
-            tex = np.concatenate([tex, self.texture_image(alpha[:, None].astype(np.float32))], 2)
+        # Per-triangle image -> reference affines; row -1 (outside) maps far off the frame.
+        A = np.vstack([_affines(shape[self.triangles], self.shape[self.triangles]),
+                       np.array([[0, 0, -10, 0, 0, -10]], np.float32)])
+        a = A[ids]  # (h, w, 6)
+        fx = np.arange(x0, x1, dtype=np.float32)[None, :]
+        fy = np.arange(y0, y1, dtype=np.float32)[:, None]
+        mx = a[..., 0] * fx + a[..., 1] * fy + a[..., 2]
+        my = a[..., 3] * fx + a[..., 4] * fy + a[..., 5]
+        c = out.shape[2] if out.ndim == 3 else 1
+        opacity = np.ones(len(texture), np.float32) if alpha is None else alpha
+        tex = self.texture_image(np.concatenate(
+            [np.clip(texture, 0, 255), opacity[:, None]], 1).astype(np.float32))
         warped = cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        k = warped[..., c]
         roi = out[y0:y1, x0:x1]
-        if warped.ndim == 2:
-            warped = warped[..., None]
-        if alpha is None:
-            roi[inside] = (warped[inside] + 0.5).astype(np.uint8).reshape(roi[inside].shape)
-        else:
-            c = out.shape[2] if out.ndim == 3 else 1
-            w_ = warped[inside]
-            k = np.clip(w_[:, c:c + 1], 0, 1)
-            cur = roi[inside].reshape(-1, c).astype(np.float32)
-            roi[inside] = (cur + k * (w_[:, :c] - cur) + 0.5).astype(np.uint8).reshape(
-                roi[inside].shape)
+        face = (warped[..., :c] if c > 1 else warped[..., 0]) + 0.5
+        face = face.astype(np.uint8)
+        blended = cv2.blendLinear(face, roi, k, 1.0 - k)
+        roi[...] = blended.reshape(roi.shape)
         return out
 
     def coverage(self, shape: np.ndarray, size: tuple[int, int]) -> np.ndarray:

@@ -1,0 +1,44 @@
+"""``vsynth calibrate``: label frames of a speaker's videos and build the face model."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from vsynth.corpus import list_clips
+
+log = logging.getLogger(__name__)
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "calibrate", help="choose and label frames of a speaker, then build the face model",
+        description="Choose N varied frames from a speaker's videos, propose 68 landmarks "
+                    "for each with dlib (standing in for hand labelling), write them as "
+                    "FRAME.png + FRAME.pts with a review montage, and build the model from "
+                    "the folder. Edit any .pts and run again (or 'vsynth model build') to "
+                    "rebuild from the corrected labels: existing .pts files are kept.")
+    p.add_argument("corpus", help="a corpus folder (video/*.mpg) or a folder of videos")
+    p.add_argument("-o", "--out", required=True, help="calibration folder to write")
+    p.add_argument("--frames", type=int, default=100, help="frames to label (default 100)")
+    p.add_argument("--every", type=int, default=8,
+                   help="use every K-th clip of the corpus, sorted by name (default 8)")
+    p.add_argument("--stride", type=int, default=3,
+                   help="every S-th frame of a clip is a candidate (default 3)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--model", help="model file to write (default OUT/model.npz)")
+    p.add_argument("--label-only", action="store_true", help="stop after writing the labels")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from vsynth.calibrate import label_videos
+    from vsynth.commands.model import build_from_folder
+
+    clips = list_clips(args.corpus)[:: args.every]
+    out = Path(args.out)
+    label_videos([c.video for c in clips], out, args.frames, args.stride, args.seed)
+    log.info("review %s, correct any .pts by hand, and re-run to rebuild", out / "montage.png")
+    if not args.label_only:
+        build_from_folder(out, Path(args.model or out / "model.npz"))
+    return 0
