@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -61,3 +62,23 @@ def grid_model(grid_calibration):
 
     _, _, images, shapes, _ = grid_calibration
     return build_face_model(images, shapes)
+
+
+@pytest.fixture(scope="session")
+def grid_heldout(grid_dir, grid_calibration):
+    """dlib-labelled frames of GRID clips not used for calibration: ``(images, shapes)``."""
+    from vsynth.calibrate import DlibLabeller
+    from vsynth.corpus import list_clips
+    from vsynth.video import read_frames
+
+    train = grid_calibration[4]
+    label = DlibLabeller()
+    images, shapes = [], []
+    for clip in [c for c in list_clips(grid_dir) if c.name not in train][3::25][:10]:
+        frames = read_frames(clip.video)
+        for i in range(0, len(frames), 12):
+            pts = label(frames[i])
+            if pts is not None:
+                images.append(frames[i])
+                shapes.append(pts)
+    return images, np.stack(shapes)

@@ -68,7 +68,8 @@ def test_malformed_pts(tmp_path, text, msg):
         read_pts(p)
 
 
-@pytest.mark.parametrize("text", ["{", '{"landmarks": {}}', '{"groups": {}}', '{"landmarks": {"points": [[1]]}}',
+@pytest.mark.parametrize("text", ["{", '{"landmarks": {}}', '{"groups": {}}',
+                                  '{"landmarks": {"points": [[1]]}}',
                                   '{"landmarks": {"points": [["a", "b"]]}}'])
 def test_malformed_ljson(tmp_path, text):
     p = tmp_path / "bad.ljson"
