@@ -1,0 +1,1 @@
+"""Speech front end (filled in below)."""
