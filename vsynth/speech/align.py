@@ -96,6 +96,8 @@ class Aligner:
         self.config = {"loglevel": "ERROR", **config}
         self._decoder = None
         self._known: dict[str, list[list[str]]] = {}
+        #: Words whose phones were shared out evenly because the recogniser failed on them.
+        self.n_split_words = 0
 
     @property
     def decoder(self):
@@ -230,12 +232,18 @@ class Aligner:
             try:
                 d.set_cmn(cmn)
                 got = self._pass(chunk, f"@{tok}")
+                entries = [g for g in got if g[0].startswith("@")]
             except (RuntimeError, TypeError) as err:
-                raise SpeechError(f"cannot align word {tok!r} in {s:.3f}..{e:.3f} s: "
-                                  f"{err or 'no hypothesis'}") from None
-            entries = [g for g in got if g[0].startswith("@")]
+                log.debug("word %r in %.3f..%.3f s: %s", tok, s, e, err)
+                entries = []
             if len(entries) != 1:
-                raise SpeechError(f"word {tok!r} in {s:.3f}..{e:.3f} s did not align")
+                # The recogniser found no path for the word alone (it happens for a few
+                # short words): share the span among its phones, vowels counting double.
+                log.debug("word %r in %.3f..%.3f s did not align; splitting its span",
+                          tok, s, e)
+                self.n_split_words += 1
+                raw.append((f"@{tok}", f0, f1, _split_span(prons[0], f0, f1)))
+                continue
             name, _, _, phones = entries[0]
             # The word fills its span exactly: boundaries are clipped into it, keeping at
             # least one frame per phone, and the first / last phone reach the span edges.
@@ -282,7 +290,7 @@ class Aligner:
             sil(t, a)
             t = a
             pron = []
-            for j, (p, pa, pb) in enumerate(ph):
+            for j, (p, _pa, pb) in enumerate(ph):
                 b = pb * _FRAME + off if j < len(ph) - 1 else f1 * _FRAME + off
                 b = max(b, t)
                 phones.append(Segment(normalise_phone(p), t, b))
@@ -303,6 +311,20 @@ class Aligner:
             if tier[-1].label == "sp" and tier[-1].end >= end - 1e-9:
                 tier[-1] = Segment("sil", tier[-1].start, tier[-1].end)
         return Alignment(words, phones, prons)
+
+
+def _split_span(pron: list[str], f0: int, f1: int) -> list[tuple[str, int, int]]:
+    """Share frames ``f0..f1`` among the phones, vowels weighted 2, consonants 1."""
+    from vsynth.speech.phones import VOWELS
+
+    w = np.array([2.0 if p in VOWELS else 1.0 for p in pron])
+    n = len(pron)
+    edges = f0 + np.round(np.concatenate([[0], np.cumsum(w)]) / w.sum() * (f1 - f0))
+    edges = edges.astype(int)
+    for j in range(1, n + 1):  # at least one frame each
+        edges[j] = max(edges[j], edges[j - 1] + 1)
+    edges[n] = max(edges[n], f1)
+    return [(p, int(edges[j]), int(edges[j + 1])) for j, p in enumerate(pron)]
 
 
 def _quiet_pad(pcm16: np.ndarray, seconds: float = 0.15) -> np.ndarray:

@@ -18,7 +18,7 @@ import numpy as np
 
 from vsynth.errors import SpeechError, VsynthError
 from vsynth.progress import progress
-from vsynth.speech.align import Aligner, Alignment, SAMPLE_RATE
+from vsynth.speech.align import SAMPLE_RATE, Aligner, Alignment
 from vsynth.speech.alignfiles import read_align, write_textgrid
 from vsynth.speech.audio import load_audio
 from vsynth.speech.segments import Segment
