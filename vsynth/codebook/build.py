@@ -23,18 +23,22 @@ Sentence = tuple[str, np.ndarray, Sequence[tuple[str, float, float]]]
 
 
 def build_codebook(model: FaceModel, sentences: Sequence[Sentence], fps: float = 25.0,
-                   nu: float | None = None) -> Codebook:
+                   nu: float | None = None, background: np.ndarray | None = None,
+                   background_params: np.ndarray | None = None) -> Codebook:
     """Build a codebook: trajectories, units, eq. 4's map and the three similarity matrices.
 
     Phones are mapped to the ARPAbet set of :mod:`vsynth.speech`; a sentence whose phones
     run past its frames, or which has fewer than 2 frames, is refused with a CodebookError.
+    ``background`` (H, W, 3) uint8 and its parameters (n_params,) are stored for rendering.
     """
     cb = Codebook(model_id=model.model_id, fps=float(fps), phone_set=list(PHONES), names=[],
                   offsets=np.zeros(1, np.int64), params=np.zeros((0, model.n_params), np.float32),
                   combined=np.zeros((0, model.n_combined), np.float32), n_shape=model.n_shape,
                   n_appearance=model.n_appearance, unit_sentence=np.zeros(0, np.int64),
                   unit_phone=np.zeros(0, np.int64), unit_start=np.zeros(0),
-                  unit_end=np.zeros(0), settings={"nu": nu})
+                  unit_end=np.zeros(0), settings={"nu": nu}, background=background,
+                  background_params=None if background_params is None
+                  else np.asarray(background_params, np.float32))
     return add_sentences(cb, model, sentences)
 
 
@@ -84,7 +88,8 @@ def add_sentences(cb: Codebook, model: FaceModel, sentences: Sequence[Sentence])
         n_shape=cb.n_shape, n_appearance=cb.n_appearance,
         unit_sentence=np.array(u_s, np.int64), unit_phone=np.array(u_p, np.int64),
         unit_start=np.array(u_a, np.float64), unit_end=np.array(u_b, np.float64),
-        settings=dict(cb.settings))
+        settings=dict(cb.settings), background=cb.background,
+        background_params=cb.background_params)
     _derive(out, model)
     log.info("codebook: %d sentences, %d frames, %d units", out.n_sentences,
              int(out.offsets[-1]), out.n_units)

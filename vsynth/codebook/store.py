@@ -31,7 +31,9 @@ class Codebook:
     similarity matrix (n_phones, n_phones) of a driving mode, ``phone_map`` maps each phone
     id to the id whose units stand in for it (itself when it occurs in the corpus),
     ``shape_to_appearance`` is eq. 4's ``A`` (n_appearance, n_shape + 1, last column the
-    offset) and ``sim_info`` records the weights and ν behind each similarity matrix."""
+    offset), ``sim_info`` records the weights and ν behind each similarity matrix, and
+    ``background`` (H, W, 3) uint8 with ``background_params`` (n_params,) is a frame of the
+    speaker at rest and its track, into which synthesised faces are composited."""
 
     model_id: str
     fps: float
@@ -51,6 +53,8 @@ class Codebook:
     sim_info: dict = field(default_factory=dict)
     phone_map: np.ndarray = None
     settings: dict = field(default_factory=dict)
+    background: np.ndarray | None = None
+    background_params: np.ndarray | None = None
     _traj: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -131,6 +135,9 @@ class Codebook:
                   "unit_end": self.unit_end, "shape_to_appearance": self.shape_to_appearance,
                   "phone_map": self.phone_map}
         arrays.update({f"similarity_{m}": s for m, s in self.similarity.items()})
+        if self.background is not None:
+            arrays["background"] = self.background.astype(np.uint8)
+            arrays["background_params"] = self.background_params.astype(np.float32)
         header = {"kind": _KIND, "format_version": FORMAT_VERSION, "model_id": self.model_id,
                   "fps": self.fps, "phone_set": self.phone_set, "names": self.names,
                   "n_shape": self.n_shape, "n_appearance": self.n_appearance,
@@ -176,7 +183,8 @@ def load_codebook(path: str | os.PathLike, model_id: str | None = None) -> Codeb
             similarity={m: a[f"similarity_{m}"].astype(np.float64) for m in MODES
                         if f"similarity_{m}" in a},
             sim_info=dict(header.get("sim_info", {})), phone_map=a["phone_map"].astype(np.int64),
-            settings=dict(header.get("settings", {})))
+            settings=dict(header.get("settings", {})),
+            background=a.get("background"), background_params=a.get("background_params"))
     except (KeyError, TypeError, ValueError) as e:
         raise CodebookError(f"{path}: inconsistent codebook ({type(e).__name__}: {e})") from e
     n_ph, n_s = len(cb.phone_set), len(cb.names)
@@ -195,6 +203,10 @@ def load_codebook(path: str | os.PathLike, model_id: str | None = None) -> Codeb
          and cb.phone_map.max() < n_ph, "phone_map"),
         (all(s.shape == (n_ph, n_ph) for s in cb.similarity.values()), "similarity shape"),
         (np.all(np.isfinite(cb.params)) and np.all(np.isfinite(cb.combined)), "finite frames"),
+        (cb.background is None or (cb.background.ndim == 3 and cb.background.shape[2] == 3
+                                   and cb.background_params is not None
+                                   and cb.background_params.shape == cb.params.shape[1:]),
+         "background"),
     ]
     bad = [what for ok, what in checks if not ok]
     if bad:
