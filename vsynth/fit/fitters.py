@@ -1,0 +1,416 @@
+"""AAM search: the paper's gradient-descent search and a project-out inverse-compositional one.
+
+Both fitters share one interface, ``fit(image, initial) -> FitResult``, where ``initial`` is
+either landmarks ``(n_points, 2)`` or a pose ``(4,)`` (the mean shape at that pose, e.g. from
+:class:`vsynth.fit.FaceDetector`). Both search on grey, photometrically normalised textures
+in a coarse-to-fine pyramid of the reference frame (see :mod:`vsynth.fit._levels`) with
+fewer shape and appearance components than the model may have, and both return parameters
+in the model's full separate layout (the converged landmarks and the image texture projected
+onto the whole model), so track files do not depend on the fitter's settings.
+
+The residual reported (and compared with the failure threshold) is the RMS, over the
+finest-level pixels, of the part of the normalised grey texture that the appearance model
+does not explain: 0 for a perfect fit, about 1 for no face at all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsynth.fit._levels import ImagePyramid, Level, similarity_basis, vertex_triangle_mean
+from vsynth.geometry import compose_similarity, fit_similarity
+
+__all__ = ["FitResult", "AAMFitter", "CootesGradientDescent", "ProjectOutInverseCompositional",
+           "FITTERS", "DEFAULT_THRESHOLD"]
+
+#: Failure threshold used when the model carries no calibrated ``fit_failure_threshold``.
+DEFAULT_THRESHOLD = 0.45
+
+
+@dataclass
+class FitResult:
+    """The outcome of one fit.
+
+    Attributes
+    ----------
+    params : ndarray, (n_params,), float32
+        The model's full separate layout ``[pose | photometric | bs | ba]``.
+    landmarks : ndarray, (n_points, 2), float64
+    iterations : int
+        Search iterations run, over all pyramid levels.
+    residual : float
+        RMS unexplained normalised texture at the finest level (0 perfect, ~1 no face).
+    converged : bool
+        ``residual <= threshold`` and the shape stayed finite and on the image.
+    """
+
+    params: np.ndarray
+    landmarks: np.ndarray
+    iterations: int
+    residual: float
+    converged: bool
+
+
+class AAMFitter:
+    """Shared machinery of the AAM searches (not used directly).
+
+    Parameters
+    ----------
+    model : FaceModel
+    n_shape, n_appearance : int
+        Components the search uses (capped at the model's).
+    octaves : sequence of int
+        Pyramid octaves of a full fit, coarse to fine (0 = the model's reference frame).
+    iterations : sequence of int
+        Iteration budget per octave of a full fit.
+    threshold : float, optional
+        Failure threshold on the residual; default ``model.extras["fit_failure_threshold"]``
+        or :data:`DEFAULT_THRESHOLD`.
+    tol : float
+        Stop a level when no landmark moves more than this (image pixels per face scale).
+    """
+
+    name = "aam"
+
+    def __init__(self, model, n_shape: int = 15, n_appearance: int = 30,
+                 octaves=(2, 1, 0), iterations=(12, 8, 6), threshold: float | None = None,
+                 tol: float = 0.02):
+        if len(octaves) != len(iterations):
+            raise ValueError("octaves and iterations must have the same length")
+        self.model = model
+        self.n_shape = min(int(n_shape), model.n_shape)
+        self.n_appearance = min(int(n_appearance), model.n_appearance)
+        self.octaves = tuple(int(o) for o in octaves)
+        self.iterations = tuple(int(i) for i in iterations)
+        self.tol = float(tol)
+        if threshold is None:
+            threshold = float(np.asarray(model.extras.get("fit_failure_threshold",
+                                                           DEFAULT_THRESHOLD)).ravel()[0])
+        self.threshold = float(threshold)
+        ref = model.frame.shape
+        self._n_points = len(ref)
+        self._ref = ref
+        Q, self._centroid = similarity_basis(ref)
+        comps = model.shape.pca.components
+        self._S = np.ascontiguousarray(comps[: self.n_shape], np.float64)
+        self._sd = np.sqrt(model.shape.pca.variances[: self.n_shape])
+        self._mean = model.shape.pca.mean.astype(np.float64)
+        self._Q = Q
+        self.B = np.concatenate([Q, self._S], 0)  # (n_warp, 2 n_points)
+        self.n_warp = len(self.B)
+        self._full_S = np.ascontiguousarray(comps, np.float64)
+        self._levels = {o: Level(model, o, self.B, self.n_appearance)
+                        for o in sorted(set(self.octaves) | {0})}
+        tri = model.frame.triangles
+        self._tri = tri
+        r = ref[tri]
+        Er = np.stack([r[:, 1] - r[:, 0], r[:, 2] - r[:, 0]], 2)  # (t, 2, 2) columns = edges
+        self._Er_inv = np.linalg.inv(Er)
+        self._vt_mean = vertex_triangle_mean(tri, self._n_points)
+        app = model.appearance
+        self._app_C = np.ascontiguousarray(app.pca.components, np.float32)
+        self._app_mean = app.pca.mean.astype(np.float32)
+        self._prepare()
+
+    # ---- to be provided by the algorithms ------------------------------------------
+    def _prepare(self) -> None:
+        pass
+
+    def _run_level(self, level: Level, grey: np.ndarray, div: float, pose, bs, n_iter: int):
+        raise NotImplementedError
+
+    # ---- shape helpers ---------------------------------------------------------------
+    def instance(self, bs: np.ndarray) -> np.ndarray:
+        """Model-frame shape (n_points, 2) of the search's shape parameters ``bs``."""
+        return (self._mean + bs @ self._S).reshape(-1, 2)
+
+    def project_shape(self, points: np.ndarray, bs: np.ndarray | None = None, n_iter: int = 3):
+        """``(pose, bs)`` of image landmarks in the search's shape space (bs clipped to 3 sd)."""
+        bs = np.zeros(self.n_shape) if bs is None else bs
+        lim = 3.0 * self._sd
+        for _ in range(n_iter):
+            pose = fit_similarity(self.instance(bs), points)
+            a, b, tx, ty = pose
+            d = a * a + b * b
+            x, y = points[:, 0] - tx, points[:, 1] - ty
+            local = np.stack([(a * x + b * y) / d, (-b * x + a * y) / d], 1)
+            bs = np.clip(self._S @ (local.ravel() - self._mean), -lim, lim)
+        pose = fit_similarity(self.instance(bs), points)
+        return pose, bs
+
+    def landmarks_of(self, pose: np.ndarray, bs: np.ndarray) -> np.ndarray:
+        a, b, tx, ty = pose
+        s = self.instance(bs)
+        return np.stack([a * s[:, 0] - b * s[:, 1] + tx, b * s[:, 0] + a * s[:, 1] + ty], 1)
+
+    def _pose_update(self, pose: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """``pose ∘ T`` for the similarity ``T`` of displacement ``Q.T @ dq`` (model frame)."""
+        norm = np.linalg.norm(self._ref - self._centroid)
+        n = self._n_points
+        a = 1.0 + dq[0] / norm
+        b = dq[1] / norm
+        t = np.array([dq[2], dq[3]]) / np.sqrt(n)
+        c = self._centroid
+        tx = c[0] - (a * c[0] - b * c[1]) + t[0]
+        ty = c[1] - (b * c[0] + a * c[1]) + t[1]
+        return compose_similarity(pose, np.array([a, b, tx, ty]))
+
+    def _compose_inverse(self, L: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        """Landmarks of ``W(p) ∘ W(Δp)^-1``: ``s0 - Δs`` mapped by the current warp."""
+        li = L[self._tri]
+        El = np.stack([li[:, 1] - li[:, 0], li[:, 2] - li[:, 0]], 2)
+        A = (El @ self._Er_inv).reshape(-1, 4)  # ref -> image linear part per triangle
+        Av = (self._vt_mean @ A).reshape(-1, 2, 2)
+        return L - np.einsum("nij,nj->ni", Av, delta)
+
+    # ---- the search ------------------------------------------------------------------
+    def _start(self, initial) -> tuple[np.ndarray, np.ndarray]:
+        init = np.asarray(initial, np.float64)
+        if init.shape == (4,):
+            return init.copy(), np.zeros(self.n_shape)
+        if init.shape == (self._n_points, 2):
+            return self.project_shape(init)
+        raise ValueError(f"initial must be a pose (4,) or landmarks ({self._n_points}, 2), "
+                         f"got {init.shape}")
+
+    def fit(self, image: np.ndarray, initial, octaves=None, iterations=None) -> FitResult:
+        """Fit the model to ``image`` from ``initial`` landmarks (n, 2) or pose (4,).
+
+        Parameters
+        ----------
+        image : ndarray, (H, W, 3) uint8 BGR or (H, W) grey
+        initial : ndarray
+            Landmarks ``(n_points, 2)`` or a pose ``(a, b, tx, ty)`` of the mean shape.
+        octaves, iterations : sequence of int, optional
+            Override the pyramid schedule (e.g. a warm-started tracking step uses ``(0,)``).
+
+        Returns
+        -------
+        FitResult
+        """
+        octaves = self.octaves if octaves is None else tuple(octaves)
+        iterations = self.iterations if iterations is None else tuple(iterations)
+        pyr = image if isinstance(image, ImagePyramid) else ImagePyramid(image)
+        pose, bs = self._start(initial)
+        total = 0
+        for octave, n_iter in zip(octaves, iterations, strict=True):
+            level = self._levels.get(octave)
+            if level is None:
+                level = self._levels[octave] = Level(self.model, octave, self.B,
+                                                     self.n_appearance)
+            img_oct = self._image_octave(pose, octave)
+            grey = pyr[img_oct]
+            div = pyr.size[0] / grey.shape[0]
+            pose, bs, it = self._run_level(level, grey, div, pose, bs, n_iter)
+            total += it
+        L = self.landmarks_of(pose, bs)
+        return self._finish(image, pyr, L, total)
+
+    @staticmethod
+    def _image_octave(pose, octave: int) -> int:
+        scale = float(np.hypot(pose[0], pose[1]))
+        return max(0, octave + int(np.round(np.log2(max(scale, 1e-6)))))
+
+    def residual(self, pyr, L: np.ndarray) -> float:
+        """The failure residual of landmarks ``L`` on an image (or its :class:`ImagePyramid`)."""
+        pyr = pyr if isinstance(pyr, ImagePyramid) else ImagePyramid(pyr)
+        level = self._levels[0]
+        pose = fit_similarity(self._ref, L)
+        o = self._image_octave(pose, 0)
+        grey = pyr[o]
+        t = level.sample(grey, L * (grey.shape[0] / pyr.size[0]))
+        t = t - t.mean()
+        s = float(np.sqrt((t * t).mean()))
+        if not np.isfinite(s) or s < 1e-3:
+            return 1.0
+        t /= s
+        e = t - level.U.T @ (level.U @ t)
+        return float(np.sqrt((e * e).mean()))
+
+    def _finish(self, image, pyr, L, iterations) -> FitResult:
+        ok = bool(np.all(np.isfinite(L)))
+        if ok:
+            res = self.residual(pyr, L)
+            H, W = pyr.size
+            c = L.mean(0)
+            on_image = 0 <= c[0] < W and 0 <= c[1] < H
+            params = self.full_params(image, L)
+        else:
+            res, on_image = float("inf"), False
+            L = np.full((self._n_points, 2), np.nan)
+            params = np.full(self.model.n_params, np.nan, np.float32)
+        conv = ok and on_image and res <= self.threshold
+        return FitResult(params, L, int(iterations), float(res), bool(conv))
+
+    def full_params(self, image, L: np.ndarray) -> np.ndarray:
+        """The model's full separate-layout parameters (n_params,) of landmarks on an image.
+
+        Equivalent to ``model.project(image, L)``, computed faster.
+        """
+        m = self.model
+        S = self._full_S
+        mean = self._mean
+        bs = np.zeros(len(S))
+        for _ in range(3):
+            pose = fit_similarity((mean + bs @ S).reshape(-1, 2), L)
+            a, b, tx, ty = pose
+            d = a * a + b * b
+            x, y = L[:, 0] - tx, L[:, 1] - ty
+            local = np.stack([(a * x + b * y) / d, (-b * x + a * y) / d], 1)
+            bs = S @ (local.ravel() - mean)
+        pose = fit_similarity((mean + bs @ S).reshape(-1, 2), L)
+        if image.ndim == 2 or image.shape[-1] != m.appearance.channels:
+            ba = np.zeros(m.n_appearance, np.float32)
+            photo = np.asarray(m.settings.get("mean_photometric", [1.0, 0.0]))
+        else:
+            tex = m.frame.sample(image, L).reshape(-1)
+            beta = float(tex.mean())
+            tex -= beta
+            alpha = float(np.sqrt((tex * tex).mean()))
+            alpha = alpha if alpha > 1e-6 else 1.0
+            ba = self._app_C @ (tex / alpha - self._app_mean)
+            photo = np.array([alpha, beta])
+        return m.pack(pose, photo, bs, ba)
+
+
+class ProjectOutInverseCompositional(AAMFitter):
+    """Project-out inverse-compositional AAM search (Matthews & Baker 2004).
+
+    The appearance variation is projected out of the steepest-descent images, so each
+    iteration is one warp, one residual and one fixed matrix product: ``Δp = H⁻¹ SDᵀ e``
+    with ``H`` and ``SD`` precomputed per pyramid level at construction. The warp update
+    ``W(p) ← W(p) ∘ W(Δp)⁻¹`` is applied to the mesh (the reference vertices moved by
+    ``-Δs`` are mapped through the current piecewise-affine warp, averaging over the
+    triangles at each vertex) and the result is projected back onto the similarity + PDM.
+    The appearance is solved after the shape converges (by projection, in
+    :meth:`full_params`).
+    """
+
+    name = "project-out-ic"
+    #: Weight of the Gaussian shape prior (the residual's per-pixel noise variance).
+    prior = 0.05
+
+    def _prepare(self) -> None:
+        self._R, self._P = {}, {}
+        D = np.zeros((self.n_warp, self.n_warp))
+        D[4:, 4:] = np.diag(1.0 / self._sd ** 2)
+        for o, lv in self._levels.items():
+            H = lv.H_po + self.prior * D
+            H += 1e-6 * np.eye(self.n_warp) * np.trace(lv.H_po) / self.n_warp
+            self._R[o] = np.ascontiguousarray(np.linalg.solve(H, lv.SD_po.T.astype(np.float64)),
+                                              np.float32)
+            self._P[o] = np.linalg.solve(H, self.prior * D[:, 4:])
+
+    def _run_level(self, level, grey, div, pose, bs, n_iter):
+        R = self._R[level.octave]
+        P = self._P[level.octave]
+        T = level.template
+        U = level.U
+        tol = self.tol * float(np.hypot(pose[0], pose[1]))
+        L = self.landmarks_of(pose, bs)
+        prev = None  # (E, L, pose, bs, delta) of the last accepted estimate
+        it = 0
+        while it < n_iter:
+            it += 1
+            t = level.sample(grey, L / div)
+            t -= t.mean()
+            s = float(np.sqrt((t * t).mean()))
+            if s < 1e-3:
+                break
+            t /= s
+            e = t - T
+            c = U @ t
+            E = float(t @ t - c @ c)  # squared norm of the projected-out residual
+            if prev is not None and E > prev[0]:
+                # The step made things worse: go back and take half of it.
+                E0, L0, pose0, bs0, delta0 = prev
+                if np.abs(delta0).max() * 0.5 < tol:
+                    L, pose, bs = L0, pose0, bs0
+                    break
+                delta0 = 0.5 * delta0
+                prev = (E0, L0, pose0, bs0, delta0)
+                pose, bs = self.project_shape(self._compose_inverse(L0, delta0), bs0, n_iter=2)
+                L = self.landmarks_of(pose, bs)
+                continue
+            dp = R @ e + P @ bs
+            delta = (dp.astype(np.float64) @ self.B).reshape(-1, 2)
+            prev = (E, L, pose, bs, delta)
+            pose2, bs2 = self.project_shape(self._compose_inverse(L, delta), bs, n_iter=2)
+            L2 = self.landmarks_of(pose2, bs2)
+            moved = float(np.abs(L2 - L).max())
+            if not np.isfinite(moved):
+                break
+            L, pose, bs = L2, pose2, bs2
+            if moved < tol:
+                break
+        return pose, bs, it
+
+
+class CootesGradientDescent(AAMFitter):
+    """The AAM search of Cootes, Edwards & Taylor (1998, 2001), used by the paper.
+
+    The texture residual ``r = g_image(p) - g_model(λ)`` is assumed to change linearly with
+    the parameters, ``δ = -R r`` with the regression ``R = (JᵀJ)⁻¹Jᵀ`` precomputed from a
+    fixed Jacobian ``J = [∂g/∂(pose, bs), -U]`` per pyramid level (here computed from the
+    model's mean texture rather than by numerical differentiation over the training
+    images). The pose is updated in the model frame (``T ← T ∘ δT``), shape and appearance
+    parameters additively, and each step is damped: ``k = 1, 0.5, 0.25`` are tried in turn
+    and the first that lowers the residual is kept; when none does, the level has
+    converged.
+    """
+
+    name = "cootes-gd"
+    steps = (1.0, 0.5, 0.25)
+
+    def _prepare(self) -> None:
+        self._R = {}
+        for o, lv in self._levels.items():
+            J = np.concatenate([lv.SD.astype(np.float64), -lv.U.T.astype(np.float64)], 1)
+            JTJ = J.T @ J
+            JTJ += 1e-6 * np.eye(len(JTJ)) * np.trace(JTJ) / len(JTJ)
+            self._R[o] = np.ascontiguousarray(np.linalg.solve(JTJ, J.T), np.float32)
+
+    def _residual(self, level, grey, div, pose, bs, lam):
+        L = self.landmarks_of(pose, bs)
+        t = level.sample(grey, L / div)
+        t -= t.mean()
+        s = float(np.sqrt((t * t).mean()))
+        if s < 1e-3 or not np.isfinite(s):
+            return None, np.inf
+        r = t / s - level.U.T @ lam
+        return r, float(r @ r)
+
+    def _run_level(self, level, grey, div, pose, bs, n_iter):
+        R = self._R[level.octave]
+        nw = self.n_warp
+        lim = 3.0 * self._sd
+        lam = (level.U @ level.template).astype(np.float32)
+        r, E = self._residual(level, grey, div, pose, bs, lam)
+        if r is None:
+            return pose, bs, 0
+        # The appearance starts at the model's best explanation of the current sample.
+        t = r + level.U.T @ lam
+        lam = level.U @ t
+        r, E = self._residual(level, grey, div, pose, bs, lam)
+        it = 0
+        for it in range(1, n_iter + 1):  # noqa: B007
+            d = -(R @ r).astype(np.float64)
+            accepted = False
+            for k in self.steps:
+                p2 = self._pose_update(pose, k * d[:4])
+                b2 = np.clip(bs + k * d[4:nw], -lim, lim)
+                l2 = (lam + k * d[nw:]).astype(np.float32)
+                r2, E2 = self._residual(level, grey, div, p2, b2, l2)
+                if E2 < E:
+                    pose, bs, lam, r, E = p2, b2, l2, r2, E2
+                    accepted = True
+                    break
+            if not accepted:
+                break
+        return pose, bs, it
+
+
+#: The fitting algorithms by name.
+FITTERS = {cls.name: cls for cls in (ProjectOutInverseCompositional, CootesGradientDescent)}
