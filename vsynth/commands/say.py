@@ -67,7 +67,7 @@ def run(args) -> int:
     from vsynth.npzfile import save_npz
     from vsynth.render import Renderer
     from vsynth.speaker import default_codebook_path, default_model_path
-    from vsynth.synth import SynthesisOptions, Synthesiser
+    from vsynth.synth import Synthesiser, SynthesisOptions
     from vsynth.video import VideoWriter
 
     if not args.out and not args.params:
