@@ -41,6 +41,10 @@ class SynthesisOptions:
         Weight of the i-th context phone is ``decay**(i-1)`` (1: all equal, the paper).
     smoothing : float
         Smoothing-spline roughness penalty, time in frames (0: off).
+    centre : bool
+        Read every unit relative to its source sentence's mean and add the codebook's
+        pooled mean (False: the paper's raw cut-and-join); see
+        :func:`vsynth.synth.concatenate.concatenate_units`.
     """
 
     mode: str = "separate"
@@ -48,6 +52,7 @@ class SynthesisOptions:
     context: int = 1
     decay: float = 1.0
     smoothing: float = 2.0
+    centre: bool = True
 
 
 class Synthesiser:
@@ -83,8 +88,8 @@ class Synthesiser:
         cb, m = self.codebook, self.model
         sel = select_units(cb, options.mode, phones, options.n_best, options.context,
                            options.decay, exclude)
-        raw = smooth(concatenate_units(cb, options.mode, phones, sel, cb.fps),
-                     options.smoothing)
+        raw = smooth(concatenate_units(cb, options.mode, phones, sel, cb.fps,
+                                       options.centre, exclude), options.smoothing)
         L = m.layout
         out = np.repeat((m.mean_params() if rest is None else rest)[None].astype(np.float32),
                         len(raw), 0)

@@ -1,0 +1,332 @@
+"""The evaluation protocol: synthesise held-out (or left-out) sentences, compare with tracks.
+
+For every test sentence the synthesiser is given that sentence's *real* phone timings, so
+real and synthetic tracks are frame-aligned, and either
+
+- ``heldout``: a codebook built from other sentences only (the test sentences were never
+  in it), or
+- ``loo``: the codebook of the training corpus with the test sentence's own units excluded
+  (leave-one-sentence-out; the baselines are refitted without it too).
+
+Only the speech parameters (``bs``, ``ba``; or ``c``) are synthesised. The head pose and the
+photometric gain / offset are taken from the real track for the comparison — the
+synthesiser does not predict where the head is; in use it keeps the head still at the
+background frame, or composites into background footage that supplies it. With
+``centre`` (the default) the synthesised speech parameters sit at the codebook's pooled
+mean, not at the test take's own mean: the per-take offsets of head pose and jaw outline
+that leak into the shape parameters are *not* given to the synthesiser. The metric
+``rms_landmarks_mouth_px_take`` additionally reports the mouth error after moving the
+synthetic track to the take's own mean (what compositing into that take's footage would
+give); it is labelled as such and not used for the targets.
+
+Metrics per sentence (mean and 95 % t interval over sentences in the summary):
+
+- ``corr_shape{k}``, ``corr_app{k}`` (k = 1..5) and their means ``corr_shape5_mean``,
+  ``corr_app5_mean``; ``corr_all_mean`` over every shape and appearance parameter;
+- ``corr_mouth{k}`` (k = 1..3), ``corr_mouth3_mean``: the mouth parameters
+  (:class:`~vsynth.evaluate.metrics.MouthBasis`, fitted on the training tracks);
+- ``rms_landmarks_face_px``, ``rms_landmarks_mouth_px`` (iBUG 48-67): model landmarks of the
+  real track against those of the synthetic one;
+- ``rms_pixels_face``, ``rms_pixels_mouth``: both tracks rendered through the model (no
+  camera noise), RMS over channels inside the union of the two face masks, and inside the
+  mouth box (the box around both frames' mouth points, padded by ``MOUTH_PAD`` of the
+  mouth width) within that mask; on every ``pixel_every``-th frame.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from vsynth.codebook import MODES, build_codebook
+from vsynth.errors import VsynthError
+from vsynth.evaluate.baselines import DominanceBaseline, PhoneMeanBaseline
+from vsynth.evaluate.metrics import MOUTH, MouthBasis, correlation, mean_ci, rms_pixels, \
+    rms_points
+from vsynth.geometry import apply_similarity
+from vsynth.model import FaceModel
+from vsynth.speech import phones_from_textgrid
+from vsynth.synth import Synthesiser, SynthesisOptions
+
+__all__ = ["EvalSentence", "Setting", "read_params", "load_sentences", "default_settings",
+           "Evaluator", "METRICS", "MOUTH_PAD", "best_setting"]
+
+log = logging.getLogger(__name__)
+
+#: Padding of the mouth box for pixel errors, as a fraction of the mouth width.
+MOUTH_PAD = 0.15
+
+METRICS = ([f"corr_shape{k}" for k in range(1, 6)] + ["corr_shape5_mean"]
+           + [f"corr_app{k}" for k in range(1, 6)] + ["corr_app5_mean", "corr_all_mean"]
+           + [f"corr_mouth{k}" for k in range(1, 4)] + ["corr_mouth3_mean"]
+           + ["rms_landmarks_face_px", "rms_landmarks_mouth_px", "rms_landmarks_mouth_px_take",
+              "rms_pixels_face", "rms_pixels_mouth"])
+
+
+@dataclass
+class EvalSentence:
+    """A tracked, phone-aligned sentence: parameters (n_frames, n_params) and phones."""
+
+    name: str
+    params: np.ndarray
+    phones: list
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One row of the evaluation: the synthesiser with ``options``, or a baseline."""
+
+    label: str
+    kind: str = "synth"  # synth | phone_mean | dominance
+    options: SynthesisOptions = field(default_factory=SynthesisOptions)
+    pixels: bool = True
+
+    def describe(self) -> dict:
+        o = self.options
+        return {"label": self.label, "kind": self.kind, "mode": o.mode, "n": o.n_best,
+                "context": o.context, "decay": o.decay, "smoothing": o.smoothing,
+                "centre": o.centre}
+
+
+def read_params(path: str | os.PathLike, model_id: str | None = None) -> np.ndarray:
+    """Per-frame parameters from a vsynth track file or a plain ``.npz`` with ``params``."""
+    with np.load(path, allow_pickle=False) as z:
+        plain = "__header__" not in z.files and "header" not in z.files
+        if plain and "params" in z.files:
+            return np.asarray(z["params"], np.float32)
+    from vsynth.fit.trackfile import load_track  # the tracker's own format
+    tr = load_track(path, model_id)
+    return tr.params
+
+
+def _clip_phones(phones, n_frames: int, fps: float) -> list:
+    """Phones as (label, start, end) tuples, cut to the frames' duration."""
+    dur = n_frames / fps
+    out = []
+    for p in phones:
+        label, a, b = (p.label, p.start, p.end) if hasattr(p, "label") else p
+        a, b = float(min(a, dur)), float(min(b, dur))
+        if b > a or not out:
+            out.append((label, a, max(a, b)))
+    return out
+
+
+def load_sentences(track_dir, align_dir, names: Sequence[str] | None = None,
+                   model_id: str | None = None, fps: float = 25.0,
+                   track_suffix: str = ".npz") -> list[EvalSentence]:
+    """Tracks ``track_dir/NAME.npz`` with phones ``align_dir/NAME.TextGrid`` (both present)."""
+    track_dir, align_dir = Path(track_dir), Path(align_dir)
+    if names is None:
+        names = sorted(p.name[:-len(track_suffix)] for p in track_dir.glob(f"*{track_suffix}"))
+    out = []
+    for name in names:
+        tp, ap = track_dir / f"{name}{track_suffix}", align_dir / f"{name}.TextGrid"
+        if not (tp.is_file() and ap.is_file()):
+            log.warning("%s: no track or no alignment, skipped", name)
+            continue
+        P = read_params(tp, model_id)
+        out.append(EvalSentence(name, P, _clip_phones(phones_from_textgrid(ap), len(P), fps)))
+    return out
+
+
+def default_settings(ns: Sequence[int] = range(1, 11), modes: Sequence[str] = MODES,
+                     contexts: Sequence[int] = (0, 1, 2), pixel_contexts: Sequence[int] = (1,),
+                     base: SynthesisOptions = SynthesisOptions()) -> list[Setting]:
+    """The sweep (every mode x n x C) and the three baselines."""
+    out = [Setting("baseline_phone_mean", "phone_mean", replace(base, centre=False)),
+           Setting("baseline_nearest", "synth",
+                   replace(base, mode="separate", n_best=1, context=1, centre=False)),
+           Setting("baseline_dominance", "dominance", replace(base, centre=False))]
+    for mode in modes:
+        for c in contexts:
+            for n in ns:
+                o = replace(base, mode=mode, n_best=int(n), context=int(c))
+                out.append(Setting(f"{mode}_C{c}_n{n}", "synth", o, c in pixel_contexts))
+    return out
+
+
+def _landmarks(model: FaceModel, P: np.ndarray) -> np.ndarray:
+    """Image landmarks (n_frames, n_points, 2) of separate-layout parameters, vectorised."""
+    L = model.layout
+    X = model.shape.instance(P[:, L["shape"]].astype(np.float64))
+    q = P[:, L["pose"]].astype(np.float64)
+    a, b, tx, ty = (q[:, i, None] for i in range(4))
+    x, y = X[..., 0], X[..., 1]
+    return np.stack([a * x - b * y + tx, b * x + a * y + ty], -1)
+
+
+def _fit_length(tr: np.ndarray, n: int) -> np.ndarray:
+    if len(tr) >= n:
+        return tr[:n]
+    return np.concatenate([tr, np.repeat(tr[-1:], n - len(tr), 0)])
+
+
+class Evaluator:
+    """Runs settings over test sentences and collects per-sentence metrics.
+
+    Parameters
+    ----------
+    model : FaceModel
+    train : list of EvalSentence
+        The codebook's sentences.
+    test : list of EvalSentence, optional
+        Held-out sentences; ``None`` evaluates ``train`` leave-one-sentence-out
+        (``loo_names`` restricts which of them are tested).
+    pixel_every : int
+        Pixel errors on every ``pixel_every``-th frame (0: no pixel errors).
+    """
+
+    def __init__(self, model: FaceModel, train: Sequence[EvalSentence],
+                 test: Sequence[EvalSentence] | None = None, pixel_every: int = 10,
+                 loo_names: Sequence[str] | None = None, mouth_k: int = 3,
+                 fps: float = 25.0):
+        if not train:
+            raise VsynthError("no training sentences")
+        self.model = model
+        self.cb = build_codebook(model, [(s.name, s.params, s.phones) for s in train], fps)
+        self.synth = Synthesiser(model, self.cb)
+        self.protocol = "loo" if test is None else "heldout"
+        if test is None:
+            idx = {s.name: i for i, s in enumerate(train)}
+            pick = train if loo_names is None else [s for s in train if s.name in set(loo_names)]
+            self.tests = [(s, frozenset({idx[s.name]})) for s in pick]
+        else:
+            clash = {s.name for s in test} & set(self.cb.names)
+            if clash:
+                raise VsynthError(f"held-out sentences are in the codebook: {sorted(clash)[:5]}")
+            self.tests = [(s, frozenset()) for s in test]
+        self.mouth = MouthBasis(np.concatenate([_landmarks(model, s.params) for s in train]),
+                                mouth_k)
+        self.pixel_every = pixel_every
+        self._phone_mean = None
+        self._dominance = None
+        self.size = tuple(model.settings.get("image_size", (288, 360)))
+
+    # ---- one trajectory -------------------------------------------------------------
+    def speech(self, setting: Setting, phones, exclude) -> np.ndarray:
+        """Synthetic speech parameters (n_frames, n_shape + n_appearance)."""
+        if setting.kind == "synth":
+            return self.synth.trajectory(phones, setting.options, exclude=exclude)[:, 6:]
+        if setting.kind == "phone_mean":
+            if self._phone_mean is None:
+                self._phone_mean = PhoneMeanBaseline(self.cb,
+                                                     smoothing=setting.options.smoothing)
+            return self._phone_mean.trajectory(phones, exclude)
+        if setting.kind == "dominance":
+            if self._dominance is None:
+                self._dominance = DominanceBaseline(self.cb)
+            return self._dominance.trajectory(phones, exclude)
+        raise VsynthError(f"unknown setting kind {setting.kind!r}")
+
+    def synthetic_track(self, setting: Setting, sentence: EvalSentence, exclude=frozenset()
+                        ) -> np.ndarray:
+        """Full separate-layout track: real pose and photometric, synthetic speech."""
+        sp = _fit_length(self.speech(setting, sentence.phones, exclude), len(sentence.params))
+        out = np.array(sentence.params, np.float32, copy=True)
+        out[:, 6:] = sp
+        return out
+
+    # ---- metrics --------------------------------------------------------------------
+    def _real(self, s: EvalSentence) -> dict:
+        P = s.params
+        lm = _landmarks(self.model, P)
+        d = {"lm": lm, "mouth": self.mouth.params(lm)}
+        if self.pixel_every:
+            fr = np.arange(0, len(P), self.pixel_every)
+            d["frames"] = fr
+            d["img"] = [self.model.render(P[f], size=self.size) for f in fr]
+        return d
+
+    def metrics(self, real: np.ndarray, synth: np.ndarray, cache: dict | None = None,
+                pixels: bool = True) -> dict:
+        """Every per-sentence metric of two frame-aligned full tracks (n_frames, n_params)."""
+        L = self.model.layout
+        m = {}
+        rs, ss = real[:, L["shape"]], synth[:, L["shape"]]
+        ra, sa = real[:, L["appearance"]], synth[:, L["appearance"]]
+        cs, ca = correlation(rs[:, :5], ss[:, :5]), correlation(ra[:, :5], sa[:, :5])
+        for k in range(5):
+            m[f"corr_shape{k + 1}"], m[f"corr_app{k + 1}"] = float(cs[k]), float(ca[k])
+        m["corr_shape5_mean"], m["corr_app5_mean"] = float(np.nanmean(cs)), float(np.nanmean(ca))
+        m["corr_all_mean"] = float(np.nanmean(correlation(real[:, 6:], synth[:, 6:])))
+        if cache is None:
+            cache = {"lm": _landmarks(self.model, real)}
+            cache["mouth"] = self.mouth.params(cache["lm"])
+        lr, ls = cache["lm"], _landmarks(self.model, synth)
+        cm = correlation(cache["mouth"], self.mouth.params(ls))
+        for k in range(len(cm)):
+            m[f"corr_mouth{k + 1}"] = float(cm[k])
+        m["corr_mouth3_mean"] = float(np.nanmean(cm))
+        m["rms_landmarks_face_px"] = rms_points(lr, ls)
+        m["rms_landmarks_mouth_px"] = rms_points(lr, ls, MOUTH)
+        take = synth.copy()
+        take[:, 6:] += real[:, 6:].mean(0) - synth[:, 6:].mean(0)
+        m["rms_landmarks_mouth_px_take"] = rms_points(lr, _landmarks(self.model, take), MOUTH)
+        if pixels and "img" in cache:
+            m.update(self._pixels(cache, synth, lr, ls))
+        else:
+            m["rms_pixels_face"] = m["rms_pixels_mouth"] = float("nan")
+        return m
+
+    def _pixels(self, cache, synth, lr, ls) -> dict:
+        fr_sse = fr_n = mo_sse = mo_n = 0.0
+        H, W = self.size
+        for f, img_r in zip(cache["frames"], cache["img"]):
+            img_s = self.model.render(synth[f], size=self.size)
+            mask = self.model.frame.coverage(lr[f], self.size) | \
+                self.model.frame.coverage(ls[f], self.size)
+            e, c = rms_pixels(img_r, img_s, mask)
+            fr_sse, fr_n = fr_sse + e, fr_n + c
+            pts = np.concatenate([lr[f, MOUTH], ls[f, MOUTH]])
+            lo, hi = pts.min(0), pts.max(0)
+            pad = MOUTH_PAD * (hi[0] - lo[0])
+            x0, y0 = np.floor(lo - pad).astype(int)
+            x1, y1 = np.ceil(hi + pad).astype(int)
+            box = np.zeros_like(mask)
+            box[max(y0, 0):max(min(y1, H), 0), max(x0, 0):max(min(x1, W), 0)] = True
+            e, c = rms_pixels(img_r, img_s, mask & box)
+            mo_sse, mo_n = mo_sse + e, mo_n + c
+        return {"rms_pixels_face": float(np.sqrt(fr_sse / max(fr_n, 1))),
+                "rms_pixels_mouth": float(np.sqrt(mo_sse / max(mo_n, 1)))}
+
+    # ---- a run ----------------------------------------------------------------------
+    def run(self, settings: Sequence[Setting], report=None) -> dict:
+        """Per-sentence metrics and summaries of every setting.
+
+        Returns
+        -------
+        dict with ``protocol``, ``sentences`` (names) and ``settings``: a list of
+        ``{"setting": ..., "per_sentence": {metric: [...]}, "summary": {metric: {mean, lo,
+        hi, n}}}``.
+        """
+        rows = {s.label: {k: [] for k in METRICS} for s in settings}
+        for i, (sent, excl) in enumerate(self.tests):
+            cache = self._real(sent)
+            for st in settings:
+                syn = self.synthetic_track(st, sent, excl)
+                m = self.metrics(sent.params, syn, cache, pixels=st.pixels)
+                for k in METRICS:
+                    rows[st.label][k].append(m.get(k, float("nan")))
+            if report:
+                report(i + 1, len(self.tests), sent.name)
+        out = []
+        for st in settings:
+            out.append({"setting": st.describe(), "per_sentence": rows[st.label],
+                        "summary": {k: mean_ci(v) for k, v in rows[st.label].items()}})
+        return {"protocol": self.protocol, "sentences": [s.name for s, _ in self.tests],
+                "n_codebook_sentences": self.cb.n_sentences,
+                "mouth_basis_variance_share": self.mouth.variance_share.tolist(),
+                "pixel_every": self.pixel_every, "settings": out}
+
+
+def best_setting(result: dict, metric: str = "corr_mouth3_mean", higher: bool = True) -> dict:
+    """The synthesiser setting (not a baseline) with the best summary ``metric``."""
+    rows = [r for r in result["settings"] if not r["setting"]["label"].startswith("baseline")]
+    key = [r["summary"][metric]["mean"] for r in rows]
+    key = [(-k if higher else k) if np.isfinite(k) else np.inf for k in key]
+    return rows[int(np.argmin(key))]
