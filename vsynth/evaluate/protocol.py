@@ -28,7 +28,8 @@ Metrics per sentence (mean and 95 % t interval over sentences in the summary):
 - ``rms_landmarks_face_px``, ``rms_landmarks_mouth_px`` (iBUG 48-67): model landmarks of the
   real track against those of the synthetic one;
 - ``rms_pixels_face``, ``rms_pixels_mouth``: both tracks rendered through the model (no
-  camera noise), RMS over channels inside the union of the two face masks, and inside the
+  camera noise), RMS over channels inside the intersection of the two face masks (where
+  both faces are drawn: a contour mismatch is the landmark error's business), and inside the
   mouth box (the box around both frames' mouth points, padded by ``MOUTH_PAD`` of the
   mouth width) within that mask; on every ``pixel_every``-th frame.
 """
@@ -101,7 +102,13 @@ def read_params(path: str | os.PathLike, model_id: str | None = None) -> np.ndar
             return np.asarray(z["params"], np.float32)
     from vsynth.fit.trackfile import load_track  # the tracker's own format
     tr = load_track(path, model_id)
-    return tr.params
+    P = np.array(tr.params, np.float32)
+    lost = ~np.asarray(tr.converged, bool)
+    if lost.any() and (~lost).sum() >= 2:  # interpolate frames the tracker lost
+        t, ok = np.arange(len(P)), np.flatnonzero(~lost)
+        for k in range(P.shape[1]):
+            P[lost, k] = np.interp(t[lost], ok, P[ok, k])
+    return P
 
 
 def _clip_phones(phones, n_frames: int, fps: float) -> list:
@@ -200,8 +207,11 @@ class Evaluator:
             if clash:
                 raise VsynthError(f"held-out sentences are in the codebook: {sorted(clash)[:5]}")
             self.tests = [(s, frozenset()) for s in test]
+        # The mouth is iBUG 48-67; a model with other markup (tests) uses all its points.
+        self.mouth_index = MOUTH if model.shape.n_points >= 68 else np.arange(
+            model.shape.n_points)
         self.mouth = MouthBasis(np.concatenate([_landmarks(model, s.params) for s in train]),
-                                mouth_k)
+                                mouth_k, self.mouth_index)
         self.pixel_every = pixel_every
         self._phone_mean = None
         self._dominance = None
@@ -263,10 +273,11 @@ class Evaluator:
             m[f"corr_mouth{k + 1}"] = float(cm[k])
         m["corr_mouth3_mean"] = float(np.nanmean(cm))
         m["rms_landmarks_face_px"] = rms_points(lr, ls)
-        m["rms_landmarks_mouth_px"] = rms_points(lr, ls, MOUTH)
+        m["rms_landmarks_mouth_px"] = rms_points(lr, ls, self.mouth_index)
         take = synth.copy()
         take[:, 6:] += real[:, 6:].mean(0) - synth[:, 6:].mean(0)
-        m["rms_landmarks_mouth_px_take"] = rms_points(lr, _landmarks(self.model, take), MOUTH)
+        m["rms_landmarks_mouth_px_take"] = rms_points(lr, _landmarks(self.model, take),
+                                                      self.mouth_index)
         if pixels and "img" in cache:
             m.update(self._pixels(cache, synth, lr, ls))
         else:
@@ -278,11 +289,11 @@ class Evaluator:
         H, W = self.size
         for f, img_r in zip(cache["frames"], cache["img"]):
             img_s = self.model.render(synth[f], size=self.size)
-            mask = self.model.frame.coverage(lr[f], self.size) | \
+            mask = self.model.frame.coverage(lr[f], self.size) & \
                 self.model.frame.coverage(ls[f], self.size)
             e, c = rms_pixels(img_r, img_s, mask)
             fr_sse, fr_n = fr_sse + e, fr_n + c
-            pts = np.concatenate([lr[f, MOUTH], ls[f, MOUTH]])
+            pts = np.concatenate([lr[f, self.mouth_index], ls[f, self.mouth_index]])
             lo, hi = pts.min(0), pts.max(0)
             pad = MOUTH_PAD * (hi[0] - lo[0])
             x0, y0 = np.floor(lo - pad).astype(int)

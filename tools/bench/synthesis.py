@@ -1,0 +1,133 @@
+#!/usr/bin/env python3
+"""Synthesis benchmark: train on one corpus folder, test on another, beside the baselines.
+
+    python tools/bench/synthesis.py --train CORPUS_DIR --test CORPUS_DIR [--work DIR]
+
+Each corpus folder is laid out like GRID (``video/NAME.mpg``, ``align/NAME.align``). The
+chain runs with the default speaker model (``vsynth/data/default_model.npz`` unless
+``--model``): every clip needs a track and a phone alignment, taken, in this order, from the
+work dir's cache (``WORK/tracks``, ``WORK/align``), from ``--tracks`` / ``--alignments``
+folders of existing ones (copied into the cache), or made here (``vsynth track`` and the
+pocketsphinx aligner). Then the held-out evaluation runs (modes x n x C, baselines) and
+writes its JSON, plots, report and video into ``WORK/eval``. The last line printed is one
+JSON object for the best setting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+log = logging.getLogger("bench.synthesis")
+
+
+def _ints(text):
+    from vsynth.commands.evaluate import _ints as f
+    return f(text)
+
+
+def prepare(corpus: Path, work: Path, model_path: Path, model_id: str, tracks_from=(),
+            align_from=(), jobs: int = 1) -> list[str]:
+    """Make sure every clip of ``corpus`` has WORK/tracks/NAME.npz and WORK/align/NAME.TextGrid."""
+    from vsynth.corpus.layout import list_clips
+    from vsynth.evaluate.protocol import read_params
+    tdir, adir = work / "tracks", work / "align"
+    tdir.mkdir(parents=True, exist_ok=True)
+    adir.mkdir(parents=True, exist_ok=True)
+    clips = list_clips(corpus)
+    need_track, need_align = [], []
+    for c in clips:
+        t = tdir / f"{c.name}.npz"
+        if not t.is_file():
+            for d in tracks_from:
+                src = Path(d) / f"{c.name}.npz"
+                if src.is_file():
+                    try:
+                        read_params(src, model_id)
+                    except Exception as e:  # another model's track: not usable
+                        log.debug("%s: %s", src, e)
+                        continue
+                    shutil.copyfile(src, t)
+                    break
+            else:
+                need_track.append(c)
+        a = adir / f"{c.name}.TextGrid"
+        if not a.is_file():
+            for d in align_from:
+                src = Path(d) / f"{c.name}.TextGrid"
+                if src.is_file():
+                    shutil.copyfile(src, a)
+                    break
+            else:
+                need_align.append(c)
+    if need_track:
+        log.info("tracking %d clips of %s", len(need_track), corpus)
+        cmd = [sys.executable, "-c", "import sys; from vsynth.cli import main; "
+               "sys.exit(main(sys.argv[1:]))", "track", "-m", str(model_path), "-o", str(tdir),
+               "-j", str(jobs)] + [str(c.video) for c in need_track]
+        r = subprocess.run(cmd, cwd=ROOT)
+        if r.returncode not in (0, 1):
+            raise SystemExit(f"vsynth track failed ({r.returncode}); is the tracker merged?")
+    if need_align:
+        from vsynth.speech.batch import align_corpus, find_clips
+        log.info("aligning %d clips of %s", len(need_align), corpus)
+        want = {c.name for c in need_align}
+        todo = [c for c in find_clips(corpus) if c.name in want]
+        for res in align_corpus(todo, adir, jobs=jobs):
+            if res.error:
+                log.warning("%s: alignment failed: %s", res.name, res.error)
+    return [c.name for c in clips]
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--train", required=True, type=Path)
+    p.add_argument("--test", required=True, type=Path)
+    p.add_argument("--work", type=Path, default=Path("/tmp/vsynth-eval/bench"))
+    p.add_argument("--model", type=Path, default=ROOT / "vsynth/data/default_model.npz")
+    p.add_argument("--tracks", action="append", default=[],
+                   help="folder of existing tracks to use (repeatable)")
+    p.add_argument("--alignments", action="append", default=[],
+                   help="folder of existing TextGrid alignments to use (repeatable)")
+    p.add_argument("--n", default="1-10")
+    p.add_argument("--modes", default="shape,separate,combined")
+    p.add_argument("--contexts", default="0,1,2")
+    p.add_argument("--pixel-every", type=int, default=10)
+    p.add_argument("--loo", type=int, default=0)
+    p.add_argument("-j", "--jobs", type=int, default=1)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
+                        format="%(levelname)s %(name)s: %(message)s")
+    from vsynth.evaluate.protocol import load_sentences
+    from vsynth.evaluate.run import evaluate_corpus
+    from vsynth.model import load_model
+    model = load_model(args.model)
+    args.work.mkdir(parents=True, exist_ok=True)
+    tr = prepare(args.train, args.work, args.model, model.model_id, args.tracks,
+                 args.alignments, args.jobs)
+    te = prepare(args.test, args.work, args.model, model.model_id, args.tracks,
+                 args.alignments, args.jobs)
+    clash = set(tr) & set(te)
+    if clash:
+        raise SystemExit(f"train and test share sentences: {sorted(clash)[:5]}")
+    train = load_sentences(args.work / "tracks", args.work / "align", tr, model.model_id)
+    test = load_sentences(args.work / "tracks", args.work / "align", te, model.model_id)
+    log.info("train %d sentences, test %d", len(train), len(test))
+    line = evaluate_corpus(model, train, test, args.work / "eval", _ints(args.n),
+                           args.modes.split(","), _ints(args.contexts), args.pixel_every,
+                           args.loo, video=test[0].name)
+    line.pop("ratios", None)
+    print(json.dumps(line))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

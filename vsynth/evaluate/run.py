@@ -1,0 +1,87 @@
+"""A whole evaluation: sweeps, baselines, JSON, plots, report and a side-by-side video."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+from vsynth.evaluate.protocol import Evaluator, Setting, best_setting, default_settings
+from vsynth.evaluate.report import (baseline_ratios, plot_correlation, plot_rms, side_by_side,
+                                    summary_line, write_json, write_report)
+from vsynth.synth import SynthesisOptions
+
+__all__ = ["evaluate_corpus", "CRITERION"]
+
+log = logging.getLogger(__name__)
+
+#: How the best setting is chosen: highest mean mouth-parameter correlation on held-out data.
+CRITERION = "corr_mouth3_mean"
+
+
+def _setting_from(row: dict) -> Setting:
+    s = row["setting"]
+    o = SynthesisOptions(mode=s["mode"], n_best=s["n"], context=s["context"],
+                         decay=s["decay"], smoothing=s["smoothing"], centre=s["centre"])
+    return Setting(s["label"], s["kind"], o)
+
+
+def evaluate_corpus(model, train, test, out_dir, ns: Sequence[int] = range(1, 11),
+                    modes: Sequence[str] = ("shape", "separate", "combined"),
+                    contexts: Sequence[int] = (0, 1, 2), pixel_every: int = 10,
+                    loo: int = 0, base: SynthesisOptions = SynthesisOptions(),
+                    extra: Sequence[Setting] = (), video: str | None = None,
+                    criterion: str = CRITERION, notes: str = "") -> dict:
+    """Run the held-out sweep (and, with ``loo`` > 0, a leave-one-out sweep over that many
+    training sentences), write ``results.json``, the plots, ``report.md`` and a video.
+
+    Returns the bench summary of the best setting (plus ``ratios``).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    settings = default_settings(ns, modes, contexts, base=base) + list(extra)
+    results, everything = {}, {"model_id": model.model_id, "train": [s.name for s in train],
+                               "test": [s.name for s in test] if test else []}
+    runs = []
+    if test:
+        runs.append(("heldout", Evaluator(model, train, test, pixel_every)))
+    if loo:
+        step = max(1, len(train) // loo)
+        names = [s.name for s in train[::step][:loo]]
+        runs.append(("loo", Evaluator(model, train, None, pixel_every, loo_names=names)))
+    for name, ev in runs:
+        t0 = time.perf_counter()
+
+        def report(i, n, s, name=name, t0=t0):
+            if i == n or i % 10 == 0:
+                log.info("%s: %d/%d sentences (%.0f s)", name, i, n, time.perf_counter() - t0)
+        res = ev.run(settings, report)
+        res["seconds"] = time.perf_counter() - t0
+        plots = {"corr": out / f"corr_{name}.png", "rms": out / f"rms_{name}.png"}
+        plot_correlation(res, plots["corr"])
+        plot_rms(res, plots["rms"])
+        for c in contexts:
+            if c != 1:
+                plot_correlation(res, out / f"corr_{name}_C{c}.png", context=c)
+        results[name] = (res, plots)
+        everything[name] = res
+    main_name = next(iter(results))
+    main = results[main_name][0]
+    best = best_setting(main, criterion)
+    line = summary_line(main, best)
+    line["ratios"] = baseline_ratios(main, best)
+    everything["best"] = {"criterion": criterion, "protocol": main_name,
+                          "setting": best["setting"], "summary": line}
+    if video:
+        ev = runs[0][1]
+        sent = next((s for s, _ in ev.tests if s.name == video), ev.tests[0][0])
+        excl = next(e for s, e in ev.tests if s.name == sent.name)
+        syn = ev.synthetic_track(_setting_from(best), sent, excl)
+        vpath = out / f"side_by_side_{sent.name}.mp4"
+        side_by_side(vpath, model, sent.params, syn, ev.cb.fps)
+        everything["video"] = str(vpath)
+    write_json(out / "results.json", everything)
+    write_report(out / "report.md", results, best, notes)
+    return line
