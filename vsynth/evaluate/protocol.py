@@ -53,6 +53,7 @@ from vsynth.geometry import apply_similarity
 from vsynth.model import FaceModel
 from vsynth.speech import phones_from_textgrid
 from vsynth.synth import Synthesiser, SynthesisOptions
+from vsynth.synth.concatenate import pooled_mean, pose_mean
 
 __all__ = ["EvalSentence", "Setting", "read_params", "load_sentences", "default_settings",
            "Evaluator", "METRICS", "MOUTH_PAD", "best_setting"]
@@ -91,7 +92,7 @@ class Setting:
         o = self.options
         return {"label": self.label, "kind": self.kind, "mode": o.mode, "n": o.n_best,
                 "context": o.context, "decay": o.decay, "smoothing": o.smoothing,
-                "centre": o.centre}
+                "centre": o.centre, "overlap": o.overlap, "pose_offset": o.pose_offset}
 
 
 def read_params(path: str | os.PathLike, model_id: str | None = None) -> np.ndarray:
@@ -145,10 +146,12 @@ def default_settings(ns: Sequence[int] = range(1, 11), modes: Sequence[str] = MO
                      contexts: Sequence[int] = (0, 1, 2), pixel_contexts: Sequence[int] = (1,),
                      base: SynthesisOptions = SynthesisOptions()) -> list[Setting]:
     """The sweep (every mode x n x C) and the three baselines."""
-    out = [Setting("baseline_phone_mean", "phone_mean", replace(base, centre=False)),
-           Setting("baseline_nearest", "synth",
-                   replace(base, mode="separate", n_best=1, context=1, centre=False)),
-           Setting("baseline_dominance", "dominance", replace(base, centre=False))]
+    raw = replace(base, centre=False, pose_offset=False, overlap=0.0)
+    out = [Setting("baseline_phone_mean", "phone_mean", raw),
+           Setting("baseline_nearest", "synth", replace(raw, mode="separate", n_best=1,
+                                                        context=1)),
+           Setting("baseline_dominance", "dominance", raw),
+           Setting("baseline_phone_mean_pose", "phone_mean", replace(raw, pose_offset=True))]
     for mode in modes:
         for c in contexts:
             for n in ns:
@@ -165,6 +168,12 @@ def _landmarks(model: FaceModel, P: np.ndarray) -> np.ndarray:
     a, b, tx, ty = (q[:, i, None] for i in range(4))
     x, y = X[..., 0], X[..., 1]
     return np.stack([a * x - b * y + tx, b * x + a * y + ty], -1)
+
+
+def background_frame(params: np.ndarray) -> np.ndarray:
+    """The frame the synthesiser is given as background for a test take: the take's mean
+    head pose and photometric values (speech parameters at their mean; not used)."""
+    return np.asarray(params, np.float64).mean(0).astype(np.float32)
 
 
 def _fit_length(tr: np.ndarray, n: int) -> np.ndarray:
@@ -218,25 +227,36 @@ class Evaluator:
         self.size = tuple(model.settings.get("image_size", (288, 360)))
 
     # ---- one trajectory -------------------------------------------------------------
-    def speech(self, setting: Setting, phones, exclude) -> np.ndarray:
-        """Synthetic speech parameters (n_frames, n_shape + n_appearance)."""
+    def speech(self, setting: Setting, phones, exclude, rest=None) -> np.ndarray:
+        """Synthetic speech parameters (n_frames, n_shape + n_appearance).
+
+        ``rest`` (n_params,) is the background frame: its head pose places the speech
+        parameters' offset when the options ask for it (``pose_offset``).
+        """
+        o = setting.options
         if setting.kind == "synth":
-            return self.synth.trajectory(phones, setting.options, exclude=exclude)[:, 6:]
+            return self.synth.trajectory(phones, o, rest=rest, exclude=exclude)[:, 6:]
         if setting.kind == "phone_mean":
             if self._phone_mean is None:
-                self._phone_mean = PhoneMeanBaseline(self.cb,
-                                                     smoothing=setting.options.smoothing)
-            return self._phone_mean.trajectory(phones, exclude)
-        if setting.kind == "dominance":
+                self._phone_mean = PhoneMeanBaseline(self.cb, smoothing=o.smoothing)
+            out = self._phone_mean.trajectory(phones, exclude)
+        elif setting.kind == "dominance":
             if self._dominance is None:
                 self._dominance = DominanceBaseline(self.cb)
-            return self._dominance.trajectory(phones, exclude)
-        raise VsynthError(f"unknown setting kind {setting.kind!r}")
+            out = self._dominance.trajectory(phones, exclude)
+        else:
+            raise VsynthError(f"unknown setting kind {setting.kind!r}")
+        if o.pose_offset and rest is not None:  # the same head-pose offset as ours
+            out = out + (pose_mean(self.cb, "separate", rest[:4], exclude)
+                         - pooled_mean(self.cb, "separate", exclude))
+        return out
 
     def synthetic_track(self, setting: Setting, sentence: EvalSentence, exclude=frozenset()
                         ) -> np.ndarray:
         """Full separate-layout track: real pose and photometric, synthetic speech."""
-        sp = _fit_length(self.speech(setting, sentence.phones, exclude), len(sentence.params))
+        rest = background_frame(sentence.params)
+        sp = _fit_length(self.speech(setting, sentence.phones, exclude, rest),
+                         len(sentence.params))
         out = np.array(sentence.params, np.float32, copy=True)
         out[:, 6:] = sp
         return out

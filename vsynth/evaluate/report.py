@@ -15,7 +15,8 @@ __all__ = ["write_json", "plot_correlation", "plot_rms", "write_report", "side_b
            "baseline_ratios", "summary_line"]
 
 _MODES = ("shape", "separate", "combined")
-_BASELINES = ("baseline_phone_mean", "baseline_nearest", "baseline_dominance")
+_BASELINES = ("baseline_phone_mean", "baseline_nearest", "baseline_dominance",
+              "baseline_phone_mean_pose")
 
 
 def _json_default(o):

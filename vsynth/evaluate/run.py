@@ -24,7 +24,8 @@ CRITERION = "corr_mouth3_mean"
 def _setting_from(row: dict) -> Setting:
     s = row["setting"]
     o = SynthesisOptions(mode=s["mode"], n_best=s["n"], context=s["context"],
-                         decay=s["decay"], smoothing=s["smoothing"], centre=s["centre"])
+                         decay=s["decay"], smoothing=s["smoothing"], centre=s["centre"],
+                         overlap=s["overlap"], pose_offset=s["pose_offset"])
     return Setting(s["label"], s["kind"], o)
 
 

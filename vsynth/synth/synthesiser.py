@@ -19,7 +19,7 @@ import numpy as np
 from vsynth.codebook import MODES, Codebook
 from vsynth.errors import VsynthError
 from vsynth.model import FaceModel
-from vsynth.synth.concatenate import concatenate_units, smooth
+from vsynth.synth.concatenate import concatenate_units, pose_mean, smooth
 from vsynth.synth.select import select_units
 
 __all__ = ["Synthesiser", "SynthesisOptions"]
@@ -45,6 +45,15 @@ class SynthesisOptions:
         Read every unit relative to its source sentence's mean and add the codebook's
         pooled mean (False: the paper's raw cut-and-join); see
         :func:`vsynth.synth.concatenate.concatenate_units`.
+    overlap : float
+        Cross-fade half-width at each phone boundary, as a fraction of the shorter
+        neighbouring phone (0: hard joins, the paper).
+    pose_offset : bool
+        With ``centre`` and a ``rest`` frame: place the speech parameters at the mean a
+        take with ``rest``'s head pose has in the codebook
+        (:func:`vsynth.synth.concatenate.pose_mean`) rather than at the pooled mean, so
+        the face's non-speech offsets (head turn, jaw outline) agree with the head it is
+        drawn on. Without ``rest`` the pooled mean is used.
     """
 
     mode: str = "separate"
@@ -53,6 +62,8 @@ class SynthesisOptions:
     decay: float = 1.0
     smoothing: float = 2.0
     centre: bool = True
+    overlap: float = 0.0
+    pose_offset: bool = True
 
 
 class Synthesiser:
@@ -88,8 +99,12 @@ class Synthesiser:
         cb, m = self.codebook, self.model
         sel = select_units(cb, options.mode, phones, options.n_best, options.context,
                            options.decay, exclude)
+        offset = None
+        if options.centre and options.pose_offset and rest is not None:
+            offset = pose_mean(cb, options.mode, np.asarray(rest)[m.layout["pose"]], exclude)
         raw = smooth(concatenate_units(cb, options.mode, phones, sel, cb.fps,
-                                       options.centre, exclude), options.smoothing)
+                                       options.centre, exclude, options.overlap, offset),
+                     options.smoothing)
         L = m.layout
         out = np.repeat((m.mean_params() if rest is None else rest)[None].astype(np.float32),
                         len(raw), 0)
