@@ -1,5 +1,14 @@
-"""AAM search (fitting) and video tracking."""
+"""AAM search (fitting), face detection for initialisation, and video tracking.
 
+- :class:`CootesGradientDescent` — the paper's search (Cootes, Edwards & Taylor);
+- :class:`ProjectOutInverseCompositional` — Matthews & Baker's project-out IC search;
+- :class:`FaceDetector` — YuNet or Haar, with a learned box-to-shape map;
+- :class:`Tracker` — warm starts, failure detection, re-detection;
+- :func:`save_track` / :func:`load_track` — per-clip track files.
+"""
+
+from vsynth.fit.calibration import FAILURE_KEY, blank_face, calibrate_fitter
+from vsynth.fit.detect import FaceDetector, haar_cascade_path, init_map_key, learn_init_map
 from vsynth.fit.fitters import (
     DEFAULT_THRESHOLD,
     FITTERS,
@@ -8,6 +17,24 @@ from vsynth.fit.fitters import (
     FitResult,
     ProjectOutInverseCompositional,
 )
+from vsynth.fit.trackfile import Track, TrackError, load_track, save_track
+from vsynth.fit.tracker import Tracker, TrackStep
 
 __all__ = ["DEFAULT_THRESHOLD", "FITTERS", "AAMFitter", "CootesGradientDescent", "FitResult",
-           "ProjectOutInverseCompositional"]
+           "ProjectOutInverseCompositional", "FaceDetector", "haar_cascade_path",
+           "init_map_key", "learn_init_map", "FAILURE_KEY", "blank_face", "calibrate_fitter",
+           "Track", "TrackError", "load_track", "save_track", "Tracker", "TrackStep",
+           "DEFAULT_ALGORITHM", "make_fitter"]
+
+#: The algorithm ``vsynth track`` uses unless told otherwise.
+DEFAULT_ALGORITHM = "cootes-gd"
+
+
+def make_fitter(model, algorithm: str = DEFAULT_ALGORITHM, **kw) -> AAMFitter:
+    """A fitter by name (see :data:`FITTERS`)."""
+    try:
+        cls = FITTERS[algorithm]
+    except KeyError:
+        raise ValueError(f"unknown fitting algorithm {algorithm!r} "
+                         f"(choose from {', '.join(FITTERS)})") from None
+    return cls(model, **kw)

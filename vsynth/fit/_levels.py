@@ -56,6 +56,8 @@ class ImagePyramid:
     """Grey float32 Gaussian pyramid of one image, built lazily octave by octave."""
 
     def __init__(self, image: np.ndarray):
+        #: The image as given (BGR for the appearance projection).
+        self.image = image
         if image.ndim == 3:
             image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         self._levels = [np.ascontiguousarray(image, np.float32)]

@@ -206,7 +206,7 @@ class AAMFitter:
             pose, bs, it = self._run_level(level, grey, div, pose, bs, n_iter)
             total += it
         L = self.landmarks_of(pose, bs)
-        return self._finish(image, pyr, L, total)
+        return self._finish(pyr, L, total)
 
     @staticmethod
     def _image_octave(pose, octave: int) -> int:
@@ -229,14 +229,14 @@ class AAMFitter:
         e = t - level.U.T @ (level.U @ t)
         return float(np.sqrt((e * e).mean()))
 
-    def _finish(self, image, pyr, L, iterations) -> FitResult:
+    def _finish(self, pyr, L, iterations) -> FitResult:
         ok = bool(np.all(np.isfinite(L)))
         if ok:
             res = self.residual(pyr, L)
             H, W = pyr.size
             c = L.mean(0)
             on_image = 0 <= c[0] < W and 0 <= c[1] < H
-            params = self.full_params(image, L)
+            params = self.full_params(pyr.image, L)
         else:
             res, on_image = float("inf"), False
             L = np.full((self._n_points, 2), np.nan)
