@@ -17,8 +17,8 @@ from vsynth.fit.fitters import (
     FitResult,
     ProjectOutInverseCompositional,
 )
-from vsynth.fit.trackfile import Track, TrackError, load_track, save_track
 from vsynth.fit.tracker import Tracker, TrackStep
+from vsynth.fit.trackfile import Track, TrackError, load_track, save_track
 
 __all__ = ["DEFAULT_THRESHOLD", "FITTERS", "AAMFitter", "CootesGradientDescent", "FitResult",
            "ProjectOutInverseCompositional", "FaceDetector", "haar_cascade_path",
