@@ -101,15 +101,22 @@ class Level:
         The same with the appearance subspace projected out.
     """
 
-    def __init__(self, model, octave: int, basis: np.ndarray, n_appearance: int):
+    def __init__(self, model, octave: int, basis: np.ndarray, n_appearance: int,
+                 checkerboard: bool = False):
         self.octave = octave
         f = 2.0 ** -octave
         ref = model.frame
         h, w = ref.size
-        size = (int(np.ceil(h * f)) + 1, int(np.ceil(w * f)) + 1)
+        for _ in range(octave):  # the size cv2.pyrDown gives
+            h, w = (h + 1) // 2, (w + 1) // 2
+        size = (h, w)
         self.frame = ReferenceFrame(ref.shape * f, ref.triangles, size)
-        self.W = self.frame._W.tocsr().astype(np.float64)
-        self.n_pixels = self.frame.n_pixels
+        px = self.frame.pixels
+        # A checkerboard keeps every other pixel: half the work, the same extent and edges.
+        keep = ((px[:, 0] + px[:, 1]) % 2 == 0) if checkerboard else np.ones(len(px), bool)
+        self.W = self.frame._W.tocsr()[np.flatnonzero(keep)].astype(np.float64)
+        self.pixels = px = px[keep]
+        self.n_pixels = len(px)
         app = model.appearance
         ch = app.channels
         k = min(n_appearance, app.n_params)
@@ -117,7 +124,6 @@ class Level:
         stack = np.concatenate([app.pca.mean[None], app.pca.components[:k]], 0)
         grey = (stack.reshape(k + 1, -1, ch).astype(np.float64) @ weights)  # (k+1, n_ref)
         imgs = [self._to_level(ref, g, octave) for g in grey]
-        px = self.frame.pixels
         samples = np.stack([im[px[:, 1], px[:, 0]] for im in imgs])  # (k+1, n_pixels)
         t = _normalise(samples[0])
         self.template = t.astype(np.float32)
@@ -126,9 +132,9 @@ class Level:
         keep = np.abs(np.diag(r)) > 1e-6 * np.abs(r[0, 0])
         self.U = np.ascontiguousarray(q[:, keep].T, np.float32)
         # Gradient of the template image at this level (central differences on a filled image).
-        timg = np.zeros(self.frame.size, np.float64)
-        timg[px[:, 1], px[:, 0]] = t
-        timg = fill_outside(timg, self.frame.mask)
+        timg = fill_outside(imgs[0], self.frame.mask)
+        mu = samples[0].mean()
+        timg = (timg - mu) / np.sqrt(((samples[0] - mu) ** 2).mean())
         gx = cv2.Sobel(timg, cv2.CV_64F, 1, 0, ksize=1, scale=0.5)[px[:, 1], px[:, 0]]
         gy = cv2.Sobel(timg, cv2.CV_64F, 0, 1, ksize=1, scale=0.5)[px[:, 1], px[:, 0]]
         # ∂(pixel source position)/∂p in level pixels: W @ (f * B_j reshaped (n, 2)).

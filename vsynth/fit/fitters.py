@@ -70,13 +70,15 @@ class AAMFitter:
         or :data:`DEFAULT_THRESHOLD`.
     tol : float
         Stop a level when no landmark moves more than this (image pixels per face scale).
+    checkerboard : bool
+        Use every other pixel (a checkerboard) of the finest level: half the work.
     """
 
     name = "aam"
 
     def __init__(self, model, n_shape: int = 15, n_appearance: int = 30,
                  octaves=(2, 1, 0), iterations=(12, 8, 6), threshold: float | None = None,
-                 tol: float = 0.02):
+                 tol: float = 0.02, checkerboard: bool = True):
         if len(octaves) != len(iterations):
             raise ValueError("octaves and iterations must have the same length")
         self.model = model
@@ -101,8 +103,8 @@ class AAMFitter:
         self.B = np.concatenate([Q, self._S], 0)  # (n_warp, 2 n_points)
         self.n_warp = len(self.B)
         self._full_S = np.ascontiguousarray(comps, np.float64)
-        self._levels = {o: Level(model, o, self.B, self.n_appearance)
-                        for o in sorted(set(self.octaves) | {0})}
+        self.checkerboard = bool(checkerboard)
+        self._levels = {o: self._make_level(o) for o in sorted(set(self.octaves) | {0})}
         tri = model.frame.triangles
         self._tri = tri
         r = ref[tri]
@@ -114,11 +116,16 @@ class AAMFitter:
         self._app_mean = app.pca.mean.astype(np.float32)
         self._prepare()
 
+    def _make_level(self, octave: int) -> Level:
+        return Level(self.model, octave, self.B, self.n_appearance,
+                     checkerboard=self.checkerboard and octave == 0)
+
     # ---- to be provided by the algorithms ------------------------------------------
     def _prepare(self) -> None:
         pass
 
     def _run_level(self, level: Level, grey: np.ndarray, div: float, pose, bs, n_iter: int):
+        """Search one level; returns ``(pose, bs, iterations, mean squared residual or None)``."""
         raise NotImplementedError
 
     # ---- shape helpers ---------------------------------------------------------------
@@ -195,18 +202,20 @@ class AAMFitter:
         pyr = image if isinstance(image, ImagePyramid) else ImagePyramid(image)
         pose, bs = self._start(initial)
         total = 0
+        msr = None
         for octave, n_iter in zip(octaves, iterations, strict=True):
             level = self._levels.get(octave)
             if level is None:
-                level = self._levels[octave] = Level(self.model, octave, self.B,
-                                                     self.n_appearance)
+                level = self._levels[octave] = self._make_level(octave)
+                self._prepare()
             img_oct = self._image_octave(pose, octave)
             grey = pyr[img_oct]
             div = pyr.size[0] / grey.shape[0]
-            pose, bs, it = self._run_level(level, grey, div, pose, bs, n_iter)
+            pose, bs, it, msr = self._run_level(level, grey, div, pose, bs, n_iter)
+            msr = msr if octave == 0 else None
             total += it
         L = self.landmarks_of(pose, bs)
-        return self._finish(pyr, L, total)
+        return self._finish(pyr, L, total, msr)
 
     @staticmethod
     def _image_octave(pose, octave: int) -> int:
@@ -229,10 +238,11 @@ class AAMFitter:
         e = t - level.U.T @ (level.U @ t)
         return float(np.sqrt((e * e).mean()))
 
-    def _finish(self, pyr, L, iterations) -> FitResult:
+    def _finish(self, pyr, L, iterations, msr=None) -> FitResult:
         ok = bool(np.all(np.isfinite(L)))
         if ok:
-            res = self.residual(pyr, L)
+            # The last level's own error is the residual when that level was the finest.
+            res = float(np.sqrt(msr)) if msr is not None else self.residual(pyr, L)
             H, W = pyr.size
             c = L.mean(0)
             on_image = 0 <= c[0] < W and 0 <= c[1] < H
@@ -250,17 +260,23 @@ class AAMFitter:
         Equivalent to ``model.project(image, L)``, computed faster.
         """
         m = self.model
-        S = self._full_S
-        mean = self._mean
-        bs = np.zeros(len(S))
-        for _ in range(3):
+        pose, bs_k = self.project_shape(L, n_iter=2)
+        if np.abs(self.landmarks_of(pose, bs_k) - L).max() < 1e-3:
+            # Landmarks from the search are an instance of its truncated PDM: the remaining
+            # components (orthogonal) are zero, and the projection is exact.
+            bs = np.zeros(m.n_shape)
+            bs[: self.n_shape] = bs_k
+        else:
+            S, mean = self._full_S, self._mean
+            bs = np.zeros(len(S))
+            for _ in range(3):
+                pose = fit_similarity((mean + bs @ S).reshape(-1, 2), L)
+                a, b, tx, ty = pose
+                d = a * a + b * b
+                x, y = L[:, 0] - tx, L[:, 1] - ty
+                local = np.stack([(a * x + b * y) / d, (-b * x + a * y) / d], 1)
+                bs = S @ (local.ravel() - mean)
             pose = fit_similarity((mean + bs @ S).reshape(-1, 2), L)
-            a, b, tx, ty = pose
-            d = a * a + b * b
-            x, y = L[:, 0] - tx, L[:, 1] - ty
-            local = np.stack([(a * x + b * y) / d, (-b * x + a * y) / d], 1)
-            bs = S @ (local.ravel() - mean)
-        pose = fit_similarity((mean + bs @ S).reshape(-1, 2), L)
         if image.ndim == 2 or image.shape[-1] != m.appearance.channels:
             ba = np.zeros(m.n_appearance, np.float32)
             photo = np.asarray(m.settings.get("mean_photometric", [1.0, 0.0]))
@@ -327,8 +343,7 @@ class ProjectOutInverseCompositional(AAMFitter):
                 # The step made things worse: go back and take half of it.
                 E0, L0, pose0, bs0, delta0 = prev
                 if np.abs(delta0).max() * 0.5 < tol:
-                    L, pose, bs = L0, pose0, bs0
-                    break
+                    return pose0, bs0, it, E0 / level.n_pixels
                 delta0 = 0.5 * delta0
                 prev = (E0, L0, pose0, bs0, delta0)
                 pose, bs = self.project_shape(self._compose_inverse(L0, delta0), bs0, n_iter=2)
@@ -345,7 +360,7 @@ class ProjectOutInverseCompositional(AAMFitter):
             L, pose, bs = L2, pose2, bs2
             if moved < tol:
                 break
-        return pose, bs, it
+        return pose, bs, it, None
 
 
 class CootesGradientDescent(AAMFitter):
@@ -355,10 +370,12 @@ class CootesGradientDescent(AAMFitter):
     the parameters, ``δ = -R r`` with the regression ``R = (JᵀJ)⁻¹Jᵀ`` precomputed from a
     fixed Jacobian ``J = [∂g/∂(pose, bs), -U]`` per pyramid level (here computed from the
     model's mean texture rather than by numerical differentiation over the training
-    images). The pose is updated in the model frame (``T ← T ∘ δT``), shape and appearance
-    parameters additively, and each step is damped: ``k = 1, 0.5, 0.25`` are tried in turn
-    and the first that lowers the residual is kept; when none does, the level has
-    converged.
+    images). The pose is updated in the model frame (``T ← T ∘ δT``), the shape parameters
+    additively, and each step is damped: ``k = 1, 0.5, 0.25`` are tried in turn and the
+    first that lowers the texture error is kept; when none does, the level has converged.
+    The error of a candidate is measured with the appearance re-fitted to its sample
+    (the sample projected onto the appearance model), so the appearance parameters are
+    solved, not carried, and the regression's appearance rows are not needed.
     """
 
     name = "cootes-gd"
@@ -370,30 +387,29 @@ class CootesGradientDescent(AAMFitter):
             J = np.concatenate([lv.SD.astype(np.float64), -lv.U.T.astype(np.float64)], 1)
             JTJ = J.T @ J
             JTJ += 1e-6 * np.eye(len(JTJ)) * np.trace(JTJ) / len(JTJ)
-            self._R[o] = np.ascontiguousarray(np.linalg.solve(JTJ, J.T), np.float32)
+            # Only the pose and shape rows are used: the appearance is re-fitted per sample.
+            self._R[o] = np.ascontiguousarray(np.linalg.solve(JTJ, J.T)[: self.n_warp],
+                                              np.float32)
 
-    def _residual(self, level, grey, div, pose, bs, lam):
+    def _residual(self, level, grey, div, pose, bs):
+        """Residual and squared error at (pose, bs), the appearance fitted to the sample."""
         L = self.landmarks_of(pose, bs)
         t = level.sample(grey, L / div)
         t -= t.mean()
         s = float(np.sqrt((t * t).mean()))
         if s < 1e-3 or not np.isfinite(s):
             return None, np.inf
-        r = t / s - level.U.T @ lam
+        t /= s
+        r = t - level.U.T @ (level.U @ t)
         return r, float(r @ r)
 
     def _run_level(self, level, grey, div, pose, bs, n_iter):
         R = self._R[level.octave]
         nw = self.n_warp
         lim = 3.0 * self._sd
-        lam = (level.U @ level.template).astype(np.float32)
-        r, E = self._residual(level, grey, div, pose, bs, lam)
+        r, E = self._residual(level, grey, div, pose, bs)
         if r is None:
-            return pose, bs, 0
-        # The appearance starts at the model's best explanation of the current sample.
-        t = r + level.U.T @ lam
-        lam = level.U @ t
-        r, E = self._residual(level, grey, div, pose, bs, lam)
+            return pose, bs, 0, None
         it = 0
         for it in range(1, n_iter + 1):  # noqa: B007
             d = -(R @ r).astype(np.float64)
@@ -401,15 +417,14 @@ class CootesGradientDescent(AAMFitter):
             for k in self.steps:
                 p2 = self._pose_update(pose, k * d[:4])
                 b2 = np.clip(bs + k * d[4:nw], -lim, lim)
-                l2 = (lam + k * d[nw:]).astype(np.float32)
-                r2, E2 = self._residual(level, grey, div, p2, b2, l2)
+                r2, E2 = self._residual(level, grey, div, p2, b2)
                 if E2 < E:
-                    pose, bs, lam, r, E = p2, b2, l2, r2, E2
+                    pose, bs, r, E = p2, b2, r2, E2
                     accepted = True
                     break
             if not accepted:
                 break
-        return pose, bs, it
+        return pose, bs, it, E / level.n_pixels
 
 
 #: The fitting algorithms by name.
