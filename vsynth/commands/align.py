@@ -1,0 +1,61 @@
+"""``vsynth align CORPUS_DIR -o OUT``: force-align every clip of a corpus to phones."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+__all__ = ["register"]
+
+log = logging.getLogger("vsynth.align")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "align", help="force-align the clips of a corpus to phones (pocketsphinx)",
+        description="Align every clip of a corpus folder (video/NAME.mpg with align/NAME.align "
+                    "in the GRID layout, or media files with NAME.txt transcripts) to words "
+                    "and phones, in parallel, and write NAME.TextGrid files. Clips that fail "
+                    "are listed with the reason; the exit status is then 1.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("corpus", type=Path, help="corpus folder")
+    p.add_argument("-o", "--output", type=Path, required=True,
+                   help="folder for the TextGrid files")
+    p.add_argument("-j", "--jobs", type=int, default=None,
+                   help="worker processes (default: one per core)")
+    p.add_argument("--constrain", action="store_true",
+                   help="keep the word boundaries of the .align files and align only the "
+                        "phones inside each word")
+    p.add_argument("--limit", type=int, default=None, help="align only the first N clips")
+    p.add_argument("--report", type=Path, default=None,
+                   help="write a JSON report (summary, failures) here")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from vsynth.speech.batch import align_corpus, boundary_summary, find_clips
+
+    clips = find_clips(args.corpus)
+    if args.limit:
+        clips = clips[: args.limit]
+    if not clips:
+        log.error("%s: no media files found", args.corpus)
+        return 66
+    args.output.mkdir(parents=True, exist_ok=True)
+    results = align_corpus(clips, args.output, jobs=args.jobs, constrain=args.constrain)
+    summary = boundary_summary(results)
+    failures = {r.name: r.error for r in results if r.error}
+    for name, err in failures.items():
+        log.error("%s: %s", name, err)
+    print(json.dumps(summary), file=sys.stdout)
+    if args.report:
+        from vsynth.npzfile import atomic_write_bytes
+
+        atomic_write_bytes(args.report, json.dumps(
+            {"summary": summary, "failures": failures}, indent=1).encode())
+    log.info("%d of %d clips aligned; TextGrids in %s", len(results) - len(failures),
+             len(results), args.output)
+    return 1 if failures else 0
