@@ -86,13 +86,20 @@ class Aligner:
         Pronunciations; every variant is offered to the recogniser, which picks one.
     time_offset : float
         Seconds added to every recogniser boundary (0 by default).
+    max_edge_stop : float or None
+        Longest duration (s) a plosive next to silence may keep. The closure of a stop
+        after (or before) silence is silent too, so the recogniser often gives it part of
+        the pause (GRID "place" gets P closures of 0.4-0.7 s); the excess is handed back to
+        the silence. ``None`` keeps the recogniser's boundaries.
     **config
         Extra pocketsphinx configuration (e.g. ``beam=1e-60``).
     """
 
-    def __init__(self, lexicon: Lexicon | None = None, time_offset: float = 0.0, **config):
+    def __init__(self, lexicon: Lexicon | None = None, time_offset: float = 0.0,
+                 max_edge_stop: float | None = 0.1, **config):
         self.lexicon = lexicon or default_lexicon()
         self.time_offset = float(time_offset)
+        self.max_edge_stop = max_edge_stop
         self.config = {"loglevel": "ERROR", **config}
         self._decoder = None
         self._known: dict[str, list[list[str]]] = {}
@@ -310,7 +317,38 @@ class Aligner:
         for tier in (words, phones):
             if tier[-1].label == "sp" and tier[-1].end >= end - 1e-9:
                 tier[-1] = Segment("sil", tier[-1].start, tier[-1].end)
+        if self.max_edge_stop is not None:
+            words, phones = _trim_edge_stops(words, phones, float(self.max_edge_stop))
         return Alignment(words, phones, prons)
+
+
+_STOPS = frozenset(["P", "B", "T", "D", "K", "G"])
+
+
+def _trim_edge_stops(words: list[Segment], phones: list[Segment], cap: float
+                     ) -> tuple[list[Segment], list[Segment]]:
+    """Give the silent part of over-long plosives next to a pause back to the pause."""
+    ph = list(phones)
+    moved: dict[float, float] = {}  # old word-boundary time -> new time
+    for i, p in enumerate(ph):
+        if p.label not in _STOPS or p.duration <= cap:
+            continue
+        if i > 0 and ph[i - 1].label in ("sil", "sp"):
+            new = p.end - cap
+            moved[p.start] = new
+            ph[i - 1] = ph[i - 1]._replace(end=new)
+            ph[i] = p._replace(start=new)
+        elif i + 1 < len(ph) and ph[i + 1].label in ("sil", "sp"):
+            new = p.start + cap
+            moved[p.end] = new
+            ph[i + 1] = ph[i + 1]._replace(start=new)
+            ph[i] = p._replace(end=new)
+    if not moved:
+        return words, phones
+    out = []
+    for w in words:
+        out.append(w._replace(start=moved.get(w.start, w.start), end=moved.get(w.end, w.end)))
+    return out, ph
 
 
 def _split_span(pron: list[str], f0: int, f1: int) -> list[tuple[str, int, int]]:
