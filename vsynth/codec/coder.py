@@ -1,0 +1,298 @@
+"""Frame coding: closed-loop temporal prediction, dead-zone quantisation, range coding.
+
+A keyframe codes ``x - mean``; a delta frame codes ``x - pred`` with
+``pred = mean + leak * (prev - mean) + momentum * (prev - prev2)`` where ``prev`` and
+``prev2`` are the previous *decoded* frames, so encoder and decoder stay in lock-step and
+the reconstruction error never exceeds the dead zone.  The quantised residual ``q`` of each
+parameter is binarised as zero flag, sign, unary magnitude (up to 14) and an Elias-gamma
+escape, each binary decision coded by :mod:`vsynth.codec.rangecoder` with an adaptive
+context of its own parameter:
+
+======================  ===================================================
+delta-frame contexts    zero flag | previous q of this parameter zero or not;
+                        sign | previous q zero, positive, negative;
+                        "|q| > m" for m = 1, 2, 3 and m >= 4
+keyframe contexts       zero flag, sign, "|q| > m" (m = 1, 2, 3, >= 4)
+======================  ===================================================
+
+Contexts start from the table's priors at every keyframe and adapt across the frames and
+packets of a group of pictures (a lost packet breaks the prediction chain anyway, so this
+costs no robustness).  One packet's frames are one range-coded byte string.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vsynth.codec.quantise import quantise
+from vsynth.codec.rangecoder import RangeDecoder, RangeEncoder
+from vsynth.codec.table import N_DELTA_CTX, N_INTRA_CTX, CodecTable
+from vsynth.errors import CodecError
+
+__all__ = ["FrameEncoder", "FrameDecoder", "measure_bits", "MAX_BUNDLE"]
+
+MAX_BUNDLE = 64
+_UNARY = 14
+_MAX_GAMMA = 30
+
+
+class _State:
+    """What encoder and decoder both track: references, previous q, adaptive contexts."""
+
+    __slots__ = ("prev", "prev2", "prev_q", "pd", "pi", "valid")
+
+    def __init__(self, table: CodecTable) -> None:
+        n = table.n_params
+        self.prev = table.mean.astype(np.float64)
+        self.prev2 = self.prev.copy()
+        self.prev_q = [0] * n
+        self.pd = table.prior_delta.ravel().tolist()
+        self.pi = table.prior_intra.ravel().tolist()
+        self.valid = False
+
+    def copy(self) -> _State:
+        s = object.__new__(_State)
+        s.prev, s.prev2 = self.prev.copy(), self.prev2.copy()
+        s.prev_q, s.pd, s.pi, s.valid = list(self.prev_q), list(self.pd), list(self.pi), self.valid
+        return s
+
+
+def _predict(table: CodecTable, st: _State) -> np.ndarray:
+    m = table.mean.astype(np.float64)
+    return m + table.leak * (st.prev - m) + table.momentum * (st.prev - st.prev2)
+
+
+def _key_reset(table: CodecTable, st: _State) -> None:
+    st.pd = table.prior_delta.ravel().tolist()
+    st.pi = table.prior_intra.ravel().tolist()
+    st.prev_q = [0] * table.n_params
+
+
+def _put(enc: RangeEncoder, probs: list, z: int, s: int, mb: int, q: int) -> None:
+    enc.bit(probs, z, 1 if q else 0)
+    if not q:
+        return
+    enc.bit(probs, s, 1 if q < 0 else 0)
+    a = -q if q < 0 else q
+    for m in range(1, _UNARY + 1):
+        more = 1 if a > m else 0
+        enc.bit(probs, mb + (m if m < 4 else 4) - 1, more)
+        if not more:
+            return
+    v = a - _UNARY  # >= 1, Elias gamma in bypass bits
+    nb = v.bit_length()
+    enc.bypass((1 << nb) - 2, nb)    # nb - 1 ones then a zero
+    enc.bypass(v, nb - 1)
+
+
+def _get(dec: RangeDecoder, probs: list, z: int, s: int, mb: int) -> int:
+    if not dec.bit(probs, z):
+        return 0
+    neg = dec.bit(probs, s)
+    a = 1
+    while True:
+        if not dec.bit(probs, mb + (a if a < 4 else 4) - 1):
+            break
+        a += 1
+        if a > _UNARY:
+            nb = 1
+            while dec.bypass(1):
+                nb += 1
+                if nb > _MAX_GAMMA:
+                    raise CodecError("coded residual escape too long: corrupt frame data")
+            a = _UNARY + ((1 << (nb - 1)) | dec.bypass(nb - 1))
+            break
+    return -a if neg else a
+
+
+def _code_frame(table: CodecTable, st: _State, key: bool, coder, x: np.ndarray | None):
+    """Encode (``x`` given) or decode one frame with ``coder``; updates ``st``."""
+    n = table.n_params
+    steps = table.steps.astype(np.float64)
+    if key:
+        _key_reset(table, st)
+        pred = table.mean.astype(np.float64)
+    else:
+        pred = _predict(table, st)
+    if x is not None:
+        q = quantise(x - pred, steps, table.offset).tolist()
+    else:
+        q = [0] * n
+    if key:
+        probs, nc = st.pi, N_INTRA_CTX
+        for k in range(n):
+            b = k * nc
+            if x is not None:
+                _put(coder, probs, b, b + 1, b + 2, q[k])
+            else:
+                q[k] = _get(coder, probs, b, b + 1, b + 2)
+        prev_q = [0] * n
+    else:
+        probs, nc, pq = st.pd, N_DELTA_CTX, st.prev_q
+        for k in range(n):
+            b = k * nc
+            p = pq[k]
+            z = b + (1 if p else 0)
+            s = b + 2 + (0 if not p else (1 if p > 0 else 2))
+            if x is not None:
+                _put(coder, probs, z, s, b + 5, q[k])
+            else:
+                q[k] = _get(coder, probs, z, s, b + 5)
+        prev_q = q
+    recon = pred + np.asarray(q, dtype=np.float64) * steps
+    st.prev2 = recon.copy() if key else st.prev
+    st.prev = recon
+    st.prev_q = list(prev_q)
+    st.valid = True
+    return recon
+
+
+class FrameEncoder:
+    """Code parameter frames into range-coded bundles.
+
+    Parameters
+    ----------
+    table : CodecTable
+
+    Notes
+    -----
+    Frames are clipped to ``mean +- clip`` and must be finite (NaN/inf raise
+    :class:`~vsynth.errors.CodecError`).  A keyframe is sent first, every
+    ``table.keyframe_interval`` frames, and after :meth:`request_keyframe`.
+    """
+
+    def __init__(self, table: CodecTable) -> None:
+        self.table = table
+        self._st = _State(table)
+        self._since_key = None  # frames since the last keyframe; None = never
+        self._want_key = True
+
+    def request_keyframe(self) -> None:
+        """Make the next frame a keyframe (e.g. on a receiver's KEYFRAME_REQUEST)."""
+        self._want_key = True
+
+    def encode(self, frames: np.ndarray) -> tuple[int, bytes, np.ndarray]:
+        """Code a bundle of consecutive frames.
+
+        Parameters
+        ----------
+        frames : ndarray, shape (n, n_params) or (n_params,)
+            ``1 <= n <= MAX_BUNDLE``.
+
+        Returns
+        -------
+        keymask : int
+            Bit ``i`` set when frame ``i`` of the bundle is a keyframe.
+        data : bytes
+            The range-coded frames.
+        decoded : ndarray of float32, shape (n, n_params)
+            What the decoder will reconstruct (the closed-loop reference).
+        """
+        t = self.table
+        x = np.asarray(frames, dtype=np.float64)
+        if x.ndim == 1:
+            x = x[None, :]
+        if x.ndim != 2 or x.shape[1] != t.n_params or not 1 <= x.shape[0] <= MAX_BUNDLE:
+            raise CodecError(f"frames must have shape (1..{MAX_BUNDLE}, {t.n_params}), "
+                             f"got {np.shape(frames)}")
+        if not np.all(np.isfinite(x)):
+            raise CodecError("frames contain NaN or inf")
+        m = t.mean.astype(np.float64)
+        c = t.clip.astype(np.float64)
+        x = np.clip(x, m - c, m + c)
+        enc = RangeEncoder()
+        keymask = 0
+        out = np.empty(x.shape, dtype=np.float32)
+        for i in range(x.shape[0]):
+            key = (self._want_key or self._since_key is None
+                   or self._since_key + 1 >= t.keyframe_interval)
+            if key:
+                keymask |= 1 << i
+                self._want_key = False
+                self._since_key = 0
+            else:
+                self._since_key += 1
+            out[i] = _code_frame(t, self._st, key, enc, x[i])
+        return keymask, enc.finish(), out
+
+
+class FrameDecoder:
+    """Decode bundles written by :class:`FrameEncoder` (the same table).
+
+    Parameters
+    ----------
+    table : CodecTable
+
+    Notes
+    -----
+    A delta bundle that does not follow the last decoded bundle (a packet was lost, or no
+    keyframe has been seen) cannot be decoded: call :meth:`invalidate` on a gap, and
+    :meth:`decode` raises :class:`~vsynth.errors.CodecError` until a keyframe arrives.
+    A bundle that fails any check leaves the decoder state unchanged.
+    """
+
+    def __init__(self, table: CodecTable) -> None:
+        self.table = table
+        self._st = _State(table)
+
+    @property
+    def synchronised(self) -> bool:
+        """True when delta frames can be decoded (a keyframe and no gap since)."""
+        return self._st.valid
+
+    def invalidate(self) -> None:
+        """Forget the reference (after a lost packet): wait for the next keyframe."""
+        self._st.valid = False
+
+    def decode(self, keymask: int, n: int, data: bytes) -> np.ndarray:
+        """Decode ``n`` frames.
+
+        Parameters
+        ----------
+        keymask : int
+            Bit ``i`` set when frame ``i`` is a keyframe.
+        n : int
+            Number of frames, ``1 <= n <= MAX_BUNDLE``.
+        data : bytes
+
+        Returns
+        -------
+        frames : ndarray of float32, shape (n, n_params)
+        """
+        t = self.table
+        if not (isinstance(n, int) and 1 <= n <= MAX_BUNDLE):
+            raise CodecError(f"bundle frame count {n!r} outside 1..{MAX_BUNDLE}")
+        if not (isinstance(keymask, int) and 0 <= keymask < (1 << n)):
+            raise CodecError(f"keyframe mask {keymask!r} does not fit {n} frames")
+        if not keymask & 1 and not self._st.valid:
+            raise CodecError("delta frames without a reference: waiting for a keyframe")
+        st = self._st.copy()
+        dec = RangeDecoder(data)
+        out = np.empty((n, t.n_params), dtype=np.float32)
+        lo = t.mean.astype(np.float64) - t.clip - t.steps
+        hi = t.mean.astype(np.float64) + t.clip + t.steps
+        for i in range(n):
+            r = _code_frame(t, st, bool(keymask >> i & 1), dec, None)
+            if not (np.all(r >= lo) and np.all(r <= hi)):
+                raise CodecError(f"frame {i} of the bundle decodes outside the model's "
+                                 "range: corrupt data")
+            out[i] = r
+        if dec.pos < dec.n:
+            raise CodecError(f"{dec.n - dec.pos} unread bytes after the coded frames: "
+                             "corrupt data")
+        self._st = st
+        return out
+
+
+def measure_bits(table: CodecTable, frames: np.ndarray, bundle: int = 4) -> float:
+    """Coded bits a frame for ``frames`` (n_frames, n_params) in bundles of ``bundle``.
+
+    Counts only the range-coded bytes (the FRAMES payload's data), not packet headers.
+    """
+    enc = FrameEncoder(table)
+    x = np.asarray(frames, dtype=np.float32)
+    total = 0
+    for i in range(0, x.shape[0], bundle):
+        _, data, _ = enc.encode(x[i:i + bundle])
+        total += len(data)
+    return 8.0 * total / x.shape[0]

@@ -1,0 +1,366 @@
+"""The codec table: everything encoder and decoder must share, built from the model.
+
+A :class:`CodecTable` holds per-parameter quantiser steps, the mean face, clip ranges, the
+predictor and the initial probabilities of the adaptive entropy coder.  It is built
+deterministically by :meth:`CodecTable.build` from the model id, the parameter standard
+deviations (square roots of the PCA eigenvalues), optional perceptual weights and a bitrate
+target, and is stored in the model file as plain arrays plus a JSON-able dict
+(:meth:`CodecTable.to_entries` / :meth:`CodecTable.from_entries`).  Its :attr:`hash`
+(SHA-256 of a canonical serialisation, 8 bytes) travels in the HELLO packet.
+
+Step sizes
+----------
+With ``w_k`` the measured effect of parameter ``k`` on the rendered face (RMS pixel change
+per unit of the parameter; all ones for an orthonormal PCA basis, the default), the image
+error of independent quantisation errors ``e_k`` is ``sum_k (w_k e_k)^2``.  The classic
+high-rate allocation for that weighted MSE gives every parameter the same weighted step:
+``step_k = D / w_k``.  Parameters whose spread is far below the step are then (almost)
+never coded (reverse water-filling falls out of the dead-zone quantiser).  ``D`` is picked
+on the grid ``2**(i/16)`` as the finest step whose rate meets ``bitrate / fps`` bits a frame:
+estimated from a Gaussian model of the residuals, or measured by coding a training track.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vsynth.errors import CodecError
+from vsynth.codec.quantise import gaussian_rate, quantised_gaussian_pmf
+
+__all__ = ["CODEC_VERSION", "N_DELTA_CTX", "N_INTRA_CTX", "CodecTable"]
+
+CODEC_VERSION = 1
+N_DELTA_CTX = 9   # zero|prev0, zero|prev!=0, sign|prev 0/+/-, |q|>1, >2, >3, >=4
+N_INTRA_CTX = 6   # zero, sign, |q|>1, >2, >3, >=4
+_GRID = 16        # steps per octave of the global step D
+_KIND = "codec_table"
+
+
+def _priors(pmf: np.ndarray, n_ctx: int) -> np.ndarray:
+    """Initial 11-bit P(bit = 0) for each context, from a magnitude pmf (n_params, n_bins)."""
+    n = pmf.shape[0]
+    tail = np.cumsum(pmf[:, ::-1], axis=1)[:, ::-1]            # P(|q| >= m)
+    stop = np.empty((n, 4))
+    for j, m in enumerate((1, 2, 3)):
+        stop[:, j] = pmf[:, m] / np.maximum(tail[:, m], 1e-300)
+    stop[:, 3] = pmf[:, 4:].sum(axis=1) / np.maximum(tail[:, 4:].sum(axis=1), 1e-300)
+    p_zero = pmf[:, 0]
+    if n_ctx == N_DELTA_CTX:
+        cols = [p_zero, p_zero, *([np.full(n, 0.5)] * 3), *stop.T]
+    else:
+        cols = [p_zero, np.full(n, 0.5), *stop.T]
+    p = np.stack(cols, axis=1)
+    return np.clip(np.rint(p * 2048), 32, 2016).astype(np.uint16)
+
+
+@dataclass(frozen=True, eq=False)
+class CodecTable:
+    """Quantisation and coding parameters shared by encoder and decoder.
+
+    Attributes
+    ----------
+    model_id : str
+    fps : float
+        Nominal frame rate.
+    steps : ndarray of float32, shape (n_params,)
+        Quantiser step of each parameter.
+    mean : ndarray of float32, shape (n_params,)
+        The mean face (keyframes are coded relative to it; concealment decays to it).
+    clip : ndarray of float32, shape (n_params,)
+        The encoder clips ``|x - mean|`` to this; the decoder refuses frames beyond it.
+    prior_delta : ndarray of uint16, shape (n_params, N_DELTA_CTX)
+        Initial P(bit = 0) (1/2048 units) of the delta-frame contexts.
+    prior_intra : ndarray of uint16, shape (n_params, N_INTRA_CTX)
+        The same for keyframes.
+    offset : float
+        Quantiser rounding offset (0.5 = rounding; smaller widens the dead zone).
+    leak : float
+        Prediction ``mean + leak * (prev - mean) + momentum * (prev - prev2)``.
+    momentum : float
+    keyframe_interval : int
+        Frames between periodic keyframes.
+    info : dict
+        How the table was built (bitrate target, estimated bits a frame, rho, ...).
+    """
+
+    model_id: str
+    fps: float
+    steps: np.ndarray
+    mean: np.ndarray
+    clip: np.ndarray
+    prior_delta: np.ndarray
+    prior_intra: np.ndarray
+    offset: float = 0.4
+    leak: float = 1.0
+    momentum: float = 0.0
+    keyframe_interval: int = 50
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = np.asarray(self.steps).shape[0] if np.ndim(self.steps) == 1 else -1
+        checks = [
+            (isinstance(self.model_id, str) and 0 < len(self.model_id) <= 200,
+             "model_id must be a non-empty string of at most 200 characters"),
+            (n > 0, "steps must be a non-empty 1-D array"),
+            (np.shape(self.mean) == (n,), "mean must have shape (n_params,)"),
+            (np.shape(self.clip) == (n,), "clip must have shape (n_params,)"),
+            (np.shape(self.prior_delta) == (n, N_DELTA_CTX), "prior_delta has the wrong shape"),
+            (np.shape(self.prior_intra) == (n, N_INTRA_CTX), "prior_intra has the wrong shape"),
+            (0.0 < float(self.offset) <= 0.5, "offset must be in (0, 0.5]"),
+            (1 <= int(self.keyframe_interval) <= 100000, "keyframe_interval out of range"),
+            (0.0 < float(self.fps) <= 1000.0, "fps out of range"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise CodecError(f"codec table: {msg}")
+        for name, dt in (("steps", np.float32), ("mean", np.float32), ("clip", np.float32),
+                         ("prior_delta", np.uint16), ("prior_intra", np.uint16)):
+            a = np.ascontiguousarray(getattr(self, name), dtype=dt)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        if not (np.all(np.isfinite(self.steps)) and np.all(self.steps > 0)
+                and np.all(np.isfinite(self.mean)) and np.all(np.isfinite(self.clip))
+                and np.all(self.clip > 0)):
+            raise CodecError("codec table: steps and clip must be finite and positive, "
+                             "mean finite")
+        for name in ("prior_delta", "prior_intra"):
+            p = getattr(self, name)
+            if p.min() < 1 or p.max() > 2047:
+                raise CodecError(f"codec table: {name} outside [1, 2047]")
+        object.__setattr__(self, "_hash", self._compute_hash())
+
+    @property
+    def n_params(self) -> int:
+        return int(self.steps.shape[0])
+
+    # --- construction ---------------------------------------------------------------------
+
+    @classmethod
+    def build(cls, model_id: str, param_std: np.ndarray, weights: np.ndarray | None = None,
+              bitrate: float = 1300.0, fps: float = 25.0, *, mean: np.ndarray | None = None,
+              rho: float = 0.95, delta_std: np.ndarray | None = None, offset: float = 0.4,
+              keyframe_interval: int = 50, leak: float = 1.0, momentum: float = 0.0,
+              clip_sigmas: float = 10.0, train: np.ndarray | None = None,
+              train_bundle: int = 4) -> CodecTable:
+        """Build the table for a bitrate target, deterministically.
+
+        Parameters
+        ----------
+        model_id : str
+        param_std : ndarray, shape (n_params,)
+            Standard deviation of each parameter (sqrt of the PCA eigenvalues).
+        weights : ndarray, shape (n_params,), optional
+            Measured effect of each parameter on the rendered face (RMS pixel change per
+            unit); ones when omitted. Zero means "invisible": the parameter is not coded.
+        bitrate : float
+            Target payload rate in bit/s (coded frames only, no packet headers).
+        fps : float
+        mean : ndarray, shape (n_params,), optional
+            Mean parameters (zeros, the PCA convention, when omitted).
+        rho : float
+            Assumed frame-to-frame correlation of the parameters, for the rate model.
+        delta_std : ndarray, shape (n_params,), optional
+            Measured std of frame-to-frame differences; overrides ``rho``.
+        offset : float
+            Quantiser rounding offset (dead zone ``(1 - offset) * step``).
+        keyframe_interval : int
+        leak, momentum : float
+            Predictor coefficients.
+        clip_sigmas : float
+            ``clip = clip_sigmas * param_std``.
+        train : ndarray, shape (n_frames, n_params), optional
+            A real or synthetic track: when given, ``D`` is chosen by coding it (measured
+            bits, in bundles of ``train_bundle`` frames) instead of by the rate model.
+
+        Returns
+        -------
+        CodecTable
+        """
+        std = np.asarray(param_std, dtype=np.float64)
+        if std.ndim != 1 or std.size == 0 or not np.all(np.isfinite(std)) or np.any(std <= 0):
+            raise CodecError("param_std must be a non-empty 1-D array of positive numbers")
+        n = std.size
+        w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64)
+        if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise CodecError(f"weights must be {n} finite non-negative numbers")
+        if not bitrate > 0:
+            raise CodecError("bitrate must be positive")
+        mean = np.zeros(n) if mean is None else np.asarray(mean, dtype=np.float64)
+        if delta_std is None:
+            dstd = std * np.sqrt(2.0 * (1.0 - float(rho)))
+        else:
+            dstd = np.asarray(delta_std, dtype=np.float64)
+            if dstd.shape != (n,) or np.any(~np.isfinite(dstd)) or np.any(dstd < 0):
+                raise CodecError(f"delta_std must be {n} finite non-negative numbers")
+        target = float(bitrate) / float(fps)
+
+        def steps_for(e: int) -> np.ndarray:
+            d = 2.0 ** (e / _GRID)
+            with np.errstate(divide="ignore"):
+                s = np.where(w > 0, d / np.where(w > 0, w, 1.0), np.inf)
+            return np.clip(s, std * 2.0 ** -16, std * 16.0).astype(np.float32)
+
+        def model_bits(steps: np.ndarray) -> float:
+            s = steps.astype(np.float64)
+            # Closed-loop residual: motion plus the previous frame's reconstruction error,
+            # which sits anywhere in the dead zone when most symbols are zero.
+            err_var = np.minimum(((1.0 - offset) * s) ** 2 / 3.0, std ** 2)
+            h_delta = gaussian_rate(np.sqrt(dstd ** 2 + err_var), s, offset)
+            h_intra = gaussian_rate(std, s, offset)
+            g = float(keyframe_interval)
+            return float(np.sum(((g - 1) * h_delta + h_intra) / g))
+
+        def make(e: int, bits_est: float, measured: float | None) -> CodecTable:
+            s = steps_for(e).astype(np.float64)
+            err_var = np.minimum(((1.0 - offset) * s) ** 2 / 3.0, std ** 2)
+            pd = _priors(quantised_gaussian_pmf(np.sqrt(dstd ** 2 + err_var), s, offset),
+                         N_DELTA_CTX)
+            pi = _priors(quantised_gaussian_pmf(std, s, offset), N_INTRA_CTX)
+            info = {"bitrate_target": float(bitrate), "bits_per_frame_target": target,
+                    "bits_per_frame_model": round(bits_est, 3), "rho": float(rho),
+                    "global_step_exponent": e, "global_step": 2.0 ** (e / _GRID),
+                    "weights_given": weights is not None,
+                    "delta_std_given": delta_std is not None}
+            if measured is not None:
+                info["bits_per_frame_train"] = round(measured, 3)
+                info["train_bundle"] = int(train_bundle)
+            return cls(model_id=model_id, fps=float(fps), steps=s.astype(np.float32),
+                       mean=mean.astype(np.float32),
+                       clip=(clip_sigmas * std).astype(np.float32), prior_delta=pd,
+                       prior_intra=pi, offset=float(offset), leak=float(leak),
+                       momentum=float(momentum), keyframe_interval=int(keyframe_interval),
+                       info=info)
+
+        def search(rate) -> int:
+            lo, hi = -1024, 1024   # rate(lo) > target >= rate(hi), rate decreasing in e
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if rate(mid) <= target:
+                    hi = mid
+                else:
+                    lo = mid
+            return hi
+
+        e = search(lambda e: model_bits(steps_for(e)))
+        if train is None:
+            return make(e, model_bits(steps_for(e)), None)
+        from vsynth.codec.coder import measure_bits  # lazy: coder imports this module
+
+        train = np.asarray(train, dtype=np.float32)
+        if train.ndim != 2 or train.shape[1] != n or train.shape[0] < 2:
+            raise CodecError(f"train must have shape (n_frames >= 2, {n})")
+
+        def measured(e: int) -> float:
+            t = make(e, 0.0, None)
+            return measure_bits(t, train, bundle=train_bundle)
+
+        # Search near the model's answer first: widen until bracketed, then bisect.
+        lo, hi = e - _GRID, e + _GRID
+        while measured(lo) <= target and lo > -1024:
+            lo -= 4 * _GRID
+        while measured(hi) > target and hi < 1024:
+            hi += 4 * _GRID
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if measured(mid) <= target:
+                hi = mid
+            else:
+                lo = mid
+        return make(hi, model_bits(steps_for(hi)), measured(hi))
+
+    # --- persistence ----------------------------------------------------------------------
+
+    def to_entries(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """Return ``(header, arrays)``: a JSON-able dict and plain arrays for a model file.
+
+        Arrays are named ``codec_steps``, ``codec_mean``, ``codec_clip``,
+        ``codec_prior_delta``, ``codec_prior_intra``.
+        """
+        header = {"codec_version": CODEC_VERSION, "model_id": self.model_id,
+                  "fps": float(self.fps), "offset": float(self.offset),
+                  "leak": float(self.leak), "momentum": float(self.momentum),
+                  "keyframe_interval": int(self.keyframe_interval),
+                  "n_params": self.n_params, "info": dict(self.info), "hash": self.hash}
+        arrays = {f"codec_{k}": np.array(getattr(self, k))
+                  for k in ("steps", "mean", "clip", "prior_delta", "prior_intra")}
+        return header, arrays
+
+    @classmethod
+    def from_entries(cls, header: dict, arrays: dict[str, np.ndarray]) -> CodecTable:
+        """Rebuild a table from :meth:`to_entries` output; checks version and hash."""
+        try:
+            if header.get("codec_version") != CODEC_VERSION:
+                raise CodecError(f"codec table version {header.get('codec_version')!r} is "
+                                 f"not supported (this vsynth reads {CODEC_VERSION})")
+            t = cls(model_id=header["model_id"], fps=header["fps"],
+                    steps=arrays["codec_steps"], mean=arrays["codec_mean"],
+                    clip=arrays["codec_clip"], prior_delta=arrays["codec_prior_delta"],
+                    prior_intra=arrays["codec_prior_intra"], offset=header["offset"],
+                    leak=header["leak"], momentum=header["momentum"],
+                    keyframe_interval=header["keyframe_interval"],
+                    info=dict(header.get("info", {})))
+        except KeyError as e:
+            raise CodecError(f"codec table: missing entry {e}") from e
+        except (TypeError, ValueError) as e:
+            raise CodecError(f"codec table: bad entry ({e})") from e
+        if "hash" in header and header["hash"] != t.hash:
+            raise CodecError(f"codec table: stored hash {header['hash']!r} does not match "
+                             f"its contents ({t.hash}); the table is corrupt")
+        return t
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Save as a standalone ``.npz`` (kind ``codec_table``)."""
+        from vsynth.npzfile import save_npz
+        header, arrays = self.to_entries()
+        save_npz(path, {"kind": _KIND, "format_version": 1, **header}, arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> CodecTable:
+        """Load a table written by :meth:`save`."""
+        from vsynth.errors import FormatError
+        from vsynth.npzfile import load_npz
+        try:
+            header, arrays = load_npz(path, _KIND, (1,), error=FormatError)
+        except FormatError as e:
+            raise CodecError(str(e)) from e
+        return cls.from_entries(header, arrays)
+
+    # --- identity -------------------------------------------------------------------------
+
+    def _compute_hash(self) -> str:
+        h = hashlib.sha256()
+        meta = {"codec_version": CODEC_VERSION, "model_id": self.model_id,
+                "fps": float(self.fps), "offset": float(self.offset), "leak": float(self.leak),
+                "momentum": float(self.momentum),
+                "keyframe_interval": int(self.keyframe_interval)}
+        h.update(json.dumps(meta, sort_keys=True, separators=(",", ":")).encode())
+        for name in ("steps", "mean", "clip", "prior_delta", "prior_intra"):
+            a = getattr(self, name)
+            h.update(name.encode())
+            h.update(a.astype(a.dtype.newbyteorder("<")).tobytes())
+        return h.hexdigest()[:16]
+
+    @property
+    def hash(self) -> str:
+        """16 hex digits identifying everything that affects the bitstream."""
+        return self._hash  # type: ignore[attr-defined]
+
+    @property
+    def hash_bytes(self) -> bytes:
+        """:attr:`hash` as 8 bytes (what the HELLO packet carries)."""
+        return bytes.fromhex(self.hash)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, CodecTable) and other.hash == self.hash
+
+    def __hash__(self) -> int:
+        return hash(self.hash)
+
+    def __repr__(self) -> str:
+        return (f"CodecTable(model_id={self.model_id!r}, n_params={self.n_params}, "
+                f"fps={self.fps}, hash={self.hash}, info={self.info})")
