@@ -29,8 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vsynth.errors import CodecError
 from vsynth.codec.quantise import gaussian_rate, quantised_gaussian_pmf
+from vsynth.errors import CodecError
 
 __all__ = ["CODEC_VERSION", "N_DELTA_CTX", "N_INTRA_CTX", "CodecTable"]
 

@@ -1,0 +1,136 @@
+"""Byte-stream framing: COBS, a CRC-16/CCITT and a zero delimiter.
+
+A frame on the wire is ``COBS(packet + crc16_be(packet)) + b"\\x00"`` where the CRC is
+``binascii.crc_hqx(packet, 0xFFFF)`` (CRC-16/CCITT-FALSE).  The delimiter never occurs
+inside a frame, so after any corruption the :class:`Deframer` resynchronises at the next
+zero byte.  Frames longer than ``max_packet`` are refused by the sender and skipped by the
+receiver (which then discards bytes up to the next delimiter), so memory stays bounded
+whatever arrives.  Datagram links carry packets without framing.
+"""
+
+from __future__ import annotations
+
+import binascii
+
+from vsynth.codec.packet import MAX_PACKET
+from vsynth.errors import CodecError
+
+__all__ = ["cobs_encode", "cobs_decode", "crc16", "frame", "Deframer", "max_frame_bytes"]
+
+
+def crc16(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) of ``data``."""
+    return binascii.crc_hqx(data, 0xFFFF)
+
+
+def cobs_encode(data: bytes) -> bytes:
+    """Consistent Overhead Byte Stuffing: the result contains no zero byte."""
+    out = bytearray()
+    for chunk in bytes(data).split(b"\x00"):
+        while len(chunk) >= 254:
+            out.append(255)
+            out += chunk[:254]
+            chunk = chunk[254:]
+        out.append(len(chunk) + 1)
+        out += chunk
+    return bytes(out)
+
+
+def cobs_decode(data: bytes) -> bytes:
+    """Undo :func:`cobs_encode`; raises :class:`~vsynth.errors.CodecError` if malformed."""
+    out = bytearray()
+    i, n = 0, len(data)
+    while i < n:
+        c = data[i]
+        if c == 0:
+            raise CodecError(f"COBS: zero byte at offset {i}")
+        j = i + c
+        if j > n:
+            raise CodecError(f"COBS: block at offset {i} runs past the end of the frame")
+        block = data[i + 1:j]
+        if 0 in block:
+            raise CodecError("COBS: zero byte inside a block")
+        out += block
+        i = j
+        if c < 255 and i < n:
+            out.append(0)
+    return bytes(out)
+
+
+def max_frame_bytes(max_packet: int = MAX_PACKET) -> int:
+    """The longest COBS-encoded frame (without delimiter) for ``max_packet`` bytes."""
+    return max_packet + 2 + (max_packet + 2) // 254 + 1
+
+
+def frame(packet: bytes, max_packet: int = MAX_PACKET) -> bytes:
+    """Frame one packet for a byte stream (COBS + CRC + delimiter)."""
+    if not 0 < len(packet) <= max_packet:
+        raise CodecError(f"packet of {len(packet)} bytes cannot be framed (1..{max_packet})")
+    return cobs_encode(packet + crc16(packet).to_bytes(2, "big")) + b"\x00"
+
+
+class Deframer:
+    """Split a byte stream into CRC-checked packets; never raises, memory bounded.
+
+    Parameters
+    ----------
+    max_packet : int
+        Longest packet accepted.
+
+    Attributes
+    ----------
+    stats : dict of str to int
+        ``frames`` (good), ``crc_errors``, ``cobs_errors``, ``oversize``, ``short``,
+        ``bytes_discarded``.
+    """
+
+    def __init__(self, max_packet: int = MAX_PACKET) -> None:
+        self.max_packet = max_packet
+        self._limit = max_frame_bytes(max_packet)
+        self._buf = bytearray()
+        self._discarding = False
+        self.stats = {"frames": 0, "crc_errors": 0, "cobs_errors": 0, "oversize": 0,
+                      "short": 0, "bytes_discarded": 0}
+
+    def feed(self, data: bytes) -> list[bytes]:
+        """Add received bytes; return the packets completed by them (CRC good)."""
+        out: list[bytes] = []
+        data = bytes(data)
+        start = 0
+        while True:
+            z = data.find(b"\x00", start)
+            piece = data[start:] if z < 0 else data[start:z]
+            if self._discarding:
+                self.stats["bytes_discarded"] += len(piece)
+            elif len(self._buf) + len(piece) > self._limit:
+                self.stats["oversize"] += 1
+                self.stats["bytes_discarded"] += len(self._buf) + len(piece)
+                self._buf.clear()
+                self._discarding = True
+            else:
+                self._buf += piece
+            if z < 0:
+                return out
+            if not self._discarding and self._buf:
+                pkt = self._finish(bytes(self._buf))
+                if pkt is not None:
+                    out.append(pkt)
+            self._buf.clear()
+            self._discarding = False
+            start = z + 1
+
+    def _finish(self, enc: bytes) -> bytes | None:
+        try:
+            raw = cobs_decode(enc)
+        except CodecError:
+            self.stats["cobs_errors"] += 1
+            return None
+        if len(raw) < 3:
+            self.stats["short"] += 1
+            return None
+        body, crc = raw[:-2], int.from_bytes(raw[-2:], "big")
+        if crc16(body) != crc:
+            self.stats["crc_errors"] += 1
+            return None
+        self.stats["frames"] += 1
+        return body
