@@ -1,0 +1,120 @@
+"""The transport interface every link implements, and URL parsing."""
+
+from __future__ import annotations
+
+import ipaddress
+import socket
+from dataclasses import dataclass
+from urllib.parse import parse_qs, urlsplit
+
+__all__ = ["LinkError", "Link", "LinkURL", "parse_url", "default_auth"]
+
+
+class LinkError(OSError):
+    """A link cannot be opened or used (bad URL, missing device, closed link)."""
+
+
+@dataclass(frozen=True)
+class LinkURL:
+    """A parsed link URL: ``scheme://host:port/path?key=value``."""
+
+    scheme: str
+    host: str
+    port: int | None
+    path: str
+    options: dict[str, str]
+
+    def option(self, name: str, default, typ=str):
+        """Option ``name`` converted by ``typ`` (``LinkError`` naming it if unparsable)."""
+        if name not in self.options:
+            return default
+        v = self.options[name]
+        try:
+            if typ is bool:
+                if v.lower() not in ("1", "0", "true", "false", "yes", "no", "on", "off"):
+                    raise ValueError(v)
+                return v.lower() in ("1", "true", "yes", "on")
+            return typ(v)
+        except ValueError as e:
+            raise LinkError(f"link option {name}={v!r}: not a valid {typ.__name__}") from e
+
+    def check_options(self, allowed: set[str]) -> None:
+        """Refuse unknown options (a typo must not silently change behaviour)."""
+        bad = sorted(set(self.options) - allowed)
+        if bad:
+            raise LinkError(f"{self.scheme}:// link: unknown option(s) {bad}; "
+                            f"allowed: {sorted(allowed)}")
+
+
+def parse_url(url: str) -> LinkURL:
+    """Split a link URL (``serial:///dev/ttyUSB0?baud=19200``, ``udp://host:5005``, ...)."""
+    u = urlsplit(url)
+    if not u.scheme:
+        raise LinkError(f"link URL {url!r} has no scheme (serial://, udp://, loop://, file://)")
+    opts = {}
+    for k, v in parse_qs(u.query, keep_blank_values=True, strict_parsing=False).items():
+        if len(v) != 1:
+            raise LinkError(f"link URL {url!r}: option {k!r} given {len(v)} times")
+        opts[k] = v[0]
+    try:
+        port = u.port
+    except ValueError as e:
+        raise LinkError(f"link URL {url!r}: bad port") from e
+    return LinkURL(u.scheme.lower(), u.hostname or "", port, u.path, opts)
+
+
+def default_auth(url: str) -> bool:
+    """Whether packets on ``url`` should be authenticated when no setting says otherwise.
+
+    Off for a point-to-point serial line, loop and file links; on for UDP unless the peer
+    (or bind address) is loopback.
+    """
+    u = parse_url(url)
+    if u.scheme != "udp":
+        return False
+    host = u.host or "0.0.0.0"
+    try:
+        return not ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        try:
+            return not ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+        except OSError:
+            return True
+
+
+class Link:
+    """A packet transport.
+
+    ``send`` never blocks the caller for long (stream links queue and drop the oldest
+    packet when the line is slower than the producer); ``recv`` waits at most ``timeout``
+    seconds and returns whole packets (CRC-checked on byte streams).
+
+    Attributes
+    ----------
+    stats : dict of str to int
+    """
+
+    stream = False  # True when the link frames packets onto a byte stream
+
+    def __init__(self) -> None:
+        self.stats: dict[str, int] = {"sent": 0, "received": 0, "dropped": 0}
+        self.closed = False
+
+    def send(self, packet: bytes) -> None:
+        raise NotImplementedError
+
+    def recv(self, timeout: float = 0.0) -> list[bytes]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        self.closed = True
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _check_open(self) -> None:
+        if self.closed:
+            raise LinkError(f"{type(self).__name__} is closed")

@@ -1,0 +1,65 @@
+"""File links: ``file:///path/to/capture.vsl?mode=w`` records the framed packet stream,
+``mode=r`` (default) plays it back (every packet, as fast as :meth:`recv` is called).
+
+The file format is exactly the serial byte stream (COBS + CRC-16 frames), so a capture of
+a serial line can be replayed here and vice versa.
+"""
+
+from __future__ import annotations
+
+from firmware_host.link.base import Link, LinkError, LinkURL
+from vsynth.codec import Deframer, frame
+
+__all__ = ["FileLink"]
+
+_OPTIONS = {"mode"}
+
+
+class FileLink(Link):
+    """Write or read a framed packet stream in a file."""
+
+    stream = True
+
+    def __init__(self, url: LinkURL) -> None:
+        super().__init__()
+        url.check_options(_OPTIONS)
+        self.mode = url.option("mode", "r")
+        if self.mode not in ("r", "w", "a"):
+            raise LinkError("file:// mode must be r, w or a")
+        if not url.path:
+            raise LinkError("file:// link needs a path")
+        try:
+            self.f = open(url.path, "rb" if self.mode == "r" else self.mode + "b")  # noqa: SIM115
+        except OSError as e:
+            raise LinkError(f"cannot open {url.path}: {e}") from e
+        self.deframer = Deframer()
+        self.eof = False
+        if self.mode != "r":
+            self.f.write(b"\x00")
+
+    def send(self, packet: bytes) -> None:
+        self._check_open()
+        if self.mode == "r":
+            raise LinkError("file:// link opened for reading")
+        self.f.write(frame(packet))
+        self.f.flush()
+        self.stats["sent"] += 1
+
+    def recv(self, timeout: float = 0.0) -> list[bytes]:
+        self._check_open()
+        if self.mode != "r":
+            return []
+        out: list[bytes] = []
+        while not out:
+            chunk = self.f.read(4096)
+            if not chunk:
+                self.eof = True
+                break
+            out = self.deframer.feed(chunk)
+        self.stats["received"] += len(out)
+        return out
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self.f.close()

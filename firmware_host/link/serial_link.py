@@ -1,0 +1,118 @@
+"""Serial links through pyserial: ``serial:///dev/ttyUSB0?baud=19200``.
+
+Options: ``baud`` (19200), ``write_timeout`` (seconds, 1.0; always set, so a stuck line
+cannot hang the writer), ``queue`` (packets waiting to be written, 16; the oldest is
+dropped when full so a slow line never stalls the tracker), ``max_packet`` (1024),
+``rtscts`` (0).  Packets are framed with COBS + CRC-16 (:func:`vsynth.codec.frame`); a
+zero byte is sent first, and again after a write timeout, so the far end resynchronises.
+"""
+
+from __future__ import annotations
+
+import collections
+import select
+import threading
+
+import serial
+
+from firmware_host.link.base import Link, LinkError, LinkURL
+from vsynth.codec import MAX_PACKET, Deframer, frame
+
+__all__ = ["SerialLink"]
+
+_OPTIONS = {"baud", "write_timeout", "queue", "max_packet", "rtscts"}
+
+
+class SerialLink(Link):
+    """A framed packet link over a serial port (writer thread, drop-oldest queue)."""
+
+    stream = True
+
+    def __init__(self, url: LinkURL) -> None:
+        super().__init__()
+        url.check_options(_OPTIONS)
+        if not url.path:
+            raise LinkError("serial:// link needs a device path, e.g. serial:///dev/ttyUSB0")
+        self.baud = url.option("baud", 19200, int)
+        self.max_packet = url.option("max_packet", MAX_PACKET, int)
+        wt = url.option("write_timeout", 1.0, float)
+        if not wt > 0:
+            raise LinkError("serial:// write_timeout must be positive")
+        try:
+            self.port = serial.Serial(url.path, baudrate=self.baud, timeout=0,
+                                      write_timeout=wt, rtscts=url.option("rtscts", False, bool))
+        except (serial.SerialException, ValueError) as e:
+            raise LinkError(f"cannot open serial port {url.path}: {e}") from e
+        self.deframer = Deframer(self.max_packet)
+        self._queue: collections.deque[bytes] = collections.deque(
+            maxlen=max(1, url.option("queue", 16, int)))
+        self._cv = threading.Condition()
+        self._resync = True
+        self.stats.update(write_timeouts=0, write_errors=0)
+        self._writer = threading.Thread(target=self._write_loop, name=f"serial-tx {url.path}",
+                                        daemon=True)
+        self._writer.start()
+
+    def send(self, packet: bytes) -> None:
+        self._check_open()
+        data = frame(packet, self.max_packet)
+        with self._cv:
+            if len(self._queue) == self._queue.maxlen:
+                self.stats["dropped"] += 1
+            self._queue.append(data)
+            self._cv.notify()
+
+    def _write_loop(self) -> None:
+        while True:
+            with self._cv:
+                while not self._queue and not self.closed:
+                    self._cv.wait(0.5)
+                if self.closed:
+                    return
+                data = self._queue.popleft()
+            if self._resync:
+                data = b"\x00" + data
+            try:
+                self.port.write(data)
+                self._resync = False
+                self.stats["sent"] += 1
+            except serial.SerialTimeoutException:
+                self.stats["write_timeouts"] += 1
+                self._resync = True
+            except (serial.SerialException, OSError):
+                if self.closed:
+                    return
+                self.stats["write_errors"] += 1
+                self._resync = True
+                threading.Event().wait(0.1)
+
+    def recv(self, timeout: float = 0.0) -> list[bytes]:
+        self._check_open()
+        try:
+            if timeout > 0 and not self.port.in_waiting:
+                select.select([self.port.fileno()], [], [], timeout)
+            data = self.port.read(max(1, self.port.in_waiting))
+        except (serial.SerialException, OSError, ValueError) as e:
+            raise LinkError(f"serial read failed: {e}") from e
+        if not data:
+            return []
+        out = self.deframer.feed(data)
+        self.stats["received"] += len(out)
+        return out
+
+    def pending(self) -> int:
+        """Packets queued and not yet written."""
+        with self._cv:
+            return len(self._queue)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        with self._cv:
+            self.closed = True
+            self._cv.notify_all()
+        self._writer.join(timeout=2.0)
+        try:
+            self.port.close()
+        except (serial.SerialException, OSError):
+            pass

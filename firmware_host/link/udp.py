@@ -1,0 +1,94 @@
+"""UDP links: one packet per datagram, no framing.
+
+* ``udp://HOST:PORT`` -- send to HOST:PORT (the capture box); replies come back to the
+  same socket.
+* ``udp://@:PORT`` or ``udp://BIND_ADDR:PORT?listen=1`` -- bind and receive (the receiver);
+  ``send`` replies to the address of the last datagram received.
+
+Options: ``listen`` (0), ``max_packet`` (1024; bigger datagrams are dropped).
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+
+from firmware_host.link.base import Link, LinkError, LinkURL
+from vsynth.codec import MAX_PACKET
+
+__all__ = ["UdpLink"]
+
+_OPTIONS = {"listen", "max_packet"}
+
+
+class UdpLink(Link):
+    """Datagram packet link."""
+
+    def __init__(self, url: LinkURL, raw: str = "") -> None:
+        super().__init__()
+        url.check_options(_OPTIONS)
+        if url.port is None:
+            raise LinkError(f"udp:// link needs a port: {raw!r}")
+        listen = url.option("listen", False, bool) or raw.startswith("udp://@")
+        host = url.host or ("0.0.0.0" if listen else "")
+        if not host:
+            raise LinkError(f"udp:// link needs a host to send to: {raw!r}")
+        self.max_packet = url.option("max_packet", MAX_PACKET, int)
+        self.listen = listen
+        try:
+            fam = socket.getaddrinfo(host, url.port, type=socket.SOCK_DGRAM)[0]
+            self.sock = socket.socket(fam[0], socket.SOCK_DGRAM)
+            self.sock.setblocking(False)
+            if listen:
+                self.sock.bind(fam[4])
+                self.peer = None
+            else:
+                self.peer = fam[4]
+        except OSError as e:
+            raise LinkError(f"cannot open UDP link {raw!r}: {e}") from e
+        self.stats.update(oversize=0, send_errors=0)
+
+    @property
+    def address(self) -> tuple:
+        """The local socket address (e.g. to learn an ephemeral port)."""
+        return self.sock.getsockname()
+
+    def send(self, packet: bytes) -> None:
+        self._check_open()
+        if self.peer is None:
+            self.stats["dropped"] += 1   # a receiver that has heard nobody yet
+            return
+        try:
+            self.sock.sendto(packet, self.peer)
+            self.stats["sent"] += 1
+        except (BlockingIOError, InterruptedError):
+            self.stats["dropped"] += 1
+        except OSError:
+            self.stats["send_errors"] += 1   # e.g. ICMP port unreachable: keep going
+
+    def recv(self, timeout: float = 0.0) -> list[bytes]:
+        self._check_open()
+        out: list[bytes] = []
+        r, _, _ = select.select([self.sock], [], [], max(0.0, timeout))
+        while r:
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break  # ICMP errors surface here on Linux; the next datagram is fine
+            if len(data) > self.max_packet or not data:
+                self.stats["oversize"] += 1
+                continue
+            if self.listen:
+                self.peer = addr
+            out.append(data)
+            self.stats["received"] += 1
+            if len(out) >= 256:
+                break
+        return out
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self.sock.close()
