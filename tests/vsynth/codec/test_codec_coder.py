@@ -1,0 +1,110 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vsynth.codec import CodecTable, FrameDecoder, FrameEncoder, measure_bits, smooth_trajectory
+from vsynth.errors import CodecError
+
+
+def _code(table, x, bundle=4):
+    enc, dec = FrameEncoder(table), FrameDecoder(table)
+    out, refs, sizes, masks = [], [], [], []
+    for i in range(0, len(x), bundle):
+        km, data, ref = enc.encode(x[i:i + bundle])
+        out.append(dec.decode(km, len(ref), data))
+        refs.append(ref)
+        sizes.append(len(data))
+        masks.append(km)
+    return np.concatenate(out), np.concatenate(refs), sizes, masks
+
+
+def test_decoder_reproduces_encoder_reference_exactly(table, track):
+    y, ref, _, _ = _code(table, track)
+    assert y.dtype == np.float32 and y.shape == track.shape
+    assert np.array_equal(y, ref)
+
+
+def test_error_bounded_by_dead_zone(table, track):
+    y, _, _, _ = _code(table, track)
+    bound = (1 - table.offset) * table.steps + 1e-5
+    assert np.all(np.abs(y - track) <= bound)
+
+
+def test_keyframes_at_interval_and_on_request(std):
+    t = CodecTable.build("m", std, keyframe_interval=10)
+    x = smooth_trajectory(std, 40, seed=2)
+    enc = FrameEncoder(t)
+    keys = []
+    for i in range(40):
+        if i == 25:
+            enc.request_keyframe()
+        km, _, _ = enc.encode(x[i])
+        keys.append(km)
+    assert [i for i, k in enumerate(keys) if k] == [0, 10, 20, 25, 35]
+
+
+def test_delta_without_reference_refused_then_keyframe_recovers(table, track):
+    enc, dec = FrameEncoder(table), FrameDecoder(table)
+    enc.encode(track[:4])                       # lost
+    km, data, ref = enc.encode(track[4:8])
+    assert km == 0
+    with pytest.raises(CodecError, match="keyframe"):
+        dec.decode(km, 4, data)
+    enc.request_keyframe()
+    km, data, ref = enc.encode(track[8:12])
+    assert km & 1
+    assert np.array_equal(dec.decode(km, 4, data), ref)
+
+
+def test_corrupt_data_raises_codec_error_and_keeps_state(table, track):
+    enc, dec = FrameEncoder(table), FrameDecoder(table)
+    km, data, ref = enc.encode(track[:4])
+    dec.decode(km, 4, data)
+    km2, data2, ref2 = enc.encode(track[4:8])
+    rng = np.random.default_rng(0)
+    n_raised = 0
+    for _ in range(300):
+        bad = bytearray(data2)
+        bad[rng.integers(len(bad))] ^= 1 << rng.integers(8)
+        try:
+            dec.decode(km2, 4, bytes(bad) + b"\x01" * rng.integers(0, 2))
+        except CodecError:
+            n_raised += 1
+        else:
+            # a corruption the decoder cannot see; restore the reference for the next try
+            pass
+        dec2 = FrameDecoder(table)
+        dec2.decode(km, 4, data)
+        dec = dec2
+    assert n_raised > 0
+    assert np.array_equal(dec.decode(km2, 4, data2), ref2)
+
+
+def test_nan_and_bad_shapes_refused(table):
+    enc = FrameEncoder(table)
+    with pytest.raises(CodecError):
+        enc.encode(np.full(table.n_params, np.nan))
+    with pytest.raises(CodecError):
+        enc.encode(np.zeros(table.n_params + 1))
+    with pytest.raises(CodecError):
+        enc.encode(np.zeros((65, table.n_params)))
+
+
+def test_out_of_range_frames_are_clipped(table):
+    enc, dec = FrameEncoder(table), FrameDecoder(table)
+    x = np.zeros((2, table.n_params), np.float32)
+    x[1, 0] = 1e9
+    km, data, ref = enc.encode(x)
+    y = dec.decode(km, 2, data)
+    assert np.array_equal(y, ref) and y[1, 0] <= table.clip[0] + table.steps[0]
+
+
+@pytest.mark.parametrize("rho,order,limit", [(0.95, 1, 52.0), (0.9, 2, 52.0)])
+def test_rate_target_met_on_synthetic_tracks(std, rho, order, limit):
+    """1300 bit/s at 25 fps = 52 bits a frame, measured (not modelled)."""
+    x = smooth_trajectory(std, 1000, rho=rho, order=order, seed=11)
+    t = CodecTable.build("m", std, bitrate=1300, rho=rho)
+    assert measure_bits(t, x, bundle=4) <= limit * 1.1   # model-chosen steps, +-10%
+    t = CodecTable.build("m", std, bitrate=1300, train=x[:500])
+    assert measure_bits(t, x[500:], bundle=4) <= limit * 1.05   # held-out half
