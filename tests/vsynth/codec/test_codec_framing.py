@@ -1,0 +1,64 @@
+from __future__ import annotations
+
+import random
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vsynth.codec import Deframer, cobs_decode, cobs_encode, crc16, frame
+from vsynth.errors import CodecError
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=1200))
+def test_cobs_roundtrip(data):
+    enc = cobs_encode(data)
+    assert 0 not in enc
+    assert cobs_decode(enc) == data
+    assert len(enc) <= len(data) + len(data) // 254 + 1
+
+
+def test_crc_is_ccitt_false():
+    assert crc16(b"123456789") == 0x29B1
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.binary(min_size=1, max_size=300), max_size=10), st.integers(1, 50))
+def test_deframer_any_chunking(packets, chunk):
+    stream = b"\x00" + b"".join(frame(p) for p in packets)
+    d = Deframer()
+    out = []
+    for i in range(0, len(stream), chunk):
+        out.extend(d.feed(stream[i:i + chunk]))
+    assert out == packets
+
+
+def test_resync_after_garbage_and_oversize():
+    good = [bytes([i]) * (10 + i) for i in range(5)]
+    d = Deframer(max_packet=100)
+    stream = (b"garbage\x01\x02\x00" + frame(good[0]) + b"\xff" * 5000 + b"\x00" + frame(good[1])
+              + cobs_encode(b"x" * 50) + b"\x00" + frame(good[2]))
+    assert d.feed(stream) == good[:3]
+    assert d.stats["oversize"] == 1 and d.stats["crc_errors"] + d.stats["cobs_errors"] >= 2
+    assert len(d._buf) == 0
+
+
+def test_bit_errors_never_pass_as_good():
+    rng = random.Random(5)
+    pkts = [rng.randbytes(rng.randint(5, 60)) for _ in range(3000)]
+    stream = bytearray(b"".join(frame(p) for p in pkts))
+    for _ in range(len(stream) * 8 // 300):   # BER ~3e-3
+        i = rng.randrange(len(stream))
+        stream[i] ^= 1 << rng.randrange(8)
+    got = Deframer().feed(bytes(stream))
+    sent = set(pkts)
+    assert all(p in sent for p in got)
+    assert len(got) > 1000
+
+
+def test_frame_refuses_oversize():
+    with pytest.raises(CodecError):
+        frame(b"x" * 2000)
+    with pytest.raises(CodecError):
+        frame(b"")
