@@ -3,8 +3,17 @@ from __future__ import annotations
 import msgpack
 import pytest
 
-from vsynth.codec import (Frames, Hello, KeyframeRequest, Kind, Packet, PacketVersionError,
-                          Status, pack_packet, unpack_packet)
+from vsynth.codec import (
+    Frames,
+    Hello,
+    KeyframeRequest,
+    Kind,
+    Packet,
+    PacketVersionError,
+    Status,
+    pack_packet,
+    unpack_packet,
+)
 from vsynth.errors import CodecError
 
 SAMPLES = [

@@ -32,7 +32,7 @@ def test_skewed_bits_cost_little():
 
 
 def test_reading_far_past_the_end_raises():
-    dec, probs = RangeDecoder(b"\x12"), [1024]
+    dec = RangeDecoder(b"\x12")
     with pytest.raises(CodecError):
         for _ in range(10000):
             dec.bypass(8)

@@ -2,8 +2,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from vsynth.codec import (Authenticator, CodecTable, FramesEvent, LossEvent, Receiver, Sender,
-                          StatusEvent, frame)
+from vsynth.codec import (
+    Authenticator,
+    CodecTable,
+    FramesEvent,
+    LossEvent,
+    Receiver,
+    Sender,
+    StatusEvent,
+    frame,
+)
 
 KEY = b"k" * 32
 
