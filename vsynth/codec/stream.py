@@ -87,6 +87,8 @@ class Sender:
         self.frame_index = 0
         self._pending: list[np.ndarray] = []
         self._first = 0
+        self.last_first_index: int | None = None   # the last FRAMES packet's frames, as
+        self.last_decoded: np.ndarray | None = None  # the receiver will decode them
         self._last_hello: float | None = None
         self.stats = {"packets": 0, "frames": 0, "payload_bytes": 0, "packet_bytes": 0,
                       "keyframe_requests": 0, "bad_replies": 0}
@@ -132,6 +134,7 @@ class Sender:
         frames = np.stack(self._pending)
         self._pending = []
         keymask, data, decoded = self.encoder.encode(frames)
+        self.last_first_index = self._first
         self.last_decoded = decoded
         self.stats["frames"] += len(frames)
         self.stats["payload_bytes"] += len(data)
@@ -208,7 +211,7 @@ class Receiver:
     """
 
     def __init__(self, table: CodecTable, auth: Authenticator | None = None,
-                 require_hello: bool = True, request_interval: float = 0.5,
+                 require_hello: bool = True, request_interval: float = 0.1,
                  clock: Callable[[], float] = time.monotonic, replay_window: int = 64) -> None:
         self.table = table
         self.auth = auth

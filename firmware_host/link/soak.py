@@ -1,0 +1,101 @@
+"""Soak test: run a track through Sender -> link -> Receiver -> PlayoutBuffer.
+
+Used by the loss and corruption tests and by ``tools/bench/codec_loss.py``; works with any
+link pair (``loop_pair("loop://?stream=1&ber=1e-3")``, a pty serial pair, UDP sockets).
+Every frame the receiver hands out as decoded is compared bit for bit with what the
+sender's encoder reconstructed for that frame index: ``wrong_frames`` must be 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from firmware_host.link.base import Link
+from vsynth.codec import Authenticator, CodecTable, FramesEvent, PlayoutBuffer, Receiver, Sender
+
+__all__ = ["run_soak"]
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def run_soak(table: CodecTable, track: np.ndarray, tx: Link, rx: Link, bundle: int = 1,
+             key: bytes | None = None, depth: int | None = None,
+             recv_timeout: float = 0.0, real_time: bool = False) -> dict:
+    """Send ``track`` (n_frames, n_params) from ``tx`` to ``rx``; return statistics.
+
+    The clock is simulated (one frame period per frame) unless ``real_time``.  Replies
+    (KEYFRAME_REQUEST) travel back from ``rx`` to ``tx``.
+
+    Returns
+    -------
+    dict
+        ``frames``, ``decoded`` (frames decoded by the receiver), ``wrong_frames``
+        (decoded frames that differ from the sender's reconstruction: must be 0),
+        ``identical`` (bool: every frame decoded and equal), playout state counts,
+        receiver / deframer / link statistics, ``payload_bits_per_frame`` and
+        ``wire_bits_per_frame`` (packets including headers, tags and framing).
+    """
+    import time
+
+    clock = _Clock() if not real_time else time.monotonic
+    s = Sender(table, auth=Authenticator(key, "sender") if key else None, bundle=bundle,
+               clock=clock)
+    r = Receiver(table, auth=Authenticator(key, "receiver") if key else None, clock=clock)
+    play = PlayoutBuffer(table.mean, depth=depth or bundle + 1)
+    refs: dict[int, np.ndarray] = {}
+    got: dict[int, np.ndarray] = {}
+    wrong = 0
+    wire_bytes = 0
+    dt = 1.0 / table.fps
+
+    def deliver(packets):
+        nonlocal wrong
+        for p in packets:
+            for ev in r.feed_datagram(p):
+                if isinstance(ev, FramesEvent):
+                    for i, f in enumerate(ev.frames):
+                        idx = ev.first_index + i
+                        ref = refs.get(idx)
+                        if ref is None or not np.array_equal(ref, f):
+                            wrong += 1
+                        got[idx] = f
+                    play.push(ev.first_index, ev.frames)
+
+    def send(packets):
+        nonlocal wire_bytes
+        for p in packets:
+            wire_bytes += len(p) + (len(p) // 254 + 4 if tx.stream else 0)
+            if s.last_decoded is not None:
+                for i, f in enumerate(s.last_decoded):
+                    refs[s.last_first_index + i] = f
+            tx.send(p)
+
+    x = np.asarray(track, dtype=np.float32)
+    for i in range(len(x) + 10):
+        if not real_time:
+            clock.t += dt
+        if i < len(x):
+            send(s.push(x[i]))
+        elif i == len(x):
+            send(s.flush())
+        deliver(rx.recv(recv_timeout))
+        for p in r.replies():
+            rx.send(p)
+        for p in tx.recv(0.0):
+            send(s.handle(p))
+        play.pop()
+    if real_time:
+        deliver(rx.recv(0.5))
+    identical = wrong == 0 and len(got) == len(x) and all(
+        np.array_equal(got[k], refs[k]) for k in range(len(x)))
+    return {"frames": len(x), "decoded": len(got), "wrong_frames": wrong,
+            "identical": identical, "playout": {k: v for k, v in play.stats.items()},
+            "receiver": dict(r.stats), "sender": dict(s.stats),
+            "payload_bits_per_frame": 8.0 * s.stats["payload_bytes"] / max(1, len(x)),
+            "wire_bits_per_frame": 8.0 * wire_bytes / max(1, len(x))}
