@@ -29,7 +29,8 @@ def run_soak(table: CodecTable, track: np.ndarray, tx: Link, rx: Link, bundle: i
              recv_timeout: float = 0.0, real_time: bool = False) -> dict:
     """Send ``track`` (n_frames, n_params) from ``tx`` to ``rx``; return statistics.
 
-    The clock is simulated (one frame period per frame) unless ``real_time``.  Replies
+    The clock is simulated (one frame period per frame) unless ``real_time``, in which
+    case frames are produced at ``table.fps`` in real time.  Replies
     (KEYFRAME_REQUEST) travel back from ``rx`` to ``tx``.
 
     Returns
@@ -77,9 +78,12 @@ def run_soak(table: CodecTable, track: np.ndarray, tx: Link, rx: Link, bundle: i
             tx.send(p)
 
     x = np.asarray(track, dtype=np.float32)
+    t0 = time.monotonic()
     for i in range(len(x) + 10):
         if not real_time:
             clock.t += dt
+        else:   # pace the producer at the frame rate, like a camera
+            time.sleep(max(0.0, t0 + i * dt - time.monotonic()))
         if i < len(x):
             send(s.push(x[i]))
         elif i == len(x):
