@@ -85,10 +85,11 @@ def run_soak(table: CodecTable, track: np.ndarray, tx: Link, rx: Link, bundle: i
         else:   # pace the producer at the frame rate, like a camera
             time.sleep(max(0.0, t0 + i * dt - time.monotonic()))
         if i < len(x):
-            send(s.push(x[i]))
-        elif i == len(x):
-            send(s.flush())
-        deliver(rx.recv(recv_timeout))
+            out = s.push(x[i])
+        else:
+            out = s.flush() if i == len(x) else []
+        send(out)
+        deliver(rx.recv(recv_timeout if out else 0.0))
         for p in r.replies():
             rx.send(p)
         for p in tx.recv(0.0):

@@ -10,7 +10,7 @@ from vsynth.codec import Deframer, cobs_decode, cobs_encode, crc16, frame
 from vsynth.errors import CodecError
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(st.binary(max_size=1200))
 def test_cobs_roundtrip(data):
     enc = cobs_encode(data)
@@ -23,7 +23,7 @@ def test_crc_is_ccitt_false():
     assert crc16(b"123456789") == 0x29B1
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100, deadline=None, derandomize=True)
 @given(st.lists(st.binary(min_size=1, max_size=300), max_size=10), st.integers(1, 50))
 def test_deframer_any_chunking(packets, chunk):
     stream = b"\x00" + b"".join(frame(p) for p in packets)

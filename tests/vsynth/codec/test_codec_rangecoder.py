@@ -8,7 +8,7 @@ from vsynth.codec.rangecoder import RangeDecoder, RangeEncoder
 from vsynth.errors import CodecError
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(st.lists(st.tuples(st.integers(0, 7), st.booleans()), max_size=400),
        st.lists(st.tuples(st.integers(0, 2 ** 20), st.integers(0, 20)), max_size=6))
 def test_roundtrip(bits, bypass):
