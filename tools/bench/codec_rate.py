@@ -17,8 +17,7 @@ import argparse
 
 import numpy as np
 
-from vsynth.codec import (Authenticator, CodecTable, FrameEncoder, Sender, frame,
-                          smooth_trajectory)
+from vsynth.codec import Authenticator, CodecTable, FrameEncoder, Sender, frame, smooth_trajectory
 
 
 def code(table, x, bundle=4):

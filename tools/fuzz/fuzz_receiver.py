@@ -17,8 +17,7 @@ import atheris
 with atheris.instrument_imports():
     import numpy as np
 
-    from vsynth.codec import (CodecTable, FramesEvent, Receiver, Sender, frame,
-                              smooth_trajectory)
+    from vsynth.codec import CodecTable, FramesEvent, Receiver, Sender, frame, smooth_trajectory
 
 STD = 3.0 * 0.85 ** np.arange(25)
 TABLE = CodecTable.build("fuzz-model", STD)

@@ -18,9 +18,17 @@ keyframe contexts       zero flag, sign, "|q| > m" (m = 1, 2, 3, >= 4)
 Contexts start from the table's priors at every keyframe and adapt across the frames and
 packets of a group of pictures (a lost packet breaks the prediction chain anyway, so this
 costs no robustness).  One packet's frames are one range-coded byte string.
+
+Loss recovery without a keyframe: the encoder keeps its state after each of the last
+``history`` bundles.  When a receiver reports the last frame it decoded
+(:meth:`FrameEncoder.recover_from`), the next bundle is predicted from the state after that
+frame and says so (``back`` = how many frames before the bundle its reference lies), so the
+receiver, whose state is still the one after that frame, can decode it.
 """
 
 from __future__ import annotations
+
+from collections import OrderedDict
 
 import numpy as np
 
@@ -29,9 +37,10 @@ from vsynth.codec.rangecoder import RangeDecoder, RangeEncoder
 from vsynth.codec.table import N_DELTA_CTX, N_INTRA_CTX, CodecTable
 from vsynth.errors import CodecError
 
-__all__ = ["FrameEncoder", "FrameDecoder", "measure_bits", "MAX_BUNDLE"]
+__all__ = ["FrameEncoder", "FrameDecoder", "measure_bits", "MAX_BUNDLE", "MAX_BACK"]
 
 MAX_BUNDLE = 64
+MAX_BACK = 4096     # furthest reference (in frames) a bundle may name
 _UNARY = 14
 _MAX_GAMMA = 30
 
@@ -161,15 +170,34 @@ class FrameEncoder:
     ``table.keyframe_interval`` frames, and after :meth:`request_keyframe`.
     """
 
-    def __init__(self, table: CodecTable) -> None:
+    def __init__(self, table: CodecTable, history: int = 64) -> None:
         self.table = table
         self._st = _State(table)
         self._since_key = None  # frames since the last keyframe; None = never
         self._want_key = True
+        self.next_index = 0     # index of the next frame to be coded
+        self.last_back = 0      # the last bundle's reference distance (0: previous frame)
+        self._history: OrderedDict[int, _State] = OrderedDict()
+        self._history_len = max(1, int(history))
+        self._recover: tuple[int, _State] | None = None
 
     def request_keyframe(self) -> None:
         """Make the next frame a keyframe (e.g. on a receiver's KEYFRAME_REQUEST)."""
         self._want_key = True
+        self._recover = None
+
+    def recover_from(self, last_index: int) -> bool:
+        """Predict the next bundle from the state after frame ``last_index``.
+
+        Returns False (and requests a keyframe instead) when that state is no longer kept
+        or ``last_index`` did not end a bundle.
+        """
+        st = self._history.get(last_index)
+        if st is None or not st.valid or self.next_index - 1 - last_index > MAX_BACK:
+            self.request_keyframe()
+            return False
+        self._recover = (last_index, st)
+        return True
 
     def encode(self, frames: np.ndarray) -> tuple[int, bytes, np.ndarray]:
         """Code a bundle of consecutive frames.
@@ -187,6 +215,12 @@ class FrameEncoder:
             The range-coded frames.
         decoded : ndarray of float32, shape (n, n_params)
             What the decoder will reconstruct (the closed-loop reference).
+
+        Notes
+        -----
+        The bundle's frames are numbered from :attr:`next_index` (before the call);
+        :attr:`last_back` says which frame it is predicted from
+        (``first_index - 1 - last_back``); the packet must carry both.
         """
         t = self.table
         x = np.asarray(frames, dtype=np.float64)
@@ -200,6 +234,13 @@ class FrameEncoder:
         m = t.mean.astype(np.float64)
         c = t.clip.astype(np.float64)
         x = np.clip(x, m - c, m + c)
+        first = self.next_index
+        back = 0
+        if self._recover is not None:
+            last, st = self._recover
+            self._recover = None
+            self._st = st.copy()
+            back = first - 1 - last
         enc = RangeEncoder()
         keymask = 0
         out = np.empty(x.shape, dtype=np.float32)
@@ -213,6 +254,11 @@ class FrameEncoder:
             else:
                 self._since_key += 1
             out[i] = _code_frame(t, self._st, key, enc, x[i])
+        self.last_back = 0 if keymask & 1 else back
+        self.next_index = first + x.shape[0]
+        self._history[self.next_index - 1] = self._st.copy()
+        while len(self._history) > self._history_len:
+            self._history.popitem(last=False)
         return keymask, enc.finish(), out
 
 
@@ -225,26 +271,35 @@ class FrameDecoder:
 
     Notes
     -----
-    A delta bundle that does not follow the last decoded bundle (a packet was lost, or no
-    keyframe has been seen) cannot be decoded: call :meth:`invalidate` on a gap, and
-    :meth:`decode` raises :class:`~vsynth.errors.CodecError` until a keyframe arrives.
-    A bundle that fails any check leaves the decoder state unchanged.
+    The decoder's state is always the one after the last frame it decoded
+    (:attr:`last_index`); a delta bundle decodes only if its reference is that frame
+    (:meth:`can_decode`).  A bundle that fails any check leaves the state unchanged.
     """
 
     def __init__(self, table: CodecTable) -> None:
         self.table = table
         self._st = _State(table)
+        self.last_index: int | None = None
 
     @property
     def synchronised(self) -> bool:
-        """True when delta frames can be decoded (a keyframe and no gap since)."""
+        """True once a keyframe has been decoded (and :meth:`invalidate` not called)."""
         return self._st.valid
 
     def invalidate(self) -> None:
-        """Forget the reference (after a lost packet): wait for the next keyframe."""
+        """Forget the reference: wait for the next keyframe."""
         self._st.valid = False
+        self.last_index = None
 
-    def decode(self, keymask: int, n: int, data: bytes) -> np.ndarray:
+    def can_decode(self, keymask: int, first_index: int, back: int) -> bool:
+        """Whether a bundle starting at ``first_index`` with reference distance ``back``
+        (or starting with a keyframe) decodes from the current state."""
+        if keymask & 1:
+            return True
+        return self._st.valid and self.last_index == first_index - 1 - back
+
+    def decode(self, keymask: int, n: int, data: bytes, first_index: int | None = None,
+               back: int = 0) -> np.ndarray:
         """Decode ``n`` frames.
 
         Parameters
@@ -254,6 +309,10 @@ class FrameDecoder:
         n : int
             Number of frames, ``1 <= n <= MAX_BUNDLE``.
         data : bytes
+        first_index : int, optional
+            Index of the first frame; with it, the reference (``first_index - 1 - back``)
+            is checked against :attr:`last_index`.
+        back : int
 
         Returns
         -------
@@ -266,6 +325,10 @@ class FrameDecoder:
             raise CodecError(f"keyframe mask {keymask!r} does not fit {n} frames")
         if not keymask & 1 and not self._st.valid:
             raise CodecError("delta frames without a reference: waiting for a keyframe")
+        if first_index is not None and not self.can_decode(keymask, first_index, back):
+            raise CodecError(f"bundle at frame {first_index} is predicted from frame "
+                             f"{first_index - 1 - back}, the decoder holds frame "
+                             f"{self.last_index}: waiting for a keyframe or recovery")
         st = self._st.copy()
         dec = RangeDecoder(data)
         out = np.empty((n, t.n_params), dtype=np.float32)
@@ -281,6 +344,10 @@ class FrameDecoder:
             raise CodecError(f"{dec.n - dec.pos} unread bytes after the coded frames: "
                              "corrupt data")
         self._st = st
+        if first_index is not None:
+            self.last_index = first_index + n - 1
+        elif self.last_index is not None:
+            self.last_index += n
         return out
 
 

@@ -15,8 +15,10 @@ Payloads (declared as data in :data:`SCHEMA`):
 * HELLO ``{"codec": int, "model": str, "table": bin(8), "fps": float, "n": int,
   "session": int}`` -- codec version, model id, codec table hash, frame rate, number of
   parameters, and a sender session id (new on every sender start).
-* FRAMES ``[first_index, n_frames, keymask, data]`` -- ``n_frames`` consecutive coded
-  frames from frame number ``first_index``; bit ``i`` of ``keymask`` marks a keyframe.
+* FRAMES ``[first_index, n_frames, keymask, back, data]`` -- ``n_frames`` consecutive
+  coded frames from frame number ``first_index``; bit ``i`` of ``keymask`` marks a
+  keyframe; the first frame is predicted from frame ``first_index - 1 - back`` (0 normally,
+  more after a loss recovery; ignored when frame 0 is a keyframe).
 * KEYFRAME_REQUEST ``{"last": int, "why": str}`` -- last frame decoded (-1: none).
 * STATUS ``{"code": str, "text": str}`` -- one of :data:`STATUS_CODES` and a message.
 
@@ -75,6 +77,7 @@ class Frames:
     first_index: int
     n_frames: int
     keymask: int
+    back: int
     data: bytes
 
 
@@ -107,7 +110,7 @@ SCHEMA = {
                          ("table", bytes, (8, 8)), ("fps", float, (0.0, 1000.0)),
                          ("n", int, (1, 4096)), ("session", int, (0, _U64))]),
     Kind.FRAMES: ("array", [(0, int, (0, _U64)), (1, int, (1, 64)), (2, int, (0, _U64)),
-                            (3, bytes, (0, MAX_PACKET))]),
+                            (3, int, (0, 4096)), (4, bytes, (0, MAX_PACKET))]),
     Kind.KEYFRAME_REQUEST: ("map", [("last", int, (-1, _U64)), ("why", str, _MAX_STR)]),
     Kind.STATUS: ("map", [("code", str, _MAX_STR), ("text", str, _MAX_STR)]),
 }
@@ -138,7 +141,7 @@ def _payload_to_wire(kind: Kind, p: Any) -> Any:
         return {"codec": p.codec_version, "model": p.model_id, "table": bytes(p.table_hash),
                 "fps": float(p.fps), "n": p.n_params, "session": p.session}
     if kind == Kind.FRAMES:
-        return [p.first_index, p.n_frames, p.keymask, bytes(p.data)]
+        return [p.first_index, p.n_frames, p.keymask, p.back, bytes(p.data)]
     if kind == Kind.KEYFRAME_REQUEST:
         return {"last": p.last_index, "why": p.reason}
     return {"code": p.code, "text": p.text}
@@ -159,6 +162,9 @@ def _payload_from_wire(kind: Kind, w: Any) -> Any:
     obj = _CLASSES[kind](*vals)
     if kind == Kind.FRAMES and obj.keymask >= 1 << obj.n_frames:
         raise CodecError("FRAMES: keyframe mask has bits beyond the frame count")
+    if kind == Kind.FRAMES and (obj.back != 0 if obj.keymask & 1
+                                else obj.back > obj.first_index - 1):
+        raise CodecError("FRAMES: reference frame out of range")
     if kind == Kind.STATUS and obj.code not in STATUS_CODES:
         raise CodecError(f"STATUS: unknown code {obj.code!r:.40}")
     return obj

@@ -69,11 +69,19 @@ class Sender:
         Seconds, monotonic (``time.monotonic``); injectable for tests.
     seq_start : int, optional
         First sequence number (default: wall-clock microseconds with auth, else 0).
+    request_holdoff : float
+        Seconds during which a repeated identical KEYFRAME_REQUEST is ignored.
+
+    Notes
+    -----
+    A KEYFRAME_REQUEST naming the last frame the receiver decoded is answered by a bundle
+    predicted from that frame (cheap) when the encoder still holds its state, otherwise by
+    a keyframe; a request without one (start, mismatch) also gets a HELLO.
     """
 
     def __init__(self, table: CodecTable, auth: Authenticator | None = None, bundle: int = 1,
                  hello_interval: float = 5.0, clock: Callable[[], float] = time.monotonic,
-                 seq_start: int | None = None) -> None:
+                 seq_start: int | None = None, request_holdoff: float = 0.3) -> None:
         if not 1 <= bundle <= MAX_BUNDLE:
             raise ValueError(f"bundle must be 1..{MAX_BUNDLE}")
         self.table = table
@@ -90,8 +98,10 @@ class Sender:
         self.last_first_index: int | None = None   # the last FRAMES packet's frames, as
         self.last_decoded: np.ndarray | None = None  # the receiver will decode them
         self._last_hello: float | None = None
+        self.request_holdoff = request_holdoff
+        self._last_req: tuple = (None, None, -1e300)
         self.stats = {"packets": 0, "frames": 0, "payload_bytes": 0, "packet_bytes": 0,
-                      "keyframe_requests": 0, "bad_replies": 0}
+                      "keyframe_requests": 0, "recoveries": 0, "bad_replies": 0}
         self._replay = ReplayWindow()
 
     def _packet(self, kind: Kind, payload) -> bytes:
@@ -133,12 +143,14 @@ class Sender:
             return []
         frames = np.stack(self._pending)
         self._pending = []
+        first = self.encoder.next_index
         keymask, data, decoded = self.encoder.encode(frames)
-        self.last_first_index = self._first
+        self.last_first_index = first
         self.last_decoded = decoded
         self.stats["frames"] += len(frames)
         self.stats["payload_bytes"] += len(data)
-        return [self._packet(Kind.FRAMES, Frames(self._first, len(frames), keymask, data))]
+        return [self._packet(Kind.FRAMES, Frames(first, len(frames), keymask,
+                                                 self.encoder.last_back, data))]
 
     def handle(self, data: bytes) -> list[bytes]:
         """Process one packet from the receiver; return packets to send in reply."""
@@ -152,9 +164,19 @@ class Sender:
             log.debug("sender: refused a reply: %s", e)
             return []
         if pkt.kind == Kind.KEYFRAME_REQUEST:
+            req: KeyframeRequest = pkt.payload
+            now = self.clock()
+            if (req.last_index, req.reason) == self._last_req[:2] and \
+                    now - self._last_req[2] < self.request_holdoff:
+                return []          # the answer to this one is already on its way
+            self._last_req = (req.last_index, req.reason, now)
             self.stats["keyframe_requests"] += 1
-            self.encoder.request_keyframe()
-            return [self.hello()]
+            if req.last_index >= 0 and self.encoder.recover_from(req.last_index):
+                self.stats["recoveries"] += 1
+            else:
+                self.encoder.request_keyframe()
+            if req.last_index < 0 or req.reason in ("start", "waiting_for_hello"):
+                return [self.hello()]
         return []
 
 
@@ -332,29 +354,27 @@ class Receiver:
             self.stats["stale"] += 1
             self._stale_run += 1
             if self._stale_run >= 3:   # sender restarted and we missed its HELLO
+                self.decoder.invalidate()
+                self._expected = None
                 self._want_key = True
             return events
         self._stale_run = 0
         if self._expected is not None and f.first_index > self._expected:
             self.stats["lost_frames"] += f.first_index - self._expected
             events.append(LossEvent(self._expected, f.first_index))
-            self.decoder.invalidate()
-        if not f.keymask & 1 and not self.decoder.synchronised:
+        self._expected = f.first_index + f.n_frames
+        if not self.decoder.can_decode(f.keymask, f.first_index, f.back):
             self.stats["undecodable"] += 1
             self._want_key = True
-            self._expected = f.first_index + f.n_frames
             return events
         try:
-            frames = self.decoder.decode(f.keymask, f.n_frames, f.data)
+            frames = self.decoder.decode(f.keymask, f.n_frames, f.data, f.first_index, f.back)
         except CodecError as e:
             self.stats["malformed"] += 1
             log.debug("receiver: bad frame data: %s", e)
-            self.decoder.invalidate()
             self._want_key = True
-            self._expected = f.first_index + f.n_frames
             return events
         self._want_key = False
-        self._expected = f.first_index + f.n_frames
         self.stats["frames"] += f.n_frames
         events.append(FramesEvent(f.first_index, frames, pkt.timestamp_ms))
         return events
@@ -374,8 +394,9 @@ class Receiver:
         if self._last_request is not None and now - self._last_request < self.request_interval:
             return []
         self._last_request = now
-        last = -1 if self._expected is None else self._expected - 1
-        why = self.refusal or ("loss" if self._expected is not None else "start")
+        last = self.decoder.last_index if self.decoder.synchronised else None
+        why = self.refusal or ("loss" if last is not None else "start")
+        last = -1 if last is None else last
         data = pack_packet(Packet(Kind.KEYFRAME_REQUEST, self._seq, _ms(self.clock),
                                   KeyframeRequest(last, why)))
         self._seq += 1

@@ -127,7 +127,7 @@ def test_arbitrary_msgpack_objects(obj):
     r = Receiver(TABLE)
     r.feed_datagram(PKTS[0])
     for o in (obj, [1, 2, 0, 0, obj], [1, 1, 0, 0, obj], [1, 4, 0, 0, obj], [1, 2, 5, 5,
-                                                                               [0, 4, 1, obj]]):
+                                                                               [0, 4, 1, 0, obj]]):
         try:
             data = msgpack.packb(o, use_bin_type=True)
         except (OverflowError, ValueError, TypeError):

@@ -97,6 +97,30 @@ def test_loss_triggers_request_and_recovery(table, track):
     assert 4 not in got and 5 not in got       # delta after the gap: undecodable
     assert max(got) == 59 and s.stats["keyframe_requests"] == 1
     assert r.stats["undecodable"] == 1
+    assert s.stats["recoveries"] == 1          # answered by a recovery bundle, no keyframe
+    assert sorted(got) == [i for i in range(60) if i not in (4, 5)]
+
+
+def test_recovery_bundle_decodes_identically(table, track):
+    clock = Clock()
+    s, r = Sender(table, bundle=3, clock=clock), Receiver(table, clock=clock)
+    events, refs, sent = [], {}, 0
+    for f in track[:90]:
+        clock.t += 0.04
+        for p in s.push(f):
+            sent += 1
+            if s.last_decoded is not None:
+                for j, g in enumerate(s.last_decoded):
+                    refs[s.last_first_index + j] = g
+            if sent not in (6, 7, 15):        # lose a few FRAMES packets
+                events += r.feed(frame(p))
+        for q in r.replies():
+            for p in s.handle(q):
+                events += r.feed(frame(p))
+    got = _frames(events)
+    assert s.stats["recoveries"] >= 2 and r.stats["lost_frames"] >= 9
+    assert all(np.array_equal(got[k], refs[k]) for k in got)
+    assert len(got) >= 90 - 9 - 2 * 3
 
 
 def test_sender_restart_is_followed(table, track):
