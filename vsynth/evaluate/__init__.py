@@ -1,0 +1,1 @@
+"""Evaluation: objective measures, leave-one-out runs, plots, and the Turing test."""
