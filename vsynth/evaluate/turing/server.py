@@ -25,6 +25,7 @@ import logging
 import os
 import re
 import socket
+from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import urlsplit
@@ -119,6 +120,15 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _error(self, status: int, message: str) -> None:
         self._json(status, {"error": message})
+
+    def send_error(self, code, message=None, explain=None):
+        """Errors of ``http.server`` itself (bad request line, headers too long) as JSON."""
+        self.close_connection = True
+        try:
+            phrase = HTTPStatus(code).phrase
+        except ValueError:
+            phrase = "error"
+        self._error(code, message or phrase)
 
     def _guard(self, fn) -> None:
         try:
