@@ -154,7 +154,8 @@ def _simulate(args) -> int:
     from vsynth.evaluate.turing import AnswerStore, load_study, simulate_viewers
 
     study = load_study(args.study)
-    viewers = simulate_viewers(study, AnswerStore(study), args.viewers, args.accuracy,
+    store = AnswerStore(study, synchronous="NORMAL")
+    viewers = simulate_viewers(study, store, args.viewers, args.accuracy,
                                args.real_accuracy, args.seed)
     log.info("added %d simulated viewers, %d answers", len(viewers),
              len(viewers) * len(study.order))

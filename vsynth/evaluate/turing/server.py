@@ -274,6 +274,10 @@ class TuringServer(ThreadingHTTPServer):
         self.study, self.store = study, store
         super().__init__(address, _Handler)
 
+    def server_close(self):
+        super().server_close()
+        self.store.close()
+
     def handle_error(self, request, client_address):  # pragma: no cover - logged only
         log.debug("connection error from %s", client_address, exc_info=True)
 

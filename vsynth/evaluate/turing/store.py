@@ -72,28 +72,50 @@ class AnswerStore:
     study : Study
     path : path-like, optional
         Database file; default ``<study>/answers.sqlite``.
+    synchronous : {"FULL", "NORMAL"}
+        SQLite's ``synchronous`` setting. ``FULL`` (the server's) also survives a power
+        cut; ``NORMAL`` survives a killed process only, and is much faster for bulk use
+        such as simulated viewers.
     """
 
-    def __init__(self, study: Study, path: str | os.PathLike | None = None):
+    def __init__(self, study: Study, path: str | os.PathLike | None = None,
+                 synchronous: str = "FULL"):
+        if synchronous not in ("FULL", "NORMAL"):
+            raise VsynthError(f"synchronous={synchronous!r}: use 'FULL' or 'NORMAL'")
+        self._sync = synchronous
         self.study = study
         self.path = Path(path) if path is not None else study.path / DB_NAME
         self._orders: dict[str, list[str]] = {}
-        with self._connect() as c:
+        # Held open for the store's life: the last connection to close checkpoints the WAL
+        # and deletes it, which would make every short-lived connection's close slow.
+        c = self._anchor = self._connect().thing
+        try:
             c.execute("PRAGMA journal_mode=WAL")
             c.executescript(_SCHEMA)
             c.execute("INSERT OR IGNORE INTO meta VALUES ('study', ?)", (study.study_id,))
             row = c.execute("SELECT value FROM meta WHERE key = 'study'").fetchone()
+        except sqlite3.DatabaseError as e:
+            c.close()
+            raise FormatError(f"{self.path}: not a usable answer database ({e})") from e
         if row[0] != study.study_id:
+            c.close()
             raise FormatError(f"{self.path}: holds answers of study {row[0]!r}, "
                               f"not {study.study_id!r}")
 
+    def close(self) -> None:
+        """Close the store's long-lived connection (checkpointing the WAL)."""
+        self._anchor.close()
+
     def _connect(self) -> closing[sqlite3.Connection]:
+        c = None
         try:
             c = sqlite3.connect(self.path, timeout=15.0, isolation_level=None)
+            c.execute(f"PRAGMA synchronous={self._sync}")
+            c.execute("PRAGMA foreign_keys=ON")
         except sqlite3.Error as e:
-            raise FormatError(f"{self.path}: cannot open answer database ({e})") from e
-        c.execute("PRAGMA synchronous=FULL")
-        c.execute("PRAGMA foreign_keys=ON")
+            if c is not None:
+                c.close()
+            raise FormatError(f"{self.path}: not a usable answer database ({e})") from e
         return closing(c)
 
     def order(self, viewer: str) -> list[str]:

@@ -34,7 +34,8 @@ def server(study):
     """A running server on a free loopback port; yields it (``srv.url`` is the base URL)."""
     srv = make_server(study.path, "127.0.0.1", 0)
     srv.url = f"http://127.0.0.1:{srv.server_address[1]}"
-    th = threading.Thread(target=srv.serve_forever, daemon=True)
+    th = threading.Thread(target=srv.serve_forever, kwargs={"poll_interval": 0.05},
+                          daemon=True)
     th.start()
     yield srv
     srv.shutdown()

@@ -83,7 +83,7 @@ def test_simulated_viewers_are_recovered(tmp_path):
     """12 viewers x 10 sentences, known accuracies: the report's rows recover them."""
     study = write_study(tmp_path / "study", sentence_clips(10, eye_y=None), seed=2)
     acc, real = {"shape": 0.7167, "separate": 0.5292, "combined": 0.6042}, 0.6
-    simulate_viewers(study, AnswerStore(study), 12, acc, real, seed=11)
+    simulate_viewers(study, AnswerStore(study, synchronous="NORMAL"), 12, acc, real, seed=11)
     summary, text, paths = write_report(study.path)
     want = expected_accuracy(acc, real, study)
     for m, d in summary["modes"].items():

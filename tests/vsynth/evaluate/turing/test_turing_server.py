@@ -214,3 +214,47 @@ def test_answers_survive_a_kill(study):
     with sqlite3.connect(study.path / "answers.sqlite") as c:
         assert c.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
         assert c.execute("SELECT COUNT(*) FROM answers").fetchone()[0] == 5
+
+
+def test_concurrent_viewers_and_racing_duplicates(server, study):
+    """Viewers answering at once all get recorded; a duplicate racing its original loses."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    url = server.url
+
+    def one_viewer(_):
+        v = start(url)
+        codes = []
+        for _ in range(len(study.order)):
+            _, d, _ = request(url, "POST", "/api/next", {"viewer": v})
+            body = {"viewer": v, "clip": d["clip"], "answer": "real"}
+            with ThreadPoolExecutor(2) as ex:  # the same answer sent twice at once
+                codes.append(sorted(f.result()[0] for f in
+                                    [ex.submit(request, url, "POST", "/api/answer", body)
+                                     for _ in range(2)]))
+        return codes
+
+    with ThreadPoolExecutor(6) as ex:
+        results = list(ex.map(one_viewer, range(6)))
+    assert all(c == [200, 409] for codes in results for c in codes)
+    rows = server.store.answers()
+    assert len(rows) == 6 * len(study.order)
+    assert len({(r["viewer"], r["clip"]) for r in rows}) == len(rows)
+
+
+def test_server_refuses_a_foreign_or_corrupt_answer_database(study, tmp_path):
+    from turing_clips import sentence_clips
+
+    from vsynth.errors import FormatError
+    from vsynth.evaluate.turing import write_study
+
+    (study.path / "answers.sqlite").write_bytes(b"this is not a database" * 100)
+    with pytest.raises(FormatError, match="not a usable answer database"):
+        make_server(study.path, "127.0.0.1", 0)
+    other = write_study(tmp_path / "other", sentence_clips(1), seed=1)
+    srv = make_server(other.path, "127.0.0.1", 0)
+    srv.server_close()
+    (study.path / "answers.sqlite").unlink()
+    (other.path / "answers.sqlite").rename(study.path / "answers.sqlite")
+    with pytest.raises(FormatError, match="holds answers of study"):
+        make_server(study.path, "127.0.0.1", 0)
