@@ -66,7 +66,8 @@ def register(subparsers) -> None:
                    help="eye line as a fraction of the frame height when --mask-above is "
                         "not given (default 0.5)")
     q.add_argument("--seed", type=int, default=0, help="seed of the clip order (default 0)")
-    q.add_argument("--fps", type=float, default=25.0, help="frame rate of the clips")
+    q.add_argument("--fps", type=float, default=None,
+                   help="frame rate of the clips (default: that of the clips found, or 25)")
     q.add_argument("--same-order", action="store_true",
                    help="every viewer sees the manifest order (default: a per-viewer order "
                         "seeded by the study seed and the viewer id)")
@@ -109,6 +110,7 @@ def register(subparsers) -> None:
 
 def _prepare(args) -> int:
     from vsynth.evaluate.turing import clips_from_folder, make_clips, write_study
+    from vsynth.evaluate.turing.clips import folder_fps
 
     if args.sentences is not None and args.sentences < 1:
         raise VsynthError(f"--sentences {args.sentences}: need at least one")
@@ -116,10 +118,14 @@ def _prepare(args) -> int:
         clips = clips_from_folder(args.from_clips, modes=args.modes,
                                   mask_above=args.mask_above,
                                   mask_fraction=args.mask_fraction, sentences=args.sentences)
+        fps = args.fps or folder_fps(args.from_clips)
     else:
         modes = args.modes or _modes(DEFAULT_MODES)
         clips = make_clips(args.corpus, args.sentences or 10, modes, args.seed)
-    study = write_study(args.output, clips, seed=args.seed, fps=args.fps,
+        fps = args.fps or 25.0
+    if fps <= 0:
+        raise VsynthError(f"--fps {fps}: must be positive")
+    study = write_study(args.output, clips, seed=args.seed, fps=fps,
                         per_viewer_shuffle=not args.same_order)
     log.info("wrote study %s to %s: %d sentences, %d clips, modes %s", study.study_id,
              study.path, len(study.sentences), len(study.order), ",".join(study.modes))

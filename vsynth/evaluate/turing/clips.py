@@ -7,11 +7,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from vsynth.errors import VsynthError
-from vsynth.video import read_frames
+from vsynth.video import read_frames, video_info
 
 from .study import MODE_RE, SentenceClips
 
-__all__ = ["DEFAULT_MASK_FRACTION", "clips_from_folder", "make_clips"]
+__all__ = ["DEFAULT_MASK_FRACTION", "clips_from_folder", "folder_fps", "make_clips"]
 
 DEFAULT_MASK_FRACTION = 0.5
 
@@ -77,6 +77,15 @@ def clips_from_folder(folder: str | os.PathLike, modes: Sequence[str] | None = N
                                  synthetic={m: read_frames(d / f"{m}.mp4") for m in modes},
                                  eye_y=float(eye)))
     return out
+
+
+def folder_fps(folder: str | os.PathLike) -> float:
+    """Frame rate of the first sentence's ``real.mp4`` in a clip folder (25 if unknown)."""
+    dirs = sorted(d for d in Path(folder).iterdir() if d.is_dir() and not d.name.startswith("."))
+    for d in dirs:
+        if (d / "real.mp4").is_file():
+            return float(video_info(d / "real.mp4")["fps"] or 25.0)
+    return 25.0
 
 
 def make_clips(corpus: str | os.PathLike, k: int, modes: Sequence[str],

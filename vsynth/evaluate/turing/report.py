@@ -26,6 +26,11 @@ def _f(x: float, fmt: str) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
 
 
+def _p(x: float, fmt: str) -> str:
+    s = _f(x, fmt)
+    return s if s == "-" else s + "%"
+
+
 def format_report(summary: dict, study: Study) -> str:
     """The report as plain text."""
     lines = [f"Turing test, study {study.study_id}: {len(study.sentences)} sentences, "
@@ -37,12 +42,12 @@ def format_report(summary: dict, study: Study) -> str:
              f"{'synth. detected':>18}"]
     for m, d in summary["modes"].items():
         s = d["synthetic"]
-        lines.append(f"{m:<12}{d['n']:>6}{_f(d['pct'], '.2f'):>10}%"
+        lines.append(f"{m:<12}{d['n']:>6}{_p(d['pct'], '.2f'):>11}"
                      f"{'[' + _f(d['ci_low'], '.1f') + ', ' + _f(d['ci_high'], '.1f') + ']':>17}"
                      f"{_f(d['chi2'], '.4f'):>10}{_f(d['p'], '.3g'):>11}"
-                     f"{_f(s['pct'], '.1f'):>10}% of {s['n']}")
+                     f"{_p(s['pct'], '.1f'):>11} of {s['n']}")
     r = summary["real"]
-    lines += [f"{'real clips':<12}{r['n']:>6}{_f(r['pct'], '.2f'):>10}%"
+    lines += [f"{'real clips':<12}{r['n']:>6}{_p(r['pct'], '.2f'):>11}"
               f"{'[' + _f(r['ci_low'], '.1f') + ', ' + _f(r['ci_high'], '.1f') + ']':>17}"
               f"{_f(r['chi2'], '.4f'):>10}{_f(r['p'], '.3g'):>11}   (judged real)",
               "",
@@ -50,8 +55,8 @@ def format_report(summary: dict, study: Study) -> str:
     modes = list(summary["modes"])
     lines.append(f"{'viewer':<18}{'n':>5}{'overall':>9}" + "".join(f"{m:>11}" for m in modes))
     for v, d in summary["viewers"].items():
-        lines.append(f"{v[:16]:<18}{d['n']:>5}{_f(d['pct'], '.1f'):>8}%"
-                     + "".join(f"{_f(d['modes'][m], '.1f'):>10}%" for m in modes))
+        lines.append(f"{v[:16]:<18}{d['n']:>5}{_p(d['pct'], '.1f'):>9}"
+                     + "".join(f"{_p(d['modes'][m], '.1f'):>11}" for m in modes))
     a = summary["agreement"]
     lines += ["",
               f"Consistency: viewer % correct mean {_f(a['viewer_pct_mean'], '.1f')}, "

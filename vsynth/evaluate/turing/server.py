@@ -34,11 +34,12 @@ from ._page import PAGE_CSP, PAGE_HTML
 from .store import ANSWERS, AnswerStore, StoreError
 from .study import CLIP_ID_RE, Study, load_study
 
-__all__ = ["MAX_BODY", "TuringServer", "make_server", "serve"]
+__all__ = ["MAX_BODY", "MAX_VIEWERS", "TuringServer", "make_server", "serve"]
 
 log = logging.getLogger("vsynth.turing.server")
 
 MAX_BODY = 4096
+MAX_VIEWERS = 10000
 _CLIP_PATH = re.compile(r"/clips/([0-9a-f]{32})\.mp4")
 _VIEWER_RE = re.compile(r"[0-9a-f]{32}")
 _RANGE = re.compile(r"bytes=(\d*)-(\d*)")
@@ -251,7 +252,8 @@ class _Handler(BaseHTTPRequestHandler):
         store, study = self.server.store, self.server.study
         total = len(study.order)
         if path == "/api/start":
-            self._json(200, {"viewer": store.new_viewer(), "total": total})
+            self._json(200, {"viewer": store.new_viewer(limit=self.server.max_viewers),
+                             "total": total})
         elif path == "/api/next":
             pos, clip = store.next_clip(body["viewer"])
             self._json(200, {"done": clip is None, "position": pos, "total": total,
@@ -269,6 +271,7 @@ class TuringServer(ThreadingHTTPServer):
     daemon_threads = True
     allow_reuse_address = True
     request_queue_size = 64
+    max_viewers = MAX_VIEWERS
 
     def __init__(self, address, study: Study, store: AnswerStore):
         self.study, self.store = study, store

@@ -125,12 +125,20 @@ class AnswerStore:
             o = self._orders[viewer] = self.study.viewer_order(viewer)
         return o
 
-    def new_viewer(self, viewer: str | None = None) -> str:
-        """Register a viewer and return its anonymous id (random unless given)."""
+    def new_viewer(self, viewer: str | None = None, limit: int | None = None) -> str:
+        """Register a viewer and return its anonymous id (random unless given).
+
+        With ``limit``, refuse (503) once that many viewers exist.
+        """
         viewer = viewer or secrets.token_hex(16)
         with self._connect() as c:
+            c.execute("BEGIN IMMEDIATE")
+            if limit is not None and c.execute(
+                    "SELECT COUNT(*) FROM viewers").fetchone()[0] >= limit:
+                raise StoreError(503, f"this study already has {limit} viewers")
             try:
                 c.execute("INSERT INTO viewers VALUES (?, ?)", (viewer, time.time()))
+                c.execute("COMMIT")
             except sqlite3.IntegrityError as e:
                 raise StoreError(409, f"viewer {viewer} already exists") from e
         return viewer

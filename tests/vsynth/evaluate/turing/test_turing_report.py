@@ -115,6 +115,9 @@ def test_simulated_viewers_are_recovered(tmp_path):
 def test_cli_report_and_simulate(study, tmp_path, capsys, caplog):
     assert main(["turing", "report", str(study.path)]) == EXIT_DATA
     assert "no answers yet" in caplog.text
+    AnswerStore(study).close()  # a database without answers reports zeros
+    assert main(["turing", "report", str(study.path), "-o", str(tmp_path / "empty")]) == 0
+    assert "0 answers" in capsys.readouterr().out
     assert main(["turing", "simulate", str(study.path), "--viewers", "3", "--accuracy",
                  "shape=1,separate=1,combined=1", "--real-accuracy", "1"]) == 0
     out = tmp_path / "rep"

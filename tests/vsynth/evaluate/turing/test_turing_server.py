@@ -157,6 +157,10 @@ def test_malformed_requests_get_4xx_and_the_server_lives(server, study):
         assert st == 404, path
         assert b"vsynth-turing-key" not in json.dumps(r).encode()
     assert request(url, "POST", "/api/nope", {})[0] == 404
+    assert request(url, "POST", "/api/start", {"viewer": v})[0] == 400
+    server.max_viewers = 1
+    st, r, _ = request(url, "POST", "/api/start", {})
+    assert st == 503 and "already has 1 viewers" in r["error"]
     assert request(url, "DELETE", "/")[0] == 405
     assert request(url, "PUT", "/api/answer", {})[0] == 405
     # garbage request lines and headers
