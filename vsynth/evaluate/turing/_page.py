@@ -37,8 +37,13 @@ _JS = r"""
   let ready = false, watched = false, replays = 0, t0 = 0;
 
   async function api(path, body) {
-    const r = await fetch(path, {method: "POST", headers: {"Content-Type": "application/json"},
-                                 body: JSON.stringify(body), credentials: "same-origin"});
+    let r;
+    try {
+      r = await fetch(path, {method: "POST", headers: {"Content-Type": "application/json"},
+                             body: JSON.stringify(body), credentials: "same-origin"});
+    } catch (e) {
+      return {status: 0, data: {error: "cannot reach the server"}};
+    }
     let data = {};
     try { data = await r.json(); } catch (e) { data = {error: "bad reply from server"}; }
     return {status: r.status, data: data};
@@ -172,6 +177,7 @@ _BODY = """<!doctype html>
   <p>You may close this page.</p>
 </section>
 <p id="error" role="alert"></p>
+<noscript><p>This page needs JavaScript.</p></noscript>
 </main>
 <script>{js}</script>
 </body>

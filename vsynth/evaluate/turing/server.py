@@ -138,7 +138,7 @@ class _Handler(BaseHTTPRequestHandler):
             self._error(e.status, e.message)
         except StoreError as e:
             self._error(e.status, e.message)
-        except (BrokenPipeError, ConnectionResetError):
+        except (BrokenPipeError, ConnectionResetError, TimeoutError):
             self.close_connection = True
         except Exception:  # a bug, not bad input: log it, keep serving
             log.exception("internal error on %s %s", self.command, self.path)

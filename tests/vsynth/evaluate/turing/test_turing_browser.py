@@ -2,7 +2,9 @@
 
 Nothing is downloaded: Playwright's driver is inside its wheel and the browser is the
 system's ``/usr/bin/chromium`` (``.ci/install-browser.sh`` installs both). Set
-``VSYNTH_TURING_SCREENSHOT=/path.png`` to keep a screenshot of the page.
+``VSYNTH_TURING_SCREENSHOT=/path.png`` to keep a screenshot of the page. The test skips
+when the browser or driver is missing, unless ``VSYNTH_REQUIRE_BROWSER=1`` (CI), where that
+is a failure.
 """
 
 from __future__ import annotations
@@ -22,14 +24,21 @@ ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-f
         "--disable-extensions", "--mute-audio"]
 
 
+def _missing(what: str):
+    msg = f"headless browser test needs {what} (run .ci/install-browser.sh)"
+    if os.environ.get("VSYNTH_REQUIRE_BROWSER") == "1":
+        pytest.fail(msg + "; VSYNTH_REQUIRE_BROWSER=1 makes this a failure")
+    pytest.skip(msg)
+
+
 @pytest.fixture
 def page(tmp_path):
     if not Path(CHROMIUM).is_file():
-        pytest.skip(f"headless browser test needs Chromium at {CHROMIUM} "
-                    "(run .ci/install-browser.sh)")
-    sync_api = pytest.importorskip(
-        "playwright.sync_api",
-        reason="headless browser test needs the playwright package (run .ci/install-browser.sh)")
+        _missing(f"Chromium at {CHROMIUM}")
+    try:
+        from playwright import sync_api
+    except ImportError:
+        _missing("the playwright package")
     with sync_api.sync_playwright() as p:
         ctx = p.chromium.launch_persistent_context(
             str(tmp_path / "chromium-profile"), executable_path=CHROMIUM, headless=True,

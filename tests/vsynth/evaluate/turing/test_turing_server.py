@@ -18,6 +18,7 @@ import pytest
 
 from vsynth.cli import EXIT_DATA, main
 from vsynth.evaluate.turing import make_server
+from vsynth.evaluate.turing.server import _Handler
 
 REPO = Path(__file__).resolve().parents[4]
 
@@ -136,7 +137,7 @@ BAD_BODIES = [
 ]
 
 
-def test_malformed_requests_get_4xx_and_the_server_lives(server, study):
+def test_malformed_requests_get_4xx_and_the_server_lives(server, study, caplog, monkeypatch):
     url, v = server.url, start(server.url)
     _, d, _ = request(url, "POST", "/api/next", {"viewer": v})
     for raw, status, msg in BAD_BODIES:
@@ -173,9 +174,16 @@ def test_malformed_requests_get_4xx_and_the_server_lives(server, study):
             s.sendall(junk)
             reply = s.recv(4096)
         assert want in reply, (junk[:30], reply[:100])
-    # still serving, nothing recorded
+    # a body that never arrives: the connection times out and is closed, no 500
+    monkeypatch.setattr(_Handler, "timeout", 0.3)
+    with socket.create_connection((u.hostname, u.port), timeout=5) as s:
+        s.sendall(b"POST /api/answer HTTP/1.1\r\nContent-Type: application/json\r\n"
+                  b"Content-Length: 100\r\n\r\n{\"viewer\"")
+        assert s.recv(4096) == b""  # closed without a reply
+    # still serving, nothing recorded, no internal error logged
     assert request(url, "POST", "/api/next", {"viewer": v})[1]["clip"] == d["clip"]
     assert server.store.answers() == []
+    assert "internal error" not in caplog.text
 
 
 def test_server_refuses_a_study_with_missing_clips(study, caplog):
