@@ -53,7 +53,7 @@ def register(sub) -> None:
 
 def load_sentences(tracks: Path, alignments: Path, model_id: str, max_lost: float):
     """Pair track files with TextGrids; returns (sentences, fps, sources, skipped)."""
-    from vsynth.fit.trackfile import load_track
+    from vsynth.fit import load_track
     from vsynth.speech import phones_from_textgrid
 
     files = sorted(Path(tracks).glob("*.npz"))
