@@ -66,6 +66,9 @@ def register(subparsers) -> None:
                    help="eye line as a fraction of the frame height when --mask-above is "
                         "not given (default 0.5)")
     q.add_argument("--seed", type=int, default=0, help="seed of the clip order (default 0)")
+    q.add_argument("-m", "--model", help="with --corpus: face model (default: the bundled one)")
+    q.add_argument("--codebook", help="with --corpus: codebook holding the corpus's sentences "
+                                      "(default: the bundled speaker's)")
     q.add_argument("--fps", type=float, default=None,
                    help="frame rate of the clips (default: that of the clips found, or 25)")
     q.add_argument("--same-order", action="store_true",
@@ -121,7 +124,8 @@ def _prepare(args) -> int:
         fps = args.fps or folder_fps(args.from_clips)
     else:
         modes = args.modes or _modes(DEFAULT_MODES)
-        clips = make_clips(args.corpus, args.sentences or 10, modes, args.seed)
+        clips = make_clips(args.corpus, args.sentences or 10, modes, args.seed, args.model,
+                           args.codebook)
         fps = args.fps or 25.0
     if fps <= 0:
         raise VsynthError(f"--fps {fps}: must be positive")

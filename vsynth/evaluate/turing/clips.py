@@ -88,31 +88,64 @@ def folder_fps(folder: str | os.PathLike) -> float:
     return 25.0
 
 
-def make_clips(corpus: str | os.PathLike, k: int, modes: Sequence[str],
-               seed: int) -> list[SentenceClips]:
+def make_clips(corpus: str | os.PathLike, k: int, modes: Sequence[str], seed: int,
+               model_path: str | os.PathLike | None = None,
+               codebook_path: str | os.PathLike | None = None) -> list[SentenceClips]:
     """Render the real and synthetic clips of ``k`` held-out sentences of a corpus.
 
-    INTEGRATION POINT for the synthesis layer. The intended flow per held-out sentence
-    (chosen from the corpus with ``seed``): track the recording and render the track with
-    the face model (the "real", model-encoded clip); synthesise the sentence from a
-    codebook built without it, once per driving mode, and render each; take the eye line
-    from the rendered shapes' eye landmarks.
+    Sentences are drawn (seeded) from the corpus clips that the codebook holds. The "real"
+    clip is the sentence's track (the tracker's output, as stored in the codebook)
+    rendered through the model: model-encoded video, as the paper plays it. Each synthetic
+    clip is the same sentence synthesised, on its own phone timings, from the codebook
+    with that sentence's units excluded (leave-one-out), once per driving mode. Both are
+    drawn at the background frame's head pose and lighting, so head motion (which the
+    synthesiser does not model) cannot give the real clip away, and the eye line is taken
+    from the rendered eye landmarks.
 
     Raises
     ------
     VsynthError
-        If :mod:`vsynth.synth` cannot be imported (synthesis is not built yet).
-    NotImplementedError
-        If it can be imported but this function has not been wired to it yet.
+        If none of the corpus's clips is in the codebook, or ``k`` is larger than the
+        number that are.
     """
-    try:
-        import vsynth.synth  # noqa: F401
-    except ImportError as e:
-        raise VsynthError(
-            "synthesis is not available yet (vsynth.synth cannot be imported: "
-            f"{e}); build a study from rendered clips instead with "
-            "'vsynth turing prepare --from-clips DIR' "
-            "(DIR/<sentence>/real.mp4 and DIR/<sentence>/<mode>.mp4)") from e
-    raise NotImplementedError(
-        "vsynth.evaluate.turing.clips.make_clips: wire the synthesiser in here "
-        f"(corpus={corpus}, k={k}, modes={list(modes)}, seed={seed})")
+    import numpy as np
+
+    from vsynth.codebook import load_codebook
+    from vsynth.corpus import list_clips
+    from vsynth.geometry import IBUG68
+    from vsynth.model import load_model
+    from vsynth.render import Renderer
+    from vsynth.speaker import default_codebook_path, default_model_path
+    from vsynth.synth import SynthesisOptions, Synthesiser
+
+    model = load_model(model_path or default_model_path())
+    cb = load_codebook(codebook_path or default_codebook_path(), model.model_id)
+    names = {c.name for c in list_clips(corpus)}
+    held = sorted(i for i, n in enumerate(cb.names) if n in names)
+    if not held:
+        raise VsynthError(f"{corpus}: none of its clips is in the codebook; track and align "
+                          "them and add them (vsynth codebook add), or use --from-clips")
+    if k > len(held):
+        raise VsynthError(f"{corpus}: only {len(held)} of its clips are in the codebook, "
+                          f"{k} asked for")
+    chosen = sorted(np.random.default_rng(seed).choice(held, k, replace=False).tolist())
+    syn = Synthesiser(model, cb)
+    rest = cb.background_params if cb.background_params is not None else model.mean_params()
+    render = Renderer(model, background=cb.background)
+    eyes = IBUG68["eyes"] if model.shape.n_points == 68 else None
+    out = []
+    for s in chosen:
+        real = np.array(cb.params[cb.offsets[s]:cb.offsets[s + 1]], np.float32)
+        real[:, :6] = rest[:6]
+        synth = {m: syn.trajectory(cb.sentence_phones(s), SynthesisOptions(mode=m), rest,
+                                   exclude={s})[:len(real)] for m in modes}
+        tracks = [real, *synth.values()]
+        if eyes is not None:
+            eye_y = max(float(model.landmarks(p)[eyes, 1].max()) for t in tracks for p in t)
+        else:
+            eye_y = DEFAULT_MASK_FRACTION * render.size[0]
+        out.append(SentenceClips(
+            sentence=cb.names[s], real=np.stack(list(render.frames(real))),
+            synthetic={m: np.stack(list(render.frames(t))) for m, t in synth.items()},
+            eye_y=(eye_y + 2.0) * render.scale))
+    return out

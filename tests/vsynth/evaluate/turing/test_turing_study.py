@@ -164,14 +164,29 @@ def test_clips_from_folder(clip_folder):
         clips_from_folder(clip_folder)
 
 
-def test_make_clips_says_synthesis_is_missing():
-    try:
-        import vsynth.synth  # noqa: F401
-    except ImportError:
-        with pytest.raises(VsynthError, match="synthesis is not available yet.*--from-clips"):
-            make_clips("corpus", 2, MODES, 0)
-    else:
-        pytest.skip("vsynth.synth exists: make_clips is wired elsewhere")
+def test_make_clips_from_a_codebook(tmp_path):
+    from tests.vsynth.synth_fixtures import small_codebook, small_model
+
+    model = small_model()
+    cb = small_codebook(model)
+    model.save(tmp_path / "m.npz")
+    cb.save(tmp_path / "cb.npz")
+    corpus = tmp_path / "corpus" / "video"
+    corpus.mkdir(parents=True)
+    for name in cb.names[:4]:
+        (corpus / f"{name}.mpg").write_bytes(b"")
+    clips = make_clips(corpus.parent, 3, MODES, 0, tmp_path / "m.npz", tmp_path / "cb.npz")
+    assert len(clips) == 3 and {c.sentence for c in clips} <= set(cb.names[:4])
+    for c in clips:
+        assert set(c.synthetic) == set(MODES)
+        assert all(f.shape == c.real.shape for f in c.synthetic.values())
+        assert 0 < c.eye_y < c.real.shape[1]
+    with pytest.raises(VsynthError, match="only 4 of its clips"):
+        make_clips(corpus.parent, 5, MODES, 0, tmp_path / "m.npz", tmp_path / "cb.npz")
+    for f in corpus.iterdir():
+        f.rename(corpus / ("x" + f.name))
+    with pytest.raises(VsynthError, match="none of its clips"):
+        make_clips(corpus.parent, 1, MODES, 0, tmp_path / "m.npz", tmp_path / "cb.npz")
 
 
 def test_cli_prepare_from_clips(clip_folder, tmp_path, caplog):
