@@ -116,7 +116,7 @@ def make_clips(corpus: str | os.PathLike, k: int, modes: Sequence[str], seed: in
     from vsynth.model import load_model
     from vsynth.render import Renderer
     from vsynth.speaker import default_codebook_path, default_model_path
-    from vsynth.synth import SynthesisOptions, Synthesiser
+    from vsynth.synth import Synthesiser, SynthesisOptions
 
     model = load_model(model_path or default_model_path())
     cb = load_codebook(codebook_path or default_codebook_path(), model.model_id)
