@@ -28,6 +28,8 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--model", help="model file to write (default OUT/model.npz)")
     p.add_argument("--label-only", action="store_true", help="stop after writing the labels")
+    p.add_argument("--detector", metavar="YUNET.onnx",
+                   help="also calibrate tracking for this YuNet face detector")
     p.set_defaults(func=run)
 
 
@@ -40,5 +42,5 @@ def run(args) -> int:
     label_videos([c.video for c in clips], out, args.frames, args.stride, args.seed)
     log.info("review %s, correct any .pts by hand, and re-run to rebuild", out / "montage.png")
     if not args.label_only:
-        build_from_folder(out, Path(args.model or out / "model.npz"))
+        build_from_folder(out, Path(args.model or out / "model.npz"), detector=args.detector)
     return 0
