@@ -14,19 +14,21 @@ Deterministic for a given corpus: seeds are fixed and every step sorts its input
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from vsynth.cli import main as vsynth  # noqa: E402
 
 
 def run(*argv: str) -> int:
+    """One ``vsynth`` step in a fresh process (each step loads its own libraries)."""
     print("+ vsynth", " ".join(argv), file=sys.stderr, flush=True)
-    return vsynth(list(argv))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    return subprocess.call([sys.executable, "-m", "vsynth.cli", *argv], env=env)
 
 
 def main() -> int:
@@ -53,6 +55,7 @@ def main() -> int:
            str(work / "alignments"), "-m", str(model), "-o", str(codebook)) not in (0, 1):
         return 1
     if args.install:
+        sys.path.insert(0, str(REPO))
         from vsynth.codebook import load_codebook
         from vsynth.model import load_model
 

@@ -7,6 +7,7 @@ file name (``bbaf2n`` -> "bin blue at f two now"), else from ``NAME.txt`` beside
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import time
 from collections.abc import Sequence
@@ -179,7 +180,8 @@ def align_corpus(clips: Sequence[Clip], out_dir: str | os.PathLike | None = None
             results[c.name] = align_clip(c, out_dir, constrain)
             bar.update(1)
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
+        with ProcessPoolExecutor(max_workers=jobs,
+                                 mp_context=multiprocessing.get_context("spawn")) as ex:
             futs = {ex.submit(align_clip, c, out_dir, constrain): c for c in clips}
             for f in as_completed(futs):
                 c = futs[f]
