@@ -6,7 +6,7 @@ import pytest
 from tests.vsynth.synth_fixtures import PHONE_SEQS, sentence, small_model
 from vsynth.codebook import build_codebook
 from vsynth.errors import VsynthError
-from vsynth.evaluate import MouthBasis, correlation, mean_ci, rms_pixels, rms_points
+from vsynth.evaluate.metrics import MouthBasis, correlation, mean_ci, rms_pixels, rms_points
 from vsynth.evaluate.baselines import DominanceBaseline, PhoneMeanBaseline
 from vsynth.evaluate.protocol import EvalSentence, Evaluator, Setting, default_settings
 from vsynth.evaluate.report import plot_correlation, plot_rms, write_json, write_report
