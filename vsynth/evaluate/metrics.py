@@ -112,15 +112,24 @@ class MouthBasis:
     k : int
     index : array of int
         Mouth point indices (default iBUG 48-67).
+    groups : array of int, shape (n_frames,), optional
+        Sentence of each frame: the PCA is then of the aligned points minus their sentence
+        mean (within-take motion only, so per-take offsets of head pose and tracker bias
+        do not claim components). Default: the pooled PCA.
     """
 
-    def __init__(self, landmarks: np.ndarray, k: int = 3, index=MOUTH):
+    def __init__(self, landmarks: np.ndarray, k: int = 3, index=MOUTH, groups=None):
         self.index = np.asarray(index)
         pts = np.asarray(landmarks, np.float64)[:, self.index]
         aligned, self.reference = generalised_procrustes(pts)
         X = aligned.reshape(len(aligned), -1)
         self.mean = X.mean(0)
-        _, s, vt = np.linalg.svd(X - self.mean, full_matrices=False)
+        D = X - self.mean
+        if groups is not None:
+            g = np.asarray(groups)
+            for v in np.unique(g):
+                D[g == v] -= D[g == v].mean(0)
+        _, s, vt = np.linalg.svd(D, full_matrices=False)
         var = s ** 2 / max(len(X) - 1, 1)
         self.components = vt[:k]
         self.variances = var[:k]

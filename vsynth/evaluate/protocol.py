@@ -11,20 +11,25 @@ real and synthetic tracks are frame-aligned, and either
 Only the speech parameters (``bs``, ``ba``; or ``c``) are synthesised. The head pose and the
 photometric gain / offset are taken from the real track for the comparison — the
 synthesiser does not predict where the head is; in use it keeps the head still at the
-background frame, or composites into background footage that supplies it. With
-``centre`` (the default) the synthesised speech parameters sit at the codebook's pooled
-mean, not at the test take's own mean: the per-take offsets of head pose and jaw outline
-that leak into the shape parameters are *not* given to the synthesiser. The metric
-``rms_landmarks_mouth_px_take`` additionally reports the mouth error after moving the
-synthetic track to the take's own mean (what compositing into that take's footage would
-give); it is labelled as such and not used for the targets.
+background frame, or composites into background footage that supplies it. The
+synthesiser is given one *background frame* per take (:func:`background_frame`: the take's
+mean pose and photometric values). With ``centre`` (the default) its speech parameters are
+centred unit deviations placed at an offset that is either the codebook's pooled mean
+(``pose_offset=False``, a still head) or the mean that the codebook's takes with that head
+pose have (``pose_offset=True``: head turn and tilt leak into the shape parameters, and
+the head's position and size in the frame predict part of that). Neither uses the test
+take's own shape or appearance parameters. The metric ``rms_landmarks_mouth_px_take``
+additionally reports the mouth error after moving the synthetic track to the take's own
+mean (an oracle offset); it is labelled as such and not used for the targets.
 
 Metrics per sentence (mean and 95 % t interval over sentences in the summary):
 
 - ``corr_shape{k}``, ``corr_app{k}`` (k = 1..5) and their means ``corr_shape5_mean``,
   ``corr_app5_mean``; ``corr_all_mean`` over every shape and appearance parameter;
 - ``corr_mouth{k}`` (k = 1..3), ``corr_mouth3_mean``: the mouth parameters
-  (:class:`~vsynth.evaluate.metrics.MouthBasis`, fitted on the training tracks);
+  (:class:`~vsynth.evaluate.metrics.MouthBasis`, a pooled PCA fitted on the training
+  tracks); ``corr_mouthw{k}``, ``corr_mouthw3_mean``: the same with the PCA of
+  within-take motion (each sentence's mean removed first), a diagnostic;
 - ``rms_landmarks_face_px``, ``rms_landmarks_mouth_px`` (iBUG 48-67): model landmarks of the
   real track against those of the synthetic one;
 - ``rms_pixels_face``, ``rms_pixels_mouth``: both tracks rendered through the model (no
@@ -47,9 +52,7 @@ import numpy as np
 from vsynth.codebook import MODES, build_codebook
 from vsynth.errors import VsynthError
 from vsynth.evaluate.baselines import DominanceBaseline, PhoneMeanBaseline
-from vsynth.evaluate.metrics import MOUTH, MouthBasis, correlation, mean_ci, rms_pixels, \
-    rms_points
-from vsynth.geometry import apply_similarity
+from vsynth.evaluate.metrics import MOUTH, MouthBasis, correlation, mean_ci, rms_pixels, rms_points
 from vsynth.model import FaceModel
 from vsynth.speech import phones_from_textgrid
 from vsynth.synth import Synthesiser, SynthesisOptions
@@ -66,6 +69,7 @@ MOUTH_PAD = 0.15
 METRICS = ([f"corr_shape{k}" for k in range(1, 6)] + ["corr_shape5_mean"]
            + [f"corr_app{k}" for k in range(1, 6)] + ["corr_app5_mean", "corr_all_mean"]
            + [f"corr_mouth{k}" for k in range(1, 4)] + ["corr_mouth3_mean"]
+           + [f"corr_mouthw{k}" for k in range(1, 4)] + ["corr_mouthw3_mean"]
            + ["rms_landmarks_face_px", "rms_landmarks_mouth_px", "rms_landmarks_mouth_px_take",
               "rms_pixels_face", "rms_pixels_mouth"])
 
@@ -144,8 +148,9 @@ def load_sentences(track_dir, align_dir, names: Sequence[str] | None = None,
 
 def default_settings(ns: Sequence[int] = range(1, 11), modes: Sequence[str] = MODES,
                      contexts: Sequence[int] = (0, 1, 2), pixel_contexts: Sequence[int] = (1,),
-                     base: SynthesisOptions = SynthesisOptions()) -> list[Setting]:
-    """The sweep (every mode x n x C) and the three baselines."""
+                     base: SynthesisOptions | None = None) -> list[Setting]:
+    """The sweep (every mode x n x C) and the baselines."""
+    base = base or SynthesisOptions()
     raw = replace(base, centre=False, pose_offset=False, overlap=0.0)
     out = [Setting("baseline_phone_mean", "phone_mean", raw),
            Setting("baseline_nearest", "synth", replace(raw, mode="separate", n_best=1,
@@ -219,8 +224,10 @@ class Evaluator:
         # The mouth is iBUG 48-67; a model with other markup (tests) uses all its points.
         self.mouth_index = MOUTH if model.shape.n_points >= 68 else np.arange(
             model.shape.n_points)
-        self.mouth = MouthBasis(np.concatenate([_landmarks(model, s.params) for s in train]),
-                                mouth_k, self.mouth_index)
+        lms = [_landmarks(model, s.params) for s in train]
+        self.mouth = MouthBasis(np.concatenate(lms), mouth_k, self.mouth_index)
+        groups = np.concatenate([np.full(len(x), i) for i, x in enumerate(lms)])
+        self.mouth_within = MouthBasis(np.concatenate(lms), mouth_k, self.mouth_index, groups)
         self.pixel_every = pixel_every
         self._phone_mean = None
         self._dominance = None
@@ -265,7 +272,7 @@ class Evaluator:
     def _real(self, s: EvalSentence) -> dict:
         P = s.params
         lm = _landmarks(self.model, P)
-        d = {"lm": lm, "mouth": self.mouth.params(lm)}
+        d = {"lm": lm, "mouth": self.mouth.params(lm), "mouthw": self.mouth_within.params(lm)}
         if self.pixel_every:
             fr = np.arange(0, len(P), self.pixel_every)
             d["frames"] = fr
@@ -287,11 +294,13 @@ class Evaluator:
         if cache is None:
             cache = {"lm": _landmarks(self.model, real)}
             cache["mouth"] = self.mouth.params(cache["lm"])
+            cache["mouthw"] = self.mouth_within.params(cache["lm"])
         lr, ls = cache["lm"], _landmarks(self.model, synth)
-        cm = correlation(cache["mouth"], self.mouth.params(ls))
-        for k in range(len(cm)):
-            m[f"corr_mouth{k + 1}"] = float(cm[k])
-        m["corr_mouth3_mean"] = float(np.nanmean(cm))
+        for key, basis in (("mouth", self.mouth), ("mouthw", self.mouth_within)):
+            cm = correlation(cache[key], basis.params(ls))
+            for k in range(len(cm)):
+                m[f"corr_{key}{k + 1}"] = float(cm[k])
+            m[f"corr_{key}3_mean"] = float(np.nanmean(cm))
         m["rms_landmarks_face_px"] = rms_points(lr, ls)
         m["rms_landmarks_mouth_px"] = rms_points(lr, ls, self.mouth_index)
         take = synth.copy()
@@ -307,7 +316,7 @@ class Evaluator:
     def _pixels(self, cache, synth, lr, ls) -> dict:
         fr_sse = fr_n = mo_sse = mo_n = 0.0
         H, W = self.size
-        for f, img_r in zip(cache["frames"], cache["img"]):
+        for f, img_r in zip(cache["frames"], cache["img"], strict=True):
             img_s = self.model.render(synth[f], size=self.size)
             mask = self.model.frame.coverage(lr[f], self.size) & \
                 self.model.frame.coverage(ls[f], self.size)
@@ -352,6 +361,7 @@ class Evaluator:
         return {"protocol": self.protocol, "sentences": [s.name for s, _ in self.tests],
                 "n_codebook_sentences": self.cb.n_sentences,
                 "mouth_basis_variance_share": self.mouth.variance_share.tolist(),
+                "mouth_within_basis_variance_share": self.mouth_within.variance_share.tolist(),
                 "pixel_every": self.pixel_every, "settings": out}
 
 

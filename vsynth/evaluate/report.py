@@ -186,11 +186,12 @@ def write_report(path, results: dict, best: dict, notes: str = "") -> None:
     ``results`` maps a protocol name to ``(result, {"corr": png, "rms": png})``; ``best``
     is the chosen setting's row from the main (first) result.
     """
-    keys = ["corr_mouth3_mean", "corr_shape5_mean", "corr_app5_mean", "corr_all_mean",
+    keys = ["corr_mouth3_mean", "corr_mouthw3_mean", "corr_shape5_mean", "corr_app5_mean",
+            "corr_all_mean",
             "rms_landmarks_face_px", "rms_landmarks_mouth_px", "rms_pixels_face",
             "rms_pixels_mouth", "rms_landmarks_mouth_px_take"]
-    head = ["mouth-3 r", "shape-5 r", "app-5 r", "all r", "lm face px", "lm mouth px",
-            "pix face", "pix mouth", "lm mouth px (take mean)"]
+    head = ["mouth-3 r", "mouth-3 r (within-take PCA)", "shape-5 r", "app-5 r", "all r",
+            "lm face px", "lm mouth px", "pix face", "pix mouth", "lm mouth px (oracle take mean)"]
     lines = ["# vsynth objective evaluation", "", notes, ""]
     for name, (res, plots) in results.items():
         lines += [f"## {name}: {res['protocol']}, {len(res['sentences'])} test sentences, "
@@ -222,11 +223,12 @@ def side_by_side(path, model, real: np.ndarray, synth: np.ndarray, fps: float = 
                  size: tuple[int, int] | None = None, label: bool = True) -> Path:
     """An MP4 of the real track rendered through the model beside the synthetic track."""
     import cv2
+
     from vsynth.video import write_video
     size = tuple(size or model.settings.get("image_size", (288, 360)))
 
     def frames():
-        for a, b in zip(real, synth):
+        for a, b in zip(real, synth, strict=True):
             fa, fb = model.render(a, size=size), model.render(b, size=size)
             if label:
                 for img, text in ((fa, "real (model-encoded)"), (fb, "synthetic")):

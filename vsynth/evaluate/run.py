@@ -5,12 +5,18 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 
 from vsynth.evaluate.protocol import Evaluator, Setting, best_setting, default_settings
-from vsynth.evaluate.report import (baseline_ratios, plot_correlation, plot_rms, side_by_side,
-                                    summary_line, write_json, write_report)
+from vsynth.evaluate.report import (
+    baseline_ratios,
+    plot_correlation,
+    plot_rms,
+    side_by_side,
+    summary_line,
+    write_json,
+    write_report,
+)
 from vsynth.synth import SynthesisOptions
 
 __all__ = ["evaluate_corpus", "CRITERION"]
@@ -32,7 +38,7 @@ def _setting_from(row: dict) -> Setting:
 def evaluate_corpus(model, train, test, out_dir, ns: Sequence[int] = range(1, 11),
                     modes: Sequence[str] = ("shape", "separate", "combined"),
                     contexts: Sequence[int] = (0, 1, 2), pixel_every: int = 10,
-                    loo: int = 0, base: SynthesisOptions = SynthesisOptions(),
+                    loo: int = 0, base: SynthesisOptions | None = None,
                     extra: Sequence[Setting] = (), video: str | None = None,
                     criterion: str = CRITERION, notes: str = "") -> dict:
     """Run the held-out sweep (and, with ``loo`` > 0, a leave-one-out sweep over that many

@@ -6,9 +6,9 @@ import pytest
 from tests.vsynth.synth_fixtures import PHONE_SEQS, sentence, small_model
 from vsynth.codebook import build_codebook
 from vsynth.errors import VsynthError
-from vsynth.evaluate.metrics import MouthBasis, correlation, mean_ci, rms_pixels, rms_points
 from vsynth.evaluate.baselines import DominanceBaseline, PhoneMeanBaseline
-from vsynth.evaluate.protocol import EvalSentence, Evaluator, Setting, default_settings
+from vsynth.evaluate.metrics import MouthBasis, correlation, mean_ci, rms_pixels, rms_points
+from vsynth.evaluate.protocol import EvalSentence, Evaluator, default_settings
 from vsynth.evaluate.report import plot_correlation, plot_rms, write_json, write_report
 from vsynth.geometry import apply_similarity
 from vsynth.synth import SynthesisOptions
@@ -95,7 +95,7 @@ def test_leave_one_out_never_selects_units_from_the_test_sentence(model, sentenc
     ev = Evaluator(model, sentences, None, pixel_every=0)
     cb = ev.cb
     assert len(ev.tests) == len(sentences)
-    for (sent, excl), i in zip(ev.tests, range(len(sentences))):
+    for i, (sent, excl) in enumerate(ev.tests):
         assert excl == frozenset({i}) and cb.names[i] == sent.name
         for mode in ("shape", "separate", "combined"):
             for n in (1, 3, 10):
