@@ -28,6 +28,25 @@ sys.path.insert(0, str(ROOT))
 
 log = logging.getLogger("bench.synthesis")
 
+NOTES = """
+
+Protocol: each test sentence is synthesised with its own (forced-aligned) phone timings, so
+the real and synthetic tracks are frame-aligned. Only the speech parameters are synthesised;
+the head pose and photometric values come from the real track for every comparison. The
+synthesiser gets one background frame per take (the take's mean pose): with `pose_offset`
+its centred unit blend is placed at the mean that codebook takes with that head pose have
+(`*_still` rows: at the pooled mean, a still head). The real take's own speech parameters
+are never used, except in the column marked *oracle take mean*, a diagnostic.
+Mouth parameters: the first three components of a PCA of the Procrustes-aligned mouth
+points (iBUG 48-67) over the training tracks (pooled); *within-take PCA* is the same with
+each sentence's mean removed before the PCA (diagnostic). Baselines: per-phone mean
+trajectory (time-warped, smoothed), n = 1 nearest unit (the paper's raw joins), Cohen-Massaro
+dominance functions (one rate for all phones, targets by least squares), and the per-phone
+mean with the same pose-conditioned offset as ours (`baseline_phone_mean_pose`).
+`paper_*` rows are the paper's raw cut-and-join synthesis (no centring, hard joins,
+smoothing 2). Intervals in the JSON are 95 % t intervals over sentences.
+"""
+
 
 def _ints(text):
     from vsynth.commands.evaluate import _ints as f
@@ -121,9 +140,15 @@ def main(argv=None) -> int:
     train = load_sentences(args.work / "tracks", args.work / "align", tr, model.model_id)
     test = load_sentences(args.work / "tracks", args.work / "align", te, model.model_id)
     log.info("train %d sentences, test %d", len(train), len(test))
+    notes = (f"Train: {args.train} ({len(train)} sentences); test: {args.test} ({len(test)} "
+             f"sentences, never in the codebook). Model {model.model_id} ({args.model}). "
+             f"Tracks: cached in {args.work / 'tracks'} (sources: "
+             f"{', '.join(map(str, args.tracks)) or 'vsynth track'}); phones: "
+             f"{', '.join(map(str, args.alignments)) or 'pocketsphinx'}. Pixel errors on "
+             f"every {args.pixel_every}-th frame. ") + NOTES
     line = evaluate_corpus(model, train, test, args.work / "eval", _ints(args.n),
                            args.modes.split(","), _ints(args.contexts), args.pixel_every,
-                           args.loo, video=test[0].name)
+                           args.loo, video=test[0].name, notes=notes)
     line.pop("ratios", None)
     print(json.dumps(line))
     return 0

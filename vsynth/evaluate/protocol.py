@@ -367,7 +367,8 @@ class Evaluator:
 
 def best_setting(result: dict, metric: str = "corr_mouth3_mean", higher: bool = True) -> dict:
     """The synthesiser setting (not a baseline) with the best summary ``metric``."""
-    rows = [r for r in result["settings"] if not r["setting"]["label"].startswith("baseline")]
+    rows = [r for r in result["settings"] if r["setting"]["kind"] == "synth"
+            and r["setting"]["label"] == "{mode}_C{context}_n{n}".format(**r["setting"])]
     key = [r["summary"][metric]["mean"] for r in rows]
     key = [(-k if higher else k) if np.isfinite(k) else np.inf for k in key]
     return rows[int(np.argmin(key))]

@@ -43,7 +43,7 @@ def write_json(path, obj) -> None:
 def _rows(result: dict, mode: str, context: int) -> list[dict]:
     rows = [r for r in result["settings"] if r["setting"]["kind"] == "synth"
             and r["setting"]["mode"] == mode and r["setting"]["context"] == context
-            and not r["setting"]["label"].startswith("baseline")]
+            and r["setting"]["label"] == f"{mode}_C{context}_n{r['setting']['n']}"]
     return sorted(rows, key=lambda r: r["setting"]["n"])
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from vsynth.evaluate.protocol import Evaluator, Setting, best_setting, default_settings
@@ -19,12 +20,27 @@ from vsynth.evaluate.report import (
 )
 from vsynth.synth import SynthesisOptions
 
-__all__ = ["evaluate_corpus", "CRITERION"]
+__all__ = ["evaluate_corpus", "diagnostics", "CRITERION"]
 
 log = logging.getLogger(__name__)
 
 #: How the best setting is chosen: highest mean mouth-parameter correlation on held-out data.
 CRITERION = "corr_mouth3_mean"
+
+
+def diagnostics(base: SynthesisOptions) -> list[Setting]:
+    """Extra rows that show what each change to the paper's synthesis buys (C = 1):
+    ``*_still`` without the pose-conditioned offset (a still head at the pooled mean), and
+    ``paper_*`` the paper's raw cut-and-join (no centring, no cross-fade, smoothing 2)."""
+    out = []
+    for n in (3, 10):
+        out.append(Setting(f"separate_C1_n{n}_still", "synth",
+                           replace(base, mode="separate", n_best=n, context=1,
+                                   pose_offset=False)))
+        out.append(Setting(f"paper_separate_C1_n{n}", "synth",
+                           replace(base, mode="separate", n_best=n, context=1, centre=False,
+                                   overlap=0.0, smoothing=2.0, pose_offset=False)))
+    return out
 
 
 def _setting_from(row: dict) -> Setting:
@@ -48,7 +64,9 @@ def evaluate_corpus(model, train, test, out_dir, ns: Sequence[int] = range(1, 11
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    settings = default_settings(ns, modes, contexts, base=base) + list(extra)
+    base = base or SynthesisOptions()
+    settings = default_settings(ns, modes, contexts, base=base) + diagnostics(base) \
+        + list(extra)
     results, everything = {}, {"model_id": model.model_id, "train": [s.name for s in train],
                                "test": [s.name for s in test] if test else []}
     runs = []

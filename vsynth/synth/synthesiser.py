@@ -60,9 +60,9 @@ class SynthesisOptions:
     n_best: int = 3
     context: int = 1
     decay: float = 1.0
-    smoothing: float = 2.0
+    smoothing: float = 0.5
     centre: bool = True
-    overlap: float = 0.0
+    overlap: float = 0.5
     pose_offset: bool = True
 
 
