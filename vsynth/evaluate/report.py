@@ -94,8 +94,11 @@ def plot_correlation(result: dict, path, context: int = 1) -> None:
                 ax.set_ylabel("correlation")
             if i == 2:
                 ax.set_xlabel("n (examples blended)")
-    axes[0, 0].legend(fontsize=7, ncol=2)
-    axes[2, 0].legend(fontsize=7, ncol=2)
+    for ax in (axes[0, :], axes[2, :]):
+        for a in ax:
+            if a.lines:
+                a.legend(fontsize=7, ncol=2)
+                break
     fig.suptitle(f"Correlation of real and synthetic trajectories ({result['protocol']}, "
                  f"{len(result['sentences'])} sentences, C = {context}; band: 95% CI of mean)")
     _savefig(fig, path)
