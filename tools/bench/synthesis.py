@@ -119,6 +119,8 @@ def main(argv=None) -> int:
     p.add_argument("--n", default="1-10")
     p.add_argument("--modes", default="shape,separate,combined")
     p.add_argument("--contexts", default="0,1,2")
+    p.add_argument("--context-n", default=None,
+                   help="n values for C != 1 (default: all of --n); C = 1 gets every n")
     p.add_argument("--pixel-every", type=int, default=10)
     p.add_argument("--loo", type=int, default=0)
     p.add_argument("-j", "--jobs", type=int, default=1)
@@ -148,7 +150,8 @@ def main(argv=None) -> int:
              f"every {args.pixel_every}-th frame. ") + NOTES
     line = evaluate_corpus(model, train, test, args.work / "eval", _ints(args.n),
                            args.modes.split(","), _ints(args.contexts), args.pixel_every,
-                           args.loo, video=test[0].name, notes=notes)
+                           args.loo, video=test[0].name, notes=notes,
+                           context_ns=_ints(args.context_n) if args.context_n else None)
     line.pop("ratios", None)
     print(json.dumps(line))
     return 0

@@ -148,8 +148,13 @@ def load_sentences(track_dir, align_dir, names: Sequence[str] | None = None,
 
 def default_settings(ns: Sequence[int] = range(1, 11), modes: Sequence[str] = MODES,
                      contexts: Sequence[int] = (0, 1, 2), pixel_contexts: Sequence[int] = (1,),
-                     base: SynthesisOptions | None = None) -> list[Setting]:
-    """The sweep (every mode x n x C) and the baselines."""
+                     base: SynthesisOptions | None = None,
+                     context_ns: Sequence[int] | None = None) -> list[Setting]:
+    """The sweep (every mode x n x C) and the baselines.
+
+    ``context_ns`` limits the n values swept for context widths other than 1 (the paper's
+    C = 1 always gets every n in ``ns``); default: all of ``ns``.
+    """
     base = base or SynthesisOptions()
     raw = replace(base, centre=False, pose_offset=False, overlap=0.0)
     out = [Setting("baseline_phone_mean", "phone_mean", raw),
@@ -159,7 +164,7 @@ def default_settings(ns: Sequence[int] = range(1, 11), modes: Sequence[str] = MO
            Setting("baseline_phone_mean_pose", "phone_mean", replace(raw, pose_offset=True))]
     for mode in modes:
         for c in contexts:
-            for n in ns:
+            for n in (ns if c == 1 or context_ns is None else context_ns):
                 o = replace(base, mode=mode, n_best=int(n), context=int(c))
                 out.append(Setting(f"{mode}_C{c}_n{n}", "synth", o, c in pixel_contexts))
     return out

@@ -56,7 +56,8 @@ def evaluate_corpus(model, train, test, out_dir, ns: Sequence[int] = range(1, 11
                     contexts: Sequence[int] = (0, 1, 2), pixel_every: int = 10,
                     loo: int = 0, base: SynthesisOptions | None = None,
                     extra: Sequence[Setting] = (), video: str | None = None,
-                    criterion: str = CRITERION, notes: str = "") -> dict:
+                    criterion: str = CRITERION, notes: str = "",
+                    context_ns: Sequence[int] | None = None) -> dict:
     """Run the held-out sweep (and, with ``loo`` > 0, a leave-one-out sweep over that many
     training sentences), write ``results.json``, the plots, ``report.md`` and a video.
 
@@ -65,7 +66,8 @@ def evaluate_corpus(model, train, test, out_dir, ns: Sequence[int] = range(1, 11
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     base = base or SynthesisOptions()
-    settings = default_settings(ns, modes, contexts, base=base) + diagnostics(base) \
+    settings = default_settings(ns, modes, contexts, base=base, context_ns=context_ns) \
+        + diagnostics(base) \
         + list(extra)
     results, everything = {}, {"model_id": model.model_id, "train": [s.name for s in train],
                                "test": [s.name for s in test] if test else []}
