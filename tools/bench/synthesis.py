@@ -153,6 +153,7 @@ def main(argv=None) -> int:
                            args.loo, video=test[0].name, notes=notes,
                            context_ns=_ints(args.context_n) if args.context_n else None)
     line.pop("ratios", None)
+    line.pop("targets", None)
     print(json.dumps(line))
     return 0
 

@@ -11,8 +11,8 @@ import numpy as np
 
 from vsynth.npzfile import atomic_path, atomic_write_bytes
 
-__all__ = ["write_json", "plot_correlation", "plot_rms", "write_report", "side_by_side",
-           "baseline_ratios", "summary_line"]
+__all__ = ["targets", "TARGETS", "write_json", "plot_correlation", "plot_rms", "write_report",
+           "side_by_side", "baseline_ratios", "summary_line"]
 
 _MODES = ("shape", "separate", "combined")
 _BASELINES = ("baseline_phone_mean", "baseline_nearest", "baseline_dominance",
@@ -179,8 +179,39 @@ def summary_line(result: dict, row: dict) -> dict:
                 pm["summary"]["corr_mouth3_mean"]["mean"] if pm else None}
 
 
+#: The issue's targets on held-out sentences: (metric, comparison, threshold).
+TARGETS = (("corr_mouth3_mean", ">=", 0.85), ("corr_shape5_mean", ">=", 0.60),
+           ("rms_landmarks_mouth_px / baseline_phone_mean", "<=", 0.80))
+
+
+def targets(result: dict, row: dict) -> list[dict]:
+    """Each target with the best setting's value and whether it is met."""
+    out = []
+    pm = _baseline(result, "baseline_phone_mean")
+    for key, op, thr in TARGETS:
+        if "/" in key:
+            v = row["summary"]["rms_landmarks_mouth_px"]["mean"] / \
+                pm["summary"]["rms_landmarks_mouth_px"]["mean"] if pm else float("nan")
+        else:
+            v = row["summary"][key]["mean"]
+        ok = bool(v >= thr) if op == ">=" else bool(v <= thr)
+        out.append({"target": f"{key} {op} {thr}", "value": float(v), "met": ok})
+    return out
+
+
 def _fmt(x, d=3):
     return "—" if x is None or not np.isfinite(x) else f"{x:.{d}f}"
+
+
+def _nan(x):
+    """JSON null back to NaN, recursively."""
+    if x is None:
+        return float("nan")
+    if isinstance(x, dict):
+        return {k: _nan(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_nan(v) for v in x]
+    return x
 
 
 def write_report(path, results: dict, best: dict, notes: str = "") -> None:
@@ -218,6 +249,10 @@ def write_report(path, results: dict, best: dict, notes: str = "") -> None:
             "rms_landmarks_face_px", "rms_landmarks_mouth_px", "rms_pixels_face",
             "rms_pixels_mouth", "corr_mouth3_mean_baseline", "corr_shape5_mean_baseline"))
             + " |")
+    lines += ["", "## Targets (best setting, first protocol)", "", "| target | value | met |",
+              "|---|---|---|"]
+    for t in targets(res0, best):
+        lines.append(f"| {t['target']} | {_fmt(t['value'])} | {'yes' if t['met'] else 'no'} |")
     lines.append("")
     atomic_write_bytes(path, "\n".join(lines).encode())
 

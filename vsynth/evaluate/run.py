@@ -15,12 +15,13 @@ from vsynth.evaluate.report import (
     plot_rms,
     side_by_side,
     summary_line,
+    targets,
     write_json,
     write_report,
 )
 from vsynth.synth import SynthesisOptions
 
-__all__ = ["evaluate_corpus", "diagnostics", "CRITERION"]
+__all__ = ["evaluate_corpus", "diagnostics", "rewrite_report", "CRITERION"]
 
 log = logging.getLogger(__name__)
 
@@ -99,6 +100,7 @@ def evaluate_corpus(model, train, test, out_dir, ns: Sequence[int] = range(1, 11
     best = best_setting(main, criterion)
     line = summary_line(main, best)
     line["ratios"] = baseline_ratios(main, best)
+    line["targets"] = targets(main, best)
     everything["best"] = {"criterion": criterion, "protocol": main_name,
                           "setting": best["setting"], "summary": line}
     if video:
@@ -111,4 +113,32 @@ def evaluate_corpus(model, train, test, out_dir, ns: Sequence[int] = range(1, 11
         everything["video"] = str(vpath)
     write_json(out / "results.json", everything)
     write_report(out / "report.md", results, best, notes)
+    return line
+
+
+def rewrite_report(out_dir, notes: str | None = None, criterion: str = CRITERION) -> dict:
+    """Redraw the plots and rewrite ``report.md`` of a finished run from its results.json."""
+    import json
+
+    from vsynth.evaluate.report import _nan
+    out = Path(out_dir)
+    everything = json.loads((out / "results.json").read_text())
+    results = {}
+    for name in ("heldout", "loo"):
+        if name in everything:
+            res = everything[name]
+            for r in res["settings"]:
+                r["summary"] = _nan(r["summary"])
+            plots = {"corr": out / f"corr_{name}.png", "rms": out / f"rms_{name}.png"}
+            plot_correlation(res, plots["corr"])
+            plot_rms(res, plots["rms"])
+            results[name] = (res, plots)
+    main = next(iter(results.values()))[0]
+    best = best_setting(main, criterion)
+    if notes is None:
+        old = (out / "report.md").read_text().split("\n## ")[0].splitlines()[2:]
+        notes = "\n".join(old)
+    write_report(out / "report.md", results, best, notes)
+    line = summary_line(main, best)
+    line["ratios"], line["targets"] = baseline_ratios(main, best), targets(main, best)
     return line
