@@ -70,7 +70,7 @@ def prepare(corpus: Path, work: Path, model_path: Path, model_id: str, tracks_fr
                 src = Path(d) / f"{c.name}.npz"
                 if src.is_file():
                     try:
-                        read_params(src, model_id)
+                        read_params(src, model_id, max_lost=1.0)
                     except Exception as e:  # another model's track: not usable
                         log.debug("%s: %s", src, e)
                         continue

@@ -99,8 +99,17 @@ class Setting:
                 "centre": o.centre, "overlap": o.overlap, "pose_offset": o.pose_offset}
 
 
-def read_params(path: str | os.PathLike, model_id: str | None = None) -> np.ndarray:
-    """Per-frame parameters from a vsynth track file or a plain ``.npz`` with ``params``."""
+#: A track with more than this share of frames the tracker lost is not used.
+MAX_LOST = 0.2
+
+
+def read_params(path: str | os.PathLike, model_id: str | None = None,
+                max_lost: float = MAX_LOST) -> np.ndarray:
+    """Per-frame parameters from a vsynth track file or a plain ``.npz`` with ``params``.
+
+    Lost frames of a track file are interpolated; a track that lost more than
+    ``max_lost`` of its frames raises VsynthError.
+    """
     with np.load(path, allow_pickle=False) as z:
         plain = "__header__" not in z.files and "header" not in z.files
         if plain and "params" in z.files:
@@ -109,6 +118,8 @@ def read_params(path: str | os.PathLike, model_id: str | None = None) -> np.ndar
     tr = load_track(path, model_id)
     P = np.array(tr.params, np.float32)
     lost = ~np.asarray(tr.converged, bool)
+    if lost.mean() > max_lost:
+        raise VsynthError(f"{path}: the tracker lost {lost.sum()} of {len(lost)} frames")
     if lost.any() and (~lost).sum() >= 2:  # interpolate frames the tracker lost
         t, ok = np.arange(len(P)), np.flatnonzero(~lost)
         for k in range(P.shape[1]):
@@ -141,7 +152,11 @@ def load_sentences(track_dir, align_dir, names: Sequence[str] | None = None,
         if not (tp.is_file() and ap.is_file()):
             log.warning("%s: no track or no alignment, skipped", name)
             continue
-        P = read_params(tp, model_id)
+        try:
+            P = read_params(tp, model_id)
+        except VsynthError as e:
+            log.warning("%s: skipped (%s)", name, e)
+            continue
         out.append(EvalSentence(name, P, _clip_phones(phones_from_textgrid(ap), len(P), fps)))
     return out
 
