@@ -23,6 +23,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
@@ -124,6 +126,9 @@ def main(argv=None) -> int:
     p.add_argument("--pixel-every", type=int, default=10)
     p.add_argument("--loo", type=int, default=0)
     p.add_argument("-j", "--jobs", type=int, default=1)
+    p.add_argument("--report-only", action="store_true",
+                   help="do not re-run: fill in the best setting's pixel errors if missing, "
+                        "redraw and rewrite WORK/eval from its results.json")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(levelname)s %(name)s: %(message)s")
@@ -131,6 +136,8 @@ def main(argv=None) -> int:
     from vsynth.evaluate.run import evaluate_corpus
     from vsynth.model import load_model
     model = load_model(args.model)
+    if args.report_only:
+        return report_only(args, model)
     args.work.mkdir(parents=True, exist_ok=True)
     tr = prepare(args.train, args.work, args.model, model.model_id, args.tracks,
                  args.alignments, args.jobs)
@@ -152,6 +159,35 @@ def main(argv=None) -> int:
                            args.modes.split(","), _ints(args.contexts), args.pixel_every,
                            args.loo, video=test[0].name, notes=notes,
                            context_ns=_ints(args.context_n) if args.context_n else None)
+    line.pop("ratios", None)
+    line.pop("targets", None)
+    print(json.dumps(line))
+    return 0
+
+
+def report_only(args, model) -> int:
+    from vsynth.evaluate.protocol import Evaluator, best_setting, load_sentences
+    from vsynth.evaluate.report import _nan, write_json
+    from vsynth.evaluate.run import CRITERION, fill_pixels, rewrite_report
+    out = args.work / "eval"
+    everything = json.loads((out / "results.json").read_text())
+    res = everything["heldout"]
+    for r in res["settings"]:
+        r["summary"] = _nan(r["summary"])
+        r["per_sentence"] = _nan(r["per_sentence"])
+    best = best_setting(res, CRITERION)
+    if not np.isfinite(best["summary"]["rms_pixels_face"]["mean"]):
+        train = load_sentences(args.work / "tracks", args.work / "align", everything["train"],
+                               model.model_id)
+        test = load_sentences(args.work / "tracks", args.work / "align", res["sentences"],
+                              model.model_id)
+        fill_pixels(Evaluator(model, train, test, res["pixel_every"]), res, best)
+        write_json(out / "results.json", everything)
+    line = rewrite_report(out)
+    everything["best"] = {"criterion": CRITERION, "protocol": "heldout",
+                          "setting": best["setting"], "summary": line}
+    write_json(out / "results.json", everything)
+    line = dict(line)
     line.pop("ratios", None)
     line.pop("targets", None)
     print(json.dumps(line))

@@ -386,9 +386,13 @@ class Evaluator:
 
 
 def best_setting(result: dict, metric: str = "corr_mouth3_mean", higher: bool = True) -> dict:
-    """The synthesiser setting (not a baseline) with the best summary ``metric``."""
+    """The synthesiser setting of the sweep (not a baseline or diagnostic row) with the best
+    summary ``metric``; rows with pixel errors (the C = 1 sweep) are preferred, so the
+    chosen setting has every number."""
     rows = [r for r in result["settings"] if r["setting"]["kind"] == "synth"
             and r["setting"]["label"] == "{mode}_C{context}_n{n}".format(**r["setting"])]
+    full = [r for r in rows if np.isfinite(r["summary"]["rms_pixels_face"]["mean"])]
+    rows = full or rows
     key = [r["summary"][metric]["mean"] for r in rows]
     key = [(-k if higher else k) if np.isfinite(k) else np.inf for k in key]
     return rows[int(np.argmin(key))]

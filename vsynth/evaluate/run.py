@@ -8,6 +8,8 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from vsynth.evaluate.protocol import Evaluator, Setting, best_setting, default_settings
 from vsynth.evaluate.report import (
     baseline_ratios,
@@ -21,7 +23,7 @@ from vsynth.evaluate.report import (
 )
 from vsynth.synth import SynthesisOptions
 
-__all__ = ["evaluate_corpus", "diagnostics", "rewrite_report", "CRITERION"]
+__all__ = ["evaluate_corpus", "diagnostics", "fill_pixels", "rewrite_report", "CRITERION"]
 
 log = logging.getLogger(__name__)
 
@@ -98,6 +100,7 @@ def evaluate_corpus(model, train, test, out_dir, ns: Sequence[int] = range(1, 11
     main_name = next(iter(results))
     main = results[main_name][0]
     best = best_setting(main, criterion)
+    fill_pixels(runs[0][1], main, best)
     line = summary_line(main, best)
     line["ratios"] = baseline_ratios(main, best)
     line["targets"] = targets(main, best)
@@ -114,6 +117,18 @@ def evaluate_corpus(model, train, test, out_dir, ns: Sequence[int] = range(1, 11
     write_json(out / "results.json", everything)
     write_report(out / "report.md", results, best, notes)
     return line
+
+
+def fill_pixels(ev: Evaluator, result: dict, row: dict) -> None:
+    """Give a row swept without pixel errors (C != 1) its pixel errors, in place."""
+    if np.isfinite(row["summary"]["rms_pixels_face"]["mean"]) or not ev.pixel_every:
+        return
+    st = replace(_setting_from(row), pixels=True)
+    again = ev.run([st])["settings"][0]
+    for k in ("rms_pixels_face", "rms_pixels_mouth"):
+        row["per_sentence"][k] = again["per_sentence"][k]
+        row["summary"][k] = again["summary"][k]
+    log.info("pixel errors added for %s", row["setting"]["label"])
 
 
 def rewrite_report(out_dir, notes: str | None = None, criterion: str = CRITERION) -> dict:

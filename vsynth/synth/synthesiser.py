@@ -57,7 +57,7 @@ class SynthesisOptions:
     """
 
     mode: str = "separate"
-    n_best: int = 3
+    n_best: int = 10
     context: int = 1
     decay: float = 1.0
     smoothing: float = 0.5
