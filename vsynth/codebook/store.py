@@ -1,7 +1,8 @@
 """The synthesis codebook: sentence trajectories, their phone segmentation, similarity.
 
 Everything is plain arrays. Frames of all sentences are stacked in ``params`` (separate
-layout of the face model) and ``combined`` (the combined layout's ``c``), sentence ``i``
+layout of the face model) and ``combined`` (the combined layout's ``c``, derived from
+``params`` by the model: not stored, filled in by :meth:`Codebook.bind`), sentence ``i``
 owning rows ``offsets[i]:offsets[i+1]``. Phone occurrences ("units") are listed in sentence
 order with their sentence, phone id and start / end time (s).
 """
@@ -41,7 +42,7 @@ class Codebook:
     names: list[str]
     offsets: np.ndarray
     params: np.ndarray
-    combined: np.ndarray
+    combined: np.ndarray | None
     n_shape: int
     n_appearance: int
     unit_sentence: np.ndarray
@@ -86,7 +87,18 @@ class Codebook:
         """The per-frame parameters (n_frames, D) of one sentence in one mode."""
         rows = slice(self.offsets[sentence], self.offsets[sentence + 1])
         cols = self.columns(mode)
+        if cols is None and self.combined is None:
+            raise CodebookError("combined parameters need the model: call codebook.bind(model)")
         return self.combined[rows] if cols is None else self.params[rows, cols]
+
+    def bind(self, model) -> Codebook:
+        """Check the codebook belongs to ``model`` and derive the combined parameters."""
+        if model.model_id != self.model_id:
+            raise CodebookError(f"codebook belongs to model {self.model_id}, not to "
+                                f"{model.model_id}")
+        if self.combined is None:
+            self.combined = model.to_combined(self.params)[:, 6:].astype(np.float32)
+        return self
 
     def trajectory(self, mode: str, sentence: int) -> Trajectory:
         """The continuous (Hermite) trajectory of one sentence in one mode (cached)."""
@@ -130,7 +142,7 @@ class Codebook:
         """Write atomically; ``float16`` halves the stored trajectories."""
         dt = np.float16 if float16 else np.float32
         arrays = {"offsets": self.offsets, "params": self.params.astype(dt),
-                  "combined": self.combined.astype(dt), "unit_sentence": self.unit_sentence,
+                  "unit_sentence": self.unit_sentence,
                   "unit_phone": self.unit_phone, "unit_start": self.unit_start,
                   "unit_end": self.unit_end, "shape_to_appearance": self.shape_to_appearance,
                   "phone_map": self.phone_map}
@@ -155,7 +167,7 @@ class Codebook:
                 "modes": sorted(self.similarity), "settings": self.settings}
 
 
-_REQUIRED = ("offsets", "params", "combined", "unit_sentence", "unit_phone", "unit_start",
+_REQUIRED = ("offsets", "params", "unit_sentence", "unit_phone", "unit_start",
              "unit_end", "shape_to_appearance", "phone_map")
 
 
@@ -173,7 +185,7 @@ def load_codebook(path: str | os.PathLike, model_id: str | None = None) -> Codeb
             model_id=str(header["model_id"]), fps=float(header["fps"]),
             phone_set=list(header["phone_set"]), names=list(header["names"]),
             offsets=a["offsets"].astype(np.int64), params=a["params"].astype(np.float32),
-            combined=a["combined"].astype(np.float32), n_shape=int(header["n_shape"]),
+            combined=None, n_shape=int(header["n_shape"]),
             n_appearance=int(header["n_appearance"]),
             unit_sentence=a["unit_sentence"].astype(np.int64),
             unit_phone=a["unit_phone"].astype(np.int64),
@@ -191,7 +203,7 @@ def load_codebook(path: str | os.PathLike, model_id: str | None = None) -> Codeb
     checks = [
         (cb.offsets.shape == (n_s + 1,) and cb.offsets[0] == 0
          and np.all(np.diff(cb.offsets) >= 2), "offsets"),
-        (len(cb.params) == cb.offsets[-1] == len(cb.combined), "frame count"),
+        (len(cb.params) == cb.offsets[-1], "frame count"),
         (cb.params.shape[1] >= 6 + cb.n_shape + cb.n_appearance, "params width"),
         (len({len(cb.unit_sentence), len(cb.unit_phone), len(cb.unit_start),
               len(cb.unit_end)}) == 1, "unit arrays"),
@@ -202,7 +214,7 @@ def load_codebook(path: str | os.PathLike, model_id: str | None = None) -> Codeb
         (cb.phone_map.shape == (n_ph,) and cb.phone_map.min() >= 0
          and cb.phone_map.max() < n_ph, "phone_map"),
         (all(s.shape == (n_ph, n_ph) for s in cb.similarity.values()), "similarity shape"),
-        (np.all(np.isfinite(cb.params)) and np.all(np.isfinite(cb.combined)), "finite frames"),
+        (np.all(np.isfinite(cb.params)), "finite frames"),
         (cb.background is None or (cb.background.ndim == 3 and cb.background.shape[2] == 3
                                    and cb.background_params is not None
                                    and cb.background_params.shape == cb.params.shape[1:]),

@@ -54,11 +54,8 @@ class Synthesiser:
     """Synthesise face trajectories from timed phones with a model and its codebook."""
 
     def __init__(self, model: FaceModel, codebook: Codebook):
-        if codebook.model_id != model.model_id:
-            raise VsynthError(f"codebook belongs to model {codebook.model_id}, not to "
-                              f"{model.model_id}")
         self.model = model
-        self.codebook = codebook
+        self.codebook = codebook.bind(model)
 
     def trajectory(self, phones: Sequence[tuple[str, float, float]],
                    options: SynthesisOptions = SynthesisOptions(),
