@@ -55,7 +55,7 @@ def prepare_words(words: str | Sequence[str]) -> list[str]:
     ``sil``, ``sp`` and empty tokens are dropped.
     """
     if isinstance(words, str):
-        return normalise_text(words)
+        words = words.split()
     toks = [w for w in words if w and w.lower() not in ("sil", "sp", "<sil>")]
     return normalise_text(" ".join(toks))
 
@@ -90,17 +90,18 @@ class Aligner:
         Longest duration (s) a plosive next to silence may keep. The closure of a stop
         after (or before) silence is silent too, so the recogniser often gives it part of
         the pause (GRID "place" gets P closures of 0.4-0.7 s); the excess is handed back to
-        the silence. ``None`` keeps the recogniser's boundaries.
+        the silence. ``None`` keeps the recogniser's boundaries. Not applied with given
+        word boundaries.
     **config
         Extra pocketsphinx configuration (e.g. ``beam=1e-60``).
     """
 
     def __init__(self, lexicon: Lexicon | None = None, time_offset: float = 0.0,
-                 max_edge_stop: float | None = 0.1, **config):
+                 max_edge_stop: float | None = 0.08, **config):
         self.lexicon = lexicon or default_lexicon()
         self.time_offset = float(time_offset)
         self.max_edge_stop = max_edge_stop
-        self.config = {"loglevel": "ERROR", **config}
+        self.config = {"loglevel": "FATAL", **config}
         self._decoder = None
         self._known: dict[str, list[list[str]]] = {}
         #: Words whose phones were shared out evenly because the recogniser failed on them.
@@ -130,7 +131,10 @@ class Aligner:
         d.start_utt()
         d.process_raw(pcm, full_utt=True)
         d.end_utt()
-        return [(s.word, s.start_frame, s.end_frame + 1) for s in d.seg()]
+        segs = d.seg()
+        if segs is None:
+            raise RuntimeError("the word pass found no path through the transcript")
+        return [(s.word, s.start_frame, s.end_frame + 1) for s in segs]
 
     def _phone_pass(self, pcm: bytes):
         d = self.decoder
@@ -138,8 +142,11 @@ class Aligner:
         d.start_utt()
         d.process_raw(pcm, full_utt=True)
         d.end_utt()
+        al = d.get_alignment()
+        if al is None:
+            raise RuntimeError("the phone pass produced no alignment")
         out = []
-        for w in d.get_alignment():
+        for w in al:
             phones = [(p.name, p.start, p.start + p.duration) for p in w]
             out.append((w.name, w.start, w.start + w.duration, phones))
         return out
@@ -209,7 +216,7 @@ class Aligner:
             raw = self._decode(pcm16, tokens)
         else:
             raw = self._align_bounded(pcm16, tokens, word_bounds)
-        return self._collect(raw, tokens, duration)
+        return self._collect(raw, tokens, duration, trim=word_bounds is None)
 
     def _align_bounded(self, pcm16: np.ndarray, tokens: list[str],
                        bounds: Sequence[tuple[float, float]]):
@@ -240,7 +247,7 @@ class Aligner:
                 d.set_cmn(cmn)
                 got = self._pass(chunk, f"@{tok}")
                 entries = [g for g in got if g[0].startswith("@")]
-            except (RuntimeError, TypeError) as err:
+            except RuntimeError as err:
                 log.debug("word %r in %.3f..%.3f s: %s", tok, s, e, err)
                 entries = []
             if len(entries) != 1:
@@ -265,7 +272,8 @@ class Aligner:
             raw.append((name, f0, cuts[-1], phones))
         return raw
 
-    def _collect(self, raw, tokens: list[str], duration: float) -> Alignment:
+    def _collect(self, raw, tokens: list[str], duration: float, trim: bool = True
+                 ) -> Alignment:
         off = self.time_offset
         n_frames = int(round(duration / _FRAME))
         words: list[Segment] = []
@@ -317,8 +325,10 @@ class Aligner:
         for tier in (words, phones):
             if tier[-1].label == "sp" and tier[-1].end >= end - 1e-9:
                 tier[-1] = Segment("sil", tier[-1].start, tier[-1].end)
-        if self.max_edge_stop is not None:
+        if trim and self.max_edge_stop is not None:
             words, phones = _trim_edge_stops(words, phones, float(self.max_edge_stop))
+        words = [Segment(w.label, round(w.start, 6), round(w.end, 6)) for w in words]
+        phones = [Segment(p.label, round(p.start, 6), round(p.end, 6)) for p in phones]
         return Alignment(words, phones, prons)
 
 

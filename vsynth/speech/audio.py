@@ -26,7 +26,7 @@ def load_audio(path: str | os.PathLike, sample_rate: int = 16000) -> np.ndarray:
     Returns
     -------
     ndarray, shape (n_samples,), float32
-        Samples in [-1, 1].
+        Samples in [-1, 1] (the channels' mean, clipped).
 
     Raises
     ------
@@ -42,17 +42,19 @@ def load_audio(path: str | os.PathLike, sample_rate: int = 16000) -> np.ndarray:
             if not c.streams.audio:
                 raise SpeechError(f"{path}: no audio stream")
             stream = c.streams.audio[0]
-            res = av.AudioResampler(format="flt", layout="mono", rate=int(sample_rate))
+            # Resample planar at the source layout and average the channels here: FFmpeg's
+            # own stereo-to-mono downmix adds them with gain and can exceed full scale.
+            res = av.AudioResampler(format="fltp", rate=int(sample_rate))
             for frame in c.decode(stream):
                 for out in res.resample(frame):
-                    chunks.append(out.to_ndarray().reshape(-1))
+                    chunks.append(out.to_ndarray().mean(axis=0))
             for out in res.resample(None):
-                chunks.append(out.to_ndarray().reshape(-1))
+                chunks.append(out.to_ndarray().mean(axis=0))
     except av.error.FFmpegError as e:
         raise SpeechError(f"{path}: cannot decode audio ({e})") from e
     if not chunks:
         raise SpeechError(f"{path}: audio stream has no samples")
-    return np.ascontiguousarray(np.concatenate(chunks), dtype=np.float32)
+    return np.clip(np.concatenate(chunks), -1.0, 1.0).astype(np.float32)
 
 
 def to_int16(audio: np.ndarray) -> np.ndarray:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -69,7 +71,6 @@ def test_textgrid_round_trip(tmp_path_factory, words, phones, extra):
     tiers = read_textgrid(p)
     assert list(tiers) == ["words", "phones"]
     for name, segs in (("words", words), ("phones", phones)):
-        got = [s for s in tiers[name] if s.label or s.start == s.end]
         want = [s for s in segs if s.label]
         nonempty = [s for s in tiers[name] if s.label]
         assert [s.label for s in nonempty] == [s.label for s in want]
@@ -79,8 +80,8 @@ def test_textgrid_round_trip(tmp_path_factory, words, phones, extra):
         # the tier covers xmin..xmax without gaps
         assert tiers[name][0].start == pytest.approx(lo)
         assert tiers[name][-1].end == pytest.approx(hi)
-        assert all(x.end == pytest.approx(y.start) for x, y in zip(tiers[name], tiers[name][1:]))
-        del got
+        assert all(x.end == pytest.approx(y.start)
+                   for x, y in pairwise(tiers[name]))
 
 
 SHORT = '''File type = "ooTextFile"
