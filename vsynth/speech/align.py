@@ -337,28 +337,51 @@ _STOPS = frozenset(["P", "B", "T", "D", "K", "G"])
 
 def _trim_edge_stops(words: list[Segment], phones: list[Segment], cap: float
                      ) -> tuple[list[Segment], list[Segment]]:
-    """Give the silent part of over-long plosives next to a pause back to the pause."""
+    """Give the silent part of over-long plosives next to a pause back to the pause.
+
+    A plosive at the very start or end of the audio gets a new ``sil`` segment.
+    """
     ph = list(phones)
     moved: dict[float, float] = {}  # old word-boundary time -> new time
+    out: list[Segment] = []
     for i, p in enumerate(ph):
         if p.label not in _STOPS or p.duration <= cap:
+            out.append(p)
             continue
-        if i > 0 and ph[i - 1].label in ("sil", "sp"):
+        before = i == 0 or ph[i - 1].label in ("sil", "sp")
+        after = i + 1 == len(ph) or ph[i + 1].label in ("sil", "sp")
+        if before:
             new = p.end - cap
             moved[p.start] = new
-            ph[i - 1] = ph[i - 1]._replace(end=new)
-            ph[i] = p._replace(start=new)
-        elif i + 1 < len(ph) and ph[i + 1].label in ("sil", "sp"):
+            if out and out[-1].label in ("sil", "sp"):
+                out[-1] = out[-1]._replace(end=new)
+            else:
+                out.append(Segment("sil", p.start, new))
+            out.append(p._replace(start=new))
+        elif after:
             new = p.start + cap
             moved[p.end] = new
-            ph[i + 1] = ph[i + 1]._replace(start=new)
-            ph[i] = p._replace(end=new)
+            out.append(p._replace(end=new))
+            if i + 1 < len(ph):
+                ph[i + 1] = ph[i + 1]._replace(start=new)
+            else:
+                out.append(Segment("sil", new, p.end))
+        else:
+            out.append(p)
     if not moved:
         return words, phones
-    out = []
-    for w in words:
-        out.append(w._replace(start=moved.get(w.start, w.start), end=moved.get(w.end, w.end)))
-    return out, ph
+    real = [w._replace(start=moved.get(w.start, w.start), end=moved.get(w.end, w.end))
+            for w in words if w.label not in ("sil", "sp")]
+    wout: list[Segment] = []
+    t = out[0].start
+    for w in real:
+        if w.start > t + 1e-9:
+            wout.append(Segment("sil" if not wout else "sp", t, w.start))
+        wout.append(w)
+        t = w.end
+    if out[-1].end > t + 1e-9:
+        wout.append(Segment("sil", t, out[-1].end))
+    return wout, out
 
 
 def _split_span(pron: list[str], f0: int, f1: int) -> list[tuple[str, int, int]]:

@@ -4,11 +4,13 @@ The model is additive in log duration (so effects are multiplicative factors):
 
 ``log d = b[phone] + b[left class] + b[right class] + b[position in word]
 + b[stress] + b[syllables in word] + b[sentence-final word] + b[before pause]
-+ b[after pause]``
++ b[after pause] + (specific terms)``
 
-with one-hot groups fitted by ridge-regularised least squares. Left/right contexts are
-broad manner classes (:data:`~vsynth.speech.phones.MANNER`) so that unseen triphones are
-covered; phones never seen in training borrow the mean of their manner class. A speaking
+with one-hot groups fitted by ridge-regularised least squares. The broad left/right
+contexts are manner classes (:data:`~vsynth.speech.phones.MANNER`), so unseen triphones
+are covered; specific terms (left and right phone identity, phone x position in word,
+phone x pause, manner x sentence-final) refine them where data exist and are shrunk
+to zero where not. Phones never seen in training borrow the mean of their manner class. A speaking
 rate divides every duration. Predictions are scaled back from the log domain by the mean
 training ratio (smearing), so they estimate mean durations.
 
@@ -59,17 +61,22 @@ class PhoneContext:
 
 
 def _features(c: PhoneContext) -> list[str]:
+    """The one-hot features of a phone context (broad effects, then specific ones)."""
     nsyl = _NSYL[min(c.n_syllables, 3) - 1] if c.n_syllables >= 1 else "1"
     vowel = c.phone in VOWELS
+    manner = MANNER.get(c.phone, "vowel")
     f = [f"phone={c.phone}", f"left={MANNER.get(c.left, 'sil')}",
          f"right={MANNER.get(c.right, 'sil')}", f"wpos={c.word_pos}", f"stress={c.stress}",
-         f"nsyl={nsyl}" + (":v" if vowel else ":c")]
+         f"nsyl={nsyl}" + (":v" if vowel else ":c"),
+         # specific effects, shrunk towards the broad ones by the ridge penalty
+         f"L={c.left}", f"R={c.right}", f"{c.phone}@{c.word_pos}"]
     if c.final_word:
-        f.append("final_word:v" if vowel else "final_word:c")
+        f += ["final_word:v" if vowel else "final_word:c", f"final_word:{manner}"]
     if c.before_pause:
-        f.append("before_pause:v" if vowel else "before_pause:c")
+        f += ["before_pause:v" if vowel else "before_pause:c", f"before_pause:{manner}",
+              f"before_pause@{c.phone}"]
     if c.after_pause:
-        f.append("after_pause")
+        f += ["after_pause", f"after_pause:{manner}", f"after_pause@{c.phone}"]
     return f
 
 
