@@ -50,6 +50,8 @@ def register(subparsers) -> None:
     du.add_argument("--holdout", type=int, default=5,
                     help="hold out every Nth clip (sorted by name) for evaluation; 0 = none")
     du.add_argument("--ridge", type=float, default=1.0)
+    du.add_argument("--source", default=None,
+                    help="description (and credit) of the corpus, stored in the model")
     du.set_defaults(func=_durations)
     p.set_defaults(func=lambda args: (p.print_help(sys.stderr), 2)[1])
 
@@ -135,7 +137,7 @@ def _durations(args) -> int:
         res.update(n_train_clips=len(train), n_test_clips=len(test))
         print(json.dumps(res))
     model = fit_corpus([(w, p) for _, w, p in utts], lex, ridge=args.ridge)
-    model.info["source"] = str(args.folder)
+    model.info["source"] = args.source or str(args.folder)
     model.info["n_clips"] = len(utts)
     if args.output:
         model.save(args.output)

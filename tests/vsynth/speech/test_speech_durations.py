@@ -65,8 +65,15 @@ def test_fit_recovers_effects_and_beats_baseline():
     model = fit_corpus(train)
     res = evaluate_durations(model, train, test)
     assert res["rms_ms"] < 0.7 * res["baseline_rms_ms"]
-    # the sentence-final vowel lengthening is found (log 1.6 = 0.47)
-    assert model.coef["final_word:v"] == pytest.approx(np.log(1.6), abs=0.1)
+    # the sentence-final vowel lengthening (x1.6) and word-initial lengthening (x1.3)
+    # are found
+    mid = PhoneContext("UW", "L", "T", "final", "stressed", 1)
+    fin = PhoneContext("UW", "L", "T", "final", "stressed", 1, final_word=True)
+    ratio = model.predict([fin])[0] / model.predict([mid])[0]
+    assert ratio == pytest.approx(1.6, rel=0.1)
+    ini = PhoneContext("B", "sil", "L", "initial")
+    med = PhoneContext("B", "sil", "L", "medial")
+    assert model.predict([ini])[0] / model.predict([med])[0] == pytest.approx(1.3, rel=0.1)
 
 
 def test_rate_and_floor():
