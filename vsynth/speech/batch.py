@@ -39,8 +39,8 @@ _GRID = [
     {"b": "blue", "g": "green", "r": "red", "w": "white"},
     {"a": "at", "b": "by", "i": "in", "w": "with"},
     None,
-    {str(i): w for i, w in enumerate("zero one two three four five six seven eight nine"
-                                     .split())},
+    {**{str(i): w for i, w in enumerate("zero one two three four five six seven eight nine"
+                                        .split())}, "z": "zero"},
     {"a": "again", "n": "now", "p": "please", "s": "soon"},
 ]
 _MEDIA = (".mpg", ".mp4", ".avi", ".mov", ".wav", ".flac", ".mp3", ".ogg")
@@ -49,11 +49,14 @@ _MEDIA = (".mpg", ".mp4", ".avi", ".mov", ".wav", ".flac", ".mp3", ".ogg")
 def grid_transcript(name: str) -> list[str]:
     """The sentence a GRID file name spells: ``"bbaf2n"`` -> ``bin blue at f two now``.
 
+    The digit ``z`` is zero; a prefix ending in ``_`` (``id2_vcd_swwp2s``) is ignored.
+
     Raises
     ------
     SpeechError
         If the name is not a GRID sentence code.
     """
+    name = name.rsplit("_", 1)[-1]
     if len(name) != 6:
         raise SpeechError(f"{name!r} is not a GRID sentence code (six characters)")
     out = []
@@ -101,10 +104,11 @@ def find_clips(corpus_dir: str | os.PathLike) -> list[Clip]:
     for d in media_dirs:
         for p in sorted(d.iterdir()):
             if p.suffix.lower() in _MEDIA and p.stem not in clips:
-                a = align_dir / f"{p.stem}.align"
-                if not a.is_file():
-                    a = p.with_suffix(".align")
-                clips[p.stem] = Clip(p.stem, p, a if a.is_file() else None)
+                code = p.stem.rsplit("_", 1)[-1]
+                cands = [align_dir / f"{p.stem}.align", p.with_suffix(".align"),
+                         align_dir / f"{code}.align", p.parent / f"{code}.align"]
+                a = next((c for c in cands if c.is_file()), None)
+                clips[p.stem] = Clip(p.stem, p, a)
     return sorted(clips.values(), key=lambda c: c.name)
 
 

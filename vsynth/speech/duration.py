@@ -243,7 +243,25 @@ class DurationModel:
                 "phones_seen": sorted({c.phone for c, _ in ex})}
         return cls(coef, float(beta[-1]), smear, pause, info=info)
 
+    @classmethod
+    def from_alignments(cls, utterances: Iterable[tuple[Sequence[Segment], Sequence[Segment]]],
+                        lexicon=None, ridge: float = 1.0) -> DurationModel:
+        """Fit to aligned utterances ``(words, phones)`` (see :func:`fit_corpus`)."""
+        return fit_corpus(utterances, lexicon, ridge)
+
     # -- prediction ----------------------------------------------------------------------
+    def predict_words(self, prons: Sequence[Sequence[str]],
+                      pauses_after: Sequence[bool] | None = None,
+                      stressed: Sequence[Sequence[str] | None] | None = None,
+                      rate: float = 1.0) -> np.ndarray:
+        """Durations (s) of the phones of a word sequence (see :func:`contexts_for_words`).
+
+        Returns
+        -------
+        ndarray, shape (total phones,)
+        """
+        return self.predict(contexts_for_words(prons, stressed, pauses_after), rate=rate)
+
     def predict(self, contexts: Sequence[PhoneContext], rate: float = 1.0) -> np.ndarray:
         """Durations (s) of each phone; ``rate`` > 1 speaks faster.
 

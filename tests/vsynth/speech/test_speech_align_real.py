@@ -111,6 +111,8 @@ def test_align_resamples_and_rejects_bad_input(grid_dir, aligner):
 def test_grid_transcript():
     assert grid_transcript("bbaf2n") == ["bin", "blue", "at", "f", "two", "now"]
     assert grid_transcript("swwz9s") == ["set", "white", "with", "z", "nine", "soon"]
+    assert grid_transcript("lwbsza") == ["lay", "white", "by", "s", "zero", "again"]
+    assert grid_transcript("id2_vcd_swwp2s")[0] == "set"
     with pytest.raises(SpeechError):
         grid_transcript("xxxxxx")
 

@@ -164,3 +164,14 @@ def test_timed_phones_from_textgrid(tmp_path):
     with pytest.raises(SpeechError, match="transcript"):
         (tmp_path / "x.wav").write_bytes(b"")
         timed_phones(tmp_path / "x.wav")
+
+
+def test_from_alignments_and_predict_words():
+    train, _ = _synthetic_corpus(40, 5)
+    a = DurationModel.from_alignments(train)
+    b = fit_corpus(train)
+    prons = RNG_WORDS[:3]
+    assert np.allclose(a.predict_words(prons), b.predict_words(prons))
+    assert a.predict_words(prons).shape == (sum(len(p) for p in prons),)
+    slow = a.predict_words(prons, rate=0.5)
+    assert (slow > a.predict_words(prons)).all()
