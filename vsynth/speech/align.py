@@ -104,6 +104,8 @@ class Aligner:
         self.config = {"loglevel": "FATAL", **config}
         self._decoder = None
         self._known: dict[str, list[list[str]]] = {}
+        #: Utterances whose phone pass failed and were aligned word by word instead.
+        self.n_word_by_word = 0
         #: Words whose phones were shared out evenly because the recogniser failed on them.
         self.n_split_words = 0
 
@@ -174,6 +176,7 @@ class Aligner:
             return self._phone_pass(pcm)
         except RuntimeError as first:
             log.debug("phone pass failed (%s); aligning word by word", first)
+        self.n_word_by_word += 1
         bounds = [(a * _FRAME, b * _FRAME) for name, a, b in segs if _NAME.match(name)]
         return self._align_bounded(pcm16, tokens, bounds)
 
