@@ -147,6 +147,9 @@ def test_align_command_reports_failures(grid_dir, tmp_path):
     assert main(["-q", "speech", "inventory", str(out), "--json", str(tmp_path / "i.json")]) == 0
     inv = json.loads((tmp_path / "i.json").read_text())
     assert inv["n_utterances"] == 2 and inv["phones"]["B"] >= 3
+    model = tmp_path / "d.json"
+    assert main(["-q", "speech", "durations", str(out), "-o", str(model), "--holdout", "0"]) == 0
+    assert json.loads(model.read_text())["info"]["n_clips"] == 2
     shutil.rmtree(out)
 
 
@@ -156,3 +159,13 @@ def test_align_corpus_in_process(grid_dir):
     s = boundary_summary(res)
     assert s["clips"] == 2 and s["failed"] == 0 and s["boundaries"] == 24
     assert s["within_50ms"] >= 0.75
+
+
+def test_speech_phones_command_with_audio(grid_dir, tmp_path, capsys):
+    media, _ = _clip(grid_dir, "bbaf2n")
+    tg = tmp_path / "x.TextGrid"
+    assert main(["-q", "speech", "phones", "bin blue at f two now", "--audio", str(media),
+                 "--textgrid", str(tg), "--json"]) == 0
+    phones = json.loads(capsys.readouterr().out)
+    assert phones[0][0] == "sil" and [p[0] for p in phones[1:4]] == ["B", "IH", "N"]
+    assert [w.label for w in read_textgrid(tg)["words"]][1] == "bin"

@@ -175,3 +175,15 @@ def test_from_alignments_and_predict_words():
     assert a.predict_words(prons).shape == (sum(len(p) for p in prons),)
     slow = a.predict_words(prons, rate=0.5)
     assert (slow > a.predict_words(prons)).all()
+
+
+def test_speech_phones_command(capsys, tmp_path):
+    from vsynth.cli import main
+
+    assert main(["-q", "speech", "phones", "set white with p nine again", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out[0][0] == "sil" and out[-1][0] == "sil" and out[1][0] == "S"
+    assert main(["-q", "speech", "phones", "set white", "--rate", "2"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[1].split()[-1] == "S"
+    assert main(["-q", "speech", "pronounce", "--no-g2p", "blue", "qqzzx"]) == 65
