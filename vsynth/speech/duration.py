@@ -58,6 +58,8 @@ class PhoneContext:
     final_word: bool = False
     before_pause: bool = False
     after_pause: bool = False
+    first_word: bool = False
+    penultimate_word: bool = False
 
 
 def _features(c: PhoneContext) -> list[str]:
@@ -72,6 +74,10 @@ def _features(c: PhoneContext) -> list[str]:
          f"L={c.left}", f"R={c.right}", f"{c.phone}@{c.word_pos}"]
     if c.final_word:
         f += ["final_word:v" if vowel else "final_word:c", f"final_word:{manner}"]
+    if c.first_word:
+        f.append("first_word:v" if vowel else "first_word:c")
+    if c.penultimate_word:
+        f.append("penultimate_word:v" if vowel else "penultimate_word:c")
     if c.before_pause:
         f += ["before_pause:v" if vowel else "before_pause:c", f"before_pause:{manner}",
               f"before_pause@{c.phone}"]
@@ -123,7 +129,8 @@ def contexts_for_words(prons: Sequence[Sequence[str]],
             stress=_stress_of(p, stressed[w], j),
             n_syllables=max(1, sum(q in VOWELS for q in pr)),
             final_word=w == n - 1, before_pause=last_of_word and pause_after,
-            after_pause=first_of_word and pause_before))
+            after_pause=first_of_word and pause_before, first_word=w == 0,
+            penultimate_word=w == n - 2))
     return out
 
 
