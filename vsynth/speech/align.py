@@ -103,6 +103,8 @@ class Aligner:
         self.max_edge_stop = max_edge_stop
         self.config = {"loglevel": "FATAL", **config}
         self._decoder = None
+        self._cmn0 = ""
+        self._prime: bytes | None = None
         self._known: dict[str, list[list[str]]] = {}
         #: Utterances whose phone pass failed and were aligned word by word instead.
         self.n_word_by_word = 0
@@ -116,7 +118,28 @@ class Aligner:
             import pocketsphinx
 
             self._decoder = pocketsphinx.Decoder(**self.config)
+            self._cmn0 = self._decoder.get_cmn(False)
         return self._decoder
+
+    def _reset(self) -> None:
+        """Put the decoder in the same state before every utterance.
+
+        Live cepstral mean normalisation and the acoustic model's top-N Gaussian selection
+        carry state from one utterance to the next, which would make results depend on
+        the order clips are aligned in (and so on the worker scheduling). A short fixed
+        noise utterance followed by a CMN reset brings the decoder back to one state.
+        """
+        d = self.decoder
+        if self._prime is None:
+            rng = np.random.default_rng(0)
+            self._prime = (rng.normal(0.0, 300.0, SAMPLE_RATE // 2)).astype(np.int16).tobytes()
+            self._register("a.")
+        d.set_cmn(self._cmn0)
+        try:
+            self._word_pass(self._prime, "@a.")
+        except RuntimeError:  # the state is reset all the same
+            pass
+        d.set_cmn(self._cmn0)
 
     def _register(self, token: str) -> list[list[str]]:
         if token not in self._known:
@@ -211,6 +234,7 @@ class Aligner:
         for t in tokens:
             self._register(t)
         pcm16 = _resample(audio, sample_rate)
+        self._reset()
         duration = len(pcm16) / SAMPLE_RATE
         n_phones = sum(len(self._known[t][0]) for t in tokens)
         if duration < 0.03 * n_phones:

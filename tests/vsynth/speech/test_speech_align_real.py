@@ -169,3 +169,14 @@ def test_speech_phones_command_with_audio(grid_dir, tmp_path, capsys):
     phones = json.loads(capsys.readouterr().out)
     assert phones[0][0] == "sil" and [p[0] for p in phones[1:4]] == ["B", "IH", "N"]
     assert [w.label for w in read_textgrid(tg)["words"]][1] == "bin"
+
+
+def test_alignment_does_not_depend_on_order(grid_dir):
+    a, _ = _clip(grid_dir, "bbaf2n")
+    b, _ = _clip(grid_dir, "lbad9a")
+    first = Aligner()
+    r1 = first.align(load_audio(a), 16000, "bin blue at f two now").phones
+    other = Aligner()
+    other.align(load_audio(b), 16000, "lay blue at d nine again")
+    r2 = other.align(load_audio(a), 16000, "bin blue at f two now").phones
+    assert r1 == r2
