@@ -104,7 +104,6 @@ class Aligner:
         self.config = {"loglevel": "FATAL", **config}
         self._decoder = None
         self._cmn0 = ""
-        self._prime: bytes | None = None
         self._known: dict[str, list[list[str]]] = {}
         #: Utterances whose phone pass failed and were aligned word by word instead.
         self.n_word_by_word = 0
@@ -124,22 +123,12 @@ class Aligner:
     def _reset(self) -> None:
         """Put the decoder in the same state before every utterance.
 
-        Live cepstral mean normalisation and the acoustic model's top-N Gaussian selection
-        carry state from one utterance to the next, which would make results depend on
-        the order clips are aligned in (and so on the worker scheduling). A short fixed
-        noise utterance followed by a CMN reset brings the decoder back to one state.
+        Feature extraction and live cepstral mean normalisation carry state from one
+        utterance to the next, which would make results depend on the order clips are
+        aligned in (and so on the worker scheduling); they are re-initialised.
         """
-        d = self.decoder
-        if self._prime is None:
-            rng = np.random.default_rng(0)
-            self._prime = (rng.normal(0.0, 300.0, SAMPLE_RATE // 2)).astype(np.int16).tobytes()
-            self._register("a.")
-        d.set_cmn(self._cmn0)
-        try:
-            self._word_pass(self._prime, "@a.")
-        except RuntimeError:  # the state is reset all the same
-            pass
-        d.set_cmn(self._cmn0)
+        self.decoder.reinit_feat()
+        self.decoder.set_cmn(self._cmn0)
 
     def _register(self, token: str) -> list[list[str]]:
         if token not in self._known:
