@@ -205,8 +205,10 @@ class Aligner:
         words : str or list of str
             The transcript (normalised with :func:`normalise_text`); ``sil``/``sp`` tokens
             are ignored, so the labels of a GRID ``.align`` can be passed as they are.
-        word_bounds : list of (start_s, end_s), optional
-            One span per transcript word: each word is aligned inside its span.
+        word_bounds : list of (start_s, end_s) or of Segment, optional
+            One span per transcript word: each word is aligned inside its span. Segments
+            ``(label, start, end)`` may include ``sil``/``sp``, which are skipped, so the
+            result of :func:`~vsynth.speech.read_align` can be passed as it is.
 
         Returns
         -------
@@ -228,6 +230,8 @@ class Aligner:
         n_phones = sum(len(self._known[t][0]) for t in tokens)
         if duration < 0.03 * n_phones:
             raise SpeechError(f"audio of {duration:.2f} s is too short for {n_phones} phones")
+        if word_bounds is not None:
+            word_bounds = _spans(word_bounds)
         if word_bounds is None:
             raw = self._decode(pcm16, tokens)
         else:
@@ -346,6 +350,19 @@ class Aligner:
         words = [Segment(w.label, round(w.start, 6), round(w.end, 6)) for w in words]
         phones = [Segment(p.label, round(p.start, 6), round(p.end, 6)) for p in phones]
         return Alignment(words, phones, prons)
+
+
+def _spans(bounds) -> list[tuple[float, float]]:
+    out = []
+    for b in bounds:
+        if len(b) == 3:
+            if str(b[0]).lower() in ("sil", "sp", ""):
+                continue
+            b = b[1:]
+        if len(b) != 2 or not float(b[1]) >= float(b[0]):
+            raise SpeechError(f"bad word span {tuple(b)!r}")
+        out.append((float(b[0]), float(b[1])))
+    return out
 
 
 _STOPS = frozenset(["P", "B", "T", "D", "K", "G"])

@@ -91,6 +91,9 @@ def test_align_with_word_bounds(grid_dir, aligner):
     assert [(round(w.start, 2), round(w.end, 2)) for w in got] == \
         [(round(w.start, 2), round(w.end, 2)) for w in words]
     assert [s.label for s in al.words].count("sp") == 1  # the corpus pause is kept
+    # the .align segments themselves (with sil / sp) can be passed as the spans
+    again = aligner.align(audio, 16000, [s.label for s in ref], word_bounds=ref)
+    assert again.words == al.words
     with pytest.raises(SpeechError, match="spans"):
         aligner.align(audio, 16000, "bin blue", word_bounds=[(0.1, 0.5)])
 
