@@ -42,7 +42,7 @@ from vsynth.speech.phones import (
     normalise_phone,
 )
 from vsynth.speech.segments import Segment, check_segments, words_from_phones
-from vsynth.speech.text import is_grid_sentence, normalise_text, number_to_words
+from vsynth.speech.text import is_grid_sentence, normalise_text, number_to_words, year_to_words
 
 __all__ = [
     "ARPABET", "Aligner", "Alignment", "DurationModel", "LETTER_NAMES", "Lexicon", "MANNER",
@@ -54,4 +54,5 @@ __all__ = [
     "number_to_words", "phone_inventory", "phones_from_textgrid", "prepare_words",
     "pronounce", "read_align", "read_lab", "read_textgrid", "text_to_phones",
     "timed_phones", "words_from_phones", "write_align", "write_lab", "write_textgrid",
+    "year_to_words",
 ]

@@ -1,7 +1,8 @@
 """Text normalisation: raw text to lower-case lexicon tokens.
 
 Case is folded, punctuation dropped (apostrophes inside words kept), numbers spelled out
-(cardinals, ordinals such as ``2nd``, decimals, ``%``, currency ``$``/``£``), and letters
+(cardinals, ordinals such as ``2nd``, decimals, ``%``, currency ``$``/``£``, four-digit
+numbers from 1100 to 1999 and 2010 to 2099 read as years), ``&`` read "and", and letters
 spelled as letter names. A lone ``a`` is the article, except in a GRID sentence
 (``command colour preposition letter digit adverb``), where the fourth word is a letter.
 Letter names are returned as tokens of the form ``"b."`` so the lexicon can tell the
@@ -12,8 +13,8 @@ from __future__ import annotations
 
 import re
 
-__all__ = ["normalise_text", "number_to_words", "GRID_WORDS", "is_grid_sentence",
-           "split_sentences"]
+__all__ = ["normalise_text", "number_to_words", "year_to_words", "GRID_WORDS",
+           "is_grid_sentence", "split_sentences"]
 
 _ONES = ["zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine",
          "ten", "eleven", "twelve", "thirteen", "fourteen", "fifteen", "sixteen",
@@ -87,6 +88,15 @@ def number_to_words(n: int, ordinal: bool = False) -> list[str]:
     return words
 
 
+def year_to_words(n: int) -> list[str]:
+    """Read a year: 1984 -> nineteen eighty four, 1900 -> nineteen hundred,
+    1905 -> nineteen oh five, 2021 -> twenty twenty one."""
+    hi, lo = divmod(n, 100)
+    if lo == 0:
+        return number_to_words(hi) + ["hundred"]
+    return number_to_words(hi) + (["oh"] if lo < 10 else []) + number_to_words(lo)
+
+
 def is_grid_sentence(tokens: list[str]) -> bool:
     """True if six tokens follow the GRID grammar (letter in fourth place)."""
     if len(tokens) != 6:
@@ -109,6 +119,9 @@ def _number_token(tok: str) -> list[str]:
         return [w for ch in tok if ch.isdigit() for w in number_to_words(int(ch))]
     whole = int(m.group(1).replace(",", "")) if m.group(1).replace(",", "") else 0
     frac = m.group(2)
+    if (re.fullmatch(r"\d{4}", tok) and not cur and not pct
+            and (1100 <= whole <= 1999 or 2010 <= whole <= 2099)):
+        return year_to_words(whole)
     words = number_to_words(whole, ordinal=bool(m.group(3)) and not frac)
     if frac:
         words += ["point"] + [_ONES[int(d)] for d in frac]
@@ -143,7 +156,7 @@ def normalise_text(text: str, grid: bool | None = None) -> list[str]:
         ``['bin', 'blue', 'at', 'f.', 'two', 'now']``.
     """
     tokens: list[str] = []
-    for m in _CHUNK.finditer(text.replace("\u2019", "'")):
+    for m in _CHUNK.finditer(text.replace("\u2019", "'").replace("&", " and ")):
         tok = m.group(0)
         if tok[0].isdigit() or tok[0] in _CURRENCY:
             tokens += _number_token(tok)

@@ -69,3 +69,13 @@ def test_free_text():
     assert normalise_text("vitamin B") == ["vitamin", "b."]
     assert normalise_text("1,200") == ["one", "thousand", "two", "hundred"]
     assert normalise_text("...!") == []
+
+
+def test_years_and_ampersand():
+    assert normalise_text("in 1984") == ["in", "nineteen", "eighty", "four"]
+    assert normalise_text("1905 & 2021") == ["nineteen", "oh", "five", "and", "twenty",
+                                             "twenty", "one"]
+    assert normalise_text("1900") == ["nineteen", "hundred"]
+    assert normalise_text("2005") == ["two", "thousand", "and", "five"]
+    assert normalise_text("$1984") == ["one", "thousand", "nine", "hundred", "and",
+                                       "eighty", "four", "dollars"]
