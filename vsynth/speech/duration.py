@@ -4,11 +4,13 @@ The model is additive in log duration (so effects are multiplicative factors):
 
 ``log d = b[phone] + b[left class] + b[right class] + b[position in word]
 + b[stress] + b[syllables in word] + b[sentence-final word] + b[before pause]
-+ b[after pause]``
++ b[after pause] + (specific terms)``
 
-with one-hot groups fitted by ridge-regularised least squares. Left/right contexts are
-broad manner classes (:data:`~vsynth.speech.phones.MANNER`) so that unseen triphones are
-covered; phones never seen in training borrow the mean of their manner class. A speaking
+with one-hot groups fitted by ridge-regularised least squares. The broad left/right
+contexts are manner classes (:data:`~vsynth.speech.phones.MANNER`), so unseen triphones
+are covered; specific terms (left and right phone identity, phone x position in word,
+phone x pause, manner x sentence-final) refine them where data exist and are shrunk
+to zero where not. Phones never seen in training borrow the mean of their manner class. A speaking
 rate divides every duration. Predictions are scaled back from the log domain by the mean
 training ratio (smearing), so they estimate mean durations.
 
@@ -56,20 +58,31 @@ class PhoneContext:
     final_word: bool = False
     before_pause: bool = False
     after_pause: bool = False
+    first_word: bool = False
+    penultimate_word: bool = False
 
 
 def _features(c: PhoneContext) -> list[str]:
+    """The one-hot features of a phone context (broad effects, then specific ones)."""
     nsyl = _NSYL[min(c.n_syllables, 3) - 1] if c.n_syllables >= 1 else "1"
     vowel = c.phone in VOWELS
+    manner = MANNER.get(c.phone, "vowel")
     f = [f"phone={c.phone}", f"left={MANNER.get(c.left, 'sil')}",
          f"right={MANNER.get(c.right, 'sil')}", f"wpos={c.word_pos}", f"stress={c.stress}",
-         f"nsyl={nsyl}" + (":v" if vowel else ":c")]
+         f"nsyl={nsyl}" + (":v" if vowel else ":c"),
+         # specific effects, shrunk towards the broad ones by the ridge penalty
+         f"L={c.left}", f"R={c.right}", f"{c.phone}@{c.word_pos}"]
     if c.final_word:
-        f.append("final_word:v" if vowel else "final_word:c")
+        f += ["final_word:v" if vowel else "final_word:c", f"final_word:{manner}"]
+    if c.first_word:
+        f.append("first_word:v" if vowel else "first_word:c")
+    if c.penultimate_word:
+        f.append("penultimate_word:v" if vowel else "penultimate_word:c")
     if c.before_pause:
-        f.append("before_pause:v" if vowel else "before_pause:c")
+        f += ["before_pause:v" if vowel else "before_pause:c", f"before_pause:{manner}",
+              f"before_pause@{c.phone}"]
     if c.after_pause:
-        f.append("after_pause")
+        f += ["after_pause", f"after_pause:{manner}", f"after_pause@{c.phone}"]
     return f
 
 
@@ -116,7 +129,8 @@ def contexts_for_words(prons: Sequence[Sequence[str]],
             stress=_stress_of(p, stressed[w], j),
             n_syllables=max(1, sum(q in VOWELS for q in pr)),
             final_word=w == n - 1, before_pause=last_of_word and pause_after,
-            after_pause=first_of_word and pause_before))
+            after_pause=first_of_word and pause_before, first_word=w == 0,
+            penultimate_word=w == n - 2))
     return out
 
 
@@ -236,7 +250,25 @@ class DurationModel:
                 "phones_seen": sorted({c.phone for c, _ in ex})}
         return cls(coef, float(beta[-1]), smear, pause, info=info)
 
+    @classmethod
+    def from_alignments(cls, utterances: Iterable[tuple[Sequence[Segment], Sequence[Segment]]],
+                        lexicon=None, ridge: float = 1.0) -> DurationModel:
+        """Fit to aligned utterances ``(words, phones)`` (see :func:`fit_corpus`)."""
+        return fit_corpus(utterances, lexicon, ridge)
+
     # -- prediction ----------------------------------------------------------------------
+    def predict_words(self, prons: Sequence[Sequence[str]],
+                      pauses_after: Sequence[bool] | None = None,
+                      stressed: Sequence[Sequence[str] | None] | None = None,
+                      rate: float = 1.0) -> np.ndarray:
+        """Durations (s) of the phones of a word sequence (see :func:`contexts_for_words`).
+
+        Returns
+        -------
+        ndarray, shape (total phones,)
+        """
+        return self.predict(contexts_for_words(prons, stressed, pauses_after), rate=rate)
+
     def predict(self, contexts: Sequence[PhoneContext], rate: float = 1.0) -> np.ndarray:
         """Durations (s) of each phone; ``rate`` > 1 speaks faster.
 
