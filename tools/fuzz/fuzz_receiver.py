@@ -1,6 +1,7 @@
 """Coverage-guided fuzzing of the receiver with atheris (optional dependency).
 
-    python tools/fuzz/fuzz_receiver.py -max_total_time=120 -rss_limit_mb=512
+    PYTHONPATH=. python tools/fuzz/fuzz_receiver.py -max_total_time=120 -timeout=5 \
+        -rss_limit_mb=1024 [CORPUS_DIR]
 
 Each input is split by its first byte into a mode: raw byte stream (``Receiver.feed``),
 one datagram, or a mutated valid stream.  The receiver starts synchronised (HELLO and a
@@ -10,13 +11,13 @@ the receiver, an internal error counter above zero, or a decoded frame that is n
 
 from __future__ import annotations
 
+import logging
 import sys
 
 import atheris
+import numpy as np
 
-with atheris.instrument_imports():
-    import numpy as np
-
+with atheris.instrument_imports(include=["vsynth"]):
     from vsynth.codec import CodecTable, FramesEvent, Receiver, Sender, frame, smooth_trajectory
 
 STD = 3.0 * 0.85 ** np.arange(25)
@@ -51,6 +52,6 @@ def one_input(data: bytes) -> None:
 
 
 if __name__ == "__main__":
-    # Seed corpus: the valid packets themselves, in each mode.
+    logging.disable(logging.WARNING)     # refusals are logged; keep the fuzzer fast
     atheris.Setup(sys.argv, one_input)
     atheris.Fuzz()
