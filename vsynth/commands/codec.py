@@ -1,0 +1,131 @@
+"""``vsynth codec``: measure the face-parameter codec on a track or on synthetic data.
+
+    vsynth codec rate TRACK.npz [--key params] [--bitrate 1300] [--fps 25] [--bundle 4]
+    vsynth codec synthetic [--params 25] [--frames 3000] [--rho 0.9] [--order 2]
+
+``rate`` takes the parameter standard deviations from the track itself unless ``--std``
+names a ``.npy`` file (the model's sqrt eigenvalues), chooses the steps by coding the
+first half, and reports payload bits a frame, on-the-wire bits a frame and the
+parameter-space SNR on the second half.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import zipfile
+
+import numpy as np
+
+from vsynth.codec import CodecTable, FrameEncoder, Sender, frame, smooth_trajectory
+from vsynth.errors import CodecError
+
+__all__ = ["register"]
+
+
+def _load_track(path: str, key: str | None) -> np.ndarray:
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        obj = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, zipfile.BadZipFile) as e:
+        raise CodecError(f"{path}: cannot read ({e})") from e
+    if isinstance(obj, np.ndarray):
+        x = obj
+    else:
+        with obj as z:
+            names = [key] if key else [k for k in z.files
+                                       if z[k].ndim == 2 and z[k].dtype.kind == "f"]
+            if key and key not in z.files:
+                raise CodecError(f"{path}: no array {key!r} (has {z.files})")
+            if len(names) != 1:
+                raise CodecError(f"{path}: pick the parameter array with --key "
+                                 f"(2-D float arrays: {names})")
+            x = z[names[0]]
+    if x.ndim != 2 or x.shape[0] < 4 or x.dtype.kind != "f":
+        raise CodecError(f"{path}: expected a (n_frames, n_params) float array, got "
+                         f"{x.shape} {x.dtype}")
+    return x.astype(np.float32)
+
+
+def _measure(table: CodecTable, x: np.ndarray, bundle: int) -> dict:
+    enc = FrameEncoder(table)
+    refs, nbytes = [], 0
+    for i in range(0, len(x), bundle):
+        _, data, ref = enc.encode(x[i:i + bundle])
+        refs.append(ref)
+        nbytes += len(data)
+    y = np.concatenate(refs)
+    err = np.sum((y - x) ** 2)
+    snr = 10 * np.log10(np.sum((x - x.mean(0)) ** 2) / err) if err > 0 else float("inf")
+    now = [0.0]
+    s = Sender(table, bundle=bundle, clock=lambda: now[0])
+    wire = 0
+    for f in x:
+        now[0] += 1.0 / table.fps
+        wire += sum(len(frame(p)) for p in s.push(f))
+    wire += sum(len(frame(p)) for p in s.flush())
+    return {"payload": 8.0 * nbytes / len(x), "wire": 8.0 * wire / len(x), "snr": snr}
+
+
+def _report(table: CodecTable, x: np.ndarray, bundle: int) -> None:
+    m = _measure(table, x, bundle)
+    print(f"frames {len(x)}, parameters {x.shape[1]}, {table.fps:g} fps, table {table.hash}")
+    print(f"target        {table.info['bits_per_frame_target']:.1f} bits/frame "
+          f"({table.info['bitrate_target']:g} bit/s)")
+    print(f"payload       {m['payload']:.1f} bits/frame ({m['payload'] * table.fps:.0f} bit/s)")
+    print(f"on the wire   {m['wire']:.1f} bits/frame (serial framing, bundles of {bundle}, "
+          "HELLO every 5 s, no tag)")
+    print(f"param SNR     {m['snr']:.1f} dB (signal variance / quantisation error)")
+
+
+def _rate(args) -> int:
+    x = _load_track(args.track, args.key)
+    std = np.load(args.std, allow_pickle=False) if args.std else x.std(axis=0)
+    std = np.maximum(np.asarray(std, dtype=np.float64), 1e-6)
+    half = len(x) // 2
+    t = CodecTable.build(args.model_id, std, bitrate=args.bitrate, fps=args.fps,
+                         mean=x.mean(axis=0) if not args.std else None, train=x[:half],
+                         train_bundle=args.bundle, keyframe_interval=args.keyframe_interval)
+    _report(t, x[half:], args.bundle)
+    return 0
+
+
+def _synthetic(args) -> int:
+    std = 3.0 * 0.85 ** np.arange(args.params)
+    x = smooth_trajectory(std, args.frames, rho=args.rho, order=args.order, seed=args.seed)
+    t = CodecTable.build("synthetic", std, bitrate=args.bitrate, fps=args.fps,
+                         train=x[:len(x) // 2], train_bundle=args.bundle,
+                         keyframe_interval=args.keyframe_interval)
+    _report(t, x[len(x) // 2:], args.bundle)
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("codec", help="measure the face-parameter codec",
+                              description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="codec_command", metavar="ACTION")
+
+    def common(q: argparse.ArgumentParser) -> None:
+        q.add_argument("--bitrate", type=float, default=1300.0,
+                       help="payload target in bit/s (default 1300)")
+        q.add_argument("--fps", type=float, default=25.0)
+        q.add_argument("--bundle", type=int, default=4, help="frames a packet (default 4)")
+        q.add_argument("--keyframe-interval", type=int, default=50)
+
+    r = sub.add_parser("rate", help="bits a frame on a recorded track")
+    r.add_argument("track", help=".npy or .npz holding an (n_frames, n_params) array")
+    r.add_argument("--key", help="array name inside the .npz")
+    r.add_argument("--std", help=".npy of per-parameter std (sqrt eigenvalues) of the model")
+    r.add_argument("--model-id", default="track")
+    common(r)
+    r.set_defaults(func=_rate)
+    s = sub.add_parser("synthetic", help="bits a frame on a synthetic smooth track")
+    s.add_argument("--params", type=int, default=25)
+    s.add_argument("--frames", type=int, default=3000)
+    s.add_argument("--rho", type=float, default=0.9)
+    s.add_argument("--order", type=int, choices=(1, 2), default=2)
+    s.add_argument("--seed", type=int, default=0)
+    common(s)
+    s.set_defaults(func=_synthetic)
+    p.set_defaults(func=lambda a: (p.print_help(), 2)[1])
