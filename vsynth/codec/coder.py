@@ -5,7 +5,8 @@ A keyframe codes ``x - mean``; a delta frame codes ``x - pred`` with
 ``prev2`` are the previous *decoded* frames, so encoder and decoder stay in lock-step and
 the reconstruction error never exceeds the dead zone.  The quantised residual ``q`` of each
 parameter is binarised as zero flag, sign, unary magnitude (up to 14) and an Elias-gamma
-escape, each binary decision coded by :mod:`vsynth.codec.rangecoder` with an adaptive
+escape (keyframes first split off ``table.intra_shift`` raw low bits), each binary decision
+coded by :mod:`vsynth.codec.rangecoder` with an adaptive
 context of its own parameter:
 
 ======================  ===================================================
@@ -37,7 +38,8 @@ from vsynth.codec.rangecoder import RangeDecoder, RangeEncoder
 from vsynth.codec.table import N_DELTA_CTX, N_INTRA_CTX, CodecTable
 from vsynth.errors import CodecError
 
-__all__ = ["FrameEncoder", "FrameDecoder", "measure_bits", "MAX_BUNDLE", "MAX_BACK"]
+__all__ = ["FrameEncoder", "FrameDecoder", "measure_bits", "train_priors", "MAX_BUNDLE",
+           "MAX_BACK"]
 
 MAX_BUNDLE = 64
 MAX_BACK = 4096     # furthest reference (in frames) a bundle may name
@@ -77,12 +79,16 @@ def _key_reset(table: CodecTable, st: _State) -> None:
     st.prev_q = [0] * table.n_params
 
 
-def _put(enc: RangeEncoder, probs: list, z: int, s: int, mb: int, q: int) -> None:
+def _put(enc: RangeEncoder, probs: list, z: int, s: int, mb: int, q: int,
+         shift: int = 0) -> None:
     enc.bit(probs, z, 1 if q else 0)
     if not q:
         return
     enc.bit(probs, s, 1 if q < 0 else 0)
     a = -q if q < 0 else q
+    if shift:
+        enc.bypass(a - 1, shift)         # the low bits, then hi + 1 as the magnitude
+        a = ((a - 1) >> shift) + 1
     for m in range(1, _UNARY + 1):
         more = 1 if a > m else 0
         enc.bit(probs, mb + (m if m < 4 else 4) - 1, more)
@@ -94,10 +100,11 @@ def _put(enc: RangeEncoder, probs: list, z: int, s: int, mb: int, q: int) -> Non
     enc.bypass(v, nb - 1)
 
 
-def _get(dec: RangeDecoder, probs: list, z: int, s: int, mb: int) -> int:
+def _get(dec: RangeDecoder, probs: list, z: int, s: int, mb: int, shift: int = 0) -> int:
     if not dec.bit(probs, z):
         return 0
     neg = dec.bit(probs, s)
+    low = dec.bypass(shift) if shift else 0
     a = 1
     while True:
         if not dec.bit(probs, mb + (a if a < 4 else 4) - 1):
@@ -111,6 +118,8 @@ def _get(dec: RangeDecoder, probs: list, z: int, s: int, mb: int) -> int:
                     raise CodecError("coded residual escape too long: corrupt frame data")
             a = _UNARY + ((1 << (nb - 1)) | dec.bypass(nb - 1))
             break
+    if shift:
+        a = (((a - 1) << shift) | low) + 1
     return -a if neg else a
 
 
@@ -128,13 +137,13 @@ def _code_frame(table: CodecTable, st: _State, key: bool, coder, x: np.ndarray |
     else:
         q = [0] * n
     if key:
-        probs, nc = st.pi, N_INTRA_CTX
+        probs, nc, sh = st.pi, N_INTRA_CTX, table.intra_shift.tolist()
         for k in range(n):
             b = k * nc
             if x is not None:
-                _put(coder, probs, b, b + 1, b + 2, q[k])
+                _put(coder, probs, b, b + 1, b + 2, q[k], sh[k])
             else:
-                q[k] = _get(coder, probs, b, b + 1, b + 2)
+                q[k] = _get(coder, probs, b, b + 1, b + 2, sh[k])
         prev_q = [0] * n
     else:
         probs, nc, pq = st.pd, N_DELTA_CTX, st.prev_q
@@ -363,3 +372,58 @@ def measure_bits(table: CodecTable, frames: np.ndarray, bundle: int = 4) -> floa
         _, data, _ = enc.encode(x[i:i + bundle])
         total += len(data)
     return 8.0 * total / x.shape[0]
+
+
+class _Counter:
+    """Stands in for a range encoder and counts the decisions of each context."""
+
+    def __init__(self, n_delta: int, n_intra: int) -> None:
+        self.n_delta = n_delta
+        self.delta = np.zeros((n_delta, 2), dtype=np.int64)
+        self.intra = np.zeros((n_intra, 2), dtype=np.int64)
+
+    def bit(self, probs: list, i: int, bit: int) -> None:
+        (self.delta if len(probs) == self.n_delta else self.intra)[i, bit] += 1
+
+    def bypass(self, value: int, nbits: int) -> None:
+        pass
+
+
+def train_priors(table: CodecTable, frames: np.ndarray, weight: float = 8.0) -> CodecTable:
+    """A copy of ``table`` whose context priors are fitted to ``frames``.
+
+    The frames are coded with the table's steps and keyframe interval and every context's
+    decisions counted; the prior becomes ``(n0 + weight p) / (n + weight)`` with ``p`` the
+    table's (model) prior, so rarely visited contexts keep the model value.
+
+    Parameters
+    ----------
+    table : CodecTable
+    frames : ndarray, shape (n_frames, n_params)
+    weight : float
+        Pseudo-count of the model prior.
+
+    Returns
+    -------
+    CodecTable
+    """
+    import dataclasses
+
+    x = np.asarray(frames, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != table.n_params:
+        raise CodecError(f"frames must have shape (n, {table.n_params})")
+    m, c = table.mean.astype(np.float64), table.clip.astype(np.float64)
+    x = np.clip(x, m - c, m + c)
+    st = _State(table)
+    cnt = _Counter(table.prior_delta.size, table.prior_intra.size)
+    for i in range(x.shape[0]):
+        _code_frame(table, st, i % table.keyframe_interval == 0, cnt, x[i])
+
+    def fit(prior: np.ndarray, counts: np.ndarray) -> np.ndarray:
+        p = prior.ravel().astype(np.float64) / 2048.0
+        p0 = (counts[:, 0] + weight * p) / (counts.sum(axis=1) + weight)
+        return np.clip(np.rint(p0 * 2048), 32, 2016).astype(np.uint16).reshape(prior.shape)
+
+    info = dict(table.info, priors_trained_on=int(x.shape[0]))
+    return dataclasses.replace(table, prior_delta=fit(table.prior_delta, cnt.delta),
+                               prior_intra=fit(table.prior_intra, cnt.intra), info=info)

@@ -99,6 +99,7 @@ class Sender:
         self.last_decoded: np.ndarray | None = None  # the receiver will decode them
         self._last_hello: float | None = None
         self.request_holdoff = request_holdoff
+        self.peer_reason: str | None = None   # why the receiver last asked (e.g. a mismatch)
         self._last_req: tuple = (None, None, -1e300)
         self.stats = {"packets": 0, "frames": 0, "payload_bytes": 0, "packet_bytes": 0,
                       "keyframe_requests": 0, "recoveries": 0, "bad_replies": 0}
@@ -163,6 +164,9 @@ class Sender:
             self.stats["bad_replies"] += 1
             log.debug("sender: refused a reply: %s", e)
             return []
+        if pkt.kind == Kind.STATUS:
+            self.peer_reason = pkt.payload.code
+            return []
         if pkt.kind == Kind.KEYFRAME_REQUEST:
             req: KeyframeRequest = pkt.payload
             now = self.clock()
@@ -170,6 +174,7 @@ class Sender:
                     now - self._last_req[2] < self.request_holdoff:
                 return []          # the answer to this one is already on its way
             self._last_req = (req.last_index, req.reason, now)
+            self.peer_reason = req.reason
             self.stats["keyframe_requests"] += 1
             if req.last_index >= 0 and self.encoder.recover_from(req.last_index):
                 self.stats["recoveries"] += 1

@@ -58,6 +58,76 @@ def _priors(pmf: np.ndarray, n_ctx: int) -> np.ndarray:
     return np.clip(np.rint(p * 2048), 32, 2016).astype(np.uint16)
 
 
+def _h_pmf(pmf_row: np.ndarray, k: int) -> np.ndarray:
+    """Regroup a magnitude pmf into [P(0), P(hi = 0), P(hi = 1), ...], hi = (m-1) >> k."""
+    tail = pmf_row[1:]
+    n_hi = (tail.size + (1 << k) - 1) >> k
+    padded = np.zeros(n_hi << k)
+    padded[:tail.size] = tail
+    return np.concatenate([[pmf_row[0]], padded.reshape(n_hi, 1 << k).sum(axis=1)])
+
+
+def _hb(p: np.ndarray) -> np.ndarray:
+    p = np.clip(p, 1e-12, 1 - 1e-12)
+    return -(p * np.log2(p) + (1 - p) * np.log2(1 - p))
+
+
+def _code_len(hp: np.ndarray, k: int) -> float:
+    """Expected bits of the keyframe binarisation for 'hi' pmf ``hp`` and shift ``k``.
+
+    Zero flag and sign, ``k`` raw bits, unary "more" decisions for ``a = hi + 1`` with
+    contexts m = 1, 2, 3 and a shared one for m = 4..14 (ideal adaptive cost: visits times
+    the binary entropy of the pooled probability), Elias-gamma bypass bits beyond 14.
+    """
+    p0 = float(hp[0])
+    pa = np.zeros(max(hp.size, 16))       # pa[a] = P(hi + 1 = a | nonzero), a >= 1
+    pa[1:hp.size] = hp[1:] / max(1e-300, hp[1:].sum())
+    ge = np.cumsum(pa[::-1])[::-1]         # P(a >= m)
+    bits = float(_hb(np.array([p0]))[0]) + (1 - p0) * (1.0 + k)
+    unary = 0.0
+    for m in (1, 2, 3):
+        v, more = ge[m], ge[m + 1]
+        unary += v * float(_hb(np.array([more / max(v, 1e-300)]))[0]) if v > 0 else 0.0
+    v = ge[4:15].sum()
+    more = ge[5:16].sum()
+    if v > 0:
+        unary += v * float(_hb(np.array([more / v]))[0])
+    a = np.arange(pa.size)
+    esc = a > 14
+    gamma = np.where(esc, 2 * np.floor(np.log2(np.maximum(a - 14, 1))) + 1, 0.0)
+    return bits + (1 - p0) * (unary + float((pa * gamma).sum()))
+
+
+def _intra_model(std: np.ndarray, steps: np.ndarray, offset: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-parameter low-bit shift for keyframes and the matching 'hi' pmfs (for priors).
+
+    Keyframe residuals span the whole parameter range (``std / step`` is often 10-100), so
+    their magnitude ``m >= 1`` is coded as adaptive ``hi = (m - 1) >> k`` plus ``k`` raw bits,
+    ``k`` chosen to minimise the expected length under the Gaussian model.
+    """
+    n = std.size
+    shifts = np.zeros(n, dtype=np.uint8)
+    rows = []
+    for i in range(n):
+        ratio = std[i] / steps[i]
+        if ratio > 100:
+            k = int(np.floor(np.log2(ratio))) - 1
+            hp = quantised_gaussian_pmf(std[i:i + 1], steps[i:i + 1] * 2.0 ** k, offset)[0]
+        else:
+            mi = int(np.ceil(10 * ratio)) + 4
+            pmf = quantised_gaussian_pmf(std[i:i + 1], steps[i:i + 1], offset, mi)[0]
+            best = min(range(0, 11), key=lambda k, pmf=pmf: _code_len(_h_pmf(pmf, k), k))
+            k, hp = best, _h_pmf(pmf, best)
+        shifts[i] = k
+        row = np.zeros(64)
+        m = min(64, hp.size)
+        row[:m] = hp[:m]
+        row[m - 1] += hp[m:].sum()
+        rows.append(row)
+    return shifts, np.stack(rows)
+
+
 @dataclass(frozen=True, eq=False)
 class CodecTable:
     """Quantisation and coding parameters shared by encoder and decoder.
@@ -86,6 +156,9 @@ class CodecTable:
         Frames between periodic keyframes.
     info : dict
         How the table was built (bitrate target, estimated bits a frame, rho, ...).
+    intra_shift : ndarray of uint8, shape (n_params,), optional
+        Keyframe magnitudes ``m >= 1`` are coded as adaptive ``(m - 1) >> shift`` plus
+        ``shift`` raw bits (zeros when omitted).
     """
 
     model_id: str
@@ -98,10 +171,13 @@ class CodecTable:
     offset: float = 0.4
     leak: float = 1.0
     momentum: float = 0.0
-    keyframe_interval: int = 50
+    keyframe_interval: int = 25
     info: dict = field(default_factory=dict)
+    intra_shift: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if self.intra_shift is None:
+            object.__setattr__(self, "intra_shift", np.zeros(np.shape(self.steps)[:1], np.uint8))
         n = np.asarray(self.steps).shape[0] if np.ndim(self.steps) == 1 else -1
         checks = [
             (isinstance(self.model_id, str) and 0 < len(self.model_id) <= 200,
@@ -111,6 +187,7 @@ class CodecTable:
             (np.shape(self.clip) == (n,), "clip must have shape (n_params,)"),
             (np.shape(self.prior_delta) == (n, N_DELTA_CTX), "prior_delta has the wrong shape"),
             (np.shape(self.prior_intra) == (n, N_INTRA_CTX), "prior_intra has the wrong shape"),
+            (np.shape(self.intra_shift) == (n,), "intra_shift must have shape (n_params,)"),
             (0.0 < float(self.offset) <= 0.5, "offset must be in (0, 0.5]"),
             (1 <= int(self.keyframe_interval) <= 100000, "keyframe_interval out of range"),
             (0.0 < float(self.fps) <= 1000.0, "fps out of range"),
@@ -119,7 +196,8 @@ class CodecTable:
             if not ok:
                 raise CodecError(f"codec table: {msg}")
         for name, dt in (("steps", np.float32), ("mean", np.float32), ("clip", np.float32),
-                         ("prior_delta", np.uint16), ("prior_intra", np.uint16)):
+                         ("prior_delta", np.uint16), ("prior_intra", np.uint16),
+                         ("intra_shift", np.uint8)):
             a = np.ascontiguousarray(getattr(self, name), dtype=dt)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
@@ -128,6 +206,8 @@ class CodecTable:
                 and np.all(self.clip > 0)):
             raise CodecError("codec table: steps and clip must be finite and positive, "
                              "mean finite")
+        if self.intra_shift.max(initial=0) > 24:
+            raise CodecError("codec table: intra_shift above 24")
         for name in ("prior_delta", "prior_intra"):
             p = getattr(self, name)
             if p.min() < 1 or p.max() > 2047:
@@ -144,7 +224,7 @@ class CodecTable:
     def build(cls, model_id: str, param_std: np.ndarray, weights: np.ndarray | None = None,
               bitrate: float = 1300.0, fps: float = 25.0, *, mean: np.ndarray | None = None,
               rho: float = 0.95, delta_std: np.ndarray | None = None, offset: float = 0.4,
-              keyframe_interval: int = 50, leak: float = 1.0, momentum: float = 0.0,
+              keyframe_interval: int = 25, leak: float = 1.0, momentum: float = 0.0,
               clip_sigmas: float = 10.0, train: np.ndarray | None = None,
               train_bundle: int = 4) -> CodecTable:
         """Build the table for a bitrate target, deterministically.
@@ -174,8 +254,10 @@ class CodecTable:
         clip_sigmas : float
             ``clip = clip_sigmas * param_std``.
         train : ndarray, shape (n_frames, n_params), optional
-            A real or synthetic track: when given, ``D`` is chosen by coding it (measured
-            bits, in bundles of ``train_bundle`` frames) instead of by the rate model.
+            A real or synthetic track: when given, the context priors are fitted to it
+            (:func:`~vsynth.codec.coder.train_priors`) and ``D`` is chosen by coding it
+            (measured bits, in bundles of ``train_bundle`` frames) instead of by the rate
+            model.
 
         Returns
         -------
@@ -220,7 +302,8 @@ class CodecTable:
             err_var = np.minimum(((1.0 - offset) * s) ** 2 / 3.0, std ** 2)
             pd = _priors(quantised_gaussian_pmf(np.sqrt(dstd ** 2 + err_var), s, offset),
                          N_DELTA_CTX)
-            pi = _priors(quantised_gaussian_pmf(std, s, offset), N_INTRA_CTX)
+            shifts, hpmf = _intra_model(std, s, offset)
+            pi = _priors(hpmf, N_INTRA_CTX)
             info = {"bitrate_target": float(bitrate), "bits_per_frame_target": target,
                     "bits_per_frame_model": round(bits_est, 3), "rho": float(rho),
                     "global_step_exponent": e, "global_step": 2.0 ** (e / _GRID),
@@ -234,7 +317,7 @@ class CodecTable:
                        clip=(clip_sigmas * std).astype(np.float32), prior_delta=pd,
                        prior_intra=pi, offset=float(offset), leak=float(leak),
                        momentum=float(momentum), keyframe_interval=int(keyframe_interval),
-                       info=info)
+                       info=info, intra_shift=shifts)
 
         def search(rate) -> int:
             lo, hi = -1024, 1024   # rate(lo) > target >= rate(hi), rate decreasing in e
@@ -249,14 +332,14 @@ class CodecTable:
         e = search(lambda e: model_bits(steps_for(e)))
         if train is None:
             return make(e, model_bits(steps_for(e)), None)
-        from vsynth.codec.coder import measure_bits  # lazy: coder imports this module
+        from vsynth.codec.coder import measure_bits, train_priors  # lazy: coder imports us
 
         train = np.asarray(train, dtype=np.float32)
         if train.ndim != 2 or train.shape[1] != n or train.shape[0] < 2:
             raise CodecError(f"train must have shape (n_frames >= 2, {n})")
 
         def measured(e: int) -> float:
-            t = make(e, 0.0, None)
+            t = train_priors(make(e, 0.0, None), train)
             return measure_bits(t, train, bundle=train_bundle)
 
         # Search near the model's answer first: widen until bracketed, then bisect.
@@ -271,7 +354,7 @@ class CodecTable:
                 hi = mid
             else:
                 lo = mid
-        return make(hi, model_bits(steps_for(hi)), measured(hi))
+        return train_priors(make(hi, model_bits(steps_for(hi)), measured(hi)), train)
 
     # --- persistence ----------------------------------------------------------------------
 
@@ -279,7 +362,7 @@ class CodecTable:
         """Return ``(header, arrays)``: a JSON-able dict and plain arrays for a model file.
 
         Arrays are named ``codec_steps``, ``codec_mean``, ``codec_clip``,
-        ``codec_prior_delta``, ``codec_prior_intra``.
+        ``codec_prior_delta``, ``codec_prior_intra``, ``codec_intra_shift``.
         """
         header = {"codec_version": CODEC_VERSION, "model_id": self.model_id,
                   "fps": float(self.fps), "offset": float(self.offset),
@@ -287,7 +370,8 @@ class CodecTable:
                   "keyframe_interval": int(self.keyframe_interval),
                   "n_params": self.n_params, "info": dict(self.info), "hash": self.hash}
         arrays = {f"codec_{k}": np.array(getattr(self, k))
-                  for k in ("steps", "mean", "clip", "prior_delta", "prior_intra")}
+                  for k in ("steps", "mean", "clip", "prior_delta", "prior_intra",
+                            "intra_shift")}
         return header, arrays
 
     @classmethod
@@ -300,7 +384,8 @@ class CodecTable:
             t = cls(model_id=header["model_id"], fps=header["fps"],
                     steps=arrays["codec_steps"], mean=arrays["codec_mean"],
                     clip=arrays["codec_clip"], prior_delta=arrays["codec_prior_delta"],
-                    prior_intra=arrays["codec_prior_intra"], offset=header["offset"],
+                    prior_intra=arrays["codec_prior_intra"],
+                    intra_shift=arrays["codec_intra_shift"], offset=header["offset"],
                     leak=header["leak"], momentum=header["momentum"],
                     keyframe_interval=header["keyframe_interval"],
                     info=dict(header.get("info", {})))
@@ -339,7 +424,7 @@ class CodecTable:
                 "momentum": float(self.momentum),
                 "keyframe_interval": int(self.keyframe_interval)}
         h.update(json.dumps(meta, sort_keys=True, separators=(",", ":")).encode())
-        for name in ("steps", "mean", "clip", "prior_delta", "prior_intra"):
+        for name in ("steps", "mean", "clip", "prior_delta", "prior_intra", "intra_shift"):
             a = getattr(self, name)
             h.update(name.encode())
             h.update(a.astype(a.dtype.newbyteorder("<")).tobytes())

@@ -111,7 +111,7 @@ def register(subparsers) -> None:
                        help="payload target in bit/s (default 1300)")
         q.add_argument("--fps", type=float, default=25.0)
         q.add_argument("--bundle", type=int, default=4, help="frames a packet (default 4)")
-        q.add_argument("--keyframe-interval", type=int, default=50)
+        q.add_argument("--keyframe-interval", type=int, default=25)
 
     r = sub.add_parser("rate", help="bits a frame on a recorded track")
     r.add_argument("track", help=".npy or .npz holding an (n_frames, n_params) array")
