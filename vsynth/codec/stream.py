@@ -154,13 +154,16 @@ class Sender:
                                                  self.encoder.last_back, data))]
 
     def handle(self, data: bytes) -> list[bytes]:
-        """Process one packet from the receiver; return packets to send in reply."""
+        """Process one packet from the receiver; return packets to send in reply.
+
+        Never raises on bad input (counted in ``stats["bad_replies"]``).
+        """
         try:
             body = self.auth.verify(data) if self.auth else bytes(data)
             pkt = unpack_packet(body)
             if self.auth and not self._replay.accept(pkt.seq):
                 raise CodecError("replayed packet")
-        except CodecError as e:
+        except (CodecError, TypeError, ValueError) as e:
             self.stats["bad_replies"] += 1
             log.debug("sender: refused a reply: %s", e)
             return []
@@ -296,8 +299,11 @@ class Receiver:
         try:
             pkt = unpack_packet(body)
         except PacketVersionError as e:
+            # Reported once; not a refusal, so one corrupt datagram cannot stop a good peer.
             self.stats["version_errors"] += 1
-            return self._refuse("version_mismatch", str(e))
+            if self.stats["version_errors"] == 1 or self.stats["packets"] == 0:
+                return [StatusEvent("version_mismatch", str(e), remote=False)]
+            return []
         except CodecError as e:
             self.stats["malformed"] += 1
             log.debug("receiver: malformed packet: %s", e)

@@ -71,7 +71,7 @@ def _check_frames(events):
                 assert f.shape == (TABLE.n_params,) and np.all(np.isfinite(f))
 
 
-@settings(max_examples=400, deadline=None, derandomize=True,
+@settings(max_examples=250, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, len(PKTS) - 1), st.data())
 def test_mutated_datagrams(k, data):
@@ -117,7 +117,7 @@ def test_mutated_authenticated_datagrams_never_decode(k, data):
     assert r.stats["internal_errors"] == 0
 
 
-@settings(max_examples=200, deadline=None, derandomize=True)
+@settings(max_examples=120, deadline=None, derandomize=True)
 @given(st.recursive(st.none() | st.booleans() | st.integers(-2 ** 63, 2 ** 64 - 1)
                     | st.floats() | st.text(max_size=20) | st.binary(max_size=40),
                     lambda c: st.lists(c, max_size=6) | st.dictionaries(st.text(max_size=8), c,

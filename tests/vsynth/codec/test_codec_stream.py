@@ -168,3 +168,19 @@ def test_replies_rate_limited(table):
     assert len(r.replies()) == 1 and r.replies() == []
     clock.t += 0.6
     assert len(r.replies()) == 1
+
+
+def test_other_packet_version_reported_clearly(table, track):
+    import msgpack
+    r = Receiver(table)
+    ev = r.feed_datagram(msgpack.packb([2, 2, 0, 0, [0, 1, 1, 0, b""]]))
+    assert ev and ev[0].code == "version_mismatch" and "version 2" in ev[0].text
+    ev = _run(Sender(table), r, track[:8])          # a good peer still gets through
+    assert len(_frames(ev)) == 8
+
+
+def test_sender_survives_garbage_replies(table):
+    s = Sender(table)
+    for junk in (b"", b"\x00", b"\x95\x01\x03\x00\x00\x80", bytes(range(256)), b"\xc1" * 9):
+        assert s.handle(junk) == []
+    assert s.stats["bad_replies"] == 5
