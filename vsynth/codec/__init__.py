@@ -10,6 +10,27 @@ order:
 ``framing``    COBS + CRC-16 framing for byte streams, :class:`Deframer`
 ``stream``     :class:`Sender` / :class:`Receiver` state machines (handshake, loss)
 ``playout``    :class:`PlayoutBuffer` concealment
+
+Wiring (sketch)::
+
+    table = CodecTable.build(model.id, np.sqrt(model.eigenvalues), weights=sensitivity,
+                             bitrate=1300, fps=25, mean=model.mean_params, train=track)
+    header, arrays = table.to_entries()          # store both in the model .npz
+    table = CodecTable.from_entries(header, arrays)   # on load (checks version and hash)
+
+    # capture box                                  # receiver
+    tx = Sender(table, auth=auth, bundle=4)          rx = Receiver(table, auth=auth)
+    for params in tracker:                           for pkt in link.recv(0.01):
+        for pkt in tx.push(params):                      for ev in rx.feed_datagram(pkt):
+            link.send(pkt)                                   if isinstance(ev, FramesEvent):
+    for pkt in link.recv(0):                                     play.push(ev.first_index,
+        for r in tx.handle(pkt):                                           ev.frames)
+            link.send(r)                             for r in rx.replies(): link.send(r)
+                                                     frame, state = play.pop()   # each tick
+
+Store the table in the model file rather than rebuilding it on the receiver: the build is
+deterministic, but the hash covers float32 steps and rounded priors, and a different
+numpy/scipy could in principle round one of them differently.
 """
 
 from vsynth.codec.auth import Authenticator, AuthError, ReplayWindow, initial_seq, parse_key
