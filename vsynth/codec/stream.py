@@ -346,6 +346,9 @@ class Receiver:
             self.decoder.invalidate()
             self._expected = None
             self._want_key = True
+            if self.peer is not None:
+                events.append(StatusEvent("ok", f"new sender session {h.session:08x}",
+                                          remote=False))
         self.peer = h
         if self.refusal is not None:
             self.refusal = None

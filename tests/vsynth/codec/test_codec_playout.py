@@ -65,3 +65,13 @@ def test_bad_pushes_ignored_and_memory_bounded():
     for _ in range(50):
         b.pop()
     assert b.state_frames <= b.depth + b.slack
+
+
+def test_sender_restart_starts_over():
+    b = PlayoutBuffer(MEAN, depth=1)
+    for i in range(200):
+        b.push(i, _f(i))
+        b.pop()
+    b.push(0, _f(0.5))
+    f, s = b.pop()
+    assert s == PlayoutState.GOOD and f[0] == 0.5 and b.stats["restarts"] == 1

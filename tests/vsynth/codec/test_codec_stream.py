@@ -126,8 +126,11 @@ def test_recovery_bundle_decodes_identically(table, track):
 def test_sender_restart_is_followed(table, track):
     r = Receiver(table)
     ev = _run(Sender(table), r, track[:30])
-    ev += _run(Sender(table), r, track[30:40])   # new session, indices restart at 0
-    assert len(_frames(ev[-10:])) >= 9 or r.stats["frames"] == 40
+    assert len(_frames(ev)) == 30
+    ev = _run(Sender(table), r, track[30:40])    # new session, indices restart at 0
+    assert sorted(_frames(ev)) == list(range(10))
+    assert any(isinstance(e, StatusEvent) and "new sender session" in e.text for e in ev)
+    assert r.stats["stale"] == 0
 
 
 def test_authenticated_stream_rejects_forgery_and_replay(table, track):
