@@ -36,3 +36,23 @@ def test_reading_far_past_the_end_raises():
     with pytest.raises(CodecError):
         for _ in range(10000):
             dec.bypass(8)
+
+
+@pytest.mark.parametrize("p_zero", [0.5, 0.99, 0.999, 0.01])
+def test_long_runs_with_carries(p_zero):
+    import random
+    rng = random.Random(int(p_zero * 1000))
+    ops = []
+    enc, probs = RangeEncoder(), [rng.randrange(31, 2018) for _ in range(8)]
+    start = list(probs)
+    for j in range(6000):
+        if j % 97 == 0:
+            v = rng.randrange(1 << 16)
+            enc.bypass(v, 16)
+            ops.append((None, v))
+        b = int(rng.random() > p_zero)
+        enc.bit(probs, j % 8, b)
+        ops.append((j % 8, b))
+    dec, probs = RangeDecoder(enc.finish()), start
+    for ctx, v in ops:
+        assert (dec.bypass(16) if ctx is None else dec.bit(probs, ctx)) == v
