@@ -233,7 +233,8 @@ class CodecTable:
         ----------
         model_id : str
         param_std : ndarray, shape (n_params,)
-            Standard deviation of each parameter (sqrt of the PCA eigenvalues).
+            Standard deviation of each parameter (sqrt of the PCA eigenvalues); zeros are
+            raised to ``1e-6 * max``.
         weights : ndarray, shape (n_params,), optional
             Measured effect of each parameter on the rendered face (RMS pixel change per
             unit); ones when omitted. Zero means "invisible": the parameter is not coded.
@@ -264,8 +265,11 @@ class CodecTable:
         CodecTable
         """
         std = np.asarray(param_std, dtype=np.float64)
-        if std.ndim != 1 or std.size == 0 or not np.all(np.isfinite(std)) or np.any(std <= 0):
-            raise CodecError("param_std must be a non-empty 1-D array of positive numbers")
+        if (std.ndim != 1 or std.size == 0 or not np.all(np.isfinite(std)) or np.any(std < 0)
+                or not std.max() > 0):
+            raise CodecError("param_std must be a non-empty 1-D array of non-negative "
+                             "numbers, not all zero")
+        std = np.maximum(std, 1e-6 * std.max())   # a constant parameter still gets a step
         n = std.size
         w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64)
         if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0):

@@ -43,13 +43,18 @@ def test_tampered_entries_refused(std):
 
 
 def test_bad_inputs_refused(std):
-    for bad in (np.array([]), -std, np.r_[std[:-1], np.nan]):
+    for bad in (np.array([]), -std, np.r_[std[:-1], np.nan], np.zeros(3)):
         with pytest.raises(CodecError):
             CodecTable.build("m", bad)
     with pytest.raises(CodecError):
         CodecTable.build("m", std, weights=np.ones(3))
     with pytest.raises(CodecError):
         CodecTable.build("", std)
+
+
+def test_constant_parameter_accepted(std):
+    t = CodecTable.build("m", np.r_[std, 0.0])
+    assert np.all(t.steps > 0) and np.all(t.clip > 0)
 
 
 def test_steps_follow_weights(std):
