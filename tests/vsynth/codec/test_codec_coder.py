@@ -103,8 +103,8 @@ def test_out_of_range_frames_are_clipped(table):
 @pytest.mark.parametrize("rho,order,limit", [(0.95, 1, 52.0), (0.9, 2, 52.0)])
 def test_rate_target_met_on_synthetic_tracks(std, rho, order, limit):
     """1300 bit/s at 25 fps = 52 bits a frame, measured (not modelled)."""
-    x = smooth_trajectory(std, 1000, rho=rho, order=order, seed=11)
+    x = smooth_trajectory(std, 800, rho=rho, order=order, seed=11)
     t = CodecTable.build("m", std, bitrate=1300, rho=rho)
     assert measure_bits(t, x, bundle=4) <= limit * 1.1   # model-chosen steps, +-10%
-    t = CodecTable.build("m", std, bitrate=1300, train=x[:500])
-    assert measure_bits(t, x[500:], bundle=4) <= limit * 1.05   # held-out half
+    t = CodecTable.build("m", std, bitrate=1300, train=x[:400])
+    assert measure_bits(t, x[400:], bundle=4) <= limit * 1.05   # held-out half

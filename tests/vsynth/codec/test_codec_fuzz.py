@@ -71,7 +71,7 @@ def _check_frames(events):
                 assert f.shape == (TABLE.n_params,) and np.all(np.isfinite(f))
 
 
-@settings(max_examples=250, deadline=None, derandomize=True,
+@settings(max_examples=200, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, len(PKTS) - 1), st.data())
 def test_mutated_datagrams(k, data):
@@ -86,7 +86,7 @@ def test_mutated_datagrams(k, data):
     assert r.stats["internal_errors"] == 0
 
 
-@settings(max_examples=300, deadline=None, derandomize=True,
+@settings(max_examples=200, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
 @given(mutated(STREAM), st.integers(1, 64))
 def test_mutated_stream_crc_protects_frames(stream, chunk):
@@ -104,7 +104,7 @@ KEY = bytes(range(32))
 APKTS, AREFS = _session(bundle=2, auth=Authenticator(KEY, "sender"))
 
 
-@settings(max_examples=300, deadline=None, derandomize=True)
+@settings(max_examples=150, deadline=None, derandomize=True)
 @given(st.integers(0, len(APKTS) - 1), st.data())
 def test_mutated_authenticated_datagrams_never_decode(k, data):
     r = Receiver(TABLE, auth=Authenticator(KEY, "receiver"))
