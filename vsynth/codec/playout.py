@@ -7,7 +7,8 @@ Decoded frames are :meth:`PlayoutBuffer.push`-ed as they arrive; the display cal
 ===============  ====================================================================
 GOOD             the frame as decoded
 INTERPOLATED     a lost frame, linearly interpolated between its decoded neighbours
-                 (possible when a later frame is already buffered)
+                 (when a later frame is buffered in time and the gap is at most
+                 ``max_interp`` frames; the first missing frame may have been HELD)
 HELD             the outage has begun: the last frame is repeated (``hold`` ticks)
 DECAYING         then it moves smoothly to the mean face (``decay`` ticks)
 LINK_LOST        nothing for ``lost_after`` ticks: the mean face; show "link lost"
@@ -16,7 +17,8 @@ STARTING         nothing received yet: the mean face
 
 Playback starts once ``depth`` frames are buffered (default 2: one lost frame can be
 interpolated at the cost of one frame of latency; with bundles of ``B`` frames per packet
-use ``depth >= B + 1``).  When frames arrive after an outage, playback jumps to them.  The
+use ``depth >= B + 1``).  When frames arrive after a longer outage, playback resumes from
+them once ``depth`` frames are buffered again (the outage output continues meanwhile).  The
 buffer holds at most ``max_frames`` frames; beyond ``depth + slack`` the oldest are dropped
 so latency does not grow.  Nothing here raises on odd input: bad pushes are counted in
 ``stats["rejected"]`` and ignored.
@@ -144,20 +146,28 @@ class PlayoutBuffer:
         later = [k for k in self._buf if k > idx]
         if later:
             nxt = min(later)
+            # A short gap (possibly already bridged by a held frame or two) is interpolated
+            # so timing is kept; a long one is skipped.
             gap_ok = (self._last is not None and self._last_index is not None
-                      and nxt - self._last_index - 1 <= self.max_interp and self._outage == 0)
+                      and nxt - self._last_index - 1 <= self.max_interp)
             if gap_ok:
                 a, b = self._last_index, nxt
                 w = (idx - a) / (b - a)
                 self._play = idx + 1
+                self._outage = 0
                 return ((1 - w) * self._last + w * self._buf[nxt]).astype(np.float32), \
                     PlayoutState.INTERPOLATED
-            if self._outage > 0 or self._last is None:
-                # Frames are back after an outage: resume from them.
+            if len(self._buf) >= self.depth or self._last is None:
+                # Frames are back after an outage and the buffer has refilled to ``depth``
+                # (so the next single loss can be interpolated again): resume from them.
                 return self._good(nxt)
-        # Nothing newer: an outage (or frames merely late).
+            rebuffering = True
+        else:
+            rebuffering = False
+        # Nothing newer (an outage, or frames merely late), or refilling after one.
         self._outage += 1
-        self._play = idx + 1
+        if not rebuffering:
+            self._play = idx + 1
         if self._last is None or self._outage > self.lost_after:
             return self.mean, PlayoutState.LINK_LOST
         if self._outage <= self.hold:

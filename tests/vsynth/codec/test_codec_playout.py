@@ -75,3 +75,26 @@ def test_sender_restart_starts_over():
     b.push(0, _f(0.5))
     f, s = b.pop()
     assert s == PlayoutState.GOOD and f[0] == 0.5 and b.stats["restarts"] == 1
+
+
+def test_refills_to_depth_after_an_outage_then_interpolates_single_losses():
+    b = PlayoutBuffer(MEAN, depth=2, hold=2, decay=2)
+    b.push(0, _f(0))
+    b.push(1, _f(1))
+    b.pop()
+    b.pop()
+    for _ in range(10):
+        b.pop()                                    # outage
+    b.push(20, _f(20))
+    assert b.pop()[1] != PlayoutState.GOOD         # one frame is not depth 2 yet
+    b.push(21, _f(21))
+    f, s = b.pop()
+    assert s == PlayoutState.GOOD and f[0] == 20
+    b.push(22, _f(22))                             # steady state again: frame k-1 shown
+    assert b.pop()[0][0] == 21
+    b.push(24, _f(24))                             # 23 lost
+    f, s = b.pop()
+    assert s == PlayoutState.GOOD and f[0] == 22
+    b.push(25, _f(25))
+    f, s = b.pop()
+    assert s == PlayoutState.INTERPOLATED and f[0] == 23
