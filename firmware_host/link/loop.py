@@ -4,7 +4,8 @@
 Options: ``stream`` (0; 1 frames packets onto a byte stream with COBS + CRC and delivers
 them through a :class:`~vsynth.codec.Deframer`), ``loss``, ``burst``, ``ber`` (bit errors,
 stream mode only), ``seed`` -- see :class:`~firmware_host.link.impair.Impairment`;
-``queue`` (packets buffered, 1024, oldest dropped).
+``queue`` (packets buffered, 1024, oldest dropped); ``repeat`` (send each packet this many
+times, each copy impaired independently).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from vsynth.codec import Deframer, frame
 
 __all__ = ["LoopLink", "loop_pair"]
 
-_OPTIONS = {"stream", "loss", "burst", "ber", "seed", "queue"}
+_OPTIONS = {"stream", "loss", "burst", "ber", "seed", "queue", "repeat"}
 
 
 class _Pipe:
@@ -34,15 +35,19 @@ class _Pipe:
         self.q: collections.deque = collections.deque(maxlen=url.option("queue", 1024, int))
         self.cv = threading.Condition()
         self.deframer = Deframer() if self.stream else None
+        self.repeat = url.option("repeat", 1, int)
 
     def put(self, packet: bytes) -> bool:
-        if self.imp.drop():
-            return False
-        item = self.imp.corrupt(frame(packet)) if self.stream else bytes(packet)
-        with self.cv:
-            self.q.append(item)
-            self.cv.notify()
-        return True
+        sent = False
+        for _ in range(self.repeat):
+            if self.imp.drop():
+                continue
+            item = self.imp.corrupt(frame(packet)) if self.stream else bytes(packet)
+            with self.cv:
+                self.q.append(item)
+                self.cv.notify()
+            sent = True
+        return sent
 
     def get(self, timeout: float) -> list[bytes]:
         with self.cv:

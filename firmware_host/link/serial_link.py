@@ -3,7 +3,9 @@
 Options: ``baud`` (19200), ``write_timeout`` (seconds, 1.0; always set, so a stuck line
 cannot hang the writer), ``queue`` (packets waiting to be written, 16; the oldest is
 dropped when full so a slow line never stalls the tracker), ``max_packet`` (1024),
-``rtscts`` (0).  Packets are framed with COBS + CRC-16 (:func:`vsynth.codec.frame`); a
+``rtscts`` (0), ``repeat`` (1; 2 sends every packet twice: a noisy line's packet loss p
+becomes about p^2 at twice the line rate; receivers drop the duplicates).  Packets are
+framed with COBS + CRC-16 (:func:`vsynth.codec.frame`); a
 zero byte is sent first, and again after a write timeout, so the far end resynchronises.
 """
 
@@ -20,7 +22,7 @@ from vsynth.codec import MAX_PACKET, Deframer, frame
 
 __all__ = ["SerialLink"]
 
-_OPTIONS = {"baud", "write_timeout", "queue", "max_packet", "rtscts"}
+_OPTIONS = {"baud", "write_timeout", "queue", "max_packet", "rtscts", "repeat"}
 
 
 class SerialLink(Link):
@@ -43,6 +45,9 @@ class SerialLink(Link):
                                       write_timeout=wt, rtscts=url.option("rtscts", False, bool))
         except (serial.SerialException, ValueError) as e:
             raise LinkError(f"cannot open serial port {url.path}: {e}") from e
+        self.repeat = url.option("repeat", 1, int)
+        if not 1 <= self.repeat <= 4:
+            raise LinkError("serial:// repeat must be 1..4")
         self.deframer = Deframer(self.max_packet)
         self._queue: collections.deque[bytes] = collections.deque(
             maxlen=max(1, url.option("queue", 16, int)))
@@ -55,7 +60,7 @@ class SerialLink(Link):
 
     def send(self, packet: bytes) -> None:
         self._check_open()
-        data = frame(packet, self.max_packet)
+        data = frame(packet, self.max_packet) * self.repeat
         with self._cv:
             if len(self._queue) == self._queue.maxlen:
                 self.stats["dropped"] += 1

@@ -5,7 +5,8 @@
 * ``udp://@:PORT`` or ``udp://BIND_ADDR:PORT?listen=1`` -- bind and receive (the receiver);
   ``send`` replies to the address of the last datagram received.
 
-Options: ``listen`` (0), ``max_packet`` (1024; bigger datagrams are dropped).
+Options: ``listen`` (0), ``max_packet`` (1024; bigger datagrams are dropped), ``repeat``
+(1; 2 sends every datagram twice, for lossy paths; receivers drop the duplicates).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from vsynth.codec import MAX_PACKET
 
 __all__ = ["UdpLink"]
 
-_OPTIONS = {"listen", "max_packet"}
+_OPTIONS = {"listen", "max_packet", "repeat"}
 
 
 class UdpLink(Link):
@@ -34,6 +35,9 @@ class UdpLink(Link):
         if not host:
             raise LinkError(f"udp:// link needs a host to send to: {raw!r}")
         self.max_packet = url.option("max_packet", MAX_PACKET, int)
+        self.repeat = url.option("repeat", 1, int)
+        if not 1 <= self.repeat <= 4:
+            raise LinkError("udp:// repeat must be 1..4")
         self.listen = listen
         try:
             fam = socket.getaddrinfo(host, url.port, type=socket.SOCK_DGRAM)[0]
@@ -59,7 +63,8 @@ class UdpLink(Link):
             self.stats["dropped"] += 1   # a receiver that has heard nobody yet
             return
         try:
-            self.sock.sendto(packet, self.peer)
+            for _ in range(self.repeat):
+                self.sock.sendto(packet, self.peer)
             self.stats["sent"] += 1
         except (BlockingIOError, InterruptedError):
             self.stats["dropped"] += 1

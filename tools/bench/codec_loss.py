@@ -41,10 +41,12 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=2500)
     a = ap.parse_args()
     std = 3.0 * 0.85 ** np.arange(25)
-    table = CodecTable.build("bench", std, bitrate=1300, keyframe_interval=50)
+    table = CodecTable.build("bench", std, bitrate=1300)      # keyframe every 25 frames
     x = smooth_trajectory(std, a.frames, rho=0.9, order=2, seed=1)
     cases = [(f"loss={p}&burst={b}", 2) for p in (0.05, 0.1, 0.2) for b in (1, 4)]
     cases += [(f"stream=1&ber={e}", bb) for e in (1e-4, 1e-3) for bb in (1, 4)]
+    cases += [("loss=0.2&repeat=2", 2), ("stream=1&ber=0.001&repeat=2", 1),
+              ("stream=1&ber=0.001&repeat=2", 4)]
     print(f"{'channel':<22} {'bundle':>6} {'auth':>5} {'back':>5} | {'decoded':>7} "
           f"{'interp':>6} {'held':>5} {'decay':>5} {'lost':>5} | {'wrong':>5} "
           f"{'recov':>5} {'keyreq':>6} | wire b/f")

@@ -52,3 +52,12 @@ def test_serial_bit_errors(ber, key):
     d = b.deframer.stats
     if ber >= 1e-3:
         assert d["crc_errors"] + d["cobs_errors"] + d["short"] > 20
+
+
+@pytest.mark.parametrize("url,bundle", [("loop://?stream=1&ber=1e-3&repeat=2", 1),
+                                        ("loop://?loss=0.2&repeat=2", 2)])
+def test_repeat_turns_heavy_loss_into_light_loss(url, bundle):
+    a, b = loop_pair(url + "&seed=4")
+    res = run_soak(TABLE, TRACK, a, b, bundle=bundle)
+    _check(res, min_good=0.8)
+    assert res["decoded"] > 0.85 * res["frames"]

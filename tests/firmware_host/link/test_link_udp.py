@@ -28,6 +28,18 @@ def test_udp_loopback_identical(bundle, key):
     assert res["receiver"]["auth_failures"] == 0
 
 
+def test_udp_repeat_duplicates_are_harmless():
+    rx = open_link("udp://@127.0.0.1:0")
+    tx = open_link(f"udp://127.0.0.1:{rx.address[1]}?repeat=2")
+    try:
+        res = run_soak(TABLE, TRACK[:50], tx, rx, bundle=2, key=bytes(range(32)),
+                       recv_timeout=0.02)
+    finally:
+        tx.close()
+        rx.close()
+    assert res["identical"] and res["receiver"]["replays"] >= 20
+
+
 def test_udp_drops_oversize_and_garbage():
     rx = open_link("udp://@127.0.0.1:0?max_packet=100")
     tx = open_link(f"udp://127.0.0.1:{rx.address[1]}")
