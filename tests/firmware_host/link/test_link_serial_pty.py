@@ -23,7 +23,9 @@ pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs os.ope
 class Line:
     """Two ptys joined by a relay that forwards master to master at ``baud`` (8N1)."""
 
-    def __init__(self, baud: int = BAUD) -> None:
+    def __init__(self, baud: int = BAUD, ber: float = 0.0, seed: int = 0) -> None:
+        from firmware_host.link import Impairment
+        self.imp = Impairment(ber=ber, seed=seed)
         self.a_master, a_slave = os.openpty()
         self.b_master, b_slave = os.openpty()
         self.a_name, self.b_name = os.ttyname(a_slave), os.ttyname(b_slave)
@@ -53,7 +55,7 @@ class Line:
                 chunk = data[i:i + 16]
                 next_t = max(next_t, time.monotonic()) + len(chunk) * self.byte_time
                 time.sleep(max(0.0, next_t - time.monotonic()))
-                os.write(dst, chunk)
+                os.write(dst, self.imp.corrupt(chunk) if k == 0 else chunk)
                 self.moved[k] += len(chunk)
 
     def close(self) -> None:
@@ -86,6 +88,24 @@ def test_pty_pair_end_to_end_identical(line):
     assert res["receiver"]["lost_frames"] == 0 and tx.stats["dropped"] == 0
     # the relay really paced: bytes moved take at least their line time
     assert elapsed >= line.moved[0] * line.byte_time * 0.9
+
+
+def test_pty_line_with_bit_errors_never_shows_a_wrong_frame():
+    line = Line(ber=1e-3, seed=1)
+    track = smooth_trajectory(STD, 75, rho=0.9, order=2, seed=6)
+    tx = open_link(f"serial://{line.a_name}?baud={BAUD}")
+    rx = open_link(f"serial://{line.b_name}?baud={BAUD}")
+    try:
+        res = run_soak(TABLE, track, tx, rx, bundle=1, real_time=True)
+    finally:
+        tx.close()
+        rx.close()
+        line.close()
+    assert line.imp.stats["bit_flips"] > 5
+    assert res["wrong_frames"] == 0 and res["receiver"]["internal_errors"] == 0
+    assert 0 < res["decoded"] < len(track)
+    d = rx.deframer.stats
+    assert d["crc_errors"] + d["cobs_errors"] + d["short"] > 0
 
 
 def test_slow_line_never_blocks_the_producer(line):
