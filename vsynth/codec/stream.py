@@ -261,6 +261,7 @@ class Receiver:
         self._seq = initial_seq() if auth else 0
         self._stale_run = 0
         self._auth_ok = True
+        self.last_packet_at: float | None = None   # clock() of the last accepted packet
 
     # --- input ----------------------------------------------------------------------------
 
@@ -312,6 +313,7 @@ class Receiver:
             self.stats["replays"] += 1
             return []
         self.stats["packets"] += 1
+        self.last_packet_at = self.clock()
         if pkt.kind == Kind.HELLO:
             return self._hello(pkt.payload)
         if pkt.kind == Kind.FRAMES:
