@@ -176,7 +176,8 @@ class FrameEncoder:
     -----
     Frames are clipped to ``mean +- clip`` and must be finite (NaN/inf raise
     :class:`~vsynth.errors.CodecError`).  A keyframe is sent first, every
-    ``table.keyframe_interval`` frames, and after :meth:`request_keyframe`.
+    ``table.keyframe_interval`` frames (rounded up to the next bundle start: only the first
+    frame of a bundle is ever a keyframe), and after :meth:`request_keyframe`.
     """
 
     def __init__(self, table: CodecTable, history: int = 64) -> None:
@@ -254,8 +255,10 @@ class FrameEncoder:
         keymask = 0
         out = np.empty(x.shape, dtype=np.float32)
         for i in range(x.shape[0]):
-            key = (self._want_key or self._since_key is None
-                   or self._since_key + 1 >= t.keyframe_interval)
+            # Keyframes only start bundles: a receiver that lost the previous packet can
+            # decode a bundle only from its first frame.
+            key = i == 0 and (self._want_key or self._since_key is None
+                              or self._since_key + 1 >= t.keyframe_interval)
             if key:
                 keymask |= 1 << i
                 self._want_key = False

@@ -108,3 +108,12 @@ def test_rate_target_met_on_synthetic_tracks(std, rho, order, limit):
     assert measure_bits(t, x, bundle=4) <= limit * 1.1   # model-chosen steps, +-10%
     t = CodecTable.build("m", std, bitrate=1300, train=x[:400])
     assert measure_bits(t, x[400:], bundle=4) <= limit * 1.05   # held-out half
+
+
+def test_periodic_keyframes_start_bundles(std):
+    t = CodecTable.build("m", std, keyframe_interval=5)
+    x = smooth_trajectory(std, 40, seed=2)
+    enc = FrameEncoder(t)
+    masks = [enc.encode(x[i:i + 2])[0] for i in range(0, 40, 2)]
+    assert all(m in (0, 1) for m in masks)          # never a keyframe mid-bundle
+    assert [i for i, m in enumerate(masks) if m] == [0, 3, 6, 9, 12, 15, 18]
