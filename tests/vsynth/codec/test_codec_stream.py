@@ -126,8 +126,11 @@ def test_recovery_bundle_decodes_identically(table, track):
 def test_sender_restart_is_followed(table, track):
     r = Receiver(table)
     ev = _run(Sender(table), r, track[:30])
-    ev += _run(Sender(table), r, track[30:40])   # new session, indices restart at 0
-    assert len(_frames(ev[-10:])) >= 9 or r.stats["frames"] == 40
+    assert len(_frames(ev)) == 30
+    ev = _run(Sender(table), r, track[30:40])    # new session, indices restart at 0
+    assert sorted(_frames(ev)) == list(range(10))
+    assert any(isinstance(e, StatusEvent) and "new sender session" in e.text for e in ev)
+    assert r.stats["stale"] == 0
 
 
 def test_authenticated_stream_rejects_forgery_and_replay(table, track):
@@ -168,3 +171,19 @@ def test_replies_rate_limited(table):
     assert len(r.replies()) == 1 and r.replies() == []
     clock.t += 0.6
     assert len(r.replies()) == 1
+
+
+def test_other_packet_version_reported_clearly(table, track):
+    import msgpack
+    r = Receiver(table)
+    ev = r.feed_datagram(msgpack.packb([2, 2, 0, 0, [0, 1, 1, 0, b""]]))
+    assert ev and ev[0].code == "version_mismatch" and "version 2" in ev[0].text
+    ev = _run(Sender(table), r, track[:8])          # a good peer still gets through
+    assert len(_frames(ev)) == 8
+
+
+def test_sender_survives_garbage_replies(table):
+    s = Sender(table)
+    for junk in (b"", b"\x00", b"\x95\x01\x03\x00\x00\x80", bytes(range(256)), b"\xc1" * 9):
+        assert s.handle(junk) == []
+    assert s.stats["bad_replies"] == 5
