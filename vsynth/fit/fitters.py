@@ -116,8 +116,18 @@ class AAMFitter:
         self._app_mean = app.pca.mean.astype(np.float32)
         self._prepare()
 
+    def level_components(self, octave: int) -> tuple[int, int]:
+        """Shape and appearance components searched at an octave: halved per octave.
+
+        Coarse levels have few pixels; fewer modes there keep the search from fitting
+        detail it cannot see (as menpofit's multi-scale AAMs do).
+        """
+        f = 2 ** octave
+        return (min(self.n_shape, max(2, -(-self.n_shape // f))),
+                min(self.n_appearance, max(4, -(-self.n_appearance // f))))
+
     def _make_level(self, octave: int) -> Level:
-        return Level(self.model, octave, self.B, self.n_appearance,
+        return Level(self.model, octave, self.B, self.level_components(octave)[1],
                      checkerboard=self.checkerboard and octave == 0)
 
     # ---- to be provided by the algorithms ------------------------------------------
@@ -310,14 +320,18 @@ class ProjectOutInverseCompositional(AAMFitter):
 
     def _prepare(self) -> None:
         self._R, self._P = {}, {}
-        D = np.zeros((self.n_warp, self.n_warp))
-        D[4:, 4:] = np.diag(1.0 / self._sd ** 2)
         for o, lv in self._levels.items():
-            H = lv.H_po + self.prior * D
-            H += 1e-6 * np.eye(self.n_warp) * np.trace(lv.H_po) / self.n_warp
-            self._R[o] = np.ascontiguousarray(np.linalg.solve(H, lv.SD_po.T.astype(np.float64)),
-                                              np.float32)
-            self._P[o] = np.linalg.solve(H, self.prior * D[:, 4:])
+            k = 4 + self.level_components(o)[0]
+            D = np.zeros((k, k))
+            D[4:, 4:] = np.diag(1.0 / self._sd[: k - 4] ** 2)
+            SD = lv.SD_po[:, :k].astype(np.float64)
+            H = SD.T @ SD + self.prior * D
+            H += 1e-6 * np.eye(k) * np.trace(H) / k
+            R = np.zeros((self.n_warp, lv.n_pixels), np.float32)
+            R[:k] = np.linalg.solve(H, SD.T)
+            P = np.zeros((self.n_warp, self.n_shape))
+            P[:k, : k - 4] = np.linalg.solve(H, self.prior * D[:, 4:])
+            self._R[o], self._P[o] = R, P
 
     def _run_level(self, level, grey, div, pose, bs, n_iter):
         R = self._R[level.octave]
@@ -328,39 +342,46 @@ class ProjectOutInverseCompositional(AAMFitter):
         L = self.landmarks_of(pose, bs)
         prev = None  # (E, L, pose, bs, delta) of the last accepted estimate
         it = 0
-        while it < n_iter:
-            it += 1
+        # Each pass evaluates the current estimate; n_iter steps need n_iter + 1 passes, and
+        # the result is always an evaluated estimate, never an unchecked last step.
+        for _ in range(2 * n_iter + 1):
             t = level.sample(grey, L / div)
             t -= t.mean()
             s = float(np.sqrt((t * t).mean()))
             if s < 1e-3:
-                break
-            t /= s
-            e = t - T
-            c = U @ t
-            E = float(t @ t - c @ c)  # squared norm of the projected-out residual
-            if prev is not None and E > prev[0]:
+                E = np.inf
+            else:
+                t /= s
+                c = U @ t
+                E = float(t @ t - c @ c)  # squared norm of the projected-out residual
+            if prev is not None and not E < prev[0]:
                 # The step made things worse: go back and take half of it.
                 E0, L0, pose0, bs0, delta0 = prev
-                if np.abs(delta0).max() * 0.5 < tol:
-                    return pose0, bs0, it, E0 / level.n_pixels
                 delta0 = 0.5 * delta0
+                if np.abs(delta0).max() < tol or it >= n_iter:
+                    return pose0, bs0, it, E0 / level.n_pixels
                 prev = (E0, L0, pose0, bs0, delta0)
                 pose, bs = self.project_shape(self._compose_inverse(L0, delta0), bs0, n_iter=2)
                 L = self.landmarks_of(pose, bs)
+                it += 1
                 continue
-            dp = R @ e + P @ bs
+            if not np.isfinite(E) or it >= n_iter:
+                break
+            dp = R @ (t - T) + P @ bs
             delta = (dp.astype(np.float64) @ self.B).reshape(-1, 2)
             prev = (E, L, pose, bs, delta)
             pose2, bs2 = self.project_shape(self._compose_inverse(L, delta), bs, n_iter=2)
             L2 = self.landmarks_of(pose2, bs2)
             moved = float(np.abs(L2 - L).max())
+            it += 1
             if not np.isfinite(moved):
                 break
             L, pose, bs = L2, pose2, bs2
             if moved < tol:
-                break
-        return pose, bs, it, None
+                tol = np.inf  # evaluate this last small step, then stop
+        if prev is not None and not E <= prev[0]:
+            return prev[2], prev[3], it, prev[0] / level.n_pixels
+        return pose, bs, it, (E / level.n_pixels if np.isfinite(E) else None)
 
 
 class CootesGradientDescent(AAMFitter):
@@ -384,12 +405,15 @@ class CootesGradientDescent(AAMFitter):
     def _prepare(self) -> None:
         self._R = {}
         for o, lv in self._levels.items():
-            J = np.concatenate([lv.SD.astype(np.float64), -lv.U.T.astype(np.float64)], 1)
+            k = 4 + self.level_components(o)[0]
+            J = np.concatenate([lv.SD[:, :k].astype(np.float64),
+                                -lv.U.T.astype(np.float64)], 1)
             JTJ = J.T @ J
             JTJ += 1e-6 * np.eye(len(JTJ)) * np.trace(JTJ) / len(JTJ)
             # Only the pose and shape rows are used: the appearance is re-fitted per sample.
-            self._R[o] = np.ascontiguousarray(np.linalg.solve(JTJ, J.T)[: self.n_warp],
-                                              np.float32)
+            R = np.zeros((self.n_warp, lv.n_pixels), np.float32)
+            R[:k] = np.linalg.solve(JTJ, J.T)[:k]
+            self._R[o] = R
 
     def _residual(self, level, grey, div, pose, bs):
         """Residual and squared error at (pose, bs), the appearance fitted to the sample."""
