@@ -166,11 +166,20 @@ class Level:
         return out.reshape(-1)
 
 
-def vertex_triangle_mean(triangles: np.ndarray, n_points: int) -> sparse.csr_matrix:
-    """(n_points, n_triangles) matrix averaging over the triangles each vertex belongs to."""
+def vertex_triangle_mean(triangles: np.ndarray, shape: np.ndarray) -> sparse.csr_matrix:
+    """(n_points, n_triangles) matrix averaging over the triangles at each vertex.
+
+    Weighted by triangle area, so slivers (whose affine maps are ill-conditioned) count for
+    little.
+    """
+    n_points = len(shape)
+    p = shape[triangles]
+    area = 0.5 * np.abs((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+                        - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0]))
     rows = triangles.ravel()
     cols = np.repeat(np.arange(len(triangles)), 3)
-    M = sparse.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_points, len(triangles)))
+    vals = np.repeat(area, 3)
+    M = sparse.csr_matrix((vals, (rows, cols)), shape=(n_points, len(triangles)))
     deg = np.asarray(M.sum(1)).ravel()
     deg[deg == 0] = 1
     return sparse.diags(1.0 / deg) @ M

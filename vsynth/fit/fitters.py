@@ -110,7 +110,7 @@ class AAMFitter:
         r = ref[tri]
         Er = np.stack([r[:, 1] - r[:, 0], r[:, 2] - r[:, 0]], 2)  # (t, 2, 2) columns = edges
         self._Er_inv = np.linalg.inv(Er)
-        self._vt_mean = vertex_triangle_mean(tri, self._n_points)
+        self._vt_mean = vertex_triangle_mean(tri, ref)
         app = model.appearance
         self._app_C = np.ascontiguousarray(app.pca.components, np.float32)
         self._app_mean = app.pca.mean.astype(np.float32)
