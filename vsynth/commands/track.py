@@ -40,6 +40,10 @@ def register(sub) -> None:
     p.add_argument("--min-frames", type=int, default=1, metavar="N",
                    help="refuse (as truncated) a clip decoding fewer than N frames "
                         "(e.g. 74 for GRID)")
+    p.add_argument("--calibrate", metavar="DIR",
+                   help="first learn the detector's box-to-shape map and the failure "
+                        "threshold from labelled images in DIR (IMAGE + IMAGE.pts, e.g. the "
+                        "model's training frames) and store them in the model file")
     p.add_argument("--overlay", metavar="PATH",
                    help="also draw the fitted landmarks on the video: a .mp4 file for one "
                         "clip, else a folder receiving NAME.mp4 per clip")
@@ -188,6 +192,8 @@ def run(args) -> int:
     from vsynth.progress import progress
 
     model = load_model(args.model)
+    if args.calibrate:
+        _calibrate(model, args)
     videos = _expand(args.videos)
     out_dir = Path(args.output)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -248,6 +254,35 @@ def run(args) -> int:
           f"{skipped} already done, {len(failed)} failed; tracks in {out_dir}",
           file=sys.stderr)
     return 1 if failed or lossy else 0
+
+
+def _calibrate(model, args) -> None:
+    import cv2
+
+    from vsynth.errors import VsynthError
+    from vsynth.fit import DEFAULT_ALGORITHM, FaceDetector, calibrate_fitter, make_fitter
+    from vsynth.geometry import read_landmarks
+
+    folder = Path(args.calibrate)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no such folder of labelled images")
+    ims, shapes = [], []
+    for p in sorted(folder.iterdir()):
+        lm = p.with_suffix(".pts")
+        if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp") and lm.is_file():
+            im = cv2.imread(str(p))
+            if im is None:
+                raise VsynthError(f"{p}: not an image OpenCV can read")
+            ims.append(im)
+            shapes.append(read_landmarks(lm))
+    if len(ims) < 3:
+        raise VsynthError(f"{folder}: needs at least 3 labelled images (IMAGE + .pts), "
+                          f"found {len(ims)}")
+    fitter = make_fitter(model, args.algorithm or DEFAULT_ALGORITHM)
+    summary = calibrate_fitter(fitter, ims, shapes, FaceDetector(args.detector))
+    model.save(args.model)
+    log.info("calibrated on %d images (detector found %d): failure threshold %.3f; saved "
+             "to %s", len(ims), summary["n_detected"], summary["threshold"], args.model)
 
 
 def _overlay_existing(video, track_path, out) -> None:

@@ -121,3 +121,30 @@ def test_overlay_video(fit_data, clip, tmp_path):
     x, y = np.round(t.landmarks[10, 30]).astype(int)
     b, g, r = frames[10][y - 1:y + 2, x - 1:x + 2].reshape(-1, 3).astype(int).mean(0)
     assert g > 150 and g > r + 50 and g > b + 50
+
+
+def test_cli_calibrate_stores_detector_map_and_threshold(fit_data, clip, tmp_path):
+    import shutil
+
+    import cv2
+
+    from vsynth.geometry import write_pts
+    from vsynth.model import load_model
+
+    model_path = tmp_path / "m.npz"
+    shutil.copy(fit_data.model_path, model_path)
+    m = load_model(model_path)
+    m.extras.clear()
+    m.save(model_path)
+    lab = tmp_path / "labelled"
+    lab.mkdir()
+    for i in range(0, len(fit_data.train_images), 8):
+        cv2.imwrite(str(lab / f"f{i:03d}.png"), fit_data.train_images[i])
+        write_pts(lab / f"f{i:03d}.pts", fit_data.train_shapes[i])
+    rc = main(["track", str(clip.video), "-m", str(model_path), "-o", str(tmp_path / "t"),
+               "--calibrate", str(lab), "-j", "1"])
+    assert rc == 0
+    m2 = load_model(model_path)
+    assert m2.model_id == fit_data.model.model_id
+    assert {"fit_init_map_haar", "fit_failure_threshold"} <= set(m2.extras)
+    assert 0.1 < float(m2.extras["fit_failure_threshold"][0]) < 0.95
