@@ -158,6 +158,22 @@ class Level:
             img = cv2.pyrDown(img)
         return img
 
+    def error(self, t: np.ndarray) -> tuple[float, float]:
+        """``(E, s)`` of a raw sample ``t`` (n_pixels,), centred in place.
+
+        ``s`` is its standard deviation, ``E`` the squared norm of the part of the
+        normalised sample ``t / s`` outside the appearance subspace (``U`` spans the constant,
+        so ``E = (|t|² - |U t|²) / s²`` needs no explicit normalisation or residual image).
+        ``E = inf`` for a flat sample.
+        """
+        t -= t.mean()
+        tt = float(t @ t)
+        var = tt / self.n_pixels
+        if not var > 1e-6:
+            return np.inf, 0.0
+        c = self.U @ t
+        return max(tt - float(c @ c), 0.0) / var, float(np.sqrt(var))
+
     def sample(self, grey: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Grey values (n_pixels,) float32 of ``grey`` at this level's pixels for ``points``."""
         src = (self.W @ points).astype(np.float32)

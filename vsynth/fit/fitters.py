@@ -240,13 +240,8 @@ class AAMFitter:
         o = self._image_octave(pose, 0)
         grey = pyr[o]
         t = level.sample(grey, L * (grey.shape[0] / pyr.size[0]))
-        t = t - t.mean()
-        s = float(np.sqrt((t * t).mean()))
-        if not np.isfinite(s) or s < 1e-3:
-            return 1.0
-        t /= s
-        e = t - level.U.T @ (level.U @ t)
-        return float(np.sqrt((e * e).mean()))
+        E, _ = level.error(t)
+        return float(np.sqrt(E / level.n_pixels)) if np.isfinite(E) else 1.0
 
     def _finish(self, pyr, L, iterations, msr=None) -> FitResult:
         ok = bool(np.all(np.isfinite(L)))
@@ -336,8 +331,6 @@ class ProjectOutInverseCompositional(AAMFitter):
     def _run_level(self, level, grey, div, pose, bs, n_iter):
         R = self._R[level.octave]
         P = self._P[level.octave]
-        T = level.template
-        U = level.U
         tol = self.tol * float(np.hypot(pose[0], pose[1]))
         L = self.landmarks_of(pose, bs)
         prev = None  # (E, L, pose, bs, delta) of the last accepted estimate
@@ -346,14 +339,7 @@ class ProjectOutInverseCompositional(AAMFitter):
         # the result is always an evaluated estimate, never an unchecked last step.
         for _ in range(2 * n_iter + 1):
             t = level.sample(grey, L / div)
-            t -= t.mean()
-            s = float(np.sqrt((t * t).mean()))
-            if s < 1e-3:
-                E = np.inf
-            else:
-                t /= s
-                c = U @ t
-                E = float(t @ t - c @ c)  # squared norm of the projected-out residual
+            E, s = level.error(t)  # squared norm of the projected-out normalised residual
             if prev is not None and not E < prev[0]:
                 # The step made things worse: go back and take half of it.
                 E0, L0, pose0, bs0, delta0 = prev
@@ -367,7 +353,9 @@ class ProjectOutInverseCompositional(AAMFitter):
                 continue
             if not np.isfinite(E) or it >= n_iter:
                 break
-            dp = R @ (t - T) + P @ bs
+            # R is orthogonal to the appearance subspace (which holds the template T):
+            # R @ (t / s - T) == R @ t / s.
+            dp = (R @ t) / s + P @ bs
             delta = (dp.astype(np.float64) @ self.B).reshape(-1, 2)
             prev = (E, L, pose, bs, delta)
             pose2, bs2 = self.project_shape(self._compose_inverse(L, delta), bs, n_iter=2)
@@ -416,16 +404,16 @@ class CootesGradientDescent(AAMFitter):
             self._R[o] = R
 
     def _residual(self, level, grey, div, pose, bs):
-        """Residual and squared error at (pose, bs), the appearance fitted to the sample."""
+        """The regression's input and the squared error at (pose, bs), the appearance fitted
+        to the sample. The regression's rows are orthogonal to the appearance subspace, so
+        ``R @ residual == R @ sample / s``: the residual image itself is never formed."""
         L = self.landmarks_of(pose, bs)
         t = level.sample(grey, L / div)
-        t -= t.mean()
-        s = float(np.sqrt((t * t).mean()))
-        if s < 1e-3 or not np.isfinite(s):
+        E, s = level.error(t)
+        if not np.isfinite(E):
             return None, np.inf
         t /= s
-        r = t - level.U.T @ (level.U @ t)
-        return r, float(r @ r)
+        return t, E
 
     def _run_level(self, level, grey, div, pose, bs, n_iter):
         R = self._R[level.octave]
