@@ -1,0 +1,76 @@
+"""Compare written track files with dlib's 68-point predictions on the same frames.
+
+    python tools/bench/track_vs_dlib.py --data ../shared/data/grid_s1 --tracks TRACKS/ \\
+        [--exclude-every 8] [--every 5]
+
+dlib is an independent reference, not ground truth. Clips whose corpus index is a multiple
+of ``--exclude-every`` (the development model's training clips) are left out. Error = mean
+point-to-point distance / distance between dlib's outer eye corners (36, 45). The last line
+is one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from vsynth.calibrate import DlibLabeller  # noqa: E402
+from vsynth.corpus import list_clips  # noqa: E402
+from vsynth.fit import load_track  # noqa: E402
+from vsynth.video import read_frames  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", required=True, type=Path)
+    ap.add_argument("--tracks", required=True, type=Path)
+    ap.add_argument("--exclude-every", type=int, default=8)
+    ap.add_argument("--every", type=int, default=5)
+    ap.add_argument("--max-clips", type=int, default=None)
+    args = ap.parse_args(argv)
+    lab = DlibLabeller()
+    clips = [c for i, c in enumerate(list_clips(args.data))
+             if not args.exclude_every or i % args.exclude_every]
+    errs, per_clip, n_frames, n_lost, lossy, missing = [], {}, 0, 0, [], []
+    for c in clips[: args.max_clips]:
+        p = args.tracks / f"{c.name}.npz"
+        if not p.is_file():
+            missing.append(c.name)
+            continue
+        t = load_track(p)
+        n_frames += t.n_frames
+        n_lost += len(t.lost)
+        if len(t.lost):
+            lossy.append(c.name)
+        frames = read_frames(c.video)
+        e = []
+        for i in range(0, min(len(frames), t.n_frames), args.every):
+            ref = lab(frames[i])
+            if ref is None or not t.converged[i]:
+                continue
+            iod = np.linalg.norm(ref[36] - ref[45])
+            e.append(float(np.linalg.norm(t.landmarks[i] - ref, axis=1).mean() / iod))
+        errs += e
+        per_clip[c.name] = float(np.median(e)) if e else None
+    errs = np.array(errs)
+    worst = sorted(((v, k) for k, v in per_clip.items() if v is not None), reverse=True)[:5]
+    print(json.dumps({
+        "clips": len(per_clip), "frames": n_frames, "frames_lost": n_lost,
+        "clips_with_lost_frames": lossy, "missing_tracks": missing,
+        "frames_compared": int(errs.size),
+        "median_error_iod_vs_dlib": float(np.median(errs)),
+        "mean_error_iod_vs_dlib": float(errs.mean()),
+        "p90_error_iod_vs_dlib": float(np.percentile(errs, 90)),
+        "max_error_iod_vs_dlib": float(errs.max()),
+        "worst_clips": [{"clip": k, "median_error_iod": v} for v, k in worst]}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
