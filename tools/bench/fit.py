@@ -10,6 +10,10 @@ side, about the centroid). Error = mean point-to-point distance / outer-eye-corn
 A warm-started tracking step is timed from the converged fit moved by a ±2% perturbation.
 Failure AUC: residuals of the good detector-start fits against fits on the same images with
 the face blanked out and fits started one face width off. The last line is one JSON object.
+
+Times are CPU time of this (single-threaded) process, ``time.process_time``, so that other
+load on the machine does not count; wall-clock medians are reported beside them
+(``*_wall``).
 """
 
 from __future__ import annotations
@@ -57,6 +61,15 @@ def load_images(folder: Path):
                 names.append(p.name)
                 break
     return ims, np.stack(pts), names
+
+
+def clocks():
+    return time.process_time(), time.perf_counter()
+
+
+def since(t0):
+    c, w = clocks()
+    return 1000 * (c - t0[0]), 1000 * (w - t0[1])
 
 
 def perturb(shape: np.ndarray, f: float, rng) -> np.ndarray:
@@ -118,26 +131,26 @@ def main(argv=None) -> int:
             rng = np.random.default_rng(args.seed + k)
             for i in te:
                 im, truth = ims[i], pts[i]
-                t = time.perf_counter()
+                t = clocks()
                 box = detector.detect(im)
-                det_ms.append(1000 * (time.perf_counter() - t))
-                t = time.perf_counter()
+                det_ms.append(since(t))
+                t = clocks()
                 model.project(im, truth)
-                base_ms.append(1000 * (time.perf_counter() - t))
+                base_ms.append(since(t))
                 start = detector.initial_pose(box, model) if box is not None else \
                     perturb(truth, 0.10, rng)
-                t = time.perf_counter()
+                t = clocks()
                 r = fitter.fit(im, start)
-                st["fit_ms"].append(1000 * (time.perf_counter() - t))
+                st["fit_ms"].append(since(t))
                 st["err_det"].append(error(r.landmarks, truth, args.eye_corners))
                 st["good_res"].append(r.residual)
                 st["det_conv"].append(r.converged)
                 # A warm-started tracking step as the Tracker runs it.
                 warm = perturb(r.landmarks, 0.02, rng)
-                t = time.perf_counter()
+                t = clocks()
                 pyr = ImagePyramid(im)
                 fitter.fit(pyr, warm, (0,), (4,))
-                st["track_ms"].append(1000 * (time.perf_counter() - t))
+                st["track_ms"].append(since(t))
                 for f in (0.05, 0.10):
                     for _ in range(args.draws):
                         rr = fitter.fit(im, perturb(truth, f, rng))
@@ -152,8 +165,11 @@ def main(argv=None) -> int:
     for a, st in stats.items():
         e10 = np.array(st["err"][0.10])
         e05 = np.array(st["err"][0.05])
-        out[a] = {"ms_per_fit_median": float(np.median(st["fit_ms"])),
-                  "ms_per_frame_tracking_median": float(np.median(st["track_ms"])),
+        fit_ms, track_ms = np.array(st["fit_ms"]), np.array(st["track_ms"])
+        out[a] = {"ms_per_fit_median": float(np.median(fit_ms[:, 0])),
+                  "ms_per_frame_tracking_median": float(np.median(track_ms[:, 0])),
+                  "ms_per_fit_median_wall": float(np.median(fit_ms[:, 1])),
+                  "ms_per_frame_tracking_median_wall": float(np.median(track_ms[:, 1])),
                   "median_error_iod": float(np.median(st["err_det"])),
                   "converged_under_005_from_10pct": float((e10 < 0.05).mean()),
                   "failure_auc": auc(st["good_res"], st["bad_res"]),
@@ -166,8 +182,12 @@ def main(argv=None) -> int:
     top = dict(out.get(DEFAULT_ALGORITHM, next(iter(out.values()))))
     top.update({"algorithm": DEFAULT_ALGORITHM if DEFAULT_ALGORITHM in out else next(iter(out)),
                 "algorithms": out, "n_images": n, "folds": args.folds,
-                "detector": detector.kind, "detector_ms_median": float(np.median(det_ms)),
-                "baseline_model_project_ms_median": float(np.median(base_ms))})
+                "detector": detector.kind,
+                "detector_ms_median": float(np.median(np.array(det_ms)[:, 0])),
+                "baseline_model_project_ms_median": float(np.median(np.array(base_ms)[:, 0])),
+                "baseline_model_project_ms_median_wall": float(np.median(
+                    np.array(base_ms)[:, 1])),
+                "timing": "CPU ms of one single-threaded process (time.process_time)"})
     for a in out:
         out[a]["fit_vs_project_ratio"] = out[a]["ms_per_fit_median"] / \
             top["baseline_model_project_ms_median"]

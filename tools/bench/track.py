@@ -6,7 +6,9 @@ agreement with dlib's 68-point predictions (an independent reference, not ground
 
 Clips whose index in the corpus is a multiple of ``--exclude-every`` (the ones the
 development model was built from) are skipped; the first ``--clips`` of the others are
-tracked on one core. Timing excludes decoding. The last line is one JSON object.
+tracked on one core. Timing excludes decoding and is CPU time of this single-threaded
+process (``time.process_time``: other load on the machine does not count), with wall-clock
+figures beside it. The last line is one JSON object.
 """
 
 from __future__ import annotations
@@ -69,9 +71,10 @@ def main(argv=None) -> int:
             st = per_scale[s]
             lms, conv = [], []
             for f in fr:
-                t = time.perf_counter()
+                t, w = time.process_time(), time.perf_counter()
                 step = tracker.step(f)
-                st["ms"].append(1000 * (time.perf_counter() - t))
+                st["ms"].append((1000 * (time.process_time() - t),
+                                 1000 * (time.perf_counter() - w)))
                 lms.append(step.result.landmarks)
                 conv.append(step.result.converged)
                 st["redetect"] += step.start != "warm"
@@ -80,9 +83,10 @@ def main(argv=None) -> int:
             if s == 1.0:
                 if not all(conv):
                     clips_lost.append(clip.name)
-                t = time.perf_counter()
-                model.project(frames[0], lms[0])
-                base_ms.append(1000 * (time.perf_counter() - t))
+                t = time.process_time()
+                for _ in range(5):
+                    model.project(frames[0], lms[0])
+                base_ms.append(1000 * (time.process_time() - t) / 5)
                 if lab is not None:
                     for i in range(0, len(frames), args.dlib_every):
                         ref = lab(frames[i])
@@ -96,8 +100,12 @@ def main(argv=None) -> int:
     for s, st in per_scale.items():
         key = "360x288" if s == 1.0 else f"{int(360 * s)}x{int(288 * s)}"
         ms = np.array(st["ms"])
-        out[key] = {"fps": float(1000 / ms.mean()), "ms_per_frame_median": float(np.median(ms)),
-                    "ms_per_frame_p95": float(np.percentile(ms, 95)),
+        out[key] = {"fps": float(1000 / ms[:, 0].mean()),
+                    "ms_per_frame_median": float(np.median(ms[:, 0])),
+                    "ms_per_frame_p95": float(np.percentile(ms[:, 0], 95)),
+                    "fps_wall": float(1000 / ms[:, 1].mean()),
+                    "ms_per_frame_median_wall": float(np.median(ms[:, 1])),
+                    "real_time_factor_at_25fps": float(1000 / ms[:, 0].mean() / 25),
                     "frames": st["frames"], "fraction_lost": st["lost"] / max(1, st["frames"]),
                     "restarts_from_detector": st["redetect"]}
     out["clips_with_lost_frames"] = clips_lost
