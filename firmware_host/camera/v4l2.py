@@ -1,0 +1,199 @@
+"""``v4l2:///dev/video0?width=720&height=576&fps=25&format=MJPG`` -- a UVC camera via V4L2.
+
+Frames are read by OpenCV (``cv2.VideoCapture(device, cv2.CAP_V4L2)``) with a bounded
+open and read timeout and 2-4 driver buffers, in a grabber thread that keeps only the
+newest frame: :meth:`V4L2Camera.read` never returns a stale frame, and the frames it skips
+(and those the driver skipped, seen as gaps in the buffer timestamps) are counted.
+Timestamps are the driver's (``CLOCK_MONOTONIC``) when plausible, else the time of arrival.
+
+Options: ``width``, ``height``, ``fps``, ``format`` (fourcc, ``MJPG`` or ``YUYV``),
+``buffers`` (2-4), ``timeout`` (read timeout in seconds, 1.0).
+
+The capture object is made by an injectable ``capture_factory(device, timeout_ms)``
+returning something with the ``cv2.VideoCapture`` interface (``isOpened``, ``read``,
+``get``, ``set``, ``release``), and controls go through an injectable ``ioctl``; the tests
+supply a fake V4L2 layer for both.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+
+import cv2
+
+from firmware_host.camera.base import (
+    Camera,
+    CameraGone,
+    CameraMissing,
+    CameraTimeout,
+    CameraURL,
+    CorruptFrame,
+    Frame,
+)
+from firmware_host.camera.controls import V4L2Controls, lock_controls
+
+__all__ = ["V4L2Camera", "opencv_capture"]
+
+log = logging.getLogger(__name__)
+
+_OPTIONS = {"width", "height", "fps", "format", "buffers", "timeout"}
+
+
+def opencv_capture(device: str, timeout_ms: int):
+    """The real backend: an OpenCV V4L2 capture with bounded open/read timeouts."""
+    params = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, timeout_ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC,
+              timeout_ms]
+    return cv2.VideoCapture(device, cv2.CAP_V4L2, params)
+
+
+class V4L2Camera(Camera):
+    """A V4L2 camera (see the module docstring).
+
+    Parameters
+    ----------
+    url : CameraURL
+    controls : dict of str to int, optional
+        Controls to lock after opening (:func:`~firmware_host.camera.controls.lock_controls`).
+    capture_factory, ioctl, opener : callable, optional
+        Injectable backend (defaults: OpenCV, :func:`fcntl.ioctl`, :func:`os.open`).
+    exists : callable, optional
+        ``exists(path) -> bool`` for the device node (default :func:`os.path.exists`).
+    """
+
+    def __init__(self, url: CameraURL, controls: dict | None = None, capture_factory=None,
+                 ioctl=None, opener=None, exists=None) -> None:
+        super().__init__()
+        url.check(_OPTIONS)
+        self.device = url.path or "/dev/video0"
+        self.width, self.height = url.get("width", 720, int), url.get("height", 576, int)
+        self.fps = url.get("fps", 25.0, float)
+        fourcc = url.get("format", "MJPG")
+        self.buffers = min(4, max(2, url.get("buffers", 2, int)))
+        self.timeout = url.get("timeout", 1.0, float)
+        self._exists = exists or os.path.exists
+        if not self._exists(self.device):
+            raise CameraMissing(f"camera {self.device}: no such device")
+        factory = capture_factory or opencv_capture
+        cap = factory(self.device, int(self.timeout * 1000))
+        if cap is None or not cap.isOpened():
+            raise CameraMissing(f"camera {self.device}: cannot be opened")
+        cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*fourcc[:4].ljust(4)))
+        cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.width)
+        cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.height)
+        cap.set(cv2.CAP_PROP_FPS, self.fps)
+        cap.set(cv2.CAP_PROP_BUFFERSIZE, self.buffers)
+        got = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+        if got != (self.width, self.height):
+            cap.release()
+            raise CameraMissing(f"camera {self.device}: delivers {got[0]}x{got[1]}, not "
+                                f"{self.width}x{self.height}")
+        self.cap = cap
+        self.controls: dict[str, int] = {}
+        if controls:
+            try:
+                ctl = V4L2Controls(self.device, ioctl=ioctl, opener=opener)
+                try:
+                    self.controls = lock_controls(ctl, controls)
+                finally:
+                    ctl.close()
+            except OSError as e:
+                log.warning("camera %s: controls not set: %s", self.device, e)
+        self._cv = threading.Condition()
+        self._latest: tuple | None = None   # (image or None, seq, timestamp, error)
+        self._delivered: int | None = None
+        self._seq = -1
+        self._t_first: float | None = None
+        self._error: Exception | None = None
+        self._thread = threading.Thread(target=self._grab_loop, daemon=True,
+                                        name=f"v4l2 {self.device}")
+        self._thread.start()
+
+    # ---- grabber thread ----------------------------------------------------------------
+    def _grab_loop(self) -> None:
+        fails = 0
+        period = 1.0 / self.fps
+        while not self.closed:
+            t0 = time.monotonic()
+            try:
+                ok, img = self.cap.read()
+                pos = float(self.cap.get(cv2.CAP_PROP_POS_MSEC) or 0.0)
+            except cv2.error as e:
+                ok, img, pos = False, None, 0.0
+                log.debug("camera %s: read error %s", self.device, e)
+            now = time.monotonic()
+            if self.closed:
+                return
+            if not ok or img is None:
+                fails += 1
+                gone = not self._exists(self.device) or fails >= 10
+                slow = now - t0 >= 0.9 * self.timeout
+                err = (CameraGone(f"camera {self.device}: device vanished") if gone else
+                       CameraTimeout(f"camera {self.device}: read timed out") if slow else
+                       CorruptFrame(f"camera {self.device}: frame could not be decoded"))
+                with self._cv:
+                    self._error = err
+                    self._cv.notify_all()
+                if gone:
+                    return
+                if not slow:
+                    time.sleep(min(period, 0.05))
+                continue
+            fails = 0
+            ts_dev = pos / 1000.0
+            ts = ts_dev if 0 < now - ts_dev < 1.0 else now
+            if ts_dev > 0:      # the driver's timestamp gives the sequence (gaps = drops)
+                if self._t_first is None:
+                    self._t_first = ts_dev
+                    seq = 0
+                else:
+                    seq = max(self._seq + 1, int(round((ts_dev - self._t_first) * self.fps)))
+            else:
+                seq = self._seq + 1
+            self._seq = seq
+            with self._cv:
+                self._latest = (img, seq, ts)
+                self._error = None
+                self._cv.notify_all()
+
+    # ---- consumer ----------------------------------------------------------------------
+    def read(self, timeout: float = 1.0) -> Frame:
+        if self.closed:
+            raise CameraGone(f"camera {self.device}: closed")
+        deadline = time.monotonic() + timeout
+        with self._cv:
+            while True:
+                lat = self._latest
+                if lat is not None and (self._delivered is None or lat[1] > self._delivered):
+                    break
+                if self._error is not None and not isinstance(self._error, CameraTimeout):
+                    err, self._error = self._error, None
+                    if isinstance(err, CorruptFrame):
+                        self.stats["corrupt"] += 1
+                    raise err
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    self.stats["timeouts"] += 1
+                    if not self._thread.is_alive():
+                        raise CameraGone(f"camera {self.device}: device vanished")
+                    raise CameraTimeout(f"camera {self.device}: no frame for {timeout:.2f} s")
+                self._cv.wait(left)
+            img, seq, ts = lat
+            last, self._delivered = self._delivered, seq
+        return self._check(img, seq, ts, last)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        self._thread.join(timeout=2 * self.timeout + 0.5)
+        try:
+            self.cap.release()
+        except cv2.error:
+            pass
+
+    def info(self) -> dict:
+        return {**super().info(), "kind": "v4l2", "device": self.device,
+                "buffers": self.buffers, "controls": self.controls}
