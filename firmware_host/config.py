@@ -1,0 +1,162 @@
+"""TOML configuration of the two services, with the schema declared as data.
+
+Every key has a type and a default; an unknown section or key is refused with its name
+and the file, as is a value of the wrong type (``ConfigError``; the services exit with
+``EX_CONFIG`` = 78 so systemd does not restart them in a loop:
+``RestartPreventExitStatus=78``).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+__all__ = ["ConfigError", "EX_CONFIG", "CAPTURE_SCHEMA", "RECEIVE_SCHEMA", "load_config",
+           "parse_config", "defaults"]
+
+EX_CONFIG = 78
+
+_ANY_INT = {str: (str,), float: (int, float), int: (int,), bool: (bool,), dict: (dict,)}
+
+#: ``vsynth-capture``: section -> key -> (type, default, help).
+CAPTURE_SCHEMA: dict[str, dict[str, tuple]] = {
+    "camera": {
+        "url": (str, "v4l2:///dev/video0?width=720&height=576&fps=25&format=MJPG",
+                "camera URL (v4l2://, file://, mock://)"),
+        "read_timeout": (float, 1.0, "seconds to wait for one frame"),
+        "reopen_interval": (float, 1.0, "seconds between attempts to open a missing camera"),
+        "stall_reset": (float, 3.0, "seconds without frames before the camera is closed, "
+                                    "USB-reset and reopened"),
+        "controls": (dict, {}, "V4L2 controls to lock, name = integer value"),
+        "usb_vendor": (int, -1, "USB idVendor of the camera (-1: do not use pyusb)"),
+        "usb_product": (int, -1, "USB idProduct (-1: any)"),
+        "usb_serial": (str, "", "USB serial number string (empty: any)"),
+    },
+    "tracker": {
+        "model": (str, "", "face model .npz (empty: the bundled default speaker)"),
+        "algorithm": (str, "project-out-ic", "AAM search: project-out-ic or cootes-gd"),
+        "detector": (str, "", "YuNet .onnx for (re)initialisation (empty: Haar cascade)"),
+        "scale": (float, 0.0, "resize factor camera -> tracker (0: to the model's size)"),
+    },
+    "link": {
+        "url": (str, "serial:///dev/ttyUSB0?baud=19200", "link URL (serial://, udp://, "
+                                                          "file://)"),
+        "reopen_interval": (float, 1.0, "seconds between attempts to reopen a lost link"),
+        "key_file": (str, "", "file holding the HMAC key (hex); empty: no authentication"),
+        "bundle": (int, 1, "frames per packet"),
+        "hello_interval": (float, 2.0, "seconds between periodic HELLO packets"),
+        "bitrate": (float, 1300.0, "codec table target payload rate, bit/s"),
+    },
+    "pipeline": {
+        "queue": (int, 2, "frames waiting for the tracker (the oldest is dropped)"),
+        "max_frames": (int, 0, "stop after this many camera frames (0: run until stopped)"),
+        "status_interval": (float, 1.0, "seconds between STATUS packets during an outage"),
+        "stats_file": (str, "", "write the final counters here as JSON on exit"),
+    },
+    "record": {
+        "params": (str, "", "record the parameter stream to this .npz (empty: off)"),
+        "frames": (str, "", "record raw camera frames to this .mp4 (empty: off)"),
+        "frames_every": (int, 1, "record every N-th frame"),
+    },
+    "service": {
+        "log_level": (str, "info", "debug, info, warning or error"),
+        "watchdog_while_camera_missing": (bool, True, "keep pinging the watchdog while "
+                                          "the camera is known to be missing"),
+    },
+}
+
+#: ``vsynth-receive``: section -> key -> (type, default, help).
+RECEIVE_SCHEMA: dict[str, dict[str, tuple]] = {
+    "link": {
+        "url": (str, "udp://@:5005", "link URL to listen on"),
+        "reopen_interval": (float, 1.0, "seconds between attempts to reopen a lost link"),
+        "key_file": (str, "", "file holding the HMAC key (hex); empty: no authentication"),
+        "bitrate": (float, 1300.0, "codec table target payload rate (must match the sender)"),
+    },
+    "model": {
+        "path": (str, "", "face model .npz (empty: the bundled default speaker)"),
+        "background": (str, "", "background image for rendering (empty: black)"),
+    },
+    "output": {
+        "url": (str, "null:", "file:PATH.mp4, stdout: (raw BGR frames), null: (a sink)"),
+        "width": (int, 720, "output width"),
+        "height": (int, 576, "output height"),
+        "fps": (float, 25.0, "display rate"),
+        "max_frames": (int, 0, "stop after this many rendered frames (0: until stopped)"),
+        "idle_exit": (float, 0.0, "stop after this many seconds of link lost (0: never)"),
+        "overlay": (bool, True, "draw the link state on the frame when not good"),
+    },
+    "playout": {
+        "depth": (int, 2, "frames buffered before playback"),
+        "hold": (int, 5, "frames a lost frame is held"),
+        "decay": (int, 20, "frames over which a held face decays to the mean"),
+        "lost_after": (int, 25, "frames without data before the link is shown as lost"),
+    },
+    "record": {
+        "params": (str, "", "record the received parameter stream to this .npz"),
+    },
+    "pipeline": {
+        "stats_file": (str, "", "write the final counters here as JSON on exit"),
+    },
+    "service": {
+        "log_level": (str, "info", "debug, info, warning or error"),
+    },
+}
+
+
+class ConfigError(ValueError):
+    """A configuration file is unreadable, has an unknown key or a bad value."""
+
+
+def defaults(schema: dict) -> dict:
+    """The configuration when no file sets anything."""
+    return {s: {k: (dict(v[1]) if isinstance(v[1], dict) else v[1]) for k, v in keys.items()}
+            for s, keys in schema.items()}
+
+
+def parse_config(data: dict, schema: dict, where: str = "<config>", base=None) -> dict:
+    """Check ``data`` (parsed TOML) against ``schema``; return defaults updated by it."""
+    cfg = base if base is not None else defaults(schema)
+    for section, values in data.items():
+        if section not in schema:
+            raise ConfigError(f"{where}: unknown section [{section}] (allowed: "
+                              f"{', '.join(schema)})")
+        if not isinstance(values, dict):
+            raise ConfigError(f"{where}: {section} must be a table [{section}]")
+        for key, value in values.items():
+            if key not in schema[section]:
+                raise ConfigError(f"{where}: unknown key {section}.{key} (allowed in "
+                                  f"[{section}]: {', '.join(schema[section])})")
+            typ = schema[section][key][0]
+            if isinstance(value, bool) and typ is not bool or not isinstance(
+                    value, _ANY_INT[typ]):
+                raise ConfigError(f"{where}: {section}.{key} must be {typ.__name__}, not "
+                                  f"{type(value).__name__} ({value!r})")
+            if typ is dict and not all(isinstance(v, int) and not isinstance(v, bool)
+                                       for v in value.values()):
+                raise ConfigError(f"{where}: {section}.{key}: every value must be an integer")
+            cfg[section][key] = float(value) if typ is float else value
+    return cfg
+
+
+def load_config(paths, schema: dict) -> dict:
+    """Read TOML files in order (later ones override earlier ones) against ``schema``.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file and the key.
+    """
+    cfg = defaults(schema)
+    for p in paths:
+        p = Path(p)
+        try:
+            data = tomllib.loads(p.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"{p}: no such configuration file") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise ConfigError(f"{p}: cannot read ({e})") from None
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"{p}: not valid TOML ({e})") from None
+        parse_config(data, schema, str(p), cfg)
+    return cfg

@@ -1,0 +1,94 @@
+"""Where the receiver's frames go: ``open_output(url, size, fps)``.
+
+=====================  ===============================================================
+``file:PATH.mp4``      an H.264 video file (:class:`vsynth.video.VideoWriter`)
+``stdout:``            raw ``bgr24`` frames on standard output, for a player, e.g.
+                       ``vsynth-receive ... | ffplay -f rawvideo -pixel_format bgr24
+                       -video_size 720x576 -framerate 25 -``
+``null:``              a window-free sink that keeps the last frame and counts
+=====================  ===============================================================
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["FrameSink", "FileOutput", "StdoutOutput", "open_output"]
+
+
+class FrameSink:
+    """Keeps the last frame written and a count (no window, no file)."""
+
+    def __init__(self) -> None:
+        self.n_frames = 0
+        self.last: np.ndarray | None = None
+
+    def write(self, frame: np.ndarray) -> None:
+        self.last = frame
+        self.n_frames += 1
+
+    def close(self) -> Path | None:
+        return None
+
+
+class FileOutput(FrameSink):
+    """An MP4 file, moved into place on close."""
+
+    def __init__(self, path: str, fps: float) -> None:
+        super().__init__()
+        from vsynth.video import VideoWriter
+
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        self._w = VideoWriter(path, fps)
+
+    def write(self, frame: np.ndarray) -> None:
+        self._w.write(frame)
+        self.n_frames += 1
+
+    def close(self) -> Path | None:
+        if not self.n_frames:
+            self._w.abort()
+            return None
+        return self._w.close()
+
+
+class StdoutOutput(FrameSink):
+    """Raw frames on standard output (a broken pipe ends the output, not the service)."""
+
+    def __init__(self, stream=None) -> None:
+        super().__init__()
+        self._s = stream or sys.stdout.buffer
+        self.broken = False
+
+    def write(self, frame: np.ndarray) -> None:
+        if self.broken:
+            return
+        try:
+            self._s.write(np.ascontiguousarray(frame).tobytes())
+            self._s.flush()
+            self.n_frames += 1
+        except (BrokenPipeError, OSError):
+            self.broken = True
+            try:   # keep the interpreter from failing on the closed pipe at exit
+                os.dup2(os.open(os.devnull, os.O_WRONLY), self._s.fileno())
+            except (OSError, ValueError, AttributeError):
+                pass
+
+
+def open_output(url: str, fps: float = 25.0) -> FrameSink:
+    """Open an output by URL (see the module docstring)."""
+    scheme, _, rest = url.partition(":")
+    if scheme == "file":
+        path = rest[2:] if rest.startswith("//") else rest
+        if not path:
+            raise ValueError(f"output {url!r}: file: needs a path")
+        return FileOutput(path, fps)
+    if scheme == "stdout":
+        return StdoutOutput()
+    if scheme == "null":
+        return FrameSink()
+    raise ValueError(f"unknown output {url!r} (file:PATH.mp4, stdout:, null:)")

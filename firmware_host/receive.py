@@ -1,0 +1,180 @@
+"""``vsynth-receive``: the receiver daemon (link -> decoder -> concealment -> render -> output).
+
+Reads ``/etc/vsynth/receive.toml`` (or ``--config``; see
+:data:`firmware_host.config.RECEIVE_SCHEMA`), notifies systemd (READY once rendering,
+STATUS, WATCHDOG every rendered tick), stops cleanly on SIGTERM (the output video and the
+parameter recording are finished). Exit codes: 0, 78 bad configuration, 1 other.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+
+from firmware_host.config import RECEIVE_SCHEMA, ConfigError
+from firmware_host.service import (
+    EX_CONFIG,
+    EX_FAILURE,
+    EX_OK,
+    config_from_args,
+    install_signals,
+    load_face_model,
+    read_key,
+    setup_logging,
+    write_stats,
+)
+
+__all__ = ["main", "build_parser", "build_pipeline"]
+
+log = logging.getLogger("vsynth.receive")
+
+DEFAULT_CONFIG = "/etc/vsynth/receive.toml"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="vsynth-receive",
+        description="Receive face-parameter packets, conceal losses and render the face.")
+    p.add_argument("-c", "--config", action="append", default=[], metavar="TOML",
+                   help=f"configuration file(s) (default {DEFAULT_CONFIG} if present)")
+    p.add_argument("--link", help="override link.url")
+    p.add_argument("--output", help="override output.url (file:PATH.mp4, stdout:, null:)")
+    p.add_argument("--model", help="override model.path")
+    p.add_argument("--max-frames", type=int, help="override output.max_frames")
+    p.add_argument("--idle-exit", type=float, help="override output.idle_exit")
+    p.add_argument("--stats-file", help="override pipeline.stats_file")
+    p.add_argument("--record-params", help="override record.params")
+    p.add_argument("--check-config", action="store_true",
+                   help="validate the configuration and exit (0 good, 78 bad)")
+    return p
+
+
+def _overrides(cfg: dict, args) -> None:
+    for value, (section, key) in ((args.link, ("link", "url")),
+                                  (args.output, ("output", "url")),
+                                  (args.model, ("model", "path")),
+                                  (args.max_frames, ("output", "max_frames")),
+                                  (args.idle_exit, ("output", "idle_exit")),
+                                  (args.stats_file, ("pipeline", "stats_file")),
+                                  (args.record_params, ("record", "params"))):
+        if value is not None:
+            cfg[section][key] = value
+
+
+def _check(cfg: dict) -> None:
+    from firmware_host.link import LinkError, parse_url
+
+    try:
+        lu = parse_url(cfg["link"]["url"])
+    except LinkError as e:
+        raise ConfigError(f"link.url: {e}") from None
+    if lu.scheme not in ("serial", "udp", "file", "loop"):
+        raise ConfigError(f"link.url: unknown scheme {lu.scheme!r}")
+    scheme = cfg["output"]["url"].partition(":")[0]
+    if scheme not in ("file", "stdout", "null"):
+        raise ConfigError(f"output.url: unknown output {cfg['output']['url']!r} "
+                          "(file:PATH.mp4, stdout:, null:)")
+    o = cfg["output"]
+    if o["width"] < 16 or o["height"] < 16 or o["width"] % 2 or o["height"] % 2:
+        raise ConfigError("output.width and output.height must be even and at least 16")
+    if not 0 < o["fps"] <= 120:
+        raise ConfigError("output.fps must be in (0, 120]")
+    if cfg["playout"]["depth"] < 1:
+        raise ConfigError("playout.depth must be at least 1")
+
+
+def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link_opener=None):
+    """Assemble the receiver from a checked configuration."""
+    import cv2
+
+    from firmware_host.codec_table import table_for_model
+    from firmware_host.linkkeeper import LinkKeeper
+    from firmware_host.outputs import open_output
+    from firmware_host.receiver import ReceivePipeline
+    from firmware_host.record import StreamRecorder
+    from vsynth.codec import Authenticator
+    from vsynth.render import Renderer
+
+    cv2.setNumThreads(1)
+    lk, o, m = cfg["link"], cfg["output"], cfg["model"]
+    model = load_face_model(m["path"])
+    key = read_key(lk["key_file"])
+    bg = None
+    if m["background"]:
+        bg = cv2.imread(m["background"], cv2.IMREAD_COLOR)
+        if bg is None:
+            raise ConfigError(f"model.background: cannot read image {m['background']}")
+    table = table_for_model(model, lk["bitrate"], o["fps"])
+    renderer = Renderer(model, (o["height"], o["width"]), bg)
+    link = LinkKeeper(lk["url"], lk["reopen_interval"], opener=link_opener)
+    recorder = None
+    if cfg["record"]["params"]:
+        recorder = StreamRecorder(cfg["record"]["params"],
+                                  {"role": "receiver", "model_id": model.model_id,
+                                   "fps": float(table.fps), "table": table.hash})
+    out = output if output is not None else open_output(o["url"], o["fps"])
+    return ReceivePipeline(table, renderer, link, out, notifier, stop,
+                           playout=dict(cfg["playout"]),
+                           auth=Authenticator(key, "receiver") if key else None,
+                           recorder=recorder, fps=o["fps"], overlay=o["overlay"],
+                           max_frames=o["max_frames"], idle_exit=o["idle_exit"])
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging("info")
+    try:
+        cfg = config_from_args(args.config, DEFAULT_CONFIG, RECEIVE_SCHEMA)
+        _overrides(cfg, args)
+        setup_logging(cfg["service"]["log_level"])
+        _check(cfg)
+    except ConfigError as e:
+        log.error("bad configuration: %s", e)
+        return EX_CONFIG
+    if args.check_config:
+        log.info("configuration is valid")
+        return EX_OK
+    from firmware_host.notify import Notifier
+
+    stop = threading.Event()
+    install_signals(stop)
+    notifier = Notifier()
+    pipe = None
+    code = EX_OK
+    try:
+        pipe = build_pipeline(cfg, stop, notifier)
+        notifier.status("waiting for the sender")
+        pipe.run()
+    except (ConfigError, ValueError) as e:
+        log.error("bad configuration: %s", e)
+        code = EX_CONFIG
+    except Exception:
+        log.exception("receiver failed")
+        code = EX_FAILURE
+    finally:
+        notifier.stopping()
+        if pipe is not None:
+            for closer in (pipe.output.close,
+                           pipe.recorder.close if pipe.recorder is not None else None):
+                if closer is None:
+                    continue
+                try:
+                    path = closer()
+                    if path is not None:
+                        log.info("wrote %s", path)
+                except Exception:
+                    log.exception("closing an output failed")
+                    code = code or EX_FAILURE
+            summary = pipe.summary()
+            pipe.link.close()
+            write_stats(cfg["pipeline"]["stats_file"], summary)
+            log.info("stopped: %d ticks, %d frames received, %d lost, %d concealed",
+                     summary["ticks"], summary["frames_received"], summary["lost_frames"],
+                     summary["concealed"])
+        notifier.close()
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,216 @@
+"""The receiving pipeline: link -> decoder -> concealment -> renderer -> output.
+
+A display clock ticks at the stream's frame rate. Between ticks, packets are read from
+the link and fed to :class:`vsynth.codec.Receiver`; decoded frames go into a
+:class:`vsynth.codec.PlayoutBuffer`; every tick takes one frame out of it (decoded,
+interpolated, held, decaying to the mean, or the mean face when the link is lost),
+renders it and writes it to the output. When the link is lost (or nothing arrived yet,
+or the sender reports no camera), the frame says so. Keyframe requests go back over the
+link. Every frame is accounted for in :meth:`ReceivePipeline.summary`; the latency from
+the camera timestamp carried in each packet to the rendered frame is measured (valid
+when sender and receiver share a monotonic clock, i.e. run on one host, as in the tests).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import cv2
+import numpy as np
+
+from vsynth.codec import (
+    FramesEvent,
+    LossEvent,
+    PlayoutBuffer,
+    PlayoutState,
+    Receiver,
+    StatusEvent,
+)
+
+__all__ = ["ReceivePipeline"]
+
+log = logging.getLogger("vsynth.receive")
+
+_MASK = 0xFFFFFFFF
+_LABEL = {PlayoutState.LINK_LOST: "LINK LOST", PlayoutState.STARTING: "WAITING FOR SENDER",
+          PlayoutState.HELD: "", PlayoutState.DECAYING: "SIGNAL WEAK"}
+
+
+class ReceivePipeline:
+    """See the module docstring.
+
+    Parameters
+    ----------
+    table : CodecTable
+    renderer : vsynth.render.Renderer
+    link : LinkKeeper
+    output : FrameSink
+    notifier : Notifier
+    stop : threading.Event
+    playout : dict
+        ``depth``, ``hold``, ``decay``, ``lost_after`` for the playout buffer.
+    auth : Authenticator, optional
+    recorder : StreamRecorder, optional
+    fps : float
+    overlay : bool
+        Write the display state on frames that are not decoded ones.
+    max_frames : int
+        Stop after this many rendered frames (0: until ``stop``).
+    idle_exit : float
+        Stop after this many seconds in the link-lost state once frames had arrived.
+    """
+
+    def __init__(self, table, renderer, link, output, notifier, stop, playout=None,
+                 auth=None, recorder=None, fps: float = 25.0, overlay: bool = True,
+                 max_frames: int = 0, idle_exit: float = 0.0) -> None:
+        self.table, self.renderer, self.link, self.output = table, renderer, link, output
+        self.notifier, self.stop = notifier, stop
+        self.rx = Receiver(table, auth=auth)
+        pl = dict(playout or {})
+        self.playout = PlayoutBuffer(table.mean, **pl)
+        self.recorder = recorder
+        self.fps, self.overlay = fps, overlay
+        self.max_frames, self.idle_exit = max_frames, idle_exit
+        self.remote_status = ""
+        self.local_status = ""
+        self._pending: dict[int, tuple[np.ndarray, int]] = {}
+        self.latency_ms: list[float] = []
+        self.stats = {"ticks": 0, "late_ticks": 0, "loss_events": 0, "render_ms": 0.0,
+                      "first_index": None, "last_index": None, "frames_received": 0}
+        self.states: list[str] = []
+        self.ready = False
+
+    # ---- input ---------------------------------------------------------------------------
+    def _events(self, events) -> None:
+        for ev in events:
+            if isinstance(ev, FramesEvent):
+                self.playout.push(ev.first_index, ev.frames)
+                arrival = time.monotonic()
+                n = len(ev.frames)
+                self.stats["frames_received"] += n
+                if self.stats["first_index"] is None:
+                    self.stats["first_index"] = ev.first_index
+                self.stats["last_index"] = ev.first_index + n - 1
+                for i, f in enumerate(ev.frames):
+                    self._pending[ev.first_index + i] = (f, ev.timestamp_ms)
+                    if self.recorder is not None:
+                        self.recorder.add(ev.first_index + i, ev.timestamp_ms / 1000.0, f,
+                                          True, arrival=arrival)
+                while len(self._pending) > 256:
+                    del self._pending[min(self._pending)]
+            elif isinstance(ev, LossEvent):
+                self.stats["loss_events"] += 1
+                log.info("frames %d..%d lost on the link", ev.expected, ev.got - 1)
+            elif isinstance(ev, StatusEvent):
+                if ev.remote:
+                    if ev.code != self.remote_status:
+                        log.warning("sender status: %s %s", ev.code, ev.text)
+                    self.remote_status = "" if ev.code == "ok" else ev.code
+                else:
+                    log.warning("receiver: %s: %s", ev.code, ev.text)
+                    self.local_status = "" if ev.code == "ok" else ev.code
+
+    def _pump(self, until: float) -> None:
+        """Read the link until the monotonic time ``until``."""
+        while True:
+            left = until - time.monotonic()
+            packets = self.link.recv(max(0.0, min(left, 0.02)))
+            for p in packets:
+                self._events(self.rx.feed_datagram(p))
+            for r in self.rx.replies():
+                self.link.send(r)
+            if left <= 0:
+                return
+
+    # ---- output --------------------------------------------------------------------------
+    def _source(self, params: np.ndarray, state: PlayoutState):
+        """Index and camera timestamp of a GOOD frame (matched among the pending ones)."""
+        if state != PlayoutState.GOOD:
+            return None
+        for idx in sorted(self._pending):
+            f, ts = self._pending[idx]
+            if np.array_equal(f, params):
+                for k in [k for k in self._pending if k <= idx]:
+                    del self._pending[k]
+                return idx, ts
+        return None
+
+    def _tick(self) -> None:
+        params, state = self.playout.pop()
+        src = self._source(params, state)
+        t0 = time.perf_counter()
+        img = self.renderer.frame(params)
+        if self.overlay:
+            label = _LABEL.get(state, "")
+            if state != PlayoutState.GOOD and self.remote_status:
+                label = f"SENDER: {self.remote_status.upper()}"
+            if self.local_status and state in (PlayoutState.STARTING, PlayoutState.LINK_LOST):
+                label = self.local_status.upper()
+            if label:
+                cv2.putText(img, label, (16, img.shape[0] - 20), cv2.FONT_HERSHEY_SIMPLEX,
+                            0.9, (0, 0, 255), 2, cv2.LINE_AA)
+        self.output.write(img)
+        self.stats["render_ms"] += 1000 * (time.perf_counter() - t0)
+        if src is not None:
+            now_ms = int(time.monotonic() * 1000) & _MASK
+            lat = (now_ms - src[1]) & _MASK
+            if lat < 2**31:
+                self.latency_ms.append(float(lat))
+        self.stats["ticks"] += 1
+        self.states.append(state.value)
+        if not self.ready:
+            self.ready = True
+            self.notifier.ready("rendering")
+        if self.notifier.watchdog_due():
+            self.notifier.watchdog()
+        if self.stats["ticks"] % max(1, int(self.fps)) == 0:
+            pb = self.playout.stats
+            self.notifier.status(f"{state.value}: {self.stats['frames_received']} frames "
+                                 f"received, {self.rx.stats['lost_frames']} lost, "
+                                 f"{pb['interpolated'] + pb['held'] + pb['decaying']} "
+                                 f"concealed")
+
+    def run(self) -> None:
+        """Render at ``fps`` until ``stop`` (or ``max_frames`` / ``idle_exit``)."""
+        period = 1.0 / self.fps
+        next_tick = time.monotonic() + period
+        lost_since = None
+        while not self.stop.is_set():
+            self.link.ensure()
+            self._pump(next_tick)
+            self._tick()
+            now = time.monotonic()
+            next_tick += period
+            if next_tick < now - 2 * period:      # fell behind: do not try to catch up
+                self.stats["late_ticks"] += 1
+                next_tick = now + period
+            if self.max_frames and self.stats["ticks"] >= self.max_frames:
+                break
+            if self.idle_exit > 0 and self.stats["frames_received"]:
+                if self.states[-1] == PlayoutState.LINK_LOST.value:
+                    lost_since = lost_since or now
+                    if now - lost_since >= self.idle_exit:
+                        log.info("link lost for %.1f s: stopping", now - lost_since)
+                        break
+                else:
+                    lost_since = None
+
+    def summary(self) -> dict:
+        """Counters of the receiver, the playout buffer and the latency."""
+        s = dict(self.stats)
+        s["receiver"] = dict(self.rx.stats)
+        s["playout"] = dict(self.playout.stats)
+        pb = self.playout.stats
+        s["concealed"] = pb["interpolated"] + pb["held"] + pb["decaying"]
+        s["lost_frames"] = self.rx.stats["lost_frames"]
+        s["link"] = dict(self.link.stats)
+        s["link_stats"] = self.link.link_stats()
+        if self.latency_ms:
+            a = np.array(self.latency_ms)
+            s.update(latency_ms_p50=float(np.percentile(a, 50)),
+                     latency_ms_p99=float(np.percentile(a, 99)),
+                     latency_ms_mean=float(a.mean()), latency_n=int(a.size))
+        s["render_ms_per_frame"] = s["render_ms"] / max(1, s["ticks"])
+        s["notify"] = dict(self.notifier.sent)
+        return s

@@ -1,0 +1,388 @@
+"""The capture pipeline: camera -> tracker -> codec -> link.
+
+Two threads. The *camera thread* opens the camera (again every ``reopen_interval`` while it
+is missing), reads the newest frame and puts it in a bounded queue that drops its oldest
+frame when full, so the tracker always works on the most recent picture and never falls
+behind. The *pipeline loop* (the caller's thread) takes frames, tracks them, codes the
+parameters into packets (:class:`vsynth.codec.Sender`) and queues them on the link, which
+never blocks (serial links drop their oldest packet; a down link drops and counts).
+
+HELLO goes out on every (re)connect and every ``hello_interval``; STATUS packets say when
+the camera is missing, stalled or tracking is lost (on each change and every
+``status_interval`` while it lasts). Every frame is accounted for in :attr:`stats`.
+The watchdog is pinged only when frames were really processed since the last ping (or,
+optionally, while the camera is known to be missing and being reopened).
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+
+import numpy as np
+
+from firmware_host.camera import (
+    CameraError,
+    CameraGone,
+    CameraTimeout,
+    CorruptFrame,
+    Frame,
+    open_camera,
+)
+from firmware_host.linkkeeper import LinkKeeper
+from vsynth.codec import Sender
+
+__all__ = ["FrameQueue", "CameraWorker", "CapturePipeline"]
+
+log = logging.getLogger("vsynth.capture")
+
+
+class FrameQueue:
+    """A bounded frame queue that drops the oldest frame when full."""
+
+    def __init__(self, size: int = 2) -> None:
+        self._q: collections.deque[Frame] = collections.deque(maxlen=max(1, size))
+        self._cv = threading.Condition()
+        self.dropped = 0
+
+    def put(self, frame: Frame) -> None:
+        with self._cv:
+            if len(self._q) == self._q.maxlen:
+                self.dropped += 1
+            self._q.append(frame)
+            self._cv.notify()
+
+    def get(self, timeout: float) -> Frame | None:
+        with self._cv:
+            if not self._q:
+                self._cv.wait(timeout)
+            return self._q.popleft() if self._q else None
+
+    def __len__(self) -> int:
+        with self._cv:
+            return len(self._q)
+
+
+class CameraWorker:
+    """The camera thread: open, read newest frames into a :class:`FrameQueue`, reopen.
+
+    Attributes
+    ----------
+    state : str
+        ``"starting"``, ``"ok"``, ``"missing"`` or ``"stalled"``.
+    stats : dict
+        Opens, failures, losses, stalls, resets and the cameras' own counters summed.
+    """
+
+    def __init__(self, url: str, queue: FrameQueue, stop: threading.Event,
+                 read_timeout: float = 1.0, reopen_interval: float = 1.0,
+                 stall_reset: float = 3.0, controls: dict | None = None, usb: dict | None = None,
+                 opener=None) -> None:
+        self.url, self.queue, self.stop = url, queue, stop
+        self.read_timeout, self.reopen_interval = read_timeout, reopen_interval
+        self.stall_reset = stall_reset
+        self.controls, self.usb = controls or {}, usb or {}
+        self._open = opener or open_camera
+        self.state = "starting"
+        self.detail = ""
+        self.fatal: Exception | None = None
+        self.first_seq: int | None = None
+        self.last_seq: int | None = None
+        self.stats = {"opens": 0, "open_failures": 0, "losses": 0, "stalls": 0,
+                      "usb_resets": 0, "frames": 0, "dropped": 0, "corrupt": 0,
+                      "timeouts": 0, "seq_restarts": 0}
+        self.info: dict = {}
+        self._cam = None
+        self._thread = threading.Thread(target=self._run, name="camera", daemon=True)
+        self.changes = 0
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def join(self, timeout: float | None = None) -> None:
+        self._thread.join(timeout)
+
+    def _set(self, state: str, detail: str) -> None:
+        if state != self.state:
+            log.log(logging.INFO if state == "ok" else logging.WARNING, "camera %s: %s (%s)",
+                    self.url, state, detail)
+            self.changes += 1
+        self.state, self.detail = state, detail
+
+    def _fold(self, cam) -> None:
+        for k in ("frames", "dropped", "corrupt", "timeouts"):
+            self.stats[k] += cam.stats.get(k, 0)
+        self._cam = None
+
+    def counters(self) -> dict:
+        """:attr:`stats` including the open camera's own counters so far."""
+        out = dict(self.stats)
+        cam = self._cam
+        if cam is not None:
+            for k in ("frames", "dropped", "corrupt", "timeouts"):
+                out[k] += cam.stats.get(k, 0)
+        return out
+
+    def _run(self) -> None:
+        cam = None
+        last_frame = time.monotonic()
+        try:
+            while not self.stop.is_set():
+                if cam is None:
+                    try:
+                        cam = self._open(self.url, controls=self.controls or None)
+                    except ValueError as e:        # a bad URL is a configuration error
+                        self.fatal = e
+                        self._set("missing", str(e))
+                        return
+                    except (CameraError, OSError) as e:
+                        self.stats["open_failures"] += 1
+                        self._set("missing", str(e))
+                        self.stop.wait(self.reopen_interval)
+                        continue
+                    self.stats["opens"] += 1
+                    self._cam = cam
+                    self.info = cam.info()
+                    last_frame = time.monotonic()
+                    self._set("ok", f"open: {self.info}")
+                try:
+                    f = cam.read(self.read_timeout)
+                except CorruptFrame as e:
+                    log.debug("camera: %s", e)
+                    continue
+                except CameraTimeout as e:
+                    stalled = time.monotonic() - last_frame
+                    if self.state != "stalled":
+                        self.stats["stalls"] += 1
+                    self._set("stalled", f"{e}; no frame for {stalled:.1f} s")
+                    if stalled >= self.stall_reset:
+                        log.warning("camera %s: stalled %.1f s: closing and reopening",
+                                    self.url, stalled)
+                        self._fold(cam)
+                        cam.close()
+                        cam = None
+                        self._usb_reset()
+                    continue
+                except (CameraGone, CameraError, OSError) as e:
+                    self.stats["losses"] += 1
+                    self._set("missing", f"lost: {e}")
+                    self._fold(cam)
+                    cam.close()
+                    cam = None
+                    continue
+                last_frame = time.monotonic()
+                if self.state != "ok":
+                    self._set("ok", "frames flowing again")
+                if self.first_seq is None:
+                    self.first_seq = f.seq
+                if self.last_seq is not None and f.seq <= self.last_seq:
+                    self.stats["seq_restarts"] += 1   # a reopened device counts afresh
+                self.last_seq = f.seq
+                self.queue.put(f)
+        finally:
+            if cam is not None:
+                self._fold(cam)
+                cam.close()
+
+    def _usb_reset(self) -> None:
+        vendor = self.usb.get("vendor", -1)
+        if vendor is None or vendor < 0:
+            return
+        from firmware_host.camera.usb import find_camera, reset_device
+
+        product = self.usb.get("product", -1)
+        dev = find_camera(vendor, None if product < 0 else product,
+                          self.usb.get("serial") or None, backend=self.usb.get("backend"))
+        if dev is not None and reset_device(dev):
+            self.stats["usb_resets"] += 1
+            log.warning("camera: USB reset of %04x:%04x", dev.idVendor, dev.idProduct)
+
+
+class CapturePipeline:
+    """camera -> tracker -> codec -> link, with accounting, STATUS, HELLO and watchdog.
+
+    Parameters
+    ----------
+    tracker : object
+        ``track(image) -> TrackedFrame`` (:class:`firmware_host.tracking.FaceTracker`).
+    table : CodecTable
+    camera : CameraWorker
+    queue : FrameQueue
+    link : LinkKeeper
+    notifier : Notifier
+    bundle, hello_interval, status_interval : see the configuration schema
+    auth : Authenticator, optional
+    recorder, frame_recorder : optional
+        :class:`~firmware_host.record.StreamRecorder` (receives tracked and decoded
+        parameters) and :class:`~firmware_host.record.FrameRecorder`.
+    max_frames : int
+        Stop after this many frames taken from the camera (0: until ``stop``).
+    watchdog_while_missing : bool
+    """
+
+    def __init__(self, tracker, table, camera: CameraWorker, queue: FrameQueue,
+                 link: LinkKeeper, notifier, stop: threading.Event, bundle: int = 1,
+                 hello_interval: float = 2.0, status_interval: float = 1.0, auth=None,
+                 recorder=None, frame_recorder=None, max_frames: int = 0,
+                 watchdog_while_missing: bool = True) -> None:
+        self.tracker, self.table, self.camera, self.queue = tracker, table, camera, queue
+        self.link, self.notifier, self.stop = link, notifier, stop
+        self.status_interval = status_interval
+        self.recorder, self.frame_recorder = recorder, frame_recorder
+        self.max_frames = max_frames
+        self.watchdog_while_missing = watchdog_while_missing
+        self._stamp: float | None = None
+        self.codec = Sender(table, auth=auth, bundle=bundle, hello_interval=hello_interval,
+                            clock=self._clock)
+        link.on_connect = self._connected
+        self.stats = {"taken": 0, "processed": 0, "coded": 0, "tracking_lost": 0,
+                      "timestamp_jumps": 0, "status_packets": 0, "hellos": 0,
+                      "cpu_s": 0.0, "latency_sum_s": 0.0}
+        self.cpu_ms: list[float] = []
+        self.ready = False
+        self._last_ts: float | None = None
+        self._progress = False
+        self._state = "starting"
+        self._state_sent = 0.0
+        self._last_status_text = 0.0
+
+    # ---- codec clock: packets carry the camera timestamp of their frame ----------------
+    def _clock(self) -> float:
+        return self._stamp if self._stamp is not None else time.monotonic()
+
+    def _connected(self) -> None:
+        self.codec.encoder.request_keyframe()
+        self._send([self.codec.hello()])
+        self.stats["hellos"] += 1
+        self._state_sent = 0.0   # repeat the current state to the new peer
+
+    def _send(self, packets) -> None:
+        for p in packets:
+            self.link.send(p)
+
+    # ---- state and STATUS --------------------------------------------------------------
+    def _status(self, now: float) -> None:
+        cam = self.camera.state
+        state = {"ok": "ok", "starting": "starting", "missing": "no_camera",
+                 "stalled": "camera_stalled"}.get(cam, cam)
+        if state == "ok" and self._tracking_lost:
+            state = "tracking_lost"
+        changed = state != self._state
+        if changed:
+            log.info("state: %s -> %s (%s)", self._state, state, self.camera.detail)
+            self._state = state
+        due = state not in ("ok", "starting") and now - self._state_sent >= self.status_interval
+        if changed or due:
+            self._state_sent = now
+            if self.link.up:
+                text = self.camera.detail if state != "tracking_lost" else "face not found"
+                self._send([self.codec.status(state, text)])
+                self.stats["status_packets"] += 1
+        if now - self._last_status_text >= 1.0:
+            self._last_status_text = now
+            s = self.stats
+            self.notifier.status(f"{state}: {s['processed']} frames, {s['coded']} coded, "
+                                 f"{self.dropped_total()} dropped, {s['tracking_lost']} lost, "
+                                 f"link {'up' if self.link.up else 'down'}")
+
+    _tracking_lost = False
+
+    def dropped_total(self) -> int:
+        return self.queue.dropped + self.camera.counters()["dropped"]
+
+    # ---- one frame ---------------------------------------------------------------------
+    def _frame(self, f: Frame) -> None:
+        now = time.monotonic()
+        self.stats["taken"] += 1
+        ts = f.timestamp
+        if not (now - 2.0 <= ts <= now + 0.05) or (self._last_ts is not None
+                                                   and ts <= self._last_ts):
+            self.stats["timestamp_jumps"] += 1
+            log.warning("camera frame %d: timestamp jump (%.3f s from now); using arrival "
+                        "time", f.seq, ts - now)
+            ts = now
+        self._last_ts = ts
+        c0 = time.thread_time()
+        r = self.tracker.track(f.image)
+        self.stats["processed"] += 1
+        if r.converged:
+            self._stamp = ts
+            packets = self.codec.push(r.params)
+            self._stamp = None
+            self.stats["hellos"] += max(0, len(packets) - 1)
+            self._send(packets)
+            self.stats["coded"] += 1
+            self._tracking_lost = False
+        else:
+            self.stats["tracking_lost"] += 1
+            self._tracking_lost = True
+        dt = time.thread_time() - c0
+        self.stats["cpu_s"] += dt
+        self.cpu_ms.append(dt * 1000)
+        if self.recorder is not None:
+            idx = self.codec.frame_index - 1 if r.converged else -1
+            dec = self.codec.last_decoded
+            ok = (r.converged and dec is not None
+                  and self.codec.last_first_index + len(dec) - 1 == idx)
+            self.recorder.add(idx, ts, r.params, r.converged,
+                              {"decoded": dec[-1] if ok else np.full_like(r.params, np.nan)},
+                              seq=f.seq, residual=r.residual)
+        if self.frame_recorder is not None:
+            self.frame_recorder.add(f.image)
+        self._progress = True
+        if not self.ready:
+            self.ready = True
+            self.notifier.ready(f"tracking: first frame processed ({self.camera.info})")
+            log.info("ready: first frame processed")
+
+    # ---- the loop ----------------------------------------------------------------------
+    def run(self) -> None:
+        """Run until ``stop`` is set or ``max_frames`` frames were taken."""
+        self.camera.start()
+        try:
+            while not self.stop.is_set():
+                now = time.monotonic()
+                self.link.ensure(now)
+                if self.camera.fatal is not None:
+                    raise self.camera.fatal
+                f = self.queue.get(0.05)
+                if f is not None:
+                    self._frame(f)
+                for p in self.link.recv(0.0):
+                    self._send(self.codec.handle(p))
+                now = time.monotonic()
+                self._status(now)
+                if self.notifier.watchdog_due(now):
+                    missing = self.camera.state == "missing" and self.watchdog_while_missing
+                    if self._progress or missing:
+                        self.notifier.watchdog(now)
+                        self._progress = False
+                if self.max_frames and self.stats["taken"] >= self.max_frames:
+                    break
+        finally:
+            self.stop.set()
+            self.camera.join(5.0)
+            self._send(self.codec.flush())
+
+    def summary(self) -> dict:
+        """Every counter: camera, queue, tracker, codec, link."""
+        s = dict(self.stats)
+        cam = self.camera.counters()
+        s.update(camera_frames=cam["frames"], camera_dropped=cam["dropped"],
+                 camera_corrupt=cam["corrupt"], camera_timeouts=cam["timeouts"],
+                 camera_opens=cam["opens"], camera_open_failures=cam["open_failures"],
+                 camera_losses=cam["losses"], camera_stalls=cam["stalls"],
+                 usb_resets=cam["usb_resets"], queue_dropped=self.queue.dropped,
+                 queued_at_exit=len(self.queue), packets=self.codec.stats["packets"],
+                 packet_bytes=self.codec.stats["packet_bytes"],
+                 keyframe_requests=self.codec.stats["keyframe_requests"],
+                 frame_index=self.codec.frame_index, link=self.link.stats,
+                 link_stats=self.link.link_stats(), state=self._state)
+        s["cpu_ms_per_frame"] = (1000 * s["cpu_s"] / s["processed"]) if s["processed"] else 0
+        if self.cpu_ms:
+            s["cpu_ms_p50"] = float(np.percentile(self.cpu_ms, 50))
+            s["cpu_ms_p99"] = float(np.percentile(self.cpu_ms, 99))
+        s["notify"] = dict(self.notifier.sent)
+        return s

@@ -1,0 +1,95 @@
+"""What both daemons share: logging, configuration loading, signals, exit codes, stats.
+
+Exit codes: 0 clean stop, 78 (``EX_CONFIG``) bad configuration -- the units set
+``RestartPreventExitStatus=78`` so systemd does not restart into the same error -- and
+1 for anything else.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from firmware_host.config import EX_CONFIG, ConfigError, load_config
+
+__all__ = ["EX_OK", "EX_CONFIG", "EX_FAILURE", "setup_logging", "config_from_args",
+           "install_signals", "write_stats", "read_key", "load_face_model"]
+
+EX_OK, EX_FAILURE = 0, 1
+
+
+def setup_logging(level: str = "info") -> None:
+    """Log to stderr (the journal under systemd: no timestamps of our own there)."""
+    fmt = "%(levelname)s %(name)s: %(message)s"
+    if not os.environ.get("JOURNAL_STREAM"):
+        fmt = "%(asctime)s " + fmt
+    lvl = getattr(logging, level.upper(), None)
+    if not isinstance(lvl, int):
+        raise ConfigError(f"service.log_level: unknown level {level!r} (debug, info, "
+                          "warning, error)")
+    root = logging.getLogger()
+    for h in list(root.handlers):
+        root.removeHandler(h)
+    h = logging.StreamHandler(sys.stderr)
+    h.setFormatter(logging.Formatter(fmt))
+    root.addHandler(h)
+    root.setLevel(lvl)
+
+
+def config_from_args(paths, default: str, schema: dict) -> dict:
+    """Load ``paths`` (or ``default`` if it exists and none were given)."""
+    if not paths:
+        paths = [default] if Path(default).is_file() else []
+    return load_config(paths, schema)
+
+
+def install_signals(stop: threading.Event) -> None:
+    """SIGTERM and SIGINT set ``stop``; the pipeline then flushes and closes cleanly."""
+    def handler(signum, frame):
+        logging.getLogger("vsynth").info("signal %s: stopping", signal.Signals(signum).name)
+        stop.set()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+
+
+def write_stats(path: str, stats: dict) -> None:
+    """Write the final counters as JSON (atomically)."""
+    if not path:
+        return
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + ".tmp")
+    tmp.write_text(json.dumps(stats, indent=1, sort_keys=True, default=str))
+    os.replace(tmp, p)
+
+
+def read_key(path: str) -> bytes | None:
+    """The HMAC key from ``key_file`` (None when not configured)."""
+    if not path:
+        return None
+    from vsynth.codec import parse_key
+
+    try:
+        return parse_key(Path(path).read_text().strip())
+    except OSError as e:
+        raise ConfigError(f"link.key_file: cannot read {path}: {e}") from None
+    except ValueError as e:
+        raise ConfigError(f"link.key_file {path}: {e}") from None
+
+
+def load_face_model(path: str):
+    """The face model (the bundled default speaker when ``path`` is empty)."""
+    from vsynth.errors import VsynthError
+    from vsynth.model import load_model
+    from vsynth.speaker import default_model_path
+
+    try:
+        return load_model(path or default_model_path())
+    except (VsynthError, OSError) as e:
+        raise ConfigError(f"model: {e}") from None
