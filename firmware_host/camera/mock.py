@@ -99,16 +99,16 @@ class MockCamera(Camera):
         self.jumps = {int(k): float(v) for k, v in
                       (p.split(":") for p in g("jump", "").split(",") if p.strip())}
         self.max_frames = g("frames", 0, int)
+        folder = g("clips", os.environ.get("VSYNTH_MOCK_CLIPS", ""))
+        if not folder:
+            raise CameraMissing("mock camera: no clips folder (clips=DIR or "
+                                "$VSYNTH_MOCK_CLIPS)")
+        self.frames = _load(clip_paths(folder, g("n", 2, int)))   # cached after the first
         with _LOCK:
             self.epoch = _EPOCHS.setdefault(raw, time.monotonic() + g("start", 0.0, float))
         t = self._t()
         if t < self.missing or self._in(self.unplug, t):
             raise CameraMissing(f"mock camera {raw}: no device (t = {t:.2f} s)")
-        folder = g("clips", os.environ.get("VSYNTH_MOCK_CLIPS", ""))
-        if not folder:
-            raise CameraMissing("mock camera: no clips folder (clips=DIR or "
-                                "$VSYNTH_MOCK_CLIPS)")
-        self.frames = _load(clip_paths(folder, g("n", 2, int)))
         self._last: int | None = None
         self._gone = False
         self._rng = np.random.default_rng(0)
