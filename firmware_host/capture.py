@@ -25,7 +25,7 @@ from firmware_host.service import (
     write_stats,
 )
 
-__all__ = ["main", "build_parser", "build_pipeline"]
+__all__ = ["main", "build_parser", "build_pipeline", "finish"]
 
 log = logging.getLogger("vsynth.capture")
 
@@ -140,6 +140,30 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, cam
                                "watchdog_while_camera_missing"])
 
 
+def finish(pipe, cfg: dict) -> tuple[dict, bool]:
+    """After :meth:`CapturePipeline.run`: close recordings, drain and close the link,
+    write the stats file. Returns ``(summary, ok)``."""
+    ok = True
+    for r in (pipe.recorder, pipe.frame_recorder):
+        if r is not None:
+            try:
+                log.info("recorded %s", r.close())
+            except Exception:
+                log.exception("closing a recording failed")
+                ok = False
+    left = pipe.link.drain(2.0)
+    summary = pipe.summary()
+    summary["link_unsent_at_exit"] = left
+    if pipe.frame_recorder is not None:
+        summary["frame_recorder"] = dict(pipe.frame_recorder.stats)
+    pipe.link.close()
+    write_stats(cfg["pipeline"]["stats_file"], summary)
+    log.info("stopped: %d frames processed, %d coded, %d dropped, %d tracking lost, "
+             "%.1f ms CPU a frame", summary["processed"], summary["coded"],
+             pipe.dropped_total(), summary["tracking_lost"], summary["cpu_ms_per_frame"])
+    return summary, ok
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging("info")
@@ -177,22 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         notifier.stopping()
         if pipe is not None:
-            for r in (pipe.recorder, pipe.frame_recorder):
-                if r is not None:
-                    try:
-                        path = r.close()
-                        log.info("recorded %s", path)
-                    except Exception:
-                        log.exception("closing a recording failed")
-                        code = code or EX_FAILURE
-            left = pipe.link.drain(2.0)
-            summary = pipe.summary()
-            summary["link_unsent_at_exit"] = left
-            pipe.link.close()
-            write_stats(cfg["pipeline"]["stats_file"], summary)
-            log.info("stopped: %d frames processed, %d coded, %d dropped, %d tracking lost",
-                     summary["processed"], summary["coded"], pipe.dropped_total(),
-                     summary["tracking_lost"])
+            summary, ok = finish(pipe, cfg)
+            code = code or (EX_OK if ok else EX_FAILURE)
         notifier.close()
     return code
 

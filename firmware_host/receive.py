@@ -25,7 +25,7 @@ from firmware_host.service import (
     write_stats,
 )
 
-__all__ = ["main", "build_parser", "build_pipeline"]
+__all__ = ["main", "build_parser", "build_pipeline", "finish"]
 
 log = logging.getLogger("vsynth.receive")
 
@@ -121,6 +121,29 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link
                            max_frames=o["max_frames"], idle_exit=o["idle_exit"])
 
 
+def finish(pipe, cfg: dict) -> tuple[dict, bool]:
+    """After :meth:`ReceivePipeline.run`: finish the output and the recording, close the
+    link, write the stats file. Returns ``(summary, ok)``."""
+    ok = True
+    closers = [pipe.output.close] + ([pipe.recorder.close] if pipe.recorder else [])
+    for closer in closers:
+        try:
+            path = closer()
+            if path is not None:
+                log.info("wrote %s", path)
+        except Exception:
+            log.exception("closing an output failed")
+            ok = False
+    summary = pipe.summary()
+    summary["output_frames"] = pipe.output.n_frames
+    pipe.link.close()
+    write_stats(cfg["pipeline"]["stats_file"], summary)
+    log.info("stopped: %d ticks, %d frames received, %d lost, %d concealed, latency p50 "
+             "%s ms", summary["ticks"], summary["frames_received"], summary["lost_frames"],
+             summary["concealed"], summary.get("latency_ms_p50"))
+    return summary, ok
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging("info")
@@ -155,23 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         notifier.stopping()
         if pipe is not None:
-            for closer in (pipe.output.close,
-                           pipe.recorder.close if pipe.recorder is not None else None):
-                if closer is None:
-                    continue
-                try:
-                    path = closer()
-                    if path is not None:
-                        log.info("wrote %s", path)
-                except Exception:
-                    log.exception("closing an output failed")
-                    code = code or EX_FAILURE
-            summary = pipe.summary()
-            pipe.link.close()
-            write_stats(cfg["pipeline"]["stats_file"], summary)
-            log.info("stopped: %d ticks, %d frames received, %d lost, %d concealed",
-                     summary["ticks"], summary["frames_received"], summary["lost_frames"],
-                     summary["concealed"])
+            summary, ok = finish(pipe, cfg)
+            code = code or (EX_OK if ok else EX_FAILURE)
         notifier.close()
     return code
 

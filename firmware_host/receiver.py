@@ -67,8 +67,9 @@ class ReceivePipeline:
         self.table, self.renderer, self.link, self.output = table, renderer, link, output
         self.notifier, self.stop = notifier, stop
         self.rx = Receiver(table, auth=auth)
-        pl = dict(playout or {})
-        self.playout = PlayoutBuffer(table.mean, **pl)
+        self._playout_args = dict(playout or {})
+        self._playout_base: dict[str, int] = {}
+        self.playout = PlayoutBuffer(table.mean, **self._playout_args)
         self.recorder = recorder
         self.fps, self.overlay = fps, overlay
         self.max_frames, self.idle_exit = max_frames, idle_exit
@@ -77,7 +78,8 @@ class ReceivePipeline:
         self._pending: dict[int, tuple[np.ndarray, int]] = {}
         self.latency_ms: list[float] = []
         self.stats = {"ticks": 0, "late_ticks": 0, "loss_events": 0, "render_ms": 0.0,
-                      "first_index": None, "last_index": None, "frames_received": 0}
+                      "first_index": None, "last_index": None, "frames_received": 0,
+                      "playout_resyncs": 0}
         self.states: list[str] = []
         self.ready = False
 
@@ -85,7 +87,10 @@ class ReceivePipeline:
     def _events(self, events) -> None:
         for ev in events:
             if isinstance(ev, FramesEvent):
+                late = self.playout.stats["late"]
                 self.playout.push(ev.first_index, ev.frames)
+                if self.playout.stats["late"] - late == len(ev.frames):
+                    self._resync(ev)
                 arrival = time.monotonic()
                 n = len(ev.frames)
                 self.stats["frames_received"] += n
@@ -110,6 +115,22 @@ class ReceivePipeline:
                 else:
                     log.warning("receiver: %s: %s", ev.code, ev.text)
                     self.local_status = "" if ev.code == "ok" else ev.code
+
+    def _resync(self, ev: FramesEvent) -> None:
+        """The display ran ahead of the stream during an outage (a sender slower than the
+        display rate): every frame that now arrives is "late". Restart the playout buffer
+        at the arriving frames rather than showing the link as lost for ever."""
+        old = self.playout.stats
+        self.playout = PlayoutBuffer(self.table.mean, **self._playout_args)
+        for k in ("pushed", "rejected", "late", "dropped", *(s.value for s in PlayoutState)):
+            self._playout_base[k] = self._playout_base.get(k, 0) + old[k]
+        self.playout.push(ev.first_index, ev.frames)
+        self.stats["playout_resyncs"] += 1
+        log.info("playout resynchronised at frame %d", ev.first_index)
+
+    def _playout_stats(self) -> dict:
+        cur = self.playout.stats
+        return {k: cur[k] + self._playout_base.get(k, 0) for k in cur}
 
     def _pump(self, until: float) -> None:
         """Read the link until the monotonic time ``until``."""
@@ -165,7 +186,7 @@ class ReceivePipeline:
         if self.notifier.watchdog_due():
             self.notifier.watchdog()
         if self.stats["ticks"] % max(1, int(self.fps)) == 0:
-            pb = self.playout.stats
+            pb = self._playout_stats()
             self.notifier.status(f"{state.value}: {self.stats['frames_received']} frames "
                                  f"received, {self.rx.stats['lost_frames']} lost, "
                                  f"{pb['interpolated'] + pb['held'] + pb['decaying']} "
@@ -200,10 +221,12 @@ class ReceivePipeline:
         """Counters of the receiver, the playout buffer and the latency."""
         s = dict(self.stats)
         s["receiver"] = dict(self.rx.stats)
-        s["playout"] = dict(self.playout.stats)
-        pb = self.playout.stats
+        s["playout"] = pb = self._playout_stats()
         s["concealed"] = pb["interpolated"] + pb["held"] + pb["decaying"]
         s["lost_frames"] = self.rx.stats["lost_frames"]
+        # Frames that arrived but could not be decoded (a delta frame after a loss, before
+        # the next keyframe; a corrupt payload): packets, i.e. frames when bundle = 1.
+        s["undecodable"] = self.rx.stats["undecodable"] + self.rx.stats["malformed"]
         s["link"] = dict(self.link.stats)
         s["link_stats"] = self.link.link_stats()
         if self.latency_ms:

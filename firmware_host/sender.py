@@ -24,8 +24,6 @@ import time
 import numpy as np
 
 from firmware_host.camera import (
-    CameraError,
-    CameraGone,
     CameraTimeout,
     CorruptFrame,
     Frame,
@@ -37,6 +35,17 @@ from vsynth.codec import Sender
 __all__ = ["FrameQueue", "CameraWorker", "CapturePipeline"]
 
 log = logging.getLogger("vsynth.capture")
+
+
+def _wire_status(state: str, detail: str) -> tuple[str, str]:
+    """The STATUS packet for a pipeline state (the codec's codes; the text says more)."""
+    if state == "camera_stalled":
+        return "no_camera", f"camera stalled: {detail}"
+    if state == "no_camera":
+        return "no_camera", f"camera missing: {detail}"
+    if state == "tracking_lost":
+        return "tracking_lost", "face not found"
+    return state, detail
 
 
 class FrameQueue:
@@ -137,7 +146,9 @@ class CameraWorker:
                         self.fatal = e
                         self._set("missing", str(e))
                         return
-                    except (CameraError, OSError) as e:
+                    except Exception as e:      # CameraMissing, OSError, a driver bug
+                        if not isinstance(e, OSError):
+                            log.exception("camera %s: unexpected error opening", self.url)
                         self.stats["open_failures"] += 1
                         self._set("missing", str(e))
                         self.stop.wait(self.reopen_interval)
@@ -165,7 +176,9 @@ class CameraWorker:
                         cam = None
                         self._usb_reset()
                     continue
-                except (CameraGone, CameraError, OSError) as e:
+                except Exception as e:   # CameraGone, any device error, a driver bug
+                    if not isinstance(e, OSError):
+                        log.exception("camera %s: unexpected error (reopening)", self.url)
                     self.stats["losses"] += 1
                     self._set("missing", f"lost: {e}")
                     self._fold(cam)
@@ -274,11 +287,10 @@ class CapturePipeline:
             log.info("state: %s -> %s (%s)", self._state, state, self.camera.detail)
             self._state = state
         due = state not in ("ok", "starting") and now - self._state_sent >= self.status_interval
-        if changed or due:
+        if (changed or due) and state != "starting":
             self._state_sent = now
             if self.link.up:
-                text = self.camera.detail if state != "tracking_lost" else "face not found"
-                self._send([self.codec.status(state, text)])
+                self._send([self.codec.status(*_wire_status(state, self.camera.detail))])
                 self.stats["status_packets"] += 1
         if now - self._last_status_text >= 1.0:
             self._last_status_text = now
@@ -303,7 +315,8 @@ class CapturePipeline:
             log.warning("camera frame %d: timestamp jump (%.3f s from now); using arrival "
                         "time", f.seq, ts - now)
             ts = now
-        self._last_ts = ts
+        else:
+            self._last_ts = ts      # the last plausible device timestamp
         c0 = time.thread_time()
         r = self.tracker.track(f.image)
         self.stats["processed"] += 1
@@ -365,6 +378,8 @@ class CapturePipeline:
             self.stop.set()
             self.camera.join(5.0)
             self._send(self.codec.flush())
+            if self.link.up:
+                self._send([self.codec.status("sender_stopping", "capture stopped")])
 
     def summary(self) -> dict:
         """Every counter: camera, queue, tracker, codec, link."""

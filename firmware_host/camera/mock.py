@@ -17,7 +17,7 @@ opened in the process, so they survive reopening):
                                 out), then resumes
 ``corrupt=I,J,...``             frames with these sequence numbers are corrupt: odd ones
                                 truncated (refused by the camera layer), even ones noise
-``corrupt_every=N``             every N-th frame corrupt likewise
+``corrupt_every=N``             every N-th frame corrupt, truncated and noise in turn
 ``jump=I:DT,...``               frame I's timestamp is off by DT seconds (clock glitches)
 ``frames=N``                    the device produces N frames, then stalls for ever
 ==============================  ==========================================================
@@ -152,7 +152,9 @@ class MockCamera(Camera):
         src = self.frames[n % len(self.frames)]
         corrupt = n in self.corrupt or (self.corrupt_every and n % self.corrupt_every == 0
                                         and n > 0)
-        if corrupt and n % 2:
+        every = self.corrupt_every
+        truncated = n % 2 if n in self.corrupt or not every else (n // every) % 2
+        if corrupt and truncated:
             self.stats["dropped"] += 0 if last is None else max(0, n - last - 1)
             self.stats["corrupt"] += 1
             raise CorruptFrame(f"mock camera: frame {n} truncated")

@@ -29,6 +29,7 @@ def box_model(grid_dir, tmp_path_factory) -> Path:
 
     sys.path.insert(0, str(REPO / "tools" / "box"))
     from calibrate_on_box import calibrate_tracker, label_frames
+
     from vsynth.corpus import list_clips
     from vsynth.video import read_frames
 

@@ -1,0 +1,190 @@
+"""Running the real pipelines in-process for fault tests, and watching the wire."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+
+from firmware_host import capture, receive
+from firmware_host.codec_table import table_for_model
+from firmware_host.config import CAPTURE_SCHEMA, RECEIVE_SCHEMA, defaults
+from firmware_host.notify import Notifier
+from firmware_host.outputs import FrameSink
+from vsynth.codec import FramesEvent, LossEvent, Receiver, StatusEvent
+
+
+def _apply(cfg, over):
+    for k, v in over.items():
+        section, key = k.split(".")
+        assert key in cfg[section], k
+        cfg[section][key] = v
+    return cfg
+
+
+def capture_config(model, camera, link, **over):
+    cfg = defaults(CAPTURE_SCHEMA)
+    cfg["camera"]["url"], cfg["link"]["url"], cfg["tracker"]["model"] = camera, link, str(model)
+    return _apply(cfg, {k.replace("__", "."): v for k, v in over.items()})
+
+
+def receive_config(model, link, **over):
+    cfg = defaults(RECEIVE_SCHEMA)
+    cfg["link"]["url"], cfg["model"]["path"] = link, str(model)
+    cfg["output"].update(width=180, height=144)     # keep rendering cheap in-process
+    return _apply(cfg, {k.replace("__", "."): v for k, v in over.items()})
+
+
+class Run:
+    """A pipeline running in a thread; :meth:`finish` stops it and returns the summary."""
+
+    def __init__(self, kind, cfg, notifier=None, **parts):
+        self.kind, self.cfg = kind, cfg
+        self.stop = threading.Event()
+        self.notifier = notifier or Notifier({})
+        mod = capture if kind == "capture" else receive
+        if kind == "receive":
+            parts.setdefault("output", FrameSink())
+        self.pipe = mod.build_pipeline(cfg, self.stop, self.notifier, **parts)
+        self.error = None
+        self.thread = threading.Thread(target=self._run, daemon=True, name=kind)
+        self.thread.start()
+
+    def _run(self):
+        try:
+            self.pipe.run()
+        except BaseException as e:     # surfaced by finish()
+            self.error = e
+
+    def wait(self, timeout):
+        self.thread.join(timeout)
+        return not self.thread.is_alive()
+
+    def finish(self, timeout=20.0):
+        self.stop.set()
+        self.thread.join(timeout)
+        assert not self.thread.is_alive(), f"{self.kind} pipeline did not stop"
+        if self.error is not None:
+            raise self.error
+        mod = capture if self.kind == "capture" else receive
+        summary, ok = mod.finish(self.pipe, self.cfg)
+        assert ok
+        return summary
+
+
+class Watcher:
+    """A UDP endpoint decoding everything the sender sends (STATUS codes, frames)."""
+
+    def __init__(self, model_path, bitrate=1300.0):
+        from vsynth.model import load_model
+
+        self.table = table_for_model(load_model(model_path), bitrate)
+        self.rx = Receiver(self.table)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.port = self.sock.getsockname()[1]
+        self.url = f"udp://127.0.0.1:{self.port}"
+        self.status: list[tuple[float, str, str]] = []
+        self.frames: dict[int, np.ndarray] = {}
+        self.arrival: dict[int, float] = {}
+        self.losses = 0
+        self.peer = None
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._loop, daemon=True)
+        self._t.start()
+
+    def _loop(self):
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except OSError:
+                continue
+            self.peer = addr
+            for ev in self.rx.feed_datagram(data):
+                if isinstance(ev, StatusEvent) and ev.remote:
+                    self.status.append((time.monotonic(), ev.code, ev.text))
+                elif isinstance(ev, FramesEvent):
+                    for i, f in enumerate(ev.frames):
+                        self.frames[ev.first_index + i] = f
+                        self.arrival[ev.first_index + i] = time.monotonic()
+                elif isinstance(ev, LossEvent):
+                    self.losses += 1
+            for r in self.rx.replies():
+                self.sock.sendto(r, addr)
+
+    def codes(self):
+        return [c for _, c, _ in self.status]
+
+    def close(self):
+        self._stop.set()
+        self._t.join(1)
+        self.sock.close()
+
+
+class LossyProxy:
+    """Forward UDP datagrams A -> B dropping a fraction ``loss`` (seeded); replies pass."""
+
+    def __init__(self, target_port, loss=0.1, seed=0):
+        self.rng = np.random.default_rng(seed)
+        self.loss = loss
+        self.target = ("127.0.0.1", target_port)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.out.bind(("127.0.0.1", 0))
+        self.out.settimeout(0.05)
+        self.url = f"udp://127.0.0.1:{self.sock.getsockname()[1]}"
+        self.stats = {"forwarded": 0, "dropped": 0}
+        self.client = None
+        self._stop = threading.Event()
+        self._ts = [threading.Thread(target=self._fwd, daemon=True),
+                    threading.Thread(target=self._back, daemon=True)]
+        for t in self._ts:
+            t.start()
+
+    def _fwd(self):
+        while not self._stop.is_set():
+            try:
+                data, self.client = self.sock.recvfrom(65536)
+            except OSError:
+                continue
+            if self.rng.random() < self.loss:
+                self.stats["dropped"] += 1
+                continue
+            self.stats["forwarded"] += 1
+            self.out.sendto(data, self.target)
+
+    def _back(self):
+        while not self._stop.is_set():
+            try:
+                data, _ = self.out.recvfrom(65536)
+            except OSError:
+                continue
+            if self.client is not None:
+                self.sock.sendto(data, self.client)
+
+    def close(self):
+        self._stop.set()
+        for t in self._ts:
+            t.join(1)
+        self.sock.close()
+        self.out.close()
+
+
+def received_matches_sent(sender_pipe_rec_path, receiver_rec_path):
+    """Compare two recorded streams by frame index: ``(n_common, n_mismatch)``."""
+    from firmware_host.record import load_stream
+
+    _, tx = load_stream(sender_pipe_rec_path)
+    _, rx = load_stream(receiver_rec_path)
+    sent = {int(i): d for i, d in zip(tx["index"], tx["decoded"], strict=True) if i >= 0}
+    common = mismatch = 0
+    for i, p in zip(rx["index"], rx["params"], strict=True):
+        if int(i) in sent:
+            common += 1
+            mismatch += int(not np.array_equal(sent[int(i)], p))
+    return common, mismatch

@@ -1,0 +1,135 @@
+#!/usr/bin/env python3
+"""Calibrate a new speaker on the capture box.
+
+1. *capture*: record ``--seconds`` of the head-mounted camera (any camera URL, e.g.
+   ``v4l2:///dev/vsynth-camera?...`` or ``mock://...``) as ``OUT/capture/video/capture.mp4``,
+   downscaled to the tracking size (``--size``, default 360x288: the tracker works at the
+   model's scale);
+2. *label + build*: ``vsynth calibrate OUT/capture -o OUT/labels`` chooses varied frames,
+   proposes 68 landmarks each with dlib (write them as ``.pts`` for review) and builds the
+   model (``--label-only`` stops before building, to correct labels by hand first;
+   ``vsynth model build`` then finishes);
+3. *tracker calibration*: learns the detector-to-shape map and the tracking failure
+   threshold on the labelled frames (:func:`vsynth.fit.calibrate_fitter`) and stores them
+   in the model, written to ``--model`` (default ``OUT/model.npz``) for
+   ``tracker.model`` in ``/etc/vsynth/capture.toml``.
+
+Stop ``vsynth-capture`` first (it owns the camera). Example::
+
+    tools/box/calibrate_on_box.py --camera "v4l2:///dev/vsynth-camera" -o /var/lib/vsynth/cal
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+__all__ = ["capture_video", "label_frames", "calibrate_tracker", "main"]
+
+log = logging.getLogger("vsynth.box.calibrate")
+
+
+def capture_video(camera_url: str, out: Path, seconds: float, size=(288, 360)) -> int:
+    """Record ``seconds`` of the camera to ``out`` (MP4) at ``size`` (h, w); frames written."""
+    from firmware_host.camera import CameraError, CorruptFrame, open_camera
+    from vsynth.video import VideoWriter
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cam = open_camera(camera_url)
+    n = 0
+    try:
+        with VideoWriter(out, cam.fps) as w:
+            t_end = time.monotonic() + seconds
+            while time.monotonic() < t_end:
+                try:
+                    f = cam.read(1.0)
+                except CorruptFrame:
+                    continue
+                except CameraError as e:
+                    log.warning("camera: %s", e)
+                    continue
+                w.write(cv2.resize(f.image, (size[1], size[0]), interpolation=cv2.INTER_AREA))
+                n += 1
+    finally:
+        cam.close()
+    return n
+
+
+def label_frames(frames) -> tuple[list[np.ndarray], np.ndarray]:
+    """dlib landmark proposals for frames: ``(images, shapes)`` where a face was found."""
+    from vsynth.calibrate import DlibLabeller
+
+    label = DlibLabeller()
+    images, shapes = [], []
+    for f in frames:
+        pts = label(f)
+        if pts is not None:
+            images.append(f)
+            shapes.append(pts)
+    return images, np.stack(shapes)
+
+
+def calibrate_tracker(model, images, shapes, algorithm: str = "project-out-ic",
+                      detector: str | None = None) -> dict:
+    """Store the detector map and failure threshold for ``algorithm`` in ``model.extras``."""
+    from vsynth.fit import FaceDetector, calibrate_fitter, make_fitter
+
+    return calibrate_fitter(make_fitter(model, algorithm), images, shapes,
+                            FaceDetector(detector))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--camera", required=True, help="camera URL")
+    p.add_argument("-o", "--out", required=True, help="calibration folder")
+    p.add_argument("--seconds", type=float, default=20.0, help="seconds to capture")
+    p.add_argument("--size", default="360x288", help="tracking size WxH (the model's)")
+    p.add_argument("--frames", type=int, default=100, help="frames to label")
+    p.add_argument("--algorithm", default="project-out-ic")
+    p.add_argument("--detector", help="YuNet .onnx (default: Haar cascade)")
+    p.add_argument("--model", help="model to write (default OUT/model.npz)")
+    p.add_argument("--label-only", action="store_true")
+    p.add_argument("--skip-capture", action="store_true", help="reuse OUT/capture")
+    a = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    out = Path(a.out)
+    w, h = (int(x) for x in a.size.lower().split("x"))
+    corpus = out / "capture"
+    if not a.skip_capture:
+        n = capture_video(a.camera, corpus / "video" / "capture.mp4", a.seconds, (h, w))
+        log.info("captured %d frames", n)
+        if n < a.frames:
+            log.error("only %d frames captured; need at least %d", n, a.frames)
+            return 1
+    from vsynth.calibrate import read_labelled
+    from vsynth.cli import main as vsynth_main
+    from vsynth.model import load_model
+
+    labels = out / "labels"
+    model_path = Path(a.model) if a.model else out / "model.npz"
+    args = ["calibrate", str(corpus), "-o", str(labels), "--frames", str(a.frames),
+            "--every", "1", "--model", str(model_path)]
+    if a.label_only:
+        args.append("--label-only")
+    code = vsynth_main(args)
+    if code or a.label_only:
+        return code
+    model = load_model(model_path)
+    _, images, shapes = read_labelled(labels)
+    s = calibrate_tracker(model, images, shapes, a.algorithm, a.detector)
+    model.save(model_path)
+    log.info("tracker calibrated: failure threshold %.3f, detector found %d/%d faces; "
+             "model %s written to %s", s["threshold"], s["n_detected"], len(images),
+             model.model_id, model_path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+    raise SystemExit(main())
