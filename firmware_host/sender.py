@@ -256,6 +256,8 @@ class CapturePipeline:
         self.cpu_ms: list[float] = []
         self.ready = False
         self._last_ts: float | None = None
+        self._t_first: float | None = None
+        self._t_last: float | None = None
         self._progress = False
         self._state = "starting"
         self._state_sent = 0.0
@@ -345,6 +347,9 @@ class CapturePipeline:
         if self.frame_recorder is not None:
             self.frame_recorder.add(f.image)
         self._progress = True
+        self._t_last = time.monotonic()
+        if self._t_first is None:
+            self._t_first = self._t_last
         if not self.ready:
             self.ready = True
             self.notifier.ready(f"tracking: first frame processed ({self.camera.info})")
@@ -395,6 +400,8 @@ class CapturePipeline:
                  keyframe_requests=self.codec.stats["keyframe_requests"],
                  frame_index=self.codec.frame_index, link=self.link.stats,
                  link_stats=self.link.link_stats(), state=self._state)
+        span = (self._t_last - self._t_first) if self._t_first is not None else 0.0
+        s["fps_sustained"] = (s["processed"] - 1) / span if span > 0 else 0.0
         s["cpu_ms_per_frame"] = (1000 * s["cpu_s"] / s["processed"]) if s["processed"] else 0
         if self.cpu_ms:
             s["cpu_ms_p50"] = float(np.percentile(self.cpu_ms, 50))

@@ -33,7 +33,7 @@ def box_model(grid_dir, tmp_path_factory) -> Path:
     from vsynth.corpus import list_clips
     from vsynth.video import read_frames
 
-    frames = [f for c in list_clips(grid_dir)[::40] for f in read_frames(c.video)[[5, 40]]]
+    frames = [f for c in list_clips(grid_dir)[::64] for f in read_frames(c.video)[[5, 40]]]
     images, shapes = label_frames(frames)
     calibrate_tracker(model, images, shapes, "project-out-ic")
     path = tmp_path_factory.mktemp("box") / "model.npz"

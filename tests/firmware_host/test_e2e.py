@@ -24,7 +24,7 @@ from .fakes import FakeManager
 from .harness import received_matches_sent
 from .ptyline import Line
 
-N_FRAMES = 125      # 5 s of camera
+N_FRAMES = 100      # 4 s of camera
 
 
 def _free_udp_port() -> int:

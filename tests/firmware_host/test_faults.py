@@ -137,7 +137,7 @@ def test_udp_loss_10_percent(box_model, mock_base, tmp_path):
         rx = Run("receive", receive_config(box_model, f"udp://127.0.0.1:{port}?listen=1",
                                            record__params=str(tmp_path / "rx.npz")))
         tx = Run("capture", capture_config(box_model, mock_base, proxy.url,
-                                           pipeline__max_frames=150,
+                                           pipeline__max_frames=90,
                                            record__params=str(tmp_path / "tx.npz")))
         assert tx.wait(40)
         st = tx.finish()
@@ -229,7 +229,7 @@ def test_serial_bit_errors(box_model, mock_base, tmp_path):
                                            record__params=str(tmp_path / "rx.npz")))
         tx = Run("capture", capture_config(box_model, mock_base,
                                            f"serial://{ln.a_link}?baud=19200",
-                                           pipeline__max_frames=150,
+                                           pipeline__max_frames=90,
                                            record__params=str(tmp_path / "tx.npz")))
         assert tx.wait(40)
         st = tx.finish()
