@@ -252,7 +252,7 @@ class CapturePipeline:
         link.on_connect = self._connected
         self.stats = {"taken": 0, "processed": 0, "coded": 0, "tracking_lost": 0,
                       "timestamp_jumps": 0, "status_packets": 0, "hellos": 0,
-                      "cpu_s": 0.0, "latency_sum_s": 0.0}
+                      "cpu_s": 0.0}
         self.cpu_ms: list[float] = []
         self.ready = False
         self._last_ts: float | None = None

@@ -1,0 +1,74 @@
+"""Service behaviour: SIGTERM stops cleanly (recordings flushed), a wedged V4L2 camera is
+USB-reset and reopened."""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+import time
+
+from firmware_host.camera import open_camera
+from firmware_host.sender import CameraWorker, FrameQueue
+
+from .fakes import FakeManager, FakeUSBBackend, FakeV4L2
+from .test_e2e import _spawn
+
+
+def test_sigterm_flushes_and_exits_0(box_model, mock_base, tmp_path):
+    mgr = FakeManager(tmp_path / "n.sock")
+    try:
+        p = _spawn("firmware_host.capture",
+                   ["--camera", mock_base, "--link", "udp://127.0.0.1:9", "--model",
+                    str(box_model), "--record-params", str(tmp_path / "p.npz"),
+                    "--stats-file", str(tmp_path / "s.json")],
+                   mgr.env(watchdog_sec=10), tmp_path / "log")
+        assert mgr.wait_for("READY", 60, "1"), (tmp_path / "log").read_text()
+        time.sleep(1.0)
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(30) == 0, (tmp_path / "log").read_text()
+        assert mgr.wait_for("STOPPING", 2, "1")
+    finally:
+        if p.poll() is None:
+            p.kill()
+        mgr.close()
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert s["processed"] >= 5
+    from firmware_host.record import load_stream
+
+    _, a = load_stream(tmp_path / "p.npz")
+    assert len(a["index"]) == s["processed"]
+    assert "signal SIGTERM: stopping" in (tmp_path / "log").read_text()
+
+
+def test_wedged_v4l2_camera_is_usb_reset_and_reopened():
+    dev = FakeV4L2()
+    usb_be = FakeUSBBackend([{"vendor": 0x046D, "product": 0x0825, "serial": "HEAD01",
+                              "manufacturer": "Logitech", "name": "C270", "bus": 1,
+                              "address": 4}])
+
+    def opener(url, controls=None):
+        return open_camera(url, controls, capture_factory=dev.capture_factory,
+                           ioctl=dev.ioctl, opener=dev.opener, exists=dev.exists)
+
+    q, stop = FrameQueue(2), threading.Event()
+    w = CameraWorker("v4l2:///dev/video0?timeout=0.2", q, stop, read_timeout=0.2,
+                     reopen_interval=0.1, stall_reset=0.5,
+                     usb={"vendor": 0x046D, "product": 0x0825, "serial": "HEAD01",
+                          "backend": usb_be}, opener=opener)
+    w.start()
+    try:
+        assert q.get(2.0) is not None
+        dev.stalled = True
+        deadline = time.monotonic() + 5
+        while w.stats["usb_resets"] == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert w.stats["usb_resets"] >= 1 and usb_be.resets and usb_be.claimed == []
+        dev.stalled = False
+        deadline = time.monotonic() + 5
+        while w.state != "ok" and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert w.state == "ok" and w.stats["opens"] >= 2 and w.stats["stalls"] >= 1
+    finally:
+        stop.set()
+        w.join(5)
