@@ -1,1 +1,20 @@
-"""The capture box and the receiver: camera and link drivers, sender and receiver pipelines."""
+"""The capture box and the receiver: camera and link drivers, sender and receiver pipelines.
+
+======================  ==================================================================
+``camera/``             ``open_camera(url)``: V4L2 (OpenCV, locked controls), files, the
+                        mock camera with faults; pyusb discovery and resets (``usb``)
+``link/``               ``open_link(url)``: serial, UDP, loop, file transports
+``tracking``            camera frames -> parameters (:class:`vsynth.fit.Tracker`, frames
+                        downscaled to the model's size)
+``codec_table``         the codec table of a face model (both ends build the same)
+``sender``              camera thread, drop-oldest queue, tracker, codec, link, STATUS
+``receiver``            link, decoder, playout concealment, renderer, output
+``linkkeeper``          a link that reopens itself
+``record``              parameter-stream and raw-frame recordings
+``outputs``             receiver outputs: ``file:``, ``stdout:``, ``null:``
+``config``              the TOML schemas (unknown keys refused, exit 78)
+``notify``              ``sd_notify`` over ``$NOTIFY_SOCKET``
+``service``             logging, signals, exit codes shared by the daemons
+``capture``/``receive`` the ``vsynth-capture`` and ``vsynth-receive`` entry points
+======================  ==================================================================
+"""
