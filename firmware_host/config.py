@@ -91,6 +91,9 @@ RECEIVE_SCHEMA: dict[str, dict[str, tuple]] = {
         "hold": (int, 5, "frames a lost frame is held"),
         "decay": (int, 20, "frames over which a held face decays to the mean"),
         "lost_after": (int, 25, "frames without data before the link is shown as lost"),
+        "slack": (int, 2, "frames tolerated above depth before the oldest are dropped "
+                          "(bounds the latency a bursty link adds)"),
+        "max_interp": (int, 3, "longest run of lost frames bridged by interpolation"),
     },
     "record": {
         "params": (str, "", "record the received parameter stream to this .npz"),

@@ -77,11 +77,15 @@ class ReceivePipeline:
         self.local_status = ""
         self._pending: dict[int, tuple[np.ndarray, int]] = {}
         self.latency_ms: list[float] = []
+        self.transit_ms: list[float] = []     # camera timestamp -> packet decoded
         self.stats = {"ticks": 0, "late_ticks": 0, "loss_events": 0, "render_ms": 0.0,
                       "first_index": None, "last_index": None, "frames_received": 0,
-                      "playout_resyncs": 0}
+                      "playout_resyncs": 0, "render_skipped": 0}
         self.states: list[str] = []
         self.ready = False
+        self._last_params: np.ndarray | None = None
+        self._last_img: np.ndarray | None = None
+        self._shown: np.ndarray | None = None
 
     # ---- input ---------------------------------------------------------------------------
     def _events(self, events) -> None:
@@ -97,6 +101,9 @@ class ReceivePipeline:
                 if self.stats["first_index"] is None:
                     self.stats["first_index"] = ev.first_index
                 self.stats["last_index"] = ev.first_index + n - 1
+                transit = ((int(arrival * 1000) & _MASK) - ev.timestamp_ms) & _MASK
+                if transit < 2**31:
+                    self.transit_ms.append(float(transit))
                 for i, f in enumerate(ev.frames):
                     self._pending[ev.first_index + i] = (f, ev.timestamp_ms)
                     if self.recorder is not None:
@@ -157,20 +164,29 @@ class ReceivePipeline:
                 return idx, ts
         return None
 
-    def _tick(self) -> None:
+    def _tick(self, render: bool = True) -> None:
+        """One display tick: take a frame from the playout buffer and output it.
+
+        With ``render`` false (the display is behind: a slow renderer on a loaded machine)
+        the previous picture is output again, so the playout buffer is still consumed in
+        real time and latency does not grow; such ticks are counted in ``render_skipped``.
+        """
         params, state = self.playout.pop()
         src = self._source(params, state)
         t0 = time.perf_counter()
-        img = self.renderer.frame(params)
-        if self.overlay:
-            label = _LABEL.get(state, "")
-            if state != PlayoutState.GOOD and self.remote_status:
-                label = f"SENDER: {self.remote_status.upper()}"
-            if self.local_status and state in (PlayoutState.STARTING, PlayoutState.LINK_LOST):
-                label = self.local_status.upper()
-            if label:
-                cv2.putText(img, label, (16, img.shape[0] - 20), cv2.FONT_HERSHEY_SIMPLEX,
-                            0.9, (0, 0, 255), 2, cv2.LINE_AA)
+        if not render and self._last_img is not None:
+            img = self._shown
+            self.stats["render_skipped"] += 1
+            src = None
+        else:
+            if self._last_params is not None and np.array_equal(params, self._last_params):
+                img = self._last_img.copy()      # held / mean face: no need to render again
+            else:
+                img = self.renderer.frame(params)
+                self._last_params, self._last_img = params, img.copy()
+            if self.overlay:
+                self._label(img, state)
+            self._shown = img
         self.output.write(img)
         self.stats["render_ms"] += 1000 * (time.perf_counter() - t0)
         if src is not None:
@@ -192,6 +208,16 @@ class ReceivePipeline:
                                  f"{pb['interpolated'] + pb['held'] + pb['decaying']} "
                                  f"concealed")
 
+    def _label(self, img: np.ndarray, state: PlayoutState) -> None:
+        label = _LABEL.get(state, "")
+        if state != PlayoutState.GOOD and self.remote_status:
+            label = f"SENDER: {self.remote_status.upper()}"
+        if self.local_status and state in (PlayoutState.STARTING, PlayoutState.LINK_LOST):
+            label = self.local_status.upper()
+        if label:
+            cv2.putText(img, label, (16, img.shape[0] - 20), cv2.FONT_HERSHEY_SIMPLEX, 0.9,
+                        (0, 0, 255), 2, cv2.LINE_AA)
+
     def run(self) -> None:
         """Render at ``fps`` until ``stop`` (or ``max_frames`` / ``idle_exit``)."""
         period = 1.0 / self.fps
@@ -200,10 +226,13 @@ class ReceivePipeline:
         while not self.stop.is_set():
             self.link.ensure()
             self._pump(next_tick)
-            self._tick()
+            behind = time.monotonic() - next_tick
+            due = 1 + min(4, int(max(0.0, behind) // period))
+            for k in range(due):
+                self._tick(render=k == due - 1)
             now = time.monotonic()
-            next_tick += period
-            if next_tick < now - 2 * period:      # fell behind: do not try to catch up
+            next_tick += due * period
+            if next_tick < now - 2 * period:      # far behind: restart the display clock
                 self.stats["late_ticks"] += 1
                 next_tick = now + period
             if self.max_frames and self.stats["ticks"] >= self.max_frames:
@@ -234,6 +263,10 @@ class ReceivePipeline:
             s.update(latency_ms_p50=float(np.percentile(a, 50)),
                      latency_ms_p99=float(np.percentile(a, 99)),
                      latency_ms_mean=float(a.mean()), latency_n=int(a.size))
+        if self.transit_ms:
+            a = np.array(self.transit_ms)
+            s.update(transit_ms_p50=float(np.percentile(a, 50)),
+                     transit_ms_p99=float(np.percentile(a, 99)))
         s["render_ms_per_frame"] = s["render_ms"] / max(1, s["ticks"])
         s["notify"] = dict(self.notifier.sent)
         return s

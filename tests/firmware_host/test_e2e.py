@@ -119,6 +119,7 @@ def test_end_to_end(transport, box_model, mock_base, tmp_path):
           f"lost, {sr['undecodable']} undecodable, {tail} not arrived at the end; "
           f"{sr['ticks']} frames rendered ({pb}), concealed {sr['concealed']}; latency "
           f"camera->rendered p50 {sr.get('latency_ms_p50', float('nan')):.0f} ms, p99 "
-          f"{sr.get('latency_ms_p99', float('nan')):.0f} ms; render "
+          f"{sr.get('latency_ms_p99', float('nan')):.0f} ms (camera->decoded p50 "
+          f"{sr.get('transit_ms_p50', float('nan')):.0f} ms); render "
           f"{sr['render_ms_per_frame']:.1f} ms/frame")
     time.sleep(0)
