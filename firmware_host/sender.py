@@ -358,6 +358,7 @@ class CapturePipeline:
     # ---- the loop ----------------------------------------------------------------------
     def run(self) -> None:
         """Run until ``stop`` is set or ``max_frames`` frames were taken."""
+        self._proc0 = time.process_time()
         self.camera.start()
         try:
             while not self.stop.is_set():
@@ -402,6 +403,11 @@ class CapturePipeline:
                  link_stats=self.link.link_stats(), state=self._state)
         span = (self._t_last - self._t_first) if self._t_first is not None else 0.0
         s["fps_sustained"] = (s["processed"] - 1) / span if span > 0 else 0.0
+        if s["processed"] and hasattr(self, "_proc0"):
+            # every thread of the process: camera (decoding; the mock's scaling), tracking,
+            # coding, link writer
+            s["process_cpu_ms_per_frame"] = (1000 * (time.process_time() - self._proc0)
+                                             / s["processed"])
         s["cpu_ms_per_frame"] = (1000 * s["cpu_s"] / s["processed"]) if s["processed"] else 0
         if self.cpu_ms:
             s["cpu_ms_p50"] = float(np.percentile(self.cpu_ms, 50))

@@ -114,7 +114,9 @@ def test_end_to_end(transport, box_model, mock_base, tmp_path):
           f"{st['tracking_lost']} tracking lost, {st['packets']} packets "
           f"({st['packet_bytes']} B), link dropped {link_dropped}; "
           f"CPU {st['cpu_ms_per_frame']:.1f} ms/frame (p50 {st.get('cpu_ms_p50', 0):.1f}, "
-          f"p99 {st.get('cpu_ms_p99', 0):.1f})")
+          f"p99 {st.get('cpu_ms_p99', 0):.1f}; whole process "
+          f"{st.get('process_cpu_ms_per_frame', 0):.1f} ms/frame), sustained "
+          f"{st['fps_sustained']:.1f} fps")
     print(f"[{transport}] receiver: {sr['frames_received']} received, {sr['lost_frames']} "
           f"lost, {sr['undecodable']} undecodable, {tail} not arrived at the end; "
           f"{sr['ticks']} frames rendered ({pb}), concealed {sr['concealed']}; latency "

@@ -126,7 +126,8 @@ def main(argv=None) -> int:
     print(f"sender: {st['camera_frames']} camera frames, {st['processed']} processed, "
           f"{st['queue_dropped']} queue drops, {st['camera_dropped']} never read, "
           f"{st['coded']} coded, {st['tracking_lost']} tracking lost; CPU p50 "
-          f"{st.get('cpu_ms_p50', 0):.1f} p99 {st.get('cpu_ms_p99', 0):.1f} ms")
+          f"{st.get('cpu_ms_p50', 0):.1f} p99 {st.get('cpu_ms_p99', 0):.1f} ms, whole process "
+          f"{st.get('process_cpu_ms_per_frame', 0):.1f} ms/frame")
     print(f"receiver: {sr['frames_received']} received, {sr['lost_frames']} lost, "
           f"{sr['ticks']} rendered, playout {sr['playout']}, render "
           f"{sr['render_ms_per_frame']:.1f} ms/frame, load average {os.getloadavg()[0]:.1f}")
