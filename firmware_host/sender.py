@@ -103,6 +103,7 @@ class CameraWorker:
                       "usb_resets": 0, "frames": 0, "dropped": 0, "corrupt": 0,
                       "timeouts": 0, "seq_restarts": 0}
         self.info: dict = {}
+        self.usb_info: dict = {}
         self._cam = None
         self._thread = threading.Thread(target=self._run, name="camera", daemon=True)
         self.changes = 0
@@ -154,6 +155,8 @@ class CameraWorker:
                         self.stop.wait(self.reopen_interval)
                         continue
                     self.stats["opens"] += 1
+                    if self.stats["opens"] == 1:
+                        self._usb_describe()
                     self._cam = cam
                     self.info = cam.info()
                     last_frame = time.monotonic()
@@ -199,15 +202,40 @@ class CameraWorker:
                 self._fold(cam)
                 cam.close()
 
-    def _usb_reset(self) -> None:
+    def _usb_find(self):
         vendor = self.usb.get("vendor", -1)
         if vendor is None or vendor < 0:
-            return
-        from firmware_host.camera.usb import find_camera, reset_device
+            return None
+        from firmware_host.camera.usb import find_camera
 
         product = self.usb.get("product", -1)
-        dev = find_camera(vendor, None if product < 0 else product,
-                          self.usb.get("serial") or None, backend=self.usb.get("backend"))
+        return find_camera(vendor, None if product < 0 else product,
+                           self.usb.get("serial") or None, backend=self.usb.get("backend"))
+
+    def _usb_describe(self) -> None:
+        """Log the camera's USB descriptors (pyusb; no interface is claimed)."""
+        try:
+            dev = self._usb_find()
+            if dev is None:
+                if self.usb.get("vendor", -1) >= 0:
+                    log.warning("camera: no USB video device %04x matches the configuration",
+                                self.usb["vendor"])
+                return
+            from firmware_host.camera.usb import describe
+
+            self.usb_info = describe(dev)
+            log.info("camera USB device: %s", self.usb_info)
+        except Exception as e:     # diagnostics only: never stop the pipeline for them
+            log.warning("camera: reading USB descriptors failed: %s", e)
+
+    def _usb_reset(self) -> None:
+        from firmware_host.camera.usb import reset_device
+
+        try:
+            dev = self._usb_find()
+        except Exception as e:
+            log.warning("camera: USB lookup failed: %s", e)
+            return
         if dev is not None and reset_device(dev):
             self.stats["usb_resets"] += 1
             log.warning("camera: USB reset of %04x:%04x", dev.idVendor, dev.idProduct)

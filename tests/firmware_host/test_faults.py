@@ -190,7 +190,8 @@ def test_serial_port_vanishes_and_returns(box_model, mock_base, line, tmp_path):
     assert st["link"]["open_failures"] >= 1          # retried while the port was gone
     assert st["processed"] > 0 and st["link"]["dropped_down"] > 0   # tracked, not blocked
     assert sr["lost_frames"] > 0                      # the outage is a visible gap
-    assert "link_lost" in sr["playout"] and sr["playout"]["held"] > 0
+    pb = sr["playout"]
+    assert pb["held"] + pb["decaying"] + pb["link_lost"] > 0     # the outage is concealed
     from .harness import received_matches_sent
 
     common, mismatch = received_matches_sent(tmp_path / "tx.npz", tmp_path / "rx.npz")

@@ -8,6 +8,8 @@ import signal
 import threading
 import time
 
+import numpy as np
+
 from firmware_host.camera import open_camera
 from firmware_host.sender import CameraWorker, FrameQueue
 
@@ -69,6 +71,24 @@ def test_wedged_v4l2_camera_is_usb_reset_and_reopened():
         while w.state != "ok" and time.monotonic() < deadline:
             time.sleep(0.05)
         assert w.state == "ok" and w.stats["opens"] >= 2 and w.stats["stalls"] >= 1
+        assert w.usb_info["serial"] == "HEAD01"      # descriptors logged at the first open
     finally:
         stop.set()
         w.join(5)
+
+
+def test_stdout_output_survives_a_closed_pipe():
+    import os
+
+    from firmware_host.outputs import StdoutOutput, open_output
+
+    r, wfd = os.pipe()
+    out = StdoutOutput(os.fdopen(wfd, "wb", buffering=0))
+    img = np.zeros((4, 6, 3), np.uint8)
+    out.write(img)
+    assert len(os.read(r, 1000)) == img.nbytes
+    os.close(r)                       # the player went away
+    out.write(img)
+    out.write(img)
+    assert out.broken and out.n_frames == 1
+    assert open_output("null:").write(img) is None
