@@ -80,7 +80,8 @@ class ReceivePipeline:
         self.transit_ms: list[float] = []     # camera timestamp -> packet decoded
         self.stats = {"ticks": 0, "late_ticks": 0, "loss_events": 0, "render_ms": 0.0,
                       "first_index": None, "last_index": None, "frames_received": 0,
-                      "playout_resyncs": 0, "render_skipped": 0}
+                      "playout_resyncs": 0, "render_skipped": 0,
+                      "render_errors": 0}
         self.states: list[str] = []
         self.ready = False
         self._last_params: np.ndarray | None = None
@@ -182,7 +183,13 @@ class ReceivePipeline:
             if self._last_params is not None and np.array_equal(params, self._last_params):
                 img = self._last_img.copy()      # held / mean face: no need to render again
             else:
-                img = self.renderer.frame(params)
+                try:
+                    img = self.renderer.frame(params)
+                except Exception:           # never let one bad frame stop the display
+                    self.stats["render_errors"] += 1
+                    log.exception("rendering failed; showing the mean face")
+                    params = self.table.mean
+                    img = self.renderer.frame(params)
                 self._last_params, self._last_img = params, img.copy()
             if self.overlay:
                 self._label(img, state)

@@ -279,7 +279,7 @@ class CapturePipeline:
                             clock=self._clock)
         link.on_connect = self._connected
         self.stats = {"taken": 0, "processed": 0, "coded": 0, "tracking_lost": 0,
-                      "timestamp_jumps": 0, "status_packets": 0, "hellos": 0,
+                      "timestamp_jumps": 0, "status_packets": 0, "tracker_errors": 0, "hellos": 0,
                       "cpu_s": 0.0}
         self.cpu_ms: list[float] = []
         self.ready = False
@@ -348,8 +348,18 @@ class CapturePipeline:
         else:
             self._last_ts = ts      # the last plausible device timestamp
         c0 = time.thread_time()
-        r = self.tracker.track(f.image)
+        try:
+            r = self.tracker.track(f.image)
+        except Exception:                 # a tracker bug must not stop the box
+            self.stats["tracker_errors"] += 1
+            log.exception("tracking frame %d failed (counted as lost)", f.seq)
+            r = None
         self.stats["processed"] += 1
+        if r is None:
+            self.stats["tracking_lost"] += 1
+            self._tracking_lost = True
+            self.stats["cpu_s"] += time.thread_time() - c0
+            return
         if r.converged:
             self._stamp = ts
             packets = self.codec.push(r.params)

@@ -74,18 +74,33 @@ def test_camera_stall_is_reset_and_recovers(box_model, mock_base, watcher):
     assert s["processed"] > 20
 
 
-def test_corrupt_frames_and_timestamp_jumps(box_model, mock_base, watcher):
+def test_corrupt_frames_timestamp_jumps_and_tracker_errors(box_model, mock_base, watcher):
+    from firmware_host.tracking import FaceTracker
+    from vsynth.model import load_model
+
+    class Flaky(FaceTracker):
+        n = 0
+
+        def track(self, image):
+            self.n += 1
+            if self.n % 17 == 0:
+                raise RuntimeError("simulated tracker bug")
+            return super().track(image)
+
     cam = mock_base + ("&corrupt_every=8&jump=" + ",".join(
         [f"{i}:5.0" for i in range(20, 26)] + [f"{i}:-3.0" for i in range(34, 40)]))
     run = Run("capture", capture_config(box_model, cam, watcher.url, pipeline__max_frames=60,
-                                        pipeline__status_interval=0.25))
+                                        pipeline__status_interval=0.25),
+              tracker=Flaky(load_model(box_model)))
     assert run.wait(30)
     s = run.finish()
     assert s["camera_corrupt"] >= 3                 # truncated frames refused by the layer
     assert s["timestamp_jumps"] >= 2                # bad device stamps replaced, counted
     assert s["processed"] == 60
     assert s["processed"] == s["coded"] + s["tracking_lost"]
-    assert s["coded"] >= 40                          # the face is tracked between faults
+    assert s["coded"] >= 35                          # the face is tracked between faults
+    assert s["tracker_errors"] == 3                  # logged, counted as lost, no crash
+    assert "tracking_lost" in watcher.codes()
     assert s["frame_index"] == s["coded"]
 
 
