@@ -63,6 +63,12 @@ def _overrides(cfg: dict, args) -> None:
 
 
 def _check(cfg: dict) -> None:
+    from pathlib import Path
+
+    model = cfg["tracker"]["model"]
+    if model and not Path(model).is_file():
+        raise ConfigError(f"model: {model}: no such file")
+    read_key(cfg["link"]["key_file"])
     from firmware_host.camera import parse_camera_url
     from firmware_host.link import LinkError, parse_url
 
@@ -112,6 +118,11 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, cam
                          cfg["record"])
     model = load_face_model(t["model"])
     key = read_key(lk["key_file"])
+    from firmware_host.link import default_auth
+
+    if key is None and default_auth(lk["url"]):
+        log.warning("link %s leaves this host but link.key_file is empty: packets are not "
+                    "authenticated", lk["url"])
     if tracker is None:
         try:
             tracker = FaceTracker(model, t["algorithm"], t["detector"] or None, t["scale"])

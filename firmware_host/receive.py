@@ -63,6 +63,12 @@ def _overrides(cfg: dict, args) -> None:
 
 
 def _check(cfg: dict) -> None:
+    from pathlib import Path
+
+    model = cfg["model"]["path"]
+    if model and not Path(model).is_file():
+        raise ConfigError(f"model: {model}: no such file")
+    read_key(cfg["link"]["key_file"])
     from firmware_host.link import LinkError, parse_url
 
     try:

@@ -74,12 +74,13 @@ def read_key(path: str) -> bytes | None:
     if not path:
         return None
     from vsynth.codec import parse_key
+    from vsynth.errors import CodecError
 
     try:
         return parse_key(Path(path).read_text().strip())
     except OSError as e:
         raise ConfigError(f"link.key_file: cannot read {path}: {e}") from None
-    except ValueError as e:
+    except (CodecError, ValueError) as e:
         raise ConfigError(f"link.key_file {path}: {e}") from None
 
 

@@ -58,6 +58,7 @@ def test_missing_file():
     (capture.main, '[camera.controls]\nzoom_magic = 1\n'),
     (capture.main, '[tracker]\nmodel = "/nonexistent/model.npz"\n[camera]\nurl = "mock://"\n'),
     (receive.main, '[output]\nurl = "hdmi:0"\n'),
+    (receive.main, '[link]\nkey_file = "/nonexistent/key"\n'),
     (receive.main, '[playout]\ndepht = 2\n'),
 ])
 def test_bad_config_exits_78(tmp_path, caplog, main, text):

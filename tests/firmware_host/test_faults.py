@@ -148,11 +148,14 @@ def test_udp_loss_10_percent(box_model, mock_base, tmp_path):
     port = rx_port_sock.getsockname()[1]
     rx_port_sock.close()
     proxy = LossyProxy(port, loss=0.10, seed=3)
+    key = tmp_path / "link.key"
+    key.write_text("hex:" + "5a" * 32 + "\n")     # signed packets (HMAC) through the loss
     try:
         rx = Run("receive", receive_config(box_model, f"udp://127.0.0.1:{port}?listen=1",
+                                           link__key_file=str(key),
                                            record__params=str(tmp_path / "rx.npz")))
         tx = Run("capture", capture_config(box_model, mock_base, proxy.url,
-                                           pipeline__max_frames=90,
+                                           pipeline__max_frames=90, link__key_file=str(key),
                                            record__params=str(tmp_path / "tx.npz")))
         assert tx.wait(40)
         st = tx.finish()
@@ -171,6 +174,7 @@ def test_udp_loss_10_percent(box_model, mock_base, tmp_path):
     share = proxy.stats["dropped"] / (proxy.stats["dropped"] + proxy.stats["forwarded"])
     assert 0.03 < share < 0.2
     assert sr["lost_frames"] > 0 and sr["concealed"] > 0
+    assert sr["receiver"]["auth_failures"] == 0
     print(f"\nUDP 10% loss: sent {st['coded']} frames, proxy dropped "
           f"{proxy.stats['dropped']} packets, received {sr['frames_received']}, lost "
           f"{sr['lost_frames']}, concealed {sr['concealed']}, playout {sr['playout']}")
