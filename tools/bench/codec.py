@@ -116,6 +116,11 @@ def main() -> None:
     ap.add_argument("--clips", type=int, default=10)
     ap.add_argument("--offset", type=int, default=7)
     ap.add_argument("--train", type=int, default=80, help="training tracks (max)")
+    ap.add_argument("--calibrate-tracks", type=int, default=30,
+                    help="training tracks the rate calibration codes")
+    ap.add_argument("--keyframe-interval", type=int, default=75,
+                    help="stream keyframe interval (75: one a clip, as the video codecs)")
+    ap.add_argument("--bundle", type=int, default=4, help="frames a FRAMES packet")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--settings", nargs="*", default=list(SETTINGS))
     ap.add_argument("--codecs-only", action="store_true",
@@ -130,7 +135,22 @@ def main() -> None:
     if a.codecs_only:
         return
     from vsynth.evaluate.stream.report import run_stream, write_report
-    stream = run_stream(a, held, rest, CURVE, OPERATING)
+    from vsynth.npzfile import atomic_write_bytes
+    key = {"held": held, "train": a.train, "calibrate_tracks": a.calibrate_tracks,
+           "keyframe_interval": a.keyframe_interval, "bundle": a.bundle,
+           "model": str(a.model), "curve": list(CURVE), "operating": OPERATING}
+    cached = a.out / "stream.json"
+    stream = None
+    if cached.is_file():
+        c = json.loads(cached.read_text())
+        if c.get("key") == key:
+            stream = c["stream"]
+            _log(f"stream: reusing {cached}")
+    if stream is None:
+        stream = run_stream(a, held, rest, CURVE, OPERATING)
+        from vsynth.evaluate.stream.report import _jsonable
+        atomic_write_bytes(cached, json.dumps({"key": key, "stream": stream},
+                                              default=_jsonable).encode())
     report = write_report(a.out, stream, codec_res, held)
     print(json.dumps(report["summary"]))
 

@@ -44,15 +44,29 @@ def default_spread(model: FaceModel) -> np.ndarray:
                            np.sqrt(model.appearance.pca.variances)]).astype(np.float64)
 
 
-def render_jacobian(model: FaceModel, rel_step: float = 0.5,
+def _default_steps(model: FaceModel) -> np.ndarray:
+    """Finite-difference half-steps as fractions of the spreads (see render_jacobian)."""
+    r = np.full(model.n_params, 0.5)
+    L = model.layout
+    r[L["pose"]] = 0.1
+    r[L["shape"]] = 0.1
+    return r
+
+
+def render_jacobian(model: FaceModel, rel_step: float | np.ndarray | None = None,
                     spread: np.ndarray | None = None) -> np.ndarray:
     """Luma change of the rendered face per unit change of each parameter, per pixel.
 
     Parameters
     ----------
     model : FaceModel
-    rel_step : float
-        Finite-difference half-step as a fraction of each parameter's spread.
+    rel_step : float or ndarray, optional
+        Finite-difference half-step as a fraction of each parameter's spread.  Default
+        0.1 for pose and shape (about a pixel of motion: a step of several pixels
+        smooths the image gradient and underestimates the effect of the sub-pixel
+        errors quantisation makes, by up to 1.8x for translation) and 0.5 for the
+        photometric and appearance parameters (the rendering is linear in them; a large
+        step keeps the uint8 rounding of the rendering negligible).
     spread : ndarray, shape (n_params,), optional
         Parameter spreads (default :func:`default_spread`).
 
@@ -64,18 +78,20 @@ def render_jacobian(model: FaceModel, rel_step: float = 0.5,
     Notes
     -----
     Central differences ``(I(p + h e_k) - I(p - h e_k)) / 2h`` at ``p`` = the mean face,
-    ``h = rel_step * spread_k``; each perturbed face is rendered over the mean face's
+    ``h = rel_step_k * spread_k``; each perturbed face is rendered over the mean face's
     rendering (so an outline shift is measured against a face-like background, not
     black).  Deterministic for a given model.
     """
     std = default_spread(model) if spread is None else np.asarray(spread, np.float64)
+    rel = _default_steps(model) if rel_step is None else np.broadcast_to(
+        np.asarray(rel_step, np.float64), std.shape)
     p0 = model.mean_params()
     size = tuple(model.settings.get("image_size", (288, 360)))
     base = model.render(p0, size=size)
     mask = model.frame.coverage(model.landmarks(p0), size)
     J = np.zeros((int(mask.sum()), model.n_params), np.float32)
     for k in range(model.n_params):
-        h = rel_step * std[k]
+        h = rel[k] * std[k]
         ys = []
         for s in (1.0, -1.0):
             p = p0.copy()
@@ -96,7 +112,7 @@ def render_metric(model: FaceModel, jacobian: np.ndarray | None = None) -> np.nd
     return J.T @ J / len(J)
 
 
-def render_sensitivity(model: FaceModel, rel_step: float = 0.5,
+def render_sensitivity(model: FaceModel, rel_step: float | np.ndarray | None = None,
                        spread: np.ndarray | None = None) -> np.ndarray:
     """RMS luma change of the rendered face per unit change of each parameter.
 
