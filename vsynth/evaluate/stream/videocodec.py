@@ -83,39 +83,35 @@ SETTINGS = {
 
 
 def _annexb_units(data: bytes):
-    """(start, end) of each NAL unit payload in an Annex B byte string."""
-    starts = []
-    i, n = 0, len(data)
+    """``(begin, header, end)`` of each NAL unit of an Annex B byte string: ``begin`` is
+    where its start code (3 or 4 bytes) begins, ``header`` its first payload byte."""
+    marks = []
+    i = 0
     while True:
         j = data.find(b"\x00\x00\x01", i)
         if j < 0:
             break
-        starts.append(j + 3)
+        marks.append((j - 1 if j > 0 and data[j - 1] == 0 else j, j + 3))
         i = j + 3
-    for k, s in enumerate(starts):
-        e = starts[k + 1] - 3 if k + 1 < len(starts) else n
-        if k + 1 < len(starts) and e > s and data[e - 1] == 0:
-            e -= 1   # a 4-byte start code's leading zero
-        yield s, e
+    for k, (b, h) in enumerate(marks):
+        yield b, h, marks[k + 1][0] if k + 1 < len(marks) else len(data)
 
 
 def stream_bytes(packets: list[bytes], nal: str) -> int:
     """Bytes of the packets without SEI units (see the module notes)."""
     total = 0
     for p in packets:
-        if nal == "av1":
-            total += len(p)
-            continue
-        if not p.startswith(b"\x00\x00\x01") and not p.startswith(b"\x00\x00\x00\x01"):
+        if nal not in ("h264", "hevc") or not (p.startswith(b"\x00\x00\x01")
+                                               or p.startswith(b"\x00\x00\x00\x01")):
             total += len(p)
             continue
         keep = len(p)
-        for s, e in _annexb_units(p):
-            if s >= e:
+        for b, h, e in _annexb_units(p):
+            if h >= e:
                 continue
-            t = p[s] & 0x1F if nal == "h264" else (p[s] >> 1) & 0x3F
+            t = p[h] & 0x1F if nal == "h264" else (p[h] >> 1) & 0x3F
             if (nal == "h264" and t == 6) or (nal == "hevc" and t in (39, 40)):
-                keep -= e - s + 3
+                keep -= e - b
         total += keep
     return total
 

@@ -1,0 +1,83 @@
+"""Real video codecs on a tiny synthetic clip, and the stream coding round trip."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vsynth.codec import smooth_trajectory
+from vsynth.evaluate.stream.ratequality import code_track, lossy_playout, wire_bits
+from vsynth.evaluate.stream.videocodec import SETTINGS, encode_clip, source_luma, stream_bytes
+
+av = pytest.importorskip("av")
+
+
+def _clip(n=12, h=48, w=64):
+    yy, xx = np.mgrid[0:h, 0:w]
+    fr = np.empty((n, h, w, 3), np.uint8)
+    for t in range(n):
+        v = 128 + 60 * np.sin(xx / 5.0 + t * 0.7) * np.cos(yy / 7.0)
+        fr[t] = np.clip(v, 0, 255)[..., None].astype(np.uint8)
+    return fr
+
+
+@pytest.mark.parametrize("name", ["x264-veryfast", "svtav1-p10"])
+def test_codec_psnr_increases_with_rate(name):
+    fr = _clip()
+    src = source_luma(fr)
+    s = SETTINGS[name]
+    out = []
+    for q in (s.qualities[0], s.qualities[-1]):
+        bits, y = encode_clip(fr, s, q)
+        assert y.shape == src.shape
+        out.append((bits, 10 * np.log10(255 ** 2 / np.mean((y - src) ** 2))))
+    (b_lo, p_lo), (b_hi, p_hi) = out
+    assert b_hi > b_lo and p_hi > p_lo
+
+
+def test_sei_units_not_counted():
+    sei = b"\x00\x00\x00\x01\x06" + b"x" * 50
+    pic = b"\x00\x00\x00\x01\x65" + b"y" * 20
+    assert stream_bytes([sei + pic], "h264") == len(pic)
+    assert stream_bytes([b"abc"], "av1") == 3
+
+
+def _coding():
+    """A StreamCoding over a synthetic 'model' (no rendering needed)."""
+    from vsynth.evaluate.stream.coding import StreamCoding
+    n = 12
+    std = 3.0 * 0.8 ** np.arange(n)
+    mix = np.linalg.qr(np.random.default_rng(1).normal(size=(n, n)))[0]
+    F = mix * (1.0 / std)[:, None]
+    build = {"bitrate": 600.0, "fps": 25.0, "keyframe_interval": 50}
+    return StreamCoding._make("synthetic", np.zeros(n), F, np.full(n, 1.0), np.full(n, 0.3),
+                              build), std
+
+
+def test_stream_coding_round_trip_and_loss():
+    c, std = _coding()
+    x = smooth_trajectory(std, 120, rho=0.95, order=2, seed=3)
+    np.testing.assert_allclose(c.inverse(c.forward(x)), x, atol=1e-4)
+    assert c.table.model_id.startswith("synthetic:")
+    dec, bits = code_track(c, x, bundle=4)
+    assert dec.shape == x.shape and bits > 0
+    assert wire_bits(c, x, bundle=1) > wire_bits(c, x, bundle=4) > bits
+    shown, st = lossy_playout(c, x, loss=0.0, bundle=4)
+    np.testing.assert_allclose(shown, dec, atol=1e-5)
+    assert st["packets_dropped"] == 0
+    shown2, st2 = lossy_playout(c, x, loss=0.3, bundle=2, seed=1)
+    assert st2["packets_dropped"] > 0 and np.all(np.isfinite(shown2))
+
+
+def test_extras_rebuild_same_table():
+    from vsynth.evaluate.stream.coding import StreamCoding
+    c, _ = _coding()
+
+    class _M:   # the two attributes from_model reads
+        model_id = "synthetic"
+        extras = c.to_extras()
+
+    c2 = StreamCoding.from_model(_M())
+    assert c2.table.hash == c.table.hash
+    c3 = StreamCoding.from_model(_M(), bitrate=1200.0)
+    assert c3.table.hash != c.table.hash
