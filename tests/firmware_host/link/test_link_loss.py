@@ -22,7 +22,9 @@ def _check(res, loss_expected=True, min_good=0.5):
         assert res["decoded"] < res["frames"]
     shown = res["playout"]
     assert shown["good"] + shown["interpolated"] > min_good * res["frames"]
-    assert shown["good"] == res["decoded"]   # every decoded frame shown once, no more
+    # every decoded frame shown once (a few at the very end may wait for a refill)
+    assert res["decoded"] - 4 <= shown["good"] <= res["decoded"]
+    assert shown["late"] == 0 and shown["dropped"] == 0
 
 
 def test_lossless_loop_is_identical():
@@ -50,3 +52,12 @@ def test_serial_bit_errors(ber, key):
     d = b.deframer.stats
     if ber >= 1e-3:
         assert d["crc_errors"] + d["cobs_errors"] + d["short"] > 20
+
+
+@pytest.mark.parametrize("url,bundle", [("loop://?stream=1&ber=1e-3&repeat=2", 1),
+                                        ("loop://?loss=0.2&repeat=2", 2)])
+def test_repeat_turns_heavy_loss_into_light_loss(url, bundle):
+    a, b = loop_pair(url + "&seed=4")
+    res = run_soak(TABLE, TRACK, a, b, bundle=bundle)
+    _check(res, min_good=0.8)
+    assert res["decoded"] > 0.85 * res["frames"]
