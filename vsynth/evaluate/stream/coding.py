@@ -177,31 +177,43 @@ class StreamCoding:
         z_std = np.maximum(np.sqrt(np.mean(z ** 2, axis=0)), floor)
         z_dstd = np.sqrt(np.mean(dz ** 2, axis=0))
         build = {"bitrate": float(bitrate), "fps": float(fps), **build_kw}
-        if not calibrate:
-            return cls._make(model.model_id, origin, F, z_std, z_dstd, build)
-        zt = [(np.asarray(t, np.float64) - origin) @ F for t in tracks]
-        zt = [a.astype(np.float32) for a in zt]
-        n_frames = sum(len(t) for t in zt)
+        c = cls._make(model.model_id, origin, F, z_std, z_dstd, build)
+        return c.calibrated(tracks, bitrate, bundle) if calibrate else c
+
+    def with_build(self, **changes) -> StreamCoding:
+        """The same map with other :meth:`CodecTable.build` settings (e.g. ``bitrate``)."""
+        base = self.table.model_id.rsplit(":", 1)[0]
+        return self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
+                          {**self.build, **changes})
+
+    def calibrated(self, tracks: list[np.ndarray], bitrate: float, bundle: int = 4,
+                   iterations: int = 7) -> StreamCoding:
+        """This coding with the rate-model target bisected (in ``log2``) so that the
+        *measured* payload rate of ``tracks`` (bundles of ``bundle`` frames) is at most
+        ``bitrate``; ``build["bitrate_requested"]`` records ``bitrate``."""
+        zt = [self.forward(t) for t in tracks]
+        n = sum(len(t) for t in zt)
+        fps = self.table.fps
+
+        def make(target: float) -> StreamCoding:
+            return self.with_build(bitrate=float(target), bitrate_requested=float(bitrate))
 
         def measured(target: float) -> float:
-            t = cls._make(model.model_id, origin, F, z_std, z_dstd,
-                          {**build, "bitrate": target}).table
-            return sum(measure_bits(t, x, bundle=bundle) * len(x) for x in zt) / n_frames * fps
+            t = make(target).table
+            return sum(measure_bits(t, x, bundle=bundle) * len(x) for x in zt) / n * fps
 
-        lo, hi = np.log2(bitrate) - 1.0, np.log2(bitrate) + 1.0
+        lo, hi = np.log2(bitrate) - 1.0, np.log2(bitrate) + 1.5
         while measured(2 ** lo) > bitrate and lo > -10:
             lo -= 1.0
         while measured(2 ** hi) <= bitrate and hi < 30:
             hi += 1.0
-        for _ in range(8):
+        for _ in range(iterations):
             mid = 0.5 * (lo + hi)
             if measured(2 ** mid) <= bitrate:
                 lo = mid
             else:
                 hi = mid
-        build["bitrate"] = float(2 ** lo)
-        build["bitrate_requested"] = float(bitrate)
-        return cls._make(model.model_id, origin, F, z_std, z_dstd, build)
+        return make(float(2 ** lo))
 
     # --- persistence -----------------------------------------------------------------------
     def to_extras(self) -> dict[str, np.ndarray]:

@@ -72,15 +72,14 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     coding = StreamCoding.fit(model, train, bitrate=operating, G=G, bundle=a.bundle,
                               calibrate=False, **kw)
     # Calibrate on a subset (the range coder is pure Python); same basis and spreads.
-    coding = _calibrated(model, coding, cal, operating, a.bundle)
+    coding = coding.calibrated(cal, operating, a.bundle)
     factor = coding.build["bitrate"] / operating
     renderer = Renderer(model, size=clips[0].size)
     refs: dict = {}
     points = []
     for b in curve:
-        c = coding if b == operating else StreamCoding._make(
-            model.model_id, coding.origin, coding.matrix, coding.z_std, coding.z_delta_std,
-            {**coding.build, "bitrate": b * factor, "bitrate_requested": float(b)})
+        c = coding if b == operating else coding.with_build(
+            bitrate=b * factor, bitrate_requested=float(b))
         r = evaluate_coding(model, clips, c, bundle=a.bundle, refs=refs, renderer=renderer)
         r["target_bps"] = float(b)
         points.append(r)
@@ -88,14 +87,13 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
              f"{r['psnr_loss_db']:.3f} dB, +{r['landmark_rms_added_px']:.3f} px")
     op = next(p for p in points if p["target_bps"] == operating)
     # The deployment default (periodic keyframes every 2 s) at the same step.
-    dep = StreamCoding._make(model.model_id, coding.origin, coding.matrix, coding.z_std,
-                             coding.z_delta_std, {**coding.build, "keyframe_interval": 50})
+    dep = coding.with_build(keyframe_interval=50)
     op_kf50 = evaluate_coding(model, clips, dep, bundle=a.bundle, refs=refs,
                               renderer=renderer, wire_bundles=(1, 4))
     # Per-parameter coding (no metric whitening, no decorrelation), same rate target.
     diag = StreamCoding.fit(model, train, bitrate=operating, G=G, metric="diag",
                             basis="identity", calibrate=False, **kw)
-    diag = _calibrated(model, diag, cal, operating, a.bundle)
+    diag = diag.calibrated(cal, operating, a.bundle)
     op_diag = evaluate_coding(model, clips, diag, bundle=a.bundle, refs=refs,
                               renderer=renderer, wire_bundles=())
     # Unquantised rendering's own mouth motion against the source (the ceiling).
@@ -124,37 +122,6 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
                        "bundle": a.bundle, "train_clips": len(train),
                        "calibration_clips": len(cal), "model_file": str(out_model)},
             "held": held}
-
-
-def _calibrated(model, coding: StreamCoding, tracks, bitrate: float, bundle: int
-                ) -> StreamCoding:
-    """``coding`` with its rate-model target bisected so ``tracks`` code at ``bitrate``."""
-    from vsynth.codec import measure_bits
-    zt = [coding.forward(t) for t in tracks]
-    n = sum(len(t) for t in zt)
-    fps = coding.table.fps
-
-    def make(target):
-        return StreamCoding._make(model.model_id, coding.origin, coding.matrix, coding.z_std,
-                                  coding.z_delta_std, {**coding.build, "bitrate": target,
-                                                       "bitrate_requested": float(bitrate)})
-
-    def measured(target):
-        t = make(target).table
-        return sum(measure_bits(t, x, bundle=bundle) * len(x) for x in zt) / n * fps
-
-    lo, hi = np.log2(bitrate) - 1.0, np.log2(bitrate) + 1.5
-    while measured(2 ** lo) > bitrate and lo > -10:
-        lo -= 1.0
-    while measured(2 ** hi) <= bitrate and hi < 30:
-        hi += 1.0
-    for _ in range(7):
-        mid = 0.5 * (lo + hi)
-        if measured(2 ** mid) <= bitrate:
-            lo = mid
-        else:
-            hi = mid
-    return make(float(2 ** lo))
 
 
 def _pool_codecs(codec_res: dict, held: list[str], our_mouth_psnr: float) -> dict:

@@ -81,3 +81,14 @@ def test_extras_rebuild_same_table():
     assert c2.table.hash == c.table.hash
     c3 = StreamCoding.from_model(_M(), bitrate=1200.0)
     assert c3.table.hash != c.table.hash
+
+
+def test_calibrated_meets_the_rate():
+    from vsynth.codec import measure_bits
+    c, std = _coding()
+    x = smooth_trajectory(std, 200, rho=0.95, order=2, seed=4)
+    c2 = c.calibrated([x], 400.0, bundle=4)
+    bps = measure_bits(c2.table, c2.forward(x), bundle=4) * 25.0
+    assert 300.0 < bps <= 400.0
+    assert c2.build["bitrate_requested"] == 400.0
+    assert c2.with_build(bitrate=c2.build["bitrate"]).table.hash == c2.table.hash
