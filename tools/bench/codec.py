@@ -36,7 +36,7 @@ if str(ROOT) not in sys.path:
 from vsynth.evaluate.stream.compare import ABR_TARGET, measure_encoding  # noqa: E402
 from vsynth.evaluate.stream.videocodec import SETTINGS  # noqa: E402
 
-CURVE = (400, 600, 800, 1000, 1300, 1600, 2000, 2600)
+CURVE = (400, 600, 800, 1000, 1100, 1200, 1300, 1400, 1500, 1600, 2000, 2600)
 OPERATING = 1300
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from vsynth.evaluate.stream.coding import StreamCoding
-from vsynth.evaluate.stream.compare import pool, summarise_setting
+from vsynth.evaluate.stream.compare import interpolate_rate, pool, summarise_setting
 from vsynth.evaluate.stream.ratequality import (
     Clip,
     bauds_that_fit,
@@ -223,8 +223,10 @@ def write_report(out: Path, stream: dict, codec_res: dict, held: list[str]) -> d
     op = stream["operating"]
     codecs = _pool_codecs(codec_res, held, op["psnr_mouth_db"])
     floors = [c["floor_bps"] for c in codecs.values()]
+    crf_floors = [min(p["bps"] for p in c["sweep"]) for c in codecs.values()]
     alive = [c["mouth_alive_bps"] for c in codecs.values() if c["mouth_alive_bps"]]
-    wire = op["wire_bps"]["1"]
+    bundle = str(stream["coding"]["bundle"])
+    wire = op["wire_bps"].get(bundle, op["wire_bps"]["1"])
     summary = {
         "payload_bps": op["payload_bps"], "wire_bps": wire,
         "psnr_loss_db": op["psnr_loss_db"],
@@ -236,6 +238,12 @@ def write_report(out: Path, stream: dict, codec_res: dict, held: list[str]) -> d
         "codec_mouth_alive_bps_min": min(alive) if alive else None,
         "mouth_alive_ratio": min(alive) / op["payload_bps"] if alive else None,
         "psnr_loss_db_at_10pct_loss": stream["loss10"]["psnr_loss_db"],
+        "wire_bps_by_frames_per_packet": op["wire_bps"],
+        "payload_bps_for_0p5db": interpolate_rate(
+            [dict(p, neg_loss=-p["psnr_loss_db"], bps=p["payload_bps"])
+             for p in stream["points"]], "neg_loss", -0.5, above=True),
+        "codec_floor_crf_bps_min": min(crf_floors) if crf_floors else None,
+        "floor_ratio_crf": min(crf_floors) / op["payload_bps"] if crf_floors else None,
         "codecs": {n: {"floor_bps": c["floor_bps"],
                        "mouth_motion_ratio": c["mouth_motion_ratio"],
                        "mouth_frozen_frac": c["mouth_frozen_frac"],
