@@ -121,7 +121,7 @@ def main() -> None:
     ap.add_argument("--keyframe-interval", type=int, default=75,
                     help="stream keyframe interval (75: one a clip, as the video codecs)")
     ap.add_argument("--bundle", type=int, default=4, help="frames a FRAMES packet")
-    ap.add_argument("--offset", type=float, default=0.3,
+    ap.add_argument("--quant-offset", type=float, default=0.3,
                     help="quantiser rounding offset (dead zone (1 - offset) steps; the "
                          "codec's default is 0.4)")
     ap.add_argument("--jobs", type=int, default=2)
@@ -140,7 +140,8 @@ def main() -> None:
     from vsynth.evaluate.stream.report import run_stream, write_report
     from vsynth.npzfile import atomic_write_bytes
     key = {"held": held, "train": a.train, "calibrate_tracks": a.calibrate_tracks,
-           "keyframe_interval": a.keyframe_interval, "bundle": a.bundle, "offset": a.offset,
+           "keyframe_interval": a.keyframe_interval, "bundle": a.bundle,
+           "quant_offset": a.quant_offset,
            "model": str(a.model), "curve": list(CURVE), "operating": OPERATING}
     cached = a.out / "stream.json"
     stream = None

@@ -51,7 +51,7 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     """Fit the stream coding, measure its rate-quality curve and the operating point.
 
     ``a`` carries ``data``, ``tracks``, ``model``, ``train``, ``out`` and
-    ``keyframe_interval``, ``bundle``, ``offset``, ``calibrate_tracks`` (the command-line
+    ``keyframe_interval``, ``bundle``, ``quant_offset``, ``calibrate_tracks`` (the command-line
     arguments).
     """
     from vsynth.fit import load_track
@@ -68,7 +68,7 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     _log(f"stream: {len(train)} training tracks, {len(held)} held-out clips")
     clips = load_clips(held, a.data, a.tracks)
     G = render_metric(model, render_jacobian(model))
-    kw = {"keyframe_interval": a.keyframe_interval, "offset": a.offset}
+    kw = {"keyframe_interval": a.keyframe_interval, "offset": a.quant_offset}
     cal = train[: a.calibrate_tracks]
     coding = StreamCoding.fit(model, train, bitrate=operating, G=G, bundle=a.bundle,
                               calibrate=False, **kw)
