@@ -12,9 +12,9 @@ Derived per setting:
 ``floor_bps``
     The lowest pooled rate among its operating points (maximum ``crf``, or ABR mode).
 ``mouth_alive_bps``
-    The lowest rate whose frozen share is at most 5%: along the ``crf`` sweep (ordered by
-    rate), the first point at or below 5% and its predecessor, interpolated linearly in
-    ``log(rate)`` on the frozen share.
+    The lowest rate whose frozen share is at most 5%: among all its operating points
+    (the ``crf`` sweep and the ABR run, ordered by rate), the first point at or below 5%
+    and its predecessor, interpolated linearly in ``log(rate)`` on the frozen share.
 ``bps_for_our_mouth_psnr``
     The rate at which the setting's mouth-box PSNR equals the stream's, interpolated the
     same way (``None`` when the sweep does not bracket it).
@@ -120,8 +120,8 @@ def summarise_setting(sweep: list[dict], abr: dict | None, our_mouth_psnr: float
             "floor_psnr_mouth_db": floor["psnr_mouth_db"],
             "mouth_motion_ratio": floor["mouth_motion_ratio"],
             "mouth_frozen_frac": floor["mouth_frozen_frac"],
-            "mouth_alive_bps": interpolate_rate(sweep, "mouth_frozen_frac", FROZEN_TARGET,
-                                                above=False),
-            "bps_for_our_mouth_psnr": interpolate_rate(sweep, "psnr_mouth_db",
+            "mouth_alive_bps": interpolate_rate(candidates, "mouth_frozen_frac",
+                                                FROZEN_TARGET, above=False),
+            "bps_for_our_mouth_psnr": interpolate_rate(candidates, "psnr_mouth_db",
                                                        our_mouth_psnr, above=True),
             "sweep": sweep, "abr": abr}
