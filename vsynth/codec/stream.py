@@ -99,6 +99,7 @@ class Sender:
         self.last_decoded: np.ndarray | None = None  # the receiver will decode them
         self._last_hello: float | None = None
         self.request_holdoff = request_holdoff
+        self.peer_reason: str | None = None   # why the receiver last asked (e.g. a mismatch)
         self._last_req: tuple = (None, None, -1e300)
         self.stats = {"packets": 0, "frames": 0, "payload_bytes": 0, "packet_bytes": 0,
                       "keyframe_requests": 0, "recoveries": 0, "bad_replies": 0}
@@ -153,15 +154,21 @@ class Sender:
                                                  self.encoder.last_back, data))]
 
     def handle(self, data: bytes) -> list[bytes]:
-        """Process one packet from the receiver; return packets to send in reply."""
+        """Process one packet from the receiver; return packets to send in reply.
+
+        Never raises on bad input (counted in ``stats["bad_replies"]``).
+        """
         try:
             body = self.auth.verify(data) if self.auth else bytes(data)
             pkt = unpack_packet(body)
             if self.auth and not self._replay.accept(pkt.seq):
                 raise CodecError("replayed packet")
-        except CodecError as e:
+        except (CodecError, TypeError, ValueError) as e:
             self.stats["bad_replies"] += 1
             log.debug("sender: refused a reply: %s", e)
+            return []
+        if pkt.kind == Kind.STATUS:
+            self.peer_reason = pkt.payload.code
             return []
         if pkt.kind == Kind.KEYFRAME_REQUEST:
             req: KeyframeRequest = pkt.payload
@@ -170,6 +177,7 @@ class Sender:
                     now - self._last_req[2] < self.request_holdoff:
                 return []          # the answer to this one is already on its way
             self._last_req = (req.last_index, req.reason, now)
+            self.peer_reason = req.reason
             self.stats["keyframe_requests"] += 1
             if req.last_index >= 0 and self.encoder.recover_from(req.last_index):
                 self.stats["recoveries"] += 1
@@ -253,6 +261,7 @@ class Receiver:
         self._seq = initial_seq() if auth else 0
         self._stale_run = 0
         self._auth_ok = True
+        self.last_packet_at: float | None = None   # clock() of the last accepted packet
 
     # --- input ----------------------------------------------------------------------------
 
@@ -291,8 +300,11 @@ class Receiver:
         try:
             pkt = unpack_packet(body)
         except PacketVersionError as e:
+            # Reported once; not a refusal, so one corrupt datagram cannot stop a good peer.
             self.stats["version_errors"] += 1
-            return self._refuse("version_mismatch", str(e))
+            if self.stats["version_errors"] == 1 or self.stats["packets"] == 0:
+                return [StatusEvent("version_mismatch", str(e), remote=False)]
+            return []
         except CodecError as e:
             self.stats["malformed"] += 1
             log.debug("receiver: malformed packet: %s", e)
@@ -301,6 +313,7 @@ class Receiver:
             self.stats["replays"] += 1
             return []
         self.stats["packets"] += 1
+        self.last_packet_at = self.clock()
         if pkt.kind == Kind.HELLO:
             return self._hello(pkt.payload)
         if pkt.kind == Kind.FRAMES:
@@ -335,6 +348,9 @@ class Receiver:
             self.decoder.invalidate()
             self._expected = None
             self._want_key = True
+            if self.peer is not None:
+                events.append(StatusEvent("ok", f"new sender session {h.session:08x}",
+                                          remote=False))
         self.peer = h
         if self.refusal is not None:
             self.refusal = None

@@ -19,7 +19,7 @@ import numpy as np
 from vsynth.codebook import MODES, Codebook
 from vsynth.errors import VsynthError
 from vsynth.model import FaceModel
-from vsynth.synth.concatenate import concatenate_units, smooth
+from vsynth.synth.concatenate import concatenate_units, pose_mean, smooth
 from vsynth.synth.select import select_units
 
 __all__ = ["Synthesiser", "SynthesisOptions"]
@@ -41,24 +41,37 @@ class SynthesisOptions:
         Weight of the i-th context phone is ``decay**(i-1)`` (1: all equal, the paper).
     smoothing : float
         Smoothing-spline roughness penalty, time in frames (0: off).
+    centre : bool
+        Read every unit relative to its source sentence's mean and add the codebook's
+        pooled mean (False: the paper's raw cut-and-join); see
+        :func:`vsynth.synth.concatenate.concatenate_units`.
+    overlap : float
+        Cross-fade half-width at each phone boundary, as a fraction of the shorter
+        neighbouring phone (0: hard joins, the paper).
+    pose_offset : bool
+        With ``centre`` and a ``rest`` frame: place the speech parameters at the mean a
+        take with ``rest``'s head pose has in the codebook
+        (:func:`vsynth.synth.concatenate.pose_mean`) rather than at the pooled mean, so
+        the face's non-speech offsets (head turn, jaw outline) agree with the head it is
+        drawn on. Without ``rest`` the pooled mean is used.
     """
 
     mode: str = "separate"
     n_best: int = 3
     context: int = 1
     decay: float = 1.0
-    smoothing: float = 2.0
+    smoothing: float = 0.5
+    centre: bool = True
+    overlap: float = 0.5
+    pose_offset: bool = True
 
 
 class Synthesiser:
     """Synthesise face trajectories from timed phones with a model and its codebook."""
 
     def __init__(self, model: FaceModel, codebook: Codebook):
-        if codebook.model_id != model.model_id:
-            raise VsynthError(f"codebook belongs to model {codebook.model_id}, not to "
-                              f"{model.model_id}")
         self.model = model
-        self.codebook = codebook
+        self.codebook = codebook.bind(model)
 
     def trajectory(self, phones: Sequence[tuple[str, float, float]],
                    options: SynthesisOptions = SynthesisOptions(),
@@ -83,7 +96,11 @@ class Synthesiser:
         cb, m = self.codebook, self.model
         sel = select_units(cb, options.mode, phones, options.n_best, options.context,
                            options.decay, exclude)
-        raw = smooth(concatenate_units(cb, options.mode, phones, sel, cb.fps),
+        offset = None
+        if options.centre and options.pose_offset and rest is not None:
+            offset = pose_mean(cb, options.mode, np.asarray(rest)[m.layout["pose"]], exclude)
+        raw = smooth(concatenate_units(cb, options.mode, phones, sel, cb.fps,
+                                       options.centre, exclude, options.overlap, offset),
                      options.smoothing)
         L = m.layout
         out = np.repeat((m.mean_params() if rest is None else rest)[None].astype(np.float32),

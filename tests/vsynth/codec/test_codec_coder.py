@@ -103,8 +103,17 @@ def test_out_of_range_frames_are_clipped(table):
 @pytest.mark.parametrize("rho,order,limit", [(0.95, 1, 52.0), (0.9, 2, 52.0)])
 def test_rate_target_met_on_synthetic_tracks(std, rho, order, limit):
     """1300 bit/s at 25 fps = 52 bits a frame, measured (not modelled)."""
-    x = smooth_trajectory(std, 1000, rho=rho, order=order, seed=11)
+    x = smooth_trajectory(std, 800, rho=rho, order=order, seed=11)
     t = CodecTable.build("m", std, bitrate=1300, rho=rho)
     assert measure_bits(t, x, bundle=4) <= limit * 1.1   # model-chosen steps, +-10%
-    t = CodecTable.build("m", std, bitrate=1300, train=x[:500])
-    assert measure_bits(t, x[500:], bundle=4) <= limit * 1.05   # held-out half
+    t = CodecTable.build("m", std, bitrate=1300, train=x[:400])
+    assert measure_bits(t, x[400:], bundle=4) <= limit * 1.05   # held-out half
+
+
+def test_periodic_keyframes_start_bundles(std):
+    t = CodecTable.build("m", std, keyframe_interval=5)
+    x = smooth_trajectory(std, 40, seed=2)
+    enc = FrameEncoder(t)
+    masks = [enc.encode(x[i:i + 2])[0] for i in range(0, 40, 2)]
+    assert all(m in (0, 1) for m in masks)          # never a keyframe mid-bundle
+    assert [i for i, m in enumerate(masks) if m] == [0, 3, 6, 9, 12, 15, 18]
