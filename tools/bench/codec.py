@@ -139,7 +139,11 @@ def main() -> None:
         return
     from vsynth.evaluate.stream.report import run_stream, write_report
     from vsynth.npzfile import atomic_write_bytes
-    key = {"held": held, "train": a.train, "calibrate_tracks": a.calibrate_tracks,
+    import hashlib
+
+    import vsynth.codec as vc
+    src = b"".join(p.read_bytes() for p in sorted(Path(vc.__file__).parent.glob("*.py")))
+    key = {"codec": hashlib.sha256(src).hexdigest()[:16], "held": held, "train": a.train, "calibrate_tracks": a.calibrate_tracks,
            "keyframe_interval": a.keyframe_interval, "bundle": a.bundle,
            "quant_offset": a.quant_offset,
            "model": str(a.model), "curve": list(CURVE), "operating": OPERATING}
