@@ -21,6 +21,7 @@ summary JSON as its last line.  See :mod:`vsynth.evaluate.stream` for the defini
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import multiprocessing
 import os
@@ -137,13 +138,12 @@ def main() -> None:
                                                   a.jobs, a.settings)
     if a.codecs_only:
         return
+    import vsynth.codec as vc
     from vsynth.evaluate.stream.report import run_stream, write_report
     from vsynth.npzfile import atomic_write_bytes
-    import hashlib
-
-    import vsynth.codec as vc
     src = b"".join(p.read_bytes() for p in sorted(Path(vc.__file__).parent.glob("*.py")))
-    key = {"codec": hashlib.sha256(src).hexdigest()[:16], "held": held, "train": a.train, "calibrate_tracks": a.calibrate_tracks,
+    key = {"codec": hashlib.sha256(src).hexdigest()[:16], "held": held, "train": a.train,
+           "calibrate_tracks": a.calibrate_tracks,
            "keyframe_interval": a.keyframe_interval, "bundle": a.bundle,
            "quant_offset": a.quant_offset,
            "model": str(a.model), "curve": list(CURVE), "operating": OPERATING}
