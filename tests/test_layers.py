@@ -8,7 +8,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 # For each vsynth subpackage, the vsynth subpackages it may import (besides the base modules).
-BASE = {"errors", "npzfile", "progress", "video", "speaker", "__init__"}
+BASE = {"errors", "npzfile", "parallel", "progress", "video", "speaker", "__init__"}
 ALLOWED = {
     "geometry": set(),
     "model": {"geometry"},
@@ -20,7 +20,8 @@ ALLOWED = {
     "calibrate": {"geometry", "model", "corpus"},
     "codebook": {"geometry", "model", "speech", "render"},
     "synth": {"geometry", "model", "render", "speech", "codebook"},
-    "evaluate": {"geometry", "model", "fit", "render", "speech", "codebook", "synth", "corpus"},
+    "evaluate": {"geometry", "model", "fit", "render", "speech", "codebook", "synth", "corpus",
+                 "codec"},
 }
 DEVICE_LIBS = {"serial", "usb", "v4l2", "linuxpy", "firmware_host"}
 

@@ -8,11 +8,12 @@ are reported; their track files are written, with the lost frames flagged).
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
+
+from vsynth.parallel import process_pool
 
 __all__ = ["register", "run", "track_clip"]
 
@@ -231,10 +232,7 @@ def run(args) -> int:
             results.append(track_clip(v, out, overlay_for.get(v), args.min_frames))
             bar.update()
     else:
-        # Spawned, not forked: a fork of a process running OpenCV / BLAS threads can hang.
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
-                                 initargs=init) as ex:
+        with process_pool(jobs, _init_worker, init) as ex:
             futs = [ex.submit(track_clip, v, out, overlay_for.get(v), args.min_frames)
                     for v, out in todo]
             for f in as_completed(futs):

@@ -7,17 +7,17 @@ file name (``bbaf2n`` -> "bin blue at f two now"), else from ``NAME.txt`` beside
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from vsynth.errors import SpeechError, VsynthError
+from vsynth.parallel import process_pool
 from vsynth.progress import progress
 from vsynth.speech.align import SAMPLE_RATE, Aligner, Alignment
 from vsynth.speech.alignfiles import read_align, write_textgrid
@@ -184,8 +184,7 @@ def align_corpus(clips: Sequence[Clip], out_dir: str | os.PathLike | None = None
             results[c.name] = align_clip(c, out_dir, constrain)
             bar.update(1)
     else:
-        with ProcessPoolExecutor(max_workers=jobs,
-                                 mp_context=multiprocessing.get_context("spawn")) as ex:
+        with process_pool(jobs) as ex:
             futs = {ex.submit(align_clip, c, out_dir, constrain): c for c in clips}
             for f in as_completed(futs):
                 c = futs[f]
