@@ -109,7 +109,7 @@ class AAMFitter:
         self._tri = tri
         r = ref[tri]
         Er = np.stack([r[:, 1] - r[:, 0], r[:, 2] - r[:, 0]], 2)  # (t, 2, 2) columns = edges
-        self._Er_inv = np.linalg.inv(Er)
+        self._Er_inv = np.linalg.pinv(Er)  # pinv: a collapsed triangle gives no inf
         self._vt_mean = vertex_triangle_mean(tri, ref)
         app = model.appearance
         self._app_C = np.ascontiguousarray(app.pca.components, np.float32)
