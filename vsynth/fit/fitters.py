@@ -347,7 +347,7 @@ class ProjectOutInverseCompositional(AAMFitter):
                 if np.abs(delta0).max() < tol or it >= n_iter:
                     return pose0, bs0, it, E0 / level.n_pixels
                 prev = (E0, L0, pose0, bs0, delta0)
-                pose, bs = self.project_shape(self._compose_inverse(L0, delta0), bs0, n_iter=2)
+                pose, bs = self.project_shape(self._compose_inverse(L0, delta0), bs0, n_iter=1)
                 L = self.landmarks_of(pose, bs)
                 it += 1
                 continue
@@ -358,7 +358,7 @@ class ProjectOutInverseCompositional(AAMFitter):
             dp = (R @ t) / s + P @ bs
             delta = (dp.astype(np.float64) @ self.B).reshape(-1, 2)
             prev = (E, L, pose, bs, delta)
-            pose2, bs2 = self.project_shape(self._compose_inverse(L, delta), bs, n_iter=2)
+            pose2, bs2 = self.project_shape(self._compose_inverse(L, delta), bs, n_iter=1)
             L2 = self.landmarks_of(pose2, bs2)
             moved = float(np.abs(L2 - L).max())
             it += 1
