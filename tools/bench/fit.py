@@ -149,7 +149,7 @@ def main(argv=None) -> int:
                 warm = perturb(r.landmarks, 0.02, rng)
                 t = clocks()
                 pyr = ImagePyramid(im)
-                fitter.fit(pyr, warm, (0,), (4,))
+                fitter.fit(pyr, warm, (0,), (3,))
                 st["track_ms"].append(since(t))
                 for f in (0.05, 0.10):
                     for _ in range(args.draws):

@@ -188,6 +188,10 @@ class AAMFitter:
         if init.shape == (4,):
             return init.copy(), np.zeros(self.n_shape)
         if init.shape == (self._n_points, 2):
+            last = getattr(self, "_last", None)
+            if last is not None and np.array_equal(last[0], init):
+                # Our own last result (a warm start): its parameters are known exactly.
+                return last[1].copy(), last[2].copy()
             return self.project_shape(init)
         raise ValueError(f"initial must be a pose (4,) or landmarks ({self._n_points}, 2), "
                          f"got {init.shape}")
@@ -225,7 +229,7 @@ class AAMFitter:
             msr = msr if octave == 0 else None
             total += it
         L = self.landmarks_of(pose, bs)
-        return self._finish(pyr, L, total, msr)
+        return self._finish(pyr, L, total, msr, (pose, bs))
 
     @staticmethod
     def _image_octave(pose, octave: int) -> int:
@@ -243,7 +247,7 @@ class AAMFitter:
         E, _ = level.error(t)
         return float(np.sqrt(E / level.n_pixels)) if np.isfinite(E) else 1.0
 
-    def _finish(self, pyr, L, iterations, msr=None) -> FitResult:
+    def _finish(self, pyr, L, iterations, msr=None, shape=None) -> FitResult:
         ok = bool(np.all(np.isfinite(L)))
         if ok:
             # The last level's own error is the residual when that level was the finest.
@@ -251,7 +255,9 @@ class AAMFitter:
             H, W = pyr.size
             c = L.mean(0)
             on_image = 0 <= c[0] < W and 0 <= c[1] < H
-            params = self.full_params(pyr.image, L)
+            params = self.full_params(pyr.image, L, shape)
+            if shape is not None:
+                self._last = (L.copy(), np.array(shape[0]), np.array(shape[1]))
         else:
             res, on_image = float("inf"), False
             L = np.full((self._n_points, 2), np.nan)
@@ -259,13 +265,13 @@ class AAMFitter:
         conv = ok and on_image and res <= self.threshold
         return FitResult(params, L, int(iterations), float(res), bool(conv))
 
-    def full_params(self, image, L: np.ndarray) -> np.ndarray:
+    def full_params(self, image, L: np.ndarray, shape=None) -> np.ndarray:
         """The model's full separate-layout parameters (n_params,) of landmarks on an image.
 
         Equivalent to ``model.project(image, L)``, computed faster.
         """
         m = self.model
-        pose, bs_k = self.project_shape(L, n_iter=2)
+        pose, bs_k = shape if shape is not None else self.project_shape(L, n_iter=2)
         if np.abs(self.landmarks_of(pose, bs_k) - L).max() < 1e-3:
             # Landmarks from the search are an instance of its truncated PDM: the remaining
             # components (orthogonal) are zero, and the projection is exact.

@@ -40,7 +40,7 @@ class Tracker:
     """
 
     def __init__(self, fitter: AAMFitter, detector: FaceDetector | None = None,
-                 warm_octaves=(0,), warm_iterations=(4,)):
+                 warm_octaves=(0,), warm_iterations=(3,)):
         self.fitter = fitter
         self.detector = detector if detector is not None else FaceDetector()
         self.warm_octaves = tuple(warm_octaves)
