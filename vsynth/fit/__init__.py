@@ -5,6 +5,18 @@
 - :class:`FaceDetector` — YuNet or Haar, with a learned box-to-shape map;
 - :class:`Tracker` — warm starts, failure detection, re-detection;
 - :func:`save_track` / :func:`load_track` — per-clip track files.
+
+Typical use::
+
+    model = load_model("model.npz")           # with calibrated extras (vsynth track --calibrate)
+    fitter = make_fitter(model)               # "cootes-gd" (the paper's) or "project-out-ic"
+    detector = FaceDetector("yunet.onnx")     # or FaceDetector() for OpenCV's Haar cascade
+    result = fitter.fit(image, detector(image, model))   # FitResult
+    steps = Tracker(fitter, detector).track(frames)      # one TrackStep per frame
+
+The model's ``extras`` carry what the fitter learned on the training images:
+``fit_init_map_<kind>`` (box -> mean-shape pose, per detector kind) and
+``fit_failure_threshold`` (see :func:`calibrate_fitter`). Without them defaults are used.
 """
 
 from vsynth.fit.calibration import FAILURE_KEY, blank_face, calibrate_fitter
