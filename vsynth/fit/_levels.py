@@ -114,7 +114,7 @@ class Level:
         px = self.frame.pixels
         # A checkerboard keeps every other pixel: half the work, the same extent and edges.
         keep = ((px[:, 0] + px[:, 1]) % 2 == 0) if checkerboard else np.ones(len(px), bool)
-        self.W = self.frame._W.tocsr()[np.flatnonzero(keep)].astype(np.float64)
+        self.W = self.frame.weights.tocsr()[np.flatnonzero(keep)].astype(np.float64)
         self.pixels = px = px[keep]
         self.n_pixels = len(px)
         app = model.appearance

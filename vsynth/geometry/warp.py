@@ -64,6 +64,11 @@ class ReferenceFrame:
     def n_pixels(self) -> int:
         return len(self.pixels)
 
+    @property
+    def weights(self):
+        """Sparse (n_pixels, n_points) barycentric matrix: pixel sources are ``W @ shape``."""
+        return self._W
+
     def sample(self, image: np.ndarray, shape: np.ndarray) -> np.ndarray:
         """Sample ``image`` into the reference frame (image -> shape-free texture).
 
