@@ -21,6 +21,7 @@ summary JSON as its last line.  See :mod:`vsynth.evaluate.stream` for the defini
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import multiprocessing
 import os
@@ -36,7 +37,7 @@ if str(ROOT) not in sys.path:
 from vsynth.evaluate.stream.compare import ABR_TARGET, measure_encoding  # noqa: E402
 from vsynth.evaluate.stream.videocodec import SETTINGS  # noqa: E402
 
-CURVE = (400, 600, 800, 1000, 1300, 1600, 2000, 2600)
+CURVE = (400, 600, 800, 1000, 1100, 1200, 1300, 1400, 1500, 1600, 2000, 2600)
 OPERATING = 1300
 
 
@@ -121,6 +122,9 @@ def main() -> None:
     ap.add_argument("--keyframe-interval", type=int, default=75,
                     help="stream keyframe interval (75: one a clip, as the video codecs)")
     ap.add_argument("--bundle", type=int, default=4, help="frames a FRAMES packet")
+    ap.add_argument("--quant-offset", type=float, default=0.3,
+                    help="quantiser rounding offset (dead zone (1 - offset) steps; the "
+                         "codec's default is 0.4)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--settings", nargs="*", default=list(SETTINGS))
     ap.add_argument("--codecs-only", action="store_true",
@@ -134,10 +138,14 @@ def main() -> None:
                                                   a.jobs, a.settings)
     if a.codecs_only:
         return
+    import vsynth.codec as vc
     from vsynth.evaluate.stream.report import run_stream, write_report
     from vsynth.npzfile import atomic_write_bytes
-    key = {"held": held, "train": a.train, "calibrate_tracks": a.calibrate_tracks,
+    src = b"".join(p.read_bytes() for p in sorted(Path(vc.__file__).parent.glob("*.py")))
+    key = {"codec": hashlib.sha256(src).hexdigest()[:16], "held": held, "train": a.train,
+           "calibrate_tracks": a.calibrate_tracks,
            "keyframe_interval": a.keyframe_interval, "bundle": a.bundle,
+           "quant_offset": a.quant_offset,
            "model": str(a.model), "curve": list(CURVE), "operating": OPERATING}
     cached = a.out / "stream.json"
     stream = None

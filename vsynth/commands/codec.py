@@ -2,16 +2,25 @@
 
     vsynth codec rate TRACK.npz [--key params] [--bitrate 1300] [--fps 25] [--bundle 4]
     vsynth codec synthetic [--params 25] [--frames 3000] [--rho 0.9] [--order 2]
+    vsynth codec fit TRACK.npz... [-m MODEL] -o MODEL_OUT [--bitrate 1300]
+    vsynth codec info [-m MODEL]
 
 ``rate`` takes the parameter standard deviations from the track itself unless ``--std``
 names a ``.npy`` file (the model's sqrt eigenvalues), chooses the steps by coding the
 first half, and reports payload bits a frame, on-the-wire bits a frame and the
 parameter-space SNR on the second half.
+
+``fit`` measures the model's render Jacobian, fits the image-metric decorrelating stream
+coding of :mod:`vsynth.evaluate.stream.coding` on the tracks, calibrates its rate on them
+and writes a copy of the model with the coding in its extras (both ends of a link load it
+and build the same codec table); ``info`` prints the stream coding a model carries.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import logging
 import os
 import zipfile
 
@@ -21,6 +30,8 @@ from vsynth.codec import CodecTable, FrameEncoder, Sender, frame, smooth_traject
 from vsynth.errors import CodecError
 
 __all__ = ["register"]
+
+log = logging.getLogger(__name__)
 
 
 def _load_track(path: str, key: str | None) -> np.ndarray:
@@ -101,6 +112,45 @@ def _synthetic(args) -> int:
     return 0
 
 
+def _model(path):
+    from vsynth.model import load_model
+    from vsynth.speaker import default_model_path
+    return load_model(path or default_model_path())
+
+
+def run_fit(args) -> int:
+    import numpy as np
+
+    from vsynth.evaluate.stream.coding import StreamCoding
+    from vsynth.evaluate.stream.sensitivity import render_jacobian, render_metric
+    from vsynth.fit import load_track
+
+    model = _model(args.model)
+    tracks = [np.asarray(load_track(t).params, np.float32) for t in args.tracks]
+    log.info("render Jacobian of %d parameters", model.n_params)
+    G = render_metric(model, render_jacobian(model))
+    c = StreamCoding.fit(model, tracks, bitrate=args.bitrate, fps=args.fps, G=G,
+                         calibrate=False, keyframe_interval=args.keyframe_interval,
+                         offset=args.quant_offset)
+    step = max(1, len(tracks) // max(1, args.calibrate_tracks))
+    c = c.calibrated(tracks[::step][: args.calibrate_tracks], args.bitrate, args.bundle)
+    model.extras.update(c.to_extras())
+    model.save(args.out)
+    print(json.dumps({"model_id": model.model_id, "table_model_id": c.table.model_id,
+                      "table_hash": c.table.hash, "build": c.build, "out": str(args.out)}))
+    return 0
+
+
+def run_info(args) -> int:
+    from vsynth.evaluate.stream.coding import StreamCoding
+    model = _model(args.model)
+    c = StreamCoding.from_model(model)
+    print(json.dumps({"model_id": model.model_id, "table_model_id": c.table.model_id,
+                      "table_hash": c.table.hash, "build": c.build,
+                      "table_info": c.table.info}, indent=1))
+    return 0
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser("codec", help="measure the face-parameter codec",
                               description=__doc__.split("\n\n")[0])
@@ -128,4 +178,17 @@ def register(subparsers) -> None:
     s.add_argument("--seed", type=int, default=0)
     common(s)
     s.set_defaults(func=_synthetic)
+    f = sub.add_parser("fit", help="fit the stream coding on tracks; write the model with it")
+    f.add_argument("tracks", nargs="+", help="track files (vsynth track output)")
+    f.add_argument("-m", "--model", help="model file (default: the bundled speaker)")
+    f.add_argument("-o", "--out", required=True, help="output model file")
+    f.add_argument("--calibrate-tracks", type=int, default=30,
+                   help="tracks coded to calibrate the rate (30)")
+    f.add_argument("--quant-offset", type=float, default=0.3,
+                   help="quantiser rounding offset (default 0.3)")
+    common(f)
+    f.set_defaults(func=run_fit)
+    i = sub.add_parser("info", help="print the stream coding a model carries")
+    i.add_argument("-m", "--model", help="model file (default: the bundled speaker)")
+    i.set_defaults(func=run_info)
     p.set_defaults(func=lambda a: (p.print_help(), 2)[1])

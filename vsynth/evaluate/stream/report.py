@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from vsynth.evaluate.stream.coding import StreamCoding
-from vsynth.evaluate.stream.compare import pool, summarise_setting
+from vsynth.evaluate.stream.compare import interpolate_rate, pool, summarise_setting
 from vsynth.evaluate.stream.ratequality import (
     Clip,
     bauds_that_fit,
@@ -51,7 +51,8 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     """Fit the stream coding, measure its rate-quality curve and the operating point.
 
     ``a`` carries ``data``, ``tracks``, ``model``, ``train``, ``out`` and
-    ``keyframe_interval``, ``bundle`` (the command-line arguments).
+    ``keyframe_interval``, ``bundle``, ``quant_offset``, ``calibrate_tracks`` (the command-line
+    arguments).
     """
     from vsynth.fit import load_track
     from vsynth.model import load_model
@@ -67,20 +68,19 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     _log(f"stream: {len(train)} training tracks, {len(held)} held-out clips")
     clips = load_clips(held, a.data, a.tracks)
     G = render_metric(model, render_jacobian(model))
-    kw = {"keyframe_interval": a.keyframe_interval}
+    kw = {"keyframe_interval": a.keyframe_interval, "offset": a.quant_offset}
     cal = train[: a.calibrate_tracks]
     coding = StreamCoding.fit(model, train, bitrate=operating, G=G, bundle=a.bundle,
                               calibrate=False, **kw)
     # Calibrate on a subset (the range coder is pure Python); same basis and spreads.
-    coding = _calibrated(model, coding, cal, operating, a.bundle)
+    coding = coding.calibrated(cal, operating, a.bundle)
     factor = coding.build["bitrate"] / operating
     renderer = Renderer(model, size=clips[0].size)
     refs: dict = {}
     points = []
     for b in curve:
-        c = coding if b == operating else StreamCoding._make(
-            model.model_id, coding.origin, coding.matrix, coding.z_std, coding.z_delta_std,
-            {**coding.build, "bitrate": b * factor, "bitrate_requested": float(b)})
+        c = coding if b == operating else coding.with_build(
+            bitrate=b * factor, bitrate_requested=float(b))
         r = evaluate_coding(model, clips, c, bundle=a.bundle, refs=refs, renderer=renderer)
         r["target_bps"] = float(b)
         points.append(r)
@@ -88,14 +88,13 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
              f"{r['psnr_loss_db']:.3f} dB, +{r['landmark_rms_added_px']:.3f} px")
     op = next(p for p in points if p["target_bps"] == operating)
     # The deployment default (periodic keyframes every 2 s) at the same step.
-    dep = StreamCoding._make(model.model_id, coding.origin, coding.matrix, coding.z_std,
-                             coding.z_delta_std, {**coding.build, "keyframe_interval": 50})
+    dep = coding.with_build(keyframe_interval=50)
     op_kf50 = evaluate_coding(model, clips, dep, bundle=a.bundle, refs=refs,
                               renderer=renderer, wire_bundles=(1, 4))
     # Per-parameter coding (no metric whitening, no decorrelation), same rate target.
     diag = StreamCoding.fit(model, train, bitrate=operating, G=G, metric="diag",
                             basis="identity", calibrate=False, **kw)
-    diag = _calibrated(model, diag, cal, operating, a.bundle)
+    diag = diag.calibrated(cal, operating, a.bundle)
     op_diag = evaluate_coding(model, clips, diag, bundle=a.bundle, refs=refs,
                               renderer=renderer, wire_bundles=())
     # Unquantised rendering's own mouth motion against the source (the ceiling).
@@ -124,37 +123,6 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
                        "bundle": a.bundle, "train_clips": len(train),
                        "calibration_clips": len(cal), "model_file": str(out_model)},
             "held": held}
-
-
-def _calibrated(model, coding: StreamCoding, tracks, bitrate: float, bundle: int
-                ) -> StreamCoding:
-    """``coding`` with its rate-model target bisected so ``tracks`` code at ``bitrate``."""
-    from vsynth.codec import measure_bits
-    zt = [coding.forward(t) for t in tracks]
-    n = sum(len(t) for t in zt)
-    fps = coding.table.fps
-
-    def make(target):
-        return StreamCoding._make(model.model_id, coding.origin, coding.matrix, coding.z_std,
-                                  coding.z_delta_std, {**coding.build, "bitrate": target,
-                                                       "bitrate_requested": float(bitrate)})
-
-    def measured(target):
-        t = make(target).table
-        return sum(measure_bits(t, x, bundle=bundle) * len(x) for x in zt) / n * fps
-
-    lo, hi = np.log2(bitrate) - 1.0, np.log2(bitrate) + 1.5
-    while measured(2 ** lo) > bitrate and lo > -10:
-        lo -= 1.0
-    while measured(2 ** hi) <= bitrate and hi < 30:
-        hi += 1.0
-    for _ in range(7):
-        mid = 0.5 * (lo + hi)
-        if measured(2 ** mid) <= bitrate:
-            lo = mid
-        else:
-            hi = mid
-    return make(float(2 ** lo))
 
 
 def _pool_codecs(codec_res: dict, held: list[str], our_mouth_psnr: float) -> dict:
@@ -256,8 +224,10 @@ def write_report(out: Path, stream: dict, codec_res: dict, held: list[str]) -> d
     op = stream["operating"]
     codecs = _pool_codecs(codec_res, held, op["psnr_mouth_db"])
     floors = [c["floor_bps"] for c in codecs.values()]
+    crf_floors = [min(p["bps"] for p in c["sweep"]) for c in codecs.values()]
     alive = [c["mouth_alive_bps"] for c in codecs.values() if c["mouth_alive_bps"]]
-    wire = op["wire_bps"]["1"]
+    bundle = str(stream["coding"]["bundle"])
+    wire = op["wire_bps"].get(bundle, op["wire_bps"]["1"])
     summary = {
         "payload_bps": op["payload_bps"], "wire_bps": wire,
         "psnr_loss_db": op["psnr_loss_db"],
@@ -269,6 +239,12 @@ def write_report(out: Path, stream: dict, codec_res: dict, held: list[str]) -> d
         "codec_mouth_alive_bps_min": min(alive) if alive else None,
         "mouth_alive_ratio": min(alive) / op["payload_bps"] if alive else None,
         "psnr_loss_db_at_10pct_loss": stream["loss10"]["psnr_loss_db"],
+        "wire_bps_by_frames_per_packet": op["wire_bps"],
+        "payload_bps_for_0p5db": interpolate_rate(
+            [dict(p, neg_loss=-p["psnr_loss_db"], bps=p["payload_bps"])
+             for p in stream["points"]], "neg_loss", -0.5, above=True),
+        "codec_floor_crf_bps_min": min(crf_floors) if crf_floors else None,
+        "floor_ratio_crf": min(crf_floors) / op["payload_bps"] if crf_floors else None,
         "codecs": {n: {"floor_bps": c["floor_bps"],
                        "mouth_motion_ratio": c["mouth_motion_ratio"],
                        "mouth_frozen_frac": c["mouth_frozen_frac"],
