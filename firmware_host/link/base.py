@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ipaddress
 import socket
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from urllib.parse import parse_qs, urlsplit
 
@@ -82,7 +83,7 @@ def default_auth(url: str) -> bool:
             return True
 
 
-class Link:
+class Link(ABC):
     """A packet transport.
 
     ``send`` never blocks the caller for long (stream links queue and drop the oldest
@@ -100,11 +101,13 @@ class Link:
         self.stats: dict[str, int] = {"sent": 0, "received": 0, "dropped": 0}
         self.closed = False
 
+    @abstractmethod
     def send(self, packet: bytes) -> None:
-        raise NotImplementedError
+        """Send one packet (a datagram, or a frame on a byte stream)."""
 
+    @abstractmethod
     def recv(self, timeout: float = 0.0) -> list[bytes]:
-        raise NotImplementedError
+        """Packets that arrived within ``timeout`` seconds (possibly none)."""
 
     def close(self) -> None:
         self.closed = True

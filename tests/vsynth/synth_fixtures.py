@@ -44,7 +44,8 @@ def sentence(model, labels, fps=25.0, seed=0):
     targets = np.stack([phone_value(model, p) for p in labels])
     params = np.stack([np.interp(t, centres, targets[:, k]) for k in range(model.n_params)], 1)
     params[:, :6] = model.mean_params()[:6]
-    phones = [(p, float(a), float(b)) for p, a, b in zip(labels, edges[:-1], edges[1:], strict=True)]
+    spans = zip(labels, edges[:-1], edges[1:], strict=True)
+    phones = [(p, float(a), float(b)) for p, a, b in spans]
     return params.astype(np.float32), phones
 
 

@@ -15,6 +15,7 @@ does not explain: 0 for a perfect fit, about 1 for no face at all.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,7 +54,7 @@ class FitResult:
     converged: bool
 
 
-class AAMFitter:
+class AAMFitter(ABC):
     """Shared machinery of the AAM searches (not used directly).
 
     Parameters
@@ -131,12 +132,12 @@ class AAMFitter:
                      checkerboard=self.checkerboard and octave == 0)
 
     # ---- to be provided by the algorithms ------------------------------------------
-    def _prepare(self) -> None:
-        pass
+    def _prepare(self) -> None:  # noqa: B027 - optional hook, most algorithms need none
+        """Precompute what the algorithm needs beyond the levels (optional)."""
 
+    @abstractmethod
     def _run_level(self, level: Level, grey: np.ndarray, div: float, pose, bs, n_iter: int):
         """Search one level; returns ``(pose, bs, iterations, mean squared residual or None)``."""
-        raise NotImplementedError
 
     # ---- shape helpers ---------------------------------------------------------------
     def instance(self, bs: np.ndarray) -> np.ndarray:

@@ -1,19 +1,9 @@
 import numpy as np
 import pytest
 
-from tests.vsynth.synth_fixtures import sentence, small_codebook, small_model
+from tests.vsynth.synth_fixtures import sentence, small_model
 from vsynth.codebook import Trajectory, add_sentences, frame_times, load_codebook
 from vsynth.errors import CodebookError
-
-
-@pytest.fixture(scope="module")
-def model():
-    return small_model()
-
-
-@pytest.fixture(scope="module")
-def codebook(model):
-    return small_codebook(model)
 
 
 def test_hermite_passes_through_samples():

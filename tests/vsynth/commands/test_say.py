@@ -46,8 +46,8 @@ def test_say_modes_and_phones_file(tmp_path):
     from vsynth.speech import text_to_phones, write_textgrid
 
     phones = text_to_phones("bin blue at f two now")
-    write_textgrid(tmp_path / "p.TextGrid", [("bin blue at f two now", phones[0][1], phones[-1][2])],
-                   phones)
+    words = [("bin blue at f two now", phones[0][1], phones[-1][2])]
+    write_textgrid(tmp_path / "p.TextGrid", words, phones)
     for mode in ("shape", "combined"):
         assert main(["say", "--phones", str(tmp_path / "p.TextGrid"), "--mode", mode,
                      "--params", str(tmp_path / f"{mode}.npz")]) == 0

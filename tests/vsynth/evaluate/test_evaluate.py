@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from tests.vsynth.synth_fixtures import PHONE_SEQS, sentence, small_model
+from tests.vsynth.synth_fixtures import PHONE_SEQS, sentence
 from vsynth.codebook import build_codebook
 from vsynth.errors import VsynthError
 from vsynth.evaluate.baselines import DominanceBaseline, PhoneMeanBaseline
@@ -12,11 +12,6 @@ from vsynth.evaluate.protocol import EvalSentence, Evaluator, default_settings
 from vsynth.evaluate.report import plot_correlation, plot_rms, write_json, write_report
 from vsynth.geometry import apply_similarity
 from vsynth.synth import SynthesisOptions
-
-
-@pytest.fixture(scope="module")
-def model():
-    return small_model()
 
 
 @pytest.fixture(scope="module")

@@ -1,22 +1,11 @@
 """The synthesis options the evaluation introduced: centring, cross-fade, pose offset."""
 
 import numpy as np
-import pytest
 
-from tests.vsynth.synth_fixtures import PHONE_SEQS, sentence, small_codebook, small_model
+from tests.vsynth.synth_fixtures import PHONE_SEQS, sentence
 from vsynth.codebook import build_codebook
 from vsynth.synth import Synthesiser, SynthesisOptions, concatenate_units, select_units
 from vsynth.synth.concatenate import pooled_mean, pose_features, pose_mean
-
-
-@pytest.fixture(scope="module")
-def model():
-    return small_model()
-
-
-@pytest.fixture(scope="module")
-def codebook(model):
-    return small_codebook(model)
 
 
 def test_defaults_off_reproduce_the_papers_joins(model, codebook):

@@ -1,21 +1,11 @@
 import numpy as np
 import pytest
 
-from tests.vsynth.synth_fixtures import sentence, small_codebook, small_model
+from tests.vsynth.synth_fixtures import sentence, small_model
 from vsynth.codebook import build_codebook
 from vsynth.errors import VsynthError
 from vsynth.synth import Synthesiser, SynthesisOptions, concatenate_units, select_units
 from vsynth.synth.select import Selection
-
-
-@pytest.fixture(scope="module")
-def model():
-    return small_model()
-
-
-@pytest.fixture(scope="module")
-def codebook(model):
-    return small_codebook(model)
 
 
 def test_blend_weights_sum_to_one(codebook):
