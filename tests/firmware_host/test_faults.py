@@ -232,13 +232,15 @@ def test_peer_stops_reading_sender_never_blocks(box_model, mock_base, line):
         pass
     finally:
         os.close(fd)
-    n0, t0 = tx.pipe.stats["processed"], time.monotonic()
-    time.sleep(2.5)
+    link = tx.pipe.link.link
+    assert _sleep_until(lambda: link.stats["write_timeouts"] >= 1, 15), link.stats
+    n0, t0 = tx.pipe.stats["processed"], time.monotonic()      # the line is blocked now
+    time.sleep(2.0)
     n1, t1 = tx.pipe.stats["processed"], time.monotonic()
     st = tx.finish()
     ls = st["link_stats"]
     assert n1 - n0 >= 10, "the pipeline kept tracking while the line was blocked"
-    assert ls["write_timeouts"] >= 1 and ls["dropped"] >= 1
+    assert ls["write_timeouts"] >= 2 and ls["dropped"] >= 1
     print(f"\npeer not reading: {n1 - n0} frames processed in {t1 - t0:.1f} s, link {ls}")
 
 
