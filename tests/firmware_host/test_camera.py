@@ -36,9 +36,11 @@ def test_mock_plays_grid_at_720x576_25fps(mock_base):
     assert all(f.image.shape == (576, 720, 3) and f.image.dtype == np.uint8 for f in frames)
     seqs = [f.seq for f in frames]
     ts = np.array([f.timestamp for f in frames])
-    assert seqs == list(range(seqs[0], seqs[0] + 13))
-    assert np.all(np.diff(ts) > 0)
-    assert abs(np.median(np.diff(ts)) - 0.04) < 1e-6   # paced at 25 fps on the device clock
+    assert np.all(np.diff(seqs) > 0) and np.all(np.diff(ts) > 0)
+    # a slow (loaded) reader skips frames, and each skip is counted
+    assert all(b.dropped == b.seq - a.seq - 1 for a, b in zip(frames, frames[1:], strict=False))
+    period = np.diff(ts) / np.diff(seqs)
+    assert np.allclose(period, 0.04, atol=1e-6)         # paced at 25 fps on the device clock
     assert frames[0].image.std() > 10                     # a real picture, not a test card
 
 

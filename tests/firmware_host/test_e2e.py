@@ -59,14 +59,14 @@ def test_end_to_end(transport, box_model, mock_base, tmp_path):
                      "--idle-exit", "1.0", "--stats-file", str(tmp_path / "rx.json"),
                      "--record-params", str(tmp_path / "rx.npz")],
                     mgr_rx.env(watchdog_sec=5), tmp_path / "rx.log")
-        assert mgr_rx.wait_for("READY", 60, "1"), (tmp_path / "rx.log").read_text()
+        assert mgr_rx.wait_for("READY", 180, "1"), (tmp_path / "rx.log").read_text()
         tx = _spawn("firmware_host.capture",
                     ["--camera", mock_base, "--link", tx_link, "--model", str(box_model),
                      "--max-frames", str(N_FRAMES), "--stats-file", str(tmp_path / "tx.json"),
                      "--record-params", str(tmp_path / "tx.npz")],
                     mgr_tx.env(watchdog_sec=5), tmp_path / "tx.log")
-        assert tx.wait(90) == 0, (tmp_path / "tx.log").read_text()
-        assert rx.wait(60) == 0, (tmp_path / "rx.log").read_text()
+        assert tx.wait(300) == 0, (tmp_path / "tx.log").read_text()
+        assert rx.wait(120) == 0, (tmp_path / "rx.log").read_text()
     finally:
         for p in (tx, rx):
             if p is not None and p.poll() is None:

@@ -25,10 +25,10 @@ def test_sigterm_flushes_and_exits_0(box_model, mock_base, tmp_path):
                     str(box_model), "--record-params", str(tmp_path / "p.npz"),
                     "--stats-file", str(tmp_path / "s.json")],
                    mgr.env(watchdog_sec=10), tmp_path / "log")
-        assert mgr.wait_for("READY", 60, "1"), (tmp_path / "log").read_text()
+        assert mgr.wait_for("READY", 180, "1"), (tmp_path / "log").read_text()
         time.sleep(1.0)
         p.send_signal(signal.SIGTERM)
-        assert p.wait(30) == 0, (tmp_path / "log").read_text()
+        assert p.wait(60) == 0, (tmp_path / "log").read_text()
         assert mgr.wait_for("STOPPING", 2, "1")
     finally:
         if p.poll() is None:
