@@ -133,6 +133,8 @@ class V4L2Camera(Camera):
                 err = (CameraGone(f"camera {self.device}: device vanished") if gone else
                        CameraTimeout(f"camera {self.device}: read timed out") if slow else
                        CorruptFrame(f"camera {self.device}: frame could not be decoded"))
+                if isinstance(err, CorruptFrame):
+                    self.stats["corrupt"] += 1     # counted here, delivered or not
                 with self._cv:
                     self._error = err
                     self._cv.notify_all()
@@ -170,8 +172,6 @@ class V4L2Camera(Camera):
                     break
                 if self._error is not None and not isinstance(self._error, CameraTimeout):
                     err, self._error = self._error, None
-                    if isinstance(err, CorruptFrame):
-                        self.stats["corrupt"] += 1
                     raise err
                 left = deadline - time.monotonic()
                 if left <= 0:
