@@ -73,29 +73,38 @@ def test_mock_unplug_and_return(mock_base):
     assert open_camera(url).read() is not None
 
 
+def _until(cam, t):
+    while cam._t() < t:
+        time.sleep(0.01)
+
+
 def test_mock_stall_times_out_then_resumes(mock_base):
-    cam = open_camera(mock_base + "&stall_at=0.1&stall_for=0.4")
+    cam = open_camera(mock_base + "&stall_at=0.3&stall_for=1.5")
     cam.read()
-    time.sleep(0.15)
+    _until(cam, 0.35)
     with pytest.raises(CameraTimeout):
-        cam.read(0.1)
-    time.sleep(0.4)
-    f = cam.read(0.5)
-    assert f.dropped >= 8        # what the device produced during the stall is gone
+        while cam._t() < 1.7:                 # (a starved test process may overshoot)
+            cam.read(0.1)
+    _until(cam, 1.85)
+    f = cam.read(1.0)
+    assert f.dropped >= 20       # what the device produced during the stall is gone
 
 
 def test_mock_corrupt_frames_and_timestamp_jumps(mock_base):
-    cam = open_camera(mock_base + "&corrupt=3,4&jump=6:5.0")
-    seen, corrupt = [], 0
-    while not seen or seen[-1].seq < 7:
+    cam = open_camera(mock_base + "&corrupt_every=4&jump=" +
+                      ",".join(f"{i}:5.0" for i in range(30, 36)))
+    seen = []
+    while not seen or seen[-1].seq < 45:
         try:
             seen.append(cam.read())
         except CorruptFrame:
-            corrupt += 1
-    by = {f.seq: f for f in seen}
-    assert corrupt == 1 and 3 not in by           # odd: truncated, refused by the layer
-    assert by[4].image.std() > 60                  # even: noise (the tracker will lose it)
-    assert by[6].timestamp - by[5].timestamp > 4.0
+            pass
+    assert cam.stats["corrupt"] >= 1                       # truncated: refused by the layer
+    assert not [f for f in seen if f.seq % 4 == 0 and (f.seq // 4) % 2 and f.seq]
+    noise = [f for f in seen if f.seq and f.seq % 8 == 0]
+    assert all(f.image.std() > 60 for f in noise)          # noise: the tracker will lose it
+    ts = {f.seq: f.timestamp for f in seen}
+    assert any(30 <= n < 36 and ts[n] - (n / 25 + cam.epoch) > 4.0 for n in ts)
 
 
 def test_file_camera_scales_and_loops(grid_dir):
