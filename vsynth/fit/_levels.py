@@ -158,6 +158,22 @@ class Level:
             img = cv2.pyrDown(img)
         return img
 
+    def error(self, t: np.ndarray) -> tuple[float, float]:
+        """``(E, s)`` of a raw sample ``t`` (n_pixels,), centred in place.
+
+        ``s`` is its standard deviation, ``E`` the squared norm of the part of the
+        normalised sample ``t / s`` outside the appearance subspace (``U`` spans the constant,
+        so ``E = (|t|² - |U t|²) / s²`` needs no explicit normalisation or residual image).
+        ``E = inf`` for a flat sample.
+        """
+        t -= t.mean()
+        tt = float(t @ t)
+        var = tt / self.n_pixels
+        if not var > 1e-6:
+            return np.inf, 0.0
+        c = self.U @ t
+        return max(tt - float(c @ c), 0.0) / var, float(np.sqrt(var))
+
     def sample(self, grey: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Grey values (n_pixels,) float32 of ``grey`` at this level's pixels for ``points``."""
         src = (self.W @ points).astype(np.float32)
@@ -166,11 +182,20 @@ class Level:
         return out.reshape(-1)
 
 
-def vertex_triangle_mean(triangles: np.ndarray, n_points: int) -> sparse.csr_matrix:
-    """(n_points, n_triangles) matrix averaging over the triangles each vertex belongs to."""
+def vertex_triangle_mean(triangles: np.ndarray, shape: np.ndarray) -> sparse.csr_matrix:
+    """(n_points, n_triangles) matrix averaging over the triangles at each vertex.
+
+    Weighted by triangle area, so slivers (whose affine maps are ill-conditioned) count for
+    little.
+    """
+    n_points = len(shape)
+    p = shape[triangles]
+    area = 0.5 * np.abs((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+                        - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0]))
     rows = triangles.ravel()
     cols = np.repeat(np.arange(len(triangles)), 3)
-    M = sparse.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_points, len(triangles)))
+    vals = np.repeat(area, 3)
+    M = sparse.csr_matrix((vals, (rows, cols)), shape=(n_points, len(triangles)))
     deg = np.asarray(M.sum(1)).ravel()
     deg[deg == 0] = 1
     return sparse.diags(1.0 / deg) @ M

@@ -55,7 +55,7 @@ def prepare_words(words: str | Sequence[str]) -> list[str]:
     ``sil``, ``sp`` and empty tokens are dropped.
     """
     if isinstance(words, str):
-        return normalise_text(words)
+        words = words.split()
     toks = [w for w in words if w and w.lower() not in ("sil", "sp", "<sil>")]
     return normalise_text(" ".join(toks))
 
@@ -90,19 +90,23 @@ class Aligner:
         Longest duration (s) a plosive next to silence may keep. The closure of a stop
         after (or before) silence is silent too, so the recogniser often gives it part of
         the pause (GRID "place" gets P closures of 0.4-0.7 s); the excess is handed back to
-        the silence. ``None`` keeps the recogniser's boundaries.
+        the silence. ``None`` keeps the recogniser's boundaries. Not applied with given
+        word boundaries.
     **config
         Extra pocketsphinx configuration (e.g. ``beam=1e-60``).
     """
 
     def __init__(self, lexicon: Lexicon | None = None, time_offset: float = 0.0,
-                 max_edge_stop: float | None = 0.1, **config):
+                 max_edge_stop: float | None = 0.08, **config):
         self.lexicon = lexicon or default_lexicon()
         self.time_offset = float(time_offset)
         self.max_edge_stop = max_edge_stop
-        self.config = {"loglevel": "ERROR", **config}
+        self.config = {"loglevel": "FATAL", **config}
         self._decoder = None
+        self._cmn0 = ""
         self._known: dict[str, list[list[str]]] = {}
+        #: Utterances whose phone pass failed and were aligned word by word instead.
+        self.n_word_by_word = 0
         #: Words whose phones were shared out evenly because the recogniser failed on them.
         self.n_split_words = 0
 
@@ -113,7 +117,18 @@ class Aligner:
             import pocketsphinx
 
             self._decoder = pocketsphinx.Decoder(**self.config)
+            self._cmn0 = self._decoder.get_cmn(False)
         return self._decoder
+
+    def _reset(self) -> None:
+        """Put the decoder in the same state before every utterance.
+
+        Feature extraction and live cepstral mean normalisation carry state from one
+        utterance to the next, which would make results depend on the order clips are
+        aligned in (and so on the worker scheduling); they are re-initialised.
+        """
+        self.decoder.reinit_feat()
+        self.decoder.set_cmn(self._cmn0)
 
     def _register(self, token: str) -> list[list[str]]:
         if token not in self._known:
@@ -130,7 +145,10 @@ class Aligner:
         d.start_utt()
         d.process_raw(pcm, full_utt=True)
         d.end_utt()
-        return [(s.word, s.start_frame, s.end_frame + 1) for s in d.seg()]
+        segs = d.seg()
+        if segs is None:
+            raise RuntimeError("the word pass found no path through the transcript")
+        return [(s.word, s.start_frame, s.end_frame + 1) for s in segs]
 
     def _phone_pass(self, pcm: bytes):
         d = self.decoder
@@ -138,8 +156,11 @@ class Aligner:
         d.start_utt()
         d.process_raw(pcm, full_utt=True)
         d.end_utt()
+        al = d.get_alignment()
+        if al is None:
+            raise RuntimeError("the phone pass produced no alignment")
         out = []
-        for w in d.get_alignment():
+        for w in al:
             phones = [(p.name, p.start, p.start + p.duration) for p in w]
             out.append((w.name, w.start, w.start + w.duration, phones))
         return out
@@ -167,6 +188,7 @@ class Aligner:
             return self._phone_pass(pcm)
         except RuntimeError as first:
             log.debug("phone pass failed (%s); aligning word by word", first)
+        self.n_word_by_word += 1
         bounds = [(a * _FRAME, b * _FRAME) for name, a, b in segs if _NAME.match(name)]
         return self._align_bounded(pcm16, tokens, bounds)
 
@@ -183,8 +205,10 @@ class Aligner:
         words : str or list of str
             The transcript (normalised with :func:`normalise_text`); ``sil``/``sp`` tokens
             are ignored, so the labels of a GRID ``.align`` can be passed as they are.
-        word_bounds : list of (start_s, end_s), optional
-            One span per transcript word: each word is aligned inside its span.
+        word_bounds : list of (start_s, end_s) or of Segment, optional
+            One span per transcript word: each word is aligned inside its span. Segments
+            ``(label, start, end)`` may include ``sil``/``sp``, which are skipped, so the
+            result of :func:`~vsynth.speech.read_align` can be passed as it is.
 
         Returns
         -------
@@ -201,15 +225,18 @@ class Aligner:
         for t in tokens:
             self._register(t)
         pcm16 = _resample(audio, sample_rate)
+        self._reset()
         duration = len(pcm16) / SAMPLE_RATE
         n_phones = sum(len(self._known[t][0]) for t in tokens)
         if duration < 0.03 * n_phones:
             raise SpeechError(f"audio of {duration:.2f} s is too short for {n_phones} phones")
+        if word_bounds is not None:
+            word_bounds = _spans(word_bounds)
         if word_bounds is None:
             raw = self._decode(pcm16, tokens)
         else:
             raw = self._align_bounded(pcm16, tokens, word_bounds)
-        return self._collect(raw, tokens, duration)
+        return self._collect(raw, tokens, duration, trim=word_bounds is None)
 
     def _align_bounded(self, pcm16: np.ndarray, tokens: list[str],
                        bounds: Sequence[tuple[float, float]]):
@@ -240,7 +267,7 @@ class Aligner:
                 d.set_cmn(cmn)
                 got = self._pass(chunk, f"@{tok}")
                 entries = [g for g in got if g[0].startswith("@")]
-            except (RuntimeError, TypeError) as err:
+            except RuntimeError as err:
                 log.debug("word %r in %.3f..%.3f s: %s", tok, s, e, err)
                 entries = []
             if len(entries) != 1:
@@ -265,7 +292,8 @@ class Aligner:
             raw.append((name, f0, cuts[-1], phones))
         return raw
 
-    def _collect(self, raw, tokens: list[str], duration: float) -> Alignment:
+    def _collect(self, raw, tokens: list[str], duration: float, trim: bool = True
+                 ) -> Alignment:
         off = self.time_offset
         n_frames = int(round(duration / _FRAME))
         words: list[Segment] = []
@@ -317,9 +345,24 @@ class Aligner:
         for tier in (words, phones):
             if tier[-1].label == "sp" and tier[-1].end >= end - 1e-9:
                 tier[-1] = Segment("sil", tier[-1].start, tier[-1].end)
-        if self.max_edge_stop is not None:
+        if trim and self.max_edge_stop is not None:
             words, phones = _trim_edge_stops(words, phones, float(self.max_edge_stop))
+        words = [Segment(w.label, round(w.start, 6), round(w.end, 6)) for w in words]
+        phones = [Segment(p.label, round(p.start, 6), round(p.end, 6)) for p in phones]
         return Alignment(words, phones, prons)
+
+
+def _spans(bounds) -> list[tuple[float, float]]:
+    out = []
+    for b in bounds:
+        if len(b) == 3:
+            if str(b[0]).lower() in ("sil", "sp", ""):
+                continue
+            b = b[1:]
+        if len(b) != 2 or not float(b[1]) >= float(b[0]):
+            raise SpeechError(f"bad word span {tuple(b)!r}")
+        out.append((float(b[0]), float(b[1])))
+    return out
 
 
 _STOPS = frozenset(["P", "B", "T", "D", "K", "G"])
@@ -327,28 +370,51 @@ _STOPS = frozenset(["P", "B", "T", "D", "K", "G"])
 
 def _trim_edge_stops(words: list[Segment], phones: list[Segment], cap: float
                      ) -> tuple[list[Segment], list[Segment]]:
-    """Give the silent part of over-long plosives next to a pause back to the pause."""
+    """Give the silent part of over-long plosives next to a pause back to the pause.
+
+    A plosive at the very start or end of the audio gets a new ``sil`` segment.
+    """
     ph = list(phones)
     moved: dict[float, float] = {}  # old word-boundary time -> new time
+    out: list[Segment] = []
     for i, p in enumerate(ph):
         if p.label not in _STOPS or p.duration <= cap:
+            out.append(p)
             continue
-        if i > 0 and ph[i - 1].label in ("sil", "sp"):
+        before = i == 0 or ph[i - 1].label in ("sil", "sp")
+        after = i + 1 == len(ph) or ph[i + 1].label in ("sil", "sp")
+        if before:
             new = p.end - cap
             moved[p.start] = new
-            ph[i - 1] = ph[i - 1]._replace(end=new)
-            ph[i] = p._replace(start=new)
-        elif i + 1 < len(ph) and ph[i + 1].label in ("sil", "sp"):
+            if out and out[-1].label in ("sil", "sp"):
+                out[-1] = out[-1]._replace(end=new)
+            else:
+                out.append(Segment("sil", p.start, new))
+            out.append(p._replace(start=new))
+        elif after:
             new = p.start + cap
             moved[p.end] = new
-            ph[i + 1] = ph[i + 1]._replace(start=new)
-            ph[i] = p._replace(end=new)
+            out.append(p._replace(end=new))
+            if i + 1 < len(ph):
+                ph[i + 1] = ph[i + 1]._replace(start=new)
+            else:
+                out.append(Segment("sil", new, p.end))
+        else:
+            out.append(p)
     if not moved:
         return words, phones
-    out = []
-    for w in words:
-        out.append(w._replace(start=moved.get(w.start, w.start), end=moved.get(w.end, w.end)))
-    return out, ph
+    real = [w._replace(start=moved.get(w.start, w.start), end=moved.get(w.end, w.end))
+            for w in words if w.label not in ("sil", "sp")]
+    wout: list[Segment] = []
+    t = out[0].start
+    for w in real:
+        if w.start > t + 1e-9:
+            wout.append(Segment("sil" if not wout else "sp", t, w.start))
+        wout.append(w)
+        t = w.end
+    if out[-1].end > t + 1e-9:
+        wout.append(Segment("sil", t, out[-1].end))
+    return wout, out
 
 
 def _split_span(pron: list[str], f0: int, f1: int) -> list[tuple[str, int, int]]:
