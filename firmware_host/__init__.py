@@ -18,3 +18,12 @@
 ``capture``/``receive`` the ``vsynth-capture`` and ``vsynth-receive`` entry points
 ======================  ==================================================================
 """
+
+import os as _os
+
+# One BLAS thread for the daemons: the pipelines are one thread of small matrix products,
+# and idle OpenBLAS workers spinning cost ~3x the CPU of the work itself (measured in the
+# sender: 21.6 -> 6.3 ms a frame). Effective when numpy is not imported yet, as in
+# ``vsynth-capture`` / ``vsynth-receive``; the units set the same in their environment.
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    _os.environ.setdefault(_v, "1")

@@ -386,8 +386,10 @@ class CapturePipeline:
             self.frame_recorder.add(f.image)
         self._progress = True
         self._t_last = time.monotonic()
-        if self._t_first is None:
+        if self._t_first is None:       # steady state from the first frame on (not start-up)
             self._t_first = self._t_last
+            self._proc0 = time.process_time()
+            self._proc_frames0 = self.stats["processed"]
         if not self.ready:
             self.ready = True
             self.notifier.ready(f"tracking: first frame processed ({self.camera.info})")
@@ -396,7 +398,6 @@ class CapturePipeline:
     # ---- the loop ----------------------------------------------------------------------
     def run(self) -> None:
         """Run until ``stop`` is set or ``max_frames`` frames were taken."""
-        self._proc0 = time.process_time()
         self.camera.start()
         try:
             while not self.stop.is_set():
@@ -444,8 +445,8 @@ class CapturePipeline:
         if s["processed"] and hasattr(self, "_proc0"):
             # every thread of the process: camera (decoding; the mock's scaling), tracking,
             # coding, link writer
-            s["process_cpu_ms_per_frame"] = (1000 * (time.process_time() - self._proc0)
-                                             / s["processed"])
+            n = max(1, s["processed"] - self._proc_frames0)
+            s["process_cpu_ms_per_frame"] = 1000 * (time.process_time() - self._proc0) / n
         s["cpu_ms_per_frame"] = (1000 * s["cpu_s"] / s["processed"]) if s["processed"] else 0
         if self.cpu_ms:
             s["cpu_ms_p50"] = float(np.percentile(self.cpu_ms, 50))

@@ -11,7 +11,9 @@ on the box. The last line printed is JSON::
      "sender_cpu_ms_per_frame": ..., "dropped": ..., "concealed": ...}
 
 ``frames`` camera frames taken by the sender; ``fps_sustained`` the sender's processing
-rate; latency from the camera timestamp to the rendered frame; ``dropped`` frames the
+rate; ``sender_cpu_ms_per_frame`` the CPU time of the whole sender process (all threads,
+from the first frame on) per frame: one core keeps up with 25 fps while it is under 40 ms;
+latency from the camera timestamp to the rendered frame; ``dropped`` frames the
 sender never coded (queue drops + frames the camera produced that were never read);
 ``concealed`` receiver ticks shown interpolated, held or decaying.
 
@@ -125,8 +127,9 @@ def main(argv=None) -> int:
         sr = json.loads((tmp / "rx.json").read_text())
     print(f"sender: {st['camera_frames']} camera frames, {st['processed']} processed, "
           f"{st['queue_dropped']} queue drops, {st['camera_dropped']} never read, "
-          f"{st['coded']} coded, {st['tracking_lost']} tracking lost; CPU p50 "
-          f"{st.get('cpu_ms_p50', 0):.1f} p99 {st.get('cpu_ms_p99', 0):.1f} ms, whole process "
+          f"{st['coded']} coded, {st['tracking_lost']} tracking lost; tracking+coding CPU "
+          f"{st['cpu_ms_per_frame']:.1f} ms/frame (p50 "
+          f"{st.get('cpu_ms_p50', 0):.1f} p99 {st.get('cpu_ms_p99', 0):.1f}), whole process "
           f"{st.get('process_cpu_ms_per_frame', 0):.1f} ms/frame")
     print(f"receiver: {sr['frames_received']} received, {sr['lost_frames']} lost, "
           f"{sr['ticks']} rendered, playout {sr['playout']}, render "
@@ -134,7 +137,9 @@ def main(argv=None) -> int:
     result = {"frames": st["taken"], "fps_sustained": round(st["fps_sustained"], 2),
               "latency_ms_p50": round(sr.get("latency_ms_p50", float("nan")), 1),
               "latency_ms_p99": round(sr.get("latency_ms_p99", float("nan")), 1),
-              "sender_cpu_ms_per_frame": round(st["cpu_ms_per_frame"], 2),
+              # the whole sender process (camera thread, tracking, coding, link writer)
+              "sender_cpu_ms_per_frame": round(st.get("process_cpu_ms_per_frame",
+                                                      st["cpu_ms_per_frame"]), 2),
               "dropped": st["queue_dropped"] + st["camera_dropped"],
               "concealed": sr["concealed"]}
     print(json.dumps(result))
