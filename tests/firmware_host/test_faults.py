@@ -168,8 +168,11 @@ def test_udp_loss_10_percent(box_model, mock_base, tmp_path):
     common, mismatch = received_matches_sent(tmp_path / "tx.npz", tmp_path / "rx.npz")
     assert mismatch == 0 and common == sr["frames_received"]
     last = sr["last_index"]
+    # between the first and the last decoded frame every frame is decoded, a visible gap or
+    # undecodable; before the first one (HELLO lost, refused) frames are undecodable or
+    # lost on the wire unseen, so the whole count is bounded by what was coded
     accounted = sr["frames_received"] + sr["lost_frames"] + sr["undecodable"]
-    assert accounted == last + 1 - sr["first_index"]
+    assert last + 1 - sr["first_index"] <= accounted <= st["coded"]
     assert last + 1 <= st["coded"]
     share = proxy.stats["dropped"] / (proxy.stats["dropped"] + proxy.stats["forwarded"])
     assert 0.03 < share < 0.2
