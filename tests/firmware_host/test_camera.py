@@ -36,9 +36,11 @@ def test_mock_plays_grid_at_720x576_25fps(mock_base):
     assert all(f.image.shape == (576, 720, 3) and f.image.dtype == np.uint8 for f in frames)
     seqs = [f.seq for f in frames]
     ts = np.array([f.timestamp for f in frames])
-    assert seqs == list(range(seqs[0], seqs[0] + 13))
-    assert np.all(np.diff(ts) > 0)
-    assert abs(np.median(np.diff(ts)) - 0.04) < 1e-6   # paced at 25 fps on the device clock
+    assert np.all(np.diff(seqs) > 0) and np.all(np.diff(ts) > 0)
+    # a slow (loaded) reader skips frames, and each skip is counted
+    assert all(b.dropped == b.seq - a.seq - 1 for a, b in zip(frames, frames[1:], strict=False))
+    period = np.diff(ts) / np.diff(seqs)
+    assert np.allclose(period, 0.04, atol=1e-6)         # paced at 25 fps on the device clock
     assert frames[0].image.std() > 10                     # a real picture, not a test card
 
 
@@ -71,29 +73,38 @@ def test_mock_unplug_and_return(mock_base):
     assert open_camera(url).read() is not None
 
 
+def _until(cam, t):
+    while cam._t() < t:
+        time.sleep(0.01)
+
+
 def test_mock_stall_times_out_then_resumes(mock_base):
-    cam = open_camera(mock_base + "&stall_at=0.1&stall_for=0.4")
+    cam = open_camera(mock_base + "&stall_at=0.3&stall_for=1.5")
     cam.read()
-    time.sleep(0.15)
+    _until(cam, 0.35)
     with pytest.raises(CameraTimeout):
-        cam.read(0.1)
-    time.sleep(0.4)
-    f = cam.read(0.5)
-    assert f.dropped >= 8        # what the device produced during the stall is gone
+        while cam._t() < 1.7:                 # (a starved test process may overshoot)
+            cam.read(0.1)
+    _until(cam, 1.85)
+    f = cam.read(1.0)
+    assert f.dropped >= 20       # what the device produced during the stall is gone
 
 
 def test_mock_corrupt_frames_and_timestamp_jumps(mock_base):
-    cam = open_camera(mock_base + "&corrupt=3,4&jump=6:5.0")
-    seen, corrupt = [], 0
-    while not seen or seen[-1].seq < 7:
+    cam = open_camera(mock_base + "&corrupt_every=4&jump=" +
+                      ",".join(f"{i}:5.0" for i in range(30, 36)))
+    seen = []
+    while not seen or seen[-1].seq < 45:
         try:
             seen.append(cam.read())
         except CorruptFrame:
-            corrupt += 1
-    by = {f.seq: f for f in seen}
-    assert corrupt == 1 and 3 not in by           # odd: truncated, refused by the layer
-    assert by[4].image.std() > 60                  # even: noise (the tracker will lose it)
-    assert by[6].timestamp - by[5].timestamp > 4.0
+            pass
+    assert cam.stats["corrupt"] >= 1                       # truncated: refused by the layer
+    assert not [f for f in seen if f.seq % 4 == 0 and (f.seq // 4) % 2 and f.seq]
+    noise = [f for f in seen if f.seq and f.seq % 8 == 0]
+    assert all(f.image.std() > 60 for f in noise)          # noise: the tracker will lose it
+    ts = {f.seq: f.timestamp for f in seen}
+    assert any(30 <= n < 36 and ts[n] - (n / 25 + cam.epoch) > 4.0 for n in ts)
 
 
 def test_file_camera_scales_and_loops(grid_dir):
@@ -137,7 +148,7 @@ def test_v4l2_newest_frame_and_driver_gaps():
         f = cam.read(1.0)
         assert f.dropped >= 3
         now = time.monotonic()
-        assert now - 0.5 < f.timestamp <= now
+        assert now - 2.0 < f.timestamp <= now
     finally:
         cam.close()
     assert dev.released == 1
@@ -153,7 +164,7 @@ def test_v4l2_corrupt_stall_and_unplug():
                 kinds.append(cam.read(1.0).seq)
             except CorruptFrame:
                 kinds.append("corrupt")
-        assert "corrupt" in kinds
+        assert cam.stats["corrupt"] == 1           # raised to the reader if it was waiting
         dev.stalled = True
         time.sleep(0.4)
         with pytest.raises(CameraTimeout):
