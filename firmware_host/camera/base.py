@@ -8,6 +8,7 @@ number, so gaps are visible as ``Frame.dropped``.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from urllib.parse import parse_qs, urlsplit
 
@@ -103,7 +104,7 @@ def parse_camera_url(url: str) -> CameraURL:
     return CameraURL(u.scheme.lower(), path, opts)
 
 
-class Camera:
+class Camera(ABC):
     """Base class: ``open``, ``read(timeout)``, ``close`` and counters in ``stats``.
 
     Attributes
@@ -124,6 +125,7 @@ class Camera:
         self.stats = {"frames": 0, "dropped": 0, "corrupt": 0, "timeouts": 0}
         self.closed = False
 
+    @abstractmethod
     def read(self, timeout: float = 1.0) -> Frame:
         """The newest frame, waiting at most ``timeout`` seconds.
 
@@ -131,7 +133,6 @@ class Camera:
         ------
         CameraTimeout, CameraGone, CorruptFrame
         """
-        raise NotImplementedError
 
     def close(self) -> None:
         self.closed = True
