@@ -14,14 +14,10 @@ import threading
 
 from firmware_host.config import RECEIVE_SCHEMA, ConfigError
 from firmware_host.service import (
-    EX_CONFIG,
-    EX_FAILURE,
-    EX_OK,
-    config_from_args,
-    install_signals,
+    check_model_and_link,
     load_face_model,
     read_key,
-    setup_logging,
+    run_daemon,
     write_stats,
 )
 
@@ -50,33 +46,16 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _overrides(cfg: dict, args) -> None:
-    for value, (section, key) in ((args.link, ("link", "url")),
-                                  (args.output, ("output", "url")),
-                                  (args.model, ("model", "path")),
-                                  (args.max_frames, ("output", "max_frames")),
-                                  (args.idle_exit, ("output", "idle_exit")),
-                                  (args.stats_file, ("pipeline", "stats_file")),
-                                  (args.record_params, ("record", "params"))):
-        if value is not None:
-            cfg[section][key] = value
+def _overrides(args):
+    return ((args.link, ("link", "url")), (args.output, ("output", "url")),
+            (args.model, ("model", "path")), (args.max_frames, ("output", "max_frames")),
+            (args.idle_exit, ("output", "idle_exit")),
+            (args.stats_file, ("pipeline", "stats_file")),
+            (args.record_params, ("record", "params")))
 
 
 def _check(cfg: dict) -> None:
-    from pathlib import Path
-
-    model = cfg["model"]["path"]
-    if model and not Path(model).is_file():
-        raise ConfigError(f"model: {model}: no such file")
-    read_key(cfg["link"]["key_file"])
-    from firmware_host.link import LinkError, parse_url
-
-    try:
-        lu = parse_url(cfg["link"]["url"])
-    except LinkError as e:
-        raise ConfigError(f"link.url: {e}") from None
-    if lu.scheme not in ("serial", "udp", "file", "loop"):
-        raise ConfigError(f"link.url: unknown scheme {lu.scheme!r}")
+    check_model_and_link(cfg["model"]["path"], cfg["link"])
     scheme = cfg["output"]["url"].partition(":")[0]
     if scheme not in ("file", "stdout", "null"):
         raise ConfigError(f"output.url: unknown output {cfg['output']['url']!r} "
@@ -151,43 +130,8 @@ def finish(pipe, cfg: dict) -> tuple[dict, bool]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    setup_logging("info")
-    try:
-        cfg = config_from_args(args.config, DEFAULT_CONFIG, RECEIVE_SCHEMA)
-        _overrides(cfg, args)
-        setup_logging(cfg["service"]["log_level"])
-        _check(cfg)
-    except ConfigError as e:
-        log.error("bad configuration: %s", e)
-        return EX_CONFIG
-    if args.check_config:
-        log.info("configuration is valid")
-        return EX_OK
-    from firmware_host.notify import Notifier
-
-    stop = threading.Event()
-    install_signals(stop)
-    notifier = Notifier()
-    pipe = None
-    code = EX_OK
-    try:
-        pipe = build_pipeline(cfg, stop, notifier)
-        notifier.status("waiting for the sender")
-        pipe.run()
-    except (ConfigError, ValueError) as e:
-        log.error("bad configuration: %s", e)
-        code = EX_CONFIG
-    except Exception:
-        log.exception("receiver failed")
-        code = EX_FAILURE
-    finally:
-        notifier.stopping()
-        if pipe is not None:
-            summary, ok = finish(pipe, cfg)
-            code = code or (EX_OK if ok else EX_FAILURE)
-        notifier.close()
-    return code
+    return run_daemon(build_parser().parse_args(argv), log, DEFAULT_CONFIG, RECEIVE_SCHEMA,
+                      _overrides, _check, build_pipeline, finish, "waiting for the sender")
 
 
 if __name__ == "__main__":

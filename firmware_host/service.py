@@ -18,7 +18,8 @@ from pathlib import Path
 from firmware_host.config import EX_CONFIG, ConfigError, load_config
 
 __all__ = ["EX_OK", "EX_CONFIG", "EX_FAILURE", "setup_logging", "config_from_args",
-           "install_signals", "write_stats", "read_key", "load_face_model"]
+           "install_signals", "write_stats", "read_key", "load_face_model", "apply_overrides",
+           "check_model_and_link", "run_daemon"]
 
 EX_OK, EX_FAILURE = 0, 1
 
@@ -94,3 +95,72 @@ def load_face_model(path: str):
         return load_model(path or default_model_path())
     except (VsynthError, OSError) as e:
         raise ConfigError(f"model: {e}") from None
+
+
+def apply_overrides(cfg: dict, overrides) -> None:
+    """Set ``cfg[section][key] = value`` for each ``(value, (section, key))`` not None."""
+    for value, (section, key) in overrides:
+        if value is not None:
+            cfg[section][key] = value
+
+
+def check_model_and_link(model: str, link: dict) -> None:
+    """The checks both daemons make: the model file exists, the key reads, the link URL."""
+    from firmware_host.link import LinkError, parse_url
+
+    if model and not Path(model).is_file():
+        raise ConfigError(f"model: {model}: no such file")
+    read_key(link["key_file"])
+    try:
+        lu = parse_url(link["url"])
+    except LinkError as e:
+        raise ConfigError(f"link.url: {e}") from None
+    if lu.scheme not in ("serial", "udp", "file", "loop"):
+        raise ConfigError(f"link.url: unknown scheme {lu.scheme!r}")
+
+
+def run_daemon(args, log: logging.Logger, default_config: str, schema: dict, overrides,
+               check, build_pipeline, finish, starting_status: str) -> int:
+    """A daemon's life: configure (exit 78 on bad config), run the pipeline until it stops
+    or SIGTERM, then ``finish`` it; systemd is told STATUS and STOPPING on the way.
+
+    ``overrides(args)`` gives the command-line overrides for :func:`apply_overrides`;
+    ``check(cfg)`` raises ConfigError; ``build_pipeline(cfg, stop, notifier)`` and
+    ``finish(pipe, cfg) -> (summary, ok)`` are the daemon's own.
+    """
+    from firmware_host.notify import Notifier
+
+    setup_logging("info")
+    try:
+        cfg = config_from_args(args.config, default_config, schema)
+        apply_overrides(cfg, overrides(args))
+        setup_logging(cfg["service"]["log_level"])
+        check(cfg)
+    except ConfigError as e:
+        log.error("bad configuration: %s", e)
+        return EX_CONFIG
+    if args.check_config:
+        log.info("configuration is valid")
+        return EX_OK
+    stop = threading.Event()
+    install_signals(stop)
+    notifier = Notifier()
+    pipe = None
+    code = EX_OK
+    try:
+        pipe = build_pipeline(cfg, stop, notifier)
+        notifier.status(starting_status)
+        pipe.run()
+    except (ConfigError, ValueError) as e:  # ValueError: e.g. a bad option found on open
+        log.error("bad configuration: %s", e)
+        code = EX_CONFIG
+    except Exception:
+        log.exception("%s failed", log.name)
+        code = EX_FAILURE
+    finally:
+        notifier.stopping()
+        if pipe is not None:
+            _, ok = finish(pipe, cfg)
+            code = code or (EX_OK if ok else EX_FAILURE)
+        notifier.close()
+    return code
