@@ -16,6 +16,9 @@ minus an excluded set (leave-one-out), so it competes on equal terms.
   least squares (ridge ``1e-3``) over every training frame; ``θ`` is chosen from
   ``THETAS`` by the training fit. One rate for all phones (the per-phone magnitudes and
   rates of the full model are not fitted).
+
+And one diagnostic that is *not* a method: :func:`oracle_selections` picks each phone's
+units by looking at the answer, the ceiling of n-best unit selection with this codebook.
 """
 
 from __future__ import annotations
@@ -26,9 +29,10 @@ import numpy as np
 
 from vsynth.codebook import Codebook, frame_times
 from vsynth.synth import smooth
-from vsynth.synth.concatenate import n_frames_for
+from vsynth.synth.concatenate import n_frames_for, sentence_means
+from vsynth.synth.select import Selection, select_units
 
-__all__ = ["PhoneMeanBaseline", "DominanceBaseline", "THETAS"]
+__all__ = ["PhoneMeanBaseline", "DominanceBaseline", "oracle_selections", "THETAS"]
 
 #: Candidate dominance rates (1/s) for :class:`DominanceBaseline`.
 THETAS = (5.0, 10.0, 20.0, 40.0, 80.0)
@@ -148,3 +152,41 @@ class DominanceBaseline:
         theta, T = self.fit(exclude)
         n = n_frames_for(phones, self.cb.fps)
         return self._design(phones, theta, n, len(self.cb.phone_set)) @ T
+
+
+def oracle_selections(cb: Codebook, phones: Sequence[tuple[str, float, float]],
+                      real: np.ndarray, n_best: int, exclude=frozenset()) -> list[Selection]:
+    """Each phone's ``n_best`` units nearest the real track: the ceiling of unit selection.
+
+    Every instance of the target phone (minus ``exclude``) is read over the phone's frames
+    as :func:`~vsynth.synth.concatenate.concatenate_units` reads it (time-warped, centred on
+    its sentence's mean) and ranked by its squared distance to the real, sentence-centred
+    shape parameters there (landmark error in the model frame). It uses the answer, so it
+    is a diagnostic, never a result; weights are equal.
+
+    Parameters
+    ----------
+    real : ndarray, shape (n_frames, n_shape + n_appearance)
+        The real track's speech parameters (separate layout, columns 6: of the model).
+    """
+    cols = cb.columns("separate")
+    n_shape = cb.columns("shape").stop - cols.start
+    every = select_units(cb, "separate", phones, cb.n_units, 0, 1.0, exclude)
+    t = frame_times(len(real), cb.fps)
+    target = real[:, :n_shape] - real[:, :n_shape].mean(0)
+    means = sentence_means(cb, "separate")[:, :n_shape]
+    out = []
+    for (_, T0, T1), sel in zip(phones, every, strict=True):
+        f = np.nonzero((t >= T0) & (t < T1))[0]
+        if len(f) == 0:
+            out.append(Selection(sel.units[:n_best], np.ones(min(n_best, len(sel.units)))))
+            continue
+        u = (t[f] - T0) / max(T1 - T0, 1e-9)
+        err = np.array([
+            ((cb.trajectory("separate", s)(a + u * (b - a))[:, :n_shape] - means[s]
+              - target[f]) ** 2).sum()
+            for s, a, b in zip(cb.unit_sentence[sel.units], cb.unit_start[sel.units],
+                               cb.unit_end[sel.units], strict=True)])
+        best = np.argsort(err, kind="stable")[:n_best]
+        out.append(Selection(sel.units[best], np.ones(len(best))))
+    return out

@@ -51,7 +51,7 @@ import numpy as np
 
 from vsynth.codebook import MODES, build_codebook
 from vsynth.errors import VsynthError
-from vsynth.evaluate.baselines import DominanceBaseline, PhoneMeanBaseline
+from vsynth.evaluate.baselines import DominanceBaseline, PhoneMeanBaseline, oracle_selections
 from vsynth.evaluate.metrics import MOUTH, MouthBasis, correlation, mean_ci, rms_pixels, rms_points
 from vsynth.model import FaceModel
 from vsynth.speech import phones_from_textgrid
@@ -88,7 +88,7 @@ class Setting:
     """One row of the evaluation: the synthesiser with ``options``, or a baseline."""
 
     label: str
-    kind: str = "synth"  # synth | phone_mean | dominance
+    kind: str = "synth"  # synth | phone_mean | dominance | oracle (a diagnostic)
     options: SynthesisOptions = field(default_factory=SynthesisOptions)
     pixels: bool = True
 
@@ -254,15 +254,21 @@ class Evaluator:
         self.size = tuple(model.settings.get("image_size", (288, 360)))
 
     # ---- one trajectory -------------------------------------------------------------
-    def speech(self, setting: Setting, phones, exclude, rest=None) -> np.ndarray:
+    def speech(self, setting: Setting, phones, exclude, rest=None, real=None) -> np.ndarray:
         """Synthetic speech parameters (n_frames, n_shape + n_appearance).
 
         ``rest`` (n_params,) is the background frame: its head pose places the speech
-        parameters' offset when the options ask for it (``pose_offset``).
+        parameters' offset when the options ask for it (``pose_offset``). ``real``
+        (n_frames, n_params), the real track, is read by the ``oracle`` diagnostic only.
         """
         o = setting.options
-        if setting.kind == "synth":
-            return self.synth.trajectory(phones, o, rest=rest, exclude=exclude)[:, 6:]
+        if setting.kind in ("synth", "oracle"):
+            sel = None
+            if setting.kind == "oracle":
+                sel = oracle_selections(self.synth.codebook, phones,
+                                        np.asarray(real, np.float64)[:, 6:], o.n_best, exclude)
+            return self.synth.trajectory(phones, o, rest=rest, exclude=exclude,
+                                         selections=sel)[:, 6:]
         if setting.kind == "phone_mean":
             if self._phone_mean is None:
                 self._phone_mean = PhoneMeanBaseline(self.cb, smoothing=o.smoothing)
@@ -282,7 +288,7 @@ class Evaluator:
                         ) -> np.ndarray:
         """Full separate-layout track: real pose and photometric, synthetic speech."""
         rest = background_frame(sentence.params)
-        sp = _fit_length(self.speech(setting, sentence.phones, exclude, rest),
+        sp = _fit_length(self.speech(setting, sentence.phones, exclude, rest, sentence.params),
                          len(sentence.params))
         out = np.array(sentence.params, np.float32, copy=True)
         out[:, 6:] = sp

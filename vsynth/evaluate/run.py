@@ -34,8 +34,10 @@ CRITERION = "corr_mouth3_mean"
 def diagnostics(base: SynthesisOptions) -> list[Setting]:
     """Extra rows that show what each change to the paper's synthesis buys (C = 1):
     ``*_still`` without the pose-conditioned offset (a still head at the pooled mean), and
-    ``paper_*`` the paper's raw cut-and-join (no centring, no cross-fade, smoothing 2)."""
-    out = []
+    ``paper_*`` the paper's raw cut-and-join (no centring, no cross-fade, smoothing 2), and
+    ``oracle_*`` unit selection that looks at the answer (the method's ceiling)."""
+    out = [Setting(f"oracle_separate_C1_n{n}", "oracle",
+                   replace(base, mode="separate", n_best=n, context=1)) for n in (1, 10)]
     for n in (3, 10):
         out.append(Setting(f"separate_C1_n{n}_still", "synth",
                            replace(base, mode="separate", n_best=n, context=1,

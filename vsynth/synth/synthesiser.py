@@ -20,7 +20,7 @@ from vsynth.codebook import MODES, Codebook
 from vsynth.errors import VsynthError
 from vsynth.model import FaceModel
 from vsynth.synth.concatenate import concatenate_units, pose_mean, smooth
-from vsynth.synth.select import select_units
+from vsynth.synth.select import Selection, select_units
 
 __all__ = ["Synthesiser", "SynthesisOptions"]
 
@@ -75,7 +75,8 @@ class Synthesiser:
 
     def trajectory(self, phones: Sequence[tuple[str, float, float]],
                    options: SynthesisOptions = SynthesisOptions(),
-                   rest: np.ndarray | None = None, exclude=frozenset()) -> np.ndarray:
+                   rest: np.ndarray | None = None, exclude=frozenset(),
+                   selections: Sequence[Selection] | None = None) -> np.ndarray:
         """Parameters (n_frames, n_params), separate layout, at the codebook's frame rate.
 
         Parameters
@@ -86,6 +87,8 @@ class Synthesiser:
             Supplies pose and photometric values (default: the model's mean face).
         exclude : set of int
             Codebook sentences not to use (leave-one-out).
+        selections : list of Selection, optional
+            One per phone, instead of :func:`select_units` (the evaluation's oracle).
         """
         if options.mode not in MODES:
             raise VsynthError(f"unknown mode {options.mode!r} (use one of {MODES})")
@@ -94,8 +97,8 @@ class Synthesiser:
         if options.n_best < 1 or options.context < 0:
             raise VsynthError("n_best must be >= 1 and context >= 0")
         cb, m = self.codebook, self.model
-        sel = select_units(cb, options.mode, phones, options.n_best, options.context,
-                           options.decay, exclude)
+        sel = selections if selections is not None else select_units(
+            cb, options.mode, phones, options.n_best, options.context, options.decay, exclude)
         offset = None
         if options.centre and options.pose_offset and rest is not None:
             offset = pose_mean(cb, options.mode, np.asarray(rest)[m.layout["pose"]], exclude)

@@ -6,9 +6,9 @@ import pytest
 from tests.vsynth.synth_fixtures import PHONE_SEQS, sentence
 from vsynth.codebook import build_codebook
 from vsynth.errors import VsynthError
-from vsynth.evaluate.baselines import DominanceBaseline, PhoneMeanBaseline
+from vsynth.evaluate.baselines import DominanceBaseline, PhoneMeanBaseline, oracle_selections
 from vsynth.evaluate.metrics import MouthBasis, correlation, mean_ci, rms_pixels, rms_points
-from vsynth.evaluate.protocol import EvalSentence, Evaluator, default_settings
+from vsynth.evaluate.protocol import EvalSentence, Evaluator, Setting, default_settings
 from vsynth.evaluate.report import plot_correlation, plot_rms, write_json, write_report
 from vsynth.geometry import apply_similarity
 from vsynth.synth import SynthesisOptions
@@ -111,6 +111,23 @@ def test_baselines_refit_without_the_test_sentence(model, sentences):
     a = DominanceBaseline(full).trajectory(ph, exclude={0})
     b = DominanceBaseline(rest).trajectory(ph)
     np.testing.assert_allclose(a, b, atol=1e-4)
+
+
+def test_oracle_selection_is_a_ceiling_and_respects_exclusion(model, sentences):
+    ev = Evaluator(model, sentences, None, pixel_every=0)
+    sent, excl = ev.tests[0]
+    sel = oracle_selections(ev.cb, sent.phones, sent.params[:, 6:].astype(np.float64), 3, excl)
+    used = np.concatenate([s.units for s in sel])
+    assert len(sel) == len(sent.phones) and not np.any(ev.cb.unit_sentence[used] == 0)
+    # Without cross-fades and smoothing the oracle minimises exactly this: the error of the
+    # sentence-centred shape parameters.
+    o = SynthesisOptions(n_best=1, overlap=0.0, smoothing=0.0, pose_offset=False)
+    shape, err = model.layout["shape"], {}
+    for kind in ("synth", "oracle"):
+        syn = ev.synthetic_track(Setting(kind, kind, o), sent, excl)[:, shape]
+        real = sent.params[:, shape]
+        err[kind] = np.square((syn - syn.mean(0)) - (real - real.mean(0))).sum()
+    assert err["oracle"] < err["synth"]
 
 
 def test_heldout_refuses_sentences_in_the_codebook(model, sentences):
