@@ -46,7 +46,9 @@ trajectory (time-warped, smoothed), n = 1 nearest unit (the paper's raw joins), 
 dominance functions (one rate for all phones, targets by least squares), and the per-phone
 mean with the same pose-conditioned offset as ours (`baseline_phone_mean_pose`).
 `paper_*` rows are the paper's raw cut-and-join synthesis (no centring, hard joins,
-smoothing 2). Intervals in the JSON are 95 % t intervals over sentences.
+smoothing 2). `oracle_*` rows choose each phone's units by their distance to the real track
+(they look at the answer): the ceiling of unit selection with this codebook, a diagnostic.
+Intervals in the JSON are 95 % t intervals over sentences.
 """
 
 
