@@ -59,7 +59,7 @@ from vsynth.synth import Synthesiser, SynthesisOptions
 from vsynth.synth.concatenate import pooled_mean, pose_mean
 
 __all__ = ["EvalSentence", "Setting", "read_params", "load_sentences", "default_settings",
-           "Evaluator", "METRICS", "MOUTH_PAD", "best_setting"]
+           "Evaluator", "METRICS", "MOUTH_PAD", "TIE", "best_setting"]
 
 log = logging.getLogger(__name__)
 
@@ -391,14 +391,27 @@ class Evaluator:
                 "pixel_every": self.pixel_every, "settings": out}
 
 
-def best_setting(result: dict, metric: str = "corr_mouth3_mean", higher: bool = True) -> dict:
+#: Settings whose criterion is within this of the best tie (noise over a few dozen sentences).
+TIE = 0.005
+
+
+def best_setting(result: dict, metric: str = "corr_mouth3_mean", higher: bool = True,
+                 tie: float = TIE, default: SynthesisOptions | None = None) -> dict:
     """The synthesiser setting of the sweep (not a baseline or diagnostic row) with the best
     summary ``metric``; rows with pixel errors (the C = 1 sweep) are preferred, so the
-    chosen setting has every number."""
+    chosen setting has every number. When the ``default`` synthesis options (mode, n, C;
+    default: :class:`SynthesisOptions`) are within ``tie`` of the best, they are kept: the
+    default changes only for a real difference."""
+    d = default or SynthesisOptions()
     rows = [r for r in result["settings"] if r["setting"]["kind"] == "synth"
             and r["setting"]["label"] == "{mode}_C{context}_n{n}".format(**r["setting"])]
     full = [r for r in rows if np.isfinite(r["summary"]["rms_pixels_face"]["mean"])]
     rows = full or rows
-    key = [r["summary"][metric]["mean"] for r in rows]
-    key = [(-k if higher else k) if np.isfinite(k) else np.inf for k in key]
-    return rows[int(np.argmin(key))]
+    key = np.array([r["summary"][metric]["mean"] for r in rows], np.float64)
+    key = np.where(np.isfinite(key), key if higher else -key, -np.inf)
+    for r, k in zip(rows, key, strict=True):
+        s = r["setting"]
+        if (s["mode"], s["n"], s["context"]) == (d.mode, d.n_best, d.context) \
+                and k >= key.max() - tie:
+            return r
+    return rows[int(np.argmax(key))]

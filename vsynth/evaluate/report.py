@@ -241,7 +241,8 @@ def write_report(path, results: dict, best: dict, notes: str = "") -> None:
         lines.append("")
     res0 = next(iter(results.values()))[0]
     lines += ["## Best setting and baseline ratios", "",
-              f"Best: `{best['setting']['label']}` ({json.dumps(best['setting'])}).", "",
+              f"Best: `{best['setting']['label']}` ({json.dumps(best['setting'])}); the "
+              "synthesiser's default is kept when it is within 0.005 of the best.", "",
               "| baseline | lm face | lm mouth | pix face | pix mouth | baseline mouth-3 r | "
               "baseline shape-5 r |", "|---|---|---|---|---|---|---|"]
     for lab, d in baseline_ratios(res0, best).items():

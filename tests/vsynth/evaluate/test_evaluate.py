@@ -8,7 +8,13 @@ from vsynth.codebook import build_codebook
 from vsynth.errors import VsynthError
 from vsynth.evaluate.baselines import DominanceBaseline, PhoneMeanBaseline, oracle_selections
 from vsynth.evaluate.metrics import MouthBasis, correlation, mean_ci, rms_pixels, rms_points
-from vsynth.evaluate.protocol import EvalSentence, Evaluator, Setting, default_settings
+from vsynth.evaluate.protocol import (
+    EvalSentence,
+    Evaluator,
+    Setting,
+    best_setting,
+    default_settings,
+)
 from vsynth.evaluate.report import plot_correlation, plot_rms, write_json, write_report
 from vsynth.geometry import apply_similarity
 from vsynth.synth import SynthesisOptions
@@ -163,3 +169,22 @@ def test_run_and_outputs(model, sentences, tmp_path):
                  res["settings"][-1])
     assert "c.png" in (tmp_path / "report.md").read_text()
     assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+def _row(label, corr, pix):
+    mode, c, n = label.split("_")
+    return {"setting": {"label": label, "kind": "synth", "mode": mode, "context": int(c[1:]),
+                        "n": int(n[1:])},
+            "summary": {"corr_mouth3_mean": {"mean": corr}, "rms_pixels_face": {"mean": 1.0},
+                        "rms_pixels_mouth": {"mean": pix}}}
+
+
+def test_best_setting_keeps_the_default_unless_another_is_really_better():
+    rows = [_row("shape_C1_n10", 0.709, 5.9), _row("separate_C1_n10", 0.706, 5.6),
+            _row("separate_C1_n5", 0.690, 5.0)]
+    default = SynthesisOptions(mode="separate", n_best=10, context=1)
+    assert best_setting({"settings": rows}, default=default)["setting"]["label"] == \
+        "separate_C1_n10"
+    rows[0]["summary"]["corr_mouth3_mean"]["mean"] = 0.72  # a clear winner
+    assert best_setting({"settings": rows}, default=default)["setting"]["label"] == \
+        "shape_C1_n10"
