@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vsynth.evaluate.protocol import TIE
 from vsynth.npzfile import atomic_path, atomic_write_bytes
 
 __all__ = ["targets", "TARGETS", "write_json", "plot_correlation", "plot_rms", "write_report",
@@ -242,7 +243,7 @@ def write_report(path, results: dict, best: dict, notes: str = "") -> None:
     res0 = next(iter(results.values()))[0]
     lines += ["## Best setting and baseline ratios", "",
               f"Best: `{best['setting']['label']}` ({json.dumps(best['setting'])}); the "
-              "synthesiser's default is kept when it is within 0.005 of the best.", "",
+              f"synthesiser's default is kept when it is within {TIE} of the best.", "",
               "| baseline | lm face | lm mouth | pix face | pix mouth | baseline mouth-3 r | "
               "baseline shape-5 r |", "|---|---|---|---|---|---|---|"]
     for lab, d in baseline_ratios(res0, best).items():
