@@ -6,8 +6,8 @@
 ``link/``               ``open_link(url)``: serial, UDP, loop, file transports
 ``tracking``            camera frames -> parameters (:class:`vsynth.fit.Tracker`, frames
                         downscaled to the model's size)
-``codec_table``         the codec table of a face model (both ends build the same)
 ``sender``              camera thread, drop-oldest queue, tracker, codec, link, STATUS
+                        (both ends code through :func:`vsynth.codec.coding_for_model`)
 ``receiver``            link, decoder, playout concealment, renderer, output
 ``linkkeeper``          a link that reopens itself
 ``record``              parameter-stream and raw-frame recordings

@@ -86,12 +86,11 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, cam
     """Assemble the pipeline from a checked configuration (injectable parts for tests)."""
     import cv2
 
-    from firmware_host.codec_table import table_for_model
     from firmware_host.linkkeeper import LinkKeeper
     from firmware_host.record import FrameRecorder, StreamRecorder
     from firmware_host.sender import CameraWorker, CapturePipeline, FrameQueue
     from firmware_host.tracking import FaceTracker
-    from vsynth.codec import Authenticator
+    from vsynth.codec import Authenticator, coding_for_model
 
     cv2.setNumThreads(1)
     c, t, lk, pl, rec = (cfg["camera"], cfg["tracker"], cfg["link"], cfg["pipeline"],
@@ -108,7 +107,8 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, cam
             tracker = FaceTracker(model, t["algorithm"], t["detector"] or None, t["scale"])
         except (OSError, ValueError) as e:
             raise ConfigError(f"tracker: {e}") from None
-    table = table_for_model(model, lk["bitrate"])
+    coding = coding_for_model(model, lk["bitrate"])
+    table = coding.table
     queue = FrameQueue(pl["queue"])
     usb = {"vendor": c["usb_vendor"], "product": c["usb_product"], "serial": c["usb_serial"]}
     camera = CameraWorker(c["url"], queue, stop, c["read_timeout"], c["reopen_interval"],
@@ -121,7 +121,7 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, cam
                                                   "table": table.hash})
     if rec["frames"]:
         frames = FrameRecorder(rec["frames"], table.fps, rec["frames_every"])
-    return CapturePipeline(tracker, table, camera, queue, link, notifier, stop,
+    return CapturePipeline(tracker, coding, camera, queue, link, notifier, stop,
                            bundle=lk["bundle"], hello_interval=lk["hello_interval"],
                            status_interval=pl["status_interval"],
                            auth=Authenticator(key, "sender") if key else None,

@@ -73,12 +73,11 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link
     """Assemble the receiver from a checked configuration."""
     import cv2
 
-    from firmware_host.codec_table import table_for_model
     from firmware_host.linkkeeper import LinkKeeper
     from firmware_host.outputs import open_output
     from firmware_host.receiver import ReceivePipeline
     from firmware_host.record import StreamRecorder
-    from vsynth.codec import Authenticator
+    from vsynth.codec import Authenticator, coding_for_model
     from vsynth.render import Renderer
 
     cv2.setNumThreads(1)
@@ -90,7 +89,8 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link
         bg = cv2.imread(m["background"], cv2.IMREAD_COLOR)
         if bg is None:
             raise ConfigError(f"model.background: cannot read image {m['background']}")
-    table = table_for_model(model, lk["bitrate"], o["fps"])
+    coding = coding_for_model(model, lk["bitrate"], o["fps"])
+    table = coding.table
     renderer = Renderer(model, (o["height"], o["width"]), bg)
     link = LinkKeeper(lk["url"], lk["reopen_interval"], opener=link_opener)
     recorder = None
@@ -99,7 +99,7 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link
                                   {"role": "receiver", "model_id": model.model_id,
                                    "fps": float(table.fps), "table": table.hash})
     out = output if output is not None else open_output(o["url"], o["fps"])
-    return ReceivePipeline(table, renderer, link, out, notifier, stop,
+    return ReceivePipeline(coding, renderer, link, out, notifier, stop,
                            playout=dict(cfg["playout"]),
                            auth=Authenticator(key, "receiver") if key else None,
                            recorder=recorder, fps=o["fps"], overlay=o["overlay"],

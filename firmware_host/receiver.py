@@ -42,7 +42,10 @@ class ReceivePipeline:
 
     Parameters
     ----------
-    table : CodecTable
+    coding : vsynth.codec.StreamCoding
+        Parameters <-> codec coordinates and the codec table
+        (:func:`vsynth.codec.coding_for_model`); frames are buffered in codec coordinates
+        and mapped back to parameters to be rendered and recorded.
     renderer : vsynth.render.Renderer
     link : LinkKeeper
     output : FrameSink
@@ -61,10 +64,12 @@ class ReceivePipeline:
         Stop after this many seconds in the link-lost state once frames had arrived.
     """
 
-    def __init__(self, table, renderer, link, output, notifier, stop, playout=None,
+    def __init__(self, coding, renderer, link, output, notifier, stop, playout=None,
                  auth=None, recorder=None, fps: float = 25.0, overlay: bool = True,
                  max_frames: int = 0, idle_exit: float = 0.0) -> None:
-        self.table, self.renderer, self.link, self.output = table, renderer, link, output
+        self.renderer, self.link, self.output = renderer, link, output
+        self.coding, self.table = coding, coding.table
+        table = coding.table
         self.notifier, self.stop = notifier, stop
         self.rx = Receiver(table, auth=auth)
         self._playout_args = dict(playout or {})
@@ -108,8 +113,8 @@ class ReceivePipeline:
                 for i, f in enumerate(ev.frames):
                     self._pending[ev.first_index + i] = (f, ev.timestamp_ms)
                     if self.recorder is not None:
-                        self.recorder.add(ev.first_index + i, ev.timestamp_ms / 1000.0, f,
-                                          True, arrival=arrival)
+                        self.recorder.add(ev.first_index + i, ev.timestamp_ms / 1000.0,
+                                          self.coding.inverse(f), True, arrival=arrival)
                 while len(self._pending) > 256:
                     del self._pending[min(self._pending)]
             elif isinstance(ev, LossEvent):
@@ -184,12 +189,12 @@ class ReceivePipeline:
                 img = self._last_img.copy()      # held / mean face: no need to render again
             else:
                 try:
-                    img = self.renderer.frame(params)
+                    img = self.renderer.frame(self.coding.inverse(params))
                 except Exception:           # never let one bad frame stop the display
                     self.stats["render_errors"] += 1
                     log.exception("rendering failed; showing the mean face")
                     params = self.table.mean
-                    img = self.renderer.frame(params)
+                    img = self.renderer.frame(self.coding.inverse(params))
                 self._last_params, self._last_img = params, img.copy()
             if self.overlay:
                 self._label(img, state)

@@ -248,7 +248,9 @@ class CapturePipeline:
     ----------
     tracker : object
         ``track(image) -> TrackedFrame`` (:class:`firmware_host.tracking.FaceTracker`).
-    table : CodecTable
+    coding : vsynth.codec.StreamCoding
+        Parameters <-> codec coordinates and the codec table
+        (:func:`vsynth.codec.coding_for_model`).
     camera : CameraWorker
     queue : FrameQueue
     link : LinkKeeper
@@ -263,12 +265,14 @@ class CapturePipeline:
     watchdog_while_missing : bool
     """
 
-    def __init__(self, tracker, table, camera: CameraWorker, queue: FrameQueue,
+    def __init__(self, tracker, coding, camera: CameraWorker, queue: FrameQueue,
                  link: LinkKeeper, notifier, stop: threading.Event, bundle: int = 1,
                  hello_interval: float = 2.0, status_interval: float = 1.0, auth=None,
                  recorder=None, frame_recorder=None, max_frames: int = 0,
                  watchdog_while_missing: bool = True) -> None:
-        self.tracker, self.table, self.camera, self.queue = tracker, table, camera, queue
+        self.tracker, self.camera, self.queue = tracker, camera, queue
+        self.coding, self.table = coding, coding.table
+        table = coding.table
         self.link, self.notifier, self.stop = link, notifier, stop
         self.status_interval = status_interval
         self.recorder, self.frame_recorder = recorder, frame_recorder
@@ -362,7 +366,7 @@ class CapturePipeline:
             return
         if r.converged:
             self._stamp = ts
-            packets = self.codec.push(r.params)
+            packets = self.codec.push(self.coding.forward(r.params))
             self._stamp = None
             self.stats["hellos"] += max(0, len(packets) - 1)
             self._send(packets)
@@ -380,7 +384,8 @@ class CapturePipeline:
             ok = (r.converged and dec is not None
                   and self.codec.last_first_index + len(dec) - 1 == idx)
             self.recorder.add(idx, ts, r.params, r.converged,
-                              {"decoded": dec[-1] if ok else np.full_like(r.params, np.nan)},
+                              {"decoded": self.coding.inverse(dec[-1]) if ok
+                               else np.full_like(r.params, np.nan)},
                               seq=f.seq, residual=r.residual)
         if self.frame_recorder is not None:
             self.frame_recorder.add(f.image)

@@ -9,11 +9,10 @@ import time
 import numpy as np
 
 from firmware_host import capture, receive
-from firmware_host.codec_table import table_for_model
 from firmware_host.config import CAPTURE_SCHEMA, RECEIVE_SCHEMA, defaults
 from firmware_host.notify import Notifier
 from firmware_host.outputs import FrameSink
-from vsynth.codec import FramesEvent, LossEvent, Receiver, StatusEvent
+from vsynth.codec import FramesEvent, LossEvent, Receiver, StatusEvent, coding_for_model
 
 
 def _apply(cfg, over):
@@ -80,7 +79,8 @@ class Watcher:
     def __init__(self, model_path, bitrate=1300.0):
         from vsynth.model import load_model
 
-        self.table = table_for_model(load_model(model_path), bitrate)
+        self.coding = coding_for_model(load_model(model_path), bitrate)
+        self.table = self.coding.table
         self.rx = Receiver(self.table)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
@@ -108,7 +108,7 @@ class Watcher:
                     self.status.append((time.monotonic(), ev.code, ev.text))
                 elif isinstance(ev, FramesEvent):
                     for i, f in enumerate(ev.frames):
-                        self.frames[ev.first_index + i] = f
+                        self.frames[ev.first_index + i] = self.coding.inverse(f)
                         self.arrival[ev.first_index + i] = time.monotonic()
                 elif isinstance(ev, LossEvent):
                     self.losses += 1

@@ -4,6 +4,8 @@ Pure computation (numpy, scipy, msgpack, stdlib): no device I/O.  The pieces, in
 order:
 
 ``table``      :class:`CodecTable` -- steps, priors and predictor, from the model
+``transform``  :class:`StreamCoding` -- parameters <-> decorrelated codec coordinates and
+               the table over them; :func:`coding_for_model` (both ends of a link)
 ``coder``      :class:`FrameEncoder` / :class:`FrameDecoder` -- frames <-> coded bytes
 ``packet``     the msgpack schema ``[version, kind, seq, timestamp_ms, payload]``
 ``auth``       :class:`Authenticator` (truncated HMAC-SHA256), :class:`ReplayWindow`
@@ -13,24 +15,24 @@ order:
 
 Wiring (sketch)::
 
-    table = CodecTable.build(model.id, np.sqrt(model.eigenvalues), weights=sensitivity,
-                             bitrate=1300, fps=25, mean=model.mean_params, train=track)
-    header, arrays = table.to_entries()          # store both in the model .npz
-    table = CodecTable.from_entries(header, arrays)   # on load (checks version and hash)
+    coding = coding_for_model(model, bitrate=1300)   # both ends, from the model file
+    table = coding.table                             # its hash travels in HELLO
 
     # capture box                                  # receiver
     tx = Sender(table, auth=auth, bundle=4)          rx = Receiver(table, auth=auth)
     for params in tracker:                           for pkt in link.recv(0.01):
-        for pkt in tx.push(params):                      for ev in rx.feed_datagram(pkt):
-            link.send(pkt)                                   if isinstance(ev, FramesEvent):
-    for pkt in link.recv(0):                                     play.push(ev.first_index,
-        for r in tx.handle(pkt):                                           ev.frames)
-            link.send(r)                             for r in rx.replies(): link.send(r)
-                                                     frame, state = play.pop()   # each tick
+        z = coding.forward(params)                       for ev in rx.feed_datagram(pkt):
+        for pkt in tx.push(z):                               if isinstance(ev, FramesEvent):
+            link.send(pkt)                                       play.push(ev.first_index,
+    for pkt in link.recv(0):                                               ev.frames)
+        for r in tx.handle(pkt):                     for r in rx.replies(): link.send(r)
+            link.send(r)                             z, state = play.pop()   # each tick
+                                                     params = coding.inverse(z)
 
-Store the table in the model file rather than rebuilding it on the receiver: the build is
-deterministic, but the hash covers float32 steps and rounded priors, and a different
-numpy/scipy could in principle round one of them differently.
+The table is rebuilt deterministically from the coding stored in the model's extras
+(:meth:`StreamCoding.to_extras`); the HELLO handshake compares table hashes, so two ends
+whose numpy rounded a float32 step differently refuse each other rather than decode
+garbage.
 """
 
 from vsynth.codec.auth import Authenticator, AuthError, ReplayWindow, initial_seq, parse_key
@@ -54,9 +56,10 @@ from vsynth.codec.playout import PlayoutBuffer, PlayoutState
 from vsynth.codec.stream import Event, FramesEvent, LossEvent, Receiver, Sender, StatusEvent
 from vsynth.codec.synthetic import smooth_trajectory
 from vsynth.codec.table import CODEC_VERSION, CodecTable
+from vsynth.codec.transform import StreamCoding, coding_for_model
 
 __all__ = [
-    "CODEC_VERSION", "CodecTable",
+    "CODEC_VERSION", "CodecTable", "StreamCoding", "coding_for_model",
     "FrameEncoder", "FrameDecoder", "measure_bits", "MAX_BUNDLE",
     "PACKET_VERSION", "MAX_PACKET", "STATUS_CODES", "Kind", "Packet", "Hello", "Frames",
     "KeyframeRequest", "Status", "PacketVersionError", "pack_packet", "unpack_packet",

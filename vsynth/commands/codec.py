@@ -11,9 +11,11 @@ first half, and reports payload bits a frame, on-the-wire bits a frame and the
 parameter-space SNR on the second half.
 
 ``fit`` measures the model's render Jacobian, fits the image-metric decorrelating stream
-coding of :mod:`vsynth.evaluate.stream.coding` on the tracks, calibrates its rate on them
-and writes a copy of the model with the coding in its extras (both ends of a link load it
-and build the same codec table); ``info`` prints the stream coding a model carries.
+coding of :mod:`vsynth.codec.transform` on the tracks (:mod:`vsynth.evaluate.stream.coding`),
+calibrates its rate on them and writes a copy of the model with the coding in its extras
+(atomically; the model id is unchanged, extras are not part of it); both ends of a link
+load it and build the same codec table.  ``info`` prints the coding a model gives the
+link (its stream coding, or the plain per-parameter fallback).
 """
 
 from __future__ import annotations
@@ -121,7 +123,7 @@ def _model(path):
 def run_fit(args) -> int:
     import numpy as np
 
-    from vsynth.evaluate.stream.coding import StreamCoding
+    from vsynth.evaluate.stream.coding import fit_coding
     from vsynth.evaluate.stream.sensitivity import render_jacobian, render_metric
     from vsynth.fit import load_track
 
@@ -129,23 +131,24 @@ def run_fit(args) -> int:
     tracks = [np.asarray(load_track(t).params, np.float32) for t in args.tracks]
     log.info("render Jacobian of %d parameters", model.n_params)
     G = render_metric(model, render_jacobian(model))
-    c = StreamCoding.fit(model, tracks, bitrate=args.bitrate, fps=args.fps, G=G,
-                         calibrate=False, keyframe_interval=args.keyframe_interval,
-                         offset=args.quant_offset)
     step = max(1, len(tracks) // max(1, args.calibrate_tracks))
-    c = c.calibrated(tracks[::step][: args.calibrate_tracks], args.bitrate, args.bundle)
+    c = fit_coding(model, tracks, bitrate=args.bitrate, fps=args.fps, G=G,
+                   bundle=args.bundle, calibrate_tracks=tracks[::step][: args.calibrate_tracks],
+                   keyframe_interval=args.keyframe_interval, offset=args.quant_offset)
     model.extras.update(c.to_extras())
-    model.save(args.out)
+    model.save(args.out, float16=args.float16)
     print(json.dumps({"model_id": model.model_id, "table_model_id": c.table.model_id,
                       "table_hash": c.table.hash, "build": c.build, "out": str(args.out)}))
     return 0
 
 
 def run_info(args) -> int:
-    from vsynth.evaluate.stream.coding import StreamCoding
+    from vsynth.codec.transform import StreamCoding, coding_for_model
     model = _model(args.model)
-    c = StreamCoding.from_model(model)
-    print(json.dumps({"model_id": model.model_id, "table_model_id": c.table.model_id,
+    c = coding_for_model(model)
+    print(json.dumps({"model_id": model.model_id,
+                      "coding": "stream" if StreamCoding.in_extras(model.extras) else "plain",
+                      "table_model_id": c.table.model_id,
                       "table_hash": c.table.hash, "build": c.build,
                       "table_info": c.table.info}, indent=1))
     return 0
@@ -186,9 +189,11 @@ def register(subparsers) -> None:
                    help="tracks coded to calibrate the rate (30)")
     f.add_argument("--quant-offset", type=float, default=0.3,
                    help="quantiser rounding offset (default 0.3)")
+    f.add_argument("--float16", action="store_true",
+                   help="store the appearance basis as float16 (as the bundled model)")
     common(f)
     f.set_defaults(func=run_fit)
-    i = sub.add_parser("info", help="print the stream coding a model carries")
+    i = sub.add_parser("info", help="print the coding a model gives the link")
     i.add_argument("-m", "--model", help="model file (default: the bundled speaker)")
     i.set_defaults(func=run_info)
     p.set_defaults(func=lambda a: (p.print_help(), 2)[1])

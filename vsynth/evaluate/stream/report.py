@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vsynth.evaluate.stream.coding import StreamCoding
+from vsynth.evaluate.stream.coding import fit_coding
 from vsynth.evaluate.stream.compare import interpolate_rate, pool, summarise_setting
 from vsynth.evaluate.stream.ratequality import (
     Clip,
@@ -70,10 +70,9 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     G = render_metric(model, render_jacobian(model))
     kw = {"keyframe_interval": a.keyframe_interval, "offset": a.quant_offset}
     cal = train[: a.calibrate_tracks]
-    coding = StreamCoding.fit(model, train, bitrate=operating, G=G, bundle=a.bundle,
-                              calibrate=False, **kw)
     # Calibrate on a subset (the range coder is pure Python); same basis and spreads.
-    coding = coding.calibrated(cal, operating, a.bundle)
+    coding = fit_coding(model, train, bitrate=operating, G=G, bundle=a.bundle,
+                        calibrate_tracks=cal, **kw)
     factor = coding.build["bitrate"] / operating
     renderer = Renderer(model, size=clips[0].size)
     refs: dict = {}
@@ -92,9 +91,8 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     op_kf50 = evaluate_coding(model, clips, dep, bundle=a.bundle, refs=refs,
                               renderer=renderer, wire_bundles=(1, 4))
     # Per-parameter coding (no metric whitening, no decorrelation), same rate target.
-    diag = StreamCoding.fit(model, train, bitrate=operating, G=G, metric="diag",
-                            basis="identity", calibrate=False, **kw)
-    diag = diag.calibrated(cal, operating, a.bundle)
+    diag = fit_coding(model, train, bitrate=operating, G=G, metric="diag",
+                      basis="identity", bundle=a.bundle, calibrate_tracks=cal, **kw)
     op_diag = evaluate_coding(model, clips, diag, bundle=a.bundle, refs=refs,
                               renderer=renderer, wire_bundles=())
     # Unquantised rendering's own mouth motion against the source (the ceiling).

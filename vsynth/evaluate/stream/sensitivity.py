@@ -8,22 +8,20 @@ differences at the model's mean face.  The perturbed face is drawn over the mean
 own rendering, so a moving outline changes pixels the way it does over a real
 background frame of the speaker.
 
-:mod:`vsynth.evaluate.stream.coding` turns the weights into the stream's codec table.
+:mod:`vsynth.evaluate.stream.coding` fits the stream coding
+(:mod:`vsynth.codec.transform`) from the metric.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from vsynth.codec.transform import PHOTO_STD, POSE_STD, model_spread
 from vsynth.model import FaceModel
 
 __all__ = ["render_sensitivity", "render_jacobian", "render_metric", "luma", "default_spread",
            "track_spread", "POSE_STD", "PHOTO_STD"]
 
-#: Spread of the pose ``(a, b, tx, ty)`` when no tracks were measured (as the capture box).
-POSE_STD = (0.05, 0.05, 8.0, 8.0)
-#: Spread of the photometric ``(alpha, beta)`` when no tracks were measured.
-PHOTO_STD = (5.0, 10.0)
 
 _Y = np.array([0.114, 0.587, 0.299], np.float32)   # BT.601 luma weights of B, G, R
 
@@ -40,8 +38,7 @@ def default_spread(model: FaceModel) -> np.ndarray:
     -------
     std : ndarray of float64, shape (n_params,)
     """
-    return np.concatenate([POSE_STD, PHOTO_STD, np.sqrt(model.shape.pca.variances),
-                           np.sqrt(model.appearance.pca.variances)]).astype(np.float64)
+    return model_spread(model)
 
 
 def _default_steps(model: FaceModel) -> np.ndarray:

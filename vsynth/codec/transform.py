@@ -1,0 +1,374 @@
+"""Parameters <-> codec coordinates: the stream coding both ends build from the model file.
+
+The codec codes each coordinate of a frame separately (dead-zone quantiser, adaptive
+binary contexts per coordinate) with one step per coordinate.  Face parameters are a poor
+choice of coordinates for that: their effects on the image are not orthogonal (pose scale
+and the first shape mode both scale the face), and they move together (opening the mouth
+moves several shape and appearance modes at once).  :class:`StreamCoding` therefore maps
+a parameter vector ``x`` to codec coordinates
+
+    ``z = (x - origin) @ F``,   ``F = L B``,   ``G = L L^T``,
+
+``G`` the image metric of the model (``e^T G e`` is the mean squared luma change of a
+parameter error ``e``; measured by :func:`vsynth.evaluate.stream.sensitivity.render_metric`,
+which needs the renderer, so it is an *input* here), ``L`` its whitening (an error of
+``|e|`` in any ``z`` coordinate costs the same image MSE) and ``B`` the orthonormal
+eigenbasis (Karhunen-Loeve transform) of the frame-to-frame differences of
+``(x - origin) @ L`` on training tracks.  The codec table is built over ``z`` with unit
+weights: every coordinate gets the same step, the image-MSE optimal high-rate allocation.
+
+The map, spreads and build settings are stored in a model's ``extras``
+(:meth:`StreamCoding.to_extras`, keys ``stream_*``); :func:`coding_for_model` rebuilds the
+identical coding from them on both ends of a link, or falls back to the plain
+per-parameter coding (identity map, PCA spreads and fixed pose spreads) when the model
+carries none.  The table's ``model_id`` is ``"<model id>:<digest of the map>"``, so a
+receiver holding another map refuses the stream at the handshake (its table hash
+differs anyway).
+
+This module depends on numpy and the codec only; a model is used through a few duck-typed
+attributes (see :func:`coding_for_model`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vsynth.codec.coder import measure_bits
+from vsynth.codec.table import CodecTable
+from vsynth.errors import CodecError
+
+__all__ = ["StreamCoding", "coding_for_model", "model_spread", "EXTRAS_PREFIX", "POSE_STD",
+           "PHOTO_STD"]
+
+EXTRAS_PREFIX = "stream_"
+#: Spread of the pose ``(a, b, tx, ty)`` when no tracks were measured (a head-mounted
+#: camera keeps the face nearly still).
+POSE_STD = (0.05, 0.05, 8.0, 8.0)
+#: Spread of the photometric ``(alpha, beta)`` when no tracks were measured.
+PHOTO_STD = (5.0, 10.0)
+_KEYS = ("origin", "matrix", "z_std", "z_delta_std", "build")
+#: Build settings a stored coding may carry (anything else is refused).
+_BUILD_KEYS = {"bitrate", "bitrate_requested", "fps", "offset", "keyframe_interval", "leak",
+               "momentum", "rho", "clip_sigmas"}
+
+
+def _fix_signs(b: np.ndarray) -> np.ndarray:
+    """Make each column's largest-magnitude entry positive (a deterministic basis)."""
+    idx = np.argmax(np.abs(b), axis=0)
+    s = np.sign(b[idx, np.arange(b.shape[1])])
+    s[s == 0] = 1.0
+    return b * s
+
+
+def model_spread(model) -> np.ndarray:
+    """Parameter spreads from the model alone: fixed pose/photometric spreads, then the
+    square roots of the shape and appearance PCA variances.
+
+    Parameters
+    ----------
+    model : FaceModel
+        Uses ``model.shape.pca.variances``, ``model.appearance.pca.variances`` and
+        ``model.n_params``.
+
+    Returns
+    -------
+    std : ndarray of float64, shape (n_params,)
+    """
+    std = np.concatenate([POSE_STD, PHOTO_STD, np.sqrt(model.shape.pca.variances),
+                          np.sqrt(model.appearance.pca.variances)]).astype(np.float64)
+    if std.size != model.n_params:
+        raise CodecError(f"model layout has {model.n_params} parameters, the spreads "
+                         f"{std.size}")
+    return std
+
+
+@dataclass(frozen=True, eq=False)
+class StreamCoding:
+    """Parameters <-> codec coordinates, and the codec table over those coordinates.
+
+    Attributes
+    ----------
+    table : CodecTable
+        Over ``z`` (mean 0); its ``model_id`` is ``"<model id>:<digest>"``.
+    origin : ndarray, shape (n_params,)
+        The model's mean face.
+    matrix : ndarray, shape (n_params, n_params)
+        ``F``: ``z = (x - origin) @ F``.
+    z_std, z_delta_std : ndarray, shape (n_params,)
+        Spreads of ``z`` and of its frame-to-frame differences the table was built from.
+    build : dict
+        :meth:`CodecTable.build` settings besides the spreads (``bitrate`` is the
+        rate-model target; ``bitrate_requested`` the payload rate it was calibrated for).
+    """
+
+    table: CodecTable
+    origin: np.ndarray
+    matrix: np.ndarray
+    z_std: np.ndarray
+    z_delta_std: np.ndarray
+    build: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_inv", np.linalg.inv(self.matrix))
+
+    @property
+    def n_params(self) -> int:
+        return int(self.origin.size)
+
+    # --- the map ---------------------------------------------------------------------------
+    def forward(self, x: np.ndarray) -> np.ndarray:
+        """Parameters (..., n_params) -> codec coordinates (..., n_params) float32."""
+        return ((np.asarray(x, np.float64) - self.origin) @ self.matrix).astype(np.float32)
+
+    def inverse(self, z: np.ndarray) -> np.ndarray:
+        """Codec coordinates (..., n_params) -> parameters (..., n_params) float32."""
+        return (self.origin + np.asarray(z, np.float64) @ self._inv).astype(np.float32)
+
+    @staticmethod
+    def _digest(origin: np.ndarray, matrix: np.ndarray) -> str:
+        h = hashlib.sha256()
+        for a in (origin, matrix):
+            h.update(np.ascontiguousarray(a, "<f8").tobytes())
+        return h.hexdigest()[:8]
+
+    # --- construction ----------------------------------------------------------------------
+    @classmethod
+    def _make(cls, model_id: str, origin, matrix, z_std, z_dstd, build: dict) -> StreamCoding:
+        origin, matrix = np.asarray(origin, np.float64), np.asarray(matrix, np.float64)
+        z_std, z_dstd = np.asarray(z_std, np.float64), np.asarray(z_dstd, np.float64)
+        n = origin.size
+        if matrix.shape != (n, n) or z_std.shape != (n,) or z_dstd.shape != (n,):
+            raise CodecError("stream coding: inconsistent shapes")
+        for name, a in (("origin", origin), ("matrix", matrix), ("z_std", z_std),
+                        ("z_delta_std", z_dstd)):
+            if not np.all(np.isfinite(a)):
+                raise CodecError(f"stream coding: {name} is not finite")
+        if abs(np.linalg.det(matrix)) < 1e-300 or np.linalg.cond(matrix) > 1e12:
+            raise CodecError("stream coding: the matrix is singular")
+        bad = sorted(set(build) - _BUILD_KEYS)
+        if bad:
+            raise CodecError(f"stream coding: unknown build settings {bad}")
+        kw = {k: v for k, v in build.items() if k != "bitrate_requested"}
+        table = CodecTable.build(f"{model_id}:{cls._digest(origin, matrix)}", z_std,
+                                 delta_std=z_dstd, **kw)
+        return cls(table, origin, matrix, z_std, z_dstd, dict(build))
+
+    @classmethod
+    def plain(cls, model_id: str, origin: np.ndarray, param_std: np.ndarray,
+              bitrate: float = 1300.0, fps: float = 25.0, **build_kw) -> StreamCoding:
+        """Per-parameter coding: identity map, spreads ``param_std``, frame-to-frame
+        spreads from the table's default correlation model (``rho``)."""
+        origin = np.asarray(origin, np.float64)
+        std = np.asarray(param_std, np.float64)
+        rho = float(build_kw.pop("rho", 0.95))
+        dstd = std * np.sqrt(2.0 * (1.0 - rho))
+        return cls._make(model_id, origin, np.eye(origin.size), std, dstd,
+                         {"bitrate": float(bitrate), "fps": float(fps), **build_kw})
+
+    @classmethod
+    def from_metric(cls, model_id: str, origin: np.ndarray, G: np.ndarray,
+                    tracks: list[np.ndarray], floor_std: np.ndarray | None = None,
+                    bitrate: float = 1300.0, fps: float = 25.0, metric: str = "full",
+                    basis: str = "klt", **build_kw) -> StreamCoding:
+        """Fit the map on training tracks, given the model's image metric.
+
+        Parameters
+        ----------
+        model_id : str
+        origin : ndarray, shape (n_params,)
+            The mean face.
+        G : ndarray, shape (n_params, n_params)
+            Image metric (symmetric positive semi-definite).
+        tracks : list of ndarray, each (n_frames, n_params)
+            Training tracks of the speaker (not the clips the coding is evaluated on).
+        floor_std : ndarray, shape (n_params,), optional
+            Model-only parameter spreads: the spread of each ``z`` coordinate is at least
+            what they imply (so the clip range covers other sessions).
+        bitrate, fps : float
+            Rate-model target (bit/s) and frame rate.
+        metric : {"full", "diag"}
+            Whiten the full metric or only scale by ``sqrt(diag(G))``.
+        basis : {"klt", "identity"}
+            Decorrelate the frame-to-frame differences, or not.
+        **build_kw
+            :meth:`CodecTable.build` settings (``offset``, ``leak``, ``keyframe_interval``).
+
+        Returns
+        -------
+        StreamCoding
+        """
+        G = np.asarray(G, np.float64)
+        n = G.shape[0]
+        if G.shape != (n, n) or not np.all(np.isfinite(G)):
+            raise CodecError("stream coding: G must be a finite square matrix")
+        if metric == "full":
+            g = G + np.eye(n) * (1e-6 * np.trace(G) / n)
+            ev, V = np.linalg.eigh(g)
+            L = (V * np.sqrt(np.maximum(ev, 0.0))) @ V.T   # symmetric square root
+        elif metric == "diag":
+            L = np.diag(np.sqrt(np.maximum(np.diag(G), 1e-12)))
+        else:
+            raise ValueError(f"metric must be 'full' or 'diag', not {metric!r}")
+        origin = np.asarray(origin, np.float64)
+        u = [(np.asarray(t, np.float64) - origin) @ L for t in tracks]
+        d = np.concatenate([np.diff(a, axis=0) for a in u])
+        if basis == "klt":
+            ev, vec = np.linalg.eigh(d.T @ d / len(d))
+            B = _fix_signs(vec[:, np.argsort(ev)[::-1]])
+        elif basis == "identity":
+            B = np.eye(n)
+        else:
+            raise ValueError(f"basis must be 'klt' or 'identity', not {basis!r}")
+        F = L @ B
+        z = np.concatenate(u) @ B
+        dz = d @ B
+        z_std = np.sqrt(np.mean(z ** 2, axis=0))
+        if floor_std is not None:
+            z_std = np.maximum(z_std, np.sqrt((np.asarray(floor_std) ** 2) @ (F ** 2)))
+        z_dstd = np.sqrt(np.mean(dz ** 2, axis=0))
+        build = {"bitrate": float(bitrate), "fps": float(fps), **build_kw}
+        return cls._make(model_id, origin, F, z_std, z_dstd, build)
+
+    def with_build(self, **changes) -> StreamCoding:
+        """The same map with other :meth:`CodecTable.build` settings (e.g. ``bitrate``)."""
+        base = self.table.model_id.rsplit(":", 1)[0]
+        return self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
+                          {**self.build, **changes})
+
+    def at_rate(self, bitrate: float) -> StreamCoding:
+        """This coding with the calibrated rate-model target rescaled to ``bitrate``
+        (payload bit/s); itself when ``bitrate`` is the one it was calibrated for."""
+        req = float(self.build.get("bitrate_requested", self.build["bitrate"]))
+        if float(bitrate) == req:
+            return self
+        return self.with_build(bitrate=self.build["bitrate"] * float(bitrate) / req,
+                               bitrate_requested=float(bitrate))
+
+    def calibrated(self, tracks: list[np.ndarray], bitrate: float, bundle: int = 4,
+                   iterations: int = 7) -> StreamCoding:
+        """This coding with the rate-model target bisected (in ``log2``) so that the
+        *measured* payload rate of ``tracks`` (bundles of ``bundle`` frames) is at most
+        ``bitrate``; ``build["bitrate_requested"]`` records ``bitrate``."""
+        zt = [self.forward(t) for t in tracks]
+        n = sum(len(t) for t in zt)
+        fps = self.table.fps
+
+        def make(target: float) -> StreamCoding:
+            return self.with_build(bitrate=float(target), bitrate_requested=float(bitrate))
+
+        def measured(target: float) -> float:
+            t = make(target).table
+            return sum(measure_bits(t, x, bundle=bundle) * len(x) for x in zt) / n * fps
+
+        lo, hi = np.log2(bitrate) - 1.0, np.log2(bitrate) + 1.5
+        while measured(2 ** lo) > bitrate and lo > -10:
+            lo -= 1.0
+        while measured(2 ** hi) <= bitrate and hi < 30:
+            hi += 1.0
+        for _ in range(iterations):
+            mid = 0.5 * (lo + hi)
+            if measured(2 ** mid) <= bitrate:
+                lo = mid
+            else:
+                hi = mid
+        return make(float(2 ** lo))
+
+    # --- persistence -----------------------------------------------------------------------
+    def to_extras(self) -> dict[str, np.ndarray]:
+        """Arrays for ``model.extras`` (prefixed ``stream_``) that :meth:`from_extras` reads.
+
+        The build settings are stored as a JSON string in a uint8 array.
+        """
+        meta = json.dumps(self.build, sort_keys=True).encode()
+        return {f"{EXTRAS_PREFIX}origin": self.origin, f"{EXTRAS_PREFIX}matrix": self.matrix,
+                f"{EXTRAS_PREFIX}z_std": self.z_std,
+                f"{EXTRAS_PREFIX}z_delta_std": self.z_delta_std,
+                f"{EXTRAS_PREFIX}build": np.frombuffer(meta, np.uint8).copy()}
+
+    @staticmethod
+    def in_extras(extras) -> bool:
+        """Whether ``extras`` carries a stream coding (all of its ``stream_*`` keys)."""
+        return all(f"{EXTRAS_PREFIX}{k}" in extras for k in _KEYS)
+
+    @classmethod
+    def from_extras(cls, model_id: str, extras, bitrate: float | None = None,
+                    fps: float | None = None) -> StreamCoding:
+        """Rebuild the coding stored by :meth:`to_extras`.
+
+        Parameters
+        ----------
+        model_id : str
+        extras : mapping of str to ndarray
+        bitrate : float, optional
+            Rescale the calibrated rate-model target to this payload rate (bit/s).
+        fps : float, optional
+            Build the table for this frame rate instead of the stored one.
+
+        Raises
+        ------
+        CodecError
+            When keys are missing or inconsistent.
+        """
+        try:
+            arr = {k: np.asarray(extras[f"{EXTRAS_PREFIX}{k}"]) for k in _KEYS}
+        except KeyError as e:
+            raise CodecError(f"model {model_id} has no stream coding ({e} missing "
+                             "from its extras)") from e
+        try:
+            b = arr.pop("build")
+            if b.dtype != np.uint8 or b.ndim != 1 or b.size > 4096:
+                raise ValueError("not a short uint8 string")
+            build = json.loads(bytes(b).decode())
+            if not isinstance(build, dict) or "bitrate" not in build:
+                raise ValueError("not a settings object with a bitrate")
+        except (ValueError, UnicodeDecodeError) as e:
+            raise CodecError(f"model {model_id}: stream coding settings unreadable ({e})"
+                             ) from e
+        if fps is not None and float(fps) != float(build.get("fps", 25.0)):
+            build["fps"] = float(fps)
+        try:
+            c = cls._make(model_id, arr["origin"], arr["matrix"], arr["z_std"],
+                          arr["z_delta_std"], build)
+        except (TypeError, ValueError) as e:
+            raise CodecError(f"model {model_id}: bad stream coding ({e})") from e
+        return c if bitrate is None else c.at_rate(bitrate)
+
+    @classmethod
+    def from_model(cls, model, bitrate: float | None = None,
+                   fps: float | None = None) -> StreamCoding:
+        """:meth:`from_extras` of ``model.extras`` (raises when it carries none)."""
+        return cls.from_extras(model.model_id, model.extras, bitrate, fps)
+
+
+def coding_for_model(model, bitrate: float | None = None, fps: float | None = None
+                     ) -> StreamCoding:
+    """The coding both ends of a link build for ``model``.
+
+    The stream coding stored in the model's extras when it carries one (rescaled to
+    ``bitrate`` when given and different from the one it was calibrated for), otherwise
+    the plain per-parameter coding (:meth:`StreamCoding.plain` with :func:`model_spread`)
+    at ``bitrate`` (default 1300 bit/s).  Deterministic: the same model file and
+    arguments give the same table hash.
+
+    Parameters
+    ----------
+    model : FaceModel
+        Uses ``model_id``, ``extras``, ``mean_params()`` and, for the fallback,
+        :func:`model_spread`'s attributes.
+    bitrate : float, optional
+    fps : float, optional
+        Frame rate (default: the stored one, or 25).
+
+    Returns
+    -------
+    StreamCoding
+    """
+    if StreamCoding.in_extras(model.extras):
+        return StreamCoding.from_model(model, bitrate, fps)
+    return StreamCoding.plain(model.model_id, model.mean_params(), model_spread(model),
+                              bitrate=1300.0 if bitrate is None else float(bitrate),
+                              fps=25.0 if fps is None else float(fps))
