@@ -122,7 +122,7 @@ def main() -> None:
     ap.add_argument("--keyframe-interval", type=int, default=75,
                     help="stream keyframe interval (75: one a clip, as the video codecs)")
     ap.add_argument("--bundle", type=int, default=4, help="frames a FRAMES packet")
-    ap.add_argument("--quant-offset", type=float, default=0.3,
+    ap.add_argument("--quant-offset", type=float, default=0.25,
                     help="quantiser rounding offset (dead zone (1 - offset) steps; the "
                          "codec's default is 0.4)")
     ap.add_argument("--jobs", type=int, default=2)

@@ -34,8 +34,8 @@ from collections import OrderedDict
 import numpy as np
 
 from vsynth.codec.quantise import quantise
-from vsynth.codec.rangecoder import RangeDecoder, RangeEncoder
-from vsynth.codec.table import N_DELTA_CTX, N_INTRA_CTX, CodecTable
+from vsynth.codec.rangecoder import PROB_BITS, RangeDecoder, RangeEncoder
+from vsynth.codec.table import N_DELTA_CTX, N_INTRA_CTX, PRIOR_ONE, CodecTable
 from vsynth.errors import CodecError
 
 __all__ = ["FrameEncoder", "FrameDecoder", "measure_bits", "train_priors", "MAX_BUNDLE",
@@ -45,6 +45,12 @@ MAX_BUNDLE = 64
 MAX_BACK = 4096     # furthest reference (in frames) a bundle may name
 _UNARY = 14
 _MAX_GAMMA = 30
+_PRIOR_SHIFT = PROB_BITS - 15   # table priors are in 1/32768 units
+
+
+def _probs(prior: np.ndarray) -> list[int]:
+    """A table prior (1/32768 units) as the range coder's adaptive models."""
+    return (prior.ravel().astype(np.int64) << _PRIOR_SHIFT).tolist()
 
 
 class _State:
@@ -57,8 +63,8 @@ class _State:
         self.prev = table.mean.astype(np.float64)
         self.prev2 = self.prev.copy()
         self.prev_q = [0] * n
-        self.pd = table.prior_delta.ravel().tolist()
-        self.pi = table.prior_intra.ravel().tolist()
+        self.pd = _probs(table.prior_delta)
+        self.pi = _probs(table.prior_intra)
         self.valid = False
 
     def copy(self) -> _State:
@@ -74,8 +80,8 @@ def _predict(table: CodecTable, st: _State) -> np.ndarray:
 
 
 def _key_reset(table: CodecTable, st: _State) -> None:
-    st.pd = table.prior_delta.ravel().tolist()
-    st.pi = table.prior_intra.ravel().tolist()
+    st.pd = _probs(table.prior_delta)
+    st.pi = _probs(table.prior_intra)
     st.prev_q = [0] * table.n_params
 
 
@@ -392,7 +398,7 @@ class _Counter:
         pass
 
 
-def train_priors(table: CodecTable, frames: np.ndarray, weight: float = 8.0) -> CodecTable:
+def train_priors(table: CodecTable, frames, weight: float = 8.0) -> CodecTable:
     """A copy of ``table`` whose context priors are fitted to ``frames``.
 
     The frames are coded with the table's steps and keyframe interval and every context's
@@ -402,7 +408,8 @@ def train_priors(table: CodecTable, frames: np.ndarray, weight: float = 8.0) -> 
     Parameters
     ----------
     table : CodecTable
-    frames : ndarray, shape (n_frames, n_params)
+    frames : ndarray, shape (n_frames, n_params), or list of such arrays
+        One track, or several (each starts with a keyframe, as a clip does).
     weight : float
         Pseudo-count of the model prior.
 
@@ -412,21 +419,26 @@ def train_priors(table: CodecTable, frames: np.ndarray, weight: float = 8.0) -> 
     """
     import dataclasses
 
-    x = np.asarray(frames, dtype=np.float64)
-    if x.ndim != 2 or x.shape[1] != table.n_params:
-        raise CodecError(f"frames must have shape (n, {table.n_params})")
+    tracks = [frames] if isinstance(frames, np.ndarray) else list(frames)
     m, c = table.mean.astype(np.float64), table.clip.astype(np.float64)
-    x = np.clip(x, m - c, m + c)
-    st = _State(table)
     cnt = _Counter(table.prior_delta.size, table.prior_intra.size)
-    for i in range(x.shape[0]):
-        _code_frame(table, st, i % table.keyframe_interval == 0, cnt, x[i])
+    n_frames = 0
+    for fr in tracks:
+        x = np.asarray(fr, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != table.n_params:
+            raise CodecError(f"frames must have shape (n, {table.n_params})")
+        x = np.clip(x, m - c, m + c)
+        st = _State(table)
+        for i in range(x.shape[0]):
+            _code_frame(table, st, i % table.keyframe_interval == 0, cnt, x[i])
+        n_frames += x.shape[0]
 
     def fit(prior: np.ndarray, counts: np.ndarray) -> np.ndarray:
-        p = prior.ravel().astype(np.float64) / 2048.0
+        p = prior.ravel().astype(np.float64) / PRIOR_ONE
         p0 = (counts[:, 0] + weight * p) / (counts.sum(axis=1) + weight)
-        return np.clip(np.rint(p0 * 2048), 32, 2016).astype(np.uint16).reshape(prior.shape)
+        return np.clip(np.rint(p0 * PRIOR_ONE), 64, PRIOR_ONE - 64).astype(
+            np.uint16).reshape(prior.shape)
 
-    info = dict(table.info, priors_trained_on=int(x.shape[0]))
+    info = dict(table.info, priors_trained_on=int(n_frames))
     return dataclasses.replace(table, prior_delta=fit(table.prior_delta, cnt.delta),
                                prior_intra=fit(table.prior_intra, cnt.intra), info=info)

@@ -1,8 +1,11 @@
 """A small adaptive binary range coder (the LZMA design, trimmed for short packets).
 
 Each binary decision is coded with an adaptive probability ``p0`` (the probability of a 0
-bit) held as an 11-bit integer in ``[1, 2047]``; after each bit the model moves towards
-what was seen by ``1/32`` of the remaining distance (``SHIFT = 5``).  The coder state is a
+bit) held as a 15-bit integer in ``[1, 32767]``; after each bit the model moves towards
+what was seen by ``1/32`` of the remaining distance (``SHIFT = 5``).  LZMA's 11 bits
+saturate at ``p0 = 2017/2048``, so a decision that is (almost) always 0 -- the zero flag
+of a coordinate that is never coded -- still costs 0.022 bits; at 15 bits it saturates
+at ``1 - 31/32768`` (0.0014 bits).  The coder state is a
 32-bit ``range`` and a 33-bit ``low`` with LZMA's cache/carry byte output.
 
 Differences from LZMA, both to save bytes on packets of a few dozen bytes:
@@ -12,9 +15,10 @@ Differences from LZMA, both to save bytes on packets of a few dozen bytes:
   up to 4 trailing zero bytes are not written; the decoder reads zeros past the end.
 
 A decoder that needs more than :data:`MAX_OVERRUN` zero bytes past the end of its input
-raises :class:`~vsynth.errors.CodecError` (a truncated or corrupt stream); so do
-probabilities outside ``[1, 2047]``.  Decoding never loops without consuming symbols: the
-caller decides how many decisions to read.
+raises :class:`~vsynth.errors.CodecError` (a truncated or corrupt stream); the initial
+probabilities come from a validated :class:`~vsynth.codec.CodecTable` (``[1, 32767]``).
+Decoding never loops without consuming symbols: the caller decides how many decisions to
+read.
 """
 
 from __future__ import annotations
@@ -23,8 +27,8 @@ from vsynth.errors import CodecError
 
 __all__ = ["PROB_BITS", "PROB_ONE", "SHIFT", "MAX_OVERRUN", "RangeEncoder", "RangeDecoder"]
 
-PROB_BITS = 11
-PROB_ONE = 1 << PROB_BITS  # 2048
+PROB_BITS = 15
+PROB_ONE = 1 << PROB_BITS  # 32768
 SHIFT = 5
 MAX_OVERRUN = 4
 _TOP = 1 << 24
@@ -35,7 +39,7 @@ class RangeEncoder:
     """Encode binary decisions; :meth:`finish` returns the bytes.
 
     Models are plain Python ``list`` of int probabilities that the encoder updates in
-    place (``probs[i]`` is the probability of a 0 bit, in units of 1/2048).
+    place (``probs[i]`` is the probability of a 0 bit, in units of ``1/PROB_ONE``).
     """
 
     __slots__ = ("low", "range", "cache", "cache_size", "out")

@@ -34,15 +34,16 @@ from vsynth.errors import CodecError
 
 __all__ = ["CODEC_VERSION", "N_DELTA_CTX", "N_INTRA_CTX", "CodecTable"]
 
-CODEC_VERSION = 1
+CODEC_VERSION = 2   # 2: 15-bit probabilities and priors
 N_DELTA_CTX = 9   # zero|prev0, zero|prev!=0, sign|prev 0/+/-, |q|>1, >2, >3, >=4
 N_INTRA_CTX = 6   # zero, sign, |q|>1, >2, >3, >=4
 _GRID = 16        # steps per octave of the global step D
+PRIOR_ONE = 1 << 15   # priors are P(bit = 0) in 1/32768 units (the range coder's)
 _KIND = "codec_table"
 
 
 def _priors(pmf: np.ndarray, n_ctx: int) -> np.ndarray:
-    """Initial 11-bit P(bit = 0) for each context, from a magnitude pmf (n_params, n_bins)."""
+    """Initial 15-bit P(bit = 0) for each context, from a magnitude pmf (n_params, n_bins)."""
     n = pmf.shape[0]
     tail = np.cumsum(pmf[:, ::-1], axis=1)[:, ::-1]            # P(|q| >= m)
     stop = np.empty((n, 4))
@@ -55,7 +56,7 @@ def _priors(pmf: np.ndarray, n_ctx: int) -> np.ndarray:
     else:
         cols = [p_zero, np.full(n, 0.5), *stop.T]
     p = np.stack(cols, axis=1)
-    return np.clip(np.rint(p * 2048), 32, 2016).astype(np.uint16)
+    return np.clip(np.rint(p * PRIOR_ONE), 512, PRIOR_ONE - 512).astype(np.uint16)
 
 
 def _h_pmf(pmf_row: np.ndarray, k: int) -> np.ndarray:
@@ -144,7 +145,7 @@ class CodecTable:
     clip : ndarray of float32, shape (n_params,)
         The encoder clips ``|x - mean|`` to this; the decoder refuses frames beyond it.
     prior_delta : ndarray of uint16, shape (n_params, N_DELTA_CTX)
-        Initial P(bit = 0) (1/2048 units) of the delta-frame contexts.
+        Initial P(bit = 0) (1/32768 units) of the delta-frame contexts.
     prior_intra : ndarray of uint16, shape (n_params, N_INTRA_CTX)
         The same for keyframes.
     offset : float
@@ -210,8 +211,8 @@ class CodecTable:
             raise CodecError("codec table: intra_shift above 24")
         for name in ("prior_delta", "prior_intra"):
             p = getattr(self, name)
-            if p.min() < 1 or p.max() > 2047:
-                raise CodecError(f"codec table: {name} outside [1, 2047]")
+            if p.min() < 1 or p.max() > PRIOR_ONE - 1:
+                raise CodecError(f"codec table: {name} outside [1, {PRIOR_ONE - 1}]")
         object.__setattr__(self, "_hash", self._compute_hash())
 
     @property

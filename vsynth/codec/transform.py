@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vsynth.codec.coder import measure_bits
+from vsynth.codec.coder import measure_bits, train_priors
 from vsynth.codec.table import CodecTable
 from vsynth.errors import CodecError
 
@@ -51,6 +51,7 @@ POSE_STD = (0.05, 0.05, 8.0, 8.0)
 #: Spread of the photometric ``(alpha, beta)`` when no tracks were measured.
 PHOTO_STD = (5.0, 10.0)
 _KEYS = ("origin", "matrix", "z_std", "z_delta_std", "build")
+_PRIOR_KEYS = ("prior_delta", "prior_intra")
 #: Build settings a stored coding may carry (anything else is refused).
 _BUILD_KEYS = {"bitrate", "bitrate_requested", "fps", "offset", "keyframe_interval", "leak",
                "momentum", "rho", "clip_sigmas"}
@@ -103,6 +104,10 @@ class StreamCoding:
     build : dict
         :meth:`CodecTable.build` settings besides the spreads (``bitrate`` is the
         rate-model target; ``bitrate_requested`` the payload rate it was calibrated for).
+    priors : tuple of two uint16 ndarrays, optional
+        Context priors trained on tracks (:meth:`trained`) that replace the table's
+        Gaussian-model ones; they belong to this build (a coding with other settings
+        drops them).
     """
 
     table: CodecTable
@@ -111,6 +116,7 @@ class StreamCoding:
     z_std: np.ndarray
     z_delta_std: np.ndarray
     build: dict = field(default_factory=dict)
+    priors: tuple | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_inv", np.linalg.inv(self.matrix))
@@ -137,7 +143,8 @@ class StreamCoding:
 
     # --- construction ----------------------------------------------------------------------
     @classmethod
-    def _make(cls, model_id: str, origin, matrix, z_std, z_dstd, build: dict) -> StreamCoding:
+    def _make(cls, model_id: str, origin, matrix, z_std, z_dstd, build: dict,
+              priors: tuple | None = None) -> StreamCoding:
         origin, matrix = np.asarray(origin, np.float64), np.asarray(matrix, np.float64)
         z_std, z_dstd = np.asarray(z_std, np.float64), np.asarray(z_dstd, np.float64)
         n = origin.size
@@ -155,7 +162,17 @@ class StreamCoding:
         kw = {k: v for k, v in build.items() if k != "bitrate_requested"}
         table = CodecTable.build(f"{model_id}:{cls._digest(origin, matrix)}", z_std,
                                  delta_std=z_dstd, **kw)
-        return cls(table, origin, matrix, z_std, z_dstd, dict(build))
+        if priors is not None:
+            pd, pi = (np.asarray(p) for p in priors)
+            if pd.shape != table.prior_delta.shape or pi.shape != table.prior_intra.shape:
+                raise CodecError("stream coding: stored priors have the wrong shape")
+            if pd.dtype.kind not in "iu" or pi.dtype.kind not in "iu":
+                raise CodecError("stream coding: stored priors are not integers")
+            import dataclasses
+            table = dataclasses.replace(table, prior_delta=pd, prior_intra=pi,
+                                        info=dict(table.info, priors_trained=True))
+            priors = (table.prior_delta, table.prior_intra)
+        return cls(table, origin, matrix, z_std, z_dstd, dict(build), priors)
 
     @classmethod
     def plain(cls, model_id: str, origin: np.ndarray, param_std: np.ndarray,
@@ -234,10 +251,23 @@ class StreamCoding:
         return cls._make(model_id, origin, F, z_std, z_dstd, build)
 
     def with_build(self, **changes) -> StreamCoding:
-        """The same map with other :meth:`CodecTable.build` settings (e.g. ``bitrate``)."""
+        """The same map with other :meth:`CodecTable.build` settings (e.g. ``bitrate``);
+        trained priors are kept only when nothing changes."""
         base = self.table.model_id.rsplit(":", 1)[0]
+        build = {**self.build, **changes}
         return self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
-                          {**self.build, **changes})
+                          build, self.priors if build == self.build else None)
+
+    def trained(self, tracks: list[np.ndarray], weight: float = 8.0) -> StreamCoding:
+        """This coding with context priors trained on ``tracks`` (each (n_frames,
+        n_params) parameters, coded from a keyframe as a clip is); see
+        :func:`~vsynth.codec.coder.train_priors`."""
+        base = self.table.model_id.rsplit(":", 1)[0]
+        plain = self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
+                           self.build)   # the Gaussian-model priors
+        t = train_priors(plain.table, [self.forward(x) for x in tracks], weight)
+        return self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
+                          self.build, (t.prior_delta, t.prior_intra))
 
     def at_rate(self, bitrate: float) -> StreamCoding:
         """This coding with the calibrated rate-model target rescaled to ``bitrate``
@@ -249,16 +279,19 @@ class StreamCoding:
                                bitrate_requested=float(bitrate))
 
     def calibrated(self, tracks: list[np.ndarray], bitrate: float, bundle: int = 4,
-                   iterations: int = 7) -> StreamCoding:
+                   iterations: int = 7, train: list[np.ndarray] | None = None
+                   ) -> StreamCoding:
         """This coding with the rate-model target bisected (in ``log2``) so that the
         *measured* payload rate of ``tracks`` (bundles of ``bundle`` frames) is at most
-        ``bitrate``; ``build["bitrate_requested"]`` records ``bitrate``."""
+        ``bitrate``; ``build["bitrate_requested"]`` records ``bitrate``.  With ``train``
+        every candidate gets context priors trained on those tracks (:meth:`trained`)."""
         zt = [self.forward(t) for t in tracks]
         n = sum(len(t) for t in zt)
         fps = self.table.fps
 
         def make(target: float) -> StreamCoding:
-            return self.with_build(bitrate=float(target), bitrate_requested=float(bitrate))
+            c = self.with_build(bitrate=float(target), bitrate_requested=float(bitrate))
+            return c if train is None else c.trained(train)
 
         def measured(target: float) -> float:
             t = make(target).table
@@ -284,10 +317,14 @@ class StreamCoding:
         The build settings are stored as a JSON string in a uint8 array.
         """
         meta = json.dumps(self.build, sort_keys=True).encode()
-        return {f"{EXTRAS_PREFIX}origin": self.origin, f"{EXTRAS_PREFIX}matrix": self.matrix,
-                f"{EXTRAS_PREFIX}z_std": self.z_std,
-                f"{EXTRAS_PREFIX}z_delta_std": self.z_delta_std,
-                f"{EXTRAS_PREFIX}build": np.frombuffer(meta, np.uint8).copy()}
+        out = {f"{EXTRAS_PREFIX}origin": self.origin, f"{EXTRAS_PREFIX}matrix": self.matrix,
+               f"{EXTRAS_PREFIX}z_std": self.z_std,
+               f"{EXTRAS_PREFIX}z_delta_std": self.z_delta_std,
+               f"{EXTRAS_PREFIX}build": np.frombuffer(meta, np.uint8).copy()}
+        if self.priors is not None:
+            out.update({f"{EXTRAS_PREFIX}{k}": np.array(p)
+                        for k, p in zip(_PRIOR_KEYS, self.priors, strict=True)})
+        return out
 
     @staticmethod
     def in_extras(extras) -> bool:
@@ -328,11 +365,15 @@ class StreamCoding:
         except (ValueError, UnicodeDecodeError) as e:
             raise CodecError(f"model {model_id}: stream coding settings unreadable ({e})"
                              ) from e
+        priors = None
+        if all(f"{EXTRAS_PREFIX}{k}" in extras for k in _PRIOR_KEYS):
+            priors = tuple(np.asarray(extras[f"{EXTRAS_PREFIX}{k}"]) for k in _PRIOR_KEYS)
         if fps is not None and float(fps) != float(build.get("fps", 25.0)):
-            build["fps"] = float(fps)
+            build["fps"] = float(fps)     # other steps: the stored priors do not apply
+            priors = None
         try:
             c = cls._make(model_id, arr["origin"], arr["matrix"], arr["z_std"],
-                          arr["z_delta_std"], build)
+                          arr["z_delta_std"], build, priors)
         except (TypeError, ValueError) as e:
             raise CodecError(f"model {model_id}: bad stream coding ({e})") from e
         return c if bitrate is None else c.at_rate(bitrate)

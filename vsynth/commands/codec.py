@@ -187,8 +187,8 @@ def register(subparsers) -> None:
     f.add_argument("-o", "--out", required=True, help="output model file")
     f.add_argument("--calibrate-tracks", type=int, default=30,
                    help="tracks coded to calibrate the rate (30)")
-    f.add_argument("--quant-offset", type=float, default=0.3,
-                   help="quantiser rounding offset (default 0.3)")
+    f.add_argument("--quant-offset", type=float, default=0.25,
+                   help="quantiser rounding offset (default 0.25)")
     f.add_argument("--float16", action="store_true",
                    help="store the appearance basis as float16 (as the bundled model)")
     common(f)

@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vsynth.codec.rangecoder import RangeDecoder, RangeEncoder
+from vsynth.codec.rangecoder import PROB_ONE, RangeDecoder, RangeEncoder
 from vsynth.errors import CodecError
 
 
@@ -12,23 +12,25 @@ from vsynth.errors import CodecError
 @given(st.lists(st.tuples(st.integers(0, 7), st.booleans()), max_size=400),
        st.lists(st.tuples(st.integers(0, 2 ** 20), st.integers(0, 20)), max_size=6))
 def test_roundtrip(bits, bypass):
-    enc, probs = RangeEncoder(), [1024] * 8
+    enc, probs = RangeEncoder(), [PROB_ONE // 2] * 8
     for ctx, b in bits:
         enc.bit(probs, ctx, int(b))
     for v, n in bypass:
         enc.bypass(v, n)
     data = enc.finish()
-    dec, probs = RangeDecoder(data), [1024] * 8
+    dec, probs = RangeDecoder(data), [PROB_ONE // 2] * 8
     assert [dec.bit(probs, c) for c, _ in bits] == [int(b) for _, b in bits]
     assert [dec.bypass(n) for _, n in bypass] == [v & ((1 << n) - 1) for v, n in bypass]
     assert dec.pos >= dec.n and dec.overrun <= 4
 
 
 def test_skewed_bits_cost_little():
-    enc, probs = RangeEncoder(), [1024]
+    enc, probs = RangeEncoder(), [PROB_ONE // 2]
     for _ in range(1000):
         enc.bit(probs, 0, 0)
-    assert len(enc.finish()) <= 8   # ~0.02 bit each once adapted
+    # ~0.0014 bit each once adapted (15-bit probabilities; 11 bits would cost 0.022 each)
+    assert len(enc.finish()) <= 5
+    assert probs[0] > PROB_ONE - 40
 
 
 def test_reading_far_past_the_end_raises():

@@ -103,3 +103,21 @@ def test_bad_extras_are_refused():
     bad = dict(ex, stream_build=np.frombuffer(b'{"bitrate": 1, "evil": 2}', np.uint8))
     with pytest.raises(CodecError, match="unknown build"):
         StreamCoding.from_extras("m0", bad)
+
+
+def test_trained_priors_are_stored_and_cut_the_rate():
+    from vsynth.codec import measure_bits
+    c = _fitted()
+    t = c.trained(_tracks(seed=20, n=4))
+    assert t.priors is not None and t.table.hash != c.table.hash
+    np.testing.assert_array_equal(t.table.steps, c.table.steps)
+    m = _Model(t.to_extras())
+    assert coding_for_model(m).table.hash == t.table.hash
+    # Other settings: the stored priors do not apply, the Gaussian ones are used.
+    assert coding_for_model(m, bitrate=700.0).priors is None
+    assert t.with_build(offset=0.2).priors is None
+    x = _tracks(seed=30, n=1)[0]
+    assert measure_bits(t.table, t.forward(x)) < measure_bits(c.table, c.forward(x))
+    bad = dict(t.to_extras(), stream_prior_delta=np.ones((2, 2), np.uint16))
+    with pytest.raises(CodecError, match="priors"):
+        StreamCoding.from_extras("m0", bad)

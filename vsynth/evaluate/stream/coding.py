@@ -22,7 +22,7 @@ def fit_coding(model: FaceModel, tracks: list[np.ndarray], bitrate: float = 1300
                fps: float = 25.0, metric: str = "full", basis: str = "klt",
                G: np.ndarray | None = None, calibrate: bool = True, bundle: int = 4,
                calibrate_tracks: list[np.ndarray] | None = None,
-               **build_kw) -> StreamCoding:
+               train_priors: bool = True, **build_kw) -> StreamCoding:
     """Measure the stream coding of ``model`` on training tracks.
 
     Parameters
@@ -45,6 +45,9 @@ def fit_coding(model: FaceModel, tracks: list[np.ndarray], bitrate: float = 1300
         ``bitrate``; otherwise trust the table's Gaussian rate model.
     bundle : int
     calibrate_tracks : list of ndarray, optional
+    train_priors : bool
+        Train the context priors on ``tracks`` (:meth:`StreamCoding.trained`; they are
+        stored with the coding) instead of keeping the table's Gaussian-model priors.
     **build_kw
         Passed to :meth:`~vsynth.codec.CodecTable.build` (``offset``, ``leak``,
         ``keyframe_interval``).
@@ -58,6 +61,6 @@ def fit_coding(model: FaceModel, tracks: list[np.ndarray], bitrate: float = 1300
                                  floor_std=default_spread(model), bitrate=bitrate, fps=fps,
                                  metric=metric, basis=basis, **build_kw)
     if not calibrate:
-        return c
+        return c.trained(tracks) if train_priors else c
     return c.calibrated(tracks if calibrate_tracks is None else calibrate_tracks, bitrate,
-                        bundle)
+                        bundle, train=tracks if train_priors else None)

@@ -79,7 +79,7 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     points = []
     for b in curve:
         c = coding if b == operating else coding.with_build(
-            bitrate=b * factor, bitrate_requested=float(b))
+            bitrate=b * factor, bitrate_requested=float(b)).trained(train)
         r = evaluate_coding(model, clips, c, bundle=a.bundle, refs=refs, renderer=renderer)
         r["target_bps"] = float(b)
         points.append(r)
@@ -87,7 +87,7 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
              f"{r['psnr_loss_db']:.3f} dB, +{r['landmark_rms_added_px']:.3f} px")
     op = next(p for p in points if p["target_bps"] == operating)
     # The deployment default (periodic keyframes every 2 s) at the same step.
-    dep = coding.with_build(keyframe_interval=50)
+    dep = coding.with_build(keyframe_interval=50).trained(train)
     op_kf50 = evaluate_coding(model, clips, dep, bundle=a.bundle, refs=refs,
                               renderer=renderer, wire_bundles=(1, 4))
     # Per-parameter coding (no metric whitening, no decorrelation), same rate target.
@@ -110,7 +110,7 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
         lstats.append(st)
     model.extras.update(coding.to_extras())
     out_model = Path(a.out) / "model_with_stream_coding.npz"
-    model.save(out_model)
+    model.save(out_model, float16=True)   # as the bundled model (its id is kept)
     return {"points": points, "operating": op, "operating_keyframe_50": op_kf50,
             "operating_per_parameter": op_diag, "unquantised_motion": unq_motion,
             "loss10": {"psnr_loss_db": float(np.mean(lossy)), "per_clip": lossy,
