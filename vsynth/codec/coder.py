@@ -1,7 +1,8 @@
 """Frame coding: closed-loop temporal prediction, dead-zone quantisation, range coding.
 
 A keyframe codes ``x - mean``; a delta frame codes ``x - pred`` with
-``pred = mean + leak * (prev - mean) + momentum * (prev - prev2)`` where ``prev`` and
+``pred = mean + leak * (prev - mean) + m_k * (prev - prev2)`` (``m_k`` the table's momentum
+per parameter) where ``prev`` and
 ``prev2`` are the previous *decoded* frames, so encoder and decoder stay in lock-step and
 the reconstruction error never exceeds the dead zone.  The quantised residual ``q`` of each
 parameter is binarised as zero flag, sign, unary magnitude (up to 14) and an Elias-gamma
@@ -10,7 +11,9 @@ coded by :mod:`vsynth.codec.rangecoder` with an adaptive
 context of its own parameter:
 
 ======================  ===================================================
-delta-frame contexts    zero flag | previous q of this parameter zero or not;
+delta-frame contexts    zero flag | previous q of this parameter zero or not, and
+                        how many residuals of this frame were nonzero before it
+                        (0, 1, 2-4, >= 5: frames with motion move many coordinates);
                         sign | previous q zero, positive, negative;
                         "|q| > m" for m = 1, 2, 3 and m >= 4
 keyframe contexts       zero flag, sign, "|q| > m" (m = 1, 2, 3, >= 4)
@@ -35,7 +38,7 @@ import numpy as np
 
 from vsynth.codec.quantise import quantise
 from vsynth.codec.rangecoder import PROB_BITS, RangeDecoder, RangeEncoder
-from vsynth.codec.table import N_DELTA_CTX, N_INTRA_CTX, PRIOR_ONE, CodecTable
+from vsynth.codec.table import N_ACTIVITY, N_DELTA_CTX, N_INTRA_CTX, PRIOR_ONE, CodecTable
 from vsynth.errors import CodecError
 
 __all__ = ["FrameEncoder", "FrameDecoder", "measure_bits", "train_priors", "MAX_BUNDLE",
@@ -45,6 +48,11 @@ MAX_BUNDLE = 64
 MAX_BACK = 4096     # furthest reference (in frames) a bundle may name
 _UNARY = 14
 _MAX_GAMMA = 30
+#: Zero-flag context offset by the number of nonzero residuals already coded in the frame
+#: (0, 1, 2-4, >= 5): frames with motion move many coordinates at once.
+_ACTIVITY = (0, 2, 4, 4, 4, 6)
+_SIGN = 2 * N_ACTIVITY       # then 3 sign contexts, then 4 magnitude contexts
+_MAG = _SIGN + 3
 _PRIOR_SHIFT = PROB_BITS - 15   # table priors are in 1/32768 units
 
 
@@ -76,7 +84,8 @@ class _State:
 
 def _predict(table: CodecTable, st: _State) -> np.ndarray:
     m = table.mean.astype(np.float64)
-    return m + table.leak * (st.prev - m) + table.momentum * (st.prev - st.prev2)
+    mom = table.momentum + table.momentum_k.astype(np.float64)
+    return m + table.leak * (st.prev - m) + mom * (st.prev - st.prev2)
 
 
 def _key_reset(table: CodecTable, st: _State) -> None:
@@ -153,15 +162,18 @@ def _code_frame(table: CodecTable, st: _State, key: bool, coder, x: np.ndarray |
         prev_q = [0] * n
     else:
         probs, nc, pq = st.pd, N_DELTA_CTX, st.prev_q
+        nz = 0      # nonzero residuals so far in this frame
         for k in range(n):
             b = k * nc
             p = pq[k]
-            z = b + (1 if p else 0)
-            s = b + 2 + (0 if not p else (1 if p > 0 else 2))
+            z = b + (1 if p else 0) + _ACTIVITY[nz if nz < 5 else 5]
+            s = b + _SIGN + (0 if not p else (1 if p > 0 else 2))
             if x is not None:
-                _put(coder, probs, z, s, b + 5, q[k])
+                _put(coder, probs, z, s, b + _MAG, q[k])
             else:
-                q[k] = _get(coder, probs, z, s, b + 5)
+                q[k] = _get(coder, probs, z, s, b + _MAG)
+            if q[k]:
+                nz += 1
         prev_q = q
     recon = pred + np.asarray(q, dtype=np.float64) * steps
     st.prev2 = recon.copy() if key else st.prev

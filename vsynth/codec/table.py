@@ -32,10 +32,13 @@ import numpy as np
 from vsynth.codec.quantise import gaussian_rate, quantised_gaussian_pmf
 from vsynth.errors import CodecError
 
-__all__ = ["CODEC_VERSION", "N_DELTA_CTX", "N_INTRA_CTX", "CodecTable"]
+__all__ = ["CODEC_VERSION", "N_ACTIVITY", "N_DELTA_CTX", "N_INTRA_CTX", "CodecTable"]
 
-CODEC_VERSION = 2   # 2: 15-bit probabilities and priors
-N_DELTA_CTX = 9   # zero|prev0, zero|prev!=0, sign|prev 0/+/-, |q|>1, >2, >3, >=4
+CODEC_VERSION = 2   # 2: 15-bit probabilities, zero flags | frame activity, momentum_k
+N_ACTIVITY = 4    # nonzero residuals already coded in the frame: 0, 1, 2-4, >= 5
+#: zero | (previous q zero or not) x activity (8), sign | previous q 0/+/- (3),
+#: |q| > 1, > 2, > 3, >= 4 (4)
+N_DELTA_CTX = 2 * N_ACTIVITY + 7
 N_INTRA_CTX = 6   # zero, sign, |q|>1, >2, >3, >=4
 _GRID = 16        # steps per octave of the global step D
 PRIOR_ONE = 1 << 15   # priors are P(bit = 0) in 1/32768 units (the range coder's)
@@ -52,7 +55,7 @@ def _priors(pmf: np.ndarray, n_ctx: int) -> np.ndarray:
     stop[:, 3] = pmf[:, 4:].sum(axis=1) / np.maximum(tail[:, 4:].sum(axis=1), 1e-300)
     p_zero = pmf[:, 0]
     if n_ctx == N_DELTA_CTX:
-        cols = [p_zero, p_zero, *([np.full(n, 0.5)] * 3), *stop.T]
+        cols = [*([p_zero] * (2 * N_ACTIVITY)), *([np.full(n, 0.5)] * 3), *stop.T]
     else:
         cols = [p_zero, np.full(n, 0.5), *stop.T]
     p = np.stack(cols, axis=1)
@@ -151,7 +154,7 @@ class CodecTable:
     offset : float
         Quantiser rounding offset (0.5 = rounding; smaller widens the dead zone).
     leak : float
-        Prediction ``mean + leak * (prev - mean) + momentum * (prev - prev2)``.
+        Prediction ``mean + leak * (prev - mean) + (momentum + momentum_k) * (prev - prev2)``.
     momentum : float
     keyframe_interval : int
         Frames between periodic keyframes.
@@ -160,6 +163,9 @@ class CodecTable:
     intra_shift : ndarray of uint8, shape (n_params,), optional
         Keyframe magnitudes ``m >= 1`` are coded as adaptive ``(m - 1) >> shift`` plus
         ``shift`` raw bits (zeros when omitted).
+    momentum_k : ndarray of float32, shape (n_params,), optional
+        Per-parameter momentum added to ``momentum`` (zeros when omitted): a smooth,
+        strongly moving coordinate is predicted better by extrapolating its last step.
     """
 
     model_id: str
@@ -175,10 +181,14 @@ class CodecTable:
     keyframe_interval: int = 25
     info: dict = field(default_factory=dict)
     intra_shift: np.ndarray | None = None
+    momentum_k: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.intra_shift is None:
             object.__setattr__(self, "intra_shift", np.zeros(np.shape(self.steps)[:1], np.uint8))
+        if self.momentum_k is None:
+            object.__setattr__(self, "momentum_k", np.zeros(np.shape(self.steps)[:1],
+                                                            np.float32))
         n = np.asarray(self.steps).shape[0] if np.ndim(self.steps) == 1 else -1
         checks = [
             (isinstance(self.model_id, str) and 0 < len(self.model_id) <= 200,
@@ -189,6 +199,7 @@ class CodecTable:
             (np.shape(self.prior_delta) == (n, N_DELTA_CTX), "prior_delta has the wrong shape"),
             (np.shape(self.prior_intra) == (n, N_INTRA_CTX), "prior_intra has the wrong shape"),
             (np.shape(self.intra_shift) == (n,), "intra_shift must have shape (n_params,)"),
+            (np.shape(self.momentum_k) == (n,), "momentum_k must have shape (n_params,)"),
             (0.0 < float(self.offset) <= 0.5, "offset must be in (0, 0.5]"),
             (1 <= int(self.keyframe_interval) <= 100000, "keyframe_interval out of range"),
             (0.0 < float(self.fps) <= 1000.0, "fps out of range"),
@@ -198,7 +209,7 @@ class CodecTable:
                 raise CodecError(f"codec table: {msg}")
         for name, dt in (("steps", np.float32), ("mean", np.float32), ("clip", np.float32),
                          ("prior_delta", np.uint16), ("prior_intra", np.uint16),
-                         ("intra_shift", np.uint8)):
+                         ("intra_shift", np.uint8), ("momentum_k", np.float32)):
             a = np.ascontiguousarray(getattr(self, name), dtype=dt)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
@@ -207,6 +218,8 @@ class CodecTable:
                 and np.all(self.clip > 0)):
             raise CodecError("codec table: steps and clip must be finite and positive, "
                              "mean finite")
+        if not np.all(np.abs(self.momentum_k) <= 1.0) or not -1.0 <= self.momentum <= 1.0:
+            raise CodecError("codec table: momentum outside [-1, 1]")
         if self.intra_shift.max(initial=0) > 24:
             raise CodecError("codec table: intra_shift above 24")
         for name in ("prior_delta", "prior_intra"):
@@ -227,7 +240,7 @@ class CodecTable:
               rho: float = 0.95, delta_std: np.ndarray | None = None, offset: float = 0.4,
               keyframe_interval: int = 25, leak: float = 1.0, momentum: float = 0.0,
               clip_sigmas: float = 10.0, train: np.ndarray | None = None,
-              train_bundle: int = 4) -> CodecTable:
+              train_bundle: int = 4, momentum_k: np.ndarray | None = None) -> CodecTable:
         """Build the table for a bitrate target, deterministically.
 
         Parameters
@@ -253,6 +266,8 @@ class CodecTable:
         keyframe_interval : int
         leak, momentum : float
             Predictor coefficients.
+        momentum_k : ndarray, shape (n_params,), optional
+            Per-parameter momentum (added to ``momentum``).
         clip_sigmas : float
             ``clip = clip_sigmas * param_std``.
         train : ndarray, shape (n_frames, n_params), optional
@@ -322,7 +337,7 @@ class CodecTable:
                        clip=(clip_sigmas * std).astype(np.float32), prior_delta=pd,
                        prior_intra=pi, offset=float(offset), leak=float(leak),
                        momentum=float(momentum), keyframe_interval=int(keyframe_interval),
-                       info=info, intra_shift=shifts)
+                       info=info, intra_shift=shifts, momentum_k=momentum_k)
 
         def search(rate) -> int:
             lo, hi = -1024, 1024   # rate(lo) > target >= rate(hi), rate decreasing in e
@@ -367,7 +382,8 @@ class CodecTable:
         """Return ``(header, arrays)``: a JSON-able dict and plain arrays for a model file.
 
         Arrays are named ``codec_steps``, ``codec_mean``, ``codec_clip``,
-        ``codec_prior_delta``, ``codec_prior_intra``, ``codec_intra_shift``.
+        ``codec_prior_delta``, ``codec_prior_intra``, ``codec_intra_shift``,
+        ``codec_momentum_k``.
         """
         header = {"codec_version": CODEC_VERSION, "model_id": self.model_id,
                   "fps": float(self.fps), "offset": float(self.offset),
@@ -376,7 +392,7 @@ class CodecTable:
                   "n_params": self.n_params, "info": dict(self.info), "hash": self.hash}
         arrays = {f"codec_{k}": np.array(getattr(self, k))
                   for k in ("steps", "mean", "clip", "prior_delta", "prior_intra",
-                            "intra_shift")}
+                            "intra_shift", "momentum_k")}
         return header, arrays
 
     @classmethod
@@ -390,7 +406,8 @@ class CodecTable:
                     steps=arrays["codec_steps"], mean=arrays["codec_mean"],
                     clip=arrays["codec_clip"], prior_delta=arrays["codec_prior_delta"],
                     prior_intra=arrays["codec_prior_intra"],
-                    intra_shift=arrays["codec_intra_shift"], offset=header["offset"],
+                    intra_shift=arrays["codec_intra_shift"],
+                    momentum_k=arrays.get("codec_momentum_k"), offset=header["offset"],
                     leak=header["leak"], momentum=header["momentum"],
                     keyframe_interval=header["keyframe_interval"],
                     info=dict(header.get("info", {})))
@@ -429,7 +446,8 @@ class CodecTable:
                 "momentum": float(self.momentum),
                 "keyframe_interval": int(self.keyframe_interval)}
         h.update(json.dumps(meta, sort_keys=True, separators=(",", ":")).encode())
-        for name in ("steps", "mean", "clip", "prior_delta", "prior_intra", "intra_shift"):
+        for name in ("steps", "mean", "clip", "prior_delta", "prior_intra", "intra_shift",
+                     "momentum_k"):
             a = getattr(self, name)
             h.update(name.encode())
             h.update(a.astype(a.dtype.newbyteorder("<")).tobytes())

@@ -52,6 +52,11 @@ POSE_STD = (0.05, 0.05, 8.0, 8.0)
 PHOTO_STD = (5.0, 10.0)
 _KEYS = ("origin", "matrix", "z_std", "z_delta_std", "build")
 _PRIOR_KEYS = ("prior_delta", "prior_intra")
+#: Per-coordinate momentum: fitted on the training tracks, kept where the open-loop
+#: prediction gain exceeds this (dB), and shrunk by MOMENTUM_SHRINK (the closed loop
+#: predicts from quantised frames, whose last step is noisier than the track's).
+MOMENTUM_MIN_GAIN_DB = 0.25
+MOMENTUM_SHRINK = 0.5
 #: Build settings a stored coding may carry (anything else is refused).
 _BUILD_KEYS = {"bitrate", "bitrate_requested", "fps", "offset", "keyframe_interval", "leak",
                "momentum", "rho", "clip_sigmas"}
@@ -108,6 +113,8 @@ class StreamCoding:
         Context priors trained on tracks (:meth:`trained`) that replace the table's
         Gaussian-model ones; they belong to this build (a coding with other settings
         drops them).
+    momentum : ndarray, shape (n_params,), optional
+        Per-coordinate momentum of the predictor (the table's ``momentum_k``).
     """
 
     table: CodecTable
@@ -117,6 +124,7 @@ class StreamCoding:
     z_delta_std: np.ndarray
     build: dict = field(default_factory=dict)
     priors: tuple | None = None
+    momentum: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_inv", np.linalg.inv(self.matrix))
@@ -144,7 +152,8 @@ class StreamCoding:
     # --- construction ----------------------------------------------------------------------
     @classmethod
     def _make(cls, model_id: str, origin, matrix, z_std, z_dstd, build: dict,
-              priors: tuple | None = None) -> StreamCoding:
+              priors: tuple | None = None, momentum: np.ndarray | None = None
+              ) -> StreamCoding:
         origin, matrix = np.asarray(origin, np.float64), np.asarray(matrix, np.float64)
         z_std, z_dstd = np.asarray(z_std, np.float64), np.asarray(z_dstd, np.float64)
         n = origin.size
@@ -159,9 +168,14 @@ class StreamCoding:
         bad = sorted(set(build) - _BUILD_KEYS)
         if bad:
             raise CodecError(f"stream coding: unknown build settings {bad}")
+        if momentum is not None:
+            momentum = np.asarray(momentum, np.float64)
+            if momentum.shape != (n,) or not np.all(np.abs(momentum) <= 1.0):
+                raise CodecError("stream coding: momentum must be n_params numbers in "
+                                 "[-1, 1]")
         kw = {k: v for k, v in build.items() if k != "bitrate_requested"}
         table = CodecTable.build(f"{model_id}:{cls._digest(origin, matrix)}", z_std,
-                                 delta_std=z_dstd, **kw)
+                                 delta_std=z_dstd, momentum_k=momentum, **kw)
         if priors is not None:
             pd, pi = (np.asarray(p) for p in priors)
             if pd.shape != table.prior_delta.shape or pi.shape != table.prior_intra.shape:
@@ -172,7 +186,7 @@ class StreamCoding:
             table = dataclasses.replace(table, prior_delta=pd, prior_intra=pi,
                                         info=dict(table.info, priors_trained=True))
             priors = (table.prior_delta, table.prior_intra)
-        return cls(table, origin, matrix, z_std, z_dstd, dict(build), priors)
+        return cls(table, origin, matrix, z_std, z_dstd, dict(build), priors, momentum)
 
     @classmethod
     def plain(cls, model_id: str, origin: np.ndarray, param_std: np.ndarray,
@@ -190,7 +204,7 @@ class StreamCoding:
     def from_metric(cls, model_id: str, origin: np.ndarray, G: np.ndarray,
                     tracks: list[np.ndarray], floor_std: np.ndarray | None = None,
                     bitrate: float = 1300.0, fps: float = 25.0, metric: str = "full",
-                    basis: str = "klt", **build_kw) -> StreamCoding:
+                    basis: str = "klt", momentum: bool = True, **build_kw) -> StreamCoding:
         """Fit the map on training tracks, given the model's image metric.
 
         Parameters
@@ -211,6 +225,10 @@ class StreamCoding:
             Whiten the full metric or only scale by ``sqrt(diag(G))``.
         basis : {"klt", "identity"}
             Decorrelate the frame-to-frame differences, or not.
+        momentum : bool
+            Fit a per-coordinate momentum (least squares of each coordinate's step on
+            its previous step, kept where it gains at least ``MOMENTUM_MIN_GAIN_DB``,
+            shrunk by ``MOMENTUM_SHRINK``).
         **build_kw
             :meth:`CodecTable.build` settings (``offset``, ``leak``, ``keyframe_interval``).
 
@@ -247,8 +265,18 @@ class StreamCoding:
         if floor_std is not None:
             z_std = np.maximum(z_std, np.sqrt((np.asarray(floor_std) ** 2) @ (F ** 2)))
         z_dstd = np.sqrt(np.mean(dz ** 2, axis=0))
+        mom = None
+        if momentum:
+            zs = [a @ B for a in u if len(a) >= 3]
+            d1 = np.concatenate([np.diff(a, axis=0)[1:] for a in zs])
+            d0 = np.concatenate([np.diff(a, axis=0)[:-1] for a in zs])
+            m = np.sum(d1 * d0, axis=0) / np.maximum(np.sum(d0 ** 2, axis=0), 1e-300)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                gain = 10 * np.log10(np.var(d1, axis=0) / np.var(d1 - m * d0, axis=0))
+            keep = np.isfinite(gain) & (gain > MOMENTUM_MIN_GAIN_DB)
+            mom = np.round(np.clip(np.where(keep, m * MOMENTUM_SHRINK, 0.0), 0.0, 0.9), 4)
         build = {"bitrate": float(bitrate), "fps": float(fps), **build_kw}
-        return cls._make(model_id, origin, F, z_std, z_dstd, build)
+        return cls._make(model_id, origin, F, z_std, z_dstd, build, momentum=mom)
 
     def with_build(self, **changes) -> StreamCoding:
         """The same map with other :meth:`CodecTable.build` settings (e.g. ``bitrate``);
@@ -256,7 +284,7 @@ class StreamCoding:
         base = self.table.model_id.rsplit(":", 1)[0]
         build = {**self.build, **changes}
         return self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
-                          build, self.priors if build == self.build else None)
+                          build, self.priors if build == self.build else None, self.momentum)
 
     def trained(self, tracks: list[np.ndarray], weight: float = 8.0) -> StreamCoding:
         """This coding with context priors trained on ``tracks`` (each (n_frames,
@@ -264,10 +292,10 @@ class StreamCoding:
         :func:`~vsynth.codec.coder.train_priors`."""
         base = self.table.model_id.rsplit(":", 1)[0]
         plain = self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
-                           self.build)   # the Gaussian-model priors
+                           self.build, None, self.momentum)   # the Gaussian-model priors
         t = train_priors(plain.table, [self.forward(x) for x in tracks], weight)
         return self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
-                          self.build, (t.prior_delta, t.prior_intra))
+                          self.build, (t.prior_delta, t.prior_intra), self.momentum)
 
     def at_rate(self, bitrate: float) -> StreamCoding:
         """This coding with the calibrated rate-model target rescaled to ``bitrate``
@@ -321,6 +349,8 @@ class StreamCoding:
                f"{EXTRAS_PREFIX}z_std": self.z_std,
                f"{EXTRAS_PREFIX}z_delta_std": self.z_delta_std,
                f"{EXTRAS_PREFIX}build": np.frombuffer(meta, np.uint8).copy()}
+        if self.momentum is not None:
+            out[f"{EXTRAS_PREFIX}momentum"] = np.array(self.momentum)
         if self.priors is not None:
             out.update({f"{EXTRAS_PREFIX}{k}": np.array(p)
                         for k, p in zip(_PRIOR_KEYS, self.priors, strict=True)})
@@ -371,9 +401,10 @@ class StreamCoding:
         if fps is not None and float(fps) != float(build.get("fps", 25.0)):
             build["fps"] = float(fps)     # other steps: the stored priors do not apply
             priors = None
+        mom = extras.get(f"{EXTRAS_PREFIX}momentum") if hasattr(extras, "get") else None
         try:
             c = cls._make(model_id, arr["origin"], arr["matrix"], arr["z_std"],
-                          arr["z_delta_std"], build, priors)
+                          arr["z_delta_std"], build, priors, mom)
         except (TypeError, ValueError) as e:
             raise CodecError(f"model {model_id}: bad stream coding ({e})") from e
         return c if bitrate is None else c.at_rate(bitrate)

@@ -121,3 +121,15 @@ def test_trained_priors_are_stored_and_cut_the_rate():
     bad = dict(t.to_extras(), stream_prior_delta=np.ones((2, 2), np.uint16))
     with pytest.raises(CodecError, match="priors"):
         StreamCoding.from_extras("m0", bad)
+
+
+def test_momentum_is_fitted_stored_and_used():
+    c = _fitted()
+    assert c.momentum is not None and np.all((c.momentum >= 0) & (c.momentum <= 0.9))
+    np.testing.assert_allclose(c.table.momentum_k, c.momentum, atol=1e-6)
+    m = _Model(c.to_extras())
+    d = coding_for_model(m)
+    np.testing.assert_array_equal(d.table.momentum_k, c.table.momentum_k)
+    bad = dict(c.to_extras(), stream_momentum=np.full(N, 3.0))
+    with pytest.raises(CodecError, match="momentum"):
+        StreamCoding.from_extras("m0", bad)
