@@ -5,10 +5,13 @@
 
 Held-out clips: every 32nd of the sorted clip names starting at ``--offset`` (10 of
 GRID s1's 320); the stream's coding (image metric, decorrelating basis, rate calibration)
-is measured on up to ``--train`` of the other clips' tracks.  Prints
+is measured on up to ``--train`` of the other clips' tracks (context priors and
+momentum included), and the operating point is set on ``--quality-clips`` of those
+training clips: the coarsest step whose PSNR loss there is at most ``--target-loss``
+(0.5 dB); the held-out clips only measure it.  Prints
 
 * the stream's rate-quality curve (payload and wire bit/s, PSNR loss, added landmark
-  RMS, mouth motion) and the chosen operating point (the 1300 bit/s target); the loss
+  RMS, mouth motion) and the operating point measured on the held-out clips; the loss
   with 10% of the packets dropped; the serial baud rates the stream fits (8N1);
 * per video-codec setting: floor rate, PSNR there, mouth motion ratio and frozen share,
   the rate for <= 5% frozen and the rate for our mouth-box PSNR;
@@ -125,6 +128,11 @@ def main() -> None:
     ap.add_argument("--quant-offset", type=float, default=0.25,
                     help="quantiser rounding offset (dead zone (1 - offset) steps; the "
                          "codec's default is 0.4)")
+    ap.add_argument("--target-loss", type=float, default=0.5,
+                    help="operating point: the coarsest step whose PSNR loss on training "
+                         "clips is at most this (dB); 0: the fixed 1300 bit/s target")
+    ap.add_argument("--quality-clips", type=int, default=10,
+                    help="training clips (with video) that set the operating point")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--settings", nargs="*", default=list(SETTINGS))
     ap.add_argument("--codecs-only", action="store_true",
@@ -145,7 +153,8 @@ def main() -> None:
     key = {"codec": hashlib.sha256(src).hexdigest()[:16], "held": held, "train": a.train,
            "calibrate_tracks": a.calibrate_tracks,
            "keyframe_interval": a.keyframe_interval, "bundle": a.bundle,
-           "quant_offset": a.quant_offset,
+           "quant_offset": a.quant_offset, "target_loss": a.target_loss,
+           "quality_clips": a.quality_clips,
            "model": str(a.model), "curve": list(CURVE), "operating": OPERATING}
     cached = a.out / "stream.json"
     stream = None

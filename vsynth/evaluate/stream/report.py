@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vsynth.evaluate.stream.coding import fit_coding
+from vsynth.evaluate.stream.coding import StreamCoding, fit_coding
 from vsynth.evaluate.stream.compare import interpolate_rate, pool, summarise_setting
 from vsynth.evaluate.stream.ratequality import (
     Clip,
@@ -51,8 +51,10 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     """Fit the stream coding, measure its rate-quality curve and the operating point.
 
     ``a`` carries ``data``, ``tracks``, ``model``, ``train``, ``out`` and
-    ``keyframe_interval``, ``bundle``, ``quant_offset``, ``calibrate_tracks`` (the command-line
-    arguments).
+    ``keyframe_interval``, ``bundle``, ``quant_offset``, ``calibrate_tracks`` and optionally
+    ``target_loss``, ``quality_clips`` (the command-line arguments).  With ``target_loss``
+    the operating point is the coarsest step whose PSNR loss on ``quality_clips``
+    *training* clips is at most ``target_loss`` dB; otherwise the ``operating`` rate.
     """
     from vsynth.fit import load_track
     from vsynth.model import load_model
@@ -85,7 +87,42 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
         points.append(r)
         _log(f"  target {b:6.0f}: payload {r['payload_bps']:7.1f} bit/s, loss "
              f"{r['psnr_loss_db']:.3f} dB, +{r['landmark_rms_added_px']:.3f} px")
-    op = next(p for p in points if p["target_bps"] == operating)
+    target_loss = getattr(a, "target_loss", None)
+    if target_loss:
+        # The operating point by quality, set on training clips (never the held-out ones):
+        # the coarsest step whose PSNR loss there is at most the target.
+        qnames = train_names[:: max(1, len(train_names) // max(1, a.quality_clips))]
+        qclips = load_clips(qnames[: a.quality_clips], a.data, a.tracks)
+        qrefs: dict = {}
+
+        def on_train(t: float) -> tuple[StreamCoding, dict]:
+            c = coding.with_build(bitrate=float(t)).trained(train)
+            return c, evaluate_coding(model, qclips, c, bundle=a.bundle, refs=qrefs,
+                                      renderer=renderer, wire_bundles=())
+
+        lo, hi = np.log2(coding.build["bitrate"]) - 1.5, np.log2(coding.build["bitrate"]) + 1.0
+        for _ in range(7):
+            mid = 0.5 * (lo + hi)
+            if on_train(2 ** mid)[1]["psnr_loss_db"] <= target_loss:
+                hi = mid
+            else:
+                lo = mid
+        coding, qr = on_train(2 ** hi)
+        coding = coding.with_build(bitrate_requested=round(qr["payload_bps"], 1)).trained(train)
+        _log(f"  operating point on {len(qclips)} training clips: payload "
+             f"{qr['payload_bps']:.1f} bit/s, loss {qr['psnr_loss_db']:.3f} dB")
+        op = evaluate_coding(model, clips, coding, bundle=a.bundle, refs=refs,
+                             renderer=renderer)
+        op["target_bps"] = round(qr["payload_bps"], 1)
+        op["set_on_training_clips"] = {"clips": qnames[: a.quality_clips],
+                                       "target_loss_db": float(target_loss),
+                                       "payload_bps": qr["payload_bps"],
+                                       "psnr_loss_db": qr["psnr_loss_db"]}
+        points.append(op)
+        _log(f"  operating point on the held-out clips: payload {op['payload_bps']:.1f} "
+             f"bit/s, loss {op['psnr_loss_db']:.3f} dB")
+    else:
+        op = next(p for p in points if p["target_bps"] == operating)
     # The deployment default (periodic keyframes every 2 s) at the same step.
     dep = coding.with_build(keyframe_interval=50).trained(train)
     op_kf50 = evaluate_coding(model, clips, dep, bundle=a.bundle, refs=refs,
