@@ -133,3 +133,15 @@ def test_momentum_is_fitted_stored_and_used():
     bad = dict(c.to_extras(), stream_momentum=np.full(N, 3.0))
     with pytest.raises(CodecError, match="momentum"):
         StreamCoding.from_extras("m0", bad)
+
+
+def test_bundled_model_carries_the_stream_coding():
+    from vsynth.model import load_model
+    from vsynth.speaker import default_model_path
+    a, b = load_model(default_model_path()), load_model(default_model_path())
+    assert StreamCoding.in_extras(a.extras)
+    ca, cb = coding_for_model(a, 1300.0), coding_for_model(b, 1300.0, 25.0)
+    assert ca.table.hash == cb.table.hash and ca.priors is not None
+    assert ca.table.model_id.startswith(a.model_id + ":")
+    x = a.mean_params()[None, :] + 0.01
+    np.testing.assert_allclose(ca.inverse(ca.forward(x)), x, atol=1e-4)
