@@ -56,7 +56,7 @@ _PRIOR_KEYS = ("prior_delta", "prior_intra")
 #: prediction gain exceeds this (dB), and shrunk by MOMENTUM_SHRINK (the closed loop
 #: predicts from quantised frames, whose last step is noisier than the track's).
 MOMENTUM_MIN_GAIN_DB = 0.25
-MOMENTUM_SHRINK = 0.5
+MOMENTUM_SHRINK = 0.75
 #: Build settings a stored coding may carry (anything else is refused).
 _BUILD_KEYS = {"bitrate", "bitrate_requested", "fps", "offset", "keyframe_interval", "leak",
                "momentum", "rho", "clip_sigmas"}

@@ -52,9 +52,10 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
 
     ``a`` carries ``data``, ``tracks``, ``model``, ``train``, ``out`` and
     ``keyframe_interval``, ``bundle``, ``quant_offset``, ``calibrate_tracks`` and optionally
-    ``target_loss``, ``quality_clips`` (the command-line arguments).  With ``target_loss``
-    the operating point is the coarsest step whose PSNR loss on ``quality_clips``
-    *training* clips is at most ``target_loss`` dB; otherwise the ``operating`` rate.
+    ``target_loss``, ``quality_clips`` (the command-line arguments).  With
+    ``target_loss`` the operating point is the coarsest step whose PSNR loss on
+    ``quality_clips`` *training* clips is at most ``target_loss`` dB; otherwise the
+    ``operating`` rate.
     """
     from vsynth.fit import load_track
     from vsynth.model import load_model
@@ -129,7 +130,8 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
                               renderer=renderer, wire_bundles=(1, 4))
     # Per-parameter coding (no metric whitening, no decorrelation), same rate target.
     diag = fit_coding(model, train, bitrate=operating, G=G, metric="diag",
-                      basis="identity", bundle=a.bundle, calibrate_tracks=cal, **kw)
+                      basis="identity", bundle=a.bundle, calibrate_tracks=cal,
+                      momentum=False, **kw)
     op_diag = evaluate_coding(model, clips, diag, bundle=a.bundle, refs=refs,
                               renderer=renderer, wire_bundles=())
     # Unquantised rendering's own mouth motion against the source (the ceiling).
@@ -324,7 +326,8 @@ def _print(stream: dict, codecs: dict, bauds: dict) -> None:
     print(f"  with a keyframe every 50 frames: payload {k['payload_bps']:.1f} bit/s, wire "
           f"{k['wire_bps']}, loss {k['psnr_loss_db']:.3f} dB")
     d = stream["operating_per_parameter"]
-    print(f"  per-parameter coding (steps D/w_k, no decorrelation): payload "
+    print("  per-parameter coding (steps D/w_k, no decorrelation or momentum; "
+          "the 1300 bit/s calibration): payload "
           f"{d['payload_bps']:.1f} bit/s, loss {d['psnr_loss_db']:.3f} dB")
     print(f"  unquantised rendering: mouth motion {stream['unquantised_motion']}")
     print(f"  10% packet loss: PSNR loss {stream['loss10']['psnr_loss_db']:.3f} dB, playout "
