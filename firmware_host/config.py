@@ -45,7 +45,8 @@ CAPTURE_SCHEMA: dict[str, dict[str, tuple]] = {
         "key_file": (str, "", "file holding the HMAC key (hex); empty: no authentication"),
         "bundle": (int, 1, "frames per packet"),
         "hello_interval": (float, 2.0, "seconds between periodic HELLO packets"),
-        "bitrate": (float, 1300.0, "codec table target payload rate, bit/s"),
+        "bitrate": (float, 1300.0, "target payload rate, bit/s (the model's stored stream "
+                                   "coding is rescaled to it)"),
     },
     "pipeline": {
         "queue": (int, 2, "frames waiting for the tracker (the oldest is dropped)"),
@@ -71,7 +72,7 @@ RECEIVE_SCHEMA: dict[str, dict[str, tuple]] = {
         "url": (str, "udp://@:5005", "link URL to listen on"),
         "reopen_interval": (float, 1.0, "seconds between attempts to reopen a lost link"),
         "key_file": (str, "", "file holding the HMAC key (hex); empty: no authentication"),
-        "bitrate": (float, 1300.0, "codec table target payload rate (must match the sender)"),
+        "bitrate": (float, 1300.0, "target payload rate, bit/s (must match the sender)"),
     },
     "model": {
         "path": (str, "", "face model .npz (empty: the bundled default speaker)"),
