@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vsynth.evaluate.stream.coding import StreamCoding
+from vsynth.evaluate.stream.coding import StreamCoding, fit_coding
 from vsynth.evaluate.stream.compare import interpolate_rate, pool, summarise_setting
 from vsynth.evaluate.stream.ratequality import (
     Clip,
@@ -51,8 +51,11 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     """Fit the stream coding, measure its rate-quality curve and the operating point.
 
     ``a`` carries ``data``, ``tracks``, ``model``, ``train``, ``out`` and
-    ``keyframe_interval``, ``bundle``, ``quant_offset``, ``calibrate_tracks`` (the command-line
-    arguments).
+    ``keyframe_interval``, ``bundle``, ``quant_offset``, ``calibrate_tracks`` and optionally
+    ``target_loss``, ``quality_clips`` (the command-line arguments).  With
+    ``target_loss`` the operating point is the coarsest step whose PSNR loss on
+    ``quality_clips`` *training* clips is at most ``target_loss`` dB; otherwise the
+    ``operating`` rate.
     """
     from vsynth.fit import load_track
     from vsynth.model import load_model
@@ -70,31 +73,65 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     G = render_metric(model, render_jacobian(model))
     kw = {"keyframe_interval": a.keyframe_interval, "offset": a.quant_offset}
     cal = train[: a.calibrate_tracks]
-    coding = StreamCoding.fit(model, train, bitrate=operating, G=G, bundle=a.bundle,
-                              calibrate=False, **kw)
     # Calibrate on a subset (the range coder is pure Python); same basis and spreads.
-    coding = coding.calibrated(cal, operating, a.bundle)
+    coding = fit_coding(model, train, bitrate=operating, G=G, bundle=a.bundle,
+                        calibrate_tracks=cal, **kw)
     factor = coding.build["bitrate"] / operating
     renderer = Renderer(model, size=clips[0].size)
     refs: dict = {}
     points = []
     for b in curve:
         c = coding if b == operating else coding.with_build(
-            bitrate=b * factor, bitrate_requested=float(b))
+            bitrate=b * factor, bitrate_requested=float(b)).trained(train)
         r = evaluate_coding(model, clips, c, bundle=a.bundle, refs=refs, renderer=renderer)
         r["target_bps"] = float(b)
         points.append(r)
         _log(f"  target {b:6.0f}: payload {r['payload_bps']:7.1f} bit/s, loss "
              f"{r['psnr_loss_db']:.3f} dB, +{r['landmark_rms_added_px']:.3f} px")
-    op = next(p for p in points if p["target_bps"] == operating)
+    target_loss = getattr(a, "target_loss", None)
+    if target_loss:
+        # The operating point by quality, set on training clips (never the held-out ones):
+        # the coarsest step whose PSNR loss there is at most the target.
+        qnames = train_names[:: max(1, len(train_names) // max(1, a.quality_clips))]
+        qclips = load_clips(qnames[: a.quality_clips], a.data, a.tracks)
+        qrefs: dict = {}
+
+        def on_train(t: float) -> tuple[StreamCoding, dict]:
+            c = coding.with_build(bitrate=float(t)).trained(train)
+            return c, evaluate_coding(model, qclips, c, bundle=a.bundle, refs=qrefs,
+                                      renderer=renderer, wire_bundles=())
+
+        lo, hi = np.log2(coding.build["bitrate"]) - 1.5, np.log2(coding.build["bitrate"]) + 1.0
+        for _ in range(7):
+            mid = 0.5 * (lo + hi)
+            if on_train(2 ** mid)[1]["psnr_loss_db"] <= target_loss:
+                hi = mid
+            else:
+                lo = mid
+        coding, qr = on_train(2 ** hi)
+        coding = coding.with_build(bitrate_requested=round(qr["payload_bps"], 1)).trained(train)
+        _log(f"  operating point on {len(qclips)} training clips: payload "
+             f"{qr['payload_bps']:.1f} bit/s, loss {qr['psnr_loss_db']:.3f} dB")
+        op = evaluate_coding(model, clips, coding, bundle=a.bundle, refs=refs,
+                             renderer=renderer)
+        op["target_bps"] = round(qr["payload_bps"], 1)
+        op["set_on_training_clips"] = {"clips": qnames[: a.quality_clips],
+                                       "target_loss_db": float(target_loss),
+                                       "payload_bps": qr["payload_bps"],
+                                       "psnr_loss_db": qr["psnr_loss_db"]}
+        points.append(op)
+        _log(f"  operating point on the held-out clips: payload {op['payload_bps']:.1f} "
+             f"bit/s, loss {op['psnr_loss_db']:.3f} dB")
+    else:
+        op = next(p for p in points if p["target_bps"] == operating)
     # The deployment default (periodic keyframes every 2 s) at the same step.
-    dep = coding.with_build(keyframe_interval=50)
+    dep = coding.with_build(keyframe_interval=50).trained(train)
     op_kf50 = evaluate_coding(model, clips, dep, bundle=a.bundle, refs=refs,
                               renderer=renderer, wire_bundles=(1, 4))
     # Per-parameter coding (no metric whitening, no decorrelation), same rate target.
-    diag = StreamCoding.fit(model, train, bitrate=operating, G=G, metric="diag",
-                            basis="identity", calibrate=False, **kw)
-    diag = diag.calibrated(cal, operating, a.bundle)
+    diag = fit_coding(model, train, bitrate=operating, G=G, metric="diag",
+                      basis="identity", bundle=a.bundle, calibrate_tracks=cal,
+                      momentum=False, **kw)
     op_diag = evaluate_coding(model, clips, diag, bundle=a.bundle, refs=refs,
                               renderer=renderer, wire_bundles=())
     # Unquantised rendering's own mouth motion against the source (the ceiling).
@@ -112,7 +149,7 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
         lstats.append(st)
     model.extras.update(coding.to_extras())
     out_model = Path(a.out) / "model_with_stream_coding.npz"
-    model.save(out_model)
+    model.save(out_model, float16=True)   # as the bundled model (its id is kept)
     return {"points": points, "operating": op, "operating_keyframe_50": op_kf50,
             "operating_per_parameter": op_diag, "unquantised_motion": unq_motion,
             "loss10": {"psnr_loss_db": float(np.mean(lossy)), "per_clip": lossy,
@@ -289,7 +326,8 @@ def _print(stream: dict, codecs: dict, bauds: dict) -> None:
     print(f"  with a keyframe every 50 frames: payload {k['payload_bps']:.1f} bit/s, wire "
           f"{k['wire_bps']}, loss {k['psnr_loss_db']:.3f} dB")
     d = stream["operating_per_parameter"]
-    print(f"  per-parameter coding (steps D/w_k, no decorrelation): payload "
+    print("  per-parameter coding (steps D/w_k, no decorrelation or momentum; "
+          "the 1300 bit/s calibration): payload "
           f"{d['payload_bps']:.1f} bit/s, loss {d['psnr_loss_db']:.3f} dB")
     print(f"  unquantised rendering: mouth motion {stream['unquantised_motion']}")
     print(f"  10% packet loss: PSNR loss {stream['loss10']['psnr_loss_db']:.3f} dB, playout "
