@@ -252,4 +252,9 @@ def load_model(path: str | os.PathLike) -> FaceModel:
 
 
 def _lossy(a) -> bool:
-    return a["app_components"].dtype == np.float16
+    """Whether the appearance basis went through float16: stored so, or (a model loaded
+    from a float16 file and saved again in float32) holding only float16 values. Its id
+    is that of the float32 model it was rounded from, which its contents cannot reproduce."""
+    return all(a[k].dtype == np.float16
+               or np.array_equal(a[k].astype(np.float16).astype(a[k].dtype), a[k])
+               for k in ("app_components", "app_mean"))

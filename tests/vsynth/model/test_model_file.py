@@ -31,6 +31,16 @@ def test_round_trip(small_model, tmp_path):
     np.testing.assert_array_equal(m.render(params), small_model.render(params))
 
 
+def test_float16_model_saved_again_in_float32_keeps_its_id(small_model, tmp_path):
+    small_model.save(tmp_path / "h.npz", float16=True)
+    half = load_model(tmp_path / "h.npz")
+    half.save(tmp_path / "f.npz")  # float32 arrays holding float16 values
+    again = load_model(tmp_path / "f.npz")
+    assert again.model_id == half.model_id == small_model.model_id
+    params = small_model.mean_params()
+    np.testing.assert_array_equal(again.render(params), half.render(params))
+
+
 def test_truncated(small_model, tmp_path):
     p = tmp_path / "m.npz"
     small_model.save(p)
