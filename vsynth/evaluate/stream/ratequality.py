@@ -251,11 +251,8 @@ def clip_quality(model: FaceModel, renderer: Renderer, clip: Clip, decoded: np.n
 
 def evaluate_coding(model: FaceModel, clips: list[Clip], coding: StreamCoding, bundle: int = 4,
                    wire_bundles: tuple[int, ...] = (1, 2, 4), refs: dict | None = None,
-                   renderer: Renderer | None = None, prefilter=None) -> dict:
+                   renderer: Renderer | None = None) -> dict:
     """Rate and quality of one stream coding over clips (pooled rates, clip-mean PSNRs).
-
-    ``prefilter`` (optional) maps a track to what the capture box codes (e.g. a temporal
-    smoothing); quality is always measured against the unfiltered track and the source.
 
     Returns
     -------
@@ -271,11 +268,10 @@ def evaluate_coding(model: FaceModel, clips: list[Clip], coding: StreamCoding, b
     wire = dict.fromkeys(wire_bundles, 0)
     rows = []
     for c in clips:
-        x = c.params if prefilter is None else prefilter(c.params)
-        dec, b = code_track(coding, x, bundle)
+        dec, b = code_track(coding, c.params, bundle)
         bits += b
         for wb in wire_bundles:
-            wire[wb] += wire_bits(coding, x, wb)
+            wire[wb] += wire_bits(coding, c.params, wb)
         rows.append(clip_quality(model, renderer, c, dec, refs.setdefault(c.name, {})))
     fps = coding.table.fps
     out = {"payload_bps": bits / frames * fps, "payload_bits_per_frame": bits / frames,
