@@ -136,13 +136,10 @@ class ReferenceFrame:
         opacity = np.ones(len(texture), np.float32) if alpha is None else alpha
         tex = self.texture_image(np.concatenate(
             [np.clip(texture, 0, 255), opacity[:, None]], 1).astype(np.float32))
-        # Bicubic keeps the texture's fine detail (lip edges, teeth) that bilinear blurs:
-        # +0.2 dB face PSNR against GRID source frames for ~10% more render time. Its
-        # overshoot is clipped (colour to 0..255, opacity to 0..1).
-        warped = cv2.remap(tex, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_CONSTANT)
-        k = np.clip(warped[..., c], 0.0, 1.0)
+        warped = cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        k = warped[..., c]
         roi = out[y0:y1, x0:x1]
-        face = np.clip((warped[..., :c] if c > 1 else warped[..., 0]) + 0.5, 0, 255)
+        face = (warped[..., :c] if c > 1 else warped[..., 0]) + 0.5
         face = face.astype(np.uint8)
         blended = cv2.blendLinear(face, roi, k, 1.0 - k)
         roi[...] = blended.reshape(roi.shape)
