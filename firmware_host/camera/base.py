@@ -10,9 +10,10 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from urllib.parse import parse_qs, urlsplit
 
 import numpy as np
+
+from firmware_host.urls import convert_option, refuse_unknown, split_url
 
 __all__ = ["Frame", "Camera", "CameraError", "CameraMissing", "CameraGone", "CameraTimeout",
            "CorruptFrame", "CameraURL", "parse_camera_url"]
@@ -69,37 +70,16 @@ class CameraURL:
 
     def get(self, name: str, default, typ=str):
         """Option ``name`` converted with ``typ``; :class:`ValueError` naming it if bad."""
-        if name not in self.options:
-            return default
-        v = self.options[name]
-        try:
-            if typ is bool:
-                if v.lower() not in ("1", "0", "true", "false", "yes", "no"):
-                    raise ValueError(v)
-                return v.lower() in ("1", "true", "yes")
-            return typ(v)
-        except ValueError:
-            raise ValueError(f"camera option {name}={v!r} is not a valid "
-                             f"{typ.__name__}") from None
+        return convert_option(self.options, name, default, typ, "camera", ValueError)
 
     def check(self, allowed: set[str]) -> None:
         """Refuse unknown options, naming them."""
-        bad = sorted(set(self.options) - allowed)
-        if bad:
-            raise ValueError(f"{self.scheme}:// camera: unknown option(s) {bad}; allowed: "
-                             f"{sorted(allowed)}")
+        refuse_unknown(self.options, allowed, f"{self.scheme}:// camera", ValueError)
 
 
 def parse_camera_url(url: str) -> CameraURL:
     """Split ``v4l2:///dev/video0?width=720`` into scheme, path and options."""
-    u = urlsplit(url)
-    if not u.scheme:
-        raise ValueError(f"camera URL {url!r} has no scheme (v4l2://, file://, mock://)")
-    opts = {}
-    for k, v in parse_qs(u.query, keep_blank_values=True).items():
-        if len(v) != 1:
-            raise ValueError(f"camera URL {url!r}: option {k!r} given {len(v)} times")
-        opts[k] = v[0]
+    u, opts = split_url(url, "camera", "v4l2://, file://, mock://", ValueError)
     path = (u.netloc + u.path) if u.scheme == "mock" else u.path
     return CameraURL(u.scheme.lower(), path, opts)
 

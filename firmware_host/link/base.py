@@ -6,7 +6,8 @@ import ipaddress
 import socket
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from urllib.parse import parse_qs, urlsplit
+
+from firmware_host.urls import convert_option, refuse_unknown, split_url
 
 __all__ = ["LinkError", "Link", "LinkURL", "parse_url", "default_auth"]
 
@@ -27,36 +28,16 @@ class LinkURL:
 
     def option(self, name: str, default, typ=str):
         """Option ``name`` converted by ``typ`` (``LinkError`` naming it if unparsable)."""
-        if name not in self.options:
-            return default
-        v = self.options[name]
-        try:
-            if typ is bool:
-                if v.lower() not in ("1", "0", "true", "false", "yes", "no", "on", "off"):
-                    raise ValueError(v)
-                return v.lower() in ("1", "true", "yes", "on")
-            return typ(v)
-        except ValueError as e:
-            raise LinkError(f"link option {name}={v!r}: not a valid {typ.__name__}") from e
+        return convert_option(self.options, name, default, typ, "link", LinkError)
 
     def check_options(self, allowed: set[str]) -> None:
         """Refuse unknown options (a typo must not silently change behaviour)."""
-        bad = sorted(set(self.options) - allowed)
-        if bad:
-            raise LinkError(f"{self.scheme}:// link: unknown option(s) {bad}; "
-                            f"allowed: {sorted(allowed)}")
+        refuse_unknown(self.options, allowed, f"{self.scheme}:// link", LinkError)
 
 
 def parse_url(url: str) -> LinkURL:
     """Split a link URL (``serial:///dev/ttyUSB0?baud=19200``, ``udp://host:5005``, ...)."""
-    u = urlsplit(url)
-    if not u.scheme:
-        raise LinkError(f"link URL {url!r} has no scheme (serial://, udp://, loop://, file://)")
-    opts = {}
-    for k, v in parse_qs(u.query, keep_blank_values=True, strict_parsing=False).items():
-        if len(v) != 1:
-            raise LinkError(f"link URL {url!r}: option {k!r} given {len(v)} times")
-        opts[k] = v[0]
+    u, opts = split_url(url, "link", "serial://, udp://, loop://, file://", LinkError)
     try:
         port = u.port
     except ValueError as e:
