@@ -17,17 +17,11 @@ import argparse
 
 import numpy as np
 
-from vsynth.codec import Authenticator, CodecTable, FrameEncoder, Sender, frame, smooth_trajectory
+from vsynth.codec import Authenticator, CodecTable, Sender, encode_track, frame, smooth_trajectory
 
 
 def code(table, x, bundle=4):
-    enc = FrameEncoder(table)
-    out, nbytes = [], 0
-    for i in range(0, len(x), bundle):
-        km, data, ref = enc.encode(x[i:i + bundle])
-        out.append(ref)
-        nbytes += len(data)
-    y = np.concatenate(out)
+    y, nbytes = encode_track(table, x, bundle)
     snr = 10 * np.log10(np.sum((x - x.mean(0)) ** 2) / np.sum((y - x) ** 2))
     return 8.0 * nbytes / len(x), snr
 

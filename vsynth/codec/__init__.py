@@ -36,7 +36,13 @@ garbage.
 """
 
 from vsynth.codec.auth import Authenticator, AuthError, ReplayWindow, initial_seq, parse_key
-from vsynth.codec.coder import MAX_BUNDLE, FrameDecoder, FrameEncoder, measure_bits
+from vsynth.codec.coder import (
+    MAX_BUNDLE,
+    FrameDecoder,
+    FrameEncoder,
+    encode_track,
+    measure_bits,
+)
 from vsynth.codec.framing import Deframer, cobs_decode, cobs_encode, crc16, frame
 from vsynth.codec.packet import (
                                MAX_PACKET,
@@ -60,7 +66,7 @@ from vsynth.codec.transform import StreamCoding, coding_for_model
 
 __all__ = [
     "CODEC_VERSION", "CodecTable", "StreamCoding", "coding_for_model",
-    "FrameEncoder", "FrameDecoder", "measure_bits", "MAX_BUNDLE",
+    "FrameEncoder", "FrameDecoder", "encode_track", "measure_bits", "MAX_BUNDLE",
     "PACKET_VERSION", "MAX_PACKET", "STATUS_CODES", "Kind", "Packet", "Hello", "Frames",
     "KeyframeRequest", "Status", "PacketVersionError", "pack_packet", "unpack_packet",
     "AuthError", "Authenticator", "ReplayWindow", "parse_key", "initial_seq",

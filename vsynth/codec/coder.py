@@ -41,8 +41,8 @@ from vsynth.codec.rangecoder import PROB_BITS, RangeDecoder, RangeEncoder
 from vsynth.codec.table import N_ACTIVITY, N_DELTA_CTX, N_INTRA_CTX, PRIOR_ONE, CodecTable
 from vsynth.errors import CodecError
 
-__all__ = ["FrameEncoder", "FrameDecoder", "measure_bits", "train_priors", "MAX_BUNDLE",
-           "MAX_BACK"]
+__all__ = ["FrameEncoder", "FrameDecoder", "encode_track", "measure_bits", "train_priors",
+           "MAX_BUNDLE", "MAX_BACK"]
 
 MAX_BUNDLE = 64
 MAX_BACK = 4096     # furthest reference (in frames) a bundle may name
@@ -381,18 +381,31 @@ class FrameDecoder:
         return out
 
 
-def measure_bits(table: CodecTable, frames: np.ndarray, bundle: int = 4) -> float:
-    """Coded bits a frame for ``frames`` (n_frames, n_params) in bundles of ``bundle``.
+def encode_track(table: CodecTable, frames: np.ndarray, bundle: int = 4
+                 ) -> tuple[np.ndarray, int]:
+    """Code ``frames`` (n_frames, n_params) in bundles of ``bundle``, as a sender does.
 
-    Counts only the range-coded bytes (the FRAMES payload's data), not packet headers.
+    Returns
+    -------
+    decoded : ndarray of float32, shape (n_frames, n_params)
+        What the decoder reconstructs (the encoder's reference).
+    nbytes : int
+        Range-coded bytes (the FRAMES payloads' data, no packet headers).
     """
     enc = FrameEncoder(table)
     x = np.asarray(frames, dtype=np.float32)
-    total = 0
+    out, nbytes = [], 0
     for i in range(0, x.shape[0], bundle):
-        _, data, _ = enc.encode(x[i:i + bundle])
-        total += len(data)
-    return 8.0 * total / x.shape[0]
+        _, data, ref = enc.encode(x[i:i + bundle])
+        out.append(ref)
+        nbytes += len(data)
+    return np.concatenate(out), nbytes
+
+
+def measure_bits(table: CodecTable, frames: np.ndarray, bundle: int = 4) -> float:
+    """Coded bits a frame for ``frames`` (n_frames, n_params) in bundles of ``bundle``
+    (range-coded bytes only, see :func:`encode_track`)."""
+    return 8.0 * encode_track(table, frames, bundle)[1] / len(frames)
 
 
 class _Counter:

@@ -28,7 +28,7 @@ import zipfile
 
 import numpy as np
 
-from vsynth.codec import CodecTable, FrameEncoder, Sender, frame, smooth_trajectory
+from vsynth.codec import CodecTable, Sender, encode_track, frame, smooth_trajectory
 from vsynth.errors import CodecError
 
 __all__ = ["register"]
@@ -62,13 +62,7 @@ def _load_track(path: str, key: str | None) -> np.ndarray:
 
 
 def _measure(table: CodecTable, x: np.ndarray, bundle: int) -> dict:
-    enc = FrameEncoder(table)
-    refs, nbytes = [], 0
-    for i in range(0, len(x), bundle):
-        _, data, ref = enc.encode(x[i:i + bundle])
-        refs.append(ref)
-        nbytes += len(data)
-    y = np.concatenate(refs)
+    y, nbytes = encode_track(table, x, bundle)
     err = np.sum((y - x) ** 2)
     snr = 10 * np.log10(np.sum((x - x.mean(0)) ** 2) / err) if err > 0 else float("inf")
     now = [0.0]

@@ -27,12 +27,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsynth.codec import (
-    FrameEncoder,
     FramesEvent,
     PlayoutBuffer,
     PlayoutState,
     Receiver,
     Sender,
+    encode_track,
     frame,
 )
 from vsynth.evaluate.stream.coding import StreamCoding
@@ -105,14 +105,8 @@ def code_track(coding: StreamCoding, params: np.ndarray, bundle: int = 4
     bits : int
         Range-coded bits (the FRAMES data only).
     """
-    enc = FrameEncoder(coding.table)
-    x = coding.forward(params)
-    out, nbytes = [], 0
-    for i in range(0, len(x), bundle):
-        _, data, dec = enc.encode(x[i:i + bundle])
-        out.append(dec)
-        nbytes += len(data)
-    return coding.inverse(np.concatenate(out)), 8 * nbytes
+    dec, nbytes = encode_track(coding.table, coding.forward(params), bundle)
+    return coding.inverse(dec), 8 * nbytes
 
 
 def wire_bits(coding: StreamCoding, params: np.ndarray, bundle: int = 1,
