@@ -48,8 +48,8 @@ from vsynth.evaluate.stream.sensitivity import luma
 from vsynth.model import FaceModel
 from vsynth.render import Renderer
 
-__all__ = ["Clip", "code_track", "wire_bits", "lossy_playout", "render_luma", "face_masks",
-           "clip_quality", "evaluate_coding", "SERIAL_BAUDS", "bauds_that_fit"]
+__all__ = ["Channel", "Clip", "code_track", "wire_bits", "lossy_playout", "render_luma",
+           "face_masks", "clip_quality", "evaluate_coding", "SERIAL_BAUDS", "bauds_that_fit"]
 
 #: Standard serial rates checked for the stream (8N1: 10 bits on the line per byte).
 SERIAL_BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
@@ -123,13 +123,52 @@ def wire_bits(coding: StreamCoding, params: np.ndarray, bundle: int = 1,
     return 8 * total
 
 
-def lossy_playout(coding: StreamCoding, params: np.ndarray, loss: float = 0.1, bundle: int = 4,
-                  seed: int = 0, back_channel: bool = True) -> tuple[np.ndarray, dict]:
-    """What a receiver plays out when a fraction ``loss`` of the packets is dropped.
+class Channel:
+    """A seeded impaired channel: packet loss (independent or in bursts) or bit errors.
 
-    Sender -> independent packet loss (seeded) -> :class:`~vsynth.codec.Receiver` ->
+    With ``ber`` = 0 packets are datagrams, each lost with probability ``loss``; with
+    ``burst`` > 1 losses come in runs of mean length ``burst`` (a two-state Gilbert
+    channel with the same overall loss). With ``ber`` > 0 packets are COBS + CRC framed
+    onto a byte stream and every bit is flipped with probability ``ber``; the receiver
+    deframes it (a frame whose CRC fails is dropped there).
+    """
+
+    def __init__(self, loss: float = 0.0, burst: float = 1.0, ber: float = 0.0,
+                 seed: int = 0) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.loss, self.ber = float(loss), float(ber)
+        b = max(float(burst), 1.0)
+        self.p_bad_to_good = 1.0 / b
+        self.p_good_to_bad = self.loss / (b * (1.0 - self.loss)) if self.loss < 1 else 1.0
+        self.bad = False
+        self.dropped = 0
+
+    def deliver(self, packet: bytes, receiver: Receiver) -> list:
+        """Send ``packet`` through the channel into ``receiver``; the events it yields."""
+        if self.ber > 0:
+            data = np.frombuffer(frame(packet), np.uint8).copy()
+            flips = self.rng.random(data.size * 8) < self.ber
+            data ^= np.packbits(flips)
+            return receiver.feed(data.tobytes())
+        if self.p_bad_to_good < 1.0:
+            self.bad = (self.rng.random() >= self.p_bad_to_good) if self.bad \
+                else (self.rng.random() < self.p_good_to_bad)
+            lost = self.bad
+        else:
+            lost = self.rng.random() < self.loss
+        if lost:
+            self.dropped += 1
+            return []
+        return receiver.feed_datagram(packet)
+
+
+def lossy_playout(coding: StreamCoding, params: np.ndarray, channel: Channel, bundle: int = 4,
+                  back_channel: bool = True) -> tuple[np.ndarray, dict]:
+    """What a receiver plays out when the packets cross an impaired ``channel``.
+
+    Sender -> ``channel`` -> :class:`~vsynth.codec.Receiver` ->
     :class:`~vsynth.codec.PlayoutBuffer` (interpolation, hold, decay); the receiver's
-    KEYFRAME_REQUESTs reach the sender (one frame later) when ``back_channel``.
+    KEYFRAME_REQUESTs reach the sender (one frame later, unimpaired) when ``back_channel``.
 
     Returns
     -------
@@ -137,39 +176,26 @@ def lossy_playout(coding: StreamCoding, params: np.ndarray, loss: float = 0.1, b
         The frame shown for each source frame (aligned by frame index; frames before
         playback starts show the first decoded frame).
     stats : dict
-        Playout state counts and the number of packets dropped.
+        Playout state counts, packets the channel dropped and frames never shown.
     """
     table = coding.table
     x = coding.forward(params)
     n = len(x)
-    rng = np.random.default_rng(seed)
     now = [0.0]
     clock = lambda: now[0]  # noqa: E731
     s = Sender(table, bundle=bundle, clock=clock)
     r = Receiver(table, clock=clock)
     play = PlayoutBuffer(table.mean, depth=bundle + 1)
     shown: dict[int, np.ndarray] = {}
-    dropped = 0
     replies: list[bytes] = []
     for i in range(n + 3 * bundle + 8):
         now[0] += 1.0 / table.fps
-        for p in replies:
-            pk = s.handle(p)
-            for q in pk:
-                if rng.random() >= loss:
-                    for ev in r.feed_datagram(q):
-                        if isinstance(ev, FramesEvent):
-                            play.push(ev.first_index, ev.frames)
-                else:
-                    dropped += 1
-        out = s.push(x[i]) if i < n else (s.flush() if i == n else [])
-        for q in out:
-            if rng.random() >= loss:
-                for ev in r.feed_datagram(q):
-                    if isinstance(ev, FramesEvent):
-                        play.push(ev.first_index, ev.frames)
-            else:
-                dropped += 1
+        sent = [q for p in replies for q in s.handle(p)]
+        sent += s.push(x[i]) if i < n else (s.flush() if i == n else [])
+        for q in sent:
+            for ev in channel.deliver(q, r):
+                if isinstance(ev, FramesEvent):
+                    play.push(ev.first_index, ev.frames)
         replies = r.replies() if back_channel else []
         f, state = play.pop()
         # The playout index (evaluation only): the frame just shown is the one before
@@ -184,8 +210,9 @@ def lossy_playout(coding: StreamCoding, params: np.ndarray, loss: float = 0.1, b
         last = shown.get(k, last)
         res[k] = last
     stats = {k: int(v) for k, v in play.stats.items()}
-    stats["packets_dropped"] = dropped
+    stats["packets_dropped"] = channel.dropped
     stats["frames_missing"] = int(n - len(shown))
+    stats["crc_errors"] = int(r.deframer.stats["crc_errors"])
     return coding.inverse(res), stats
 
 

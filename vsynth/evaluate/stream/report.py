@@ -15,6 +15,7 @@ import numpy as np
 from vsynth.evaluate.stream.coding import StreamCoding, fit_coding
 from vsynth.evaluate.stream.compare import interpolate_rate, pool, summarise_setting
 from vsynth.evaluate.stream.ratequality import (
+    Channel,
     Clip,
     bauds_that_fit,
     clip_quality,
@@ -25,7 +26,14 @@ from vsynth.evaluate.stream.sensitivity import luma, render_jacobian, render_met
 from vsynth.evaluate.stream.videocodec import SETTINGS
 from vsynth.npzfile import atomic_write_bytes
 
-__all__ = ["load_clips", "run_stream", "write_report", "plot_rate_quality", "plot_codecs"]
+__all__ = ["load_clips", "run_stream", "write_report", "plot_rate_quality", "plot_codecs",
+           "IMPAIRMENTS"]
+
+#: Link impairments the stream is measured under: (packet loss, mean burst length, bit
+#: error rate of the framed serial stream).
+IMPAIRMENTS = ((0.05, 1, 0.0), (0.1, 1, 0.0), (0.2, 1, 0.0),
+               (0.05, 4, 0.0), (0.1, 4, 0.0), (0.2, 4, 0.0),
+               (0.0, 1, 1e-4), (0.0, 1, 1e-3))
 
 
 def _log(*a) -> None:
@@ -139,22 +147,31 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
            for c in clips]
     from vsynth.evaluate.stream.metrics import motion_summary
     unq_motion = motion_summary([u["motion"] for u in unq], [u["source_motion"] for u in unq])
-    # 10% packet loss (independent), back channel on.
-    lossy = []
-    lstats = []
-    for i, c in enumerate(clips):
-        shown, st = lossy_playout(coding, c.params, loss=0.1, bundle=a.bundle, seed=i)
-        q = clip_quality(model, renderer, c, shown, refs.setdefault(c.name, {}))
-        lossy.append(q["psnr_loss_db"])
-        lstats.append(st)
+    # Impaired links, back channel on: packet loss (independent and in bursts of 4) and
+    # bit errors on the framed serial stream.
+    impairments = []
+    for loss, burst, ber in IMPAIRMENTS:
+        shown_loss, stats = [], []
+        for i, c in enumerate(clips):
+            shown, st = lossy_playout(coding, c.params, Channel(loss, burst, ber, seed=i),
+                                      bundle=a.bundle)
+            q = clip_quality(model, renderer, c, shown, refs.setdefault(c.name, {}))
+            shown_loss.append(q["psnr_loss_db"])
+            stats.append(st)
+        impairments.append({"loss": loss, "burst": burst, "ber": ber,
+                            "psnr_loss_db": float(np.mean(shown_loss)), "per_clip": shown_loss,
+                            "playout": {k: int(sum(st.get(k, 0) for st in stats))
+                                        for k in stats[0]}})
+        _log(f"  loss {loss:.0%} burst {burst} ber {ber:g}: PSNR loss "
+             f"{impairments[-1]['psnr_loss_db']:.2f} dB")
     model.extras.update(coding.to_extras())
     out_model = Path(a.out) / "model_with_stream_coding.npz"
     model.save(out_model, float16=True)   # as the bundled model (its id is kept)
     return {"points": points, "operating": op, "operating_keyframe_50": op_kf50,
             "operating_per_parameter": op_diag, "unquantised_motion": unq_motion,
-            "loss10": {"psnr_loss_db": float(np.mean(lossy)), "per_clip": lossy,
-                       "playout": {k: int(sum(s.get(k, 0) for s in lstats))
-                                   for k in lstats[0]}},
+            "impairments": impairments,
+            "loss10": next(m for m in impairments
+                           if (m["loss"], m["burst"], m["ber"]) == (0.1, 1, 0.0)),
             "coding": {"table_hash": coding.table.hash, "model_id": coding.table.model_id,
                        "build": coding.build, "table_info": coding.table.info,
                        "bundle": a.bundle, "train_clips": len(train),
@@ -330,8 +347,9 @@ def _print(stream: dict, codecs: dict, bauds: dict) -> None:
           "the 1300 bit/s calibration): payload "
           f"{d['payload_bps']:.1f} bit/s, loss {d['psnr_loss_db']:.3f} dB")
     print(f"  unquantised rendering: mouth motion {stream['unquantised_motion']}")
-    print(f"  10% packet loss: PSNR loss {stream['loss10']['psnr_loss_db']:.3f} dB, playout "
-          f"{stream['loss10']['playout']}")
+    for m in stream["impairments"]:
+        print(f"  loss {m['loss']:.0%} (bursts of {m['burst']}), bit errors {m['ber']:g}: "
+              f"PSNR loss {m['psnr_loss_db']:.2f} dB, playout {m['playout']}")
     print(f"  serial 8N1 rates that carry the stream: {bauds}")
     print("video codecs (pooled over the clips): floor bit/s [mode], face/mouth PSNR there, "
           "motion ratio, frozen share; rate for <= 5% frozen; rate for our mouth PSNR")

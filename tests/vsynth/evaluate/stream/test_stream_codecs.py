@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vsynth.codec import smooth_trajectory
-from vsynth.evaluate.stream.ratequality import code_track, lossy_playout, wire_bits
+from vsynth.evaluate.stream.ratequality import Channel, code_track, lossy_playout, wire_bits
 from vsynth.evaluate.stream.videocodec import SETTINGS, encode_clip, source_luma, stream_bytes
 
 av = pytest.importorskip("av")
@@ -62,11 +62,36 @@ def test_stream_coding_round_trip_and_loss():
     dec, bits = code_track(c, x, bundle=4)
     assert dec.shape == x.shape and bits > 0
     assert wire_bits(c, x, bundle=1) > wire_bits(c, x, bundle=4) > bits
-    shown, st = lossy_playout(c, x, loss=0.0, bundle=4)
+    shown, st = lossy_playout(c, x, Channel(), bundle=4)
     np.testing.assert_allclose(shown, dec, atol=1e-5)
     assert st["packets_dropped"] == 0
-    shown2, st2 = lossy_playout(c, x, loss=0.3, bundle=2, seed=1)
+    shown2, st2 = lossy_playout(c, x, Channel(loss=0.3, seed=1), bundle=2)
     assert st2["packets_dropped"] > 0 and np.all(np.isfinite(shown2))
+
+
+def test_channel_bursts_and_bit_errors():
+    c, std = _coding()
+    x = smooth_trajectory(std, 400, rho=0.95, order=2, seed=4)
+    runs = []
+    for burst in (1, 4):
+        ch = Channel(loss=0.2, burst=burst, seed=2)
+        lost = [ch.deliver(b"", _Sink()) == [] for _ in range(20000)]
+        edges = np.flatnonzero(np.diff(np.r_[0, lost, 0]))
+        runs.append((np.mean(lost), np.mean(edges[1::2] - edges[::2])))
+    assert abs(runs[0][0] - 0.2) < 0.02 and abs(runs[1][0] - 0.2) < 0.03
+    assert runs[0][1] < 1.5 and 3.0 < runs[1][1] < 5.0      # mean run length ~ burst
+    dec, _ = code_track(c, x, bundle=4)
+    shown, st = lossy_playout(c, x, Channel(ber=1e-3, seed=3), bundle=4)
+    assert st["crc_errors"] > 0 and np.all(np.isfinite(shown))
+    ok = np.all(np.isclose(shown, dec, atol=1e-5), axis=1)
+    assert ok.mean() > 0.3      # most frames still decode; the rest are concealed
+
+
+class _Sink:
+    """A receiver stand-in that yields one event per datagram delivered."""
+
+    def feed_datagram(self, data):
+        return [data]
 
 
 def test_extras_rebuild_same_table():
