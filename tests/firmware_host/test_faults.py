@@ -18,7 +18,14 @@ import pytest
 from firmware_host.notify import Notifier
 
 from .fakes import FakeManager
-from .harness import LossyProxy, Run, Watcher, capture_config, receive_config
+from .harness import (
+    LossyProxy,
+    Run,
+    Watcher,
+    capture_config,
+    receive_config,
+    received_matches_sent,
+)
 from .ptyline import Line
 
 
@@ -142,6 +149,20 @@ def test_watchdog_expires_when_the_pipeline_hangs(box_model, mock_base, tmp_path
         mgr.close()
 
 
+def _send_receive(box_model, mock_base, tmp_path, rx_url, tx_url, **link):
+    """Receiver on ``rx_url``, sender of 90 mock frames to ``tx_url`` (both recording);
+    returns the sender's and receiver's stats and (common, mismatched) recorded frames."""
+    rx = Run("receive", receive_config(box_model, rx_url, record__params=str(tmp_path / "rx.npz"),
+                                       **link))
+    tx = Run("capture", capture_config(box_model, mock_base, tx_url, pipeline__max_frames=90,
+                                       record__params=str(tmp_path / "tx.npz"), **link))
+    assert tx.wait(180)
+    st = tx.finish()
+    time.sleep(0.8)
+    sr = rx.finish()
+    return st, sr, received_matches_sent(tmp_path / "tx.npz", tmp_path / "rx.npz")
+
+
 def test_udp_loss_10_percent(box_model, mock_base, tmp_path):
     rx_port_sock = __import__("socket").socket(2, 2)
     rx_port_sock.bind(("127.0.0.1", 0))
@@ -151,21 +172,11 @@ def test_udp_loss_10_percent(box_model, mock_base, tmp_path):
     key = tmp_path / "link.key"
     key.write_text("hex:" + "5a" * 32 + "\n")     # signed packets (HMAC) through the loss
     try:
-        rx = Run("receive", receive_config(box_model, f"udp://127.0.0.1:{port}?listen=1",
-                                           link__key_file=str(key),
-                                           record__params=str(tmp_path / "rx.npz")))
-        tx = Run("capture", capture_config(box_model, mock_base, proxy.url,
-                                           pipeline__max_frames=90, link__key_file=str(key),
-                                           record__params=str(tmp_path / "tx.npz")))
-        assert tx.wait(180)
-        st = tx.finish()
-        time.sleep(0.8)
-        sr = rx.finish()
+        st, sr, (common, mismatch) = _send_receive(
+            box_model, mock_base, tmp_path, f"udp://127.0.0.1:{port}?listen=1", proxy.url,
+            link__key_file=str(key))
     finally:
         proxy.close()
-    from .harness import received_matches_sent
-
-    common, mismatch = received_matches_sent(tmp_path / "tx.npz", tmp_path / "rx.npz")
     assert mismatch == 0 and common == sr["frames_received"]
     last = sr["last_index"]
     # between the first and the last decoded frame every frame is decoded, a visible gap or
@@ -214,8 +225,6 @@ def test_serial_port_vanishes_and_returns(box_model, mock_base, line, tmp_path):
     assert sr["lost_frames"] > 0                      # the outage is a visible gap
     pb = sr["playout"]
     assert pb["held"] + pb["decaying"] + pb["link_lost"] > 0     # the outage is concealed
-    from .harness import received_matches_sent
-
     common, mismatch = received_matches_sent(tmp_path / "tx.npz", tmp_path / "rx.npz")
     assert mismatch == 0 and common > 20
     print(f"\nserial vanished for {time.monotonic() - t_gone:.1f} s: link {st['link']}")
@@ -250,21 +259,11 @@ def test_peer_stops_reading_sender_never_blocks(box_model, mock_base, line):
 def test_serial_bit_errors(box_model, mock_base, tmp_path):
     ln = Line(tmp_path, ber=2e-4, seed=5)
     try:
-        rx = Run("receive", receive_config(box_model, f"serial://{ln.b_link}?baud=19200",
-                                           record__params=str(tmp_path / "rx.npz")))
-        tx = Run("capture", capture_config(box_model, mock_base,
-                                           f"serial://{ln.a_link}?baud=19200",
-                                           pipeline__max_frames=90,
-                                           record__params=str(tmp_path / "tx.npz")))
-        assert tx.wait(180)
-        st = tx.finish()
-        time.sleep(0.8)
-        sr = rx.finish()
+        st, sr, (common, mismatch) = _send_receive(
+            box_model, mock_base, tmp_path, f"serial://{ln.b_link}?baud=19200",
+            f"serial://{ln.a_link}?baud=19200")
     finally:
         ln.close()
-    from .harness import received_matches_sent
-
-    common, mismatch = received_matches_sent(tmp_path / "tx.npz", tmp_path / "rx.npz")
     assert ln.flips > 0
     assert mismatch == 0                    # a corrupted packet is never decoded as a frame
     assert common == sr["frames_received"] > 50
