@@ -104,7 +104,8 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, cam
                     "authenticated", lk["url"])
     if tracker is None:
         try:
-            tracker = FaceTracker(model, t["algorithm"], t["detector"] or None, t["scale"])
+            tracker = FaceTracker(model, t["algorithm"], t["detector"] or None,
+                                  t["decode_octave"])
         except (OSError, ValueError) as e:
             raise ConfigError(f"tracker: {e}") from None
     coding = coding_for_model(model, lk["bitrate"])

@@ -33,10 +33,11 @@ CAPTURE_SCHEMA: dict[str, dict[str, tuple]] = {
         "usb_serial": (str, "", "USB serial number string (empty: any)"),
     },
     "tracker": {
-        "model": (str, "", "face model .npz (empty: the bundled default speaker)"),
+        "model": (str, "", "face model .npz or speaker folder (empty: the bundled speaker)"),
         "algorithm": (str, "project-out-ic", "AAM search: project-out-ic or cootes-gd"),
         "detector": (str, "", "YuNet .onnx for (re)initialisation (empty: Haar cascade)"),
-        "scale": (float, 0.0, "resize factor camera -> tracker (0: to the model's size)"),
+        "decode_octave": (int, -1, "decode camera frames at 1/2**N of their size, 0-3 (-1: "
+                                   "chosen from the face's size)"),
     },
     "link": {
         "url": (str, "serial:///dev/ttyUSB0?baud=19200", "link URL (serial://, udp://, "
@@ -75,7 +76,7 @@ RECEIVE_SCHEMA: dict[str, dict[str, tuple]] = {
         "bitrate": (float, 1300.0, "target payload rate, bit/s (must match the sender)"),
     },
     "model": {
-        "path": (str, "", "face model .npz (empty: the bundled default speaker)"),
+        "path": (str, "", "face model .npz or speaker folder (empty: the bundled speaker)"),
         "background": (str, "", "background image for rendering (empty: black)"),
     },
     "output": {

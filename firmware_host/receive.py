@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import logging
 import threading
+from pathlib import Path
 
 from firmware_host.config import RECEIVE_SCHEMA, ConfigError
 from firmware_host.service import (
@@ -60,6 +61,14 @@ def _check(cfg: dict) -> None:
     if scheme not in ("file", "stdout", "null"):
         raise ConfigError(f"output.url: unknown output {cfg['output']['url']!r} "
                           "(file:PATH.mp4, stdout:, null:)")
+    if scheme == "file":
+        from vsynth.video import CONTAINERS
+
+        suffix = Path(cfg["output"]["url"].partition(":")[2]).suffix.lower()
+        if suffix not in CONTAINERS:
+            what = suffix or "a file without extension"
+            raise ConfigError(f"output.url: cannot write {what} (video formats: "
+                              f"{', '.join(CONTAINERS)})")
     o = cfg["output"]
     if o["width"] < 16 or o["height"] < 16 or o["width"] % 2 or o["height"] % 2:
         raise ConfigError("output.width and output.height must be even and at least 16")

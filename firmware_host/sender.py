@@ -283,6 +283,7 @@ class CapturePipeline:
                             clock=self._clock)
         link.on_connect = self._connected
         self.stats = {"taken": 0, "processed": 0, "coded": 0, "tracking_lost": 0,
+                      "undecodable": 0,
                       "timestamp_jumps": 0, "status_packets": 0, "tracker_errors": 0, "hellos": 0,
                       "cpu_s": 0.0}
         self.cpu_ms: list[float] = []
@@ -353,7 +354,12 @@ class CapturePipeline:
             self._last_ts = ts      # the last plausible device timestamp
         c0 = time.thread_time()
         try:
-            r = self.tracker.track(f.image)
+            r = self.tracker.track(f)     # decodes the camera's buffer (timed: CPU we pay)
+        except CorruptFrame as e:         # a damaged buffer: drop it, count it, go on
+            self.stats["undecodable"] += 1
+            self.stats["cpu_s"] += time.thread_time() - c0
+            log.debug("camera frame %d dropped: %s", f.seq, e)
+            return
         except Exception:                 # a tracker bug must not stop the box
             self.stats["tracker_errors"] += 1
             log.exception("tracking frame %d failed (counted as lost)", f.seq)

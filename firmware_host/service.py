@@ -11,7 +11,6 @@ import json
 import logging
 import os
 import signal
-import sys
 import threading
 from pathlib import Path
 
@@ -25,21 +24,13 @@ EX_OK, EX_FAILURE = 0, 1
 
 
 def setup_logging(level: str = "info") -> None:
-    """Log to stderr (the journal under systemd: no timestamps of our own there)."""
-    fmt = "%(levelname)s %(name)s: %(message)s"
-    if not os.environ.get("JOURNAL_STREAM"):
-        fmt = "%(asctime)s " + fmt
-    lvl = getattr(logging, level.upper(), None)
-    if not isinstance(lvl, int):
-        raise ConfigError(f"service.log_level: unknown level {level!r} (debug, info, "
-                          "warning, error)")
-    root = logging.getLogger()
-    for h in list(root.handlers):
-        root.removeHandler(h)
-    h = logging.StreamHandler(sys.stderr)
-    h.setFormatter(logging.Formatter(fmt))
-    root.addHandler(h)
-    root.setLevel(lvl)
+    """Log to stderr in vsynth's one format, with times (none of our own under journald)."""
+    from vsynth.logs import setup_logging as setup
+
+    try:
+        setup(level, timestamps=True)
+    except ValueError as e:
+        raise ConfigError(f"service.log_level: {e}") from None
 
 
 def config_from_args(paths, default: str, schema: dict) -> dict:
@@ -89,10 +80,10 @@ def load_face_model(path: str):
     """The face model (the bundled default speaker when ``path`` is empty)."""
     from vsynth.errors import VsynthError
     from vsynth.model import load_model
-    from vsynth.speaker import default_model_path
+    from vsynth.speaker import model_path
 
     try:
-        return load_model(path or default_model_path())
+        return load_model(model_path(path))
     except (VsynthError, OSError) as e:
         raise ConfigError(f"model: {e}") from None
 
@@ -107,9 +98,14 @@ def apply_overrides(cfg: dict, overrides) -> None:
 def check_model_and_link(model: str, link: dict) -> None:
     """The checks both daemons make: the model file exists, the key reads, the link URL."""
     from firmware_host.link import LinkError, parse_url
+    from vsynth.errors import VsynthError
+    from vsynth.speaker import model_path
 
-    if model and not Path(model).is_file():
-        raise ConfigError(f"model: {model}: no such file")
+    try:
+        if model and not model_path(model).is_file():
+            raise ConfigError(f"model: {model}: no such file")
+    except (VsynthError, OSError) as e:  # a speaker folder without a model
+        raise ConfigError(f"model: {e}") from None
     read_key(link["key_file"])
     try:
         lu = parse_url(link["url"])

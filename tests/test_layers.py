@@ -1,4 +1,5 @@
-"""The import rule of DESIGN.md section 2, checked by walking every module's imports."""
+"""The import rule of docs/ARCHITECTURE.md ("Packages and the layer rule"), checked by walking
+every module's imports; and the architecture picture drawn from the same imports."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 # For each vsynth subpackage, the vsynth subpackages it may import (besides the base modules).
-BASE = {"errors", "npzfile", "parallel", "progress", "video", "speaker", "__init__"}
+BASE = {"errors", "npzfile", "parallel", "progress", "video", "speaker", "logs", "__init__"}
 ALLOWED = {
     "geometry": set(),
     "model": {"geometry"},
@@ -64,3 +65,13 @@ def test_firmware_host_uses_public_api_only():
             if name.startswith("vsynth.") and any(p.startswith("_") for p in name.split(".")):
                 bad.append(f"{path}: imports private {name}")
     assert not bad, "\n".join(bad)
+
+
+def test_architecture_picture_is_current():
+    """docs/architecture.svg is what tools/draw_architecture.py draws from the code now."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "draw_architecture.py"),
+                        "--check"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr

@@ -1,19 +1,26 @@
 #!/usr/bin/env python3
-"""Rebuild the bundled default speaker from scratch with the project's own pipeline.
+"""Rebuild the bundled default speaker from GRID s1 with ``vsynth speaker build``.
 
     python tools/build_default_speaker.py --corpus ../shared/data/grid_s1 --work /tmp/speaker \\
-        [--detector ../shared/data/models/face_detection_yunet_2026may.onnx] [--install]
+        [--detector ../shared/data/models/face_detection_yunet_2026may.onnx] [--install] \\
+        [BUILD OPTION ...]
 
-Steps (each a ``vsynth`` command, each resumable through its own outputs in WORK):
-calibrate (100 dlib-labelled frames from every 8th clip -> model, tracking calibrated),
-track every clip, force-align every clip to phones, build the codebook. ``--install``
-copies the model and codebook (float16) into vsynth/data/, where ``vsynth say`` finds them.
-Deterministic for a given corpus: seeds are fixed and every step sorts its inputs.
+The recipe: 100 dlib-labelled calibration frames from every 8th clip -> model; draft tracks
+of the training clips (``tools/split_corpus.py``'s train half, so the benches' test clips
+stay unseen) -> the model refined on them with its mouth detail bank; every clip tracked
+with the refined model and force-aligned; the codebook; the stream coding (keyframe every
+50 frames) fitted on every usable track outside the 10 clips ``tools/bench/codec.py`` holds
+out; model and codebook stored as float16. WORK is the speaker folder (resumable:
+re-running redoes only what changed). ``--install`` copies its model and codebook into
+vsynth/data/, where ``vsynth say`` finds them. Further arguments go to ``vsynth speaker
+build`` (e.g. ``-j 2``, ``--dask local:2``). Deterministic: every job runs single-threaded
+with fixed seeds.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import subprocess
@@ -23,46 +30,43 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def run(*argv: str) -> int:
-    """One ``vsynth`` step in a fresh process (each step loads its own libraries)."""
-    print("+ vsynth", " ".join(argv), file=sys.stderr, flush=True)
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]))
-    return subprocess.call([sys.executable, "-m", "vsynth.cli", *argv], env=env)
+def clip_names(corpus: Path) -> list[str]:
+    return sorted(p.stem for p in (corpus / "video").glob("*.mpg"))
+
+
+def split_test(names: list[str], every: int = 5, offset: int = 1) -> list[str]:
+    """The test half of tools/split_corpus.py (its --test-every 5 --offset 1 defaults)."""
+    return names[offset::every]
+
+
+def codec_heldout(names: list[str], n: int = 10, offset: int = 7) -> list[str]:
+    """The clips tools/bench/codec.py measures on (its --clips 10 --offset 7 defaults)."""
+    return names[offset:: max(1, len(names) // n)][:n]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--corpus", required=True, help="corpus folder (video/*.mpg, align/*)")
-    ap.add_argument("--work", required=True, help="working folder for every intermediate")
+    ap.add_argument("--corpus", required=True, type=Path, help="GRID s1 folder")
+    ap.add_argument("--work", required=True, type=Path, help="the speaker folder to build")
     ap.add_argument("--detector", help="YuNet .onnx for face detection (else Haar)")
     ap.add_argument("--install", action="store_true", help="copy the results to vsynth/data")
-    args = ap.parse_args()
-    work = Path(args.work)
-    model = work / "calibration" / "model.npz"
-    det = ["--detector", args.detector] if args.detector else []
-    if not model.is_file():
-        if run("calibrate", args.corpus, "-o", str(work / "calibration"), "--frames", "100",
-               "--every", "8", *det):
-            return 1
-    rc = run("track", args.corpus, "-m", str(model), "-o", str(work / "tracks"), *det)
-    if rc not in (0, 1):  # 1: some frames lost (reported); the codebook interpolates them
+    args, extra = ap.parse_known_args()
+    names = clip_names(args.corpus)
+    argv = ["speaker", "build", str(args.corpus), "-o", str(args.work), "--frames", "100",
+            "--every", "8", "--keyframe-interval", "50", "--float16",
+            "--refine-exclude", *split_test(names), "--coding-exclude", *codec_heldout(names),
+            *(["--detector", args.detector] if args.detector else []), *extra]
+    print("+ vsynth", " ".join(argv), file=sys.stderr, flush=True)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    rc = subprocess.call([sys.executable, "-m", "vsynth.cli", *argv], env=env)
+    if rc not in (0, 1):  # 1: some clips left out (listed in speaker.json); the rest is built
         return rc
-    if run("align", args.corpus, "-o", str(work / "alignments")) not in (0, 1):
-        return 1
-    codebook = work / "codebook.npz"
-    if run("codebook", "build", "--tracks", str(work / "tracks"), "--alignments",
-           str(work / "alignments"), "-m", str(model), "-o", str(codebook)) not in (0, 1):
-        return 1
     if args.install:
-        sys.path.insert(0, str(REPO))
-        from vsynth.codebook import load_codebook
-        from vsynth.model import load_model
-
+        files = json.loads((args.work / "speaker.json").read_text())["files"]
         data = REPO / "vsynth" / "data"
-        load_model(model).save(data / "default_model.npz", float16=True)
-        load_codebook(codebook).save(data / "default_codebook.npz", float16=True)
-        shutil.copy(work / "calibration" / "montage.png", work / "montage-installed.png")
+        shutil.copy(args.work / files["model"], data / "default_model.npz")
+        shutil.copy(args.work / files["codebook"], data / "default_codebook.npz")
         print(f"installed the default speaker into {data}", file=sys.stderr)
     return 0
 

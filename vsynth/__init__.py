@@ -4,9 +4,9 @@ Active appearance models of one speaker, AAM tracking of recordings into paramet
 trajectories, and concatenative visual speech synthesis from those trajectories
 (after "Towards videorealistic synthetic visual speech").
 
-The package is layered (see DESIGN.md): ``geometry`` <- ``model`` <- ``fit``, ``render`` <-
-``codebook``, ``synth``; ``speech`` and ``codec`` stand alone; ``evaluate`` and the CLI sit on
-top.
+The package is layered (see docs/ARCHITECTURE.md): ``geometry`` <- ``model`` <- ``fit``,
+``render`` <- ``codebook``, ``synth``; ``speech`` and ``codec`` stand alone; ``evaluate`` and
+the CLI sit on top.
 """
 
 from vsynth.errors import VsynthError

@@ -15,10 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from vsynth.errors import FormatError
+from vsynth.errors import FormatError, missing_file
 
 __all__ = ["save_npz", "load_npz", "atomic_write_bytes", "atomic_path"]
 
+_ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # the zip format's epoch
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
@@ -77,13 +78,26 @@ def save_npz(path: str | os.PathLike, header: dict, arrays: dict[str, np.ndarray
     payload.update({k: np.asarray(v) for k, v in arrays.items()})
     try:
         with open(tmp, "wb") as f:
-            (np.savez_compressed if compress else np.savez)(f, **payload)
+            _write_zip(f, payload, compress)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, final)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def _write_zip(f, arrays: dict[str, np.ndarray], compress: bool) -> None:
+    """What ``np.savez`` writes, with fixed entry dates: the same arrays give the same bytes
+    (``np.savez`` stamps each entry with the current time)."""
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with zipfile.ZipFile(f, "w", method, allowZip64=True) as z:
+        for k, a in arrays.items():
+            info = zipfile.ZipInfo(f"{k}.npy", date_time=_ZIP_DATE)
+            info.compress_type = method
+            info.external_attr = 0o644 << 16
+            with z.open(info, "w", force_zip64=True) as out:
+                np.lib.format.write_array(out, np.asanyarray(a), allow_pickle=False)
 
 
 def load_npz(path: str | os.PathLike, kind: str, versions: tuple[int, ...],
@@ -111,11 +125,15 @@ def load_npz(path: str | os.PathLike, kind: str, versions: tuple[int, ...],
     """
     path = Path(path)
     if not path.is_file():
-        raise error(f"{path}: no such file")
+        raise missing_file(path, error)
+    what = kind.replace(".", " ").replace("_", " ")
+    with open(path, "rb") as f:  # not a zip at all: np.load would try to unpickle it
+        if f.read(4) not in (b"PK\x03\x04", b"PK\x05\x06"):
+            raise error(f"{path}: not a {what} file (not an .npz archive)")
     try:
         with np.load(path, allow_pickle=False) as z:
             if "header" not in z.files:
-                raise error(f"{path}: not a vsynth file (no header entry)")
+                raise error(f"{path}: not a {what} file (no vsynth header)")
             arrays = {k: z[k] for k in z.files}
     except FormatError:
         raise

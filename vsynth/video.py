@@ -13,10 +13,22 @@ from pathlib import Path
 import av
 import numpy as np
 
-from vsynth.errors import VideoError
+from vsynth.errors import UsageError, VideoError, missing_file
 from vsynth.npzfile import atomic_path
 
-__all__ = ["read_frames", "iter_frames", "video_info", "VideoWriter", "write_video"]
+__all__ = ["read_frames", "iter_frames", "video_info", "VideoWriter", "write_video",
+           "CONTAINERS"]
+
+#: Output containers by file extension: (PyAV format, video codec, pixel format, audio
+#: codec or None). H.264 in MP4/MOV/MKV plays everywhere; WebM is VP9 (+ Opus); GIF uses
+#: a fixed 256-colour palette and holds no audio.
+CONTAINERS = {
+    ".mp4": ("mp4", "libx264", "yuv420p", "aac"),
+    ".mov": ("mov", "libx264", "yuv420p", "aac"),
+    ".mkv": ("matroska", "libx264", "yuv420p", "aac"),
+    ".webm": ("webm", "libvpx-vp9", "yuv420p", "libopus"),
+    ".gif": ("gif", "gif", "rgb8", None),
+}
 
 
 def iter_frames(path: str | os.PathLike) -> Iterator[np.ndarray]:
@@ -33,7 +45,7 @@ def iter_frames(path: str | os.PathLike) -> Iterator[np.ndarray]:
     """
     path = Path(path)
     if not path.is_file():
-        raise VideoError(f"{path}: no such file")
+        raise missing_file(path, VideoError)
     try:
         with av.open(str(path)) as c:
             if not c.streams.video:
@@ -76,7 +88,8 @@ def video_info(path: str | os.PathLike) -> dict:
 
 
 class VideoWriter:
-    """Write frames to an H.264 MP4 (yuv420p, browser-playable), optionally with audio.
+    """Write frames to a video file, optionally with audio; the extension picks the
+    container and codecs (:data:`CONTAINERS`; H.264 yuv420p MP4 is browser-playable).
 
     The file is written to a temporary name and renamed into place on :meth:`close`, so a
     crash never leaves a half-written video under the final name.
@@ -86,18 +99,34 @@ class VideoWriter:
     path : path-like
     fps : float
     crf : int
-        x264 constant rate factor (lower is better quality).
+        x264 constant rate factor (lower is better quality; VP9 gets ``crf + 11``).
     audio : ndarray, shape (n_samples,) or (n_samples, n_channels), optional
-        float32 in [-1, 1] or int16; muxed as AAC.
+        float32 in [-1, 1] or int16; muxed as AAC (Opus in WebM).
     sample_rate : int
+
+    Raises
+    ------
+    VideoError
+        For an extension not in :data:`CONTAINERS`.
+    UsageError
+        For audio with a container that cannot hold it (GIF).
     """
 
     def __init__(self, path, fps: float = 25.0, crf: int = 20, preset: str = "veryfast",
                  audio: np.ndarray | None = None, sample_rate: int = 16000):
-        self._tmp, self._final = atomic_path(path, Path(path).suffix or ".mp4")
+        suffix = Path(path).suffix.lower()
+        if suffix not in CONTAINERS:
+            raise VideoError(f"{path}: cannot write {suffix or 'a file without extension'}"
+                             f" (video formats: {', '.join(CONTAINERS)})")
+        fmt, self._codec, self._pix, self._acodec = CONTAINERS[suffix]
+        if audio is not None and self._acodec is None:
+            raise UsageError(f"{path}: {suffix} holds no audio; use .mp4, .mkv or .webm")
+        self._opts = {"libx264": {"crf": str(crf), "preset": preset},
+                      "libvpx-vp9": {"crf": str(crf + 11), "b": "0", "deadline": "realtime",
+                                     "cpu-used": "8", "row-mt": "1"}}.get(self._codec, {})
+        self._tmp, self._final = atomic_path(path, suffix)
         self._fps = Fraction(fps).limit_denominator(1001)
-        self._opts = {"crf": str(crf), "preset": preset}
-        self._c = av.open(str(self._tmp), mode="w", format="mp4")
+        self._c = av.open(str(self._tmp), mode="w", format=fmt)
         self._v = None
         self._audio, self._rate = audio, sample_rate
         self.n_frames = 0
@@ -106,15 +135,22 @@ class VideoWriter:
         """Append one ``(H, W, 3)`` uint8 BGR frame (H and W even)."""
         if self._v is None:
             h, w = frame.shape[:2]
-            self._v = self._c.add_stream("libx264", rate=self._fps, options=self._opts)
-            self._v.width, self._v.height, self._v.pix_fmt = w - w % 2, h - h % 2, "yuv420p"
+            self._v = self._c.add_stream(self._codec, rate=self._fps, options=self._opts)
+            self._v.width, self._v.height, self._v.pix_fmt = w - w % 2, h - h % 2, self._pix
             if self._audio is not None:  # every stream must exist before the first mux
-                self._a = self._c.add_stream("aac", rate=self._rate, layout=self._layout())
+                self._a = self._c.add_stream(self._acodec, rate=self._stream_rate(),
+                                             layout=self._layout())
         vf = av.VideoFrame.from_ndarray(
             np.ascontiguousarray(frame[: self._v.height, : self._v.width]), format="bgr24")
         for pkt in self._v.encode(vf):
             self._c.mux(pkt)
         self.n_frames += 1
+
+    def _stream_rate(self) -> int:
+        """Opus codes 8, 12, 16, 24 or 48 kHz only; other rates are resampled to 48 kHz."""
+        if self._acodec == "libopus" and self._rate not in (8000, 12000, 16000, 24000, 48000):
+            return 48000
+        return self._rate
 
     def _layout(self) -> str:
         return "mono" if np.ndim(self._audio) == 1 or np.shape(self._audio)[1] == 1 else "stereo"
@@ -126,14 +162,23 @@ class VideoWriter:
         if a.ndim == 1:
             a = a[:, None]
         layout, s = self._layout(), self._a
+        resample = None
+        if self._stream_rate() != self._rate:
+            resample = av.AudioResampler(format="s16", layout=layout, rate=self._stream_rate())
         chunk = 1024
-        for i in range(0, len(a), chunk):
-            part = np.ascontiguousarray(a[i:i + chunk].T.reshape(1, -1))
-            af = av.AudioFrame.from_ndarray(part, format="s16", layout=layout)
-            af.sample_rate = self._rate
-            af.pts = i
-            for pkt in s.encode(af):
-                self._c.mux(pkt)
+        for i in range(0, len(a) + chunk, chunk):
+            if i < len(a):
+                part = np.ascontiguousarray(a[i:i + chunk].T.reshape(1, -1))
+                af = av.AudioFrame.from_ndarray(part, format="s16", layout=layout)
+                af.sample_rate = self._rate
+                af.pts = i
+            else:  # flush the resampler
+                af = None
+                if resample is None:
+                    break
+            for f in resample.resample(af) if resample is not None else [af]:
+                for pkt in s.encode(f):
+                    self._c.mux(pkt)
         for pkt in s.encode(None):
             self._c.mux(pkt)
 
@@ -172,7 +217,7 @@ class VideoWriter:
 
 
 def write_video(path, frames, fps: float = 25.0, **kw) -> Path:
-    """Write an iterable of BGR frames to an MP4; see :class:`VideoWriter`."""
+    """Write an iterable of BGR frames to a video file; see :class:`VideoWriter`."""
     with VideoWriter(path, fps, **kw) as w:
         for f in frames:
             w.write(f)

@@ -1,10 +1,14 @@
 """``mock://`` -- a paced camera playing real corpus clips, with injectable faults.
 
-``mock://?clips=DIR&n=2&width=720&height=576&fps=25`` plays the first ``n`` clips of the
-corpus folder ``DIR`` (``DIR/video/*.mpg`` or ``DIR/*.mpg``; default ``$VSYNTH_MOCK_CLIPS``)
-in a loop, scaled to ``width`` x ``height``, one frame every ``1/fps`` seconds of the
-monotonic clock. Like a real device it keeps producing frames whether or not anyone reads
-them: :meth:`MockCamera.read` returns the newest and counts the ones skipped.
+``mock://?clips=DIR&n=2&fps=25&format=MJPG`` plays the first ``n`` clips of the corpus
+folder ``DIR`` (``DIR/video/*`` or ``DIR/*`` video files; default ``$VSYNTH_MOCK_CLIPS``)
+in a loop at their own size (or scaled to ``width`` x ``height``), one frame every
+``1/fps`` seconds of the monotonic clock. Like a UVC camera it delivers encoded buffers:
+``format=MJPG`` (JPEG at ``quality``, default 85), ``YUYV`` (packed 4:2:2) or ``BGR``
+(decoded images); the clips are encoded once when first opened, so reading costs nothing
+and the consumer pays the decode. Like a real device it keeps producing frames whether or
+not anyone reads them: :meth:`MockCamera.read` returns the newest and counts the ones
+skipped.
 
 Faults, on a timeline in seconds from the device's *epoch* (the first time this URL was
 opened in the process, so they survive reopening):
@@ -16,10 +20,13 @@ opened in the process, so they survive reopening):
 ``stall_at=S&stall_for=D``      delivers nothing from ``S`` for ``D`` seconds (reads time
                                 out), then resumes
 ``corrupt=I,J,...``             frames with these sequence numbers are corrupt: odd ones
-                                truncated (refused by the camera layer), even ones noise
+                                truncated (an MJPEG buffer cut short, refused at decode; a
+                                BGR image refused by the camera layer), even ones noise
 ``corrupt_every=N``             every N-th frame corrupt, truncated and noise in turn
 ``jump=I:DT,...``               frame I's timestamp is off by DT seconds (clock glitches)
 ``frames=N``                    the device produces N frames, then stalls for ever
+``switch_at=I``                 from frame I on the device sends another format (MJPEG
+                                buffers as YUYV or the reverse): every frame is refused
 ==============================  ==========================================================
 """
 
@@ -34,6 +41,7 @@ import cv2
 import numpy as np
 
 from firmware_host.camera.base import (
+    FORMATS,
     Camera,
     CameraGone,
     CameraMissing,
@@ -41,15 +49,17 @@ from firmware_host.camera.base import (
     CameraURL,
     CorruptFrame,
     Frame,
+    encode_frame,
 )
 
 __all__ = ["MockCamera", "clip_paths", "reset_mock_devices"]
 
 _OPTIONS = {"clips", "n", "width", "height", "fps", "missing", "unplug_at", "unplug_for",
-            "stall_at", "stall_for", "corrupt", "corrupt_every", "jump", "frames", "start"}
+            "stall_at", "stall_for", "corrupt", "corrupt_every", "jump", "frames", "start",
+            "format", "quality", "switch_at"}
 
 _EPOCHS: dict[str, float] = {}
-_CLIPS: dict[tuple, list[np.ndarray]] = {}
+_CLIPS: dict[tuple, list] = {}
 _LOCK = threading.Lock()
 
 
@@ -60,21 +70,42 @@ def reset_mock_devices() -> None:
 
 
 def clip_paths(folder: str | os.PathLike, n: int) -> list[Path]:
-    """The first ``n`` clips of a corpus folder (``video/*.mpg`` or ``*.mpg``), sorted."""
+    """The first ``n`` clips of a corpus folder (``video/*`` or ``*`` video files), sorted."""
+    from vsynth.corpus.layout import VIDEO_SUFFIXES
+
     d = Path(folder)
-    paths = sorted((d / "video").glob("*.mpg")) or sorted(d.glob("*.mpg"))
+    d = d / "video" if (d / "video").is_dir() else d
+    paths = sorted(p for p in d.glob("*") if p.suffix.lower() in VIDEO_SUFFIXES) \
+        if d.is_dir() else []
     if not paths:
-        raise CameraMissing(f"mock camera: no clips (*.mpg) in {d}")
+        raise CameraMissing(f"mock camera: no clips ({', '.join(VIDEO_SUFFIXES)}) in {d}")
     return paths[:max(1, n)]
 
 
-def _load(paths: list[Path]) -> list[np.ndarray]:
-    from vsynth.video import read_frames
+def _load(paths: list[Path], size: tuple[int, int] | None, fmt: str, quality: int
+          ) -> tuple[list, tuple[int, int]]:
+    """Every frame of the clips, resized to ``size`` (W, H) if given, encoded as ``fmt``,
+    and the frames' (height, width)."""
+    from vsynth.video import iter_frames
 
-    key = tuple(str(p) for p in paths)
+    key = (tuple(str(p) for p in paths), size, fmt, quality)
     with _LOCK:
         if key not in _CLIPS:
-            _CLIPS[key] = [f for p in paths for f in read_frames(p)]
+            out, hw = [], None
+            for p in paths:
+                for f in iter_frames(p):
+                    if size is not None and f.shape[1::-1] != size:
+                        f = cv2.resize(f, size, interpolation=cv2.INTER_LINEAR)
+                    if hw is None:
+                        hw = f.shape[:2]
+                    elif f.shape[:2] != hw:
+                        raise CameraMissing(f"mock camera: {p} is {f.shape[1]}x{f.shape[0]}, "
+                                            f"the first clip {hw[1]}x{hw[0]}; give width and "
+                                            "height to scale them alike")
+                    out.append(encode_frame(f, fmt, quality))
+            if not out:
+                raise CameraMissing(f"mock camera: the clips {paths[0].parent} hold no frames")
+            _CLIPS[key] = (out, hw)
         return _CLIPS[key]
 
 
@@ -89,8 +120,15 @@ class MockCamera(Camera):
         super().__init__()
         url.check(_OPTIONS)
         g = url.get
-        self.width, self.height = g("width", 720, int), g("height", 576, int)
+        self.format = g("format", "MJPG").upper()
+        if self.format not in FORMATS:
+            raise ValueError(f"mock camera: format {self.format!r} is not one of "
+                             f"{', '.join(FORMATS)}")
+        w, h = g("width", 0, int), g("height", 0, int)
+        if (w > 0) != (h > 0) or w < 0 or h < 0:
+            raise ValueError("mock camera: give both width and height, or neither")
         self.fps = g("fps", 25.0, float)
+        self.switch_at = g("switch_at", -1, int)
         self.missing = g("missing", 0.0, float)
         self.unplug = (g("unplug_at", -1.0, float), g("unplug_for", 0.0, float))
         self.stall = (g("stall_at", -1.0, float), g("stall_for", 0.0, float))
@@ -103,7 +141,11 @@ class MockCamera(Camera):
         if not folder:
             raise CameraMissing("mock camera: no clips folder (clips=DIR or "
                                 "$VSYNTH_MOCK_CLIPS)")
-        self.frames = _load(clip_paths(folder, g("n", 2, int)))   # cached after the first
+        quality = g("quality", 85, int)
+        if not 1 <= quality <= 100:
+            raise ValueError(f"mock camera: quality {quality} is not in 1-100")
+        self.frames, (self.height, self.width) = _load(    # cached after the first open
+            clip_paths(folder, g("n", 2, int)), (w, h) if w else None, self.format, quality)
         with _LOCK:
             self.epoch = _EPOCHS.setdefault(raw, time.monotonic() + g("start", 0.0, float))
         t = self._t()
@@ -149,22 +191,32 @@ class MockCamera(Camera):
     def _frame(self, n: int) -> Frame:
         last, self._last = self._last, n
         ts = self.epoch + n / self.fps + self.jumps.get(n, 0.0)
-        src = self.frames[n % len(self.frames)]
+        data = self.frames[n % len(self.frames)]
         corrupt = n in self.corrupt or (self.corrupt_every and n % self.corrupt_every == 0
                                         and n > 0)
         every = self.corrupt_every
         truncated = n % 2 if n in self.corrupt or not every else (n // every) % 2
-        if corrupt and truncated:
+        fmt = self.format
+        if corrupt and truncated and fmt == "BGR":   # the camera layer refuses the image
             self.stats["dropped"] += 0 if last is None else max(0, n - last - 1)
             self.stats["corrupt"] += 1
             raise CorruptFrame(f"mock camera: frame {n} truncated")
-        if corrupt:
-            img = self._rng.integers(0, 256, (self.height, self.width, 3), dtype=np.uint8)
-        elif src.shape[:2] == (self.height, self.width):
-            img = src.copy()
-        else:
-            img = cv2.resize(src, (self.width, self.height), interpolation=cv2.INTER_LINEAR)
-        return self._check(img, n, ts, last)
+        if corrupt and truncated:                    # delivered; its decode refuses it
+            data = data[: len(data) * 2 // 3]
+        elif corrupt:
+            data = encode_frame(self._rng.integers(0, 256, (self.height, self.width, 3),
+                                                   dtype=np.uint8), fmt)
+        elif self.format == "BGR":
+            data = data.copy()
+        if 0 <= self.switch_at <= n and fmt != "BGR":
+            # The device now sends the other format, the consumer still expects its own.
+            data = self._other_format(data)
+        return self._check(data, n, ts, last, fmt)
+
+    def _other_format(self, data):
+        img = Frame(data, 0, 0.0, 0, self.format, self.width, self.height).image
+        return encode_frame(img, "YUYV" if self.format == "MJPG" else "MJPG")
 
     def info(self) -> dict:
-        return {**super().info(), "kind": "mock", "clip_frames": len(self.frames)}
+        return {**super().info(), "kind": "mock", "format": self.format,
+                "clip_frames": len(self.frames)}

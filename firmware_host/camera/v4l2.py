@@ -9,6 +9,12 @@ Timestamps are the driver's (``CLOCK_MONOTONIC``) when plausible, else the time 
 Options: ``width``, ``height``, ``fps``, ``format`` (fourcc, ``MJPG`` or ``YUYV``),
 ``buffers`` (2-4), ``timeout`` (read timeout in seconds, 1.0).
 
+The capture is asked for the format (``CAP_PROP_FOURCC``) and for the driver's buffers
+undecoded (``CAP_PROP_CONVERT_RGB = 0``): OpenCV then hands over an MJPEG frame as a 1 x N
+byte row and YUYV as (H, W, 2), and the consumer decodes only what it needs
+(:meth:`~firmware_host.camera.base.Frame.decode`). A driver that ignores the request and
+decodes itself delivers BGR images, which work too.
+
 The capture object is made by an injectable ``capture_factory(device, timeout_ms)``
 returning something with the ``cv2.VideoCapture`` interface (``isOpened``, ``read``,
 ``get``, ``set``, ``release``), and controls go through an injectable ``ioctl``; the tests
@@ -70,7 +76,10 @@ class V4L2Camera(Camera):
         self.device = url.path or "/dev/video0"
         self.width, self.height = url.get("width", 720, int), url.get("height", 576, int)
         self.fps = url.get("fps", 25.0, float)
-        fourcc = url.get("format", "MJPG")
+        fourcc = url.get("format", "MJPG").upper()
+        if fourcc not in ("MJPG", "YUYV"):
+            raise ValueError(f"camera {self.device}: format {fourcc!r} is not MJPG or YUYV")
+        self.format = fourcc
         self.buffers = min(4, max(2, url.get("buffers", 2, int)))
         self.timeout = url.get("timeout", 1.0, float)
         self._exists = exists or os.path.exists
@@ -80,7 +89,8 @@ class V4L2Camera(Camera):
         cap = factory(self.device, int(self.timeout * 1000))
         if cap is None or not cap.isOpened():
             raise CameraMissing(f"camera {self.device}: cannot be opened")
-        cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*fourcc[:4].ljust(4)))
+        cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*fourcc))
+        cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
         cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.width)
         cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.height)
         cap.set(cv2.CAP_PROP_FPS, self.fps)
@@ -107,6 +117,7 @@ class V4L2Camera(Camera):
         self._seq = -1
         self._t_first: float | None = None
         self._error: Exception | None = None
+        self._warned = False
         self._thread = threading.Thread(target=self._grab_loop, daemon=True,
                                         name=f"v4l2 {self.device}")
         self._thread.start()
@@ -182,7 +193,19 @@ class V4L2Camera(Camera):
                 self._cv.wait(left)
             img, seq, ts = lat
             last, self._delivered = self._delivered, seq
-        return self._check(img, seq, ts, last)
+        data, fmt = self._buffer(img)
+        return self._check(data, seq, ts, last, fmt)
+
+    def _buffer(self, img) -> tuple:
+        """``(data, format)`` of what the driver handed over, by its layout."""
+        if getattr(img, "ndim", 0) == 3 and img.shape[2] == 3:
+            return img, "BGR"
+        fmt = "YUYV" if getattr(img, "ndim", 0) == 3 and img.shape[2] == 2 else "MJPG"
+        if fmt != self.format and not self._warned:
+            self._warned = True
+            log.warning("camera %s: delivers %s buffers, not the %s asked for", self.device,
+                        fmt, self.format)
+        return img.reshape(-1), fmt
 
     def close(self) -> None:
         if self.closed:
@@ -195,5 +218,5 @@ class V4L2Camera(Camera):
             pass
 
     def info(self) -> dict:
-        return {**super().info(), "kind": "v4l2", "device": self.device,
+        return {**super().info(), "kind": "v4l2", "device": self.device, "format": self.format,
                 "buffers": self.buffers, "controls": self.controls}

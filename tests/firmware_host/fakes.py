@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import usb.backend
 
+from firmware_host.camera.base import encode_frame
 from firmware_host.camera.controls import CONTROLS, VIDIOC_G_CTRL, VIDIOC_S_CTRL
 
 
@@ -109,6 +110,13 @@ class _FakeCapture:
         if n in d.fail:
             return False, None
         img = np.full((self.h, self.w, 3), n % 256, np.uint8)
+        if self.dev.props.get(cv2.CAP_PROP_CONVERT_RGB, 1) == 0:
+            # Like OpenCV's V4L2 backend: the driver's buffer, undecoded.
+            fourcc = int(self.dev.props.get(cv2.CAP_PROP_FOURCC, 0))
+            fmt = fourcc.to_bytes(4, "little").decode("ascii", "replace")
+            data = encode_frame(img, fmt if fmt in ("MJPG", "YUYV") else "MJPG")
+            img = (np.frombuffer(data, np.uint8).reshape(self.h, self.w, 2) if fmt == "YUYV"
+                   else np.frombuffer(data, np.uint8).reshape(1, -1))
         return True, img
 
     def release(self):

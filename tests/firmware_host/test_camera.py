@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 import time
 
+import cv2
 import numpy as np
 import pytest
 
@@ -13,8 +14,10 @@ from firmware_host.camera import (
     CameraMissing,
     CameraTimeout,
     CorruptFrame,
+    Frame,
     open_camera,
 )
+from firmware_host.camera.base import encode_frame
 from firmware_host.camera.controls import CONTROLS, V4L2Controls, lock_controls
 
 from .fakes import FakeV4L2
@@ -95,16 +98,60 @@ def test_mock_corrupt_frames_and_timestamp_jumps(mock_base):
                       ",".join(f"{i}:5.0" for i in range(30, 36)))
     seen = []
     while not seen or seen[-1].seq < 45:
-        try:
-            seen.append(cam.read())
-        except CorruptFrame:
-            pass
-    assert cam.stats["corrupt"] >= 1                       # truncated: refused by the layer
-    assert not [f for f in seen if f.seq % 4 == 0 and (f.seq // 4) % 2 and f.seq]
+        seen.append(cam.read())
+    truncated = [f for f in seen if f.seq % 4 == 0 and (f.seq // 4) % 2 and f.seq]
+    assert truncated                  # delivered like a cut-short USB transfer ...
+    for f in truncated:               # ... and refused when decoded
+        with pytest.raises(CorruptFrame, match="truncated"):
+            f.decode(1)
     noise = [f for f in seen if f.seq and f.seq % 8 == 0]
-    assert all(f.image.std() > 60 for f in noise)          # noise: the tracker will lose it
+    assert all(f.image.std() > 45 for f in noise)          # noise: the tracker will lose it
     ts = {f.seq: f.timestamp for f in seen}
     assert any(30 <= n < 36 and ts[n] - (n / 25 + cam.epoch) > 4.0 for n in ts)
+
+
+def test_mock_bgr_truncated_frames_refused_by_the_layer(mock_base):
+    cam = open_camera(mock_base + "&format=BGR&corrupt=3,5")
+    _read_n(cam, 8)
+    assert cam.stats["corrupt"] >= 1
+
+
+@pytest.mark.parametrize("fmt, tol", [("MJPG", 4.0), ("YUYV", 3.0)])
+def test_mock_encoded_frames_decode_to_the_clip(grid_dir, fmt, tol):
+    """MJPEG and YUYV buffers, at the clip's own size, decode to its frames (within the
+    coding loss), in full and straight at half size."""
+    from vsynth.video import read_frames
+
+    clip = sorted((grid_dir / "video").glob("*.mpg"))[0]
+    src = read_frames(clip)
+    cam = open_camera(f"mock://?clips={grid_dir}&n=1&fps=200&format={fmt}")
+    assert (cam.width, cam.height) == (360, 288)
+    for f in _read_n(cam, 6):
+        assert f.format == fmt and isinstance(f.data, bytes)
+        full = f.decode(0)
+        err = np.abs(full.astype(np.float32) - src[f.seq]).mean()
+        assert full.shape == (288, 360, 3) and err < tol
+        half = f.decode(1)
+        ref = cv2.resize(src[f.seq], (180, 144), interpolation=cv2.INTER_AREA)
+        assert half.shape == (144, 180, 3)
+        assert np.abs(half.astype(np.float32) - ref).mean() < tol + 1.5
+
+
+def test_frame_of_another_size_or_format_is_corrupt(grid_dir):
+    cam = open_camera(f"mock://?clips={grid_dir}&n=1&fps=200&switch_at=4")
+    frames = _read_n(cam, 8)
+    for f in frames:
+        if f.seq < 4:
+            assert f.decode(1).shape == (144, 180, 3)
+        else:
+            with pytest.raises(CorruptFrame):
+                f.decode(1)
+    big = Frame(encode_frame(np.zeros((576, 720, 3), np.uint8), "MJPG"), 0, 0.0, 0, "MJPG",
+                360, 288)
+    with pytest.raises(CorruptFrame, match="expected"):
+        big.decode(0)
+    with pytest.raises(CorruptFrame):
+        Frame(b"\xff\xd8garbage\xff\xd9", 0, 0.0, 0, "MJPG", 360, 288).decode(0)
 
 
 def test_file_camera_scales_and_loops(grid_dir):

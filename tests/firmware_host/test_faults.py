@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import threading
 import time
 
@@ -63,7 +64,12 @@ def test_camera_missing_at_start_then_unplugged_recovers(box_model, mock_base, w
     # frames flowed after the camera came back
     t_back = max(t for t, c, _ in watcher.status if c == "no_camera")
     assert any(t > t_back for t in watcher.arrival.values())
-    assert "missing" in caplog.text and "frames flowing again" not in caplog.text or True
+    # the log tells the story: missing at start, opened, lost once when unplugged, reopened
+    changes = [m.groups() for m in (re.match(r"camera \S+: (missing|ok|stalled) \((.*)\)$",
+                                             r.getMessage()) for r in caplog.records) if m]
+    states = [state for state, _ in changes]
+    assert states[:2] == ["missing", "ok"] and states[-1] == "ok", changes
+    assert sum(d.startswith("lost:") for _, d in changes) == 1, changes
     assert s["taken"] + s["queue_dropped"] + s["queued_at_exit"] == s["camera_frames"]
 
 
@@ -101,9 +107,9 @@ def test_corrupt_frames_timestamp_jumps_and_tracker_errors(box_model, mock_base,
               tracker=Flaky(load_model(box_model)))
     assert run.wait(180)
     s = run.finish()
-    assert s["camera_corrupt"] >= 3                 # truncated frames refused by the layer
+    assert s["undecodable"] >= 3                    # truncated MJPEG buffers dropped, counted
     assert s["timestamp_jumps"] >= 2                # bad device stamps replaced, counted
-    assert s["processed"] == 60
+    assert s["processed"] + s["undecodable"] == 60   # every frame taken is accounted for
     assert s["processed"] == s["coded"] + s["tracking_lost"]
     assert s["coded"] >= 35                          # the face is tracked between faults
     assert s["tracker_errors"] == 3                  # logged, counted as lost, no crash

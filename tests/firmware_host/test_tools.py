@@ -33,7 +33,8 @@ def test_recordings_become_tracks(box_model, mock_base, tmp_path):
         w.close()
     header, a = load_stream(tmp_path / "s1.params.npz")
     assert header["role"] == "sender" and len(a["index"]) == s["processed"] == 40
-    assert a["params"].shape == a["decoded"].shape == (40, 126)
+    n_params = load_model(box_model).n_params
+    assert a["params"].shape == a["decoded"].shape == (40, n_params)
     ok = a["index"] >= 0
     assert np.all(np.isfinite(a["decoded"][ok]))
     assert not (tmp_path / "s1.params.npz.partial").exists()
@@ -55,4 +56,4 @@ def test_calibration_capture_step(mock_base, tmp_path):
     n = capture_video(mock_base, tmp_path / "video" / "capture.mp4", 1.0)
     assert time.monotonic() - t0 < 60 and 1 <= n <= 30     # fewer on a loaded machine
     frames = read_frames(tmp_path / "video" / "capture.mp4")
-    assert frames.shape[1:] == (288, 360, 3) and len(frames) == n
+    assert frames.shape[1:] == (576, 720, 3) and len(frames) == n     # the camera's own size

@@ -18,7 +18,8 @@ def small_model(seed=0):
     shapes = base + rng.normal(scale=1.5, size=(30, 7, 2)) + 5
     images = [np.clip(rng.normal(128, 40, (64, 64, 3)), 0, 255).astype(np.uint8)
               for _ in shapes]
-    return build_face_model(images, shapes, shape_variance=0.999, appearance_variance=0.99)
+    return build_face_model(images, shapes, shape_variance=0.999, appearance_variance=0.99,
+                            reference_pixels=None)   # the tiny faces at their own size
 
 
 def phone_value(model, label):
@@ -55,3 +56,10 @@ def small_codebook(model):
         params, phones = sentence(model, labels, seed=i)
         sents.append((f"s{i:02d}", params, phones))
     return build_codebook(model, sents)
+
+
+def eval_sentences(model, repeats=2):
+    """The fixture sentences as the evaluation's EvalSentence records, named s00, s01, ..."""
+    from vsynth.evaluate.protocol import EvalSentence
+    return [EvalSentence(f"s{i:02d}", *sentence(model, labels, seed=i))
+            for i, labels in enumerate(PHONE_SEQS * repeats)]

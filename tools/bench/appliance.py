@@ -79,10 +79,23 @@ def main(argv=None) -> int:
         print(f"no GRID clips under {clips}", file=sys.stderr)
         return 2
     with tempfile.TemporaryDirectory(prefix="vsynth-bench-") as d:
+        model = _model(a, Path(d))
+        result = run_pipeline(clips, model, a.frames, a.transport, a.output,
+                              "n=4&width=720&height=576&fps=25")
+    if result is None:
+        return 1
+    print(json.dumps(result))
+    return 0
+
+
+def run_pipeline(clips: Path, model: Path, frames: int, transport: str = "udp",
+                 output: str = "null:", camera_options: str = "n=4&fps=25") -> dict | None:
+    """Sender (mock camera on ``clips``) -> link -> receiver, as processes; the result keys
+    of the module docstring, or None (with the logs on stderr) if a process failed."""
+    with tempfile.TemporaryDirectory(prefix="vsynth-bench-") as d:
         tmp = Path(d)
-        model = _model(a, tmp)
         line = None
-        if a.transport == "serial":
+        if transport == "serial":
             sys.path.insert(0, str(REPO))
             from tests.firmware_host.ptyline import Line
 
@@ -95,24 +108,24 @@ def main(argv=None) -> int:
             port = s.getsockname()[1]
             s.close()
             rx_link, tx_link = f"udp://@:{port}", f"udp://127.0.0.1:{port}"
-        camera = f"mock://?clips={clips}&n=4&width=720&height=576&fps=25"
+        camera = f"mock://?clips={clips}&{camera_options}"
         rx = _spawn("firmware_host.receive",
-                    ["--link", rx_link, "--output", a.output, "--model", str(model),
+                    ["--link", rx_link, "--output", output, "--model", str(model),
                      "--idle-exit", "1.0", "--stats-file", str(tmp / "rx.json")],
                     tmp / "rx.log")
         time.sleep(3.0)
         tx = _spawn("firmware_host.capture",
                     ["--camera", camera, "--link", tx_link, "--model", str(model),
-                     "--max-frames", str(a.frames), "--stats-file", str(tmp / "tx.json")],
+                     "--max-frames", str(frames), "--stats-file", str(tmp / "tx.json")],
                     tmp / "tx.log")
         try:
-            tx.wait(a.frames / 25 * 4 + 60)
+            tx.wait(frames / 25 * 4 + 60)
             rx.wait(120)
         except subprocess.TimeoutExpired as e:
             sys.stderr.write(f"timed out: {e}\n")
             for name in ("tx.log", "rx.log"):
                 sys.stderr.write(f"--- {name}\n" + (tmp / name).read_text()[-3000:])
-            return 1
+            return None
         finally:
             for proc in (tx, rx):
                 if proc.poll() is None:
@@ -122,7 +135,7 @@ def main(argv=None) -> int:
         if tx.returncode or rx.returncode:
             sys.stderr.write((tmp / "tx.log").read_text()[-3000:])
             sys.stderr.write((tmp / "rx.log").read_text()[-3000:])
-            return 1
+            return None
         st = json.loads((tmp / "tx.json").read_text())
         sr = json.loads((tmp / "rx.json").read_text())
     print(f"sender: {st['camera_frames']} camera frames, {st['processed']} processed, "
@@ -130,10 +143,11 @@ def main(argv=None) -> int:
           f"{st['coded']} coded, {st['tracking_lost']} tracking lost; tracking+coding CPU "
           f"{st['cpu_ms_per_frame']:.1f} ms/frame (p50 "
           f"{st.get('cpu_ms_p50', 0):.1f} p99 {st.get('cpu_ms_p99', 0):.1f}), whole process "
-          f"{st.get('process_cpu_ms_per_frame', 0):.1f} ms/frame")
+          f"{st.get('process_cpu_ms_per_frame', 0):.1f} ms/frame", file=sys.stderr)
     print(f"receiver: {sr['frames_received']} received, {sr['lost_frames']} lost, "
           f"{sr['ticks']} rendered, playout {sr['playout']}, render "
-          f"{sr['render_ms_per_frame']:.1f} ms/frame, load average {os.getloadavg()[0]:.1f}")
+          f"{sr['render_ms_per_frame']:.1f} ms/frame, load average {os.getloadavg()[0]:.1f}",
+          file=sys.stderr)
     result = {"frames": st["taken"], "fps_sustained": round(st["fps_sustained"], 2),
               "latency_ms_p50": round(sr.get("latency_ms_p50", float("nan")), 1),
               "latency_ms_p99": round(sr.get("latency_ms_p99", float("nan")), 1),
@@ -141,9 +155,8 @@ def main(argv=None) -> int:
               "sender_cpu_ms_per_frame": round(st.get("process_cpu_ms_per_frame",
                                                       st["cpu_ms_per_frame"]), 2),
               "dropped": st["queue_dropped"] + st["camera_dropped"],
-              "concealed": sr["concealed"]}
-    print(json.dumps(result))
-    return 0
+              "concealed": sr["concealed"], "undecodable": st.get("undecodable", 0)}
+    return result
 
 
 if __name__ == "__main__":

@@ -1,15 +1,22 @@
 """Benchmark the AAM fitters by k-fold cross-validation on labelled images of one person.
 
-    python tools/bench/fit.py --images DIR [--folds 5] [--detector YUNET.onnx]
+    python tools/bench/fit.py --images DIR [--folds 5] [--detector YUNET.onnx] \
+        [--eye-corners I J]
 
-For each fold a model is built on the other folds (and its fitter calibrated on them: the
+DIR holds images of one person (any size) with ``.pts`` or ``.ljson`` landmarks (any point
+count; ``--eye-corners`` names the outer eye corners, iBUG 36 and 45 by default). Images
+named ``CLIP_fNNN`` (calibration frames) are grouped by clip: the frames of one clip are
+never in both the training and the test folds. For each fold a model is built on the other
+folds at the default reference-frame size (and its fitter calibrated on them: the
 detector's box-to-shape map and the failure threshold), then every held-out image is fitted
-from (a) the detector start and (b) seeded ±5% and ±10% similarity perturbations of its true
-shape (scale 1 ± f, rotation ± 100 f degrees, translation ± f of the shape's mean bounding-box
+from (a) the detector start (an image where the detector finds no face counts as a failed
+fit, error infinite) and (b) seeded ±5% and ±10% similarity perturbations of its true shape
+(scale 1 ± f, rotation ± 100 f degrees, translation ± f of the shape's mean bounding-box
 side, about the centroid). Error = mean point-to-point distance / outer-eye-corner distance.
 A warm-started tracking step is timed from the converged fit moved by a ±2% perturbation.
-Failure AUC: residuals of the good detector-start fits against fits on the same images with
-the face blanked out and fits started one face width off. The last line is one JSON object.
+Failure AUC: residuals of the good detector-start fits (error < 0.05) against fits on the
+same images with the face blanked out and fits started one face width off. The last line is
+one JSON object.
 
 Times are CPU time of this (single-threaded) process, ``time.process_time``, so that other
 load on the machine does not count; wall-clock medians are reported beside them
@@ -43,9 +50,25 @@ from vsynth.fit import (  # noqa: E402
     calibrate_fitter,
     make_fitter,
 )
-from vsynth.fit._levels import ImagePyramid  # noqa: E402
-from vsynth.geometry import read_landmarks  # noqa: E402
+from vsynth.geometry import (
+    ImagePyramid,  # noqa: E402
+    read_landmarks,  # noqa: E402
+)
 from vsynth.model import build_face_model  # noqa: E402
+
+
+def clip_of(name: str) -> str:
+    """The source clip of a calibration frame ``CLIP_fNNN.png`` (else the image itself)."""
+    stem = Path(name).stem
+    head, sep, tail = stem.rpartition("_f")
+    return head if sep and tail.isdigit() else stem
+
+
+def group_folds(names, k: int) -> np.ndarray:
+    """Fold (n,) of each image: whole clips to a fold, clips dealt round in sorted order."""
+    groups = sorted({clip_of(n) for n in names})
+    index = {g: i % k for i, g in enumerate(groups)}
+    return np.array([index[clip_of(n)] for n in names])
 
 
 def load_images(folder: Path):
@@ -108,15 +131,20 @@ def main(argv=None) -> int:
     cv2.setNumThreads(1)
     ims, pts, names = load_images(args.images)
     if args.max_images:
-        ims, pts = ims[: args.max_images], pts[: args.max_images]
+        ims, pts, names = ims[: args.max_images], pts[: args.max_images], names[: args.max_images]
     n = len(ims)
     if n < 2 * args.folds:
         print(f"need at least {2 * args.folds} labelled images, found {n}", file=sys.stderr)
         return 2
     detector = FaceDetector(args.detector)
-    folds = np.arange(n) % args.folds
+    folds = group_folds(names, args.folds)
+    if len(set(folds.tolist())) < args.folds:
+        print(f"only {len(set(folds.tolist()))} clips: cannot make {args.folds} folds",
+              file=sys.stderr)
+        return 2
     stats = {a: {"fit_ms": [], "track_ms": [], "err_det": [], "err": {0.05: [], 0.10: []},
-                 "good_res": [], "bad_res": [], "det_conv": []} for a in args.algorithms}
+                 "good_res": [], "bad_res": [], "det_conv": [], "missed": 0}
+             for a in args.algorithms}
     base_ms, det_ms = [], []
     for k in range(args.folds):
         tr, te = np.flatnonzero(folds != k), np.flatnonzero(folds == k)
@@ -137,16 +165,23 @@ def main(argv=None) -> int:
                 t = clocks()
                 model.project(im, truth)
                 base_ms.append(since(t))
-                start = detector.initial_pose(box, model) if box is not None else \
-                    perturb(truth, 0.10, rng)
-                t = clocks()
-                r = fitter.fit(im, start)
-                st["fit_ms"].append(since(t))
-                st["err_det"].append(error(r.landmarks, truth, args.eye_corners))
-                st["good_res"].append(r.residual)
-                st["det_conv"].append(r.converged)
+                if box is None:            # no start: this image's fit failed
+                    st["err_det"].append(np.inf)
+                    st["det_conv"].append(False)
+                    st["missed"] += 1
+                    r_landmarks = truth
+                else:
+                    t = clocks()
+                    r = fitter.fit(im, detector.initial_pose(box, model))
+                    st["fit_ms"].append(since(t))
+                    e = error(r.landmarks, truth, args.eye_corners)
+                    st["err_det"].append(e)
+                    st["det_conv"].append(r.converged)
+                    if e < 0.05:
+                        st["good_res"].append(r.residual)
+                    r_landmarks = r.landmarks
                 # A warm-started tracking step as the Tracker runs it.
-                warm = perturb(r.landmarks, 0.02, rng)
+                warm = perturb(r_landmarks, 0.02, rng)
                 t = clocks()
                 pyr = ImagePyramid(im)
                 fitter.fit(pyr, warm, (0,), (3,))
@@ -178,10 +213,16 @@ def main(argv=None) -> int:
                   "converged_under_005_from_5pct": float((e05 < 0.05).mean()),
                   "detector_start_under_005": float((np.array(st["err_det"]) < 0.05).mean()),
                   "detector_start_flagged_converged": float(np.mean(st["det_conv"])),
+                  "detector_missed": st["missed"],
                   "p90_error_iod_detector": float(np.percentile(st["err_det"], 90))}
     top = dict(out.get(DEFAULT_ALGORITHM, next(iter(out.values()))))
     top.update({"algorithm": DEFAULT_ALGORITHM if DEFAULT_ALGORITHM in out else next(iter(out)),
                 "algorithms": out, "n_images": n, "folds": args.folds,
+                "n_clips": len({clip_of(x) for x in names}),
+                "image_size_median": [int(np.median([im.shape[1] for im in ims])),
+                                      int(np.median([im.shape[0] for im in ims]))],
+                "face_width_px_median": float(np.median(np.ptp(pts[:, :, 0], axis=1))),
+                "n_points": int(pts.shape[1]),
                 "detector": detector.kind,
                 "detector_ms_median": float(np.median(np.array(det_ms)[:, 0])),
                 "baseline_model_project_ms_median": float(np.median(np.array(base_ms)[:, 0])),

@@ -8,9 +8,13 @@ chain runs with the default speaker model (``vsynth/data/default_model.npz`` unl
 ``--model``): every clip needs a track and a phone alignment, taken, in this order, from the
 work dir's cache (``WORK/tracks``, ``WORK/align``), from ``--tracks`` / ``--alignments``
 folders of existing ones (copied into the cache), or made here (``vsynth track`` and the
-pocketsphinx aligner). Then the held-out evaluation runs (modes x n x C, baselines) and
-writes its JSON, plots, report and video into ``WORK/eval``. The last line printed is one
-JSON object for the best setting.
+pocketsphinx aligner). Then :func:`vsynth.evaluate.run.evaluate_corpus` chooses every
+setting on validation sentences split from the training corpus (unit selection's mode, n
+and C; the learned model's settings; the default mode), trains the learned model on the
+training corpus, and measures the chosen settings, the baselines and diagnostics on the
+test corpus; JSON, plots, contact sheets, report and video go to ``WORK/eval``. The last
+line printed is one JSON object: the default mode's held-out figures (keys as issue 15
+lists them).
 """
 
 from __future__ import annotations
@@ -22,8 +26,6 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
-
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
@@ -45,6 +47,9 @@ each sentence's mean removed before the PCA (diagnostic). Baselines: per-phone m
 trajectory (time-warped, smoothed), n = 1 nearest unit (the paper's raw joins), Cohen-Massaro
 dominance functions (one rate for all phones, targets by least squares), and the per-phone
 mean with the same pose-conditioned offset as ours (`baseline_phone_mean_pose`).
+`learned` is the learned mode (a sliding-window regression from phone features to speech
+parameters, after Taylor et al. 2017), trained on the whole training corpus with the
+settings chosen on validation.
 `paper_*` rows are the paper's raw cut-and-join synthesis (no centring, hard joins,
 smoothing 2). `oracle_*` rows choose each phone's units by their distance to the real track
 (they look at the answer): the ceiling of unit selection with this codebook, a diagnostic.
@@ -126,20 +131,25 @@ def main(argv=None) -> int:
     p.add_argument("--context-n", default=None,
                    help="n values for C != 1 (default: all of --n); C = 1 gets every n")
     p.add_argument("--pixel-every", type=int, default=10)
-    p.add_argument("--loo", type=int, default=0)
+    p.add_argument("--grid", choices=["full", "quick"], default="full",
+                   help="learned settings searched on validation")
+    p.add_argument("--no-test-sweep", action="store_true",
+                   help="measure only the chosen settings, baselines and diagnostics on the "
+                        "test, not the whole unit-selection sweep (the Fig. 3/4 plots)")
     p.add_argument("-j", "--jobs", type=int, default=1)
     p.add_argument("--report-only", action="store_true",
-                   help="do not re-run: fill in the best setting's pixel errors if missing, "
-                        "redraw and rewrite WORK/eval from its results.json")
+                   help="do not re-run: redraw and rewrite WORK/eval from its results.json")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(levelname)s %(name)s: %(message)s")
+    from vsynth.evaluate.learn import DEFAULT_GRID, QUICK_GRID
     from vsynth.evaluate.protocol import load_sentences
-    from vsynth.evaluate.run import evaluate_corpus
+    from vsynth.evaluate.run import evaluate_corpus, rewrite_report
     from vsynth.model import load_model
-    model = load_model(args.model)
     if args.report_only:
-        return report_only(args, model)
+        print(json.dumps(rewrite_report(args.work / "eval")))
+        return 0
+    model = load_model(args.model)
     args.work.mkdir(parents=True, exist_ok=True)
     tr = prepare(args.train, args.work, args.model, model.model_id, args.tracks,
                  args.alignments, args.jobs)
@@ -159,39 +169,9 @@ def main(argv=None) -> int:
              f"every {args.pixel_every}-th frame. ") + NOTES
     line = evaluate_corpus(model, train, test, args.work / "eval", _ints(args.n),
                            args.modes.split(","), _ints(args.contexts), args.pixel_every,
-                           args.loo, video=test[0].name, notes=notes,
+                           grid=QUICK_GRID if args.grid == "quick" else DEFAULT_GRID,
+                           test_sweep=not args.no_test_sweep, notes=notes,
                            context_ns=_ints(args.context_n) if args.context_n else None)
-    line.pop("ratios", None)
-    line.pop("targets", None)
-    print(json.dumps(line))
-    return 0
-
-
-def report_only(args, model) -> int:
-    from vsynth.evaluate.protocol import Evaluator, best_setting, load_sentences
-    from vsynth.evaluate.report import _nan, write_json
-    from vsynth.evaluate.run import CRITERION, fill_pixels, rewrite_report
-    out = args.work / "eval"
-    everything = json.loads((out / "results.json").read_text())
-    res = everything["heldout"]
-    for r in res["settings"]:
-        r["summary"] = _nan(r["summary"])
-        r["per_sentence"] = _nan(r["per_sentence"])
-    best = best_setting(res, CRITERION)
-    if not np.isfinite(best["summary"]["rms_pixels_face"]["mean"]):
-        train = load_sentences(args.work / "tracks", args.work / "align", everything["train"],
-                               model.model_id)
-        test = load_sentences(args.work / "tracks", args.work / "align", res["sentences"],
-                              model.model_id)
-        fill_pixels(Evaluator(model, train, test, res["pixel_every"]), res, best)
-        write_json(out / "results.json", everything)
-    line = rewrite_report(out)
-    everything["best"] = {"criterion": CRITERION, "protocol": "heldout",
-                          "setting": best["setting"], "summary": line}
-    write_json(out / "results.json", everything)
-    line = dict(line)
-    line.pop("ratios", None)
-    line.pop("targets", None)
     print(json.dumps(line))
     return 0
 

@@ -2,17 +2,21 @@
 """Calibrate a new speaker on the capture box.
 
 1. *capture*: record ``--seconds`` of the head-mounted camera (any camera URL, e.g.
-   ``v4l2:///dev/vsynth-camera?...`` or ``mock://...``) as ``OUT/capture/video/capture.mp4``,
-   downscaled to the tracking size (``--size``, default 360x288: the tracker works at the
-   model's scale);
+   ``v4l2:///dev/vsynth-camera?...`` or ``mock://...``) at its own resolution (720x576 for
+   the box's camera: the model's reference frame has its own size, so the face may be any
+   size) as clips of ``--clip-seconds`` in ``OUT/capture/video/``;
 2. *label + build*: ``vsynth calibrate OUT/capture -o OUT/labels`` chooses varied frames,
    proposes 68 landmarks each with dlib (write them as ``.pts`` for review) and builds the
    model (``--label-only`` stops before building, to correct labels by hand first;
    ``vsynth model build`` then finishes);
 3. *tracker calibration*: learns the detector-to-shape map and the tracking failure
-   threshold on the labelled frames (:func:`vsynth.fit.calibrate_fitter`) and stores them
-   in the model, written to ``--model`` (default ``OUT/model.npz``) for
-   ``tracker.model`` in ``/etc/vsynth/capture.toml``.
+   threshold on the labelled frames (:func:`vsynth.fit.calibrate_fitter`) for the box's
+   fitting algorithm;
+4. *refine*: tracks the captured clips with that model and re-fits its appearance on every
+   tracked frame, with the exemplar detail that keeps the lips and teeth sharp
+   (``vsynth model refine``), then calibrates tracking again. The model is written to
+   ``--model`` (default ``OUT/model.npz``) for ``tracker.model`` in
+   ``/etc/vsynth/capture.toml``.
 
 Stop ``vsynth-capture`` first (it owns the camera). Example::
 
@@ -35,9 +39,13 @@ __all__ = ["capture_video", "label_frames", "calibrate_tracker", "main"]
 log = logging.getLogger("vsynth.box.calibrate")
 
 
-def capture_video(camera_url: str, out: Path, seconds: float, size=(288, 360)) -> int:
-    """Record ``seconds`` of the camera to ``out`` (MP4) at ``size`` (h, w); frames written."""
-    from firmware_host.camera import CameraError, CorruptFrame, open_camera
+def capture_video(camera_url: str, out: Path, seconds: float, size=None) -> int:
+    """Record ``seconds`` of the camera to ``out`` (MP4); frames written.
+
+    ``size`` (h, w) rescales the frames; default the camera's own size. A frame that does
+    not decode is skipped.
+    """
+    from firmware_host.camera import CameraError, CameraGone, CorruptFrame, open_camera
     from vsynth.video import VideoWriter
 
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -48,13 +56,18 @@ def capture_video(camera_url: str, out: Path, seconds: float, size=(288, 360)) -
             t_end = time.monotonic() + seconds
             while time.monotonic() < t_end:
                 try:
-                    f = cam.read(1.0)
+                    img = cam.read(1.0).image
                 except CorruptFrame:
                     continue
-                except CameraError as e:
+                except CameraGone as e:  # unplugged, or the end of a file camera
+                    log.warning("camera: %s; capture stopped", e)
+                    break
+                except CameraError as e:  # a timeout: keep trying until the time is up
                     log.warning("camera: %s", e)
                     continue
-                w.write(cv2.resize(f.image, (size[1], size[0]), interpolation=cv2.INTER_AREA))
+                if size is not None and img.shape[:2] != tuple(size):
+                    img = cv2.resize(img, (size[1], size[0]), interpolation=cv2.INTER_AREA)
+                w.write(img)
                 n += 1
     finally:
         cam.close()
@@ -89,7 +102,9 @@ def main(argv=None) -> int:
     p.add_argument("--camera", required=True, help="camera URL")
     p.add_argument("-o", "--out", required=True, help="calibration folder")
     p.add_argument("--seconds", type=float, default=20.0, help="seconds to capture")
-    p.add_argument("--size", default="360x288", help="tracking size WxH (the model's)")
+    p.add_argument("--clip-seconds", type=float, default=4.0,
+                   help="length of each captured clip (refinement checks on whole clips)")
+    p.add_argument("--size", default="", help="record at WxH (default the camera's size)")
     p.add_argument("--frames", type=int, default=100, help="frames to label")
     p.add_argument("--algorithm", default="project-out-ic")
     p.add_argument("--detector", help="YuNet .onnx (default: Haar cascade)")
@@ -97,13 +112,28 @@ def main(argv=None) -> int:
     p.add_argument("--label-only", action="store_true")
     p.add_argument("--skip-capture", action="store_true", help="reuse OUT/capture")
     a = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    from vsynth.logs import setup_logging
+
+    setup_logging("info")
     out = Path(a.out)
-    w, h = (int(x) for x in a.size.lower().split("x"))
+    size = None
+    if a.size:
+        w, h = (int(x) for x in a.size.lower().split("x"))
+        size = (h, w)
     corpus = out / "capture"
     if not a.skip_capture:
-        n = capture_video(a.camera, corpus / "video" / "capture.mp4", a.seconds, (h, w))
-        log.info("captured %d frames", n)
+        from firmware_host.camera import CameraMissing
+
+        n, k = 0, 0
+        try:
+            while k * a.clip_seconds < a.seconds:
+                n += capture_video(a.camera, corpus / "video" / f"capture_{k:03d}.mp4",
+                                   min(a.clip_seconds, a.seconds - k * a.clip_seconds), size)
+                k += 1
+        except (CameraMissing, ValueError) as e:  # no such camera, or a bad camera URL
+            log.error("%s", e)
+            return 66 if isinstance(e, CameraMissing) else 2
+        log.info("captured %d frames in %d clips", n, k)
         if n < a.frames:
             log.error("only %d frames captured; need at least %d", n, a.frames)
             return 1
@@ -117,16 +147,28 @@ def main(argv=None) -> int:
             "--every", "1", "--model", str(model_path)]
     if a.label_only:
         args.append("--label-only")
-    code = vsynth_main(args)
+    code = vsynth_main(["-v", *args])  # keeps this tool's INFO level
     if code or a.label_only:
         return code
-    model = load_model(model_path)
     _, images, shapes = read_labelled(labels)
-    s = calibrate_tracker(model, images, shapes, a.algorithm, a.detector)
-    model.save(model_path)
-    log.info("tracker calibrated: failure threshold %.3f, detector found %d/%d faces; "
-             "model %s written to %s", s["threshold"], s["n_detected"], len(images),
-             model.model_id, model_path)
+    for step in ("build", "refine"):
+        model = load_model(model_path)
+        s = calibrate_tracker(model, images, shapes, a.algorithm, a.detector)
+        model.save(model_path)
+        log.info("tracker calibrated (%s): failure threshold %.3f, detector found %d/%d "
+                 "faces; model %s written to %s", step, s["threshold"], s["n_detected"],
+                 len(images), model.model_id, model_path)
+        if step == "refine":
+            break
+        det = ["--detector", a.detector] if a.detector else []
+        tracks = out / "tracks"
+        if vsynth_main(["track", str(corpus), "-m", str(model_path), "-o", str(tracks),
+                        "--algorithm", a.algorithm, "--force", *det]) > 1:
+            return 1
+        if vsynth_main(["model", "refine", str(model_path), "--corpus", str(corpus),
+                        "--tracks", str(tracks), "--labelled", str(labels), "-o",
+                        str(model_path), *det]):
+            return 1
     return 0
 
 

@@ -67,9 +67,15 @@ def main(argv=None) -> int:
     p.add_argument("--work", help="folder for alignments and tracks (default SESSIONS/work)")
     p.add_argument("-j", "--jobs", type=int, default=1)
     a = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-    from vsynth.cli import main as vsynth
+    from vsynth.cli import main as vsynth_main
+    from vsynth.logs import setup_logging
+
+    setup_logging("info")
+
+    def vsynth(argv):  # -v: the vsynth commands keep this tool's INFO level
+        return vsynth_main(["-v", *argv])
+
     from vsynth.model import load_model
 
     sessions = Path(a.sessions)

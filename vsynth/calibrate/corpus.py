@@ -25,9 +25,11 @@ def label_videos(videos: list[os.PathLike], out_dir: os.PathLike, n_frames: int 
     """Choose ``n_frames`` varied frames from ``videos`` and write them with proposed labels.
 
     Every ``stride``-th frame of each video is a candidate; the labeller proposes landmarks
-    for each; :func:`~vsynth.calibrate.select.select_frames` picks the varied subset, which
-    is written to ``out_dir`` as ``CLIP_fNNN.png`` + ``.pts`` (existing ``.pts`` files, which
-    may have been corrected by hand, are kept), with ``montage.png`` for review.
+    for each (candidates without a face are skipped and counted);
+    :func:`~vsynth.calibrate.select.select_frames` picks the varied subset, which is written
+    to ``out_dir`` as ``CLIP_fNNN.png`` + ``.pts`` (existing ``.pts`` files, which may have
+    been corrected by hand, are kept), with ``montage.png`` for review. Only the landmarks
+    of the candidates are held in memory; the chosen frames are decoded again to be written.
 
     Returns
     -------
@@ -37,7 +39,7 @@ def label_videos(videos: list[os.PathLike], out_dir: os.PathLike, n_frames: int 
     labeller = labeller or DlibLabeller()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    cand_names, cand_frames, cand_shapes = [], [], []
+    cands, cand_shapes, no_face = [], [], 0
     for v in progress(videos, desc="proposing landmarks", unit="clip"):
         try:
             for i, frame in enumerate(iter_frames(v)):
@@ -45,21 +47,29 @@ def label_videos(videos: list[os.PathLike], out_dir: os.PathLike, n_frames: int 
                     continue
                 pts = labeller(frame)
                 if pts is None:
+                    no_face += 1
                     continue
-                cand_names.append(f"{Path(v).stem}_f{i:03d}")
-                cand_frames.append(frame)
+                cands.append((Path(v), i))
                 cand_shapes.append(pts)
         except VideoError as e:
             log.warning("skipping %s: %s", v, e)
+    if no_face:
+        log.warning("no face found in %d of %d candidate frames (skipped)", no_face,
+                    no_face + len(cands))
     if len(cand_shapes) < 3:
         raise VideoError(f"only {len(cand_shapes)} frames with a detectable face in "
                          f"{len(videos)} videos")
     idx = select_frames(np.stack(cand_shapes), n_frames, seed)
-    names = [cand_names[i] for i in idx]
-    for i in idx:
-        write_labelled(out_dir, cand_names[i], cand_frames[i], cand_shapes[i])
-    montage(out_dir / "montage.png", [cand_frames[i] for i in idx],
-            [cand_shapes[i] for i in idx], names)
-    log.info("wrote %d labelled frames (of %d candidates) to %s", len(idx), len(cand_shapes),
+    chosen = {cands[i]: cand_shapes[i] for i in idx}
+    names, frames, shapes = [], [], []
+    for v in dict.fromkeys(c[0] for c in chosen):
+        for i, frame in enumerate(iter_frames(v)):
+            if (v, i) in chosen:
+                names.append(f"{v.stem}_f{i:03d}")
+                frames.append(frame)
+                shapes.append(chosen[v, i])
+                write_labelled(out_dir, names[-1], frame, shapes[-1])
+    montage(out_dir / "montage.png", frames, shapes, names)
+    log.info("wrote %d labelled frames (of %d candidates) to %s", len(names), len(cands),
              out_dir)
     return names

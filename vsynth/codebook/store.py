@@ -34,7 +34,10 @@ class Codebook:
     ``shape_to_appearance`` is eq. 4's ``A`` (n_appearance, n_shape + 1, last column the
     offset), ``sim_info`` records the weights and ν behind each similarity matrix, and
     ``background`` (H, W, 3) uint8 with ``background_params`` (n_params,) is a frame of the
-    speaker at rest and its track, into which synthesised faces are composited."""
+    speaker at rest and its track, into which synthesised faces are composited.
+    ``learned`` is the learned synthesis model trained on these sentences, stored as a
+    record ``{"header": dict, "arrays": {name: ndarray}}`` (see
+    :mod:`vsynth.synth.learned`), or None."""
 
     model_id: str
     fps: float
@@ -56,6 +59,7 @@ class Codebook:
     settings: dict = field(default_factory=dict)
     background: np.ndarray | None = None
     background_params: np.ndarray | None = None
+    learned: dict | None = None
     _traj: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -154,6 +158,10 @@ class Codebook:
                   "fps": self.fps, "phone_set": self.phone_set, "names": self.names,
                   "n_shape": self.n_shape, "n_appearance": self.n_appearance,
                   "sim_info": self.sim_info, "settings": self.settings}
+        if self.learned is not None:
+            header["learned"] = dict(self.learned["header"],
+                                     arrays=sorted(self.learned["arrays"]))
+            arrays.update({_LEARNED + k: v for k, v in self.learned["arrays"].items()})
         save_npz(path, header, arrays)
 
     def info(self) -> dict:
@@ -164,8 +172,12 @@ class Codebook:
                 "phones_present": len(present), "phones_absent": absent,
                 "stand_ins": {self.phone_set[i]: self.phone_set[j]
                               for i, j in enumerate(self.phone_map) if i != j},
-                "modes": sorted(self.similarity), "settings": self.settings}
+                "modes": sorted(self.similarity), "settings": self.settings,
+                "learned": None if self.learned is None else _learned_info(self.learned)}
 
+
+#: Prefix of the learned model's arrays in the file.
+_LEARNED = "learned__"
 
 _REQUIRED = ("offsets", "params", "unit_sentence", "unit_phone", "unit_start",
              "unit_end", "shape_to_appearance", "phone_map")
@@ -196,7 +208,8 @@ def load_codebook(path: str | os.PathLike, model_id: str | None = None) -> Codeb
                         if f"similarity_{m}" in a},
             sim_info=dict(header.get("sim_info", {})), phone_map=a["phone_map"].astype(np.int64),
             settings=dict(header.get("settings", {})),
-            background=a.get("background"), background_params=a.get("background_params"))
+            background=a.get("background"), background_params=a.get("background_params"),
+            learned=_learned_record(header, a, path))
     except (KeyError, TypeError, ValueError) as e:
         raise CodebookError(f"{path}: inconsistent codebook ({type(e).__name__}: {e})") from e
     n_ph, n_s = len(cb.phone_set), len(cb.names)
@@ -227,3 +240,38 @@ def load_codebook(path: str | os.PathLike, model_id: str | None = None) -> Codeb
         raise CodebookError(f"{path}: built for model {cb.model_id}, not for model {model_id}; "
                             "rebuild the codebook from tracks made with this model")
     return cb
+
+
+def _learned_info(rec: dict) -> dict:
+    """A short description of a learned-model record (for ``vsynth codebook info``)."""
+    h = rec["header"]
+    info = h.get("info", {}) if isinstance(h.get("info"), dict) else {}
+    choice = info.get("choice", {}) if isinstance(info.get("choice"), dict) else {}
+    return {"version": h.get("version"), "config": h.get("config"), "gain": h.get("gain"),
+            "closure": h.get("closure"), "default_mode": info.get("default_mode"),
+            "trained_on_sentences": len(info.get("trained_on", [])),
+            "validation": {"criterion": choice.get("criterion"),
+                           "learned": (choice.get("learned") or {}).get("score"),
+                           "unit_selection": {k: (choice.get("unit_selection") or {}).get(k)
+                                              for k in ("label", "score")}}}
+
+
+def _learned_record(header: dict, arrays: dict, path) -> dict | None:
+    """The learned model's record, if the file has one: its header and arrays, checked for
+    presence and finiteness here (the synthesis layer checks their shapes)."""
+    h = header.get("learned")
+    if h is None:
+        return None
+    if not isinstance(h, dict) or not isinstance(h.get("arrays"), list):
+        raise CodebookError(f"{path}: the learned model's header is malformed")
+    names = [str(n) for n in h["arrays"]]
+    missing = [n for n in names if _LEARNED + n not in arrays]
+    if missing:
+        raise CodebookError(f"{path}: the learned model lacks arrays {missing[:5]}")
+    rec = {n: arrays[_LEARNED + n] for n in names}
+    bad = [n for n, v in rec.items() if v.dtype.kind not in "iuf" or not np.all(np.isfinite(v))]
+    if bad:
+        raise CodebookError(f"{path}: the learned model has non-numeric or non-finite "
+                            f"arrays {bad[:5]}")
+    return {"header": {k: v for k, v in h.items() if k != "arrays"}, "arrays": rec,
+            "source": str(path)}

@@ -8,6 +8,15 @@ import logging
 import sys
 from pathlib import Path
 
+from vsynth.commands.options import (
+    input_dir,
+    output_dir,
+    output_file,
+    partial_failure,
+    positive_int,
+)
+from vsynth.errors import EXIT_NOINPUT
+
 __all__ = ["register"]
 
 log = logging.getLogger("vsynth.align")
@@ -21,16 +30,17 @@ def register(subparsers) -> None:
                     "and phones, in parallel, and write NAME.TextGrid files. Clips that fail "
                     "are listed with the reason; the exit status is then 1.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("corpus", type=Path, help="corpus folder")
-    p.add_argument("-o", "--output", type=Path, required=True,
+    p.add_argument("corpus", type=input_dir, help="corpus folder")
+    p.add_argument("-o", "--output", type=output_dir, required=True,
                    help="folder for the TextGrid files")
-    p.add_argument("-j", "--jobs", type=int, default=None,
+    p.add_argument("-j", "--jobs", type=positive_int, default=None,
                    help="worker processes (default: one per core)")
     p.add_argument("--constrain", action="store_true",
                    help="keep the word boundaries of the .align files and align only the "
                         "phones inside each word")
-    p.add_argument("--limit", type=int, default=None, help="align only the first N clips")
-    p.add_argument("--report", type=Path, default=None,
+    p.add_argument("--limit", type=positive_int, default=None,
+                   help="align only the first N clips")
+    p.add_argument("--report", type=output_file(".json"), default=None,
                    help="write a JSON report (summary, failures) here")
     p.set_defaults(func=run)
 
@@ -38,18 +48,17 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from vsynth.speech.batch import align_corpus, boundary_summary, find_clips
 
-    clips = find_clips(args.corpus)
+    clips = find_clips(Path(args.corpus))
     if args.limit:
         clips = clips[: args.limit]
     if not clips:
         log.error("%s: no media files found", args.corpus)
-        return 66
-    args.output.mkdir(parents=True, exist_ok=True)
-    results = align_corpus(clips, args.output, jobs=args.jobs, constrain=args.constrain)
+        return EXIT_NOINPUT
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    results = align_corpus(clips, out, jobs=args.jobs, constrain=args.constrain)
     summary = boundary_summary(results)
     failures = {r.name: r.error for r in results if r.error}
-    for name, err in failures.items():
-        log.error("%s: %s", name, err)
     print(json.dumps(summary), file=sys.stdout)
     if args.report:
         from vsynth.npzfile import atomic_write_bytes
@@ -58,4 +67,4 @@ def run(args) -> int:
             {"summary": summary, "failures": failures}, indent=1).encode())
     log.info("%d of %d clips aligned; TextGrids in %s", len(results) - len(failures),
              len(results), args.output)
-    return 1 if failures else 0
+    return partial_failure(failures, log, "clips", len(results))

@@ -5,6 +5,16 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+from vsynth.commands.model import add_reference_option
+from vsynth.commands.options import (
+    input_dir,
+    input_file,
+    int_range,
+    nonnegative_int,
+    output_dir,
+    output_file,
+    positive_int,
+)
 from vsynth.corpus import list_clips
 
 log = logging.getLogger(__name__)
@@ -18,18 +28,23 @@ def register(sub) -> None:
                     "FRAME.png + FRAME.pts with a review montage, and build the model from "
                     "the folder. Edit any .pts and run again (or 'vsynth model build') to "
                     "rebuild from the corrected labels: existing .pts files are kept.")
-    p.add_argument("corpus", help="a corpus folder (video/*.mpg) or a folder of videos")
-    p.add_argument("-o", "--out", required=True, help="calibration folder to write")
-    p.add_argument("--frames", type=int, default=100, help="frames to label (default 100)")
-    p.add_argument("--every", type=int, default=8,
+    p.add_argument("corpus", type=input_dir,
+                   help="a corpus folder (video/*.mpg) or a folder of videos")
+    p.add_argument("-o", "--out", type=output_dir, required=True,
+                   help="calibration folder to write")
+    p.add_argument("--frames", type=int_range(3), default=100,
+                   help="frames to label, at least 3 (default 100)")
+    p.add_argument("--every", type=positive_int, default=8,
                    help="use every K-th clip of the corpus, sorted by name (default 8)")
-    p.add_argument("--stride", type=int, default=3,
+    p.add_argument("--stride", type=positive_int, default=3,
                    help="every S-th frame of a clip is a candidate (default 3)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--model", help="model file to write (default OUT/model.npz)")
+    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--model", type=output_file(".npz"),
+                   help="model file to write (default OUT/model.npz)")
     p.add_argument("--label-only", action="store_true", help="stop after writing the labels")
-    p.add_argument("--detector", metavar="YUNET.onnx",
+    p.add_argument("--detector", type=input_file, metavar="YUNET.onnx",
                    help="also calibrate tracking for this YuNet face detector")
+    add_reference_option(p)
     p.set_defaults(func=run)
 
 
@@ -42,5 +57,8 @@ def run(args) -> int:
     label_videos([c.video for c in clips], out, args.frames, args.stride, args.seed)
     log.info("review %s, correct any .pts by hand, and re-run to rebuild", out / "montage.png")
     if not args.label_only:
-        build_from_folder(out, Path(args.model or out / "model.npz"), detector=args.detector)
+        corpus = {"corpus": Path(args.corpus).resolve().name, "clips": len(clips),
+                  "every": args.every, "stride": args.stride, "seed": args.seed}
+        build_from_folder(out, Path(args.model or out / "model.npz"), detector=args.detector,
+                          provenance=corpus, reference_pixels=args.reference_pixels)
     return 0

@@ -24,12 +24,21 @@ import argparse
 import json
 import logging
 import os
-import zipfile
+from typing import TYPE_CHECKING
 
-import numpy as np
+from vsynth.commands.options import (
+    float_range,
+    input_file,
+    int_range,
+    nonnegative_int,
+    output_file,
+    positive_int,
+)
 
-from vsynth.codec import CodecTable, Sender, encode_track, frame, smooth_trajectory
-from vsynth.errors import CodecError
+if TYPE_CHECKING:  # imported where used, so that `vsynth codec --help` stays instant
+    import numpy as np
+
+    from vsynth.codec import CodecTable
 
 __all__ = ["register"]
 
@@ -37,8 +46,17 @@ log = logging.getLogger(__name__)
 
 
 def _load_track(path: str, key: str | None) -> np.ndarray:
+    import zipfile
+
+    import numpy as np
+
+    from vsynth.errors import CodecError
+
     if not os.path.exists(path):
         raise FileNotFoundError(f"{path}: no such file")
+    with open(path, "rb") as f:  # else np.load would try (and refuse) to unpickle it
+        if not f.read(6).startswith((b"\x93NUMPY", b"PK\x03\x04")):
+            raise CodecError(f"{path}: not a .npy or .npz file")
     try:
         obj = np.load(path, allow_pickle=False)
     except (OSError, ValueError, zipfile.BadZipFile) as e:
@@ -62,6 +80,10 @@ def _load_track(path: str, key: str | None) -> np.ndarray:
 
 
 def _measure(table: CodecTable, x: np.ndarray, bundle: int) -> dict:
+    import numpy as np
+
+    from vsynth.codec import Sender, encode_track, frame
+
     y, nbytes = encode_track(table, x, bundle)
     err = np.sum((y - x) ** 2)
     snr = 10 * np.log10(np.sum((x - x.mean(0)) ** 2) / err) if err > 0 else float("inf")
@@ -87,8 +109,21 @@ def _report(table: CodecTable, x: np.ndarray, bundle: int) -> None:
 
 
 def _rate(args) -> int:
+    import numpy as np
+
+    from vsynth.codec import CodecTable
+    from vsynth.errors import CodecError
+
     x = _load_track(args.track, args.key)
-    std = np.load(args.std, allow_pickle=False) if args.std else x.std(axis=0)
+    std = x.std(axis=0)
+    if args.std:
+        try:
+            std = np.load(args.std, allow_pickle=False)
+        except (OSError, ValueError) as e:
+            raise CodecError(f"{args.std}: not a .npy array ({e})") from e
+        if not isinstance(std, np.ndarray) or std.shape != (x.shape[1],):
+            raise CodecError(f"{args.std}: expected a .npy of {x.shape[1]} standard "
+                             "deviations")
     std = np.maximum(np.asarray(std, dtype=np.float64), 1e-6)
     half = len(x) // 2
     t = CodecTable.build(args.model_id, std, bitrate=args.bitrate, fps=args.fps,
@@ -99,6 +134,10 @@ def _rate(args) -> int:
 
 
 def _synthetic(args) -> int:
+    import numpy as np
+
+    from vsynth.codec import CodecTable, smooth_trajectory
+
     std = 3.0 * 0.85 ** np.arange(args.params)
     x = smooth_trajectory(std, args.frames, rho=args.rho, order=args.order, seed=args.seed)
     t = CodecTable.build("synthetic", std, bitrate=args.bitrate, fps=args.fps,
@@ -114,25 +153,34 @@ def _model(path):
     return load_model(path or default_model_path())
 
 
-def run_fit(args) -> int:
+def fit_file(model_path, track_paths, out, bitrate: float = 1300.0, fps: float = 25.0,
+             bundle: int = 4, keyframe_interval: int = 25, calibrate_tracks: int = 30,
+             quant_offset: float = 0.25, float16: bool = False) -> dict:
+    """Fit the stream coding on tracks and save the model with it; returns its summary."""
     import numpy as np
 
     from vsynth.evaluate.stream.coding import fit_coding
     from vsynth.evaluate.stream.sensitivity import render_jacobian, render_metric
     from vsynth.fit import load_track
 
-    model = _model(args.model)
-    tracks = [np.asarray(load_track(t).params, np.float32) for t in args.tracks]
+    model = _model(model_path)
+    tracks = [np.asarray(load_track(t).params, np.float32) for t in track_paths]
     log.info("render Jacobian of %d parameters", model.n_params)
     G = render_metric(model, render_jacobian(model))
-    step = max(1, len(tracks) // max(1, args.calibrate_tracks))
-    c = fit_coding(model, tracks, bitrate=args.bitrate, fps=args.fps, G=G,
-                   bundle=args.bundle, calibrate_tracks=tracks[::step][: args.calibrate_tracks],
-                   keyframe_interval=args.keyframe_interval, offset=args.quant_offset)
+    step = max(1, len(tracks) // max(1, calibrate_tracks))
+    c = fit_coding(model, tracks, bitrate=bitrate, fps=fps, G=G, bundle=bundle,
+                   calibrate_tracks=tracks[::step][:calibrate_tracks],
+                   keyframe_interval=keyframe_interval, offset=quant_offset)
     model.extras.update(c.to_extras())
-    model.save(args.out, float16=args.float16)
-    print(json.dumps({"model_id": model.model_id, "table_model_id": c.table.model_id,
-                      "table_hash": c.table.hash, "build": c.build, "out": str(args.out)}))
+    model.save(out, float16=float16)
+    return {"model_id": model.model_id, "table_model_id": c.table.model_id,
+            "table_hash": c.table.hash, "build": c.build, "out": str(out)}
+
+
+def run_fit(args) -> int:
+    print(json.dumps(fit_file(args.model, args.tracks, args.out, args.bitrate, args.fps,
+                              args.bundle, args.keyframe_interval, args.calibrate_tracks,
+                              args.quant_offset, args.float16)))
     return 0
 
 
@@ -151,43 +199,49 @@ def run_info(args) -> int:
 def register(subparsers) -> None:
     p = subparsers.add_parser("codec", help="measure the face-parameter codec",
                               description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="codec_command", metavar="ACTION")
+    sub = p.add_subparsers(dest="codec_command", metavar="ACTION", required=True)
 
     def common(q: argparse.ArgumentParser) -> None:
-        q.add_argument("--bitrate", type=float, default=1300.0,
+        q.add_argument("--bitrate", type=float_range(50, 1e6), default=1300.0,
                        help="payload target in bit/s (default 1300)")
-        q.add_argument("--fps", type=float, default=25.0)
-        q.add_argument("--bundle", type=int, default=4, help="frames a packet (default 4)")
-        q.add_argument("--keyframe-interval", type=int, default=25)
+        q.add_argument("--fps", type=float_range(1, 120), default=25.0)
+        q.add_argument("--bundle", type=int_range(1, 64), default=4,
+                       help="frames a packet, 1 to 64 (default 4)")
+        q.add_argument("--keyframe-interval", type=positive_int, default=25)
 
     r = sub.add_parser("rate", help="bits a frame on a recorded track")
-    r.add_argument("track", help=".npy or .npz holding an (n_frames, n_params) array")
+    r.add_argument("track", type=input_file,
+                   help=".npy or .npz holding an (n_frames, n_params) array")
     r.add_argument("--key", help="array name inside the .npz")
-    r.add_argument("--std", help=".npy of per-parameter std (sqrt eigenvalues) of the model")
+    r.add_argument("--std", type=input_file,
+                   help=".npy of per-parameter std (sqrt eigenvalues) of the model")
     r.add_argument("--model-id", default="track")
     common(r)
     r.set_defaults(func=_rate)
     s = sub.add_parser("synthetic", help="bits a frame on a synthetic smooth track")
-    s.add_argument("--params", type=int, default=25)
-    s.add_argument("--frames", type=int, default=3000)
-    s.add_argument("--rho", type=float, default=0.9)
+    s.add_argument("--params", type=int_range(1, 1000), default=25)
+    s.add_argument("--frames", type=int_range(8), default=3000)
+    s.add_argument("--rho", type=float_range(0, 1, hi_open=True), default=0.9)
     s.add_argument("--order", type=int, choices=(1, 2), default=2)
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=nonnegative_int, default=0)
     common(s)
     s.set_defaults(func=_synthetic)
     f = sub.add_parser("fit", help="fit the stream coding on tracks; write the model with it")
-    f.add_argument("tracks", nargs="+", help="track files (vsynth track output)")
-    f.add_argument("-m", "--model", help="model file (default: the bundled speaker)")
-    f.add_argument("-o", "--out", required=True, help="output model file")
-    f.add_argument("--calibrate-tracks", type=int, default=30,
+    f.add_argument("tracks", nargs="+", type=input_file,
+                   help="track files (vsynth track output)")
+    f.add_argument("-m", "--model", type=input_file,
+                   help="model file (default: the bundled speaker)")
+    f.add_argument("-o", "--out", type=output_file(".npz"), required=True,
+                   help="output model file")
+    f.add_argument("--calibrate-tracks", type=positive_int, default=30,
                    help="tracks coded to calibrate the rate (30)")
-    f.add_argument("--quant-offset", type=float, default=0.25,
+    f.add_argument("--quant-offset", type=float_range(0, 0.5), default=0.25,
                    help="quantiser rounding offset (default 0.25)")
     f.add_argument("--float16", action="store_true",
                    help="store the appearance basis as float16 (as the bundled model)")
     common(f)
     f.set_defaults(func=run_fit)
     i = sub.add_parser("info", help="print the coding a model gives the link")
-    i.add_argument("-m", "--model", help="model file (default: the bundled speaker)")
+    i.add_argument("-m", "--model", type=input_file,
+                   help="model file (default: the bundled speaker)")
     i.set_defaults(func=run_info)
-    p.set_defaults(func=lambda a: (p.print_help(), 2)[1])

@@ -2,47 +2,83 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
-import sys
+
+from vsynth.commands.options import input_dir, input_file, nonnegative_int, output_dir
+from vsynth.errors import UsageError
 
 log = logging.getLogger(__name__)
 
+MODES = ("shape", "separate", "combined")
 
-def _ints(text: str) -> list[int]:
+
+def _ints(text: str, lo: int = 0) -> list[int]:
+    """``1-10`` or ``1,3,5`` (or both) as a list of integers >= ``lo``."""
     out = []
-    for part in text.split(","):
-        if "-" in part:
-            a, b = part.split("-")
-            out += list(range(int(a), int(b) + 1))
-        elif part:
-            out.append(int(part))
+    try:
+        for part in text.split(","):
+            if "-" in part:
+                a, b = part.split("-")
+                out += list(range(int(a), int(b) + 1))
+            elif part:
+                out.append(int(part))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected e.g. 1-10 or 1,3,5") from None
+    if not out or min(out) < lo:
+        raise argparse.ArgumentTypeError(f"{text!r}: give integers >= {lo}")
     return out
+
+
+def _modes(text: str) -> list[str]:
+    modes = text.split(",")
+    bad = [m for m in modes if m not in MODES]
+    if bad:
+        raise argparse.ArgumentTypeError(f"unknown mode(s) {', '.join(bad)} (choose from "
+                                         f"{', '.join(MODES)})")
+    return modes
 
 
 def register(sub) -> None:
     p = sub.add_parser(
         "evaluate", help="measure synthesis against tracked sentences (correlation, RMS)",
-        description="Synthesise test sentences from a codebook of training sentences with "
-                    "the sentences' real phone timings and compare with their tracks: "
-                    "correlation of parameter trajectories (full-face shape, appearance and "
-                    "mouth parameters), RMS landmark and pixel errors, swept over n, driving "
-                    "mode and context width, beside three baselines. Writes results.json, "
-                    "PNG plots, report.md and a side-by-side video into --out.")
-    p.add_argument("-m", "--model", required=True, help="face model the tracks used")
-    p.add_argument("--tracks", required=True, help="folder of training track files NAME.npz")
-    p.add_argument("--alignments", required=True, help="folder of NAME.TextGrid phone files")
-    p.add_argument("--test-tracks", help="held-out track folder (never in the codebook)")
-    p.add_argument("--test-alignments", help="held-out alignments (default: --alignments)")
-    p.add_argument("--holdout-every", type=int, default=0, metavar="K",
+        description="Synthesise held-out test sentences with their real phone timings and "
+                    "compare with their tracks: correlation of parameter trajectories "
+                    "(full-face shape, appearance and mouth parameters), RMS landmark and "
+                    "pixel errors, mouth amplitude, lip closure at /p b m/ and audio-visual "
+                    "lag. Every setting (unit selection's mode, n and C; the learned "
+                    "model's features, windows, regulariser, epochs, gain and closure; the "
+                    "default mode) is chosen on validation sentences split from the training "
+                    "sentences; the test sentences only measure. Writes results.json, PNG "
+                    "plots, contact sheets of mouths, report.md and a side-by-side video "
+                    "into --out.")
+    p.add_argument("-m", "--model", type=input_file, required=True,
+                   help="face model the tracks used")
+    p.add_argument("--tracks", type=input_dir, required=True,
+                   help="folder of training track files NAME.npz")
+    p.add_argument("--alignments", type=input_dir, required=True,
+                   help="folder of NAME.TextGrid phone files")
+    p.add_argument("--test-tracks", type=input_dir,
+                   help="held-out track folder (never in the codebook)")
+    p.add_argument("--test-alignments", type=input_dir,
+                   help="held-out alignments (default: --alignments)")
+    p.add_argument("--holdout-every", type=nonnegative_int, default=0, metavar="K",
                    help="without --test-tracks: hold out every K-th training sentence")
-    p.add_argument("--loo", type=int, default=0, metavar="N",
-                   help="also run leave-one-sentence-out on N training sentences")
-    p.add_argument("-o", "--out", required=True, help="output folder")
-    p.add_argument("--n", default="1-10", help="values of n, e.g. 1-10 or 1,3,5")
-    p.add_argument("--modes", default="shape,separate,combined")
-    p.add_argument("--contexts", default="0,1,2", help="context widths C")
-    p.add_argument("--pixel-every", type=int, default=10, metavar="K",
+    p.add_argument("--loo", type=nonnegative_int, default=0, metavar="N",
+                   help="also run unit selection leave-one-sentence-out on N training "
+                        "sentences (loo.json)")
+    p.add_argument("-o", "--out", type=output_dir, required=True, help="output folder")
+    p.add_argument("--n", type=lambda t: _ints(t, 1), default="1-10",
+                   help="values of n, e.g. 1-10 or 1,3,5")
+    p.add_argument("--modes", type=_modes, default="shape,separate,combined")
+    p.add_argument("--contexts", type=_ints, default="0,1,2", help="context widths C")
+    p.add_argument("--grid", choices=["full", "quick"], default="full",
+                   help="learned settings searched on validation (quick: two small ones)")
+    p.add_argument("--no-test-sweep", action="store_true",
+                   help="measure only the chosen settings, baselines and diagnostics on the "
+                        "test (not the whole unit-selection sweep)")
+    p.add_argument("--pixel-every", type=nonnegative_int, default=10, metavar="K",
                    help="pixel errors on every K-th frame (0: none; default 10)")
     p.add_argument("--no-centre", action="store_true",
                    help="do not centre units on their sentence mean (the paper's raw joins)")
@@ -51,10 +87,17 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from vsynth.evaluate.protocol import load_sentences
-    from vsynth.evaluate.run import evaluate_corpus
+    from vsynth.evaluate.learn import DEFAULT_GRID, QUICK_GRID
+    from vsynth.evaluate.protocol import default_settings, load_sentences
+    from vsynth.evaluate.report import write_json
+    from vsynth.evaluate.run import evaluate_corpus, leave_one_out
     from vsynth.model import load_model
     from vsynth.synth import SynthesisOptions
+
+    if not (args.test_tracks or args.holdout_every or args.loo):
+        raise UsageError("give --test-tracks, --holdout-every K or --loo N")
+    if args.holdout_every == 1:
+        raise UsageError("--holdout-every 1 would hold out every sentence; use K >= 2")
     model = load_model(args.model)
     train = load_sentences(args.tracks, args.alignments, model_id=model.model_id)
     test = None
@@ -64,12 +107,18 @@ def run(args) -> int:
     elif args.holdout_every:
         test = train[::args.holdout_every]
         train = [s for i, s in enumerate(train) if i % args.holdout_every]
-    if not test and not args.loo:
-        print("vsynth evaluate: give --test-tracks, --holdout-every or --loo", file=sys.stderr)
-        return 2
-    line = evaluate_corpus(model, train, test, args.out, _ints(args.n),
-                           args.modes.split(","), _ints(args.contexts), args.pixel_every,
-                           args.loo, SynthesisOptions(centre=not args.no_centre),
-                           video=args.video or (test[0].name if test else None))
-    print(json.dumps(line))
+    base = SynthesisOptions(centre=not args.no_centre)
+    if test:
+        line = evaluate_corpus(model, train, test, args.out, args.n, args.modes, args.contexts,
+                               args.pixel_every, base,
+                               QUICK_GRID if args.grid == "quick" else DEFAULT_GRID,
+                               test_sweep=not args.no_test_sweep, video=args.video)
+        print(json.dumps(line))
+    if args.loo:
+        step = max(1, len(train) // args.loo)
+        names = [s.name for s in train[::step][:args.loo]]
+        res = leave_one_out(model, train, names, default_settings(
+            args.n, args.modes, args.contexts, base=base))
+        write_json(f"{args.out}/loo.json", res)
+        log.info("leave-one-out results in %s/loo.json", args.out)
     return 0

@@ -10,8 +10,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
+
+from vsynth.commands.options import (
+    float_range,
+    input_dir,
+    input_file,
+    nonnegative_float,
+    nonnegative_int,
+    output_file,
+    positive_int,
+)
+from vsynth.errors import UsageError
 
 __all__ = ["register"]
 
@@ -20,15 +30,17 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("speech", help="text to phones, lexicon, inventory, durations",
                               description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="speech_command", metavar="ACTION")
+    sub = p.add_subparsers(dest="speech_command", metavar="ACTION", required=True)
 
     ph = sub.add_parser("phones", help="timed phones for a text (or a recording)")
     ph.add_argument("text", help="the text to say (the transcript with --audio)")
-    ph.add_argument("--rate", type=float, default=1.0, help="speaking rate (2 = twice as fast)")
-    ph.add_argument("--durations", type=Path, default=None, help="duration model JSON")
-    ph.add_argument("--audio", type=Path, default=None,
+    ph.add_argument("--rate", type=float_range(0.25, 4), default=1.0,
+                    help="speaking rate, 0.25 to 4 (2 = twice as fast)")
+    ph.add_argument("--durations", type=input_file, default=None, help="duration model JSON")
+    ph.add_argument("--audio", type=input_file, default=None,
                     help="align the text to this recording instead of predicting durations")
-    ph.add_argument("--textgrid", type=Path, default=None, help="also write a TextGrid")
+    ph.add_argument("--textgrid", type=output_file(".textgrid"), default=None,
+                    help="also write a TextGrid")
     ph.add_argument("--json", action="store_true", help="print JSON instead of a table")
     ph.set_defaults(func=_phones)
 
@@ -39,21 +51,22 @@ def register(subparsers) -> None:
     pr.set_defaults(func=_pronounce)
 
     inv = sub.add_parser("inventory", help="phone and triphone counts of aligned TextGrids")
-    inv.add_argument("folder", type=Path, help="folder of *.TextGrid (from vsynth align)")
-    inv.add_argument("--top", type=int, default=20, help="triphones to list")
-    inv.add_argument("--json", type=Path, default=None, help="write the full counts here")
+    inv.add_argument("folder", type=input_dir, help="folder of *.TextGrid (from vsynth align)")
+    inv.add_argument("--top", type=positive_int, default=20, help="triphones to list")
+    inv.add_argument("--json", type=output_file(".json"), default=None,
+                     help="write the full counts here")
     inv.set_defaults(func=_inventory)
 
     du = sub.add_parser("durations", help="fit a duration model to aligned TextGrids")
-    du.add_argument("folder", type=Path, help="folder of *.TextGrid (from vsynth align)")
-    du.add_argument("-o", "--output", type=Path, default=None, help="model JSON to write")
-    du.add_argument("--holdout", type=int, default=5,
+    du.add_argument("folder", type=input_dir, help="folder of *.TextGrid (from vsynth align)")
+    du.add_argument("-o", "--output", type=output_file(".json"), default=None,
+                    help="model JSON to write")
+    du.add_argument("--holdout", type=nonnegative_int, default=5,
                     help="hold out every Nth clip (sorted by name) for evaluation; 0 = none")
-    du.add_argument("--ridge", type=float, default=1.0)
+    du.add_argument("--ridge", type=nonnegative_float, default=1.0)
     du.add_argument("--source", default=None,
                     help="description (and credit) of the corpus, stored in the model")
     du.set_defaults(func=_durations)
-    p.set_defaults(func=lambda args: (p.print_help(sys.stderr), 2)[1])
 
 
 def _phones(args) -> int:
@@ -65,6 +78,8 @@ def _phones(args) -> int:
         write_textgrid,
     )
 
+    if not args.text.strip():
+        raise UsageError("nothing to say: the text is empty")
     words = None
     if args.audio:
         al = Aligner().align(load_audio(args.audio), 16000, args.text)
@@ -116,7 +131,7 @@ def _inventory(args) -> int:
     from vsynth.npzfile import atomic_write_bytes
     from vsynth.speech import format_inventory, phone_inventory
 
-    utts = _load_dir(args.folder)
+    utts = _load_dir(Path(args.folder))
     inv = phone_inventory(p for _, _, p in utts)
     print(format_inventory(inv, top=args.top))
     if args.json:
@@ -127,7 +142,7 @@ def _inventory(args) -> int:
 def _durations(args) -> int:
     from vsynth.speech import default_lexicon, evaluate_durations, fit_corpus
 
-    utts = _load_dir(args.folder)
+    utts = _load_dir(Path(args.folder))
     lex = default_lexicon()
     if args.holdout and args.holdout > 1:
         test = [(w, p) for i, (_, w, p) in enumerate(utts) if i % args.holdout == 0]
@@ -137,7 +152,7 @@ def _durations(args) -> int:
         res.update(n_train_clips=len(train), n_test_clips=len(test))
         print(json.dumps(res))
     model = fit_corpus([(w, p) for _, w, p in utts], lex, ridge=args.ridge)
-    model.info["source"] = args.source or str(args.folder)
+    model.info["source"] = args.source or Path(args.folder).resolve().name
     model.info["n_clips"] = len(utts)
     if args.output:
         model.save(args.output)

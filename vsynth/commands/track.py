@@ -9,10 +9,17 @@ from __future__ import annotations
 
 import logging
 import os
-import sys
 from concurrent.futures import as_completed
 from pathlib import Path
 
+from vsynth.commands.options import (
+    input_dir,
+    input_file,
+    input_path,
+    output_dir,
+    output_path,
+    positive_int,
+)
 from vsynth.parallel import process_pool
 
 __all__ = ["register", "run", "track_clip"]
@@ -27,25 +34,27 @@ def register(sub) -> None:
                     "folders with video/*.mpg) and write OUTPUT/NAME.npz per clip. Finished "
                     "clips (a readable track file made with the same model) are skipped, so "
                     "an interrupted run resumes. Exit 1 if a clip failed or lost frames.")
-    p.add_argument("videos", nargs="+", metavar="VIDEO", help="video files or corpus folders")
-    p.add_argument("-m", "--model", required=True, help="face model .npz")
-    p.add_argument("-o", "--output", default="tracks", help="folder for track files")
-    p.add_argument("--detector", metavar="PATH",
+    p.add_argument("videos", nargs="+", type=input_path, metavar="VIDEO",
+                   help="video files or corpus folders")
+    p.add_argument("-m", "--model", type=input_file, required=True, help="face model .npz")
+    p.add_argument("-o", "--output", type=output_dir, default="tracks",
+                   help="folder for track files")
+    p.add_argument("--detector", type=input_file, metavar="PATH",
                    help="YuNet .onnx for cv2.FaceDetectorYN (default: OpenCV's Haar cascade)")
     p.add_argument("--algorithm", default=None,
                    help="fitting algorithm: cootes-gd (the paper's, default) or "
                         "project-out-ic")
-    p.add_argument("-j", "--jobs", type=int, default=None,
+    p.add_argument("-j", "--jobs", type=positive_int, default=None,
                    help="parallel worker processes (default: the available cores)")
     p.add_argument("--force", action="store_true", help="re-track clips already done")
-    p.add_argument("--min-frames", type=int, default=1, metavar="N",
+    p.add_argument("--min-frames", type=positive_int, default=1, metavar="N",
                    help="refuse (as truncated) a clip decoding fewer than N frames "
                         "(e.g. 74 for GRID)")
-    p.add_argument("--calibrate", metavar="DIR",
+    p.add_argument("--calibrate", type=input_dir, metavar="DIR",
                    help="first learn the detector's box-to-shape map and the failure "
                         "threshold from labelled images in DIR (IMAGE + IMAGE.pts, e.g. the "
                         "model's training frames) and store them in the model file")
-    p.add_argument("--overlay", metavar="PATH",
+    p.add_argument("--overlay", type=output_path, metavar="PATH",
                    help="also draw the fitted landmarks on the video: a .mp4 file for one "
                         "clip, else a folder receiving NAME.mp4 per clip")
     p.set_defaults(func=run)
@@ -92,11 +101,11 @@ def read_clip(path, min_frames: int = 1):
     import av
     import numpy as np
 
-    from vsynth.errors import VideoError
+    from vsynth.errors import VideoError, missing_file
 
     path = Path(path)
     if not path.is_file():
-        raise VideoError(f"{path}: no such file")
+        raise missing_file(path, VideoError)
     frames, pts = [], []
     try:
         with av.open(str(path)) as c:
@@ -249,8 +258,7 @@ def run(args) -> int:
     n_frames = sum(r["frames"] for r in results)
     n_lost = sum(len(r["lost"]) for r in results)
     print(f"tracked {len(results) - len(failed)} clips ({n_frames} frames, {n_lost} lost), "
-          f"{skipped} already done, {len(failed)} failed; tracks in {out_dir}",
-          file=sys.stderr)
+          f"{skipped} already done, {len(failed)} failed; tracks in {out_dir}")
     return 1 if failed or lossy else 0
 
 

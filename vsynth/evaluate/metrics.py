@@ -7,7 +7,10 @@ Plain arrays in, numbers out:
 - :func:`rms_pixels`: RMS difference (0-255 grey levels, over channels) inside a mask;
 - :func:`mean_ci`: the mean over sentences and its 95 % t interval;
 - :class:`MouthBasis`: the "mouth parameters", a PCA of the Procrustes-aligned mouth points
-  (iBUG 48-67) of the training tracks, free of head pose and jaw-outline offsets.
+  (iBUG 48-67) of the training tracks, free of head pose and jaw-outline offsets;
+- from the inner-lip opening of each frame (:func:`~vsynth.synth.lips.lip_gap`):
+  :func:`amplitude_ratio` (articulation amplitude), :func:`bilabial_gap_ratio` (do the lips
+  close at /p b m/?) and :func:`av_lag` (is the synthetic mouth early or late?).
 """
 
 from __future__ import annotations
@@ -16,8 +19,11 @@ import numpy as np
 from scipy import stats
 
 from vsynth.geometry import IBUG68, apply_similarity, fit_similarity, generalised_procrustes
+from vsynth.synth.lips import BILABIALS, INNER_LIPS, bilabial_spans, lip_gap
 
-__all__ = ["correlation", "rms_points", "rms_pixels", "mean_ci", "MouthBasis", "MOUTH"]
+__all__ = ["correlation", "rms_points", "rms_pixels", "mean_ci", "MouthBasis", "MOUTH",
+           "INNER_LIPS", "BILABIALS", "lip_gap", "amplitude_ratio", "bilabial_gap_ratio",
+           "av_lag"]
 
 #: iBUG indices of the mouth (outer and inner lips, 48-67).
 MOUTH = IBUG68["mouth"]
@@ -145,3 +151,74 @@ class MouthBasis:
         """Mouth parameters (n_frames, k) of full landmark frames (n_frames, n_points, 2)."""
         X = self.align(landmarks).reshape(len(landmarks), -1)
         return (X - self.mean) @ self.components.T
+
+
+def amplitude_ratio(real_gap: np.ndarray, synth_gap: np.ndarray) -> float:
+    """Standard deviation of the synthetic mouth opening over that of the real one.
+
+    Below 1 the synthetic mouth moves less than the real one (over-smoothed articulation).
+    NaN for a real track whose mouth does not move.
+    """
+    sr = float(np.std(real_gap))
+    return float(np.std(synth_gap) / sr) if sr > 1e-9 else float("nan")
+
+
+def bilabial_gap_ratio(real_gap: np.ndarray, synth_gap: np.ndarray,
+                       phones, fps: float, floor: float = 0.5) -> float:
+    """Do the synthetic lips close where the real ones do?
+
+    At every /p b m/ the smallest inner-lip gap over the phone's frames (the frames either
+    side included: a closure can fall between samples) is taken in both tracks; the ratio is
+    the mean synthetic smallest gap over the mean real one, the latter at least ``floor``
+    pixels (a tracker can read closed lips as a gap near zero or below). 1: the synthetic
+    lips close as far as the real ones; above 1 they stay open. NaN for a sentence without
+    /p b m/.
+
+    Parameters
+    ----------
+    real_gap, synth_gap : ndarray, shape (n_frames,)
+        :func:`lip_gap` of the two tracks.
+    phones : sequence of (label, start_s, end_s)
+    fps : float
+    floor : float
+    """
+    spans = bilabial_spans(phones, len(real_gap), fps)
+    if not spans:
+        return float("nan")
+    r = np.mean([np.min(real_gap[f]) for f in spans])
+    s = np.mean([np.min(synth_gap[f]) for f in spans])
+    return float(s) / max(float(r), floor)
+
+
+def av_lag(real: np.ndarray, synth: np.ndarray, fps: float, max_lag_s: float = 0.2
+           ) -> float:
+    """The lag (s) that maximises the correlation of a synthetic and a real signal.
+
+    Positive: the synthetic signal comes *later* than the real one. Lags of whole frames
+    within ``± max_lag_s`` are tried over the frames both signals cover, and the peak is
+    refined by a parabola through it and its neighbours (sub-frame precision).
+
+    Parameters
+    ----------
+    real, synth : ndarray, shape (n_frames,)
+        E.g. the mouth openings (:func:`lip_gap`) of the two tracks.
+    """
+    a = np.asarray(real, np.float64)
+    b = np.asarray(synth, np.float64)
+    n = len(a)
+    K = max(1, min(int(round(max_lag_s * fps)), n // 3))
+    lags = np.arange(-K, K + 1)
+    r = np.full(len(lags), np.nan)
+    for i, k in enumerate(lags):  # synth[f + k] against real[f]
+        x, y = (a[:n - k], b[k:]) if k >= 0 else (a[-k:], b[:n + k])
+        if np.std(x) > 1e-9 and np.std(y) > 1e-9:
+            r[i] = np.corrcoef(x, y)[0, 1]
+    if not np.isfinite(r).any():
+        return float("nan")
+    i = int(np.nanargmax(r))
+    lag = float(lags[i])
+    if 0 < i < len(lags) - 1 and np.isfinite(r[i - 1]) and np.isfinite(r[i + 1]):
+        den = r[i - 1] - 2 * r[i] + r[i + 1]
+        if den < 0:
+            lag += 0.5 * (r[i - 1] - r[i + 1]) / den
+    return lag / fps

@@ -32,6 +32,11 @@ Metrics per sentence (mean and 95 % t interval over sentences in the summary):
   within-take motion (each sentence's mean removed first), a diagnostic;
 - ``rms_landmarks_face_px``, ``rms_landmarks_mouth_px`` (iBUG 48-67): model landmarks of the
   real track against those of the synthetic one;
+- ``mouth_amplitude_ratio`` (std of the synthetic inner-lip opening over the real one's),
+  ``bilabial_gap_ratio`` (smallest opening at /p b m/, synthetic over real) and
+  ``av_lag_ms`` (the lag maximising the correlation of the two openings; positive: the
+  synthetic mouth is late), from :func:`~vsynth.synth.lips.lip_gap` of the image landmarks
+  (68-point models only);
 - ``rms_pixels_face``, ``rms_pixels_mouth``: both tracks rendered through the model (no
   camera noise), RMS over channels inside the intersection of the two face masks (where
   both faces are drawn: a contour mismatch is the landmark error's business), and inside the
@@ -52,11 +57,23 @@ import numpy as np
 from vsynth.codebook import MODES, build_codebook
 from vsynth.errors import VsynthError
 from vsynth.evaluate.baselines import DominanceBaseline, PhoneMeanBaseline, oracle_selections
-from vsynth.evaluate.metrics import MOUTH, MouthBasis, correlation, mean_ci, rms_pixels, rms_points
+from vsynth.evaluate.metrics import (
+    MOUTH,
+    MouthBasis,
+    amplitude_ratio,
+    av_lag,
+    bilabial_gap_ratio,
+    correlation,
+    mean_ci,
+    rms_pixels,
+    rms_points,
+)
 from vsynth.model import FaceModel
-from vsynth.speech import phones_from_textgrid
-from vsynth.synth import Synthesiser, SynthesisOptions
+from vsynth.speech import phones_from_textgrid, read_textgrid
+from vsynth.synth import FALLBACK_MODE, Synthesiser, SynthesisOptions
 from vsynth.synth.concatenate import pooled_mean, pose_mean
+from vsynth.synth.learned import LearnedModel
+from vsynth.synth.lips import lip_gap
 
 __all__ = ["EvalSentence", "Setting", "read_params", "load_sentences", "default_settings",
            "Evaluator", "METRICS", "MOUTH_PAD", "TIE", "best_setting"]
@@ -71,16 +88,20 @@ METRICS = ([f"corr_shape{k}" for k in range(1, 6)] + ["corr_shape5_mean"]
            + [f"corr_mouth{k}" for k in range(1, 4)] + ["corr_mouth3_mean"]
            + [f"corr_mouthw{k}" for k in range(1, 4)] + ["corr_mouthw3_mean"]
            + ["rms_landmarks_face_px", "rms_landmarks_mouth_px", "rms_landmarks_mouth_px_take",
-              "rms_pixels_face", "rms_pixels_mouth"])
+              "rms_pixels_face", "rms_pixels_mouth", "mouth_amplitude_ratio",
+              "bilabial_gap_ratio", "av_lag_ms"])
 
 
 @dataclass
 class EvalSentence:
-    """A tracked, phone-aligned sentence: parameters (n_frames, n_params) and phones."""
+    """A tracked, phone-aligned sentence: parameters (n_frames, n_params), phones, the
+    video it was tracked from and its words (both where known)."""
 
     name: str
     params: np.ndarray
     phones: list
+    source: str = ""
+    words: list = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -88,15 +109,28 @@ class Setting:
     """One row of the evaluation: the synthesiser with ``options``, or a baseline."""
 
     label: str
-    kind: str = "synth"  # synth | phone_mean | dominance | oracle (a diagnostic)
+    kind: str = "synth"  # synth | learned | phone_mean | dominance | oracle (a diagnostic)
     options: SynthesisOptions = field(default_factory=SynthesisOptions)
     pixels: bool = True
+    learned: LearnedModel | None = field(default=None, compare=False, repr=False)
 
     def describe(self) -> dict:
         o = self.options
-        return {"label": self.label, "kind": self.kind, "mode": o.mode, "n": o.n_best,
-                "context": o.context, "decay": o.decay, "smoothing": o.smoothing,
-                "centre": o.centre, "overlap": o.overlap, "pose_offset": o.pose_offset}
+        d = {"label": self.label, "kind": self.kind, "mode": o.mode, "n": o.n_best,
+             "context": o.context, "decay": o.decay, "smoothing": o.smoothing,
+             "centre": o.centre, "overlap": o.overlap, "pose_offset": o.pose_offset}
+        if self.learned is not None:
+            d.update(mode="learned", learned=self.learned.config.to_dict(),
+                     gain=self.learned.gain, closure=dict(self.learned.closure))
+        return d
+
+    @classmethod
+    def from_description(cls, d: dict, pixels: bool = True) -> Setting:
+        """A unit-selection or baseline setting back from :meth:`describe`."""
+        o = SynthesisOptions(mode=d["mode"], n_best=d["n"], context=d["context"],
+                             decay=d["decay"], smoothing=d["smoothing"], centre=d["centre"],
+                             overlap=d["overlap"], pose_offset=d["pose_offset"])
+        return cls(d["label"], d["kind"], o, pixels)
 
 
 #: A track with more than this share of frames the tracker lost is not used.
@@ -157,8 +191,19 @@ def load_sentences(track_dir, align_dir, names: Sequence[str] | None = None,
         except VsynthError as e:
             log.warning("%s: skipped (%s)", name, e)
             continue
-        out.append(EvalSentence(name, P, _clip_phones(phones_from_textgrid(ap), len(P), fps)))
+        words = read_textgrid(ap).get("words", [])
+        out.append(EvalSentence(name, P, _clip_phones(phones_from_textgrid(ap), len(P), fps),
+                                _track_source(tp), [tuple(w) for w in words]))
     return out
+
+
+def _track_source(path) -> str:
+    """The video a vsynth track file was made from ("" for other files)."""
+    from vsynth.fit.trackfile import load_track
+    try:
+        return load_track(path).source
+    except VsynthError:
+        return ""
 
 
 def default_settings(ns: Sequence[int] = range(1, 11), modes: Sequence[str] = MODES,
@@ -262,6 +307,10 @@ class Evaluator:
         (n_frames, n_params), the real track, is read by the ``oracle`` diagnostic only.
         """
         o = setting.options
+        if setting.kind == "learned":
+            syn = Synthesiser(self.model, self.cb, learned=setting.learned)
+            return syn.trajectory(phones, replace(o, mode="learned"), rest=rest,
+                                  exclude=exclude)[:, 6:]
         if setting.kind in ("synth", "oracle"):
             sel = None
             if setting.kind == "oracle":
@@ -306,8 +355,9 @@ class Evaluator:
         return d
 
     def metrics(self, real: np.ndarray, synth: np.ndarray, cache: dict | None = None,
-                pixels: bool = True) -> dict:
-        """Every per-sentence metric of two frame-aligned full tracks (n_frames, n_params)."""
+                pixels: bool = True, phones=None, fps: float = 25.0) -> dict:
+        """Every per-sentence metric of two frame-aligned full tracks (n_frames, n_params);
+        ``phones`` (the sentence's) place the bilabials."""
         L = self.model.layout
         m = {}
         rs, ss = real[:, L["shape"]], synth[:, L["shape"]]
@@ -333,11 +383,22 @@ class Evaluator:
         take[:, 6:] += real[:, 6:].mean(0) - synth[:, 6:].mean(0)
         m["rms_landmarks_mouth_px_take"] = rms_points(lr, _landmarks(self.model, take),
                                                       self.mouth_index)
+        m.update(self._lips(lr, ls, phones, fps))
         if pixels and "img" in cache:
             m.update(self._pixels(cache, synth, lr, ls))
         else:
             m["rms_pixels_face"] = m["rms_pixels_mouth"] = float("nan")
         return m
+
+    def _lips(self, lr, ls, phones, fps) -> dict:
+        """Amplitude, bilabial closure and lag of the inner-lip opening (68 points only)."""
+        if self.model.shape.n_points != 68:
+            return {}
+        gr, gs = lip_gap(lr), lip_gap(ls)
+        return {"mouth_amplitude_ratio": amplitude_ratio(gr, gs),
+                "bilabial_gap_ratio": (bilabial_gap_ratio(gr, gs, phones, fps)
+                                       if phones is not None else float("nan")),
+                "av_lag_ms": 1000.0 * av_lag(gr, gs, fps)}
 
     def _pixels(self, cache, synth, lr, ls) -> dict:
         fr_sse = fr_n = mo_sse = mo_n = 0.0
@@ -375,7 +436,8 @@ class Evaluator:
             cache = self._real(sent)
             for st in settings:
                 syn = self.synthetic_track(st, sent, excl)
-                m = self.metrics(sent.params, syn, cache, pixels=st.pixels)
+                m = self.metrics(sent.params, syn, cache, pixels=st.pixels,
+                                 phones=sent.phones, fps=self.cb.fps)
                 for k in METRICS:
                     rows[st.label][k].append(m.get(k, float("nan")))
             if report:
@@ -400,9 +462,9 @@ def best_setting(result: dict, metric: str = "corr_mouth3_mean", higher: bool = 
     """The synthesiser setting of the sweep (not a baseline or diagnostic row) with the best
     summary ``metric``; rows with pixel errors (the C = 1 sweep) are preferred, so the
     chosen setting has every number. When the ``default`` synthesis options (mode, n, C;
-    default: :class:`SynthesisOptions`) are within ``tie`` of the best, they are kept: the
-    default changes only for a real difference."""
-    d = default or SynthesisOptions()
+    default: :class:`SynthesisOptions` in :data:`~vsynth.synth.FALLBACK_MODE`) are within
+    ``tie`` of the best, they are kept: the default changes only for a real difference."""
+    d = default or SynthesisOptions(mode=FALLBACK_MODE)
     rows = [r for r in result["settings"] if r["setting"]["kind"] == "synth"
             and r["setting"]["label"] == "{mode}_C{context}_n{n}".format(**r["setting"])]
     full = [r for r in rows if np.isfinite(r["summary"]["rms_pixels_face"]["mean"])]

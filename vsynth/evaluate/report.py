@@ -5,15 +5,18 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from vsynth.evaluate.protocol import TIE
 from vsynth.npzfile import atomic_path, atomic_write_bytes
+from vsynth.synth.learned import LearnedConfig
 
-__all__ = ["targets", "TARGETS", "write_json", "plot_correlation", "plot_rms", "write_report",
-           "side_by_side", "baseline_ratios", "summary_line"]
+__all__ = ["targets", "TARGETS", "write_json", "plot_correlation", "plot_rms", "plot_lips",
+           "plot_learned_validation", "write_report", "side_by_side", "baseline_ratios",
+           "summary_line"]
 
 _MODES = ("shape", "separate", "combined")
 _BASELINES = ("baseline_phone_mean", "baseline_nearest", "baseline_dominance",
@@ -85,10 +88,12 @@ def plot_correlation(result: dict, path, context: int = 1) -> None:
             hi = [r["summary"][key]["hi"] for r in rows]
             ax.plot(n, mean, "k-", lw=2.5, label="mean")
             ax.fill_between(n, lo, hi, color="k", alpha=0.12)
-            pm = _baseline(result, "baseline_phone_mean")
-            if pm:
-                ax.axhline(pm["summary"][key]["mean"], color="r", ls="--", lw=1,
-                           label="phone mean")
+            for lab, col, name in (("baseline_phone_mean", "r", "phone mean"),
+                                   ("learned", "g", "learned")):
+                b = _baseline(result, lab)
+                if b:
+                    ax.axhline(b["summary"][key]["mean"], color=col, ls="--", lw=1.2,
+                               label=name)
             ax.set_title(f"{title} — {mode}", fontsize=10)
             ax.grid(alpha=0.3)
             if j == 0:
@@ -144,7 +149,7 @@ def plot_rms(result: dict, path, context: int = 1) -> None:
 
 
 def baseline_ratios(result: dict, row: dict) -> dict:
-    """Our error / each baseline's error (and correlation differences) for one setting."""
+    """Our error / each baseline's error (and the baselines' correlations) for one row."""
     out = {}
     for lab in _BASELINES:
         b = _baseline(result, lab)
@@ -161,47 +166,63 @@ def baseline_ratios(result: dict, row: dict) -> dict:
     return out
 
 
-def summary_line(result: dict, row: dict) -> dict:
-    """The bench's one-line JSON object for a setting."""
+def summary_line(result: dict, row: dict, unit_row: dict, ms_per_3s: float) -> dict:
+    """The bench's one-line JSON object: the default mode's held-out figures beside the
+    paper's unit selection (its validation-chosen setting) and the like-for-like baseline."""
     s = row["summary"]
-    pm = _baseline(result, "baseline_phone_mean")
-    return {"sentences": len(result["sentences"]), "mode": row["setting"]["mode"],
-            "n": row["setting"]["n"], "context": row["setting"]["context"],
+    pose = _baseline(result, "baseline_phone_mean_pose")
+    setting = row["setting"]
+    return {"sentences": len(result["sentences"]),
+            "mode": setting["mode"],
             "corr_mouth3_mean": s["corr_mouth3_mean"]["mean"],
             "corr_shape5_mean": s["corr_shape5_mean"]["mean"],
-            "corr_app5_mean": s["corr_app5_mean"]["mean"],
-            "rms_landmarks_face_px": s["rms_landmarks_face_px"]["mean"],
             "rms_landmarks_mouth_px": s["rms_landmarks_mouth_px"]["mean"],
-            "rms_pixels_face": s["rms_pixels_face"]["mean"],
-            "rms_pixels_mouth": s["rms_pixels_mouth"]["mean"],
-            "baseline_phone_mean_rms_landmarks_mouth_px":
-                pm["summary"]["rms_landmarks_mouth_px"]["mean"] if pm else None,
-            "baseline_phone_mean_corr_mouth3_mean":
-                pm["summary"]["corr_mouth3_mean"]["mean"] if pm else None}
+            "baseline_phone_mean_pose_rms_landmarks_mouth_px":
+                pose["summary"]["rms_landmarks_mouth_px"]["mean"] if pose else None,
+            "unit_selection_corr_mouth3_mean": unit_row["summary"]["corr_mouth3_mean"]["mean"],
+            "mouth_amplitude_ratio": s["mouth_amplitude_ratio"]["mean"],
+            "bilabial_gap_ratio": s["bilabial_gap_ratio"]["mean"],
+            "av_lag_ms": s["av_lag_ms"]["mean"],
+            "ms_per_3s_sentence": ms_per_3s,
+            "unit_selection_setting": unit_row["setting"]["label"]}
 
 
-#: The issue's targets on held-out sentences: (metric, comparison, threshold).
-TARGETS = (("corr_mouth3_mean", ">=", 0.85), ("corr_shape5_mean", ">=", 0.60),
-           ("rms_landmarks_mouth_px / baseline_phone_mean", "<=", 0.80))
+#: The issue's targets on held-out sentences: (name, test of the bench line).
+TARGETS = (
+    ("corr_mouth3_mean >= 0.85", lambda v: v["corr_mouth3_mean"] >= 0.85),
+    ("corr_mouth3_mean >= unit_selection_corr_mouth3_mean + 0.05",
+     lambda v: v["corr_mouth3_mean"] >= v["unit_selection_corr_mouth3_mean"] + 0.05),
+    ("corr_shape5_mean >= 0.60", lambda v: v["corr_shape5_mean"] >= 0.60),
+    ("rms_landmarks_mouth_px <= 0.8 x baseline_phone_mean_pose_rms_landmarks_mouth_px",
+     lambda v: v["rms_landmarks_mouth_px"]
+     <= 0.8 * v["baseline_phone_mean_pose_rms_landmarks_mouth_px"]),
+    ("0.9 <= mouth_amplitude_ratio <= 1.1", lambda v: 0.9 <= v["mouth_amplitude_ratio"] <= 1.1),
+    ("bilabial_gap_ratio <= 1.2", lambda v: v["bilabial_gap_ratio"] <= 1.2),
+    ("abs(av_lag_ms) <= 20", lambda v: abs(v["av_lag_ms"]) <= 20),
+    ("ms_per_3s_sentence <= 50", lambda v: v["ms_per_3s_sentence"] <= 50),
+)
 
 
-def targets(result: dict, row: dict) -> list[dict]:
-    """Each target with the best setting's value and whether it is met."""
+def targets(line: dict) -> list[dict]:
+    """Each target with whether the bench line meets it."""
     out = []
-    pm = _baseline(result, "baseline_phone_mean")
-    for key, op, thr in TARGETS:
-        if "/" in key:
-            v = row["summary"]["rms_landmarks_mouth_px"]["mean"] / \
-                pm["summary"]["rms_landmarks_mouth_px"]["mean"] if pm else float("nan")
-        else:
-            v = row["summary"][key]["mean"]
-        ok = bool(v >= thr) if op == ">=" else bool(v <= thr)
-        out.append({"target": f"{key} {op} {thr}", "value": float(v), "met": ok})
+    for name, test in TARGETS:
+        try:
+            ok = bool(test(line))
+        except (TypeError, KeyError):
+            ok = False
+        out.append({"target": name, "met": ok})
     return out
 
 
 def _fmt(x, d=3):
     return "—" if x is None or not np.isfinite(x) else f"{x:.{d}f}"
+
+
+def _ci(s: dict, d=3) -> str:
+    if not np.isfinite(s["mean"]):
+        return "—"
+    return f"{s['mean']:.{d}f} [{s['lo']:.{d}f}, {s['hi']:.{d}f}]"
 
 
 def _nan(x):
@@ -215,48 +236,216 @@ def _nan(x):
     return x
 
 
-def write_report(path, results: dict, best: dict, notes: str = "") -> None:
-    """A Markdown report embedding the plots (relative names) and the tables.
+_COLS = [("corr_mouth3_mean", "mouth-3 mean r"), ("corr_mouth1", "m1 r"),
+         ("corr_mouth2", "m2 r"), ("corr_mouth3", "m3 r"),
+         ("corr_shape5_mean", "shape-5 r"), ("corr_app5_mean", "app-5 r"),
+         ("rms_landmarks_mouth_px", "lm mouth px"), ("rms_pixels_mouth", "pix mouth"),
+         ("mouth_amplitude_ratio", "amplitude ratio"), ("bilabial_gap_ratio", "bilabial gap ratio"),
+         ("av_lag_ms", "lag ms")]
+_KEY_ROWS = ("learned", "baseline_phone_mean_pose", "baseline_phone_mean",
+             "oracle_separate_C1_n10")
 
-    ``results`` maps a protocol name to ``(result, {"corr": png, "rms": png})``; ``best``
-    is the chosen setting's row from the main (first) result.
+
+def _table(rows: list[dict], cols=_COLS) -> list[str]:
+    out = ["| setting | " + " | ".join(h for _, h in cols) + " |", "|---|" + "---|" * len(cols)]
+    for r in rows:
+        s = r["summary"]
+        out.append(f"| {r['setting']['label']} | " + " | ".join(
+            _fmt(s[k]["mean"]) if isinstance(s.get(k), dict) else _fmt(s.get(k)) for k, _ in cols)
+            + " |")
+    return out
+
+
+def write_report(path, everything: dict, plots: dict, notes: str = "") -> None:
+    """A Markdown report of a run (:func:`vsynth.evaluate.run.evaluate_corpus`'s
+    ``results.json`` content): what validation chose and why, the held-out table, the key
+    rows with 95 % intervals, the targets, the repeatability ceiling, the contact sheets
+    and the timing.
+
+    ``plots`` maps a name to a PNG path (embedded by file name, relative to the report).
     """
-    keys = ["corr_mouth3_mean", "corr_mouthw3_mean", "corr_shape5_mean", "corr_app5_mean",
-            "corr_all_mean",
-            "rms_landmarks_face_px", "rms_landmarks_mouth_px", "rms_pixels_face",
-            "rms_pixels_mouth", "rms_landmarks_mouth_px_take"]
-    head = ["mouth-3 r", "mouth-3 r (within-take PCA)", "shape-5 r", "app-5 r", "all r",
-            "lm face px", "lm mouth px", "pix face", "pix mouth", "lm mouth px (oracle take mean)"]
-    lines = ["# vsynth objective evaluation", "", notes, ""]
-    for name, (res, plots) in results.items():
-        lines += [f"## {name}: {res['protocol']}, {len(res['sentences'])} test sentences, "
-                  f"codebook of {res['n_codebook_sentences']} sentences", ""]
-        for p in plots.values():
-            lines += [f"![{Path(p).stem}]({Path(p).name})", ""]
-        lines += ["| setting | " + " | ".join(head) + " |",
-                  "|---|" + "---|" * len(head)]
-        for r in res["settings"]:
-            s = r["summary"]
-            lines.append(f"| {r['setting']['label']} | " + " | ".join(
-                _fmt(s[k]["mean"]) for k in keys) + " |")
-        lines.append("")
-    res0 = next(iter(results.values()))[0]
-    lines += ["## Best setting and baseline ratios", "",
-              f"Best: `{best['setting']['label']}` ({json.dumps(best['setting'])}); the "
-              f"synthesiser's default is kept when it is within {TIE} of the best.", "",
-              "| baseline | lm face | lm mouth | pix face | pix mouth | baseline mouth-3 r | "
-              "baseline shape-5 r |", "|---|---|---|---|---|---|---|"]
-    for lab, d in baseline_ratios(res0, best).items():
+    lines = (["# vsynth objective evaluation", "", notes, ""] + _validation_section(
+        everything["validation"], plots) + _heldout_section(everything, plots)
+        + _targets_section(everything) + _ceiling_section(everything.get("repeatability", {}))
+        + _sheets_section(plots) + _timing_section(everything.get("timing", {})) + [""])
+    atomic_write_bytes(path, "\n".join(lines).encode())
+
+
+def _images(plots: dict, names) -> list[str]:
+    return [x for n in names if n in plots for x in (f"![{n}]({Path(plots[n]).name})", "")]
+
+
+def _validation_section(val: dict, plots: dict) -> list[str]:
+    us, le = val["unit_selection"], val["learned"]
+    lines = ["## Chosen on validation (the test sentences never enter)", "",
+             f"The {len(val['fit']) + len(val['validation'])} training sentences were split "
+             f"into {len(val['fit'])} fit and {len(val['validation'])} validation sentences "
+             f"(every 5th by name). With a codebook and models built from the fit sentences "
+             f"only, every setting was scored on the validation sentences by "
+             f"`{val['criterion']}`:", "",
+             f"- unit selection: `{us['label']}` ({_fmt(us.get('score'))}) of the sweep over "
+             f"mode x n x C and its smoothing (the synthesiser's default setting is kept "
+             f"unless another beats it by more than {TIE});",
+             f"- learned model: `{le['label']}` ({_fmt(le['score'])} after its post-settings); "
+             "its take-mean model "
+             + ("none (the codebook's pose-conditioned mean)" if le.get("offset_ridge") is None
+                else f"ridge {le['offset_ridge']:g}") + ", by the mouth landmark error; output "
+             f"gain {le['gain']:.2f} and closure strength {le['closure_strength']:.2f}, "
+             "chosen to bring the amplitude and bilabial gap ratios closest to 1;",
+             f"- default mode (what `vsynth say` uses): **{val['default_mode']}** — "
+             + ("the learned model beat the best unit selection on validation by more than "
+                f"{TIE}." if val["default_mode"] == "learned" else
+                f"the learned model did not beat unit selection by more than {TIE}."), ""]
+    vrows = [r for r in val["rows"]
+             if r["kind"] in ("synth", "synth_smoothing", "phone_mean", "dominance")]
+    vrows = sorted(vrows, key=lambda r: -np.nan_to_num(
+        r["summary"]["corr_mouth3_mean"]["mean"], nan=-9))
+    lrows = [r for r in val["rows"] if r["kind"] == "learned"]
+    vcols = [(k, h) for k, h in _COLS if k not in ("corr_app5_mean", "rms_pixels_mouth")]
+    for title, rows in (("Unit selection and baselines on validation (best first, top 12)",
+                         vrows[:12]), ("Learned models on validation (every checkpoint)",
+                                       lrows)):
+        lines += [f"### {title}", ""] + _table([{"setting": {"label": r["label"]},
+                                                 "summary": r["summary"]} for r in rows],
+                                                vcols) + [""]
+    return lines + _images(plots, ("validation", "learned_validation"))
+
+
+def _heldout_section(everything: dict, plots: dict) -> list[str]:
+    res, us = everything["heldout"], everything["validation"]["unit_selection"]
+    lines = [f"## Held-out test: {len(res['sentences'])} sentences never in the codebook or "
+             f"the training of any model (codebook of {res['n_codebook_sentences']})", ""]
+    lines += _images(plots, ("corr", "rms", "lips"))
+    keys = [r for r in res["settings"] if r["setting"]["label"] in _KEY_ROWS
+            or r["setting"]["label"] == us["label"]]
+    ci_cols = [("corr_mouth3_mean", "mouth-3 mean r"), ("corr_shape5_mean", "shape-5 r"),
+               ("rms_landmarks_mouth_px", "lm mouth px"),
+               ("rms_landmarks_mouth_px_take", "lm mouth px, take's own mean (oracle)"),
+               ("mouth_amplitude_ratio", "amplitude ratio"),
+               ("bilabial_gap_ratio", "bilabial gap ratio"), ("av_lag_ms", "lag ms")]
+    lines += ["### Key rows, mean [95 % interval] over sentences", "",
+              "| setting | " + " | ".join(h for _, h in ci_cols) + " |",
+              "|---|" + "---|" * len(ci_cols)]
+    for r in keys:
+        lines.append(f"| {r['setting']['label']} | " + " | ".join(
+            _ci(r["summary"][k], 1 if k == "av_lag_ms" else 3) for k, _ in ci_cols) + " |")
+    return lines + ["", "### Every row (rows other than the two chosen ones are diagnostics: "
+                    "nothing is chosen from them)", ""] + _table(res["settings"]) + [""]
+
+
+def _targets_section(everything: dict) -> list[str]:
+    line, res = everything["line"], everything["heldout"]
+    lines = ["## Bench line and targets", "", "```", json.dumps(line), "```", "",
+             "| target | met |", "|---|---|"]
+    lines += [f"| {t['target']} | {'yes' if t['met'] else 'no'} |" for t in targets(line)]
+    lines += ["", "Baseline ratios of the default mode (our error / baseline error):", "",
+              "| baseline | lm face | lm mouth | pix face | pix mouth |", "|---|---|---|---|---|"]
+    main = next(r for r in res["settings"] if r["setting"]["label"] == everything["default"])
+    for lab, d in baseline_ratios(res, main).items():
         lines.append(f"| {lab} | " + " | ".join(_fmt(d[k]) for k in (
             "rms_landmarks_face_px", "rms_landmarks_mouth_px", "rms_pixels_face",
-            "rms_pixels_mouth", "corr_mouth3_mean_baseline", "corr_shape5_mean_baseline"))
-            + " |")
-    lines += ["", "## Targets (best setting, first protocol)", "", "| target | value | met |",
-              "|---|---|---|"]
-    for t in targets(res0, best):
-        lines.append(f"| {t['target']} | {_fmt(t['value'])} | {'yes' if t['met'] else 'no'} |")
-    lines.append("")
-    atomic_write_bytes(path, "\n".join(lines).encode())
+            "rms_pixels_mouth")) + " |")
+    return lines
+
+
+def _ceiling_section(rep: dict) -> list[str]:
+    if not rep.get("pairs"):
+        return []
+    labs = [k for k in rep if isinstance(rep[k], list) and k not in ("take", "ceiling")]
+    lines = ["", "## How repeatable is the real mouth? (the ceiling of phone-driven "
+             "synthesis)", "",
+             f"{rep['pairs']} pairs of a test sentence's three-word span and another training "
+             "take of the same words (same phones), the other take warped phone by phone onto "
+             "the test take's timing; mouth-parameter correlation over the span's frames, and "
+             "each chosen setting's over the same spans. If takes are a common trajectory plus "
+             "independent variation, the common trajectory (the best a prediction from phones "
+             "can do) scores about sqrt(take-to-take).", "",
+             "| over the same spans | mouth-1 r | mouth-2 r | mouth-3 r | mean |",
+             "|---|---|---|---|---|"]
+    for lab, name in [("take", "another real take"), ("ceiling", "sqrt(take-to-take)")] \
+            + [(k, k) for k in labs]:
+        lines.append(f"| {name} | " + " | ".join(_fmt(v) for v in rep[lab])
+                     + f" | {_fmt(rep[f'{lab}_mean'])} |")
+    return lines
+
+
+def _sheets_section(plots: dict) -> list[str]:
+    sheets = [p for k, p in plots.items() if k.startswith("sheet_")]
+    if not sheets:
+        return []
+    return ["", "## Contact sheets of mouths (held-out sentences)", "",
+            "Columns: bilabial closures (the real track's smallest opening at each /p b m/) "
+            "and the widest openings. Rows: the recorded video, the real track rendered "
+            "through the model, then each synthetic track, all at the real head pose and "
+            "composited into the recorded frame.", ""] + [
+        f"![{Path(p).stem}]({Path(p).name})\n" for p in sheets]
+
+
+def _timing_section(timing: dict) -> list[str]:
+    if not timing:
+        return []
+    return ["", "## Synthesis time", "",
+            "CPU time (`time.process_time`) of `Synthesiser.trajectory` for each test "
+            "sentence, scaled to 3 s of speech; median over sentences:", ""] + [
+        f"- {k}: {_fmt(v, 1)} ms" for k, v in timing.items()]
+
+
+def plot_lips(result: dict, labels: Sequence[str], path) -> None:
+    """The new mouth metrics of some rows, mean and 95 % interval: amplitude ratio,
+    bilabial gap ratio (target bands shaded) and audio-visual lag."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = [r for lab in labels for r in result["settings"] if r["setting"]["label"] == lab]
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    spec = (("mouth_amplitude_ratio", "amplitude ratio (synthetic / real opening std)",
+             (0.9, 1.1)), ("bilabial_gap_ratio", "bilabial gap ratio (at /p b m/)", (0, 1.2)),
+            ("av_lag_ms", "audio-visual lag (ms; + = synthetic late)", (-20, 20)))
+    y = np.arange(len(rows))
+    for ax, (key, title, band) in zip(axes, spec, strict=True):
+        m = np.array([r["summary"][key]["mean"] for r in rows], np.float64)
+        lo = np.array([r["summary"][key]["lo"] for r in rows], np.float64)
+        hi = np.array([r["summary"][key]["hi"] for r in rows], np.float64)
+        ax.axvspan(*band, color="g", alpha=0.12, label="target")
+        ax.errorbar(m, y, xerr=[m - lo, hi - m], fmt="o", capsize=3)
+        ax.set_yticks(y, [r["setting"]["label"] for r in rows], fontsize=8)
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"Mouth amplitude, lip closure and lag ({result['protocol']}, "
+                 f"{len(result['sentences'])} sentences; bars: 95% CI of the mean)")
+    fig.tight_layout()
+    _savefig(fig, path)
+    plt.close(fig)
+
+
+def plot_learned_validation(rows: list[dict], path, criterion: str = "corr_mouth3_mean") -> None:
+    """The validation criterion of every learned configuration against its epochs."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(9, 5))
+    curves: dict[str, list] = {}
+    for r in rows:
+        cfg = r["setting"].get("learned")
+        if r["kind"] != "learned" or not cfg:
+            continue
+        key = LearnedConfig.from_dict(dict(cfg, epochs=0)).label().replace("_e0", "")
+        epochs = cfg["epochs"] if cfg["kind"] == "mlp" else 0
+        curves.setdefault(key, []).append((epochs, r["summary"][criterion]["mean"]))
+    for key, pts in curves.items():
+        pts = sorted(pts)
+        if len(pts) == 1:
+            ax.axhline(pts[0][1], ls="--", lw=1, label=key)
+        else:
+            ax.plot(*zip(*pts, strict=True), "o-", ms=3, label=key)
+    ax.set_xlabel("epochs")
+    ax.set_ylabel(f"{criterion} (validation)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title("Learned models on validation (dashed: ridge regression)")
+    _savefig(fig, path)
+    plt.close(fig)
 
 
 def side_by_side(path, model, real: np.ndarray, synth: np.ndarray, fps: float = 25.0,

@@ -1,19 +1,43 @@
-"""A whole evaluation: sweeps, baselines, JSON, plots, report and a side-by-side video."""
+"""A whole evaluation: choose on validation, measure on the test, write everything out.
+
+1. :func:`vsynth.evaluate.learn.choose` picks, on validation sentences split from the
+   training sentences, the unit-selection setting, the learned model's settings and the
+   default mode; the learned model is then trained on every training sentence.
+2. The test sentences (never in the codebook, never seen in training or choosing) are
+   synthesised by the two chosen settings, the baselines and the diagnostic rows (the
+   rest of the unit-selection sweep, the oracle, ...: reported, never chosen from).
+3. ``results.json``, plots, contact sheets of mouths, ``report.md`` and a side-by-side
+   video of the default mode go to the output folder.
+"""
 
 from __future__ import annotations
 
+import json
 import logging
+import statistics
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from vsynth.evaluate.protocol import Evaluator, Setting, best_setting, default_settings
+from vsynth.codebook import MODES
+from vsynth.errors import VsynthError
+from vsynth.evaluate.ceiling import repeatability
+from vsynth.evaluate.learn import CRITERION, DEFAULT_GRID, choose, train_final
+from vsynth.evaluate.protocol import (
+    Evaluator,
+    Setting,
+    _landmarks,
+    background_frame,
+    default_settings,
+)
 from vsynth.evaluate.report import (
-    baseline_ratios,
+    _nan,
     plot_correlation,
+    plot_learned_validation,
+    plot_lips,
     plot_rms,
     side_by_side,
     summary_line,
@@ -21,14 +45,13 @@ from vsynth.evaluate.report import (
     write_json,
     write_report,
 )
-from vsynth.synth import SynthesisOptions
+from vsynth.evaluate.sheet import contact_sheet, write_png
+from vsynth.synth import Synthesiser, SynthesisOptions
 
-__all__ = ["evaluate_corpus", "diagnostics", "fill_pixels", "rewrite_report", "CRITERION"]
+__all__ = ["evaluate_corpus", "diagnostics", "rewrite_report", "leave_one_out", "CRITERION",
+           "time_synthesis"]
 
 log = logging.getLogger(__name__)
-
-#: How the best setting is chosen: highest mean mouth-parameter correlation on held-out data.
-CRITERION = "corr_mouth3_mean"
 
 
 def diagnostics(base: SynthesisOptions) -> list[Setting]:
@@ -48,114 +71,188 @@ def diagnostics(base: SynthesisOptions) -> list[Setting]:
     return out
 
 
-def _setting_from(row: dict) -> Setting:
-    s = row["setting"]
-    o = SynthesisOptions(mode=s["mode"], n_best=s["n"], context=s["context"],
-                         decay=s["decay"], smoothing=s["smoothing"], centre=s["centre"],
-                         overlap=s["overlap"], pose_offset=s["pose_offset"])
-    return Setting(s["label"], s["kind"], o)
+def time_synthesis(ev: Evaluator, setting: Setting, repeats: int = 3) -> float:
+    """Median CPU milliseconds of one sentence's synthesis, scaled to 3 s of speech.
+
+    What a user pays per sentence once the synthesiser is loaded: phones in, parameter
+    trajectory out (``Synthesiser.trajectory``), timed with ``time.process_time`` (best of
+    ``repeats`` per sentence, median over the test sentences).
+    """
+    syn = Synthesiser(ev.model, ev.cb, learned=setting.learned)
+    o = replace(setting.options, mode="learned") if setting.kind == "learned" \
+        else setting.options
+    per = []
+    for s, excl in ev.tests:
+        rest = background_frame(s.params)
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.process_time()
+            syn.trajectory(s.phones, o, rest=rest, exclude=excl)
+            best = min(best, time.process_time() - t0)
+        per.append(1000.0 * best * 3.0 / max(s.phones[-1][2], 1e-3))
+    return float(statistics.median(per))
+
+
+def _progress(name: str) -> Callable:
+    t0 = time.perf_counter()
+
+    def report(i, n, s):
+        if i == n or i % 10 == 0:
+            log.info("%s: %d/%d sentences (%.0f s)", name, i, n, time.perf_counter() - t0)
+    return report
 
 
 def evaluate_corpus(model, train, test, out_dir, ns: Sequence[int] = range(1, 11),
-                    modes: Sequence[str] = ("shape", "separate", "combined"),
-                    contexts: Sequence[int] = (0, 1, 2), pixel_every: int = 10,
-                    loo: int = 0, base: SynthesisOptions | None = None,
-                    extra: Sequence[Setting] = (), video: str | None = None,
-                    criterion: str = CRITERION, notes: str = "",
+                    modes: Sequence[str] = MODES, contexts: Sequence[int] = (0, 1, 2),
+                    pixel_every: int = 10, base: SynthesisOptions | None = None,
+                    grid=DEFAULT_GRID, test_sweep: bool = True, sheets: int = 3,
+                    video: str | None = None, notes: str = "",
                     context_ns: Sequence[int] | None = None) -> dict:
-    """Run the held-out sweep (and, with ``loo`` > 0, a leave-one-out sweep over that many
-    training sentences), write ``results.json``, the plots, ``report.md`` and a video.
+    """Choose on validation, measure on ``test``, write the outputs; return the bench line.
 
-    Returns the bench summary of the best setting (plus ``ratios``).
+    Parameters
+    ----------
+    model : FaceModel
+    train, test : list of EvalSentence
+        Disjoint (checked).
+    out_dir : path
+    ns, modes, contexts, context_ns
+        The unit-selection sweep (chosen from on validation).
+    grid : sequence of LearnedConfig
+        The learned settings searched on validation.
+    test_sweep : bool
+        Also measure the whole sweep on the test, as a diagnostic (the paper's Figs. 3
+        and 4); nothing is chosen from it.
+    sheets : int
+        Contact sheets of this many test sentences (with their recorded video where the
+        sentence knows its ``source``).
+    video : str, optional
+        The test sentence of the side-by-side video (default: the first).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     base = base or SynthesisOptions()
-    settings = default_settings(ns, modes, contexts, base=base, context_ns=context_ns) \
-        + diagnostics(base) \
-        + list(extra)
-    results, everything = {}, {"model_id": model.model_id, "train": [s.name for s in train],
-                               "test": [s.name for s in test] if test else []}
-    runs = []
-    if test:
-        runs.append(("heldout", Evaluator(model, train, test, pixel_every)))
-    if loo:
-        step = max(1, len(train) // loo)
-        names = [s.name for s in train[::step][:loo]]
-        runs.append(("loo", Evaluator(model, train, None, pixel_every, loo_names=names)))
-    for name, ev in runs:
-        t0 = time.perf_counter()
+    sweep = default_settings(ns, modes, contexts, pixel_contexts=(1,), base=base,
+                             context_ns=context_ns)
+    baselines = [s for s in sweep if s.label.startswith("baseline_")]
+    t0 = time.process_time()
+    choice, _ = choose(model, train, grid, sweep, fps=25.0)
+    ev = Evaluator(model, train, test, pixel_every)
+    learned = train_final(model, train, choice, ev.cb.phone_map)
+    log.info("chosen on validation and trained in %.0f s CPU", time.process_time() - t0)
+    chosen_us = Setting.from_description(choice.unit_selection)
+    chosen = [chosen_us, Setting("learned", "learned", base, learned=learned)]
+    rest = [s for s in sweep if s.label not in {c.label for c in chosen} and
+            not s.label.startswith("baseline_")] if test_sweep else []
+    settings = baselines + chosen + rest + diagnostics(base)
+    res = ev.run(settings, _progress("heldout"))
+    timing = {"learned": time_synthesis(ev, chosen[1]),
+              chosen_us.label: time_synthesis(ev, chosen_us)}
+    default = "learned" if choice.default_mode == "learned" else chosen_us.label
+    rows = {r["setting"]["label"]: r for r in res["settings"]}
+    line = summary_line(res, rows[default], rows[chosen_us.label], timing[default])
+    line["mode"] = choice.default_mode
+    everything = {"model_id": model.model_id, "train": [s.name for s in train],
+                  "test": [s.name for s in test], "validation": choice.to_dict(),
+                  "heldout": res, "default": default, "timing": timing, "line": line,
+                  "targets": targets(line)}
+    everything["repeatability"] = _repeatability(ev, train, chosen)
+    everything["sheets"] = _sheets(ev, out, chosen, sheets)
+    sent = next((s for s in test if s.name == video), test[0])
+    syn = ev.synthetic_track(chosen[1] if default == "learned" else chosen_us, sent)
+    side_by_side(out / f"side_by_side_{sent.name}.mp4", model, sent.params, syn, ev.cb.fps)
+    everything["video"] = str(out / f"side_by_side_{sent.name}.mp4")
+    lm_header, lm_arrays = learned.to_record()
+    if model.shape.n_points == 68:  # the run's codebook, with its learned model, to inspect
+        ev.cb.learned = {"header": lm_header, "arrays": lm_arrays}
+        ev.cb.save(out / "codebook_learned.npz")
+    write_json(out / "results.json", everything)
+    _write_outputs(out, everything, notes)
+    return line
 
-        def report(i, n, s, name=name, t0=t0):
-            if i == n or i % 10 == 0:
-                log.info("%s: %d/%d sentences (%.0f s)", name, i, n, time.perf_counter() - t0)
-        res = ev.run(settings, report)
-        res["seconds"] = time.perf_counter() - t0
-        plots = {"corr": out / f"corr_{name}.png", "rms": out / f"rms_{name}.png"}
+
+def _repeatability(ev: Evaluator, train, chosen: list[Setting]) -> dict:
+    """:func:`vsynth.evaluate.ceiling.repeatability` of the test sentences against the
+    training takes, with the chosen settings' tracks over the same spans."""
+    def mouth(params):
+        return ev.mouth.params(_landmarks(ev.model, params))
+    real = {s.name: mouth(s.params) for s in train}
+    real.update({s.name: mouth(s.params) for s, _ in ev.tests})
+    synthetic = {st.label: {s.name: mouth(ev.synthetic_track(st, s, e)) for s, e in ev.tests}
+                 for st in chosen}
+    return repeatability(train, [s for s, _ in ev.tests], real, synthetic, ev.cb.fps)
+
+
+def _sheets(ev: Evaluator, out: Path, chosen: list[Setting], k: int) -> list[str]:
+    """Contact sheets of ``k`` test sentences (evenly spaced): learned, then unit selection
+    in each driving mode at the chosen n and C."""
+    from vsynth.video import read_frames
+    us = chosen[0].options
+    rows = [chosen[1]] + [Setting(f"{m}_C{us.context}_n{us.n_best}", "synth",
+                                  replace(us, mode=m)) for m in MODES]
+    paths = []
+    step = max(1, len(ev.tests) // max(k, 1))
+    for s, excl in ev.tests[::step][:k]:
+        tracks = {"real (model)": s.params}
+        tracks.update({st.label: ev.synthetic_track(st, s, excl) for st in rows})
+        video = None
+        if s.source:
+            try:
+                video = read_frames(s.source)
+            except VsynthError as e:  # a sheet without the source row is still useful
+                log.warning("%s: no source video for the contact sheet (%s)", s.name, e)
+        img = contact_sheet(ev.model, video, tracks, s.phones, ev.cb.fps, ev.mouth_index,
+                            title=f"{s.name}: " + " ".join(p for p, _, _ in s.phones
+                                                           if p not in ("sil", "sp")))
+        path = out / f"sheet_{s.name}.png"
+        write_png(path, img)
+        paths.append(str(path))
+    return paths
+
+
+def _write_outputs(out: Path, everything: dict, notes: str) -> None:
+    """Plots and report.md from a run's results (as in results.json)."""
+    res, val = everything["heldout"], everything["validation"]
+    plots = {}
+    vres = {"protocol": "validation", "sentences": val["validation"],
+            "settings": [{"setting": r["setting"], "summary": r["summary"]} for r in val["rows"]
+                         if r["kind"] == "synth"]}
+    if vres["settings"] and "corr_shape1" in vres["settings"][0]["summary"]:
+        plots["validation"] = out / "corr_validation.png"
+        plot_correlation(vres, plots["validation"])
+    plots["learned_validation"] = out / "learned_validation.png"
+    plot_learned_validation(val["rows"], plots["learned_validation"])
+    if any(r["setting"]["label"] == f"{m}_C1_n1" for r in res["settings"] for m in MODES):
+        plots["corr"], plots["rms"] = out / "corr_heldout.png", out / "rms_heldout.png"
         plot_correlation(res, plots["corr"])
         plot_rms(res, plots["rms"])
-        for c in contexts:
-            if c != 1:
-                plot_correlation(res, out / f"corr_{name}_C{c}.png", context=c)
-        results[name] = (res, plots)
-        everything[name] = res
-    main_name = next(iter(results))
-    main = results[main_name][0]
-    best = best_setting(main, criterion)
-    fill_pixels(runs[0][1], main, best)
-    line = summary_line(main, best)
-    line["ratios"] = baseline_ratios(main, best)
-    line["targets"] = targets(main, best)
-    everything["best"] = {"criterion": criterion, "protocol": main_name,
-                          "setting": best["setting"], "summary": line}
-    if video:
-        ev = runs[0][1]
-        sent = next((s for s, _ in ev.tests if s.name == video), ev.tests[0][0])
-        excl = next(e for s, e in ev.tests if s.name == sent.name)
-        syn = ev.synthetic_track(_setting_from(best), sent, excl)
-        vpath = out / f"side_by_side_{sent.name}.mp4"
-        side_by_side(vpath, model, sent.params, syn, ev.cb.fps)
-        everything["video"] = str(vpath)
-    write_json(out / "results.json", everything)
-    write_report(out / "report.md", results, best, notes)
-    return line
+    labels = ["learned", val["unit_selection"]["label"], "baseline_phone_mean_pose",
+              "baseline_phone_mean", "baseline_dominance", "oracle_separate_C1_n10"]
+    plots["lips"] = out / "lips_heldout.png"
+    plot_lips(res, labels, plots["lips"])
+    for p in everything.get("sheets", []):
+        plots[f"sheet_{Path(p).stem}"] = Path(p)
+    write_report(out / "report.md", everything, plots, notes)
 
 
-def fill_pixels(ev: Evaluator, result: dict, row: dict) -> None:
-    """Give a row swept without pixel errors (C != 1) its pixel errors, in place."""
-    if np.isfinite(row["summary"]["rms_pixels_face"]["mean"]) or not ev.pixel_every:
-        return
-    st = replace(_setting_from(row), pixels=True)
-    again = ev.run([st])["settings"][0]
-    for k in ("rms_pixels_face", "rms_pixels_mouth"):
-        row["per_sentence"][k] = again["per_sentence"][k]
-        row["summary"][k] = again["summary"][k]
-    log.info("pixel errors added for %s", row["setting"]["label"])
-
-
-def rewrite_report(out_dir, notes: str | None = None, criterion: str = CRITERION) -> dict:
-    """Redraw the plots and rewrite ``report.md`` of a finished run from its results.json."""
-    import json
-
-    from vsynth.evaluate.report import _nan
+def rewrite_report(out_dir, notes: str | None = None) -> dict:
+    """Redraw the plots and rewrite ``report.md`` of a finished run from its results.json;
+    returns the bench line."""
     out = Path(out_dir)
     everything = json.loads((out / "results.json").read_text())
-    results = {}
-    for name in ("heldout", "loo"):
-        if name in everything:
-            res = everything[name]
-            for r in res["settings"]:
-                r["summary"] = _nan(r["summary"])
-            plots = {"corr": out / f"corr_{name}.png", "rms": out / f"rms_{name}.png"}
-            plot_correlation(res, plots["corr"])
-            plot_rms(res, plots["rms"])
-            results[name] = (res, plots)
-    main = next(iter(results.values()))[0]
-    best = best_setting(main, criterion)
-    if notes is None:
-        old = (out / "report.md").read_text().split("\n## ")[0].splitlines()[2:]
-        notes = "\n".join(old)
-    write_report(out / "report.md", results, best, notes)
-    line = summary_line(main, best)
-    line["ratios"], line["targets"] = baseline_ratios(main, best), targets(main, best)
-    return line
+    for rows in (everything["heldout"]["settings"], everything["validation"]["rows"]):
+        for r in rows:
+            r["summary"] = _nan(r["summary"])
+    if notes is None and (out / "report.md").is_file():
+        notes = "\n".join((out / "report.md").read_text().split("\n## ")[0].splitlines()[2:])
+    _write_outputs(out, everything, notes or "")
+    return everything["line"]
+
+
+def leave_one_out(model, train, names: Sequence[str], settings: Sequence[Setting],
+                  pixel_every: int = 0) -> dict:
+    """Unit selection and the baselines leave-one-sentence-out over ``names`` (the learned
+    model cannot leave a sentence out: it is trained on all of them)."""
+    ev = Evaluator(model, train, None, pixel_every, loo_names=names)
+    return ev.run([s for s in settings if s.kind != "learned"], _progress("loo"))
+

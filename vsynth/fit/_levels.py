@@ -18,9 +18,9 @@ import cv2
 import numpy as np
 from scipy import sparse
 
-from vsynth.geometry import ReferenceFrame
+from vsynth.geometry import ReferenceFrame, remap_points
 
-__all__ = ["Level", "similarity_basis", "GREY_WEIGHTS", "ImagePyramid", "fill_outside"]
+__all__ = ["Level", "similarity_basis", "GREY_WEIGHTS", "fill_outside"]
 
 #: BGR -> grey weights of cv2.COLOR_BGR2GRAY.
 GREY_WEIGHTS = np.array([0.114, 0.587, 0.299], np.float64)
@@ -50,29 +50,6 @@ def fill_outside(img: np.ndarray, mask: np.ndarray) -> np.ndarray:
     src = lookup[labels.ravel()]
     out = img.reshape(mask.size, -1)[src]
     return out.reshape(img.shape)
-
-
-class ImagePyramid:
-    """Grey float32 Gaussian pyramid of one image, built lazily octave by octave."""
-
-    def __init__(self, image: np.ndarray):
-        #: The image as given (BGR for the appearance projection).
-        self.image = image
-        if image.ndim == 3:
-            image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-        self._levels = [np.ascontiguousarray(image, np.float32)]
-
-    def __getitem__(self, octave: int) -> np.ndarray:
-        while len(self._levels) <= octave:
-            prev = self._levels[-1]
-            if min(prev.shape) < 8:
-                return prev
-            self._levels.append(cv2.pyrDown(prev))
-        return self._levels[octave]
-
-    @property
-    def size(self) -> tuple[int, int]:
-        return self._levels[0].shape[:2]
 
 
 def _normalise(t: np.ndarray) -> np.ndarray:
@@ -176,10 +153,7 @@ class Level:
 
     def sample(self, grey: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Grey values (n_pixels,) float32 of ``grey`` at this level's pixels for ``points``."""
-        src = (self.W @ points).astype(np.float32)
-        out = cv2.remap(grey, src[:, 0].reshape(1, -1), src[:, 1].reshape(1, -1),
-                        cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        return out.reshape(-1)
+        return remap_points(grey, self.W @ points)
 
 
 def vertex_triangle_mean(triangles: np.ndarray, shape: np.ndarray) -> sparse.csr_matrix:

@@ -1,7 +1,10 @@
 """Face detection for initialisation, and the learned map from a detector box to a pose.
 
 Two detectors: OpenCV's YuNet (``cv2.FaceDetectorYN``, given the path of its ``.onnx``
-model) and, when no path is given, the Haar cascade bundled with OpenCV. A box is not a
+model) and, when no path is given, the Haar cascade bundled with OpenCV. Both search the
+frame's pyramid octave at most ``detect_width`` pixels wide (the cost does not grow with the
+camera's resolution), and the Haar cascade gets a replicated border, as it misses faces
+that fill the picture (a head-mounted camera's close-up). A box is not a
 shape: :func:`learn_init_map` fits, on training images, how the mean shape's scale and
 centroid relate to the box, and :meth:`FaceDetector.initial_pose` applies it.
 """
@@ -15,7 +18,7 @@ import cv2
 import numpy as np
 
 from vsynth.errors import VsynthError
-from vsynth.geometry import fit_similarity
+from vsynth.geometry import ImagePyramid, fit_similarity
 
 __all__ = ["FaceDetector", "learn_init_map", "init_map_key", "haar_cascade_path"]
 
@@ -48,6 +51,8 @@ class FaceDetector:
         A YuNet ``.onnx`` model for ``cv2.FaceDetectorYN``; without it the Haar cascade.
     score_threshold : float
         YuNet's detection score threshold.
+    detect_width : int
+        Search the largest pyramid octave at most this wide.
 
     Attributes
     ----------
@@ -55,8 +60,10 @@ class FaceDetector:
         ``"yunet"`` or ``"haar"`` (the init map is learned per kind).
     """
 
-    def __init__(self, path: str | os.PathLike | None = None, score_threshold: float = 0.6):
+    def __init__(self, path: str | os.PathLike | None = None, score_threshold: float = 0.6,
+                 detect_width: int = 400):
         self.path = None if path is None else Path(path)
+        self.detect_width = int(detect_width)
         if self.path is not None:
             if not self.path.is_file():
                 raise FileNotFoundError(f"{self.path}: no such face detector model")
@@ -73,8 +80,26 @@ class FaceDetector:
                 raise VsynthError("OpenCV's Haar cascade failed to load")
             self.kind = "haar"
 
-    def detect(self, image: np.ndarray) -> np.ndarray | None:
-        """The largest face's box ``(x, y, w, h)`` float64, or None."""
+    def detect(self, image) -> np.ndarray | None:
+        """The largest face's box ``(x, y, w, h)`` float64 in full-frame pixels, or None.
+
+        ``image`` is a BGR or grey image, or its :class:`~vsynth.geometry.ImagePyramid`.
+        """
+        pyr = image if isinstance(image, ImagePyramid) else ImagePyramid(image)
+        octave = 0
+        while pyr.size[1] / 2 ** octave > self.detect_width:
+            octave += 1
+        if pyr.channels == 3:
+            image, (a, b) = pyr.colour(octave)
+        else:
+            image, (a, b) = pyr.grey(octave)
+            image = image.astype(np.uint8)
+        box = self._detect(image)
+        if box is None:
+            return None
+        return np.array([(box[0] - b) / a, (box[1] - b) / a, box[2] / a, box[3] / a])
+
+    def _detect(self, image: np.ndarray) -> np.ndarray | None:
         h, w = image.shape[:2]
         if image.ndim == 2:
             image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
@@ -87,12 +112,14 @@ class FaceDetector:
                 return None
             boxes = faces[:, :4].astype(np.float64)
         else:
-            grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+            pad = h // 4
+            grey = cv2.copyMakeBorder(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), pad, pad, pad,
+                                      pad, cv2.BORDER_REPLICATE)
             m = max(24, min(w, h) // 8)
             boxes = self._haar.detectMultiScale(grey, 1.1, 4, minSize=(m, m))
             if len(boxes) == 0:
                 return None
-            boxes = np.asarray(boxes, np.float64)
+            boxes = np.asarray(boxes, np.float64) - [pad, pad, 0, 0]
         return boxes[np.argmax(boxes[:, 2] * boxes[:, 3])]
 
     def initial_pose(self, box: np.ndarray, model) -> np.ndarray:
@@ -109,8 +136,8 @@ class FaceDetector:
             k_s, theta, u, v = 1.0 / float(np.ptp(mean[:, 0])), 0.0, 0.0, 0.1
         return _pose_from_map(box, model.shape.mean, (k_s, theta, u, v))
 
-    def __call__(self, image: np.ndarray, model) -> np.ndarray | None:
-        """Initial pose (4,) of the mean shape in ``image``, or None if no face is found."""
+    def __call__(self, image, model) -> np.ndarray | None:
+        """Initial pose (4,) of the mean shape in ``image`` (or its pyramid), or None."""
         box = self.detect(image)
         return None if box is None else self.initial_pose(box, model)
 

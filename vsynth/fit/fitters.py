@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vsynth.fit._levels import ImagePyramid, Level, similarity_basis, vertex_triangle_mean
-from vsynth.geometry import compose_similarity, fit_similarity
+from vsynth.fit._levels import Level, similarity_basis, vertex_triangle_mean
+from vsynth.geometry import ImagePyramid, compose_similarity, fit_similarity
 
 __all__ = ["FitResult", "AAMFitter", "CootesGradientDescent", "ProjectOutInverseCompositional",
            "FITTERS", "DEFAULT_THRESHOLD"]
@@ -136,8 +136,12 @@ class AAMFitter(ABC):
         """Precompute what the algorithm needs beyond the levels (optional)."""
 
     @abstractmethod
-    def _run_level(self, level: Level, grey: np.ndarray, div: float, pose, bs, n_iter: int):
-        """Search one level; returns ``(pose, bs, iterations, mean squared residual or None)``."""
+    def _run_level(self, level: Level, grey: np.ndarray, tf: tuple[float, float], pose, bs,
+                   n_iter: int):
+        """Search one level; returns ``(pose, bs, iterations, mean squared residual or None)``.
+
+        ``grey`` is the image's pyramid level and ``tf = (a, b)`` its map: landmarks ``L``
+        (full-frame pixels) sit at ``a * L + b`` in it."""
 
     # ---- shape helpers ---------------------------------------------------------------
     def instance(self, bs: np.ndarray) -> np.ndarray:
@@ -224,9 +228,8 @@ class AAMFitter(ABC):
                 level = self._levels[octave] = self._make_level(octave)
                 self._prepare()
             img_oct = self._image_octave(pose, octave)
-            grey = pyr[img_oct]
-            div = pyr.size[0] / grey.shape[0]
-            pose, bs, it, msr = self._run_level(level, grey, div, pose, bs, n_iter)
+            grey, tf = pyr.grey(img_oct)
+            pose, bs, it, msr = self._run_level(level, grey, tf, pose, bs, n_iter)
             msr = msr if octave == 0 else None
             total += it
         L = self.landmarks_of(pose, bs)
@@ -243,8 +246,8 @@ class AAMFitter(ABC):
         level = self._levels[0]
         pose = fit_similarity(self._ref, L)
         o = self._image_octave(pose, 0)
-        grey = pyr[o]
-        t = level.sample(grey, L * (grey.shape[0] / pyr.size[0]))
+        grey, (a, b) = pyr.grey(o)
+        t = level.sample(grey, a * L + b)
         E, _ = level.error(t)
         return float(np.sqrt(E / level.n_pixels)) if np.isfinite(E) else 1.0
 
@@ -256,7 +259,7 @@ class AAMFitter(ABC):
             H, W = pyr.size
             c = L.mean(0)
             on_image = 0 <= c[0] < W and 0 <= c[1] < H
-            params = self.full_params(pyr.image, L, shape)
+            params = self.full_params(pyr, L, shape)
             if shape is not None:
                 self._last = (L.copy(), np.array(shape[0]), np.array(shape[1]))
         else:
@@ -269,7 +272,8 @@ class AAMFitter(ABC):
     def full_params(self, image, L: np.ndarray, shape=None) -> np.ndarray:
         """The model's full separate-layout parameters (n_params,) of landmarks on an image.
 
-        Equivalent to ``model.project(image, L)``, computed faster.
+        ``image`` is an image or its :class:`ImagePyramid`. Equivalent to
+        ``model.project(image, L)``, computed faster.
         """
         m = self.model
         pose, bs_k = shape if shape is not None else self.project_shape(L, n_iter=2)
@@ -289,11 +293,12 @@ class AAMFitter(ABC):
                 local = np.stack([(a * x + b * y) / d, (-b * x + a * y) / d], 1)
                 bs = S @ (local.ravel() - mean)
             pose = fit_similarity((mean + bs @ S).reshape(-1, 2), L)
-        if image.ndim == 2 or image.shape[-1] != m.appearance.channels:
+        pyr = image if isinstance(image, ImagePyramid) else ImagePyramid(image)
+        if pyr.channels != m.appearance.channels:
             ba = np.zeros(m.n_appearance, np.float32)
             photo = np.asarray(m.settings.get("mean_photometric", [1.0, 0.0]))
         else:
-            tex = m.frame.sample(image, L).reshape(-1)
+            tex = m.frame.sample(pyr, L).reshape(-1)
             beta = float(tex.mean())
             tex -= beta
             alpha = float(np.sqrt((tex * tex).mean()))
@@ -335,7 +340,7 @@ class ProjectOutInverseCompositional(AAMFitter):
             P[:k, : k - 4] = np.linalg.solve(H, self.prior * D[:, 4:])
             self._R[o], self._P[o] = R, P
 
-    def _run_level(self, level, grey, div, pose, bs, n_iter):
+    def _run_level(self, level, grey, tf, pose, bs, n_iter):
         R = self._R[level.octave]
         P = self._P[level.octave]
         tol = self.tol * float(np.hypot(pose[0], pose[1]))
@@ -345,7 +350,7 @@ class ProjectOutInverseCompositional(AAMFitter):
         # Each pass evaluates the current estimate; n_iter steps need n_iter + 1 passes, and
         # the result is always an evaluated estimate, never an unchecked last step.
         for _ in range(2 * n_iter + 1):
-            t = level.sample(grey, L / div)
+            t = level.sample(grey, tf[0] * L + tf[1])
             E, s = level.error(t)  # squared norm of the projected-out normalised residual
             if prev is not None and not E < prev[0]:
                 # The step made things worse: go back and take half of it.
@@ -410,23 +415,23 @@ class CootesGradientDescent(AAMFitter):
             R[:k] = np.linalg.solve(JTJ, J.T)[:k]
             self._R[o] = R
 
-    def _residual(self, level, grey, div, pose, bs):
+    def _residual(self, level, grey, tf, pose, bs):
         """The regression's input and the squared error at (pose, bs), the appearance fitted
         to the sample. The regression's rows are orthogonal to the appearance subspace, so
         ``R @ residual == R @ sample / s``: the residual image itself is never formed."""
         L = self.landmarks_of(pose, bs)
-        t = level.sample(grey, L / div)
+        t = level.sample(grey, tf[0] * L + tf[1])
         E, s = level.error(t)
         if not np.isfinite(E):
             return None, np.inf
         t /= s
         return t, E
 
-    def _run_level(self, level, grey, div, pose, bs, n_iter):
+    def _run_level(self, level, grey, tf, pose, bs, n_iter):
         R = self._R[level.octave]
         nw = self.n_warp
         lim = 3.0 * self._sd
-        r, E = self._residual(level, grey, div, pose, bs)
+        r, E = self._residual(level, grey, tf, pose, bs)
         if r is None:
             return pose, bs, 0, None
         it = 0
@@ -436,7 +441,7 @@ class CootesGradientDescent(AAMFitter):
             for k in self.steps:
                 p2 = self._pose_update(pose, k * d[:4])
                 b2 = np.clip(bs + k * d[4:nw], -lim, lim)
-                r2, E2 = self._residual(level, grey, div, p2, b2)
+                r2, E2 = self._residual(level, grey, tf, p2, b2)
                 if E2 < E:
                     pose, bs, r, E = p2, b2, r2, E2
                     accepted = True

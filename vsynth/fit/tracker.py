@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vsynth.fit._levels import ImagePyramid
 from vsynth.fit.detect import FaceDetector
 from vsynth.fit.fitters import AAMFitter, FitResult
+from vsynth.geometry import ImagePyramid
 
 __all__ = ["Tracker", "TrackStep"]
 
@@ -51,32 +51,33 @@ class Tracker:
         """Forget the previous frame (the next frame starts from the detector)."""
         self._last: np.ndarray | None = None
 
-    def step(self, frame: np.ndarray) -> TrackStep:
-        """Fit one frame (H, W, 3) uint8 BGR."""
+    def step(self, frame) -> TrackStep:
+        """Fit one frame: (H, W, 3) uint8 BGR, or its :class:`~vsynth.geometry.ImagePyramid`
+        (e.g. decoded straight at half size); landmarks are in full-frame pixels."""
         f = self.fitter
-        pyr = ImagePyramid(frame)
+        pyr = frame if isinstance(frame, ImagePyramid) else ImagePyramid(frame)
         warm = None
         if self._last is not None:
-            warm = self._fit(frame, pyr, self._last, self.warm_octaves, self.warm_iterations)
+            warm = self._fit(pyr, self._last, self.warm_octaves, self.warm_iterations)
             if warm.converged:
                 self._last = warm.landmarks
                 return TrackStep(warm, "warm")
-        pose = self.detector(frame, f.model)
+        pose = self.detector(pyr, f.model)
         best, start = warm, "warm"
         if pose is not None:
-            det = self._fit(frame, pyr, pose, None, None)
+            det = self._fit(pyr, pose, None, None)
             if best is None or det.converged or det.residual < best.residual:
                 best, start = det, "detector"
         if best is None:  # no previous shape and no face found: report the mean face, lost
             pose0 = np.asarray(f.model.settings.get("mean_pose", [1.0, 0.0, 0.0, 0.0]))
-            best = self._fit(frame, pyr, pose0, f.octaves, [0] * len(f.octaves))
+            best = self._fit(pyr, pose0, f.octaves, [0] * len(f.octaves))
             best.converged = False
             start = "none"
         if best.converged:
             self._last = best.landmarks
         return TrackStep(best, start)
 
-    def _fit(self, frame, pyr, init, octaves, iterations) -> FitResult:
+    def _fit(self, pyr, init, octaves, iterations) -> FitResult:
         f = self.fitter
         octaves = f.octaves if octaves is None else octaves
         iterations = f.iterations if iterations is None else iterations

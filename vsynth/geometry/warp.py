@@ -4,6 +4,12 @@ What is fixed per model is precomputed once: the reference frame's mask pixels, 
 each lies in and its barycentric coordinates (stored as a sparse matrix taking the shape's
 vertices to every pixel's source position). Per frame only what depends on the shape is
 computed, and OpenCV does the pixel work (``cv2.remap``, ``cv2.fillConvexPoly``).
+
+A face far larger than the reference frame is sampled from the octave of its
+:class:`~vsynth.geometry.pyramid.ImagePyramid` nearest the reference scale (blurred and
+decimated first, so its fine texture does not alias). Both directions interpolate with the
+frame's ``interpolation``: bicubic keeps the lips and teeth as sharp as the camera saw them
+(bilinear, twice, halves their high-frequency energy); old models keep bilinear.
 """
 
 from __future__ import annotations
@@ -12,7 +18,40 @@ import cv2
 import numpy as np
 from scipy import sparse
 
-__all__ = ["ReferenceFrame"]
+from vsynth.geometry.pyramid import ImagePyramid, octave_for_scale
+
+__all__ = ["ReferenceFrame", "remap_points"]
+
+#: Width of the 2-D maps :func:`remap_points` hands OpenCV (its maps must stay below 32767).
+_MAP_COLS = 1024
+
+
+def remap_points(image: np.ndarray, points: np.ndarray,
+                 interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
+    """Sample ``image`` at sub-pixel ``points`` (edge pixels replicated outside it).
+
+    OpenCV refuses maps with 32767 or more columns, so the points are laid out as rows of
+    ``_MAP_COLS``: any number of points works.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, C)
+    points : ndarray, shape (m, 2)
+        ``(x, y)`` positions in pixels.
+    interpolation : int
+        An OpenCV interpolation flag.
+
+    Returns
+    -------
+    values : ndarray, shape (m,) or (m, C), the image's dtype
+    """
+    m = len(points)
+    rows = max(1, -(-m // _MAP_COLS))
+    maps = np.zeros((2, rows * _MAP_COLS), np.float32)
+    maps[:, :m] = np.asarray(points, np.float32).T
+    maps = maps.reshape(2, rows, _MAP_COLS)
+    out = cv2.remap(image, maps[0], maps[1], interpolation, borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(rows * _MAP_COLS, *out.shape[2:])[:m]
 
 
 class ReferenceFrame:
@@ -24,6 +63,8 @@ class ReferenceFrame:
         The reference (mean) shape in reference-frame pixels.
     triangles : ndarray, shape (n_triangles, 3), int
     size : (height, width)
+    interpolation : int
+        OpenCV interpolation of both warps (``cv2.INTER_LINEAR`` or ``cv2.INTER_CUBIC``).
 
     Attributes
     ----------
@@ -32,8 +73,10 @@ class ReferenceFrame:
     mask : ndarray, shape (height, width), bool
     """
 
-    def __init__(self, shape: np.ndarray, triangles: np.ndarray, size: tuple[int, int]):
+    def __init__(self, shape: np.ndarray, triangles: np.ndarray, size: tuple[int, int],
+                 interpolation: int = cv2.INTER_LINEAR):
         self.shape = np.asarray(shape, np.float64)
+        self.interpolation = int(interpolation)
         self.triangles = np.asarray(triangles, np.int32)
         self.size = (int(size[0]), int(size[1]))
         h, w = self.size
@@ -59,6 +102,8 @@ class ReferenceFrame:
         self._ring = np.nonzero(ring)
         self._ring_src = lookup[labels[ring]]
         self._flat = ys * w + xs
+        c = self.shape - self.shape.mean(0)
+        self._radius = float(np.sqrt((c * c).sum(1).mean()))
 
     @property
     def n_pixels(self) -> int:
@@ -69,24 +114,34 @@ class ReferenceFrame:
         """Sparse (n_pixels, n_points) barycentric matrix: pixel sources are ``W @ shape``."""
         return self._W
 
-    def sample(self, image: np.ndarray, shape: np.ndarray) -> np.ndarray:
+    def scale_of(self, shape: np.ndarray) -> float:
+        """How many times larger than the reference shape ``shape`` (n_points, 2) is drawn."""
+        c = np.asarray(shape, np.float64)
+        c = c - c.mean(0)
+        return float(np.sqrt((c * c).sum(1).mean())) / self._radius
+
+    def sample(self, image, shape: np.ndarray) -> np.ndarray:
         """Sample ``image`` into the reference frame (image -> shape-free texture).
 
         Parameters
         ----------
-        image : ndarray, shape (H, W) or (H, W, C)
+        image : ndarray, shape (H, W) or (H, W, C), or ImagePyramid
+            A pyramid (or a plain image, made into one) is sampled at the octave nearest
+            the reference scale.
         shape : ndarray, shape (n_points, 2)
-            The face's landmarks in ``image``.
+            The face's landmarks in full-frame pixels.
 
         Returns
         -------
         texture : ndarray, shape (n_pixels, C), float32 (C = 1 for a grey image)
         """
-        src = (self._W @ np.asarray(shape, np.float64)).astype(np.float32)
-        mx = src[:, 0].reshape(1, -1)
-        my = src[:, 1].reshape(1, -1)
-        out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        return out.reshape(self.n_pixels, -1).astype(np.float32)
+        shape = np.asarray(shape, np.float64)
+        pyr = image if isinstance(image, ImagePyramid) else ImagePyramid(image)
+        octave = octave_for_scale(self.scale_of(shape))
+        level, (a, b) = pyr.colour(octave) if pyr.channels > 1 else pyr.grey(octave)
+        src = self._W @ (a * shape + b)
+        return remap_points(level, src, self.interpolation).reshape(
+            self.n_pixels, -1).astype(np.float32)
 
     def texture_image(self, texture: np.ndarray) -> np.ndarray:
         """Scatter a texture (n_pixels, C) into a (height, width, C) image, padded at the edge."""
@@ -136,7 +191,10 @@ class ReferenceFrame:
         opacity = np.ones(len(texture), np.float32) if alpha is None else alpha
         tex = self.texture_image(np.concatenate(
             [np.clip(texture, 0, 255), opacity[:, None]], 1).astype(np.float32))
-        warped = cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        warped = cv2.remap(tex, mx, my, self.interpolation, borderMode=cv2.BORDER_CONSTANT)
+        if self.interpolation != cv2.INTER_LINEAR:   # bicubic overshoots at edges
+            np.clip(warped, 0.0, 255.0, out=warped)
+            np.clip(warped[..., c], 0.0, 1.0, out=warped[..., c])
         k = warped[..., c]
         roi = out[y0:y1, x0:x1]
         face = (warped[..., :c] if c > 1 else warped[..., 0]) + 0.5

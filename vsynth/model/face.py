@@ -15,11 +15,12 @@ import hashlib
 import os
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from vsynth.errors import ModelError
 from vsynth.geometry import ReferenceFrame
-from vsynth.model.appearance import AppearanceModel
+from vsynth.model.appearance import AppearanceModel, DetailBank
 from vsynth.model.combined import CombinedModel
 from vsynth.model.pca import PCA
 from vsynth.model.shape import ShapeModel
@@ -28,8 +29,11 @@ from vsynth.npzfile import load_npz, save_npz
 __all__ = ["FaceModel", "load_model", "N_POSE", "N_PHOTO"]
 
 N_POSE, N_PHOTO = 4, 2
-FORMAT_VERSION = 1
+#: 2: the header names the warps' interpolation (format 1 files are bilinear), and the
+#: model may hold a detail bank (``detail_*`` arrays).
+FORMAT_VERSION = 2
 _KIND = "vsynth.face_model"
+_INTERPOLATIONS = {"linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC}
 
 
 @dataclass
@@ -84,12 +88,19 @@ class FaceModel:
         return self.appearance.frame
 
     @property
+    def interpolation(self) -> str:
+        """How textures are sampled and drawn: ``"linear"`` or ``"cubic"``."""
+        return next(k for k, v in _INTERPOLATIONS.items() if v == self.frame.interpolation)
+
+    @property
     def model_id(self) -> str:
         """A content hash: two models with the same id map parameters identically."""
         if "_id" not in self.__dict__:
             h = hashlib.sha256()
             for _, a in sorted(self._arrays(include_extras=False).items()):
                 h.update(np.ascontiguousarray(a).tobytes())
+            if self.interpolation != "linear":   # format 1 ids (all bilinear) stay as they were
+                h.update(f"interpolation={self.interpolation}".encode())
             self.__dict__["_id"] = h.hexdigest()[:16]
         return self.__dict__["_id"]
 
@@ -122,14 +133,16 @@ class FaceModel:
         L = self.layout
         return self.shape.to_image(params[L["shape"]], params[L["pose"]])
 
-    def texture(self, params: np.ndarray) -> np.ndarray:
-        """Shape-free texture (n_pixels, channels) float32 of a separate-layout vector."""
+    def texture(self, params: np.ndarray, detail: bool = True) -> np.ndarray:
+        """Shape-free texture (n_pixels, channels) float32 of a separate-layout vector
+        (``detail=False``: without the detail bank's exemplar detail)."""
         L = self.layout
-        return self.appearance.texture(params[L["appearance"]], params[L["photometric"]])
+        return self.appearance.texture(params[L["appearance"]], params[L["photometric"]],
+                                       detail)
 
     def render(self, params: np.ndarray, out: np.ndarray | None = None,
-               size: tuple[int, int] | None = None, alpha: np.ndarray | None = None
-               ) -> np.ndarray:
+               size: tuple[int, int] | None = None, alpha: np.ndarray | None = None,
+               detail: bool = True) -> np.ndarray:
         """Draw the face of ``params`` into ``out`` (or a black image of ``size`` (H, W)).
 
         Returns
@@ -139,11 +152,15 @@ class FaceModel:
         if out is None:
             h, w = size if size is not None else self.settings.get("image_size", (288, 360))
             out = np.zeros((h, w, self.appearance.channels), np.uint8)
-        return self.frame.render(self.texture(params), self.landmarks(params), out, alpha)
+        return self.frame.render(self.texture(params, detail), self.landmarks(params), out,
+                                 alpha)
 
     # ---- image -> parameters --------------------------------------------------------
-    def project(self, image: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """Parameters (n_params,) of a face whose landmarks ``points`` (n, 2) are known."""
+    def project(self, image, points: np.ndarray) -> np.ndarray:
+        """Parameters (n_params,) of a face whose landmarks ``points`` (n, 2) are known.
+
+        ``image`` is a BGR image or its :class:`~vsynth.geometry.ImagePyramid`.
+        """
         bs, pose = self.shape.project(points)
         texture = self.frame.sample(image, points)
         ba, photo = self.appearance.project(texture)
@@ -160,6 +177,10 @@ class FaceModel:
         f = self.frame
         out["ref_shape"] = f.shape
         out["triangles"] = f.triangles
+        d = self.appearance.detail
+        if d is not None:
+            out.update({"detail_keys": d.keys, "detail_residuals": d.residuals,
+                        "detail_region": d.region, "detail_weights": d.weights})
         if include_extras:
             out.update({f"x_{k}": np.asarray(v) for k, v in self.extras.items()})
         return out
@@ -172,6 +193,9 @@ class FaceModel:
             arrays["app_mean"] = arrays["app_mean"].astype(np.float16)
         header = {"kind": _KIND, "format_version": FORMAT_VERSION, "model_id": self.model_id,
                   "ref_size": list(self.frame.size), "channels": self.appearance.channels,
+                  "interpolation": self.interpolation,
+                  "detail": None if self.appearance.detail is None else
+                  {"k": self.appearance.detail.k, "scale": self.appearance.detail.scale},
                   "combined_r": self.combined.r,
                   "total_variance": {"shape": self.shape.pca.total_variance,
                                      "app": self.appearance.pca.total_variance,
@@ -189,6 +213,9 @@ class FaceModel:
                                       "combined": self.combined.pca.variance_retained},
                 "reference_frame": {"height": self.frame.size[0], "width": self.frame.size[1],
                                     "pixels": self.frame.n_pixels,
+                                    "interpolation": self.interpolation,
+                  "detail": None if self.appearance.detail is None else
+                  {"k": self.appearance.detail.k, "scale": self.appearance.detail.scale},
                                     "triangles": len(self.frame.triangles)},
                 "extras": sorted(self.extras), "settings": self.settings}
 
@@ -205,8 +232,9 @@ def load_model(path: str | os.PathLike) -> FaceModel:
     ModelError
         For a missing, truncated, corrupt, wrong-kind, wrong-version or inconsistent file.
     """
-    header, a = load_npz(path, _KIND, (FORMAT_VERSION,), ModelError, _REQUIRED)
+    header, a = load_npz(path, _KIND, (1, FORMAT_VERSION), ModelError, _REQUIRED)
     try:
+        interpolation = _INTERPOLATIONS[header.get("interpolation", "linear")]
         tv = header["total_variance"]
         ref_size = tuple(int(v) for v in header["ref_size"])
         channels = int(header["channels"])
@@ -223,8 +251,9 @@ def load_model(path: str | os.PathLike) -> FaceModel:
                        a[f"{p}_variances"].astype(dtype), float(total))
 
         shape = ShapeModel(pca("shape", tv["shape"], np.float64))
-        frame = ReferenceFrame(a["ref_shape"], a["triangles"], ref_size)
-        app = AppearanceModel(frame, pca("app", tv["app"], np.float32), channels)
+        frame = ReferenceFrame(a["ref_shape"], a["triangles"], ref_size, interpolation)
+        app = AppearanceModel(frame, pca("app", tv["app"], np.float32), channels,
+                              _detail(path, header, a, frame.n_pixels, na))
         comb = CombinedModel(pca("comb", tv["comb"], np.float64), r, ns)
         checks = [
             (a["shape_mean"].shape == (2 * n_pts,), "shape_mean length"),
@@ -249,6 +278,26 @@ def load_model(path: str | os.PathLike) -> FaceModel:
                          f"contents ({model.model_id}): the file was altered")
     model.__dict__["_id"] = header.get("model_id", model.model_id)
     return model
+
+
+def _detail(path, header: dict, a: dict, n_pixels: int, n_app: int) -> DetailBank | None:
+    """The detail bank of a model file, or None; raises ModelError if inconsistent."""
+    hd = header.get("detail")
+    if hd is None:
+        return None
+    keys, res = a["detail_keys"], a["detail_residuals"]
+    region, weights = a["detail_region"], a["detail_weights"]
+    ok = (keys.ndim == 2 and res.ndim == 2 and len(keys) == len(res) > 0
+          and keys.shape[1] <= n_app and res.dtype == np.int8
+          and region.shape == weights.shape == (res.shape[1],)
+          and region.dtype.kind in "iu" and (region.size == 0 or
+                                             (region.min() >= 0 and region.max() < n_pixels))
+          and np.all(np.isfinite(keys)) and np.all(np.isfinite(weights)))
+    k, scale = int(hd["k"]), float(hd["scale"])
+    if not ok or k < 1 or not np.isfinite(scale):
+        raise ModelError(f"{path}: inconsistent model: detail bank arrays")
+    return DetailBank(keys.astype(np.float32), res, scale, region.astype(np.int64),
+                      weights.astype(np.float32), k)
 
 
 def _lossy(a) -> bool:

@@ -19,7 +19,7 @@ __all__ = ["ShapeModel", "fit_shape_model"]
 
 @dataclass(frozen=True)
 class ShapeModel:
-    """A PDM in a model frame sized like the training faces.
+    """A PDM in a model frame (sized like the training faces, or as the model chose).
 
     Image landmarks are ``apply_similarity(pose, instance(bs))`` with ``pose = (a, b, tx, ty)``.
 
@@ -49,6 +49,12 @@ class ShapeModel:
         p = self.pca
         mean = p.mean + np.tile(np.asarray(offset, np.float64), self.n_points)
         return ShapeModel(PCA(mean, p.components, p.variances, p.total_variance))
+
+    def scaled(self, factor: float) -> ShapeModel:
+        """The same model drawn ``factor`` times larger (parameters scale with it)."""
+        p = self.pca
+        return ShapeModel(PCA(p.mean * factor, p.components, p.variances * factor ** 2,
+                              p.total_variance * factor ** 2))
 
     def instance(self, bs: np.ndarray) -> np.ndarray:
         """Model-frame shape(s) (..., n_points, 2) from parameters ``bs`` (..., k)."""

@@ -17,7 +17,7 @@ import re
 from collections.abc import Sequence
 from pathlib import Path
 
-from vsynth.errors import SpeechError
+from vsynth.errors import SpeechError, missing_file
 from vsynth.npzfile import atomic_write_bytes
 from vsynth.speech.segments import Segment, check_segments
 
@@ -39,7 +39,7 @@ HTK_UNITS_PER_S = 10_000_000
 
 def _read_text(path: Path) -> str:
     if not path.is_file():
-        raise SpeechError(f"{path}: no such file")
+        raise missing_file(path, SpeechError)
     raw = path.read_bytes()
     for enc in ("utf-8-sig", "utf-16"):
         try:

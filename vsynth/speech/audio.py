@@ -8,7 +8,7 @@ from pathlib import Path
 import av
 import numpy as np
 
-from vsynth.errors import SpeechError
+from vsynth.errors import SpeechError, missing_file
 
 __all__ = ["load_audio", "to_int16"]
 
@@ -35,7 +35,7 @@ def load_audio(path: str | os.PathLike, sample_rate: int = 16000) -> np.ndarray:
     """
     path = Path(path)
     if not path.is_file():
-        raise SpeechError(f"{path}: no such file")
+        raise missing_file(path, SpeechError)
     chunks: list[np.ndarray] = []
     try:
         with av.open(str(path)) as c:

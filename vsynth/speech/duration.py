@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vsynth.errors import SpeechError
+from vsynth.errors import SpeechError, missing_file
 from vsynth.npzfile import atomic_write_bytes
 from vsynth.speech.phones import ARPABET, MANNER, VOWELS, is_silence
 from vsynth.speech.segments import Segment
@@ -330,7 +330,7 @@ class DurationModel:
         """
         path = Path(path)
         if not path.is_file():
-            raise SpeechError(f"{path}: no such file")
+            raise missing_file(path, SpeechError)
         try:
             d = json.loads(path.read_text())
         except (UnicodeDecodeError, json.JSONDecodeError) as e:

@@ -7,14 +7,23 @@ spelled as letter names. A lone ``a`` is the article, except in a GRID sentence
 (``command colour preposition letter digit adverb``), where the fourth word is a letter.
 Letter names are returned as tokens of the form ``"b."`` so the lexicon can tell the
 letter ``a.`` (EY) from the article ``a`` (AH).
+
+Text is first Unicode-normalised (NFKD, accents stripped, ligatures and letters such as
+``ß`` and ``æ`` spelled in ASCII), so ``héllo`` is the word ``hello``. Whatever is then
+neither letters a-z nor a number (other scripts, emoji, symbols) cannot be pronounced: it
+is dropped, and one warning lists it.
 """
 
 from __future__ import annotations
 
+import logging
 import re
+import unicodedata
 
 __all__ = ["normalise_text", "number_to_words", "year_to_words", "GRID_WORDS",
-           "is_grid_sentence", "split_sentences"]
+           "is_grid_sentence", "split_sentences", "fold_to_ascii", "unpronounceable"]
+
+log = logging.getLogger(__name__)
 
 _ONES = ["zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine",
          "ten", "eleven", "twelve", "thirteen", "fourteen", "fifteen", "sixteen",
@@ -132,6 +141,36 @@ def _number_token(tok: str) -> list[str]:
     return words
 
 
+# Latin letters that NFKD does not decompose into ASCII, and symbols read as words.
+_FOLD = str.maketrans({"ß": "ss", "æ": "ae", "Æ": "AE", "œ": "oe", "Œ": "OE", "ø": "o",
+                       "Ø": "O", "ł": "l", "Ł": "L", "đ": "d", "Đ": "D", "ð": "d", "Ð": "D",
+                       "þ": "th", "Þ": "Th", "ı": "i", "\u2019": "'", "\u2018": "'",
+                       "½": " and a half", "¼": " and a quarter", "¾": " and three quarters",
+                       "\u2044": " over ", "+": " plus ", "=": " equals ", "@": " at "})
+
+
+def fold_to_ascii(text: str) -> str:
+    """NFKD-normalise ``text`` and strip accents: ``"Dvořák, ﬁancé"`` -> ``"Dvorak, fiance"``.
+
+    Characters with no ASCII spelling (other scripts, emoji) are kept as they are.
+    """
+    text = unicodedata.normalize("NFKD", text.translate(_FOLD)).translate(_FOLD)  # ⅔: 2⁄3
+    return "".join(ch for ch in text if not unicodedata.combining(ch))
+
+
+def unpronounceable(text: str) -> list[str]:
+    """The pieces of (ASCII-folded) ``text`` that :func:`normalise_text` drops: runs of
+    letters, digits or symbols outside the words and numbers it reads, e.g. ``["世界",
+    "🙂"]`` for ``"hello 世界 🙂"``. Punctuation is not listed."""
+    rest = _CHUNK.sub(" ", text.replace("&", " "))
+    out = []
+    for piece in rest.split():
+        if any(unicodedata.category(ch)[0] in "LNS" for ch in piece):
+            out.append(piece.strip("".join(ch for ch in piece
+                                           if unicodedata.category(ch)[0] == "P")) or piece)
+    return out
+
+
 def split_sentences(text: str) -> list[str]:
     """Split text at sentence punctuation (``. ! ? ;``) followed by space."""
     parts = re.split(r"(?<=[.!?;])\s+", text.strip())
@@ -155,8 +194,14 @@ def normalise_text(text: str, grid: bool | None = None) -> list[str]:
         Lower-case words; letter names as ``"f."``. ``"Bin blue at F2 now!"`` gives
         ``['bin', 'blue', 'at', 'f.', 'two', 'now']``.
     """
+    text = fold_to_ascii(text)
+    dropped = unpronounceable(text)
+    if dropped:
+        log.warning("dropped %d word%s that %s no English letters or numbers: %s",
+                    len(dropped), "s" if len(dropped) > 1 else "",
+                    "have" if len(dropped) > 1 else "has", " ".join(dropped))
     tokens: list[str] = []
-    for m in _CHUNK.finditer(text.replace("\u2019", "'").replace("&", " and ")):
+    for m in _CHUNK.finditer(text.replace("&", " and ")):
         tok = m.group(0)
         if tok[0].isdigit() or tok[0] in _CURRENCY:
             tokens += _number_token(tok)

@@ -3,6 +3,10 @@
 - ``shape``: shape parameters are synthesised; appearance follows from eq. 4, ``ba = A bs``.
 - ``separate``: shape and appearance are synthesised together (2N-row phone matrices).
 - ``combined``: the combined parameters ``c`` are synthesised (eq. 1 gives ``bs``, ``ba``).
+- ``learned``: not unit selection: the codebook's learned model predicts ``bs`` and ``ba``
+  from a window of phone features (:mod:`vsynth.synth.learned`).
+- ``auto``: the mode the codebook records as best on validation sentences (written with
+  its learned model by ``vsynth codebook learn``), else ``separate``.
 
 Only the face's non-rigid parameters are synthesised; the head pose and photometric values
 come from ``rest`` (by default the codebook's background frame), so the head keeps still,
@@ -12,66 +16,51 @@ as in the paper's head-mounted recordings, while the face speaks.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import replace
 
 import numpy as np
 
-from vsynth.codebook import MODES, Codebook
+from vsynth.codebook import Codebook
 from vsynth.errors import VsynthError
 from vsynth.model import FaceModel
-from vsynth.synth.concatenate import concatenate_units, pose_mean, smooth
+from vsynth.synth.concatenate import (
+    concatenate_units,
+    n_frames_for,
+    pooled_mean,
+    pose_mean,
+    smooth,
+)
+from vsynth.synth.learned import LearnedModel
+from vsynth.synth.lips import close_lips, lip_gap
+from vsynth.synth.options import FALLBACK_MODE, SYNTH_MODES, SynthesisOptions
 from vsynth.synth.select import Selection, select_units
 
-__all__ = ["Synthesiser", "SynthesisOptions"]
-
-
-@dataclass(frozen=True)
-class SynthesisOptions:
-    """Every synthesis constant, with its default.
-
-    Attributes
-    ----------
-    mode : str
-        ``shape``, ``separate`` or ``combined``.
-    n_best : int
-        Units blended per target phone (the paper's n).
-    context : int
-        Context width C (1: triphones, the paper's setting).
-    decay : float
-        Weight of the i-th context phone is ``decay**(i-1)`` (1: all equal, the paper).
-    smoothing : float
-        Smoothing-spline roughness penalty, time in frames (0: off).
-    centre : bool
-        Read every unit relative to its source sentence's mean and add the codebook's
-        pooled mean (False: the paper's raw cut-and-join); see
-        :func:`vsynth.synth.concatenate.concatenate_units`.
-    overlap : float
-        Cross-fade half-width at each phone boundary, as a fraction of the shorter
-        neighbouring phone (0: hard joins, the paper).
-    pose_offset : bool
-        With ``centre`` and a ``rest`` frame: place the speech parameters at the mean a
-        take with ``rest``'s head pose has in the codebook
-        (:func:`vsynth.synth.concatenate.pose_mean`) rather than at the pooled mean, so
-        the face's non-speech offsets (head turn, jaw outline) agree with the head it is
-        drawn on. Without ``rest`` the pooled mean is used.
-    """
-
-    mode: str = "separate"
-    n_best: int = 10
-    context: int = 1
-    decay: float = 1.0
-    smoothing: float = 0.5
-    centre: bool = True
-    overlap: float = 0.5
-    pose_offset: bool = True
-
+__all__ = ["Synthesiser", "SynthesisOptions", "SYNTH_MODES", "FALLBACK_MODE"]
 
 class Synthesiser:
     """Synthesise face trajectories from timed phones with a model and its codebook."""
 
-    def __init__(self, model: FaceModel, codebook: Codebook):
+    def __init__(self, model: FaceModel, codebook: Codebook,
+                 learned: LearnedModel | None = None):
         self.model = model
         self.codebook = codebook.bind(model)
+        self._learned = learned
+
+    @property
+    def learned(self) -> LearnedModel | None:
+        """The learned model (given, or the codebook's), or None."""
+        if self._learned is None and self.codebook.learned is not None:
+            rec = self.codebook.learned
+            self._learned = LearnedModel.from_record(rec["header"], rec["arrays"],
+                                                     rec.get("source", "codebook"))
+        return self._learned
+
+    def default_mode(self) -> str:
+        """What ``auto`` resolves to: the learned model's recorded validation choice, or
+        :data:`FALLBACK_MODE`."""
+        lm = self.learned
+        mode = lm.info.get("default_mode") if lm is not None else None
+        return mode if mode in SYNTH_MODES and mode != "auto" else FALLBACK_MODE
 
     def trajectory(self, phones: Sequence[tuple[str, float, float]],
                    options: SynthesisOptions = SynthesisOptions(),
@@ -90,10 +79,14 @@ class Synthesiser:
         selections : list of Selection, optional
             One per phone, instead of :func:`select_units` (the evaluation's oracle).
         """
-        if options.mode not in MODES:
-            raise VsynthError(f"unknown mode {options.mode!r} (use one of {MODES})")
+        if options.mode not in SYNTH_MODES:
+            raise VsynthError(f"unknown mode {options.mode!r} (use one of {SYNTH_MODES})")
         if not phones:
             raise VsynthError("nothing to synthesise: no phones")
+        if options.mode == "auto":
+            options = replace(options, mode=self.default_mode())
+        if options.mode == "learned":
+            return self._learned_trajectory(phones, options, rest, exclude)
         if options.n_best < 1 or options.context < 0:
             raise VsynthError("n_best must be >= 1 and context >= 0")
         cb, m = self.codebook, self.model
@@ -117,6 +110,42 @@ class Synthesiser:
         else:
             bs, ba = m.combined.to_separate(raw)
             out[:, L["shape"]], out[:, L["appearance"]] = bs, ba
+        return out
+
+    def _learned_trajectory(self, phones, options: SynthesisOptions, rest, exclude
+                            ) -> np.ndarray:
+        """The learned mode: predicted deviations placed at the take mean the model's offset
+        model expects for ``rest``'s head pose and these phones (or the codebook's
+        pose-conditioned mean), lips closed at /p b m/ as the model's validation-chosen
+        closure says."""
+        lm = self.learned
+        if lm is None:
+            raise VsynthError("this codebook has no learned model: train one with 'vsynth "
+                              "codebook learn', or choose another --mode")
+        if exclude:
+            raise VsynthError("the learned model was trained on every codebook sentence; "
+                              "it cannot leave sentences out (evaluate it held-out)")
+        cb, m = self.codebook, self.model
+        L = m.layout
+        if lm.n_speech != L["appearance"].stop - L["shape"].start:
+            raise VsynthError(f"the learned model predicts {lm.n_speech} speech parameters, "
+                              f"the face model has {L['appearance'].stop - 6}")
+        n = n_frames_for(phones, cb.fps)
+        if options.centre and options.pose_offset and rest is not None:
+            pose = np.asarray(rest, np.float64)[L["pose"]]
+            offset = (lm.offset(phones, n, cb.fps, pose) if lm.offset is not None
+                      else pose_mean(cb, "separate", pose))
+        else:
+            offset = pooled_mean(cb, "separate")
+        speech = offset + lm.predict(phones, n)
+        if lm.closure["strength"] > 0 and m.shape.n_points == 68:
+            ns = m.n_shape
+            gap = lip_gap(m.shape.instance(speech[:, :ns]))
+            speech = close_lips(speech, gap, phones, cb.fps, lm.closure_direction,
+                                lm.closure["target"], lm.closure["strength"])
+        out = np.repeat((m.mean_params() if rest is None else rest)[None].astype(np.float32),
+                        n, 0)
+        out[:, L["shape"].start:L["appearance"].stop] = speech
         return out
 
     def selections(self, phones, options: SynthesisOptions = SynthesisOptions(),

@@ -3,30 +3,25 @@ import json
 import numpy as np
 import pytest
 
-from tests.vsynth.synth_fixtures import PHONE_SEQS, sentence
+from tests.vsynth.synth_fixtures import eval_sentences
 from vsynth.codebook import build_codebook
 from vsynth.errors import VsynthError
 from vsynth.evaluate.baselines import DominanceBaseline, PhoneMeanBaseline, oracle_selections
 from vsynth.evaluate.metrics import MouthBasis, correlation, mean_ci, rms_pixels, rms_points
 from vsynth.evaluate.protocol import (
-    EvalSentence,
     Evaluator,
     Setting,
     best_setting,
     default_settings,
 )
-from vsynth.evaluate.report import plot_correlation, plot_rms, write_json, write_report
+from vsynth.evaluate.report import plot_correlation, plot_rms, write_json
 from vsynth.geometry import apply_similarity
 from vsynth.synth import SynthesisOptions
 
 
 @pytest.fixture(scope="module")
 def sentences(model):
-    out = []
-    for i, labels in enumerate(PHONE_SEQS * 2):
-        params, phones = sentence(model, labels, seed=i)
-        out.append(EvalSentence(f"s{i:02d}", params, phones))
-    return out
+    return eval_sentences(model, 2)
 
 
 # ---- metrics on hand-made cases -----------------------------------------------------------
@@ -165,9 +160,6 @@ def test_run_and_outputs(model, sentences, tmp_path):
     assert json.loads((tmp_path / "r.json").read_text())["protocol"] == "heldout"
     plot_correlation(res, tmp_path / "c.png")
     plot_rms(res, tmp_path / "r.png")
-    write_report(tmp_path / "report.md", {"heldout": (res, {"corr": tmp_path / "c.png"})},
-                 res["settings"][-1])
-    assert "c.png" in (tmp_path / "report.md").read_text()
     assert (tmp_path / "c.png").stat().st_size > 1000
 
 

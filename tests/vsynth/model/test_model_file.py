@@ -18,7 +18,7 @@ def small_model():
     base = np.array([[10, 10], [40, 10], [25, 25], [12, 40], [38, 40], [25, 45.0]])
     shapes = base + rng.normal(scale=1.0, size=(12, 6, 2)) + 5
     images = [rng.integers(0, 255, (60, 60, 3), dtype=np.uint8) for _ in shapes]
-    return build_face_model(images, shapes)
+    return build_face_model(images, shapes, reference_pixels=None)   # tiny faces, own size
 
 
 def test_round_trip(small_model, tmp_path):
@@ -109,7 +109,7 @@ def test_not_a_model(tmp_path):
     with pytest.raises(ModelError, match="x.npz"):
         load_model(tmp_path / "x.npz")
     np.savez(tmp_path / "y.npz", a=np.zeros(3))
-    with pytest.raises(ModelError, match="not a vsynth file"):
+    with pytest.raises(ModelError, match="not a vsynth face model file"):
         load_model(tmp_path / "y.npz")
     with pytest.raises(ModelError, match="no such file"):
         load_model(tmp_path / "missing.npz")

@@ -79,3 +79,27 @@ def test_years_and_ampersand():
     assert normalise_text("2005") == ["two", "thousand", "and", "five"]
     assert normalise_text("$1984") == ["one", "thousand", "nine", "hundred", "and",
                                        "eighty", "four", "dollars"]
+
+
+def test_accents_fold_and_unpronounceable_words_are_listed(caplog):
+    from vsynth.speech.text import fold_to_ascii
+
+    assert fold_to_ascii("Dvořák’s ﬁancée, straße, Æsop") == "Dvorak's fiancee, strasse, AEsop"
+    caplog.set_level("WARNING")
+    assert normalise_text("héllo wörld") == ["hello", "world"]     # one word each, not "h llo"
+    assert caplog.records == []
+    assert normalise_text("Hello 世界, 🙂 again!") == ["hello", "again"]
+    assert [r.getMessage() for r in caplog.records] == [
+        "dropped 2 words that have no English letters or numbers: 世界 🙂"]
+    caplog.clear()
+    assert normalise_text("3½ C++") == ["three", "and", "a", "half", "c.", "plus", "plus"]
+    assert normalise_text("“quoted” — and… ‘so’ on") == ["quoted", "and", "so", "on"]
+    assert caplog.records == []
+
+
+def test_accented_word_uses_the_dictionary():
+    from vsynth.speech import Lexicon
+
+    lex = Lexicon(g2p=False)     # so an unknown (split or mangled) word would raise
+    assert lex.transcribe(normalise_text("café naïve")) == [["K", "AH", "F", "EY"],
+                                                            ["N", "AY", "IY", "V"]]

@@ -1,7 +1,8 @@
-"""Where a study's clips come from: rendered MP4 pairs on disk, or (later) the synthesiser."""
+"""Where a study's clips come from: rendered MP4 pairs on disk, or the synthesiser."""
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -12,6 +13,8 @@ from vsynth.video import read_frames, video_info
 from .study import MODE_RE, SentenceClips
 
 __all__ = ["DEFAULT_MASK_FRACTION", "clips_from_folder", "folder_fps", "make_clips"]
+
+log = logging.getLogger(__name__)
 
 DEFAULT_MASK_FRACTION = 0.5
 
@@ -88,64 +91,147 @@ def folder_fps(folder: str | os.PathLike) -> float:
     return 25.0
 
 
-def make_clips(corpus: str | os.PathLike, k: int, modes: Sequence[str], seed: int,
+def make_clips(corpus: str | os.PathLike, k: int, modes: Sequence[str] | None, seed: int,
                model_path: str | os.PathLike | None = None,
-               codebook_path: str | os.PathLike | None = None) -> list[SentenceClips]:
-    """Render the real and synthetic clips of ``k`` held-out sentences of a corpus.
+               codebook_path: str | os.PathLike | None = None,
+               work: str | os.PathLike | None = None) -> list[SentenceClips]:
+    """Render the real and synthetic clips of ``k`` sentences of a recorded corpus.
 
-    Sentences are drawn (seeded) from the corpus clips that the codebook holds. The "real"
-    clip is the sentence's track (the tracker's output, as stored in the codebook)
-    rendered through the model: model-encoded video, as the paper plays it. Each synthetic
-    clip is the same sentence synthesised, on its own phone timings, from the codebook
-    with that sentence's units excluded (leave-one-out), once per driving mode. Both are
-    drawn at the background frame's head pose and lighting, so head motion (which the
-    synthesiser does not model) cannot give the real clip away, and the eye line is taken
-    from the rendered eye landmarks.
+    Sentences are drawn (seeded) from the corpus's clips that the codebook does *not*
+    hold, the held-out case: each is tracked with the model and force-aligned to its
+    transcript (cached in ``work``, a temporary folder by default; a clip the tracker
+    loses is skipped with a warning), and synthesised on its own phone timings in every
+    mode of ``modes`` (default: the codebook's chosen default mode, see
+    :meth:`~vsynth.synth.Synthesiser.default_mode`, and the paper's three). When fewer than
+    ``k`` such clips are usable, codebook sentences are used instead, each synthesised
+    leave-one-out (its own units excluded); the learned mode, trained on every codebook
+    sentence, cannot leave one out: asked for, it is refused; in the default modes, it is
+    left out with a warning. The "real" clip is the sentence's track rendered through the
+    model: model-encoded video, as the paper plays it. Both are drawn at the background
+    frame's head pose and lighting, so head motion (which the synthesiser does not model)
+    cannot give the real clip away, and the eye line is taken from the rendered eye
+    landmarks.
 
     Raises
     ------
     VsynthError
-        If none of the corpus's clips is in the codebook, or ``k`` is larger than the
-        number that are.
+        If the corpus has fewer than ``k`` usable clips, or the learned mode is asked for
+        with codebook sentences.
     """
+    import tempfile
+
     import numpy as np
 
-    from vsynth.codebook import load_codebook
+    from vsynth.codebook import MODES, load_codebook
     from vsynth.corpus import list_clips
-    from vsynth.geometry import IBUG68
     from vsynth.model import load_model
-    from vsynth.render import Renderer
     from vsynth.speaker import default_codebook_path, default_model_path
     from vsynth.synth import Synthesiser, SynthesisOptions
 
     model = load_model(model_path or default_model_path())
     cb = load_codebook(codebook_path or default_codebook_path(), model.model_id)
-    names = {c.name for c in list_clips(corpus)}
-    held = sorted(i for i, n in enumerate(cb.names) if n in names)
-    if not held:
-        raise VsynthError(f"{corpus}: none of its clips is in the codebook; track and align "
-                          "them and add them (vsynth codebook add), or use --from-clips")
-    if k > len(held):
-        raise VsynthError(f"{corpus}: only {len(held)} of its clips are in the codebook, "
-                          f"{k} asked for")
-    chosen = sorted(np.random.default_rng(seed).choice(held, k, replace=False).tolist())
+    clips = list_clips(corpus)
+    if not clips:
+        raise VsynthError(f"{corpus}: no clips (expected video/NAME.mpg)")
+    in_cb = {n: i for i, n in enumerate(cb.names)}
+    new = [c for c in clips if c.name not in in_cb]
     syn = Synthesiser(model, cb)
+    explicit = modes is not None
+    if modes is None:
+        modes = list(dict.fromkeys([syn.default_mode(), *MODES]))
+    rng = np.random.default_rng(seed)
+    sentences = []  # (name, real params, phones, excluded codebook sentences)
+    with tempfile.TemporaryDirectory(prefix="vsynth-turing-") as tmp:
+        for i in rng.permutation(len(new)) if len(new) >= k else []:
+            try:
+                params, phones = _track_and_align(model, new[i], work or tmp)
+            except VsynthError as e:
+                log.warning("%s: skipped (%s)", new[i].name, e)
+                continue
+            sentences.append((new[i].name, params, phones, frozenset()))
+            if len(sentences) == k:
+                break
+    if len(sentences) < k:
+        held = sorted(in_cb[c.name] for c in clips if c.name in in_cb)
+        if k > len(held):
+            raise VsynthError(f"{corpus}: {len(sentences)} usable clips the codebook lacks and "
+                              f"{len(held)} it holds: too few for {k}")
+        learned = [m for m in modes if m == "learned"
+                   or (m == "auto" and syn.default_mode() == "learned")]
+        if learned and explicit:
+            raise VsynthError(f"{corpus}: too few clips the codebook lacks, and the learned "
+                              "mode was trained on the others; give recordings the codebook "
+                              "does not hold, or unit-selection modes only")
+        if learned:
+            log.warning("too few clips the codebook lacks: codebook sentences, left out one at "
+                        "a time, and without the learned mode (trained on them)")
+            modes = [m for m in modes if m not in learned]
+        sentences = [(cb.names[s], cb.params[cb.offsets[s]:cb.offsets[s + 1]],
+                      cb.sentence_phones(s), frozenset({s}))
+                     for s in sorted(rng.choice(held, k, replace=False).tolist())]
     rest = cb.background_params if cb.background_params is not None else model.mean_params()
+    return [_render(model, cb, syn, name, params, phones, excl, modes, rest,
+                    SynthesisOptions) for name, params, phones, excl in sentences]
+
+
+def _render(model, cb, syn, name, params, phones, exclude, modes, rest, options
+            ) -> SentenceClips:
+    """One sentence's real and synthetic clips at the background frame's pose."""
+    import numpy as np
+
+    from vsynth.geometry import IBUG68
+    from vsynth.render import Renderer
+
     render = Renderer(model, background=cb.background)
-    eyes = IBUG68["eyes"] if model.shape.n_points == 68 else None
-    out = []
-    for s in chosen:
-        real = np.array(cb.params[cb.offsets[s]:cb.offsets[s + 1]], np.float32)
-        real[:, :6] = rest[:6]
-        synth = {m: syn.trajectory(cb.sentence_phones(s), SynthesisOptions(mode=m), rest,
-                                   exclude={s})[:len(real)] for m in modes}
-        tracks = [real, *synth.values()]
-        if eyes is not None:
-            eye_y = max(float(model.landmarks(p)[eyes, 1].max()) for t in tracks for p in t)
-        else:
-            eye_y = DEFAULT_MASK_FRACTION * render.size[0]
-        out.append(SentenceClips(
-            sentence=cb.names[s], real=np.stack(list(render.frames(real))),
-            synthetic={m: np.stack(list(render.frames(t))) for m, t in synth.items()},
-            eye_y=(eye_y + 2.0) * render.scale))
-    return out
+    real = np.array(params, np.float32)
+    real[:, :6] = rest[:6]
+    synth = {m: syn.trajectory(phones, options(mode=m), rest, exclude=exclude)[:len(real)]
+             for m in modes}
+    tracks = [real, *synth.values()]
+    if model.shape.n_points == 68:
+        eyes = IBUG68["eyes"]
+        eye_y = max(float(model.landmarks(p)[eyes, 1].max()) for t in tracks for p in t)
+    else:
+        eye_y = DEFAULT_MASK_FRACTION * render.size[0]
+    return SentenceClips(sentence=name, real=np.stack(list(render.frames(real))),
+                         synthetic={m: np.stack(list(render.frames(t)))
+                                    for m, t in synth.items()},
+                         eye_y=(eye_y + 2.0) * render.scale)
+
+
+def _track_and_align(model, clip, work) -> tuple:
+    """Track a clip with ``model`` and force-align it (both cached in ``work``): its
+    parameters (n_frames, n_params), lost frames interpolated, and its phones."""
+    from vsynth.evaluate.protocol import load_sentences
+    from vsynth.fit import (
+        DEFAULT_ALGORITHM,
+        FaceDetector,
+        Track,
+        Tracker,
+        make_fitter,
+        save_track,
+    )
+    from vsynth.speech.batch import Clip, align_clip
+
+    folder = Path(work)
+    (folder / "tracks").mkdir(parents=True, exist_ok=True)
+    (folder / "align").mkdir(parents=True, exist_ok=True)
+    tpath = folder / "tracks" / f"{clip.name}.npz"
+    if not tpath.is_file():
+        frames = read_frames(clip.video)
+        tracker = Tracker(make_fitter(model, DEFAULT_ALGORITHM), FaceDetector())
+        res = [s.result for s in tracker.track(frames)]
+        save_track(tpath, Track(params=[r.params for r in res],
+                                landmarks=[r.landmarks for r in res],
+                                residual=[r.residual for r in res],
+                                converged=[r.converged for r in res], fps=25.0,
+                                model_id=model.model_id, source=str(clip.video),
+                                algorithm=tracker.fitter.name))
+    if not (folder / "align" / f"{clip.name}.TextGrid").is_file():
+        r = align_clip(Clip(clip.name, clip.video, clip.align), folder / "align")
+        if r.error:
+            raise VsynthError(f"{clip.video}: cannot align: {r.error}")
+    got = load_sentences(folder / "tracks", folder / "align", [clip.name], model.model_id)
+    if not got:
+        raise VsynthError(f"{clip.video}: the tracker lost too many frames to use it")
+    return got[0].params, got[0].phones

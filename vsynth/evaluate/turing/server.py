@@ -25,6 +25,7 @@ import logging
 import os
 import re
 import socket
+import sys
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -311,9 +312,10 @@ def serve(study_dir: str | os.PathLike, host: str = "127.0.0.1", port: int = 800
     """Serve a study until interrupted."""
     srv = make_server(study_dir, host, port)
     h, p = srv.server_address[:2]
-    log.info("serving study %s (%d clips) at http://%s:%d/ ; answers in %s",
-             srv.study.study_id, len(srv.study.order), f"[{h}]" if ":" in h else h, p,
-             srv.store.path)
+    # Always shown (not a log line that -q or the default level would hide): the address.
+    print(f"serving study {srv.study.study_id} ({len(srv.study.order)} clips) at "
+          f"http://{f'[{h}]' if ':' in h else h}:{p}/ ; answers in {srv.store.path}",
+          file=sys.stderr, flush=True)
     try:
         srv.serve_forever()
     finally:

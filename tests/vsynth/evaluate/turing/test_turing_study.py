@@ -181,12 +181,55 @@ def test_make_clips_from_a_codebook(tmp_path):
         assert set(c.synthetic) == set(MODES)
         assert all(f.shape == c.real.shape for f in c.synthetic.values())
         assert 0 < c.eye_y < c.real.shape[1]
-    with pytest.raises(VsynthError, match="only 4 of its clips"):
+    with pytest.raises(VsynthError, match="too few for 5"):
         make_clips(corpus.parent, 5, MODES, 0, tmp_path / "m.npz", tmp_path / "cb.npz")
-    for f in corpus.iterdir():
+    with pytest.raises(VsynthError, match="learned mode was trained on the others"):
+        make_clips(corpus.parent, 1, ["learned"], 0, tmp_path / "m.npz", tmp_path / "cb.npz")
+    for f in corpus.iterdir():  # clips the codebook lacks are tracked: these are not videos
         f.rename(corpus / ("x" + f.name))
-    with pytest.raises(VsynthError, match="none of its clips"):
+    with pytest.raises(VsynthError, match="0 usable clips the codebook lacks and 0 it holds"):
         make_clips(corpus.parent, 1, MODES, 0, tmp_path / "m.npz", tmp_path / "cb.npz")
+
+
+def test_make_clips_tracks_and_aligns_new_recordings(grid_dir, tmp_path):
+    """A GRID clip the codebook does not hold is tracked, aligned and synthesised held-out,
+    the learned mode included."""
+    from vsynth.codebook import build_codebook, load_codebook
+    from vsynth.evaluate.learn import QUICK_GRID
+    from vsynth.evaluate.protocol import EvalSentence
+    from vsynth.model import load_model
+    from vsynth.speaker import default_codebook_path, default_model_path
+    from vsynth.synth.learned import train_learned
+
+    model = load_model(default_model_path())
+    full = load_codebook(default_codebook_path(), model.model_id)
+    name = "bbaf2n"
+    keep = [s for s in range(full.n_sentences) if full.names[s] != name][:25]
+    sents = [EvalSentence(full.names[s], full.params[full.offsets[s]:full.offsets[s + 1]],
+                          full.sentence_phones(s)) for s in keep]
+    cb = build_codebook(model, [(s.name, s.params, s.phones) for s in sents],
+                        background=full.background, background_params=full.background_params)
+    lm = train_learned([(s.params[:, 6:].astype(float), s.phones) for s in sents],
+                       QUICK_GRID[0], 25.0, model.n_shape, cb.phone_map)
+    header, arrays = lm.to_record()
+    cb.learned = {"header": header, "arrays": arrays}
+    cb.save(tmp_path / "cb.npz")
+    corpus = tmp_path / "corpus"
+    for sub, ext in (("video", "mpg"), ("align", "align")):
+        (corpus / sub).mkdir(parents=True)
+        (corpus / sub / f"{name}.{ext}").symlink_to(grid_dir / sub / f"{name}.{ext}")
+    clips = make_clips(corpus, 1, ["learned", "separate"], 0, default_model_path(),
+                       tmp_path / "cb.npz", tmp_path / "work")
+    assert [c.sentence for c in clips] == [name]
+    assert (tmp_path / "work" / "tracks" / f"{name}.npz").is_file()
+    assert (tmp_path / "work" / "align" / f"{name}.TextGrid").is_file()
+    c = clips[0]
+    assert set(c.synthetic) == {"learned", "separate"}
+    assert abs(len(c.real) - 75) <= 1
+    assert all(f.shape == c.real.shape for f in c.synthetic.values())
+    # The real clip moves its mouth, and so does each synthetic one.
+    for frames in (c.real, *c.synthetic.values()):
+        assert np.abs(np.diff(frames.astype(np.float32), axis=0)).mean() > 0.05
 
 
 def test_cli_prepare_from_clips(clip_folder, tmp_path, caplog):

@@ -1,0 +1,121 @@
+"""Choosing on validation: the split, its separation from the test, the new mouth metrics,
+and a whole small run."""
+
+import json
+
+import numpy as np
+import pytest
+
+from tests.vsynth.synth_fixtures import eval_sentences
+from vsynth.evaluate.learn import QUICK_GRID, choose, validation_split
+from vsynth.evaluate.metrics import amplitude_ratio, av_lag, bilabial_gap_ratio
+from vsynth.evaluate.protocol import EvalSentence, default_settings
+from vsynth.evaluate.run import evaluate_corpus
+from vsynth.synth.lips import lip_gap
+
+
+@pytest.fixture(scope="module")
+def corpus(model):
+    return eval_sentences(model, 4)
+
+
+def test_validation_split_is_deterministic_disjoint_and_complete():
+    names = [f"n{i:03d}" for i in range(37)][::-1]
+    fit, val = validation_split(names)
+    assert not set(fit) & set(val) and sorted(fit + val) == list(range(37))
+    assert len(val) == 7  # every 5th
+    shuffled = list(np.random.default_rng(0).permutation(names))
+    again = validation_split(shuffled)[1]
+    assert {names[i] for i in val} == {shuffled[i] for i in again}  # by name, not position
+
+
+def test_validation_never_touches_the_test_sentences(model, corpus, tmp_path):
+    train, test = corpus[4:], corpus[:4]
+    sweep = default_settings([1, 2], ["separate"], [1])
+    choice, _ = choose(model, train, QUICK_GRID[:1], sweep)
+    train_ids = {s.name for s in train}
+    test_ids = {s.name for s in test}
+    assert set(choice.fit) | set(choice.validation) == train_ids
+    assert not set(choice.fit) & set(choice.validation)
+    assert not (set(choice.fit) | set(choice.validation)) & test_ids
+    line = evaluate_corpus(model, train, test, tmp_path, ns=[1, 2], modes=["separate"],
+                           contexts=[1], pixel_every=0, grid=QUICK_GRID, sheets=1)
+    res = json.loads((tmp_path / "results.json").read_text())
+    v = res["validation"]
+    assert not (set(v["fit"]) | set(v["validation"])) & set(res["test"])
+    assert set(res["heldout"]["sentences"]) == test_ids == set(res["test"])
+    assert set(res["train"]) == train_ids
+    # The learned model was trained on the training sentences only.
+    assert line["sentences"] == 4 and line["mode"] in ("learned", "separate")
+    for key in ("corr_mouth3_mean", "corr_shape5_mean", "rms_landmarks_mouth_px",
+                "baseline_phone_mean_pose_rms_landmarks_mouth_px",
+                "unit_selection_corr_mouth3_mean", "mouth_amplitude_ratio",
+                "bilabial_gap_ratio", "av_lag_ms", "ms_per_3s_sentence"):
+        assert key in line
+    assert line["ms_per_3s_sentence"] > 0
+    report = (tmp_path / "report.md").read_text()
+    assert "Chosen on validation" in report and "sheet_s00.png" in report
+    assert (tmp_path / "sheet_s00.png").stat().st_size > 1000
+    assert (tmp_path / "lips_heldout.png").is_file()
+
+
+def test_amplitude_ratio_and_lag_on_known_signals():
+    t = np.arange(100)
+    real = np.sin(2 * np.pi * t / 20)
+    assert amplitude_ratio(real, 0.5 * real + 3) == pytest.approx(0.5)
+    late = np.sin(2 * np.pi * (t - 2) / 20)  # two frames late
+    assert av_lag(real, late, 25.0) * 1000 == pytest.approx(80.0, abs=8)
+    assert av_lag(real, np.sin(2 * np.pi * (t + 1) / 20), 25.0) * 1000 == pytest.approx(
+        -40.0, abs=8)
+    assert np.isnan(amplitude_ratio(np.ones(10), real[:10]))
+
+
+def test_bilabial_gap_ratio():
+    fps = 25.0
+    phones = [("sil", 0.0, 0.2), ("B", 0.2, 0.32), ("AA", 0.32, 0.6), ("sil", 0.6, 0.8)]
+    real = np.full(20, 6.0)
+    real[5:8] = 1.0  # closes at the B
+    assert bilabial_gap_ratio(real, real, phones, fps) == pytest.approx(1.0)
+    half = real.copy()
+    half[5:8] = 3.0
+    assert bilabial_gap_ratio(real, half, phones, fps) == pytest.approx(3.0)
+    assert np.isnan(bilabial_gap_ratio(real, half, [("sil", 0.0, 0.8)], fps))
+
+
+def test_lip_gap_is_the_opening_along_the_mouth_vertical():
+    pts = np.zeros((1, 68, 2))
+    pts[0, 60], pts[0, 64] = (0, 0), (10, 0)
+    for u, lo in zip((61, 62, 63), (67, 66, 65), strict=True):
+        pts[0, u] = (5, -1.0)
+        pts[0, lo] = (5, 2.0)
+    assert lip_gap(pts)[0] == pytest.approx(3.0)
+    c, s = np.cos(0.4), np.sin(0.4)  # head roll does not change it
+    rolled = pts @ np.array([[c, s], [-s, c]])
+    assert lip_gap(rolled)[0] == pytest.approx(3.0)
+
+
+def test_repeatability_of_identical_takes_at_other_timings_is_perfect():
+    from vsynth.evaluate.ceiling import repeatability
+
+    def take(name, durs):
+        labels = ["sil", "B", "IH", "N", "B", "L", "UW", "sil"]
+        e = np.concatenate([[0], np.cumsum(durs)])
+        phones = [(p, float(a), float(b)) for p, a, b in zip(labels, e[:-1], e[1:],
+                                                            strict=True)]
+        words = [("sil", 0.0, e[1]), ("bin", e[1], e[4]), ("blue", e[4], e[7]),
+                 ("sil", e[7], e[8])]
+        t = (np.arange(int(e[-1] * 25)) + 0.5) / 25
+        # The same trajectory in each phone's own time: position within the phone.
+        k = np.clip(np.searchsorted(e, t, side="right") - 1, 0, 7)
+        u = (t - e[k]) / (e[k + 1] - e[k])
+        m = np.stack([np.sin(k + u), np.cos(2 * (k + u)), (k + u) ** 2 / 10], 1)
+        return EvalSentence(name, np.zeros((len(t), 1)), phones, words=words), m
+
+    a, ma = take("a", [0.3, 0.08, 0.12, 0.1, 0.06, 0.1, 0.2, 0.3])
+    b, mb = take("b", [0.25, 0.12, 0.08, 0.14, 0.1, 0.07, 0.15, 0.3])
+    rng = np.random.default_rng(0)
+    out = repeatability([b], [a], {"a": ma, "b": mb},
+                        {"noise": {"a": rng.normal(size=ma.shape)}, "same": {"a": ma}})
+    assert out["pairs"] >= 1
+    assert out["take_mean"] > 0.97 and out["same_mean"] == pytest.approx(1.0)
+    assert abs(out["noise_mean"]) < 0.5

@@ -1,0 +1,321 @@
+"""Choosing on validation, then training: the learned model and the mode ``say`` uses.
+
+The training sentences are split into *fit* and *validation* sentences
+(:func:`validation_split`). On the validation sentences, with a codebook and models built
+from the fit sentences only, every setting is chosen:
+
+- the paper's unit selection: driving mode, n and C (the sweep of
+  :func:`~vsynth.evaluate.protocol.default_settings`), then the smoothing of the best
+  (:data:`SMOOTHINGS`), by :data:`CRITERION`;
+- the learned model: features, windows, regressor, regularisation and epochs (a grid of
+  :class:`~vsynth.synth.learned.LearnedConfig`, each network scored every
+  :data:`CHECK_EVERY` epochs), by :data:`CRITERION`; then the ridge of its take-mean
+  model (:data:`OFFSET_RIDGES`; None: the codebook's pose-conditioned mean), by the mouth
+  landmark error; then its output ``gain`` and lip
+  ``closure`` strength, by how close the mouth's amplitude ratio and bilabial gap ratio come
+  to 1 (:func:`_post_score`);
+- the default mode: learned when it beats the best unit selection by more than
+  :data:`~vsynth.evaluate.protocol.TIE`.
+
+The chosen learned configuration is then trained again on every training sentence (fit and
+validation), with the chosen epochs, gain and closure, and carries the whole choice in its
+``info`` (stored in the codebook). Test sentences never enter: callers pass only training
+sentences.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from vsynth.evaluate.protocol import (
+    TIE,
+    EvalSentence,
+    Evaluator,
+    Setting,
+    best_setting,
+    default_settings,
+)
+from vsynth.model import FaceModel
+from vsynth.synth.features import FeatureSpec
+from vsynth.synth.learned import LearnedConfig, LearnedModel, fit_offset, train_learned
+from vsynth.synth.lips import closure_geometry
+
+__all__ = ["validation_split", "DEFAULT_GRID", "QUICK_GRID", "GAINS", "STRENGTHS", "SMOOTHINGS",
+           "OFFSET_RIDGES",
+           "CHECK_EVERY", "CRITERION", "Choice", "choose", "learn", "train_final"]
+
+log = logging.getLogger(__name__)
+
+#: The criterion every setting is chosen by (higher is better).
+CRITERION = "corr_mouth3_mean"
+#: Every ``VALIDATION_EVERY``-th training sentence (by name) from ``VALIDATION_OFFSET`` on
+#: validates.
+VALIDATION_EVERY, VALIDATION_OFFSET = 5, 2
+#: Networks are scored on validation every this many epochs (and at the end).
+CHECK_EVERY = 5
+#: Output gains and closure strengths tried on validation.
+GAINS = tuple(np.round(np.arange(1.0, 1.55, 0.05), 2))
+STRENGTHS = (0.0, 0.25, 0.5, 0.75, 1.0)
+#: Ridge penalties of the take-mean model tried on validation (None: no such model).
+OFFSET_RIDGES = (None, 1e-2, 1e-1, 1.0)
+#: Smoothing-spline penalties tried for the best unit-selection setting.
+SMOOTHINGS = (0.0, 0.5, 1.0, 2.0)
+
+#: The learned-model grid searched on validation.
+DEFAULT_GRID = (
+    LearnedConfig(kind="ridge", ridge=1e-3),
+    LearnedConfig(kind="ridge", ridge=1e-2),
+    LearnedConfig(kind="ridge", ridge=1e-1),
+    LearnedConfig(kind="mlp", epochs=40),
+    LearnedConfig(kind="mlp", epochs=40, dropout=0.4),
+    LearnedConfig(kind="mlp", epochs=40, hidden=(512, 512), dropout=0.3),
+    LearnedConfig(kind="mlp", epochs=40, output_window=4),
+    LearnedConfig(kind="mlp", epochs=40, features=FeatureSpec(frame_window=3)),
+)
+#: A small grid for tests and quick looks.
+QUICK_GRID = (LearnedConfig(kind="ridge", ridge=1e-2),
+              LearnedConfig(kind="mlp", hidden=(32,), epochs=10, dropout=0.0))
+
+
+def validation_split(names: Sequence[str], every: int = VALIDATION_EVERY,
+                     offset: int = VALIDATION_OFFSET) -> tuple[list[int], list[int]]:
+    """Indices of the fit and validation sentences: sorted by name, every ``every``-th from
+    ``offset`` validates (deterministic, independent of the input order)."""
+    if every < 2:
+        raise ValueError("validation needs every >= 2")
+    order = sorted(range(len(names)), key=lambda i: names[i])
+    val = sorted(order[offset % every::every])
+    fit = sorted(set(range(len(names))) - set(val))
+    return fit, val
+
+
+@dataclass
+class Choice:
+    """What validation chose, and the table it chose from.
+
+    Attributes
+    ----------
+    fit, validation : list of str
+        Sentence names.
+    rows : list of dict
+        ``{"label", "kind", "setting", "summary"}`` of every setting scored on validation.
+    unit_selection : dict
+        The chosen unit-selection setting (:meth:`Setting.describe`).
+    learned : dict
+        ``config`` (with the chosen epochs), ``gain``, ``closure_strength``.
+    default_mode : str
+    """
+
+    fit: list
+    validation: list
+    rows: list = field(default_factory=list)
+    unit_selection: dict = field(default_factory=dict)
+    learned: dict = field(default_factory=dict)
+    default_mode: str = "separate"
+
+    def summary_of(self, label: str) -> dict:
+        return next(r["summary"] for r in self.rows if r["label"] == label)
+
+    def to_dict(self, full: bool = True) -> dict:
+        """JSON-able; ``full=False`` keeps only a few metrics' means per row (for the
+        codebook's record)."""
+        rows = self.rows if full else [
+            {k: r[k] for k in ("label", "kind")}
+            | {"summary": {m: r["summary"][m]["mean"] for m in _KEEP}} for r in self.rows]
+        return {"criterion": CRITERION, "fit": self.fit, "validation": self.validation,
+                "unit_selection": self.unit_selection, "learned": self.learned,
+                "default_mode": self.default_mode, "rows": rows}
+
+
+#: Validation metrics kept in a choice's record.
+_KEEP = ("corr_mouth3_mean", "corr_mouth1", "corr_mouth2", "corr_mouth3", "corr_shape5_mean",
+         "rms_landmarks_mouth_px", "mouth_amplitude_ratio", "bilabial_gap_ratio", "av_lag_ms")
+
+
+def _speech(sentences: Sequence[EvalSentence]) -> list:
+    return [(np.asarray(s.params, np.float64)[:, 6:], s.phones) for s in sentences]
+
+
+def _with_closure(lm: LearnedModel, face: FaceModel, sentences, fps: float) -> LearnedModel:
+    """``lm`` with the closure direction and target of ``sentences`` (68-point models)."""
+    if face.shape.n_points != 68:
+        return lm
+    direction, target = closure_geometry(face.shape, _speech(sentences), fps)
+    return replace(lm, closure_direction=direction,
+                   closure=dict(lm.closure, target=target))
+
+
+def _post_score(summary: dict) -> float:
+    """How far amplitude and closure are from the real track's (0 is perfect)."""
+    a = summary["mouth_amplitude_ratio"]["mean"]
+    b = summary["bilabial_gap_ratio"]["mean"]
+    pen = 0.0
+    for v in (a, b):
+        if np.isfinite(v):
+            pen += float(np.log(max(v, 0.05)) ** 2)
+    return pen
+
+
+def _best_smoothing(ev: Evaluator, row: dict, choice: Choice) -> dict:
+    """The unit-selection row ``row`` at the smoothing of :data:`SMOOTHINGS` that scores
+    best on validation (its own kept unless another beats it by more than TIE)."""
+    base = Setting.from_description(row["setting"])
+    best, score = row, row["summary"][CRITERION]["mean"]
+    for sm in SMOOTHINGS:
+        if sm == base.options.smoothing:
+            continue
+        st = Setting(f"{base.label}_sm{sm:g}", "synth", replace(base.options, smoothing=sm),
+                     pixels=False)
+        r = ev.run([st])["settings"][0]
+        _record(choice, r, "synth_smoothing")
+        if r["summary"][CRITERION]["mean"] > score + TIE:
+            best, score = r, r["summary"][CRITERION]["mean"]
+    return best
+
+
+def _record(choice: Choice, row: dict, kind: str) -> dict:
+    """Keep a validation row in the choice's table; returns its summary."""
+    choice.rows.append({"label": row["setting"]["label"], "kind": kind,
+                        "setting": row["setting"], "summary": row["summary"]})
+    return row["summary"]
+
+
+def _score(ev: Evaluator, label: str, lm: LearnedModel) -> dict:
+    """One learned model's validation row."""
+    return ev.run([Setting(label, "learned", learned=lm)])["settings"][0]
+
+
+def _choose_unit_selection(ev: Evaluator, settings: Sequence[Setting], choice: Choice
+                           ) -> dict:
+    """The sweep on validation, then the best setting's smoothing: the chosen row."""
+    us = ev.run(list(settings))
+    for r in us["settings"]:
+        _record(choice, r, r["setting"]["kind"])
+    best = _best_smoothing(ev, best_setting(us, CRITERION), choice)
+    choice.unit_selection = dict(best["setting"], score=best["summary"][CRITERION]["mean"])
+    return best
+
+
+def _choose_network(ev: Evaluator, fit, grid, fps: float, choice: Choice
+                    ) -> tuple[float, str, LearnedModel]:
+    """Every configuration of the grid trained on the fit sentences, networks scored every
+    CHECK_EVERY epochs: the best ``(score, label, model)``."""
+    train = _speech(fit)
+    best = None
+    for cfg in grid:
+        checked = []
+
+        def check(epoch, lm, cfg=cfg, checked=checked):
+            if cfg.kind == "mlp" and epoch % CHECK_EVERY and epoch != cfg.epochs:
+                return
+            c = replace(cfg, epochs=epoch) if cfg.kind == "mlp" else cfg
+            lm = replace(lm, config=c)
+            summary = _record(choice, _score(ev, c.label(), lm), "learned")
+            checked.append((summary[CRITERION]["mean"], c.label(), lm))
+        lm = train_learned(train, cfg, fps, ev.model.n_shape, ev.cb.phone_map,
+                           on_epoch=check if cfg.kind == "mlp" else None)
+        if cfg.kind == "ridge":
+            check(0, lm)
+        top = max(checked, key=lambda x: x[0])
+        log.info("validation: %s -> %s %.3f", top[1], CRITERION, top[0])
+        if best is None or top[0] > best[0]:
+            best = top
+    return best
+
+
+def _choose_offset(ev: Evaluator, fit, lm: LearnedModel, label: str, fps: float,
+                   choice: Choice) -> tuple[float | None, LearnedModel]:
+    """The take-mean model's ridge (or none) with the smallest validation mouth error."""
+    tried = []
+    for ridge in OFFSET_RIDGES:
+        m = replace(lm, offset=None if ridge is None else fit_offset(
+            [(s.params, s.phones) for s in fit], fps, ridge))
+        summary = _record(choice, _score(ev, f"{label}_offset{ridge}", m), "learned_offset")
+        tried.append((summary["rms_landmarks_mouth_px"]["mean"], ridge, m))
+    _, ridge, m = min(tried, key=lambda x: x[0])
+    return ridge, m
+
+
+def _choose_post(ev: Evaluator, lm: LearnedModel, label: str, gains, strengths,
+                 choice: Choice) -> tuple[float, float, dict]:
+    """The gain and closure strength whose amplitude and bilabial gap ratios come closest
+    to 1 on validation (ties: the smaller): ``(gain, strength, summary)``."""
+    if ev.model.shape.n_points != 68:  # without lips there is nothing to tune
+        gains, strengths = (1.0,), (0.0,)
+    post = []
+    for g in gains:
+        for st in strengths:
+            m = replace(lm, gain=float(g), closure=dict(lm.closure, strength=float(st)))
+            summary = _record(choice, _score(ev, f"{label}_g{g:g}_s{st:g}", m), "learned_post")
+            post.append((round(_post_score(summary), 4), float(g), float(st), summary))
+    _, g, st, summary = min(post, key=lambda x: x[:3])
+    return g, st, summary
+
+
+def choose(face: FaceModel, sentences: Sequence[EvalSentence],
+           grid: Sequence[LearnedConfig] = DEFAULT_GRID,
+           unit_settings: Sequence[Setting] | None = None, fps: float = 25.0,
+           gains: Sequence[float] = GAINS, strengths: Sequence[float] = STRENGTHS
+           ) -> tuple[Choice, LearnedModel]:
+    """Choose every setting on validation sentences split from ``sentences``.
+
+    Returns the choice and the chosen learned model as trained on the fit sentences.
+    """
+    names = [s.name for s in sentences]
+    fit_i, val_i = validation_split(names)
+    fit = [sentences[i] for i in fit_i]
+    val = [sentences[i] for i in val_i]
+    if not fit or not val:
+        raise ValueError("too few sentences to split off validation")
+    choice = Choice([s.name for s in fit], [s.name for s in val])
+    ev = Evaluator(face, fit, val, pixel_every=0, fps=fps)
+    t0 = time.process_time()
+    best_us = _choose_unit_selection(ev, unit_settings if unit_settings is not None
+                                     else default_settings(pixel_contexts=()), choice)
+    us_score = best_us["summary"][CRITERION]["mean"]
+    log.info("validation: unit selection %s, %s %.3f (%.0f s CPU)",
+             best_us["setting"]["label"], CRITERION, us_score, time.process_time() - t0)
+    _, label, lm = _choose_network(ev, fit, grid, fps, choice)
+    lm = _with_closure(lm, face, fit, fps)
+    ridge, lm = _choose_offset(ev, fit, lm, label, fps, choice)
+    g, st, summary = _choose_post(ev, lm, label, gains, strengths, choice)
+    lm = replace(lm, gain=g, closure=dict(lm.closure, strength=st))
+    score = summary[CRITERION]["mean"]
+    choice.learned = {"label": label, "config": lm.config.to_dict(), "gain": g,
+                      "closure_strength": st, "offset_ridge": ridge, "score": score}
+    choice.default_mode = "learned" if score > us_score + TIE else best_us["setting"]["mode"]
+    log.info("validation: learned %s gain %.2f closure %.2f -> %s %.3f; unit selection %.3f;"
+             " default mode %s (%.0f s CPU)", label, g, st, CRITERION, score, us_score,
+             choice.default_mode, time.process_time() - t0)
+    return choice, lm
+
+
+def train_final(face: FaceModel, sentences: Sequence[EvalSentence], choice: Choice,
+                phone_map: np.ndarray, fps: float = 25.0) -> LearnedModel:
+    """The chosen configuration trained on every sentence, with the chosen gain and
+    closure, carrying the choice in ``info``."""
+    cfg = LearnedConfig.from_dict(choice.learned["config"])
+    lm = train_learned(_speech(sentences), cfg, fps, face.n_shape, phone_map)
+    lm = _with_closure(lm, face, sentences, fps)
+    ridge = choice.learned.get("offset_ridge")
+    if ridge is not None:
+        lm.offset = fit_offset([(s.params, s.phones) for s in sentences], fps, ridge)
+    lm.gain = choice.learned["gain"]
+    lm.closure["strength"] = choice.learned["closure_strength"]
+    lm.info = {"trained_on": [s.name for s in sentences], "default_mode": choice.default_mode,
+               "choice": choice.to_dict(full=False)}
+    return lm
+
+
+def learn(face: FaceModel, sentences: Sequence[EvalSentence], phone_map: np.ndarray,
+          grid: Sequence[LearnedConfig] = DEFAULT_GRID,
+          unit_settings: Sequence[Setting] | None = None, fps: float = 25.0
+          ) -> tuple[LearnedModel, Choice]:
+    """:func:`choose` on validation, then :func:`train_final` on every sentence."""
+    choice, _ = choose(face, sentences, grid, unit_settings, fps)
+    return train_final(face, sentences, choice, phone_map, fps), choice

@@ -1,0 +1,170 @@
+"""Refining a model on tracked frames: an appearance model that generalises, and a detail bank.
+
+A model built from ~100 labelled frames has an appearance basis of ~100 faces: a new frame
+of the speaker is reconstructed only as well as those faces span it (36-37 dB in the mouth
+on GRID s1). Once the model tracks the speaker's recordings, thousands of frames come with
+landmarks for free. :func:`refine_model` re-fits the appearance PCA (as many components as
+before, so the parameter stream keeps its size) and the combined model on them, keeping the
+shape model, and builds a :class:`~vsynth.model.appearance.DetailBank` from real frames
+around the mouth. The number of exemplars averaged per texture is chosen on frames of
+validation clips held out of the fit: the one whose detail energy best matches the frames'
+own (the variance of the Laplacian of luma inside the detail region, ratio nearest 1).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import cv2
+import numpy as np
+
+from vsynth.geometry import ImagePyramid
+from vsynth.model.appearance import (
+    AppearanceModel,
+    DetailBank,
+    fit_appearance_model,
+    normalise_texture,
+)
+from vsynth.model.combined import fit_combined_model
+from vsynth.model.face import FaceModel
+
+__all__ = ["refine_model", "detail_region"]
+
+log = logging.getLogger(__name__)
+
+_GREY = np.array([0.114, 0.587, 0.299], np.float32)   # BGR luma weights
+
+
+def detail_region(model: FaceModel, reach: float = 0.35, feather: float = 0.1
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Reference-frame pixels near the mouth, and their feathered weights.
+
+    The region is every pixel within ``reach`` mouth widths of the outer lip outline (iBUG
+    48-59): lips, teeth, chin and the folds beside the mouth, where speech changes the face.
+
+    Returns
+    -------
+    region : ndarray, shape (n_region,), int64
+        Indices into ``model.frame.pixels``.
+    weights : ndarray, shape (n_region,), float32
+        1 inside, falling to 0 over the outer ``feather`` mouth widths.
+    """
+    f = model.frame
+    lips = f.shape[48:60]
+    width = float(np.ptp(lips[:, 0]))
+    inside = np.ones(f.size, np.uint8)
+    cv2.fillPoly(inside, [np.round(lips).astype(np.int32)], 0)
+    dist = cv2.distanceTransform(inside, cv2.DIST_L2, 3)[f.pixels[:, 1], f.pixels[:, 0]]
+    w = np.clip((reach * width - dist) / (feather * width), 0, 1)
+    region = np.flatnonzero(w > 0)
+    return region, w[region].astype(np.float32)
+
+
+def _sharpness(model: FaceModel, lumas: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """Variance of the Laplacian (n,) of luma textures (n, n_pixels) inside ``region``."""
+    f = model.frame
+    inner = np.zeros(f.n_pixels, bool)
+    inner[region] = True
+    out = []
+    for t in lumas:
+        img = f.texture_image(t[:, None])[..., 0]
+        lap = cv2.Laplacian(img, cv2.CV_32F)[f.pixels[inner, 1], f.pixels[inner, 0]]
+        out.append(float(lap.var()))
+    return np.array(out)
+
+
+def refine_model(model: FaceModel, images, landmarks: np.ndarray, groups, *,
+                 n_appearance: int | None = None, combined_variance: float = 0.98,
+                 n_exemplars: int = 1000, n_key: int = 30, ks=(1, 2, 3, 5),
+                 validation_every: int = 7, seed: int = 0) -> tuple[FaceModel, dict]:
+    """Re-fit the appearance and combined models on tracked frames and add a detail bank.
+
+    Parameters
+    ----------
+    model : FaceModel
+        Its shape model and reference frame are kept.
+    images : sequence of ndarray, each (H, W, 3) uint8 BGR
+    landmarks : ndarray, shape (n_frames, n_points, 2)
+        The tracked landmarks of each image.
+    groups : sequence of str
+        The clip of each frame: every ``validation_every``-th clip (sorted by name) is held
+        out of the fit and used only to choose the detail's ``k``.
+    n_appearance : int, optional
+        Appearance components; default as many as ``model`` has.
+    n_exemplars, n_key, ks
+        Detail bank size, appearance parameters compared, candidate ``k``.
+
+    Returns
+    -------
+    model : FaceModel
+        A new model (new id) without ``extras``: the caller re-calibrates tracking and
+        re-fits anything else that depends on the appearance basis.
+    report : dict
+        Frames used, validation sharpness ratio per ``k``, the ``k`` chosen.
+    """
+    landmarks = np.asarray(landmarks, np.float64)
+    groups = np.asarray(groups)
+    if not len(images) == len(landmarks) == len(groups):
+        raise ValueError("images, landmarks and groups differ in length")
+    names = sorted(set(groups.tolist()))
+    every = max(2, min(validation_every, len(names)))    # a few clips: still hold one out
+    held = set(names[every - 1::every]) if len(names) > 1 else set()
+    val = np.isin(groups, list(held))
+    if val.all() or (~val).sum() < 10:
+        raise ValueError(f"refinement needs at least 10 frames outside the validation clips "
+                         f"(got {(~val).sum()})")
+    frame = model.frame
+    textures = np.stack([frame.sample(ImagePyramid(im), lm) for im, lm in
+                         zip(images, landmarks, strict=True)])
+    k_app = n_appearance or model.n_appearance
+    app = fit_appearance_model(frame, textures[~val], n_components=k_app)
+    proj = [model.shape.project(lm) for lm in landmarks]
+    bs = np.stack([p[0] for p in proj])
+    ba = np.stack([app.project(t)[0] for t in textures]).astype(np.float64)
+    comb = fit_combined_model(bs[~val], ba[~val], model.shape.pca.variances,
+                              app.pca.variances, combined_variance)
+    # Detail: what the new basis misses, as luma, around the mouth.
+    gn, _ = normalise_texture(textures.reshape(len(textures), -1))
+    recon = app.pca.reconstruct(ba.astype(np.float32))
+    luma = ((gn - recon).reshape(len(gn), -1, app.channels) @ _GREY).astype(np.float32)
+    trial = FaceModel(model.shape, app, comb, dict(model.settings))
+    region, weights = detail_region(trial)
+    rng = np.random.default_rng(seed)
+    train = np.flatnonzero(~val)
+    ex = np.sort(rng.choice(train, min(n_exemplars, len(train)), replace=False))
+    res = luma[ex][:, region]
+    scale = float(np.percentile(np.abs(res), 99.9)) / 127.0 or 1.0
+    q = np.clip(np.round(res / scale), -127, 127).astype(np.int8)
+    keys = ba[ex, :n_key].astype(np.float32)
+    report = {"frames": int(len(train)), "validation_frames": int(val.sum()),
+              "clips": len(names) - len(held), "validation_clips": len(held),
+              "clip_names": [n for n in names if n not in held],
+              "validation_clip_names": sorted(held),
+              "exemplars": int(len(ex)), "region_pixels": int(len(region))}
+    if val.any():
+        gl = (gn[val].reshape(val.sum(), -1, app.channels) @ _GREY)
+        rl = (recon[val].reshape(val.sum(), -1, app.channels) @ _GREY)
+        own = _sharpness(trial, gl, region)
+        ratios = {}
+        for k in ks:
+            bank = DetailBank(keys, q, scale, region, weights, int(k))
+            with_detail = rl.copy()
+            for i, b in enumerate(ba[val]):
+                with_detail[i, region] += bank.detail(b)
+            ratios[int(k)] = float(np.median(_sharpness(trial, with_detail, region) / own))
+        ratios[0] = float(np.median(_sharpness(trial, rl, region) / own))
+        k_best = min(ks, key=lambda k: abs(np.log(ratios[int(k)])))
+        report["validation_sharpness_ratio"] = ratios
+    else:
+        k_best = ks[len(ks) // 2]
+    report["k"] = int(k_best)
+    detail = DetailBank(keys, q, scale, region, weights, int(k_best))
+    app = AppearanceModel(frame, app.pca, app.channels, detail)
+    settings = dict(model.settings)
+    settings.update({"refined": report, "refined_from": model.model_id})
+    refined = FaceModel(model.shape, app, comb, settings)
+    log.info("refined model %s: %d appearance components from %d frames of %d clips; detail "
+             "from %d exemplars, k = %d (validation sharpness ratio %s)", refined.model_id,
+             app.n_params, report["frames"], report["clips"], len(ex), k_best,
+             report.get("validation_sharpness_ratio"))
+    return refined, report

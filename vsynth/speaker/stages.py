@@ -1,0 +1,262 @@
+"""The stages of a speaker build, in data-flow order (see :mod:`vsynth.speaker.pipeline`).
+
+Each stage is a ``plan`` (the jobs, with the content-hash key of each) and a ``finish``
+(its summary for the manifest, read from the jobs' records). To add a stage, write the two
+functions and a worker function in :mod:`vsynth.speaker.tasks`, and put a :class:`Stage`
+into :data:`STAGES` after the stages it needs. A key must change whenever the output
+would: hash the inputs' contents, the upstream ids, the settings, and the stage's version
+string (bump it when the stage's code changes what it makes).
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from pathlib import Path
+
+from vsynth.speaker import tasks
+from vsynth.speaker.hashing import file_sha256, job_key
+from vsynth.speaker.pipeline import Build, Job, Stage
+
+__all__ = ["STAGES"]
+
+log = logging.getLogger("vsynth.speaker")
+
+
+def _info(b: Build, stage: str, item: str | None = None) -> dict:
+    return b.done(stage).get(item or stage, {}).get("info", {})
+
+
+def _detector(b: Build):
+    d = b.options.detector
+    return (d, b.sha(d)) if d else (None, None)
+
+
+# ---- calibrate: frames + proposed landmarks + review montage -------------------------
+def plan_calibrate(b: Build) -> list[Job]:
+    o = b.options
+    videos = [c.video for c in b.clips[:: o.every]]
+    key = job_key("calibrate/1", o.frames, o.stride, o.seed, [b.sha(v) for v in videos])
+    labelled = sorted(b.calibration.glob("*.pts"))
+    rec = b.records.get("calibrate", {}).get("calibration")
+    if labelled and not o.recalibrate:
+        if rec is None:
+            log.info("%s: %d labelled frames not made by this build: the model uses them",
+                     b.calibration, len(labelled))
+        elif rec.get("key") != key:
+            log.warning("the calibration clips or settings changed since %s was labelled: "
+                        "its labels are kept (--recalibrate relabels; edited .pts stay)",
+                        b.calibration)
+        return []
+    edited = {}  # hand-corrected frames (name -> hash of what dlib had proposed): kept
+    if labelled:  # --recalibrate: drop the unedited proposals
+        proposed = (rec or {}).get("info", {}).get("proposals", {})
+        for pts in labelled:
+            if proposed.get(pts.stem) == file_sha256(pts):
+                for f in b.calibration.glob(f"{pts.stem}.*"):
+                    f.unlink()
+            elif pts.stem in proposed:
+                edited[pts.stem] = proposed[pts.stem]
+    return [Job("calibration", key, tasks.calibrate,
+                ([str(v) for v in videos], str(b.calibration), o.frames, o.stride, o.seed,
+                 edited), (b.calibration / "montage.png",), force=o.recalibrate)]
+
+
+def finish_calibrate(b: Build) -> dict:
+    proposed = _info(b, "calibrate", "calibration").get("proposals", {})
+    labelled = sorted(b.calibration.glob("*.pts"))
+    edited = [p.stem for p in labelled if p.stem in proposed and
+              proposed[p.stem] != file_sha256(p)]
+    return {"frames": len(labelled), "edited": edited,
+            "not_proposed": sum(p.stem not in proposed for p in labelled),
+            "montage": b.rel(b.calibration / "montage.png")}
+
+
+# ---- model: shape, appearance and combined models + tracking calibration -------------
+def plan_model(b: Build) -> list[Job]:
+    labels = [(f.name, b.sha(f)) for f in sorted(b.calibration.iterdir())
+              if f.is_file() and f.name != "montage.png" and not f.name.startswith(".")]
+    det, det_sha = _detector(b)
+    key = job_key("model/1", labels, det_sha, b.options.model)
+    return [Job("model", key, tasks.build_model,
+                (str(b.calibration), str(b.base_model), det, b.options.model),
+                (b.base_model,))]
+
+
+def finish_model(b: Build) -> dict:
+    return {"model_id": _info(b, "model")["model_id"]}
+
+
+# ---- per clip: track (needs the model) and align (does not) ---------------------------
+def _drop_orphans(folder: Path, suffix: str, names: set[str]) -> None:
+    for f in sorted(folder.glob(f"*{suffix}")):
+        if f.stem not in names:
+            log.warning("%s: not a clip of the corpus any more: removed", f)
+            f.unlink()
+
+
+def _track_jobs(b: Build, clips, folder: Path, model: Path, model_id: str) -> list[Job]:
+    o = b.options
+    det, det_sha = _detector(b)
+    folder.mkdir(parents=True, exist_ok=True)
+    _drop_orphans(folder, ".npz", {c.name for c in clips})
+    jobs = []
+    for c in clips:
+        out = folder / f"{c.name}.npz"
+        key = job_key("track/1", b.sha(c.video), model_id, det_sha, o.algorithm, o.min_frames)
+        jobs.append(Job(c.name, key, tasks.track, (str(c.video), str(out), str(model),
+                        model_id, det, o.algorithm, o.min_frames), (out,)))
+    return jobs
+
+
+def tracking_model(b: Build) -> tuple[Path, str]:
+    """The model the final tracks, the codebook and the coding use: refined, or as built."""
+    if b.options.refine:
+        return b.refined, b.results["refine"]["model_id"]
+    return b.base_model, b.results["model"]["model_id"]
+
+
+# ---- refine: the appearance re-fitted on tracked frames + the mouth detail bank -------
+def plan_draft(b: Build) -> list[Job]:
+    """Tracks of the built model, on the clips the refinement learns from."""
+    if not b.options.refine:
+        return []
+    clips = [c for c in b.clips if c.name not in set(b.options.refine_exclude)]
+    return _track_jobs(b, clips, b.drafts, b.base_model, b.results["model"]["model_id"])
+
+
+def plan_refine(b: Build) -> list[Job]:
+    o = b.options
+    if not o.refine:
+        return []
+    det, det_sha = _detector(b)
+    key = job_key("refine/1", b.results["model"]["model_id"], _hashes(b, "draft"), det_sha,
+                  o.refine_options)
+    return [Job("refine", key, tasks.refine_model,
+                (str(b.base_model), str(b.corpus), str(b.drafts), str(b.calibration),
+                 str(b.refined), det, o.refine_options), (b.refined,))]
+
+
+def finish_refine(b: Build) -> dict:
+    if not b.options.refine:
+        return {"refined": False}
+    return {"refined": True, "model_id": _info(b, "refine")["model_id"],
+            "clips": len(b.done("draft"))}
+
+
+def plan_track(b: Build) -> list[Job]:
+    return _track_jobs(b, b.clips, b.tracks, *tracking_model(b))
+
+
+def finish_track(b: Build, stage: str = "track") -> dict:
+    ok = [r["info"] for r in b.done(stage).values()]
+    fps = sorted({i["fps"] for i in ok})
+    if len(fps) > 1:
+        log.warning("the clips' frame rates differ (%s): the codebook will refuse them", fps)
+    return {"tracked": len(ok), "frames": sum(i["frames"] for i in ok),
+            "lost_frames": sum(i["lost"] for i in ok), "fps": fps[0] if fps else None}
+
+
+def plan_align(b: Build) -> list[Job]:
+    from vsynth.speech.batch import find_clips
+
+    words = {c.name: c.align for c in find_clips(b.corpus)}
+    b.alignments.mkdir(parents=True, exist_ok=True)
+    _drop_orphans(b.alignments, ".TextGrid", {c.name for c in b.clips})
+    jobs = []
+    for c in b.clips:
+        out = b.alignments / f"{c.name}.TextGrid"
+        txt = words.get(c.name) or c.video.with_suffix(".txt")
+        transcript = b.sha(txt) if txt.is_file() else None  # else the GRID name spells it
+        key = job_key("align/1", c.name, b.sha(c.video), transcript, b.options.constrain)
+        jobs.append(Job(c.name, key, tasks.align,
+                        (c.name, str(c.video), str(words[c.name]) if words.get(c.name)
+                         else None, str(b.alignments), b.options.constrain), (out,)))
+    return jobs
+
+
+def finish_align(b: Build) -> dict:
+    return {"aligned": len(b.done("align"))}
+
+
+# ---- codebook: trajectories + phone units + similarity --------------------------------
+def _hashes(b: Build, stage: str) -> list:
+    return sorted((k, sorted(r["outputs"].values())) for k, r in b.done(stage).items())
+
+
+def plan_codebook(b: Build) -> list[Job]:
+    o = b.options
+    model, model_id = tracking_model(b)
+    key = job_key("codebook/1", model_id, _hashes(b, "track"), _hashes(b, "align"),
+                  o.max_lost, o.nu, o.float16)
+    return [Job("codebook", key, tasks.build_codebook,
+                (str(b.tracks), str(b.alignments), str(model), str(b.base_codebook),
+                 o.max_lost, o.nu, o.float16), (b.base_codebook,))]
+
+
+def finish_codebook(b: Build) -> dict:
+    i = _info(b, "codebook")
+    return {k: i[k] for k in ("codebook_id", "sentences", "units", "fps", "skipped")}
+
+
+# ---- learn: the learned synthesis model, trained on the codebook's sentences ---------
+def plan_learn(b: Build) -> list[Job]:
+    o = b.options
+    model, model_id = tracking_model(b)
+    key = job_key("learn/1", model_id, b.results["codebook"]["codebook_id"], o.learn,
+                  o.learn_grid, o.float16)
+    return [Job("learn", key, tasks.learn_codebook,
+                (str(b.base_codebook), str(model), str(b.codebook), o.learn, o.learn_grid,
+                 o.float16), (b.codebook,))]
+
+
+def finish_learn(b: Build) -> dict:
+    i = _info(b, "learn")
+    learned = i.get("learned") or {}
+    return {"codebook_id": i["codebook_id"], "learned": bool(learned),
+            "default_mode": learned.get("default_mode")}
+
+
+# ---- stream coding: the link's decorrelating transform, fitted on the tracks ----------
+def _coding_tracks(b: Build) -> dict[str, dict]:
+    """The tracks the codebook may use (no more than max_lost lost), less the excluded.
+
+    They do not wait for the alignments, so the fit runs beside the last alignments."""
+    o = b.options
+    return {n: r for n, r in sorted(b.done("track").items())
+            if r["info"]["lost"] <= o.max_lost * r["info"]["frames"]
+            and n not in set(o.coding_exclude)}
+
+
+def plan_coding(b: Build) -> list[Job]:
+    o = b.options
+    chosen = _coding_tracks(b)
+    tracks = [b.tracks / f"{n}.npz" for n in chosen]
+    options = {**o.coding, "fps": b.results["track"]["fps"], "float16": o.float16}
+    model, model_id = tracking_model(b)
+    key = job_key("coding/1", model_id,
+                  [(n, sorted(r["outputs"].values())) for n, r in chosen.items()], options)
+    return [Job("coding", key, tasks.fit_coding,
+                (str(model), [str(t) for t in tracks], str(b.model), options),
+                (b.model,))]
+
+
+def finish_coding(b: Build) -> dict:
+    i = _info(b, "coding")
+    return {"model_id": i["model_id"], "table_hash": i["table_hash"], "build": i["build"],
+            "tracks": len(_coding_tracks(b))}
+
+
+STAGES = [
+    Stage("calibrate", plan_calibrate, finish_calibrate, priority=10),
+    Stage("model", plan_model, finish_model, after=("calibrate",), priority=10),
+    Stage("align", plan_align, finish_align, per_clip=True),
+    Stage("draft", plan_draft, functools.partial(finish_track, stage="draft"),
+          after=("model",), priority=1, per_clip=True),
+    Stage("refine", plan_refine, finish_refine, after=("model", "draft"), priority=10),
+    Stage("track", plan_track, finish_track, after=("refine",), priority=1, per_clip=True),
+    Stage("codebook", plan_codebook, finish_codebook, after=("refine", "track", "align"),
+          priority=10),
+    Stage("learn", plan_learn, finish_learn, after=("refine", "codebook"), priority=10),
+    Stage("coding", plan_coding, finish_coding, after=("refine", "track"), priority=10),
+]
