@@ -2,7 +2,7 @@
 """Rendering fidelity: real tracked frames drawn back into their own video, against the video.
 
     python tools/bench/render_fidelity.py --data ../shared/data/grid_s1 [--model M.npz] \\
-        [--tracks DIR] [--clips 10] [--baseline-model OLD.npz] [--out DIR]
+        [--tracks DIR] [--clips 10] [--baseline-model OLD.npz] [--out DIR] [--sheet PNG]
 
 The clips are those of DATA the model never saw (neither its labelled frames' clips nor the
 clips its appearance was refined on), the first ``--clips`` of them. Each is tracked with
@@ -44,6 +44,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from vsynth.corpus import list_clips  # noqa: E402
+from vsynth.evaluate.sheet import write_png  # noqa: E402
 from vsynth.evaluate.stream.metrics import MOUTH, box_from_points, psnr  # noqa: E402
 from vsynth.fit import FaceDetector, Tracker, make_fitter  # noqa: E402
 from vsynth.fit.trackfile import Track, load_track, save_track  # noqa: E402
@@ -142,6 +143,31 @@ def quality(model, clips_frames, tracks, old: bool) -> dict:
             "mouth_psnr_y_db": pooled(mse_m), "face_psnr_y_db": pooled(mse_f)}
 
 
+def mouth_sheet(model, clips_frames, tracks, per_clip: int = 2, zoom: int = 3) -> np.ndarray:
+    """Mouths side by side, one row per frame: source | previous renderer | this renderer.
+
+    The frames are each clip's most open mouths (largest lip gap, iBUG 62/66), so the
+    rows show where softness shows most. Returns an (R*h, 3*w, 3) uint8 image.
+    """
+    r, rows = Renderer(model), []
+    for frames, tr in zip(clips_frames, tracks, strict=True):
+        ok = np.flatnonzero(tr.converged)
+        gap = tr.landmarks[ok, 66, 1] - tr.landmarks[ok, 62, 1]
+        box = box_from_points(tr.landmarks[ok][:, MOUTH], frames.shape[1:3], margin=0,
+                              min_margin=4)
+        x0, y0, x1, y1 = box
+        for i in ok[np.argsort(-gap)[:per_clip]]:
+            cells = [frames[i]] + [draw(model, r, frames[i], tr.params[i], old)
+                                   for old in (True, False)]
+            rows.append(np.concatenate(
+                [cv2.resize(c[y0:y1, x0:x1], None, fx=zoom, fy=zoom,
+                            interpolation=cv2.INTER_NEAREST) for c in cells], 1))
+    w = max(row.shape[1] for row in rows)
+    return np.concatenate([cv2.copyMakeBorder(row, 0, 2, 0, w - row.shape[1],
+                                              cv2.BORDER_CONSTANT, value=(255, 255, 255))
+                           for row in rows], 0)
+
+
 def render_fps(model, tracks, size, repeats: int = 3) -> float:
     """Frames per second of CPU (one thread) drawing the tracks at ``size`` (H, W)."""
     params = np.concatenate([t.params[t.converged] for t in tracks])[:300]
@@ -165,6 +191,8 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline-model", type=Path, default=None)
     ap.add_argument("--detector", type=Path, default=None, help="YuNet .onnx (default Haar)")
     ap.add_argument("--out", type=Path, default=None, help="work folder (default: a temp one)")
+    ap.add_argument("--sheet", type=Path, default=None,
+                    help="write a PNG of mouths: source | previous renderer | this one")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     model = load_model(args.model or default_model_path())
@@ -187,6 +215,8 @@ def main(argv=None) -> int:
         base = quality(base_model, frames, btracks, old=False)
         result["baseline_model_id"] = base_model.model_id
     result.update({f"baseline_{k}": v for k, v in base.items()})
+    if args.sheet:
+        write_png(args.sheet, mouth_sheet(model, frames[:5], tracks[:5]))
     result["render_fps_360x288"] = render_fps(model, tracks, (288, 360))
     result["render_fps_720x576"] = render_fps(model, tracks, (576, 720))
     result["load_avg"] = os.getloadavg()[0]
