@@ -7,8 +7,9 @@ order:
 ``transform``  :class:`StreamCoding` -- parameters <-> decorrelated codec coordinates and
                the table over them; :func:`coding_for_model` (both ends of a link)
 ``coder``      :class:`FrameEncoder` / :class:`FrameDecoder` -- frames <-> coded bytes
-``packet``     the msgpack schema ``[version, kind, seq, timestamp_ms, payload]``
-``auth``       :class:`Authenticator` (truncated HMAC-SHA256), :class:`ReplayWindow`
+``packet``     the wire format: 2-byte FRAMES headers, versioned control packets
+``auth``       :class:`Authenticator` (session-bound truncated HMAC-SHA256 tags),
+               :class:`ReplayWindow`
 ``framing``    COBS + CRC-16 framing for byte streams, :class:`Deframer`
 ``stream``     :class:`Sender` / :class:`Receiver` state machines (handshake, loss)
 ``playout``    :class:`PlayoutBuffer` concealment
@@ -19,7 +20,7 @@ Wiring (sketch)::
     table = coding.table                             # its hash travels in HELLO
 
     # capture box                                  # receiver
-    tx = Sender(table, auth=auth, bundle=4)          rx = Receiver(table, auth=auth)
+    tx = Sender(table, auth=auth, bundle=6)          rx = Receiver(table, auth=auth)
     for params in tracker:                           for pkt in link.recv(0.01):
         z = coding.forward(params)                       for ev in rx.feed_datagram(pkt):
         for pkt in tx.push(z):                               if isinstance(ev, FramesEvent):
@@ -35,7 +36,7 @@ whose numpy rounded a float32 step differently refuse each other rather than dec
 garbage.
 """
 
-from vsynth.codec.auth import Authenticator, AuthError, ReplayWindow, initial_seq, parse_key
+from vsynth.codec.auth import Authenticator, AuthError, ReplayWindow, parse_key, tag_length
 from vsynth.codec.coder import (
     MAX_BUNDLE,
     FrameDecoder,
@@ -46,8 +47,11 @@ from vsynth.codec.coder import (
 from vsynth.codec.framing import Deframer, cobs_decode, cobs_encode, crc16, frame
 from vsynth.codec.packet import (
                                MAX_PACKET,
+                               MAX_WIRE_BUNDLE,
+                               NO_NONCE,
                                PACKET_VERSION,
                                STATUS_CODES,
+                               Challenge,
                                Frames,
                                Hello,
                                KeyframeRequest,
@@ -56,10 +60,20 @@ from vsynth.codec.packet import (
                                PacketVersionError,
                                Status,
                                pack_packet,
+                               peek,
+                               sanitise,
                                unpack_packet,
 )
 from vsynth.codec.playout import PlayoutBuffer, PlayoutState
-from vsynth.codec.stream import Event, FramesEvent, LossEvent, Receiver, Sender, StatusEvent
+from vsynth.codec.stream import (
+    Event,
+    FramesEvent,
+    LossEvent,
+    Receiver,
+    Sender,
+    StatusEvent,
+    context,
+)
 from vsynth.codec.synthetic import smooth_trajectory
 from vsynth.codec.table import CODEC_VERSION, CodecTable
 from vsynth.codec.transform import StreamCoding, coding_for_model
@@ -67,11 +81,12 @@ from vsynth.codec.transform import StreamCoding, coding_for_model
 __all__ = [
     "CODEC_VERSION", "CodecTable", "StreamCoding", "coding_for_model",
     "FrameEncoder", "FrameDecoder", "encode_track", "measure_bits", "MAX_BUNDLE",
-    "PACKET_VERSION", "MAX_PACKET", "STATUS_CODES", "Kind", "Packet", "Hello", "Frames",
-    "KeyframeRequest", "Status", "PacketVersionError", "pack_packet", "unpack_packet",
-    "AuthError", "Authenticator", "ReplayWindow", "parse_key", "initial_seq",
+    "PACKET_VERSION", "MAX_PACKET", "MAX_WIRE_BUNDLE", "NO_NONCE", "STATUS_CODES", "Kind",
+    "Packet", "Hello", "Frames", "KeyframeRequest", "Status", "Challenge",
+    "PacketVersionError", "pack_packet", "unpack_packet", "peek", "sanitise",
+    "AuthError", "Authenticator", "ReplayWindow", "parse_key", "tag_length",
     "Deframer", "frame", "cobs_encode", "cobs_decode", "crc16",
-    "Sender", "Receiver", "Event", "FramesEvent", "StatusEvent", "LossEvent",
+    "Sender", "Receiver", "context", "Event", "FramesEvent", "StatusEvent", "LossEvent",
     "PlayoutBuffer", "PlayoutState",
     "smooth_trajectory",
 ]

@@ -1,13 +1,33 @@
-"""Packet authentication: a truncated HMAC-SHA256 tag and a replay window.
+"""Packet authentication: truncated HMAC-SHA256 tags bound to a session, a replay window.
 
-With a pre-shared key every packet travels as ``packet + tag`` where
-``tag = HMAC-SHA256(key, b"vsynth-link-1" + role + packet)[:tag_len]`` and ``role`` is
-``b"S"`` for packets from the sender, ``b"R"`` for packets from the receiver (so a packet
-cannot be reflected back to its origin).  The tag is checked (constant time) before the
-packet is parsed.  After parsing, :class:`ReplayWindow` rejects any sequence number seen
-before or older than the window.  Senders start their sequence numbers at the wall clock
-in microseconds (:func:`initial_seq`), so a restarted sender's packets are newer than
-everything it sent before.
+With a pre-shared key every packet travels as ``packet + tag`` where::
+
+    tag = HMAC-SHA256(key, b"vsynth-link-2" + role + context + packet)[:n]
+
+``role`` is ``b"S"`` for packets from the sender and ``b"R"`` for packets from the
+receiver (a packet cannot be reflected back to its origin); ``context`` is what the
+packet does not carry in full but the receiver knows: the session id and the full
+64-bit counter (:mod:`vsynth.codec.stream` builds it), so a packet of an old session, or
+one whose counter the receiver reconstructs differently, fails the check.  The tag is
+checked (constant time) before the packet is parsed.
+
+Tag lengths (:func:`tag_length`):
+
+* FRAMES carry a **4-byte** tag.  They are most of the traffic (a 16-byte tag at 4
+  packets a second would cost 512 bit/s, about 40% of the stream), and a forged FRAMES
+  packet buys little: it is accepted with probability 2**-32 per attempt -- at the
+  ~200 shortest packets/s a 19200-baud line carries, one success in ~8 months on
+  average; under a 100 Mbit/s LAN flood (~1.5e5 packets/s), one in ~8 hours -- and a success shows one
+  bundle (<= 8 frames, 0.3 s) of wrong face until the next frame, gains no session, no
+  reply address and no key material (the key is never exposed by a tag).
+* Control packets (HELLO, STATUS, KEYFRAME_REQUEST, CHALLENGE) carry a **16-byte** tag:
+  they start sessions, set the reply address or carry text, and they are rare, so
+  full-strength tags cost almost nothing.
+
+:class:`ReplayWindow` rejects any control sequence number seen before or older than the
+window; FRAMES are refused unless their first index is at or after the next frame the
+receiver expects.  Counters start at zero in every session: no wall clock is used, so
+a clock stepped back changes nothing.
 """
 
 from __future__ import annotations
@@ -16,15 +36,16 @@ import base64
 import binascii
 import hashlib
 import hmac
-import time
 
 from vsynth.errors import CodecError
 
-__all__ = ["AuthError", "Authenticator", "ReplayWindow", "parse_key", "initial_seq",
-           "MIN_KEY_BYTES"]
+__all__ = ["AuthError", "Authenticator", "ReplayWindow", "parse_key", "tag_length",
+           "MIN_KEY_BYTES", "FRAMES_TAG", "CONTROL_TAG"]
 
 MIN_KEY_BYTES = 16
-_DOMAIN = b"vsynth-link-1"
+_DOMAIN = b"vsynth-link-2"
+FRAMES_TAG = 4
+CONTROL_TAG = 16
 
 
 class AuthError(CodecError):
@@ -49,9 +70,9 @@ def parse_key(text: str) -> bytes:
     return key
 
 
-def initial_seq() -> int:
-    """A first sequence number newer than any earlier run's: wall-clock microseconds."""
-    return time.time_ns() // 1000
+def tag_length(packet: bytes) -> int:
+    """Tag bytes a packet carries: :data:`FRAMES_TAG` for FRAMES, else :data:`CONTROL_TAG`."""
+    return FRAMES_TAG if packet and packet[0] & 0x80 else CONTROL_TAG
 
 
 class Authenticator:
@@ -63,39 +84,36 @@ class Authenticator:
         At least 16 bytes.
     role : {"sender", "receiver"}
         This end's role; packets are verified as coming from the other role.
-    tag_len : int
-        Bytes of HMAC-SHA256 kept (8 to 32).
     """
 
-    def __init__(self, key: bytes, role: str = "sender", tag_len: int = 8) -> None:
+    def __init__(self, key: bytes, role: str = "sender") -> None:
         if len(key) < MIN_KEY_BYTES:
             raise CodecError(f"link key: {len(key)} bytes, at least {MIN_KEY_BYTES} required")
         if role not in ("sender", "receiver"):
             raise ValueError("role must be 'sender' or 'receiver'")
-        if not 8 <= tag_len <= 32:
-            raise ValueError("tag_len must be 8..32")
         self._key = bytes(key)
-        self.tag_len = tag_len
         self._mine = b"S" if role == "sender" else b"R"
         self._theirs = b"R" if role == "sender" else b"S"
 
-    def _tag(self, role: bytes, packet: bytes) -> bytes:
-        return hmac.new(self._key, _DOMAIN + role + packet, hashlib.sha256).digest()[
-            :self.tag_len]
+    def _tag(self, role: bytes, context: bytes, packet: bytes) -> bytes:
+        return hmac.new(self._key, _DOMAIN + role + context + packet,
+                        hashlib.sha256).digest()[:tag_length(packet)]
 
-    def sign(self, packet: bytes) -> bytes:
+    def sign(self, packet: bytes, context: bytes = b"") -> bytes:
         """Return ``packet + tag``."""
-        return bytes(packet) + self._tag(self._mine, bytes(packet))
+        packet = bytes(packet)
+        return packet + self._tag(self._mine, context, packet)
 
-    def verify(self, data: bytes) -> bytes:
+    def verify(self, data: bytes, context: bytes = b"") -> bytes:
         """Return the packet inside ``data`` or raise :class:`AuthError`."""
         data = bytes(data)
-        if len(data) <= self.tag_len:
+        n = tag_length(data)
+        if len(data) <= n:
             raise AuthError(f"packet of {len(data)} bytes is too short to carry a tag")
-        body, tag = data[:-self.tag_len], data[-self.tag_len:]
-        if not hmac.compare_digest(tag, self._tag(self._theirs, body)):
-            raise AuthError("packet authentication failed (forged, corrupted, or a "
-                            "different key)")
+        body, tag = data[:-n], data[-n:]
+        if not hmac.compare_digest(tag, self._tag(self._theirs, context, body)):
+            raise AuthError("packet authentication failed (forged, corrupted, replayed "
+                            "from another session, or a different key)")
         return body
 
 

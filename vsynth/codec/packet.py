@@ -1,29 +1,42 @@
-"""The packet schema: ``[version, kind, seq, timestamp_ms, payload]`` in msgpack.
+"""The packet format (version 2): a compact binary header, msgpack control payloads.
 
-=================  ==================================================================
-field              meaning
-=================  ==================================================================
-version            :data:`PACKET_VERSION`; anything else is refused
-kind               :class:`Kind`
-seq                packet sequence number, ``0 <= seq < 2**64`` (the replay window's key)
-timestamp_ms       sender clock in ms modulo ``2**32``
-payload            per kind, below
-=================  ==================================================================
+Every byte of a FRAMES packet is overhead on a ~1.2 kbit/s stream, so FRAMES carry a
+two-byte header; the rare control packets keep a versioned header and a msgpack payload.
 
-Payloads (declared as data in :data:`SCHEMA`):
+FRAMES (frames flow: the only packets while the stream runs)::
 
-* HELLO ``{"codec": int, "model": str, "table": bin(8), "fps": float, "n": int,
-  "session": int}`` -- codec version, model id, codec table hash, frame rate, number of
-  parameters, and a sender session id (new on every sender start).
-* FRAMES ``[first_index, n_frames, keymask, back, data]`` -- ``n_frames`` consecutive
-  coded frames from frame number ``first_index``; bit ``i`` of ``keymask`` marks a
-  keyframe; the first frame is predicted from frame ``first_index - 1 - back`` (0 normally,
-  more after a loss recovery; ignored when frame 0 is a keyframe).
+    byte 0   1 K T 0 B n n n      bit 7 = 1: FRAMES; K: the first frame is a keyframe
+                                  (keyframes only start bundles); T: a 16-bit timestamp
+                                  follows; bit 4 = 0 (a version-1 msgpack packet,
+                                  0x95, has it set and is recognised); B: a back-reference
+                                  follows; nnn = frame count - 1 (1..8 frames)
+    byte 1   first frame index modulo 256 (the receiver reconstructs the full index as
+             the one nearest the index it expects; the tag covers the full index)
+    [2 bytes timestamp_ms modulo 2**16, big-endian]   when T
+    [varint back]                                     when B
+    range-coded frames
+
+Control packets (HELLO, KEYFRAME_REQUEST, STATUS, CHALLENGE)::
+
+    byte 0   0 v v v k k k k      vvv = :data:`PACKET_VERSION`, kkkk = :class:`Kind`
+    [8 bytes session id]          HELLO only (read before the tag is checked)
+    varint   control sequence number (per session, from 0)
+    msgpack  payload, per kind (declared in :data:`SCHEMA`)
+
+Payloads:
+
+* HELLO ``{"codec", "model", "table": bin(8), "fps", "n", "nonce": bin(8), "next": int}``
+  -- codec version, model id, codec table hash, frame rate, parameter count, the
+  receiver's challenge being answered (zeros: none yet) and the next frame index.
 * KEYFRAME_REQUEST ``{"last": int, "why": str}`` -- last frame decoded (-1: none).
-* STATUS ``{"code": str, "text": str}`` -- one of :data:`STATUS_CODES` and a message.
+* STATUS ``{"code": str, "text": str}`` -- one of :data:`STATUS_CODES` and a message; the
+  text is sanitised on reading (:func:`sanitise`: control characters escaped).
+* CHALLENGE ``{"nonce": bin(8)}`` -- a receiver's random challenge; the sender's next
+  HELLO echoes it, which proves that HELLO is fresh (:mod:`vsynth.codec.stream`).
 
-:func:`unpack_packet` is bounded (every msgpack length limit is set from the packet size)
-and validates every field; it raises :class:`~vsynth.errors.CodecError` on anything else.
+Varints are LEB128 (7 bits a byte).  :func:`unpack_packet` is bounded (every msgpack limit
+is set from the packet size) and validates every field; it raises
+:class:`~vsynth.errors.CodecError` on anything else.
 """
 
 from __future__ import annotations
@@ -36,14 +49,17 @@ import msgpack
 
 from vsynth.errors import CodecError
 
-__all__ = ["PACKET_VERSION", "MAX_PACKET", "STATUS_CODES", "SCHEMA", "Kind", "Packet",
-           "Hello", "Frames", "KeyframeRequest", "Status", "PacketVersionError",
-           "pack_packet", "unpack_packet"]
+__all__ = ["PACKET_VERSION", "MAX_PACKET", "MAX_WIRE_BUNDLE", "STATUS_CODES", "SCHEMA",
+           "NO_NONCE", "Kind", "Packet", "Hello", "Frames", "KeyframeRequest", "Status",
+           "Challenge", "PacketVersionError", "pack_packet", "unpack_packet", "peek",
+           "nearest_index", "sanitise", "is_frames"]
 
-PACKET_VERSION = 1
-MAX_PACKET = 1024          # bytes of one packet (msgpack + optional tag)
+PACKET_VERSION = 2
+MAX_PACKET = 1024          # bytes of one packet (header + payload + tag)
+MAX_WIRE_BUNDLE = 8        # frames a FRAMES packet carries at most (3 bits)
+NO_NONCE = bytes(8)        # HELLO before any challenge
 _MAX_STR = 200
-_U64 = (1 << 64) - 1       # largest uint64
+_U64 = (1 << 64) - 1
 _U32 = (1 << 32) - 1
 
 STATUS_CODES = ("ok", "no_camera", "tracking_lost", "sender_stopping", "model_mismatch",
@@ -56,6 +72,7 @@ class Kind(IntEnum):
     FRAMES = 2
     KEYFRAME_REQUEST = 3
     STATUS = 4
+    CHALLENGE = 5
 
 
 class PacketVersionError(CodecError):
@@ -70,6 +87,8 @@ class Hello:
     fps: float
     n_params: int
     session: int
+    nonce: bytes = NO_NONCE
+    next_index: int = 0
 
 
 @dataclass(frozen=True)
@@ -94,28 +113,120 @@ class Status:
 
 
 @dataclass(frozen=True)
+class Challenge:
+    nonce: bytes
+
+
+@dataclass(frozen=True)
 class Packet:
-    """One decoded packet; ``payload`` is a :class:`Hello`, :class:`Frames`, ... ."""
+    """One decoded packet; ``payload`` is a :class:`Hello`, :class:`Frames`, ... .
+
+    ``seq`` is the first frame index for FRAMES and the control sequence number otherwise;
+    ``timestamp_ms`` (FRAMES only, optional) is the sender clock modulo ``2**16``.
+    """
 
     kind: Kind
     seq: int
-    timestamp_ms: int
     payload: Any
+    timestamp_ms: int | None = None
     version: int = PACKET_VERSION
 
 
-# Declared wire format: kind -> (container, [(key or position, type, bounds)]).
+# Declared control payloads: kind -> [(key, type, bounds)] of a msgpack map.
 SCHEMA = {
-    Kind.HELLO: ("map", [("codec", int, (0, _U32)), ("model", str, _MAX_STR),
-                         ("table", bytes, (8, 8)), ("fps", float, (0.0, 1000.0)),
-                         ("n", int, (1, 4096)), ("session", int, (0, _U64))]),
-    Kind.FRAMES: ("array", [(0, int, (0, _U64)), (1, int, (1, 64)), (2, int, (0, _U64)),
-                            (3, int, (0, 4096)), (4, bytes, (0, MAX_PACKET))]),
-    Kind.KEYFRAME_REQUEST: ("map", [("last", int, (-1, _U64)), ("why", str, _MAX_STR)]),
-    Kind.STATUS: ("map", [("code", str, _MAX_STR), ("text", str, _MAX_STR)]),
+    Kind.HELLO: [("codec", int, (0, _U32)), ("model", str, _MAX_STR), ("table", bytes, (8, 8)),
+                 ("fps", float, (0.0, 1000.0)), ("n", int, (1, 4096)),
+                 ("nonce", bytes, (8, 8)), ("next", int, (0, _U64))],
+    Kind.KEYFRAME_REQUEST: [("last", int, (-1, _U64)), ("why", str, _MAX_STR)],
+    Kind.STATUS: [("code", str, _MAX_STR), ("text", str, _MAX_STR)],
+    Kind.CHALLENGE: [("nonce", bytes, (8, 8))],
 }
-_CLASSES = {Kind.HELLO: Hello, Kind.FRAMES: Frames, Kind.KEYFRAME_REQUEST: KeyframeRequest,
-            Kind.STATUS: Status}
+
+
+def sanitise(text: str) -> str:
+    """``text`` with every non-printable character escaped (``\\n``, ``\\x1b``, ...), so
+    text from the wire cannot forge log lines or terminal sequences."""
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                   for c in text)
+
+
+def nearest_index(low: int, expected: int, bits: int = 8) -> int:
+    """The non-negative integer with low ``bits`` bits ``low`` nearest ``expected``."""
+    m = 1 << bits
+    cand = expected - (expected % m) + low
+    if cand - expected > m // 2:
+        cand -= m
+    elif expected - cand >= m // 2:
+        cand += m
+    return cand if cand >= 0 else cand + m
+
+
+def _varint(v: int) -> bytes:
+    out = bytearray()
+    while True:
+        b = v & 0x7F
+        v >>= 7
+        out.append(b | (0x80 if v else 0))
+        if not v:
+            return bytes(out)
+
+
+def _read_varint(data: bytes, i: int) -> tuple[int, int]:
+    v = shift = 0
+    while True:
+        if i >= len(data) or shift > 63:
+            raise CodecError("packet header: truncated or oversized varint")
+        b = data[i]
+        i += 1
+        v |= (b & 0x7F) << shift
+        shift += 7
+        if not b & 0x80:
+            return v, i
+
+
+def is_frames(data: bytes) -> bool:
+    """Whether ``data`` (non-empty) is a FRAMES packet (decides the tag length)."""
+    return bool(data[0] & 0x80)
+
+
+def peek(data: bytes) -> tuple[Kind, int, int | None, int]:
+    """Read a packet's header only (before its tag is checked).
+
+    Returns
+    -------
+    kind : Kind
+    counter : int
+        FRAMES: the first frame index modulo 256; control packets: the full sequence
+        number.
+    session : int or None
+        The session id of a HELLO.
+    offset : int
+        Where the header ends.
+    """
+    n = len(data)
+    if not 2 <= n <= MAX_PACKET:
+        raise CodecError(f"packet of {n} bytes (allowed 2..{MAX_PACKET})")
+    b0 = data[0]
+    if b0 & 0x80:
+        if b0 & 0x10:
+            if b0 == 0x95 and data[1] == 1:
+                raise PacketVersionError("packet format version 1 (this receiver speaks "
+                                         f"version {PACKET_VERSION})")
+            raise CodecError("FRAMES header: reserved bit set")
+        return Kind.FRAMES, data[1], None, 2
+    version, kind = (b0 >> 4) & 7, b0 & 0x0F
+    if version != PACKET_VERSION:
+        raise PacketVersionError(f"packet format version {version} (this receiver speaks "
+                                 f"version {PACKET_VERSION})")
+    if kind not in SCHEMA:
+        raise CodecError(f"unknown packet kind {kind}")
+    i, session = 1, None
+    if kind == Kind.HELLO:
+        if n < 9:
+            raise CodecError("HELLO header truncated")
+        session, i = int.from_bytes(data[1:9], "big"), 9
+    seq, i = _read_varint(data, i)
+    return Kind(kind), seq, session, i
 
 
 def _check(name: str, v: Any, typ: type, bounds: Any) -> Any:
@@ -136,51 +247,77 @@ def _check(name: str, v: Any, typ: type, bounds: Any) -> Any:
     return v
 
 
-def _payload_to_wire(kind: Kind, p: Any) -> Any:
+def _control_to_wire(kind: Kind, p: Any) -> dict:
     if kind == Kind.HELLO:
         return {"codec": p.codec_version, "model": p.model_id, "table": bytes(p.table_hash),
-                "fps": float(p.fps), "n": p.n_params, "session": p.session}
-    if kind == Kind.FRAMES:
-        return [p.first_index, p.n_frames, p.keymask, p.back, bytes(p.data)]
+                "fps": float(p.fps), "n": p.n_params, "nonce": bytes(p.nonce),
+                "next": p.next_index}
     if kind == Kind.KEYFRAME_REQUEST:
         return {"last": p.last_index, "why": p.reason}
-    return {"code": p.code, "text": p.text}
+    if kind == Kind.STATUS:
+        return {"code": p.code, "text": p.text}
+    return {"nonce": bytes(p.nonce)}
 
 
-def _payload_from_wire(kind: Kind, w: Any) -> Any:
-    container, fields = SCHEMA[kind]
-    if container == "map":
-        if type(w) is not dict or set(w) != {f[0] for f in fields}:
-            got = sorted(map(str, w)) if isinstance(w, dict) else type(w).__name__
-            raise CodecError(f"{kind.name} payload: expected keys "
-                             f"{sorted(f[0] for f in fields)}, got {got}")
-        vals = [_check(k, w[k], t, b) for k, t, b in fields]
-    else:
-        if type(w) is not list or len(w) != len(fields):
-            raise CodecError(f"{kind.name} payload: expected an array of {len(fields)}")
-        vals = [_check(f"{kind.name}[{i}]", w[i], t, b) for i, t, b in fields]
-    obj = _CLASSES[kind](*vals)
-    if kind == Kind.FRAMES and obj.keymask >= 1 << obj.n_frames:
-        raise CodecError("FRAMES: keyframe mask has bits beyond the frame count")
-    if kind == Kind.FRAMES and (obj.back != 0 if obj.keymask & 1
-                                else obj.back > obj.first_index - 1):
-        raise CodecError("FRAMES: reference frame out of range")
-    if kind == Kind.STATUS and obj.code not in STATUS_CODES:
-        raise CodecError(f"STATUS: unknown code {obj.code!r:.40}")
-    return obj
+def _control_from_wire(kind: Kind, w: Any, session: int | None) -> Any:
+    fields = SCHEMA[kind]
+    if type(w) is not dict or set(w) != {f[0] for f in fields}:
+        got = sorted(map(str, w)) if isinstance(w, dict) else type(w).__name__
+        raise CodecError(f"{kind.name} payload: expected keys "
+                         f"{sorted(f[0] for f in fields)}, got {got}")
+    v = {k: _check(k, w[k], t, b) for k, t, b in fields}
+    if kind == Kind.HELLO:
+        return Hello(v["codec"], v["model"], v["table"], v["fps"], v["n"], session,
+                     v["nonce"], v["next"])
+    if kind == Kind.KEYFRAME_REQUEST:
+        return KeyframeRequest(v["last"], v["why"])
+    if kind == Kind.STATUS:
+        if v["code"] not in STATUS_CODES:
+            raise CodecError(f"STATUS: unknown code {sanitise(v['code'])!r:.40}")
+        return Status(v["code"], sanitise(v["text"]))
+    return Challenge(v["nonce"])
 
 
 def pack_packet(pkt: Packet) -> bytes:
     """Serialise ``pkt`` (validating it the way the receiver will)."""
     kind = Kind(pkt.kind)
-    wire = [pkt.version, int(kind), pkt.seq, pkt.timestamp_ms, _payload_to_wire(kind, pkt.payload)]
-    data = msgpack.packb(wire, use_bin_type=True)
+    p = pkt.payload
+    if kind == Kind.FRAMES:
+        if not 1 <= p.n_frames <= MAX_WIRE_BUNDLE or p.keymask not in (0, 1):
+            raise CodecError(f"FRAMES: 1..{MAX_WIRE_BUNDLE} frames, only the first a "
+                             "keyframe")
+        if p.first_index != pkt.seq:
+            raise CodecError("FRAMES: seq must be the first frame index")
+        ts, back = pkt.timestamp_ms, 0 if p.keymask else p.back
+        b0 = 0x80 | (0x40 if p.keymask else 0) | (0x20 if ts is not None else 0) \
+            | (0x08 if back else 0) | (p.n_frames - 1)
+        out = bytearray((b0, p.first_index & 0xFF))
+        if ts is not None:
+            out += (ts & 0xFFFF).to_bytes(2, "big")
+        if back:
+            out += _varint(back)
+        data = bytes(out + p.data)
+    else:
+        head = bytearray(((PACKET_VERSION << 4) | int(kind),))
+        if kind == Kind.HELLO:
+            head += int(p.session).to_bytes(8, "big")
+        data = bytes(head + _varint(pkt.seq) + msgpack.packb(_control_to_wire(kind, p),
+                                                            use_bin_type=True))
+    if len(data) > MAX_PACKET:
+        raise CodecError(f"packet of {len(data)} bytes exceeds {MAX_PACKET}")
     unpack_packet(data)  # the sender never emits what the receiver would refuse
     return data
 
 
-def unpack_packet(data: bytes) -> Packet:
+def unpack_packet(data: bytes, expected_index: int | None = None) -> Packet:
     """Parse and validate one packet (no tag, no framing).
+
+    Parameters
+    ----------
+    data : bytes
+    expected_index : int, optional
+        The frame index the receiver expects next: a FRAMES packet's first index is
+        reconstructed as the one nearest it (default: the low byte as it is).
 
     Raises
     ------
@@ -189,30 +326,31 @@ def unpack_packet(data: bytes) -> Packet:
     CodecError
         Anything malformed.
     """
+    data = bytes(data)
+    kind, counter, session, i = peek(data)
     n = len(data)
-    if not 0 < n <= MAX_PACKET:
-        raise CodecError(f"packet of {n} bytes (allowed 1..{MAX_PACKET})")
+    if kind == Kind.FRAMES:
+        b0 = data[0]
+        ts = back = None
+        if b0 & 0x20:
+            if i + 2 > n:
+                raise CodecError("FRAMES: truncated timestamp")
+            ts, i = int.from_bytes(data[i:i + 2], "big"), i + 2
+        if b0 & 0x08:
+            back, i = _read_varint(data, i)
+            if not 1 <= back <= 4096 or b0 & 0x40:
+                raise CodecError("FRAMES: reference frame out of range")
+        first = counter if expected_index is None else nearest_index(counter, expected_index)
+        if back is not None and back > first - 1:
+            raise CodecError("FRAMES: reference frame out of range")
+        f = Frames(first, (b0 & 7) + 1, 1 if b0 & 0x40 else 0, back or 0, data[i:])
+        return Packet(Kind.FRAMES, first, f, ts)
     try:
-        w = msgpack.unpackb(bytes(data), raw=False, use_list=True, strict_map_key=True,
-                            max_bin_len=n, max_str_len=n,
-                            max_array_len=8, max_map_len=8, max_ext_len=0)
+        w = msgpack.unpackb(data[i:], raw=False, use_list=True, strict_map_key=True,
+                            max_bin_len=n, max_str_len=n, max_array_len=8, max_map_len=8,
+                            max_ext_len=0)
     except (ValueError, TypeError, msgpack.ExtraData, msgpack.FormatError,
             msgpack.StackError, UnicodeDecodeError) as e:
-        raise CodecError(f"packet is not valid msgpack ({type(e).__name__}: {e!s:.80})") from e
-    if type(w) is not list or len(w) != 5:
-        raise CodecError("packet is not a 5-element array [version, kind, seq, timestamp, "
-                         "payload]")
-    version, kind, seq, ts, payload = w
-    if type(version) is not int:
-        raise CodecError(f"packet version {version!r:.40} is not an integer")
-    if version != PACKET_VERSION:
-        raise PacketVersionError(f"packet format version {version} (this receiver speaks "
-                                 f"version {PACKET_VERSION})")
-    if type(kind) is not int or kind not in Kind._value2member_map_:
-        raise CodecError(f"unknown packet kind {kind!r:.40}")
-    kind = Kind(kind)
-    if type(seq) is not int or not 0 <= seq <= _U64:
-        raise CodecError(f"bad sequence number {seq!r:.40}")
-    if type(ts) is not int or not 0 <= ts <= _U32:
-        raise CodecError(f"bad timestamp {ts!r:.40}")
-    return Packet(kind, seq, ts, _payload_from_wire(kind, payload), version)
+        raise CodecError(f"{kind.name} payload is not valid msgpack ({type(e).__name__}: "
+                         f"{e!s:.80})") from e
+    return Packet(kind, counter, _control_from_wire(kind, w, session))

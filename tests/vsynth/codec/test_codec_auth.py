@@ -10,17 +10,20 @@ KEY = bytes(range(32))
 
 def test_sign_verify_and_roles():
     s, r = Authenticator(KEY, "sender"), Authenticator(KEY, "receiver")
-    data = s.sign(b"packet")
-    assert len(data) == len(b"packet") + 8
-    assert r.verify(data) == b"packet"
+    data = s.sign(b"packet", b"ctx")
+    assert len(data) == len(b"packet") + 16            # a control packet: 16-byte tag
+    assert len(s.sign(b"\x85frames")) == 7 + 4         # FRAMES: 4-byte tag
+    assert r.verify(data, b"ctx") == b"packet"
     with pytest.raises(AuthError):
-        s.verify(data)        # a sender refuses its own (reflected) packets
+        r.verify(data, b"other session")
     with pytest.raises(AuthError):
-        r.verify(data[:-1] + bytes([data[-1] ^ 1]))
+        s.verify(data, b"ctx")   # a sender refuses its own (reflected) packets
     with pytest.raises(AuthError):
-        r.verify(b"x" + data[1:])
+        r.verify(data[:-1] + bytes([data[-1] ^ 1]), b"ctx")
     with pytest.raises(AuthError):
-        Authenticator(bytes(32), "receiver").verify(data)
+        r.verify(b"x" + data[1:], b"ctx")
+    with pytest.raises(AuthError):
+        Authenticator(bytes(32), "receiver").verify(data, b"ctx")
     with pytest.raises(AuthError):
         r.verify(b"short")
 

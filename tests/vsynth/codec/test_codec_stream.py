@@ -65,22 +65,22 @@ def test_model_and_table_mismatch_refused_with_clear_status(std, track):
     for other, code in [(CodecTable.build("model-B", std), "model_mismatch"),
                         (CodecTable.build("model-A", std, bitrate=900), "table_mismatch")]:
         r = Receiver(mine)
-        ev = _run(Sender(other), r, track[:20])
+        ev = _run(Sender(other, bundle=1), r, track[:20])
         st = [e for e in ev if isinstance(e, StatusEvent)]
         assert st and st[0].code == code and "model" in st[0].text
         assert not _frames(ev) and r.stats["refused"] == 20
 
 
 def test_frames_before_hello_wait_and_request(table, track):
-    s, r = Sender(table), Receiver(table)
+    s, r = Sender(table, bundle=1), Receiver(table)
     s.hello()                                 # this HELLO is lost
     ev = []
     for f in track[:3]:
         for p in s.push(f):
             ev += r.feed(frame(p))
     assert not _frames(ev) and r.wants_keyframe
-    (req,) = r.replies()
-    for p in s.handle(req):                   # HELLO in reply
+    (challenge,) = r.replies()                # frames of an unknown session: prove it
+    for p in s.handle(challenge):             # HELLO in reply
         ev += r.feed(frame(p))
     for p in s.push(track[3]):                # and a keyframe
         ev += r.feed(frame(p))
@@ -89,7 +89,7 @@ def test_frames_before_hello_wait_and_request(table, track):
 
 def test_loss_triggers_request_and_recovery(table, track):
     clock = Clock()
-    s, r = Sender(table, clock=clock), Receiver(table, clock=clock)
+    s, r = Sender(table, bundle=1, clock=clock), Receiver(table, clock=clock)
     ev = _run(s, r, track[:60], drop={5})     # packet 5 = frame 4 (packet 0 is HELLO)
     losses = [e for e in ev if isinstance(e, LossEvent)]
     assert losses and losses[0].expected == 4
@@ -125,49 +125,118 @@ def test_recovery_bundle_decodes_identically(table, track):
 
 def test_sender_restart_is_followed(table, track):
     r = Receiver(table)
-    ev = _run(Sender(table), r, track[:30])
+    ev = _run(Sender(table, bundle=1), r, track[:30])
     assert len(_frames(ev)) == 30
-    ev = _run(Sender(table), r, track[30:40])    # new session, indices restart at 0
+    ev = _run(Sender(table, bundle=1), r, track[30:40])    # new session, indices from 0
     assert sorted(_frames(ev)) == list(range(10))
     assert any(isinstance(e, StatusEvent) and "new sender session" in e.text for e in ev)
     assert r.stats["stale"] == 0
 
 
-def test_authenticated_stream_rejects_forgery_and_replay(table, track):
-    s = Sender(table, auth=Authenticator(KEY, "sender"))
-    r = Receiver(table, auth=Authenticator(KEY, "receiver"))
-    pkts = []
-    for f in track[:10]:
-        pkts += s.push(f)
+def _auth_pair(table, clock=None, **kw):
+    clock = clock or Clock()
+    return (Sender(table, auth=Authenticator(KEY, "sender"), clock=clock, **kw),
+            Receiver(table, auth=Authenticator(KEY, "receiver"), clock=clock))
+
+
+def _exchange(s, r, packets, source=None):
+    """Deliver ``packets`` to ``r`` and its replies (challenges too) back, until quiet."""
     ev = []
-    for p in pkts:
-        ev += r.feed_datagram(p)
-    assert len(_frames(ev)) == 10
+    while packets:
+        nxt = []
+        for p in packets:
+            ev += r.feed_datagram(p, source)
+        for q in r.replies() + [c for c, _ in r.challenges()]:
+            nxt += s.handle(q)
+        packets = nxt
+    return ev
+
+
+def test_authenticated_session_needs_the_receivers_challenge(table, track):
+    s, r = _auth_pair(table, bundle=2)
+    first = [p for f in track[:4] for p in s.push(f)]   # HELLO (no nonce) + 2 FRAMES
+    for p in first:
+        assert r.feed_datagram(p, "A") == []
+    assert r.session is None and r.reply_to is None
+    (challenge, to), = r.challenges()                    # rate-limited: one challenge
+    assert to == "A" and r.stats["challenges_suppressed"] == 2
+    ev = _exchange(s, r, s.handle(challenge), "A")       # HELLO echoing the nonce
+    assert r.session == s.session and r.reply_to == "A"
+    ev += _exchange(s, r, [p for f in track[4:10] for p in s.push(f)], "A")
+    assert sorted(_frames(ev)) == list(range(4, 10))     # from the keyframe on
+
+
+def test_authenticated_stream_rejects_forgery_and_replay(table, track):
+    s, r = _auth_pair(table, bundle=1)
+    pkts = []
+    ev = []
+    for f in track[:10]:
+        out = s.push(f)
+        pkts += out
+        ev += _exchange(s, r, out)
+    assert len(_frames(ev)) >= 9
+    n = r.stats["replays"]
     for p in pkts:                                  # replay
         assert not _frames(r.feed_datagram(p))
-    assert r.stats["replays"] == len(pkts)
-    forged = Sender(table, auth=Authenticator(b"x" * 32, "sender"))
+    assert r.stats["replays"] - n >= 9
+    forged = Sender(table, auth=Authenticator(b"x" * 32, "sender"), bundle=1)
     ev = []
     for f in track[10:15]:
         for p in forged.push(f):
             ev += r.feed_datagram(p)
     assert not _frames(ev) and r.stats["auth_failures"] >= 5
     assert any(isinstance(e, StatusEvent) and e.code == "auth_failed" for e in ev)
-    unsigned = Sender(table)
+    unsigned = Sender(table, bundle=1)
     for f in track[:3]:
         for p in unsigned.push(f):
             assert not _frames(r.feed_datagram(p))
 
 
+def test_replay_to_a_restarted_receiver_is_refused(table, track):
+    clock = Clock()
+    s, r = _auth_pair(table, clock, bundle=2)
+    recorded = []
+    for f in track[:20]:
+        out = s.push(f)
+        recorded += out
+        _exchange(s, r, out)
+    recorded += s.handle(r.replies()[0]) if r.replies() else []
+    fresh = Receiver(table, auth=Authenticator(KEY, "receiver"), clock=clock)
+    ev = []
+    for p in recorded:                               # every packet the link carried
+        ev += fresh.feed_datagram(p, "attacker")
+    assert not _frames(ev) and fresh.session is None and fresh.reply_to is None
+
+
+def test_restarted_sender_with_any_clock_recovers_at_once(table, track):
+    clock, box = Clock(), Clock()
+    s, r = _auth_pair(table, clock, bundle=2)
+    s.clock = box
+    for f in track[:20]:
+        clock.t += 0.04
+        box.t += 0.04
+        _exchange(s, r, s.push(f))
+    box.t -= 60.0                                     # the box's clock stepped back
+    s2 = Sender(table, auth=Authenticator(KEY, "sender"), clock=box, bundle=2)
+    ev = []
+    for f in track[20:30]:
+        clock.t += 0.04
+        box.t += 0.04
+        ev += _exchange(s2, r, s2.push(f))
+    assert r.session == s2.session and len(_frames(ev)) >= 8
+
+
 def test_status_passes_through(table):
     s, r = Sender(table), Receiver(table)
-    ev = r.feed(frame(s.status("no_camera", "camera unplugged")))
-    assert ev == [StatusEvent("no_camera", "camera unplugged", remote=True)]
+    r.feed(frame(s.hello()))
+    ev = r.feed(frame(s.status("no_camera", "camera unplugged\nforged")))
+    assert ev == [StatusEvent("no_camera", "camera unplugged\\nforged", remote=True)]
 
 
 def test_replies_rate_limited(table):
     clock = Clock()
-    r = Receiver(table, clock=clock)
+    s, r = Sender(table), Receiver(table, clock=clock)
+    r.feed_datagram(s.hello())
     assert len(r.replies()) == 1 and r.replies() == []
     clock.t += 0.6
     assert len(r.replies()) == 1
@@ -176,14 +245,15 @@ def test_replies_rate_limited(table):
 def test_other_packet_version_reported_clearly(table, track):
     import msgpack
     r = Receiver(table)
-    ev = r.feed_datagram(msgpack.packb([2, 2, 0, 0, [0, 1, 1, 0, b""]]))
-    assert ev and ev[0].code == "version_mismatch" and "version 2" in ev[0].text
-    ev = _run(Sender(table), r, track[:8])          # a good peer still gets through
+    ev = r.feed_datagram(bytes((0x34, 0)) + msgpack.packb({"code": "ok", "text": ""}))
+    assert ev and ev[0].code == "version_mismatch" and "version 3" in ev[0].text
+    ev = _run(Sender(table, bundle=1), r, track[:8])   # a good peer still gets through
     assert len(_frames(ev)) == 8
 
 
 def test_sender_survives_garbage_replies(table):
     s = Sender(table)
-    for junk in (b"", b"\x00", b"\x95\x01\x03\x00\x00\x80", bytes(range(256)), b"\xc1" * 9):
+    for junk in (b"", b"\x00", b"\x95\x01\x03\x00\x00\x80", bytes(range(256)), b"\xc1" * 9,
+                 bytes((0x25, 0)) + b"\x81"):
         assert s.handle(junk) == []
-    assert s.stats["bad_replies"] == 5
+    assert s.stats["bad_replies"] == 6
