@@ -16,7 +16,6 @@ from firmware_host.config import CAPTURE_SCHEMA, ConfigError
 from firmware_host.service import (
     check_model_and_link,
     load_face_model,
-    read_key,
     run_daemon,
     write_stats,
 )
@@ -38,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{DEFAULT_CONFIG} if present)")
     p.add_argument("--camera", help="override camera.url")
     p.add_argument("--link", help="override link.url")
+    p.add_argument("--key-file", help="override link.key_file")
     p.add_argument("--model", help="override tracker.model")
     p.add_argument("--max-frames", type=int, help="override pipeline.max_frames")
     p.add_argument("--stats-file", help="override pipeline.stats_file")
@@ -49,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _overrides(args):
     return ((args.camera, ("camera", "url")), (args.link, ("link", "url")),
+            (args.key_file, ("link", "key_file")),
             (args.model, ("tracker", "model")), (args.max_frames, ("pipeline", "max_frames")),
             (args.stats_file, ("pipeline", "stats_file")),
             (args.record_params, ("record", "params")))
@@ -64,8 +65,10 @@ def _check(cfg: dict) -> None:
         raise ConfigError(f"camera.url: {e}") from None
     if u.scheme not in ("v4l2", "file", "mock"):
         raise ConfigError(f"camera.url: unknown scheme {u.scheme!r} (v4l2, file, mock)")
-    if not 1 <= cfg["link"]["bundle"] <= 64:
-        raise ConfigError("link.bundle must be 1..64")
+    from vsynth.codec import MAX_WIRE_BUNDLE
+
+    if not 1 <= cfg["link"]["bundle"] <= MAX_WIRE_BUNDLE:
+        raise ConfigError(f"link.bundle must be 1..{MAX_WIRE_BUNDLE}")
     if cfg["pipeline"]["queue"] < 1:
         raise ConfigError("pipeline.queue must be at least 1")
     from vsynth.fit import FITTERS
@@ -96,12 +99,9 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, cam
     c, t, lk, pl, rec = (cfg["camera"], cfg["tracker"], cfg["link"], cfg["pipeline"],
                          cfg["record"])
     model = load_face_model(t["model"])
-    key = read_key(lk["key_file"])
-    from firmware_host.link import default_auth
+    from firmware_host.keyfile import link_key
 
-    if key is None and default_auth(lk["url"]):
-        log.warning("link %s leaves this host but link.key_file is empty: packets are not "
-                    "authenticated", lk["url"])
+    key = link_key(lk, log)
     if tracker is None:
         try:
             tracker = FaceTracker(model, t["algorithm"], t["detector"] or None,
@@ -124,6 +124,7 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, cam
         frames = FrameRecorder(rec["frames"], table.fps, rec["frames_every"])
     return CapturePipeline(tracker, coding, camera, queue, link, notifier, stop,
                            bundle=lk["bundle"], hello_interval=lk["hello_interval"],
+                           timestamps=lk["timestamps"],
                            status_interval=pl["status_interval"],
                            auth=Authenticator(key, "sender") if key else None,
                            recorder=recorder, frame_recorder=frames,

@@ -11,10 +11,12 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
-__all__ = ["ConfigError", "EX_CONFIG", "CAPTURE_SCHEMA", "RECEIVE_SCHEMA", "load_config",
+__all__ = ["ConfigError", "EX_CONFIG", "DEFAULT_KEY_FILE", "CAPTURE_SCHEMA", "RECEIVE_SCHEMA", "load_config",
            "parse_config", "defaults"]
 
 EX_CONFIG = 78
+#: Where the daemons keep (and at first start create) the link key: their StateDirectory.
+DEFAULT_KEY_FILE = "/var/lib/vsynth/link.key"
 
 _ANY_INT = {str: (str,), float: (int, float), int: (int,), bool: (bool,), dict: (dict,)}
 
@@ -43,9 +45,15 @@ CAPTURE_SCHEMA: dict[str, dict[str, tuple]] = {
         "url": (str, "serial:///dev/ttyUSB0?baud=19200", "link URL (serial://, udp://, "
                                                           "file://)"),
         "reopen_interval": (float, 1.0, "seconds between attempts to reopen a lost link"),
-        "key_file": (str, "", "file holding the HMAC key (hex); empty: no authentication"),
-        "bundle": (int, 1, "frames per packet"),
-        "hello_interval": (float, 2.0, "seconds between periodic HELLO packets"),
+        "key_file": (str, DEFAULT_KEY_FILE, "file holding the HMAC key (hex; created with "
+                                            "mode 0600 at first start if missing)"),
+        "allow_unauthenticated": (bool, False, "run without a key (key_file empty): "
+                                               "packets can be forged"),
+        "bundle": (int, 6, "frames per packet, 1-8 (6 at 25 fps adds 200 ms)"),
+        "hello_interval": (float, 2.0, "seconds without a packet sent before a keepalive "
+                                       "HELLO (none while frames flow)"),
+        "timestamps": (bool, False, "a 16-bit timestamp in every FRAMES packet (2 bytes; "
+                                    "latency measurement when both ends share a clock)"),
         "bitrate": (float, 1300.0, "target payload rate, bit/s (the model's stored stream "
                                    "coding is rescaled to it)"),
     },
@@ -72,7 +80,12 @@ RECEIVE_SCHEMA: dict[str, dict[str, tuple]] = {
     "link": {
         "url": (str, "udp://@:5005", "link URL to listen on"),
         "reopen_interval": (float, 1.0, "seconds between attempts to reopen a lost link"),
-        "key_file": (str, "", "file holding the HMAC key (hex); empty: no authentication"),
+        "key_file": (str, DEFAULT_KEY_FILE, "file holding the HMAC key (hex; created with "
+                                            "mode 0600 at first start if missing)"),
+        "allow_unauthenticated": (bool, False, "run without a key (key_file empty): "
+                                               "packets can be forged"),
+        "sessions_file": (str, "", "one-way links (no back channel for challenges): "
+                                   "record of accepted sender sessions (empty: off)"),
         "bitrate": (float, 1300.0, "target payload rate, bit/s (must match the sender)"),
     },
     "model": {

@@ -124,6 +124,33 @@ class LinkKeeper:
             self.lost(str(e))
             return []
 
+    def recv_from(self, timeout: float = 0.0) -> list[tuple[bytes, object]]:
+        """:meth:`recv` with each packet's source address (None on point-to-point links)."""
+        if self.link is None:
+            if timeout > 0:
+                time.sleep(timeout)
+            return []
+        try:
+            return self.link.recv_from(timeout)
+        except (LinkError, OSError) as e:
+            self.lost(str(e))
+            return []
+
+    def send_to(self, packet: bytes, address) -> None:
+        """Send to ``address`` without adopting it as the reply address (dropped if down)."""
+        if self.link is None:
+            self.stats["dropped_down"] += 1
+            return
+        try:
+            self.link.send_to(packet, address)
+        except (LinkError, OSError) as e:
+            self.lost(str(e))
+
+    def set_peer(self, address) -> None:
+        """The reply address (set by the receiver after an authenticated packet)."""
+        if self.link is not None:
+            self.link.set_peer(address)
+
     def link_stats(self) -> dict:
         """The link's counters summed over every (re)opened link."""
         if self.link is not None:

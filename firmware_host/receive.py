@@ -17,7 +17,6 @@ from firmware_host.config import RECEIVE_SCHEMA, ConfigError
 from firmware_host.service import (
     check_model_and_link,
     load_face_model,
-    read_key,
     run_daemon,
     write_stats,
 )
@@ -36,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-c", "--config", action="append", default=[], metavar="TOML",
                    help=f"configuration file(s) (default {DEFAULT_CONFIG} if present)")
     p.add_argument("--link", help="override link.url")
+    p.add_argument("--key-file", help="override link.key_file")
     p.add_argument("--output", help="override output.url (file:PATH.mp4, stdout:, null:)")
     p.add_argument("--model", help="override model.path")
     p.add_argument("--max-frames", type=int, help="override output.max_frames")
@@ -48,7 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _overrides(args):
-    return ((args.link, ("link", "url")), (args.output, ("output", "url")),
+    return ((args.link, ("link", "url")),
+            (args.key_file, ("link", "key_file")), (args.output, ("output", "url")),
             (args.model, ("model", "path")), (args.max_frames, ("output", "max_frames")),
             (args.idle_exit, ("output", "idle_exit")),
             (args.stats_file, ("pipeline", "stats_file")),
@@ -92,7 +93,9 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link
     cv2.setNumThreads(1)
     lk, o, m = cfg["link"], cfg["output"], cfg["model"]
     model = load_face_model(m["path"])
-    key = read_key(lk["key_file"])
+    from firmware_host.keyfile import link_key
+
+    key = link_key(lk, log)
     bg = None
     if m["background"]:
         bg = cv2.imread(m["background"], cv2.IMREAD_COLOR)
@@ -108,9 +111,15 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link
                                   {"role": "receiver", "model_id": model.model_id,
                                    "fps": float(table.fps), "table": table.hash})
     out = output if output is not None else open_output(o["url"], o["fps"])
+    sessions = None
+    if lk["sessions_file"]:
+        from firmware_host.sessions import SessionFile
+
+        sessions = SessionFile(lk["sessions_file"])
     return ReceivePipeline(coding, renderer, link, out, notifier, stop,
                            playout=dict(cfg["playout"]),
                            auth=Authenticator(key, "receiver") if key else None,
+                           sessions=sessions,
                            recorder=recorder, fps=o["fps"], overlay=o["overlay"],
                            max_frames=o["max_frames"], idle_exit=o["idle_exit"])
 

@@ -54,6 +54,8 @@ class ReceivePipeline:
     playout : dict
         ``depth``, ``hold``, ``decay``, ``lost_after`` for the playout buffer.
     auth : Authenticator, optional
+    sessions : firmware_host.sessions.SessionFile, optional
+        Accepted sessions on record (one-way links).
     recorder : StreamRecorder, optional
     fps : float
     overlay : bool
@@ -66,12 +68,12 @@ class ReceivePipeline:
 
     def __init__(self, coding, renderer, link, output, notifier, stop, playout=None,
                  auth=None, recorder=None, fps: float = 25.0, overlay: bool = True,
-                 max_frames: int = 0, idle_exit: float = 0.0) -> None:
+                 max_frames: int = 0, idle_exit: float = 0.0, sessions=None) -> None:
         self.renderer, self.link, self.output = renderer, link, output
         self.coding, self.table = coding, coding.table
         table = coding.table
         self.notifier, self.stop = notifier, stop
-        self.rx = Receiver(table, auth=auth)
+        self.rx = Receiver(table, auth=auth, sessions=sessions)
         self._playout_args = dict(playout or {})
         self._playout_base: dict[str, int] = {}
         self.playout = PlayoutBuffer(table.mean, **self._playout_args)
@@ -102,18 +104,22 @@ class ReceivePipeline:
                 if self.playout.stats["late"] - late == len(ev.frames):
                     self._resync(ev)
                 arrival = time.monotonic()
+                stamp = ev.timestamp_ms
+                if stamp is None:      # no timestamps on the wire: stamp on arrival
+                    stamp = int(arrival * 1000) & _MASK
                 n = len(ev.frames)
                 self.stats["frames_received"] += n
                 if self.stats["first_index"] is None:
                     self.stats["first_index"] = ev.first_index
                 self.stats["last_index"] = ev.first_index + n - 1
-                transit = ((int(arrival * 1000) & _MASK) - ev.timestamp_ms) & _MASK
-                if transit < 2**31:
-                    self.transit_ms.append(float(transit))
+                if ev.timestamp_ms is not None:
+                    transit = ((int(arrival * 1000) & _MASK) - stamp) & _MASK
+                    if transit < 2**31:
+                        self.transit_ms.append(float(transit))
                 for i, f in enumerate(ev.frames):
-                    self._pending[ev.first_index + i] = (f, ev.timestamp_ms)
+                    self._pending[ev.first_index + i] = (f, stamp)
                     if self.recorder is not None:
-                        self.recorder.add(ev.first_index + i, ev.timestamp_ms / 1000.0,
+                        self.recorder.add(ev.first_index + i, stamp / 1000.0,
                                           self.coding.inverse(f), True, arrival=arrival)
                 while len(self._pending) > 256:
                     del self._pending[min(self._pending)]
@@ -149,9 +155,13 @@ class ReceivePipeline:
         """Read the link until the monotonic time ``until``."""
         while True:
             left = until - time.monotonic()
-            packets = self.link.recv(max(0.0, min(left, 0.02)))
-            for p in packets:
-                self._events(self.rx.feed_datagram(p))
+            packets = self.link.recv_from(max(0.0, min(left, 0.02)))
+            for p, source in packets:
+                self._events(self.rx.feed_datagram(p, source))
+                if source is not None and self.rx.reply_to == source:
+                    self.link.set_peer(source)       # only a packet that verified
+            for c, to in self.rx.challenges():
+                self.link.send_to(c, to)             # answer, but do not adopt, a source
             for r in self.rx.replies():
                 self.link.send(r)
             if left <= 0:

@@ -7,7 +7,9 @@ behind. The *pipeline loop* (the caller's thread) takes frames, tracks them, cod
 parameters into packets (:class:`vsynth.codec.Sender`) and queues them on the link, which
 never blocks (serial links drop their oldest packet; a down link drops and counts).
 
-HELLO goes out on every (re)connect and every ``hello_interval``; STATUS packets say when
+HELLO goes out on every (re)connect, in answer to the receiver's CHALLENGE, and as a
+keepalive after ``hello_interval`` seconds without any packet sent (never while frames
+flow); STATUS packets say when
 the camera is missing, stalled or tracking is lost (on each change and every
 ``status_interval`` while it lasts). Every frame is accounted for in :attr:`stats`.
 The watchdog is pinged only when frames were really processed since the last ping (or,
@@ -268,6 +270,7 @@ class CapturePipeline:
     def __init__(self, tracker, coding, camera: CameraWorker, queue: FrameQueue,
                  link: LinkKeeper, notifier, stop: threading.Event, bundle: int = 1,
                  hello_interval: float = 2.0, status_interval: float = 1.0, auth=None,
+                 timestamps: bool = False,
                  recorder=None, frame_recorder=None, max_frames: int = 0,
                  watchdog_while_missing: bool = True) -> None:
         self.tracker, self.camera, self.queue = tracker, camera, queue
@@ -280,6 +283,7 @@ class CapturePipeline:
         self.watchdog_while_missing = watchdog_while_missing
         self._stamp: float | None = None
         self.codec = Sender(table, auth=auth, bundle=bundle, hello_interval=hello_interval,
+                            timestamps=timestamps,
                             clock=self._clock)
         link.on_connect = self._connected
         self.stats = {"taken": 0, "processed": 0, "coded": 0, "tracking_lost": 0,
@@ -303,7 +307,6 @@ class CapturePipeline:
     def _connected(self) -> None:
         self.codec.encoder.request_keyframe()
         self._send([self.codec.hello()])
-        self.stats["hellos"] += 1
         self._state_sent = 0.0   # repeat the current state to the new peer
 
     def _send(self, packets) -> None:
@@ -374,7 +377,6 @@ class CapturePipeline:
             self._stamp = ts
             packets = self.codec.push(self.coding.forward(r.params))
             self._stamp = None
-            self.stats["hellos"] += max(0, len(packets) - 1)
             self._send(packets)
             self.stats["coded"] += 1
             self._tracking_lost = False
@@ -421,6 +423,8 @@ class CapturePipeline:
                     self._frame(f)
                 for p in self.link.recv(0.0):
                     self._send(self.codec.handle(p))
+                if self.link.up:
+                    self._send(self.codec.poll())     # keepalive HELLO while silent
                 now = time.monotonic()
                 self._status(now)
                 if self.notifier.watchdog_due(now):
@@ -440,6 +444,7 @@ class CapturePipeline:
     def summary(self) -> dict:
         """Every counter: camera, queue, tracker, codec, link."""
         s = dict(self.stats)
+        s["hellos"] = self.codec.stats["hellos"]
         cam = self.camera.counters()
         s.update(camera_frames=cam["frames"], camera_dropped=cam["dropped"],
                  camera_corrupt=cam["corrupt"], camera_timeouts=cam["timeouts"],

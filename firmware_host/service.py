@@ -62,18 +62,13 @@ def write_stats(path: str, stats: dict) -> None:
 
 
 def read_key(path: str) -> bytes | None:
-    """The HMAC key from ``key_file`` (None when not configured)."""
+    """The HMAC key from ``key_file`` (None when not configured); bounded, never blocks
+    (:func:`firmware_host.keyfile.read_key_file`)."""
     if not path:
         return None
-    from vsynth.codec import parse_key
-    from vsynth.errors import CodecError
+    from firmware_host.keyfile import read_key_file
 
-    try:
-        return parse_key(Path(path).read_text().strip())
-    except OSError as e:
-        raise ConfigError(f"link.key_file: cannot read {path}: {e}") from None
-    except (CodecError, ValueError) as e:
-        raise ConfigError(f"link.key_file {path}: {e}") from None
+    return read_key_file(path)
 
 
 def load_face_model(path: str):
@@ -106,7 +101,9 @@ def check_model_and_link(model: str, link: dict) -> None:
             raise ConfigError(f"model: {model}: no such file")
     except (VsynthError, OSError) as e:  # a speaker folder without a model
         raise ConfigError(f"model: {e}") from None
-    read_key(link["key_file"])
+    from firmware_host.keyfile import link_key
+
+    link_key(link, logging.getLogger("vsynth"), create=False)
     try:
         lu = parse_url(link["url"])
     except LinkError as e:

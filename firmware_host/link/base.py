@@ -90,6 +90,20 @@ class Link(ABC):
     def recv(self, timeout: float = 0.0) -> list[bytes]:
         """Packets that arrived within ``timeout`` seconds (possibly none)."""
 
+    def recv_from(self, timeout: float = 0.0) -> list[tuple[bytes, object]]:
+        """Like :meth:`recv`, each packet with its source address (None on a
+        point-to-point link)."""
+        return [(p, None) for p in self.recv(timeout)]
+
+    def send_to(self, packet: bytes, address) -> None:
+        """Send one packet to ``address`` without changing the reply address
+        (point-to-point links have one peer: :meth:`send`)."""
+        self.send(packet)
+
+    def set_peer(self, address) -> None:
+        """Make ``address`` the reply address (only after it proved itself: an
+        authenticated packet); point-to-point links ignore it."""
+
     def close(self) -> None:
         self.closed = True
 

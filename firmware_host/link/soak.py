@@ -57,8 +57,11 @@ def run_soak(table: CodecTable, track: np.ndarray, tx: Link, rx: Link, bundle: i
 
     def deliver(packets):
         nonlocal wrong
-        for p in packets:
-            for ev in r.feed_datagram(p):
+        for p, source in packets:
+            evs = r.feed_datagram(p, source)
+            if source is not None and r.reply_to == source:
+                rx.set_peer(source)
+            for ev in evs:
                 if isinstance(ev, FramesEvent):
                     for i, f in enumerate(ev.frames):
                         idx = ev.first_index + i
@@ -89,14 +92,16 @@ def run_soak(table: CodecTable, track: np.ndarray, tx: Link, rx: Link, bundle: i
         else:
             out = s.flush() if i == len(x) else []
         send(out)
-        deliver(rx.recv(recv_timeout if out else 0.0))
+        deliver(rx.recv_from(recv_timeout if out else 0.0))
+        for p, to in r.challenges():
+            rx.send_to(p, to)
         for p in r.replies():
             rx.send(p)
         for p in tx.recv(0.0):
             send(s.handle(p))
         play.pop()
     if real_time:
-        deliver(rx.recv(0.5))
+        deliver(rx.recv_from(0.5))
     identical = wrong == 0 and len(got) == len(x) and all(
         np.array_equal(got[k], refs[k]) for k in range(len(x)))
     return {"frames": len(x), "decoded": len(got), "wrong_frames": wrong,

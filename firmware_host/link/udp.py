@@ -2,11 +2,15 @@
 
 * ``udp://HOST:PORT`` -- send to HOST:PORT (the capture box); replies come back to the
   same socket.
-* ``udp://@:PORT`` or ``udp://BIND_ADDR:PORT?listen=1`` -- bind and receive (the receiver);
-  ``send`` replies to the address of the last datagram received.
+* ``udp://@:PORT`` (all interfaces) or ``udp://BIND_ADDR:PORT?listen=1`` (one address) --
+  bind and receive (the receiver); ``send`` replies to the address set by
+  :meth:`UdpLink.set_peer`, which the receiver calls only for a packet that verified under
+  its session: a datagram from anywhere else never becomes the reply address
+  (:meth:`UdpLink.send_to` answers a source without adopting it).
 
-Options: ``listen`` (0), ``max_packet`` (1024; bigger datagrams are dropped), ``repeat``
-(1; 2 sends every datagram twice, for lossy paths; receivers drop the duplicates).
+Options: ``listen`` (0), ``bind`` (a sender's local address, ``ADDR`` or ``ADDR:PORT``;
+default any), ``max_packet`` (1024; bigger datagrams are dropped), ``repeat`` (1; 2 sends
+every datagram twice, for lossy paths; receivers drop the duplicates).
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from vsynth.codec import MAX_PACKET
 
 __all__ = ["UdpLink"]
 
-_OPTIONS = {"listen", "max_packet", "repeat"}
+_OPTIONS = {"listen", "max_packet", "repeat", "bind"}
 
 
 class UdpLink(Link):
@@ -48,6 +52,10 @@ class UdpLink(Link):
                 self.peer = None
             else:
                 self.peer = fam[4]
+                bind = url.option("bind", "")
+                if bind:
+                    addr, _, port = bind.rpartition(":") if ":" in bind else (bind, "", "0")
+                    self.sock.bind((addr.strip("[]"), int(port or 0)))
         except OSError as e:
             raise LinkError(f"cannot open UDP link {raw!r}: {e}") from e
         self.stats.update(oversize=0, send_errors=0)
@@ -62,18 +70,29 @@ class UdpLink(Link):
         if self.peer is None:
             self.stats["dropped"] += 1   # a receiver that has heard nobody yet
             return
+        self.send_to(packet, self.peer)
+
+    def send_to(self, packet: bytes, address) -> None:
+        self._check_open()
         try:
             for _ in range(self.repeat):
-                self.sock.sendto(packet, self.peer)
+                self.sock.sendto(packet, address)
             self.stats["sent"] += 1
         except (BlockingIOError, InterruptedError):
             self.stats["dropped"] += 1
-        except OSError:
+        except (OSError, TypeError, ValueError):
             self.stats["send_errors"] += 1   # e.g. ICMP port unreachable: keep going
 
+    def set_peer(self, address) -> None:
+        if self.listen and address is not None:
+            self.peer = address
+
     def recv(self, timeout: float = 0.0) -> list[bytes]:
+        return [p for p, _ in self.recv_from(timeout)]
+
+    def recv_from(self, timeout: float = 0.0) -> list[tuple[bytes, object]]:
         self._check_open()
-        out: list[bytes] = []
+        out: list[tuple[bytes, object]] = []
         r, _, _ = select.select([self.sock], [], [], max(0.0, timeout))
         while r:
             try:
@@ -85,9 +104,7 @@ class UdpLink(Link):
             if len(data) > self.max_packet or not data:
                 self.stats["oversize"] += 1
                 continue
-            if self.listen:
-                self.peer = addr
-            out.append(data)
+            out.append((data, addr))
             self.stats["received"] += 1
             if len(out) >= 256:
                 break

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import socket
+import tempfile
 import threading
 import time
 
@@ -12,7 +14,23 @@ from firmware_host import capture, receive
 from firmware_host.config import CAPTURE_SCHEMA, RECEIVE_SCHEMA, defaults
 from firmware_host.notify import Notifier
 from firmware_host.outputs import FrameSink
-from vsynth.codec import FramesEvent, LossEvent, Receiver, StatusEvent, coding_for_model
+from vsynth.codec import (
+    Authenticator,
+    FramesEvent,
+    LossEvent,
+    Receiver,
+    StatusEvent,
+    coding_for_model,
+)
+
+#: The link key every in-process pipeline of the tests shares (authentication is on by
+#: default; a test wanting none sets link__key_file="" and link__allow_unauthenticated).
+TEST_KEY = bytes(range(100, 132))
+KEY_FILE = os.path.join(tempfile.mkdtemp(prefix="vsynth-test-key-"), "link.key")
+if not os.path.exists(KEY_FILE):
+    fd = os.open(KEY_FILE, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    os.write(fd, TEST_KEY.hex().encode())
+    os.close(fd)
 
 
 def _apply(cfg, over):
@@ -26,12 +44,14 @@ def _apply(cfg, over):
 def capture_config(model, camera, link, **over):
     cfg = defaults(CAPTURE_SCHEMA)
     cfg["camera"]["url"], cfg["link"]["url"], cfg["tracker"]["model"] = camera, link, str(model)
+    cfg["link"]["key_file"] = KEY_FILE
     return _apply(cfg, {k.replace("__", "."): v for k, v in over.items()})
 
 
 def receive_config(model, link, **over):
     cfg = defaults(RECEIVE_SCHEMA)
     cfg["link"]["url"], cfg["model"]["path"] = link, str(model)
+    cfg["link"]["key_file"] = KEY_FILE
     cfg["output"].update(width=180, height=144)     # keep rendering cheap in-process
     return _apply(cfg, {k.replace("__", "."): v for k, v in over.items()})
 
@@ -81,7 +101,7 @@ class Watcher:
 
         self.coding = coding_for_model(load_model(model_path), bitrate)
         self.table = self.coding.table
-        self.rx = Receiver(self.table)
+        self.rx = Receiver(self.table, auth=Authenticator(TEST_KEY, "receiver"))
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
@@ -102,8 +122,7 @@ class Watcher:
                 data, addr = self.sock.recvfrom(65536)
             except OSError:
                 continue
-            self.peer = addr
-            for ev in self.rx.feed_datagram(data):
+            for ev in self.rx.feed_datagram(data, addr):
                 if isinstance(ev, StatusEvent) and ev.remote:
                     self.status.append((time.monotonic(), ev.code, ev.text))
                 elif isinstance(ev, FramesEvent):
@@ -112,8 +131,13 @@ class Watcher:
                         self.arrival[ev.first_index + i] = time.monotonic()
                 elif isinstance(ev, LossEvent):
                     self.losses += 1
+            if self.rx.reply_to is not None:
+                self.peer = self.rx.reply_to
+            for c, to in self.rx.challenges():
+                self.sock.sendto(c, to)
             for r in self.rx.replies():
-                self.sock.sendto(r, addr)
+                if self.peer is not None:
+                    self.sock.sendto(r, self.peer)
 
     def codes(self):
         return [c for _, c, _ in self.status]

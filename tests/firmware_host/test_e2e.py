@@ -21,7 +21,7 @@ import pytest
 
 from .conftest import REPO
 from .fakes import FakeManager
-from .harness import received_matches_sent
+from .harness import KEY_FILE, received_matches_sent
 from .ptyline import Line
 
 N_FRAMES = 100      # 4 s of camera
@@ -55,13 +55,15 @@ def test_end_to_end(transport, box_model, mock_base, tmp_path):
     rx = tx = None
     try:
         rx = _spawn("firmware_host.receive",
-                    ["--link", rx_link, "--output", f"file:{out}", "--model", str(box_model),
+                    ["--link", rx_link, "--key-file", KEY_FILE, "--output", f"file:{out}",
+                     "--model", str(box_model),
                      "--idle-exit", "1.0", "--stats-file", str(tmp_path / "rx.json"),
                      "--record-params", str(tmp_path / "rx.npz")],
                     mgr_rx.env(watchdog_sec=5), tmp_path / "rx.log")
         assert mgr_rx.wait_for("READY", 180, "1"), (tmp_path / "rx.log").read_text()
         tx = _spawn("firmware_host.capture",
-                    ["--camera", mock_base, "--link", tx_link, "--model", str(box_model),
+                    ["--camera", mock_base, "--link", tx_link, "--key-file", KEY_FILE,
+                     "--model", str(box_model),
                      "--max-frames", str(N_FRAMES), "--stats-file", str(tmp_path / "tx.json"),
                      "--record-params", str(tmp_path / "tx.npz")],
                     mgr_tx.env(watchdog_sec=5), tmp_path / "tx.log")

@@ -14,6 +14,7 @@ from firmware_host.camera import open_camera
 from firmware_host.sender import CameraWorker, FrameQueue
 
 from .fakes import FakeManager, FakeUSBBackend, FakeV4L2
+from .harness import KEY_FILE
 from .test_e2e import _spawn
 
 
@@ -21,7 +22,8 @@ def test_sigterm_flushes_and_exits_0(box_model, mock_base, tmp_path):
     mgr = FakeManager(tmp_path / "n.sock")
     try:
         p = _spawn("firmware_host.capture",
-                   ["--camera", mock_base, "--link", "udp://127.0.0.1:9", "--model",
+                   ["--camera", mock_base, "--link", "udp://127.0.0.1:9", "--key-file", KEY_FILE,
+                    "--model",
                     str(box_model), "--record-params", str(tmp_path / "p.npz"),
                     "--stats-file", str(tmp_path / "s.json")],
                    mgr.env(watchdog_sec=10), tmp_path / "log")

@@ -109,13 +109,19 @@ def run_pipeline(clips: Path, model: Path, frames: int, transport: str = "udp",
             s.close()
             rx_link, tx_link = f"udp://@:{port}", f"udp://127.0.0.1:{port}"
         camera = f"mock://?clips={clips}&{camera_options}"
+        key = tmp / "link.key"      # authentication on, as shipped: one key for both ends
+        from firmware_host.keyfile import create_key_file
+
+        create_key_file(key)
         rx = _spawn("firmware_host.receive",
-                    ["--link", rx_link, "--output", output, "--model", str(model),
+                    ["--link", rx_link, "--key-file", str(key), "--output", output,
+                     "--model", str(model),
                      "--idle-exit", "1.0", "--stats-file", str(tmp / "rx.json")],
                     tmp / "rx.log")
         time.sleep(3.0)
         tx = _spawn("firmware_host.capture",
-                    ["--camera", camera, "--link", tx_link, "--model", str(model),
+                    ["--camera", camera, "--link", tx_link, "--key-file", str(key),
+                     "--model", str(model),
                      "--max-frames", str(frames), "--stats-file", str(tmp / "tx.json")],
                     tmp / "tx.log")
         try:

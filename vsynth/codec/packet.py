@@ -305,7 +305,8 @@ def pack_packet(pkt: Packet) -> bytes:
                                                             use_bin_type=True))
     if len(data) > MAX_PACKET:
         raise CodecError(f"packet of {len(data)} bytes exceeds {MAX_PACKET}")
-    unpack_packet(data)  # the sender never emits what the receiver would refuse
+    # the sender never emits what the receiver would refuse
+    unpack_packet(data, pkt.seq if kind == Kind.FRAMES else None)
     return data
 
 
