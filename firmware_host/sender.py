@@ -282,6 +282,7 @@ class CapturePipeline:
         self.max_frames = max_frames
         self.watchdog_while_missing = watchdog_while_missing
         self._stamp: float | None = None
+        self._rec_pending: list[tuple] = []
         self.codec = Sender(table, auth=auth, bundle=bundle, hello_interval=hello_interval,
                             timestamps=timestamps,
                             clock=self._clock)
@@ -388,13 +389,8 @@ class CapturePipeline:
         self.cpu_ms.append(dt * 1000)
         if self.recorder is not None:
             idx = self.codec.frame_index - 1 if r.converged else -1
-            dec = self.codec.last_decoded
-            ok = (r.converged and dec is not None
-                  and self.codec.last_first_index + len(dec) - 1 == idx)
-            self.recorder.add(idx, ts, r.params, r.converged,
-                              {"decoded": self.coding.inverse(dec[-1]) if ok
-                               else np.full_like(r.params, np.nan)},
-                              seq=f.seq, residual=r.residual)
+            self._rec_pending.append((idx, ts, r.params, r.converged, f.seq, r.residual))
+            self._record_coded()
         if self.frame_recorder is not None:
             self.frame_recorder.add(f.image)
         self._progress = True
@@ -407,6 +403,21 @@ class CapturePipeline:
             self.ready = True
             self.notifier.ready(f"tracking: first frame processed ({self.camera.info})")
             log.info("ready: first frame processed")
+
+    def _record_coded(self) -> None:
+        """Record the frames whose bundle is coded (in order), with what the receiver
+        decodes for them; the others wait for their bundle (``link.bundle`` frames)."""
+        dec, first = self.codec.last_decoded, self.codec.last_first_index
+        while self._rec_pending:
+            idx, ts, params, converged, seq, residual = self._rec_pending[0]
+            coded = dec is not None and first <= idx < first + len(dec)
+            if idx >= 0 and not coded and (dec is None or idx >= first + len(dec)):
+                return                     # its bundle is not coded yet
+            self._rec_pending.pop(0)
+            self.recorder.add(idx, ts, params, converged,
+                              {"decoded": self.coding.inverse(dec[idx - first]) if coded
+                               else np.full_like(params, np.nan)},
+                              seq=seq, residual=residual)
 
     # ---- the loop ----------------------------------------------------------------------
     def run(self) -> None:
@@ -438,6 +449,8 @@ class CapturePipeline:
             self.stop.set()
             self.camera.join(5.0)
             self._send(self.codec.flush())
+            if self.recorder is not None:
+                self._record_coded()
             if self.link.up:
                 self._send([self.codec.status("sender_stopping", "capture stopped")])
 

@@ -38,7 +38,9 @@ def run_soak(table: CodecTable, track: np.ndarray, tx: Link, rx: Link, bundle: i
     dict
         ``frames``, ``decoded`` (frames decoded by the receiver), ``wrong_frames``
         (decoded frames that differ from the sender's reconstruction: must be 0),
-        ``identical`` (bool: every frame decoded and equal), playout state counts,
+        ``identical`` (bool: every frame from the first decoded one on decoded and
+        equal), ``start_frames_lost`` (frames before the session started), playout state
+        counts,
         receiver / deframer / link statistics, ``payload_bits_per_frame`` and
         ``wire_bits_per_frame`` (packets including headers, tags and framing).
     """
@@ -102,9 +104,13 @@ def run_soak(table: CodecTable, track: np.ndarray, tx: Link, rx: Link, bundle: i
         play.pop()
     if real_time:
         deliver(rx.recv_from(0.5))
-    identical = wrong == 0 and len(got) == len(x) and all(
-        np.array_equal(got[k], refs[k]) for k in range(len(x)))
+    # With a key the session starts one challenge round trip after the first packets:
+    # the frames before it are not decoded (``start_frames_lost``).
+    start = min(got) if got else len(x)
+    identical = wrong == 0 and len(got) == len(x) - start and all(
+        np.array_equal(got[k], refs[k]) for k in range(start, len(x)))
     return {"frames": len(x), "decoded": len(got), "wrong_frames": wrong,
+            "start_frames_lost": start,
             "identical": identical, "playout": {k: v for k, v in play.stats.items()},
             "receiver": dict(r.stats), "sender": dict(s.stats),
             "payload_bits_per_frame": 8.0 * s.stats["payload_bytes"] / max(1, len(x)),

@@ -239,7 +239,7 @@ def test_serial_port_vanishes_and_returns(box_model, mock_base, line, tmp_path):
 def test_peer_stops_reading_sender_never_blocks(box_model, mock_base, line):
     tx = Run("capture", capture_config(box_model, mock_base,
                                        f"serial://{line.a_link}?baud=19200&write_timeout=0.2"
-                                       "&queue=4"))
+                                       "&queue=4", link__bundle=1))   # many packets
     assert _sleep_until(lambda: tx.pipe.stats["processed"] > 10, 90)
     line.paused.set()                      # nobody reads the line any more ...
     fd = os.open(os.ttyname(line.a_slave), os.O_WRONLY | os.O_NONBLOCK)

@@ -360,7 +360,8 @@ class Receiver:
         self._nonce = os.urandom(8)         # the challenge a new session's HELLO must echo
         self.refusal: str | None = "waiting_for_hello"
         self._refusal_text = "no HELLO from the sender yet"
-        self._expected: int | None = None
+        self._expected: int | None = None   # the next frame (older ones are replays)
+        self._hint = 0                      # where the next FRAMES index is looked for
         self._want_key = True
         self._last_request: float | None = None
         self._last_challenge: float | None = None
@@ -435,15 +436,14 @@ class Receiver:
             return []
         else:
             session = self.session
-            full = counter if kind != Kind.FRAMES else nearest_index(
-                counter, self._expected if self._expected is not None else 0)
+            full = counter if kind != Kind.FRAMES else nearest_index(counter, self._hint)
         try:
             body = self._verify(data, context(session, full))
         except AuthError as e:
             return self._auth_failed(e, source)
         self._auth_ok = True
         try:
-            pkt = unpack_packet(body, self._expected if kind == Kind.FRAMES else None)
+            pkt = unpack_packet(body, self._hint if kind == Kind.FRAMES else None)
         except CodecError as e:
             self.stats["malformed"] += 1
             log.debug("receiver: malformed packet: %s", e)
@@ -531,7 +531,7 @@ class Receiver:
             self._replay.accept(pkt.seq)
             self._seq = 0
             self.decoder.invalidate()
-            self._expected = h.next_index
+            self._expected = self._hint = h.next_index
             self._want_key = True
             self._last_request = None
             self.stats["sessions"] += 1
@@ -544,8 +544,8 @@ class Receiver:
                 self._nonce = os.urandom(8)
             elif h.nonce != self._session_nonce:
                 self._challenge(source)       # it answered an old (replayed) challenge
-            if self._expected is None or h.next_index > self._expected:
-                self._expected = h.next_index     # a keepalive after frames were lost
+            # after an outage: where the sender's frames resume (the loss still counts)
+            self._hint = max(self._hint, h.next_index)
         self._accepted(source)
         if h.codec_version != CODEC_VERSION:
             return events + self._refuse("codec_mismatch", f"sender codec version "
@@ -577,7 +577,7 @@ class Receiver:
         if self._expected is not None and f.first_index > self._expected:
             self.stats["lost_frames"] += f.first_index - self._expected
             events.append(LossEvent(self._expected, f.first_index))
-        self._expected = f.first_index + f.n_frames
+        self._expected = self._hint = f.first_index + f.n_frames
         if not self.decoder.can_decode(f.keymask, f.first_index, f.back):
             self.stats["undecodable"] += 1
             self._want_key = True

@@ -26,6 +26,8 @@ def test_udp_loopback_identical(bundle, key):
         rx.close()
     assert res["identical"], res
     assert res["receiver"]["auth_failures"] == 0
+    # with a key the session starts after one challenge round trip (one bundle or two)
+    assert res["start_frames_lost"] <= (2 * bundle if key else 0)
 
 
 def test_udp_repeat_duplicates_are_harmless():
