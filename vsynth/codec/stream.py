@@ -333,8 +333,8 @@ class Receiver:
     Attributes
     ----------
     reply_to : object
-        The source (as passed to :meth:`feed_datagram`) of the last packet that verified
-        under the current session: where :meth:`replies` must go.
+        The source (as passed to :meth:`feed_datagram`) of the packets that verify under
+        the current session: where :meth:`replies` must go (see :meth:`_accepted`).
     session : int or None
         The accepted sender session.
     """
@@ -367,9 +367,12 @@ class Receiver:
         self._last_challenge: float | None = None
         self._seq = 0
         self._auth_ok = True
+        self._auth_reported: float | None = None
         self._outbox: list[tuple[bytes, object]] = []
         self._challenge_replies: list[bytes] = []
         self.reply_to = None
+        self._reply_seen: float | None = None
+        self.reply_hold = 2.0
         self.last_packet_at: float | None = None   # clock() of the last accepted packet
 
     # --- input ----------------------------------------------------------------------------
@@ -404,8 +407,13 @@ class Receiver:
     def _auth_failed(self, e: Exception, source) -> list[Event]:
         self.stats["auth_failures"] += 1
         self._challenge(source)      # perhaps a new sender session: ask it to prove itself
-        if self._auth_ok:            # report the change, not every failure
+        now = self.clock()
+        # Report the change, not every failure, and at most every 10 s (a flood of
+        # forgeries between good packets must not flood the log).
+        if self._auth_ok and (self._auth_reported is None
+                              or not 0 <= now - self._auth_reported < 10.0):
             self._auth_ok = False
+            self._auth_reported = now
             return [StatusEvent("auth_failed", str(e), remote=False)]
         return []
 
@@ -462,10 +470,22 @@ class Receiver:
             return self._frames(pkt)
         return [StatusEvent(pkt.payload.code, pkt.payload.text, remote=True)]
 
-    def _accepted(self, source) -> None:
+    def _accepted(self, source, new_session: bool = False) -> None:
+        """A packet verified under the session: count it; maybe move the reply address.
+
+        The reply address is sticky: it moves to another source only with a new session
+        or after the current one sent nothing verified for ``reply_hold`` s (a sender
+        behind a NAT that rebinds), so a copy of a genuine packet relayed from elsewhere
+        ahead of the original cannot take it.
+        """
+        now = self.clock()
         self.stats["packets"] += 1
-        self.last_packet_at = self.clock()
-        self.reply_to = source
+        self.last_packet_at = now
+        if source == self.reply_to:
+            self._reply_seen = now
+        elif new_session or self.reply_to is None or self._reply_seen is None or \
+                not 0 <= now - self._reply_seen < self.reply_hold:
+            self.reply_to, self._reply_seen = source, now
 
     def _challenge(self, source) -> None:
         """Queue a CHALLENGE to ``source`` (rate-limited; the reply address is unchanged)."""
@@ -535,6 +555,7 @@ class Receiver:
             self._want_key = True
             self._last_request = None
             self.stats["sessions"] += 1
+            self._accepted(source, new_session=True)
         elif not self._replay.accept(pkt.seq):
             self.stats["replays"] += 1
             return []
@@ -546,7 +567,7 @@ class Receiver:
                 self._challenge(source)       # it answered an old (replayed) challenge
             # after an outage: where the sender's frames resume (the loss still counts)
             self._hint = max(self._hint, h.next_index)
-        self._accepted(source)
+            self._accepted(source)
         if h.codec_version != CODEC_VERSION:
             return events + self._refuse("codec_mismatch", f"sender codec version "
                                          f"{h.codec_version}, receiver codec version "

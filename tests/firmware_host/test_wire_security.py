@@ -1,0 +1,288 @@
+"""The link under attack, with real UDP sockets and the real receive pipeline.
+
+A sender (the codec's :class:`~vsynth.codec.Sender` on a real UDP socket, paced at 25 fps)
+talks to ``vsynth-receive``'s pipeline running in-process; an attacker on another socket
+forges, replays and redirects.  Also: the daemons refuse to start without a key unless
+unauthenticated mode is explicit, and key files that are not keys are configuration errors.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from firmware_host import capture, receive
+from firmware_host.link import open_link
+from vsynth.codec import Authenticator, Kind, Sender, coding_for_model, peek
+
+from .conftest import REPO
+from .harness import TEST_KEY, Run, receive_config
+
+
+def _sleep_until(pred, timeout, step=0.02):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(step)
+    return False
+
+
+@pytest.fixture(scope="module")
+def table(box_model):
+    from vsynth.model import load_model
+
+    return coding_for_model(load_model(box_model), 1300.0).table
+
+
+class UdpSender(threading.Thread):
+    """A capture box's codec on a real UDP socket: frames at 25 fps, replies handled;
+    every datagram it sends is kept in :attr:`sent` (what a wiretap records)."""
+
+    def __init__(self, table, port, key=TEST_KEY):
+        super().__init__(daemon=True)
+        self.codec = Sender(table, auth=Authenticator(key, "sender"))
+        self.link = open_link(f"udp://127.0.0.1:{port}")
+        self.sent: list[bytes] = []
+        self.stop = threading.Event()
+        rng = np.random.default_rng(0)
+        self.frames = table.mean + 0.3 * table.clip * np.sin(
+            np.arange(400)[:, None] / 7.0 + rng.uniform(0, 6, table.n_params))
+
+    def _send(self, packets):
+        for p in packets:
+            self.sent.append(p)
+            self.link.send(p)
+
+    def run(self):
+        t0, i = time.monotonic(), 0
+        while not self.stop.is_set():
+            self._send(self.codec.push(self.frames[i % len(self.frames)]))
+            i += 1
+            while time.monotonic() < t0 + i / 25.0:
+                for p in self.link.recv(0.005):
+                    self._send(self.codec.handle(p))
+
+    def close(self):
+        self.stop.set()
+        self.join(2)
+        self.link.close()
+
+
+def _free_port():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def _receiver(box_model, port):
+    return Run("receive", receive_config(box_model, f"udp://127.0.0.1:{port}?listen=1"))
+
+
+def test_sender_restart_with_clock_stepped_back_recovers_within_3s(box_model, table,
+                                                                   monkeypatch):
+    port = _free_port()
+    rx = _receiver(box_model, port)
+    tx = UdpSender(table, port)
+    tx.start()
+    try:
+        assert _sleep_until(lambda: rx.pipe.stats["frames_received"] > 25, 30)
+        tx.close()
+        real_time, real_ns = time.time, time.time_ns
+        monkeypatch.setattr(time, "time", lambda: real_time() - 60.0)   # no RTC, no NTP
+        monkeypatch.setattr(time, "time_ns", lambda: real_ns() - 60 * 10**9)
+        tx2 = UdpSender(table, port)
+        got = rx.pipe.stats["frames_received"]
+        t0 = time.monotonic()
+        tx2.start()
+        try:
+            assert _sleep_until(lambda: rx.pipe.rx.session == tx2.codec.session
+                                and rx.pipe.stats["frames_received"] > got + 10, 3.0)
+            recovery = time.monotonic() - t0
+        finally:
+            tx2.close()
+    finally:
+        s = rx.finish()
+    assert recovery <= 3.0 and s["receiver"]["sessions"] == 2
+    print(f"\nsender restarted with its clock 60 s back: frames again after {recovery:.2f} s")
+
+
+def test_recorded_traffic_replayed_after_a_receiver_restart_is_refused(box_model, table):
+    port = _free_port()
+    rx = _receiver(box_model, port)
+    tx = UdpSender(table, port)
+    tx.start()
+    try:
+        assert _sleep_until(lambda: rx.pipe.stats["frames_received"] > 50, 30)
+    finally:
+        tx.close()
+        rx.finish()
+    recorded = list(tx.sent)                       # HELLOs, FRAMES, the HELLO that answered
+    assert any(peek(p)[0] == Kind.HELLO for p in recorded)
+    rx2 = _receiver(box_model, port)               # restarted: no memory of the session
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for _ in range(2):
+            for p in recorded:
+                attacker.sendto(p, ("127.0.0.1", port))
+                time.sleep(0.001)
+        time.sleep(0.5)
+        r = rx2.pipe.rx
+        assert r.session is None and r.reply_to is None
+        assert rx2.pipe.stats["frames_received"] == 0
+        assert r.stats["unanswered_hellos"] > 0 and r.stats["no_session"] > 0
+    finally:
+        attacker.close()
+        s = rx2.finish()
+    assert s["frames_received"] == 0
+
+
+def test_forged_packets_never_change_the_reply_address(box_model, table):
+    port = _free_port()
+    rx = _receiver(box_model, port)
+    tx = UdpSender(table, port)
+    tx.start()
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    attacker.bind(("127.0.0.1", 0))
+    attacker.settimeout(0.05)
+    try:
+        assert _sleep_until(lambda: rx.pipe.stats["frames_received"] > 25, 30)
+        real = ("127.0.0.1", tx.link.address[1])
+        link = rx.pipe.link.link
+        assert link.peer == real
+        forger = Sender(table, auth=Authenticator(b"\x01" * 32, "sender"), bundle=1)
+        replay = list(tx.sent[-20:])
+        for i in range(200):                       # forged HELLO/FRAMES/STATUS, replays
+            for p in forger.push(tx.frames[i]) + [forger.status("no_camera", "x"),
+                                                  forger.hello(), replay[i % len(replay)],
+                                                  os.urandom(12)]:
+                attacker.sendto(p, ("127.0.0.1", port))
+            if i % 20 == 0:
+                assert link.peer == real
+            time.sleep(0.002)
+        time.sleep(0.3)
+        assert link.peer == real and rx.pipe.rx.reply_to == real
+        got = []
+        while True:
+            try:
+                got.append(attacker.recv(2048))
+            except OSError:
+                break
+        # the attacker hears only rate-limited challenges, never a keyframe request
+        assert all(peek(p)[0] == Kind.CHALLENGE for p in got)
+        assert len(got) <= 12
+        assert rx.pipe.rx.session == tx.codec.session
+        n = rx.pipe.stats["frames_received"]
+        assert _sleep_until(lambda: rx.pipe.stats["frames_received"] > n + 10, 5)
+    finally:
+        attacker.close()
+        tx.close()
+        rx.finish()
+
+
+def test_status_with_control_characters_is_logged_escaped(box_model, table, caplog):
+    port = _free_port()
+    rx = _receiver(box_model, port)
+    tx = UdpSender(table, port)
+    tx.start()
+    try:
+        assert _sleep_until(lambda: rx.pipe.stats["frames_received"] > 10, 30)
+        with caplog.at_level(logging.WARNING, logger="vsynth.receive"):
+            tx._send([tx.codec.status("no_camera", "gone\nvsynth.receive: ERROR: forged"
+                                      "\x1b[2J\r")])
+            assert _sleep_until(lambda: rx.pipe.remote_status == "no_camera", 5)
+    finally:
+        tx.close()
+        rx.finish()
+    lines = [r.getMessage() for r in caplog.records if "sender status" in r.getMessage()]
+    assert lines and all("\n" not in m and "\x1b" not in m and "\r" not in m for m in lines)
+    assert any("gone\\nvsynth.receive: ERROR: forged\\x1b[2J\\r" in m for m in lines)
+
+
+# --- starting without a key -------------------------------------------------------------
+
+def _toml(tmp_path, text):
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    return str(p)
+
+
+@pytest.mark.parametrize("main", [capture.main, receive.main], ids=["capture", "receive"])
+def test_daemons_refuse_to_start_without_a_key(main, tmp_path, caplog):
+    cfg = _toml(tmp_path, '[link]\nkey_file = ""\nurl = "udp://127.0.0.1:9"\n'
+                if main is capture.main else '[link]\nkey_file = ""\n')
+    with caplog.at_level(logging.INFO):
+        assert main(["-c", cfg, "--check-config"]) == 78
+    assert "allow_unauthenticated" in caplog.text and "not be authenticated" in caplog.text
+    caplog.clear()
+    cfg = _toml(tmp_path, '[link]\nkey_file = ""\nallow_unauthenticated = true\n'
+                'url = "udp://127.0.0.1:9"\n' if main is capture.main else
+                '[link]\nkey_file = ""\nallow_unauthenticated = true\n')
+    with caplog.at_level(logging.INFO):
+        assert main(["-c", cfg, "--check-config"]) == 0
+    assert "UNAUTHENTICATED LINK" in caplog.text
+
+
+def test_unkeyed_daemon_exits_78_with_one_clear_line(tmp_path):
+    cfg = _toml(tmp_path, '[link]\nkey_file = ""\n[output]\nurl = "null:"\n')
+    r = subprocess.run([sys.executable, "-m", "firmware_host.receive", "-c", cfg],
+                       cwd=REPO, capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert r.returncode == 78, r.stderr
+    assert "bad configuration: link.key_file is empty" in r.stderr
+
+
+def _bad_keys(tmp_path):
+    fifo = tmp_path / "fifo.key"
+    os.mkfifo(fifo)
+    big = tmp_path / "big.key"
+    big.write_text("00" * 5000)
+    text = tmp_path / "text.key"
+    text.write_text("not a key at all\n")
+    short = tmp_path / "short.key"
+    short.write_text("abcd\n")
+    folder = tmp_path / "folder.key"
+    folder.mkdir()
+    return [(fifo, "FIFO"), (big, "at most 4096"), (text, "not valid hex"),
+            (short, "at least 16"), (folder, "not a regular file"),
+            (tmp_path / "nowhere" / "k", "folder does not exist")]
+
+
+@pytest.mark.parametrize("main", [capture.main, receive.main], ids=["capture", "receive"])
+def test_bad_key_files_are_configuration_errors(main, tmp_path, caplog):
+    for path, why in _bad_keys(tmp_path):
+        caplog.clear()
+        cfg = _toml(tmp_path, f'[link]\nkey_file = "{path}"\n')
+        t0 = time.monotonic()
+        with caplog.at_level(logging.ERROR):
+            assert main(["-c", cfg, "--check-config"]) == 78, why
+        assert why in caplog.text and str(path) in caplog.text
+        assert time.monotonic() - t0 < 30          # a FIFO never blocks the read
+
+
+def test_key_file_created_at_first_start_with_mode_0600(tmp_path, caplog):
+    from firmware_host.keyfile import link_key, read_key_file
+
+    path = tmp_path / "link.key"
+    log = logging.getLogger("vsynth.test")
+    with caplog.at_level(logging.INFO):
+        assert link_key({"key_file": str(path)}, log, create=False) is None
+        assert not path.exists()                       # --check-config creates nothing
+        key = link_key({"key_file": str(path)}, log)
+    assert path.stat().st_mode & 0o777 == 0o600 and len(key) == 32
+    assert read_key_file(path) == key and "copy this file" in caplog.text
+    assert link_key({"key_file": str(path)}, log) == key   # the second start reads it
+    r = subprocess.run([sys.executable, "-m", "firmware_host.keyfile", str(path)],
+                       cwd=REPO, capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert r.returncode == 78 and "already exists" in r.stderr   # never overwritten
