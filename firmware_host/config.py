@@ -11,8 +11,8 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
-__all__ = ["ConfigError", "EX_CONFIG", "DEFAULT_KEY_FILE", "CAPTURE_SCHEMA", "RECEIVE_SCHEMA", "load_config",
-           "parse_config", "defaults"]
+__all__ = ["ConfigError", "EX_CONFIG", "DEFAULT_KEY_FILE", "CAPTURE_SCHEMA", "RECEIVE_SCHEMA",
+           "load_config", "parse_config", "defaults"]
 
 EX_CONFIG = 78
 #: Where the daemons keep (and at first start create) the link key: their StateDirectory.

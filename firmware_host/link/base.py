@@ -100,7 +100,7 @@ class Link(ABC):
         (point-to-point links have one peer: :meth:`send`)."""
         self.send(packet)
 
-    def set_peer(self, address) -> None:
+    def set_peer(self, address) -> None:  # noqa: B027 - a no-op for point-to-point links
         """Make ``address`` the reply address (only after it proved itself: an
         authenticated packet); point-to-point links ignore it."""
 

@@ -13,14 +13,12 @@ import os
 import socket
 import subprocess
 import sys
-import threading
 import time
 
-import numpy as np
 import pytest
 
 from firmware_host import capture, receive
-from firmware_host.link import open_link
+from firmware_host.attack import PacedSender
 from vsynth.codec import Authenticator, Kind, Sender, coding_for_model, peek
 
 from .conftest import REPO
@@ -43,38 +41,8 @@ def table(box_model):
     return coding_for_model(load_model(box_model), 1300.0).table
 
 
-class UdpSender(threading.Thread):
-    """A capture box's codec on a real UDP socket: frames at 25 fps, replies handled;
-    every datagram it sends is kept in :attr:`sent` (what a wiretap records)."""
-
-    def __init__(self, table, port, key=TEST_KEY):
-        super().__init__(daemon=True)
-        self.codec = Sender(table, auth=Authenticator(key, "sender"))
-        self.link = open_link(f"udp://127.0.0.1:{port}")
-        self.sent: list[bytes] = []
-        self.stop = threading.Event()
-        rng = np.random.default_rng(0)
-        self.frames = table.mean + 0.3 * table.clip * np.sin(
-            np.arange(400)[:, None] / 7.0 + rng.uniform(0, 6, table.n_params))
-
-    def _send(self, packets):
-        for p in packets:
-            self.sent.append(p)
-            self.link.send(p)
-
-    def run(self):
-        t0, i = time.monotonic(), 0
-        while not self.stop.is_set():
-            self._send(self.codec.push(self.frames[i % len(self.frames)]))
-            i += 1
-            while time.monotonic() < t0 + i / 25.0:
-                for p in self.link.recv(0.005):
-                    self._send(self.codec.handle(p))
-
-    def close(self):
-        self.stop.set()
-        self.join(2)
-        self.link.close()
+def UdpSender(table, port, key=TEST_KEY):
+    return PacedSender(table, port, key)
 
 
 def _free_port():
@@ -157,7 +125,7 @@ def test_forged_packets_never_change_the_reply_address(box_model, table):
     attacker.settimeout(0.05)
     try:
         assert _sleep_until(lambda: rx.pipe.stats["frames_received"] > 25, 30)
-        real = ("127.0.0.1", tx.link.address[1])
+        real = tx.address
         link = rx.pipe.link.link
         assert link.peer == real
         forger = Sender(table, auth=Authenticator(b"\x01" * 32, "sender"), bundle=1)
@@ -198,7 +166,7 @@ def test_status_with_control_characters_is_logged_escaped(box_model, table, capl
     try:
         assert _sleep_until(lambda: rx.pipe.stats["frames_received"] > 10, 30)
         with caplog.at_level(logging.WARNING, logger="vsynth.receive"):
-            tx._send([tx.codec.status("no_camera", "gone\nvsynth.receive: ERROR: forged"
+            tx.send([tx.codec.status("no_camera", "gone\nvsynth.receive: ERROR: forged"
                                       "\x1b[2J\r")])
             assert _sleep_until(lambda: rx.pipe.remote_status == "no_camera", 5)
     finally:

@@ -17,9 +17,9 @@ Tag lengths (:func:`tag_length`):
   packets a second would cost 512 bit/s, about 40% of the stream), and a forged FRAMES
   packet buys little: it is accepted with probability 2**-32 per attempt -- at the
   ~200 shortest packets/s a 19200-baud line carries, one success in ~8 months on
-  average; under a 100 Mbit/s LAN flood (~1.5e5 packets/s), one in ~8 hours -- and a success shows one
-  bundle (<= 8 frames, 0.3 s) of wrong face until the next frame, gains no session, no
-  reply address and no key material (the key is never exposed by a tag).
+  average; under a 100 Mbit/s LAN flood (~1.5e5 packets/s), one in ~8 hours -- and a
+  success shows one bundle (<= 8 frames, 0.3 s) of wrong face until the next frame,
+  gains no session, no reply address and no key material (a tag never exposes the key).
 * Control packets (HELLO, STATUS, KEYFRAME_REQUEST, CHALLENGE) carry a **16-byte** tag:
   they start sessions, set the reply address or carry text, and they are rare, so
   full-strength tags cost almost nothing.

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from vsynth.evaluate.stream.metrics import box_psnr, motion_summary, mouth_motion
-from vsynth.evaluate.stream.videocodec import CodecSetting, encode_clip, source_luma
+from vsynth.evaluate.stream.videocodec import CodecSetting, encode_clip_detail, source_luma
 
 __all__ = ["measure_encoding", "pool", "summarise_setting", "interpolate_rate",
            "FROZEN_TARGET", "ABR_TARGET"]
@@ -42,12 +42,12 @@ def measure_encoding(frames_bgr: np.ndarray, setting: CodecSetting, mouth_box, f
     Returns
     -------
     dict
-        ``bits``, ``frames``, ``psnr_face_db``, ``psnr_mouth_db``, ``motion`` and
-        ``source_motion`` (lists, per transition).
+        ``bits``, ``frames``, ``key_bits`` (the first packet), ``psnr_face_db``,
+        ``psnr_mouth_db``, ``motion`` and ``source_motion`` (lists, per transition).
     """
     src = source_luma(frames_bgr) if src_y is None else src_y
-    bits, y = encode_clip(frames_bgr, setting, quality, bit_rate, fps)
-    return {"bits": int(bits), "frames": int(len(y)),
+    bits, y, key = encode_clip_detail(frames_bgr, setting, quality, bit_rate, fps)
+    return {"bits": int(bits), "frames": int(len(y)), "key_bits": int(key),
             "psnr_face_db": box_psnr(y, src, face_box),
             "psnr_mouth_db": box_psnr(y, src, mouth_box),
             "motion": mouth_motion(y, mouth_box).tolist(),

@@ -23,7 +23,8 @@ from fractions import Fraction
 import av
 import numpy as np
 
-__all__ = ["CodecSetting", "SETTINGS", "encode_clip", "source_luma", "stream_bytes"]
+__all__ = ["CodecSetting", "SETTINGS", "encode_clip", "encode_clip_detail", "source_luma",
+           "stream_bytes"]
 
 
 @dataclass(frozen=True)
@@ -138,7 +139,15 @@ def source_luma(frames_bgr: np.ndarray) -> np.ndarray:
 
 def encode_clip(frames_bgr: np.ndarray, setting: CodecSetting, quality: int | None = None,
                 bit_rate: int | None = None, fps: int = 25) -> tuple[int, np.ndarray]:
-    """Encode and decode one clip.
+    """Encode and decode one clip (see :func:`encode_clip_detail`): ``(bits, decoded)``."""
+    bits, y, _ = encode_clip_detail(frames_bgr, setting, quality, bit_rate, fps)
+    return bits, y
+
+
+def encode_clip_detail(frames_bgr: np.ndarray, setting: CodecSetting,
+                       quality: int | None = None, bit_rate: int | None = None,
+                       fps: int = 25) -> tuple[int, np.ndarray, int]:
+    """Encode and decode one clip; also the bits of its first packet (the keyframe).
 
     Parameters
     ----------
@@ -156,6 +165,8 @@ def encode_clip(frames_bgr: np.ndarray, setting: CodecSetting, quality: int | No
         Coded bits (see :func:`stream_bytes`).
     decoded : ndarray, shape (n_frames, H, W), float32
         Full-range luma of the decoded frames.
+    key_bits : int
+        Bits of the first coded packet (the keyframe, parameter sets included).
     """
     n, H, W = frames_bgr.shape[:3]
     cc = av.CodecContext.create(setting.encoder, "w")
@@ -191,4 +202,5 @@ def encode_clip(frames_bgr: np.ndarray, setting: CodecSetting, quality: int | No
     out += dec.decode(None)
     if len(out) != n:
         raise RuntimeError(f"{setting.name}: decoded {len(out)} of {n} frames")
-    return 8 * stream_bytes(data, setting.nal), np.stack([_luma(v) for v in out])
+    return (8 * stream_bytes(data, setting.nal), np.stack([_luma(v) for v in out]),
+            8 * stream_bytes(data[:1], setting.nal))
