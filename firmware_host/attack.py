@@ -41,8 +41,8 @@ class PacedSender(threading.Thread):
     def __init__(self, table, port: int, key: bytes, fps: float = 25.0, bundle: int = 6):
         super().__init__(daemon=True)
         self.codec = Sender(table, auth=Authenticator(key, "sender"), bundle=bundle)
-        self.link = open_link(f"udp://127.0.0.1:{port}")
-        self.address = ("127.0.0.1", self.link.address[1])
+        self.link = open_link(f"udp://127.0.0.1:{port}?bind=127.0.0.1")
+        self.address = self.link.address   # bound now: where the receiver sees us
         self.fps = fps
         self.sent: list[bytes] = []
         self.stop = threading.Event()

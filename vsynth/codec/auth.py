@@ -133,6 +133,10 @@ class ReplayWindow:
         self.highest: int | None = None
         self._mask = 0  # bit i: highest - i seen
 
+    def start_at(self, seq: int) -> None:
+        """Accept ``seq`` and refuse it and everything before it from now on."""
+        self.highest, self._mask = seq, (1 << self.size) - 1
+
     def check(self, seq: int) -> bool:
         """True if ``seq`` is new (does not record it)."""
         if self.highest is None or seq > self.highest:

@@ -25,8 +25,8 @@ Control packets (HELLO, KEYFRAME_REQUEST, STATUS, CHALLENGE)::
 
 Payloads:
 
-* HELLO ``{"codec", "model", "table": bin(8), "fps", "n", "nonce": bin(8), "next": int}``
-  -- codec version, model id, codec table hash, frame rate, parameter count, the
+* HELLO ``[codec, model, table: bin(8), fps, n, nonce: bin(8), next]`` (an array, keys
+  cost bytes) -- codec version, model id, codec table hash, frame rate, parameter count, the
   receiver's challenge being answered (zeros: none yet) and the next frame index.
 * KEYFRAME_REQUEST ``{"last": int, "why": str}`` -- last frame decoded (-1: none).
 * STATUS ``{"code": str, "text": str}`` -- one of :data:`STATUS_CODES` and a message; the
@@ -132,7 +132,8 @@ class Packet:
     version: int = PACKET_VERSION
 
 
-# Declared control payloads: kind -> [(key, type, bounds)] of a msgpack map.
+# Declared control payloads: kind -> [(key, type, bounds)] of a msgpack map (HELLO: an
+# array in this order).
 SCHEMA = {
     Kind.HELLO: [("codec", int, (0, _U32)), ("model", str, _MAX_STR), ("table", bytes, (8, 8)),
                  ("fps", float, (0.0, 1000.0)), ("n", int, (1, 4096)),
@@ -247,11 +248,10 @@ def _check(name: str, v: Any, typ: type, bounds: Any) -> Any:
     return v
 
 
-def _control_to_wire(kind: Kind, p: Any) -> dict:
+def _control_to_wire(kind: Kind, p: Any) -> Any:
     if kind == Kind.HELLO:
-        return {"codec": p.codec_version, "model": p.model_id, "table": bytes(p.table_hash),
-                "fps": float(p.fps), "n": p.n_params, "nonce": bytes(p.nonce),
-                "next": p.next_index}
+        return [p.codec_version, p.model_id, bytes(p.table_hash), float(p.fps), p.n_params,
+                bytes(p.nonce), p.next_index]
     if kind == Kind.KEYFRAME_REQUEST:
         return {"last": p.last_index, "why": p.reason}
     if kind == Kind.STATUS:
@@ -261,6 +261,10 @@ def _control_to_wire(kind: Kind, p: Any) -> dict:
 
 def _control_from_wire(kind: Kind, w: Any, session: int | None) -> Any:
     fields = SCHEMA[kind]
+    if kind == Kind.HELLO:
+        if type(w) is not list or len(w) != len(fields):
+            raise CodecError(f"HELLO payload: expected an array of {len(fields)}")
+        w = {f[0]: v for f, v in zip(fields, w, strict=True)}
     if type(w) is not dict or set(w) != {f[0] for f in fields}:
         got = sorted(map(str, w)) if isinstance(w, dict) else type(w).__name__
         raise CodecError(f"{kind.name} payload: expected keys "

@@ -263,7 +263,7 @@ class Sender:
                 self.stats["recoveries"] += 1
             else:
                 self.encoder.request_keyframe()
-            if req.last_index < 0 or req.reason in ("start", "waiting_for_hello"):
+            if req.reason == "waiting_for_hello":
                 return [self.hello()]
         return []
 
@@ -548,7 +548,7 @@ class Receiver:
             self.session, self._session_nonce = h.session, h.nonce
             self._nonce = os.urandom(8)        # retired: a replay cannot answer it
             self._replay = ReplayWindow(self._window)
-            self._replay.accept(pkt.seq)
+            self._replay.start_at(pkt.seq)     # the session's older packets: never
             self._seq = 0
             self.decoder.invalidate()
             self._expected = self._hint = h.next_index

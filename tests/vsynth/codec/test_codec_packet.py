@@ -61,7 +61,7 @@ def _ctl(kind, payload, version=2, seq=0):
     (bytes((0x88, 2, 5)), "reference"),              # reference before frame 0
     (bytes((0xA0, 0, 1)), "timestamp"),
     (bytes((0x21, 0, 1)), "HELLO header"),
-    (bytes((0x21,)) + bytes(8) + _ctl(1, {"codec": 1})[1:], "keys"),
+    (bytes((0x21,)) + bytes(8) + _ctl(1, [1, "m"])[1:], "array of 7"),
     (_ctl(4, {"code": "bogus", "text": ""}), "unknown code"),
     (_ctl(4, {"code": "ok"}), "keys"),
     (_ctl(3, {"last": -2, "why": ""}), "last"),

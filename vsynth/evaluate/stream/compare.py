@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vsynth.evaluate.stream.metrics import box_psnr, motion_summary, mouth_motion
+from vsynth.evaluate.stream.metrics import box_psnr, mask_psnr, motion_summary, mouth_motion
 from vsynth.evaluate.stream.videocodec import CodecSetting, encode_clip_detail, source_luma
 
 __all__ = ["measure_encoding", "pool", "summarise_setting", "interpolate_rate",
@@ -36,7 +36,8 @@ ABR_TARGET = 1000
 
 def measure_encoding(frames_bgr: np.ndarray, setting: CodecSetting, mouth_box, face_box,
                      quality: int | None = None, bit_rate: int | None = None,
-                     src_y: np.ndarray | None = None, fps: int = 25) -> dict:
+                     src_y: np.ndarray | None = None, fps: int = 25,
+                     face_mask: np.ndarray | None = None) -> dict:
     """Encode one clip at one operating point and measure it (a JSON-able dict).
 
     Returns
@@ -44,11 +45,16 @@ def measure_encoding(frames_bgr: np.ndarray, setting: CodecSetting, mouth_box, f
     dict
         ``bits``, ``frames``, ``key_bits`` (the first packet), ``psnr_face_db``,
         ``psnr_mouth_db``, ``motion`` and ``source_motion`` (lists, per transition).
+        With ``face_mask`` (n_frames, H, W) bool -- the model's face region, as the
+        stream's face PSNR uses -- ``psnr_face_db`` is measured in it (``psnr_facebox_db``
+        keeps the box).
     """
     src = source_luma(frames_bgr) if src_y is None else src_y
     bits, y, key = encode_clip_detail(frames_bgr, setting, quality, bit_rate, fps)
+    box = box_psnr(y, src, face_box)
     return {"bits": int(bits), "frames": int(len(y)), "key_bits": int(key),
-            "psnr_face_db": box_psnr(y, src, face_box),
+            "psnr_face_db": box if face_mask is None else mask_psnr(y, src, face_mask),
+            "psnr_facebox_db": box,
             "psnr_mouth_db": box_psnr(y, src, mouth_box),
             "motion": mouth_motion(y, mouth_box).tolist(),
             "source_motion": mouth_motion(src, mouth_box).tolist()}

@@ -41,8 +41,10 @@ def _log(*a) -> None:
     print(*a, file=sys.stderr, flush=True)
 
 
-def load_clips(names: list[str], data: Path, tracks: Path) -> list[Clip]:
-    """Held-out clips: track, source luma and background (first frame)."""
+def load_clips(names: list[str], data: Path, tracks: Path,
+               background: np.ndarray | None = None) -> list[Clip]:
+    """Held-out clips: track, source luma and background (``background``, e.g. the
+    speaker's own, which the receiver has with the model; default the first frame)."""
     from vsynth.fit import load_track
     from vsynth.video import read_frames
     out = []
@@ -50,8 +52,9 @@ def load_clips(names: list[str], data: Path, tracks: Path) -> list[Clip]:
         t = load_track(tracks / f"{n}.npz")
         fr = read_frames(data / "video" / f"{n}.mpg")
         k = min(len(fr), len(t.params))
+        bg = fr[0].copy() if background is None else background
         out.append(Clip(n, np.asarray(t.params[:k], np.float32), np.asarray(t.landmarks[:k]),
-                        luma(fr[:k]), fr[0].copy()))
+                        luma(fr[:k]), bg))
     return out
 
 
@@ -71,13 +74,16 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     from vsynth.speaker import default_model_path
 
     model = load_model(a.model or default_model_path())
-    avail = [n for n in rest if (a.tracks / f"{n}.npz").is_file()]
-    step = max(1, len(avail) // max(1, a.train))
-    train_names = avail[::step][: a.train]
+    train_names = getattr(a, "train_names", None)
+    if train_names is None:
+        avail = [n for n in rest if (a.tracks / f"{n}.npz").is_file()]
+        step = max(1, len(avail) // max(1, a.train))
+        train_names = avail[::step][: a.train]
     train = [np.asarray(load_track(a.tracks / f"{n}.npz").params, np.float32)
              for n in train_names]
     _log(f"stream: {len(train)} training tracks, {len(held)} held-out clips")
-    clips = load_clips(held, a.data, a.tracks)
+    bg = getattr(a, "background", None)
+    clips = load_clips(held, a.data, a.tracks, bg)
     G = render_metric(model, render_jacobian(model))
     kw = {"keyframe_interval": a.keyframe_interval, "offset": a.quant_offset}
     cal = train[: a.calibrate_tracks]
@@ -101,7 +107,7 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
         # The operating point by quality, set on training clips (never the held-out ones):
         # the coarsest step whose PSNR loss there is at most the target.
         qnames = train_names[:: max(1, len(train_names) // max(1, a.quality_clips))]
-        qclips = load_clips(qnames[: a.quality_clips], a.data, a.tracks)
+        qclips = load_clips(qnames[: a.quality_clips], a.data, a.tracks, bg)
         qrefs: dict = {}
 
         def on_train(t: float) -> tuple[StreamCoding, dict]:
@@ -150,7 +156,7 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     # Impaired links, back channel on: packet loss (independent and in bursts of 4) and
     # bit errors on the framed serial stream.
     impairments = []
-    for loss, burst, ber in IMPAIRMENTS:
+    for loss, burst, ber in getattr(a, "impairments", IMPAIRMENTS):
         shown_loss, stats = [], []
         for i, c in enumerate(clips):
             shown, st = lossy_playout(coding, c.params, Channel(loss, burst, ber, seed=i),
@@ -170,8 +176,8 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     return {"points": points, "operating": op, "operating_keyframe_50": op_kf50,
             "operating_per_parameter": op_diag, "unquantised_motion": unq_motion,
             "impairments": impairments,
-            "loss10": next(m for m in impairments
-                           if (m["loss"], m["burst"], m["ber"]) == (0.1, 1, 0.0)),
+            "loss10": next((m for m in impairments
+                            if (m["loss"], m["burst"], m["ber"]) == (0.1, 1, 0.0)), None),
             "coding": {"table_hash": coding.table.hash, "model_id": coding.table.model_id,
                        "build": coding.build, "table_info": coding.table.info,
                        "bundle": a.bundle, "train_clips": len(train),
@@ -292,7 +298,7 @@ def write_report(out: Path, stream: dict, codec_res: dict, held: list[str]) -> d
         "floor_ratio": min(floors) / op["payload_bps"] if floors else None,
         "codec_mouth_alive_bps_min": min(alive) if alive else None,
         "mouth_alive_ratio": min(alive) / op["payload_bps"] if alive else None,
-        "psnr_loss_db_at_10pct_loss": stream["loss10"]["psnr_loss_db"],
+        "psnr_loss_db_at_10pct_loss": (stream["loss10"] or {}).get("psnr_loss_db"),
         "wire_bps_by_frames_per_packet": op["wire_bps"],
         "payload_bps_for_0p5db": interpolate_rate(
             [dict(p, neg_loss=-p["psnr_loss_db"], bps=p["payload_bps"])

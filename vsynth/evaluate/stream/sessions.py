@@ -22,7 +22,7 @@ import numpy as np
 
 from vsynth.codec import Authenticator, FramesEvent, Receiver, Sender, frame
 from vsynth.evaluate.stream.compare import pool
-from vsynth.evaluate.stream.metrics import box_psnr, mouth_motion
+from vsynth.evaluate.stream.metrics import box_psnr, mask_psnr, mouth_motion
 from vsynth.evaluate.stream.videocodec import CodecSetting, encode_clip_detail, source_luma
 
 __all__ = ["stream_session", "codec_session", "cut_free", "split"]
@@ -97,7 +97,7 @@ def stream_session(table, z: np.ndarray, key: bytes | None, bundle: int,
 
 
 def codec_session(clips_bgr: list[np.ndarray], boxes: list[tuple], setting: CodecSetting,
-                  quality: int) -> dict:
+                  quality: int, masks: list[np.ndarray] | None = None) -> dict:
     """Encode the clips back to back as one group of pictures and measure each clip.
 
     Parameters
@@ -106,6 +106,8 @@ def codec_session(clips_bgr: list[np.ndarray], boxes: list[tuple], setting: Code
     boxes : list of (mouth_box, face_box)
     setting : CodecSetting
     quality : int
+    masks : list of ndarray, each (n_i, H, W) bool, optional
+        The model's face region per clip: face PSNR is measured there (else the box).
 
     Returns
     -------
@@ -118,8 +120,10 @@ def codec_session(clips_bgr: list[np.ndarray], boxes: list[tuple], setting: Code
     src = source_luma(frames)
     lengths = [len(c) for c in clips_bgr]
     face, mouth, mo, smo = [], [], [], []
-    for yc, sc, (mb, fb) in zip(split(y, lengths), split(src, lengths), boxes, strict=True):
-        face.append(box_psnr(yc, sc, fb))
+    masks = masks or [None] * len(boxes)
+    for yc, sc, (mb, fb), m in zip(split(y, lengths), split(src, lengths), boxes, masks,
+                                   strict=True):
+        face.append(box_psnr(yc, sc, fb) if m is None else mask_psnr(yc, sc, m))
         mouth.append(box_psnr(yc, sc, mb))
         mo += mouth_motion(yc, mb).tolist()
         smo += mouth_motion(sc, mb).tolist()
