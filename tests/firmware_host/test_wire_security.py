@@ -15,10 +15,12 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from firmware_host import capture, receive
 from firmware_host.attack import PacedSender
+from firmware_host.config import ConfigError
 from vsynth.codec import Authenticator, Kind, Sender, coding_for_model, peek
 
 from .conftest import REPO
@@ -254,3 +256,28 @@ def test_key_file_created_at_first_start_with_mode_0600(tmp_path, caplog):
                        cwd=REPO, capture_output=True, text=True,
                        env={**os.environ, "PYTHONPATH": str(REPO)})
     assert r.returncode == 78 and "already exists" in r.stderr   # never overwritten
+
+
+def test_one_way_link_refuses_a_replayed_session_after_a_restart(table, tmp_path):
+    """No back channel: a persisted record of accepted sessions replaces the challenge."""
+    from firmware_host.sessions import SessionFile
+    from vsynth.codec import Receiver, frame
+
+    path = tmp_path / "sessions"
+    s = Sender(table, auth=Authenticator(TEST_KEY, "sender"), bundle=2)
+    z = np.repeat(table.mean[None], 20, axis=0)
+    recorded = b"".join(frame(p) for f in z for p in s.push(f))
+    r = Receiver(table, auth=Authenticator(TEST_KEY, "receiver"), sessions=SessionFile(path))
+    assert sum(len(e.frames) for e in r.feed(recorded) if hasattr(e, "frames")) == 20
+    assert path.read_text().strip() == f"{s.session:016x}"
+    again = Receiver(table, auth=Authenticator(TEST_KEY, "receiver"),
+                     sessions=SessionFile(path))          # restarted, the record on disk
+    assert not [e for e in again.feed(recorded) if hasattr(e, "frames")]
+    assert again.session is None and again.stats["known_sessions_refused"] >= 1
+    s2 = Sender(table, auth=Authenticator(TEST_KEY, "sender"), bundle=2)   # a new start
+    ev = again.feed(b"".join(frame(p) for f in z for p in s2.push(f)))
+    assert sum(len(e.frames) for e in ev if hasattr(e, "frames")) == 20
+    bad = tmp_path / "bad"
+    bad.write_text("zz\n")
+    with pytest.raises(ConfigError, match="not a session record"):
+        SessionFile(bad)
