@@ -1,6 +1,6 @@
 """``vsynth codec``: measure the face-parameter codec on a track or on synthetic data.
 
-    vsynth codec rate TRACK.npz [--key params] [--bitrate 1300] [--fps 25] [--bundle 4]
+    vsynth codec rate TRACK.npz [--key params] [--bitrate 1300] [--fps 25] [--bundle 6]
     vsynth codec synthetic [--params 25] [--frames 3000] [--rho 0.9] [--order 2]
     vsynth codec fit TRACK.npz... [-m MODEL] -o MODEL_OUT [--bitrate 1300]
     vsynth codec info [-m MODEL]
@@ -205,8 +205,8 @@ def register(subparsers) -> None:
         q.add_argument("--bitrate", type=float_range(50, 1e6), default=1300.0,
                        help="payload target in bit/s (default 1300)")
         q.add_argument("--fps", type=float_range(1, 120), default=25.0)
-        q.add_argument("--bundle", type=int_range(1, 64), default=4,
-                       help="frames a packet, 1 to 64 (default 4)")
+        q.add_argument("--bundle", type=int_range(1, 8), default=6,
+                       help="frames a packet, 1 to 8 (default 6: 200 ms at 25 fps)")
         q.add_argument("--keyframe-interval", type=positive_int, default=25)
 
     r = sub.add_parser("rate", help="bits a frame on a recorded track")

@@ -89,3 +89,25 @@ def test_loop_echo_and_bad_urls():
                 "file:///nonexistent-dir/x?mode=r", "udp://h:1?x=1&x=2"):
         with pytest.raises(LinkError):
             open_link(bad)
+
+
+def test_udp_bind_address_and_reply_address_set_only_on_request():
+    rx = open_link("udp://127.0.0.1:0?listen=1")
+    tx = open_link(f"udp://127.0.0.1:{rx.address[1]}?bind=127.0.0.1")
+    other = open_link(f"udp://127.0.0.1:{rx.address[1]}?bind=127.0.0.1:0")
+    try:
+        assert tx.address[0] == "127.0.0.1" and tx.address[1] > 0
+        tx.send(b"\x80\x00hello")
+        other.send(b"\x80\x00forged")
+        got = rx.recv_from(0.5)
+        got += rx.recv_from(0.2) if len(got) < 2 else []
+        assert {a for _, a in got} == {tx.address, other.address}
+        assert rx.peer is None                 # receiving never sets the reply address
+        rx.send(b"x")
+        assert rx.stats["dropped"] == 1
+        rx.set_peer(tx.address)
+        rx.send(b"reply")
+        assert tx.recv(0.5) == [b"reply"] and other.recv(0.05) == []
+    finally:
+        for link in (rx, tx, other):
+            link.close()
