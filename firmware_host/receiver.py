@@ -276,10 +276,9 @@ class ReceivePipeline:
         s["concealed"] = pb["interpolated"] + pb["held"] + pb["decaying"]
         s["lost_frames"] = self.rx.stats["lost_frames"]
         # Frames that arrived but could not be decoded (a delta frame after a loss, before
-        # the next keyframe; a corrupt payload; refused before a matching HELLO): packets,
-        # i.e. frames when bundle = 1.
+        # the next keyframe; a corrupt payload; refused before a matching HELLO).
         r = self.rx.stats
-        s["undecodable"] = r["undecodable"] + r["malformed"] + r["refused"]
+        s["undecodable"] = r["undecodable"] + r["refused"]
         s["link"] = dict(self.link.stats)
         s["link_stats"] = self.link.link_stats()
         if self.latency_ms:

@@ -238,8 +238,9 @@ class Sender:
         now = self.clock()
         if pkt.kind == Kind.CHALLENGE:
             nonce = pkt.payload.nonce
-            if nonce == self._last_challenge[0] and \
-                    0 <= now - self._last_challenge[1] < self.request_holdoff:
+            # One answer per holdoff whatever the nonce: replayed old challenges must not
+            # make the sender spend its line on HELLOs and keyframes.
+            if 0 <= now - self._last_challenge[1] < self.request_holdoff:
                 return []
             self._last_challenge = (nonce, now)
             if nonce != self.nonce:
@@ -592,7 +593,7 @@ class Receiver:
     def _frames(self, pkt: Packet) -> list[Event]:
         f: Frames = pkt.payload
         if self.refusal is not None:
-            self.stats["refused"] += 1
+            self.stats["refused"] += f.n_frames      # frames, as every frame counter
             return []
         events: list[Event] = []
         if self._expected is not None and f.first_index > self._expected:
@@ -600,13 +601,14 @@ class Receiver:
             events.append(LossEvent(self._expected, f.first_index))
         self._expected = self._hint = f.first_index + f.n_frames
         if not self.decoder.can_decode(f.keymask, f.first_index, f.back):
-            self.stats["undecodable"] += 1
+            self.stats["undecodable"] += f.n_frames
             self._want_key = True
             return events
         try:
             frames = self.decoder.decode(f.keymask, f.n_frames, f.data, f.first_index, f.back)
         except CodecError as e:
             self.stats["malformed"] += 1
+            self.stats["undecodable"] += f.n_frames
             log.debug("receiver: bad frame data: %s", e)
             self._want_key = True
             return events
