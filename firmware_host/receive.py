@@ -58,6 +58,10 @@ def _overrides(args):
 
 def _check(cfg: dict) -> None:
     check_model_and_link(cfg["model"]["path"], cfg["link"])
+    if cfg["link"]["sessions_file"]:
+        from firmware_host.sessions import SessionFile
+
+        SessionFile(cfg["link"]["sessions_file"])    # readable and a session record
     scheme = cfg["output"]["url"].partition(":")[0]
     if scheme not in ("file", "stdout", "null"):
         raise ConfigError(f"output.url: unknown output {cfg['output']['url']!r} "

@@ -281,3 +281,6 @@ def test_one_way_link_refuses_a_replayed_session_after_a_restart(table, tmp_path
     bad.write_text("zz\n")
     with pytest.raises(ConfigError, match="not a session record"):
         SessionFile(bad)
+    cfg = _toml(tmp_path, f'[link]\nkey_file = ""\nallow_unauthenticated = true\n'
+                f'sessions_file = "{bad}"\n')
+    assert receive.main(["-c", cfg, "--check-config"]) == 78
