@@ -119,13 +119,14 @@ def link_key(link: dict, log: logging.Logger, create: bool = True) -> bytes | No
     if not os.path.lexists(p):
         if not p.parent.is_dir():
             if not create and str(p) == DEFAULT_KEY_FILE:
-                log.info("link.key_file %s: created at first start (systemd creates its "
-                         "StateDirectory)", p)
+                log.debug("link.key_file %s: created at first start (systemd creates its "
+                          "StateDirectory)", p)
                 return None
             raise ConfigError(f"link.key_file {p}: no such file, and its folder does not "
                               "exist to create it in")
         if not create:
-            log.info("link.key_file %s does not exist yet: it is created at first start", p)
+            log.debug("link.key_file %s does not exist yet: it is created at first start",
+                      p)
             return None
         key = create_key_file(p)
         log.warning("created a new link key %s (mode 0600): copy this file to the other "
