@@ -38,7 +38,9 @@ def run_soak(table: CodecTable, track: np.ndarray, tx: Link, rx: Link, bundle: i
     dict
         ``frames``, ``decoded`` (frames decoded by the receiver), ``wrong_frames``
         (decoded frames that differ from the sender's reconstruction: must be 0),
-        ``identical`` (bool: every frame decoded and equal), playout state counts,
+        ``identical`` (bool: every frame from the first decoded one on decoded and
+        equal), ``start_frames_lost`` (frames before the session started), playout state
+        counts,
         receiver / deframer / link statistics, ``payload_bits_per_frame`` and
         ``wire_bits_per_frame`` (packets including headers, tags and framing).
     """
@@ -57,8 +59,11 @@ def run_soak(table: CodecTable, track: np.ndarray, tx: Link, rx: Link, bundle: i
 
     def deliver(packets):
         nonlocal wrong
-        for p in packets:
-            for ev in r.feed_datagram(p):
+        for p, source in packets:
+            evs = r.feed_datagram(p, source)
+            if source is not None and r.reply_to == source:
+                rx.set_peer(source)
+            for ev in evs:
                 if isinstance(ev, FramesEvent):
                     for i, f in enumerate(ev.frames):
                         idx = ev.first_index + i
@@ -89,17 +94,23 @@ def run_soak(table: CodecTable, track: np.ndarray, tx: Link, rx: Link, bundle: i
         else:
             out = s.flush() if i == len(x) else []
         send(out)
-        deliver(rx.recv(recv_timeout if out else 0.0))
+        deliver(rx.recv_from(recv_timeout if out else 0.0))
+        for p, to in r.challenges():
+            rx.send_to(p, to)
         for p in r.replies():
             rx.send(p)
         for p in tx.recv(0.0):
             send(s.handle(p))
         play.pop()
     if real_time:
-        deliver(rx.recv(0.5))
-    identical = wrong == 0 and len(got) == len(x) and all(
-        np.array_equal(got[k], refs[k]) for k in range(len(x)))
+        deliver(rx.recv_from(0.5))
+    # With a key the session starts one challenge round trip after the first packets:
+    # the frames before it are not decoded (``start_frames_lost``).
+    start = min(got) if got else len(x)
+    identical = wrong == 0 and len(got) == len(x) - start and all(
+        np.array_equal(got[k], refs[k]) for k in range(start, len(x)))
     return {"frames": len(x), "decoded": len(got), "wrong_frames": wrong,
+            "start_frames_lost": start,
             "identical": identical, "playout": {k: v for k, v in play.stats.items()},
             "receiver": dict(r.stats), "sender": dict(s.stats),
             "payload_bits_per_frame": 8.0 * s.stats["payload_bytes"] / max(1, len(x)),
