@@ -88,6 +88,7 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, cam
 
     from firmware_host.linkkeeper import LinkKeeper
     from firmware_host.record import FrameRecorder, StreamRecorder
+    from firmware_host.recording import Retention
     from firmware_host.sender import CameraWorker, CapturePipeline, FrameQueue
     from firmware_host.tracking import FaceTracker
     from vsynth.codec import Authenticator, coding_for_model
@@ -116,12 +117,14 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, cam
                           c["stall_reset"], c["controls"], usb, opener=camera_opener)
     link = LinkKeeper(lk["url"], lk["reopen_interval"], opener=link_opener)
     recorder = frames = None
+    keep = Retention(rec["keep_days"], rec["keep_mb"])
     if rec["params"]:
         recorder = StreamRecorder(rec["params"], {"role": "sender", "model_id": model.model_id,
                                                   "fps": float(table.fps),
-                                                  "table": table.hash})
+                                                  "table": table.hash}, retention=keep)
     if rec["frames"]:
-        frames = FrameRecorder(rec["frames"], table.fps, rec["frames_every"])
+        frames = FrameRecorder(rec["frames"], table.fps, rec["frames_every"],
+                               segment_s=rec["segment_s"], retention=keep)
     return CapturePipeline(tracker, coding, camera, queue, link, notifier, stop,
                            bundle=lk["bundle"], hello_interval=lk["hello_interval"],
                            status_interval=pl["status_interval"],

@@ -59,6 +59,10 @@ CAPTURE_SCHEMA: dict[str, dict[str, tuple]] = {
         "params": (str, "", "record the parameter stream to this .npz (empty: off)"),
         "frames": (str, "", "record raw camera frames to this .mp4 (empty: off)"),
         "frames_every": (int, 1, "record every N-th frame"),
+        "segment_s": (float, 600.0, "seconds of video a recorded file (0: one file a run)"),
+        "keep_days": (float, 0.0, "delete recordings older than this many days (0: keep)"),
+        "keep_mb": (float, 0.0, "delete the oldest recordings beyond this many MB per "
+                                "recording (0: no limit)"),
     },
     "service": {
         "log_level": (str, "info", "debug, info, warning or error"),
@@ -80,7 +84,9 @@ RECEIVE_SCHEMA: dict[str, dict[str, tuple]] = {
         "background": (str, "", "background image for rendering (empty: black)"),
     },
     "output": {
-        "url": (str, "null:", "file:PATH.mp4, stdout: (raw BGR frames), null: (a sink)"),
+        "url": (str, "null:", "file:PATH.mp4 (fragmented, stamped names), stdout: (raw "
+                              "BGR frames), http://HOST:PORT/ (live page), "
+                              "v4l2:///dev/videoN (v4l2loopback), null: (a sink)"),
         "width": (int, 720, "output width"),
         "height": (int, 576, "output height"),
         "fps": (float, 25.0, "display rate"),
@@ -99,6 +105,10 @@ RECEIVE_SCHEMA: dict[str, dict[str, tuple]] = {
     },
     "record": {
         "params": (str, "", "record the received parameter stream to this .npz"),
+        "segment_s": (float, 600.0, "seconds of video a recorded file (0: one file a run)"),
+        "keep_days": (float, 0.0, "delete recordings older than this many days (0: keep)"),
+        "keep_mb": (float, 0.0, "delete the oldest recordings beyond this many MB per "
+                                "recording (0: no limit)"),
     },
     "pipeline": {
         "stats_file": (str, "", "write the final counters here as JSON on exit"),

@@ -1,10 +1,16 @@
 """Where the receiver's frames go: ``open_output(url, size, fps)``.
 
 =====================  ===============================================================
-``file:PATH.mp4``      an H.264 video file (:class:`vsynth.video.VideoWriter`)
+``file:PATH.mp4``      H.264 fragmented MP4 segments ``STEM.STAMP.mp4`` beside PATH,
+                       readable after a crash (:class:`firmware_host.recording.SegmentedVideo`)
 ``stdout:``            raw ``bgr24`` frames on standard output, for a player, e.g.
                        ``vsynth-receive ... | ffplay -f rawvideo -pixel_format bgr24
                        -video_size 720x576 -framerate 25 -``
+``http://HOST:PORT/``  a live page of the face and the link state
+                       (:mod:`firmware_host.liveview`; HOST must be given, e.g.
+                       127.0.0.1)
+``v4l2:///dev/videoN`` a v4l2loopback device: the face as a webcam
+                       (:mod:`firmware_host.v4l2out`)
 ``null:``              a window-free sink that keeps the last frame and counts
 =====================  ===============================================================
 """
@@ -36,14 +42,17 @@ class FrameSink:
 
 
 class FileOutput(FrameSink):
-    """An MP4 file, moved into place on close."""
+    """Fragmented MP4 segments named after ``path`` (crash leftovers recovered first)."""
 
-    def __init__(self, path: str, fps: float) -> None:
+    def __init__(self, path: str, fps: float, segment_s: float = 600.0,
+                 retention=None) -> None:
         super().__init__()
-        from vsynth.video import VideoWriter
+        from firmware_host.recording import SegmentedVideo, recover
 
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        self._w = VideoWriter(path, fps)
+        recover(path)
+        if retention is not None:
+            retention.apply(path)
+        self._w = SegmentedVideo(path, fps, segment_s, retention)
 
     def write(self, frame: np.ndarray) -> None:
         self._w.write(frame)
@@ -79,16 +88,26 @@ class StdoutOutput(FrameSink):
                 pass
 
 
-def open_output(url: str, fps: float = 25.0) -> FrameSink:
-    """Open an output by URL (see the module docstring)."""
+def open_output(url: str, fps: float = 25.0, size: tuple[int, int] = (576, 720),
+                segment_s: float = 600.0, retention=None) -> FrameSink:
+    """Open an output by URL (see the module docstring); ``size`` is (height, width)."""
     scheme, _, rest = url.partition(":")
     if scheme == "file":
         path = rest[2:] if rest.startswith("//") else rest
         if not path:
             raise ValueError(f"output {url!r}: file: needs a path")
-        return FileOutput(path, fps)
+        return FileOutput(path, fps, segment_s, retention)
+    if scheme == "http":
+        from firmware_host.liveview import LiveView
+
+        return LiveView(url)
+    if scheme == "v4l2":
+        from firmware_host.v4l2out import V4L2Output
+
+        return V4L2Output(url, size)
     if scheme == "stdout":
         return StdoutOutput()
     if scheme == "null":
         return FrameSink()
-    raise ValueError(f"unknown output {url!r} (file:PATH.mp4, stdout:, null:)")
+    raise ValueError(f"unknown output {url!r} (file:PATH.mp4, stdout:, http://HOST:PORT/, "
+                     "v4l2:///dev/videoN, null:)")

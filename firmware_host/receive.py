@@ -36,7 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-c", "--config", action="append", default=[], metavar="TOML",
                    help=f"configuration file(s) (default {DEFAULT_CONFIG} if present)")
     p.add_argument("--link", help="override link.url")
-    p.add_argument("--output", help="override output.url (file:PATH.mp4, stdout:, null:)")
+    p.add_argument("--output", help="override output.url (file:PATH.mp4, stdout:, "
+                                    "http://HOST:PORT/, v4l2:///dev/videoN, null:)")
     p.add_argument("--model", help="override model.path")
     p.add_argument("--max-frames", type=int, help="override output.max_frames")
     p.add_argument("--idle-exit", type=float, help="override output.idle_exit")
@@ -86,6 +87,7 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link
     from firmware_host.outputs import open_output
     from firmware_host.receiver import ReceivePipeline
     from firmware_host.record import StreamRecorder
+    from firmware_host.recording import Retention
     from vsynth.codec import Authenticator, coding_for_model
     from vsynth.render import Renderer
 
@@ -103,16 +105,23 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link
     renderer = Renderer(model, (o["height"], o["width"]), bg)
     link = LinkKeeper(lk["url"], lk["reopen_interval"], opener=link_opener)
     recorder = None
-    if cfg["record"]["params"]:
-        recorder = StreamRecorder(cfg["record"]["params"],
+    rec = cfg["record"]
+    keep = Retention(rec["keep_days"], rec["keep_mb"])
+    if rec["params"]:
+        recorder = StreamRecorder(rec["params"],
                                   {"role": "receiver", "model_id": model.model_id,
-                                   "fps": float(table.fps), "table": table.hash})
-    out = output if output is not None else open_output(o["url"], o["fps"])
-    return ReceivePipeline(coding, renderer, link, out, notifier, stop,
+                                   "fps": float(table.fps), "table": table.hash},
+                                  retention=keep)
+    out = output if output is not None else open_output(
+        o["url"], o["fps"], (o["height"], o["width"]), rec["segment_s"], keep)
+    pipe = ReceivePipeline(coding, renderer, link, out, notifier, stop,
                            playout=dict(cfg["playout"]),
                            auth=Authenticator(key, "receiver") if key else None,
                            recorder=recorder, fps=o["fps"], overlay=o["overlay"],
                            max_frames=o["max_frames"], idle_exit=o["idle_exit"])
+    if hasattr(out, "attach"):          # the live view shows the pipeline's state
+        out.attach(pipe)
+    return pipe
 
 
 def finish(pipe, cfg: dict) -> tuple[dict, bool]:

@@ -92,6 +92,7 @@ class ReceivePipeline:
         self._last_params: np.ndarray | None = None
         self._last_img: np.ndarray | None = None
         self._shown: np.ndarray | None = None
+        self.shown_source: tuple[int, int] | None = None
 
     # ---- input ---------------------------------------------------------------------------
     def _events(self, events) -> None:
@@ -199,6 +200,7 @@ class ReceivePipeline:
             if self.overlay:
                 self._label(img, state)
             self._shown = img
+        self.shown_source = src             # (index, camera ms) of a decoded frame shown
         self.output.write(img)
         self.stats["render_ms"] += 1000 * (time.perf_counter() - t0)
         if src is not None:

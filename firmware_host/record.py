@@ -1,11 +1,14 @@
 """Recording the parameter stream (and raw frames) for later codebook updates.
 
-:class:`StreamRecorder` appends one msgpack record per frame to ``PATH.partial`` as it
-goes (flushed, so a crash loses at most the last frames) and on :meth:`close` writes the
-stream as ``PATH`` (``.npz``, kind ``vsynth.param_stream``: arrays ``index``,
-``timestamp``, ``params``, ``converged`` plus any extra columns) and removes the log.
-:class:`FrameRecorder` writes raw camera frames to an MP4 from its own thread, dropping
-(and counting) frames rather than slowing the pipeline.
+Every recording survives a crash and never overwrites an earlier one
+(:mod:`firmware_host.recording`: stamped names, recovery of leftovers at start, retention).
+:class:`StreamRecorder` appends one msgpack record a frame to ``STEM.STAMP.npz.log`` as it
+goes (flushed: a ``kill -9`` loses nothing written) and every ``chunk_rows`` rows, and on
+:meth:`~StreamRecorder.close`, turns the log into ``STEM.STAMP.npz`` (kind
+``vsynth.param_stream``: arrays ``index``, ``timestamp``, ``params``, ``converged`` plus
+any extra columns), so memory stays bounded however long it runs.
+:class:`FrameRecorder` writes raw camera frames to fragmented MP4 segments from its own
+thread, dropping (and counting) frames rather than slowing the pipeline.
 """
 
 from __future__ import annotations
@@ -19,13 +22,28 @@ from pathlib import Path
 import msgpack
 import numpy as np
 
+from firmware_host.recording import (
+    LOG_SUFFIX,
+    Retention,
+    SegmentedVideo,
+    recordings,
+    recover,
+    rows_to_arrays,
+    stamped_path,
+)
 from vsynth.npzfile import load_npz, save_npz
 
-__all__ = ["StreamRecorder", "FrameRecorder", "load_stream", "STREAM_KIND"]
+__all__ = ["StreamRecorder", "FrameRecorder", "load_stream", "save_rows", "STREAM_KIND"]
 
 log = logging.getLogger(__name__)
 
 STREAM_KIND = "vsynth.param_stream"
+
+
+def save_rows(path: Path, header: dict, rows: list[dict]) -> None:
+    """Write rows (as logged by :class:`StreamRecorder`) as a ``vsynth.param_stream``."""
+    save_npz(path, {"kind": STREAM_KIND, "format_version": 1, "n": len(rows), **header},
+             rows_to_arrays(rows))
 
 
 class StreamRecorder:
@@ -34,56 +52,91 @@ class StreamRecorder:
     Parameters
     ----------
     path : path-like
-        The ``.npz`` written on close.
+        The recording's base (``DIR/NAME.npz``): files are ``DIR/NAME.STAMP.npz``.
     header : dict
         JSON-able metadata (model id, fps, role).
+    chunk_rows : int
+        Rows a file (1500: a minute at 25 fps).
+    retention : Retention, optional
+        Applied to the finished files whenever one is written.
     """
 
-    def __init__(self, path: str | os.PathLike, header: dict) -> None:
+    def __init__(self, path: str | os.PathLike, header: dict, chunk_rows: int = 1500,
+                 retention: Retention | None = None) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.header = dict(header)
-        self.partial = self.path.with_name(self.path.name + ".partial")
-        self._f = open(self.partial, "wb")
-        self._rows: dict[str, list] = collections.defaultdict(list)
-        self._vectors: dict[str, list] = {}
+        self.chunk_rows = max(1, int(chunk_rows))
+        self.retention = retention
+        recover(self.path)
+        if retention is not None:
+            retention.apply(self.path)
+        self._f = None
+        self._rows: list[dict] = []
+        self.files: list[Path] = []
         self.n = 0
+        self.closed = False
+
+    def _open(self) -> None:
+        self._final = stamped_path(self.path)
+        self.log_path = self._final.with_name(self._final.name + LOG_SUFFIX)
+        self._f = open(self.log_path, "xb")
+        self._f.write(msgpack.packb({"__header__": self.header}))
+        self._rows = []
 
     def add(self, index: int, timestamp: float, params: np.ndarray, converged: bool = True,
             vectors: dict | None = None, **extra) -> None:
         """One row; ``vectors`` are further float32 arrays (e.g. ``decoded``)."""
+        if self._f is None:
+            self._open()
         vecs = {"params": params, **(vectors or {})}
-        vecs = {k: np.asarray(v, np.float32).reshape(-1) for k, v in vecs.items()}
         row = {"index": int(index), "timestamp": float(timestamp), "converged": bool(converged),
-               **{k: float(v) for k, v in extra.items()}}
-        for k, v in row.items():
-            self._rows[k].append(v)
-        for k, v in vecs.items():
-            self._vectors.setdefault(k, []).append(v)
-        self._f.write(msgpack.packb({**row, **{k: v.tobytes() for k, v in vecs.items()}}))
+               **{k: float(v) for k, v in extra.items()},
+               **{k: np.asarray(v, np.float32).reshape(-1).tobytes() for k, v in vecs.items()}}
+        self._f.write(msgpack.packb(row))
         self._f.flush()
+        self._rows.append(row)
         self.n += 1
+        if len(self._rows) >= self.chunk_rows:
+            self._finish()
+
+    def _finish(self) -> None:
+        """The current chunk's log becomes its ``.npz``."""
+        if self._f is None:
+            return
+        self._f.close()
+        self._f = None
+        if self._rows:
+            save_rows(self._final, self.header, self._rows)
+            self.files.append(self._final)
+        self.log_path.unlink(missing_ok=True)
+        self._rows = []
+        if self.retention is not None:
+            self.retention.apply(self.path)
 
     def close(self) -> Path | None:
-        """Write the ``.npz`` and drop the log; returns the path (None if nothing recorded)."""
-        if self._f.closed:
-            return self.path if self.path.exists() else None
-        self._f.close()
-        if not self.n:
-            self.partial.unlink(missing_ok=True)
-            return None
-        arrays = {k: np.asarray(v) for k, v in self._rows.items()}
-        arrays.update({k: np.stack(v).astype(np.float32) for k, v in self._vectors.items()})
-        arrays["index"] = arrays["index"].astype(np.int64)
-        save_npz(self.path, {"kind": STREAM_KIND, "format_version": 1, "n": self.n,
-                             **self.header}, arrays)
-        self.partial.unlink(missing_ok=True)
-        return self.path
+        """Finish the current file; returns the last one written (None if none)."""
+        if not self.closed:
+            self.closed = True
+            self._finish()
+        return self.files[-1] if self.files else None
 
 
 def load_stream(path: str | os.PathLike) -> tuple[dict, dict[str, np.ndarray]]:
-    """Read a recorded parameter stream: ``(header, arrays)``."""
-    return load_npz(path, STREAM_KIND, (1,), required=("index", "timestamp", "params"))
+    """Read a recorded parameter stream: ``(header, arrays)``.
+
+    ``path`` is one file, or a recording's base: then every file recorded for it,
+    oldest first, concatenated (the header is the first file's, with ``files``).
+    """
+    path = Path(path)
+    files = [path] if path.exists() else recordings(path)
+    if not files:
+        return load_npz(path, STREAM_KIND, (1,), required=("index", "timestamp", "params"))
+    parts = [load_npz(p, STREAM_KIND, (1,), required=("index", "timestamp", "params"))
+             for p in files]
+    header = {**parts[0][0], "files": [p.name for p in files]}
+    keys = set.intersection(*(set(a) for _, a in parts))
+    return header, {k: np.concatenate([a[k] for _, a in parts]) for k in sorted(keys)}
 
 
 class FrameRecorder:
@@ -96,14 +149,18 @@ class FrameRecorder:
     every : int
     queue : int
         Frames waiting to be encoded; beyond it the oldest is dropped.
+    segment_s : float
+        Seconds of video a file (0: one file).
+    retention : Retention, optional
     """
 
     def __init__(self, path: str | os.PathLike, fps: float = 25.0, every: int = 1,
-                 queue: int = 8) -> None:
-        from vsynth.video import VideoWriter
-
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        self._w = VideoWriter(path, fps / max(1, every))
+                 queue: int = 8, segment_s: float = 600.0,
+                 retention: Retention | None = None) -> None:
+        recover(path)
+        if retention is not None:
+            retention.apply(path)
+        self._w = SegmentedVideo(path, fps / max(1, every), segment_s, retention)
         self.every = max(1, int(every))
         self._q: collections.deque = collections.deque(maxlen=queue)
         self._cv = threading.Condition()

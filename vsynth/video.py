@@ -103,6 +103,10 @@ class VideoWriter:
     audio : ndarray, shape (n_samples,) or (n_samples, n_channels), optional
         float32 in [-1, 1] or int16; muxed as AAC (Opus in WebM).
     sample_rate : int
+    fragmented : bool
+        MP4/MOV only: write a fragmented file (an empty ``moov``, then one fragment per
+        keyframe, a keyframe every half second, flushed to disk as it is written), which
+        stays readable up to its last fragment if the process is killed: recordings.
 
     Raises
     ------
@@ -113,7 +117,8 @@ class VideoWriter:
     """
 
     def __init__(self, path, fps: float = 25.0, crf: int = 20, preset: str = "veryfast",
-                 audio: np.ndarray | None = None, sample_rate: int = 16000):
+                 audio: np.ndarray | None = None, sample_rate: int = 16000,
+                 fragmented: bool = False):
         suffix = Path(path).suffix.lower()
         if suffix not in CONTAINERS:
             raise VideoError(f"{path}: cannot write {suffix or 'a file without extension'}"
@@ -126,7 +131,15 @@ class VideoWriter:
                                      "cpu-used": "8", "row-mt": "1"}}.get(self._codec, {})
         self._tmp, self._final = atomic_path(path, suffix)
         self._fps = Fraction(fps).limit_denominator(1001)
-        self._c = av.open(str(self._tmp), mode="w", format=fmt)
+        container = {}
+        if fragmented:
+            if fmt not in ("mp4", "mov"):
+                raise VideoError(f"{path}: only .mp4 and .mov can be written fragmented")
+            # no encoder look-ahead and a short GOP: each fragment is at most half a second
+            self._opts.update(tune="zerolatency", g=str(max(1, round(fps / 2))))
+            container = {"movflags": "frag_keyframe+empty_moov+default_base_moof",
+                         "flush_packets": "1"}
+        self._c = av.open(str(self._tmp), mode="w", format=fmt, options=container)
         self._v = None
         self._audio, self._rate = audio, sample_rate
         self.n_frames = 0

@@ -98,9 +98,13 @@ def test_end_to_end(transport, box_model, mock_base, tmp_path):
     assert sum(pb[s] for s in states) == sr["ticks"] == sr["output_frames"]
     from vsynth.video import video_info
 
-    info = video_info(out)
+    from firmware_host.recording import recordings
+
+    videos = recordings(out)
+    assert len(videos) == 1, videos
+    info = video_info(videos[0])
     assert (info["width"], info["height"]) == (720, 576)
-    n_video = sum(1 for _ in __import__("vsynth.video", fromlist=["x"]).iter_frames(out))
+    n_video = sum(1 for _ in __import__("vsynth.video", fromlist=["x"]).iter_frames(videos[0]))
     assert n_video == sr["ticks"]
     # --- the service manager heard both daemons ------------------------------------------
     for mgr in (mgr_tx, mgr_rx):

@@ -17,6 +17,7 @@ def test_recordings_become_tracks(box_model, mock_base, tmp_path):
     from update_codebook import stream_to_track
 
     from firmware_host.record import load_stream
+    from firmware_host.recording import recordings
     from vsynth.fit import load_track
     from vsynth.model import load_model
     from vsynth.video import video_info
@@ -37,8 +38,10 @@ def test_recordings_become_tracks(box_model, mock_base, tmp_path):
     assert a["params"].shape == a["decoded"].shape == (40, n_params)
     ok = a["index"] >= 0
     assert np.all(np.isfinite(a["decoded"][ok]))
-    assert not (tmp_path / "s1.params.npz.partial").exists()
-    info = video_info(tmp_path / "s1.mp4")
+    assert not list(tmp_path.glob("*.log")) and not list(tmp_path.glob(".*.tmp.*"))
+    videos = recordings(tmp_path / "s1.mp4")
+    assert len(videos) == 1
+    info = video_info(videos[0])
     assert (info["width"], info["height"]) == (720, 576)
     assert s["frame_recorder"]["written"] + s["frame_recorder"]["dropped"] == 20
     model = load_model(box_model)

@@ -1,0 +1,227 @@
+"""Crash-safe recordings: stamped names, chunked parameter logs, fragmented video,
+recovery of crash leftovers, retention; and ``kill -9`` of both daemons mid-recording."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import secrets
+import signal
+import socket
+import time
+
+import msgpack
+import numpy as np
+import pytest
+
+from firmware_host.record import StreamRecorder, load_stream
+from firmware_host.recording import (
+    Retention,
+    SegmentedVideo,
+    leftovers,
+    prune,
+    read_log,
+    recordings,
+    recover,
+    stamped_path,
+)
+from vsynth.video import VideoWriter, iter_frames
+
+from .fakes import FakeManager
+from .test_e2e import _spawn
+
+
+def _frame(i, h=64, w=80):
+    img = np.zeros((h, w, 3), np.uint8)
+    img[:, (i * 3) % w] = 255
+    return img
+
+
+def _count(path) -> int:
+    """Frames decodable from a video, up to its first unreadable part."""
+    n = 0
+    try:
+        for _ in iter_frames(path):
+            n += 1
+    except Exception:
+        pass
+    return n
+
+
+def test_stamped_names_never_collide(tmp_path):
+    base = tmp_path / "rx.mp4"
+    a = stamped_path(base, now=0)
+    a.write_bytes(b"x")
+    b = stamped_path(base, now=0)
+    assert a.name == "rx.19700101T000000Z.mp4" and b.name == "rx.19700101T000000Z-1.mp4"
+    b.write_bytes(b"y")
+    assert recordings(base) == [a, b]
+
+
+def test_stream_chunks_and_recovery_after_a_crash(tmp_path):
+    base = tmp_path / "p.npz"
+    r = StreamRecorder(base, {"role": "t"}, chunk_rows=4)
+    for i in range(10):
+        r.add(i, i / 25, np.full(3, i, np.float32), True, seq=i)
+    assert len(r.files) == 2            # two full chunks finished, the third in its log
+    log_path = r.log_path
+    assert len(read_log(log_path)[1]) == 2
+    # a crash: the process dies without close; a torn record at the end
+    r._f.write(msgpack.packb({"index": 10})[:2])
+    r._f.flush()
+    before = {p: p.read_bytes() for p in r.files}
+    r2 = StreamRecorder(base, {"role": "t"}, chunk_rows=4)     # the restart
+    assert not log_path.exists() and leftovers(base) == []
+    assert all(p.read_bytes() == b for p, b in before.items())  # old files untouched
+    r2.add(100, 4.0, np.zeros(3), True, seq=100)
+    r2.close()
+    header, a = load_stream(base)
+    assert list(a["index"]) == [*range(10), 100]
+    assert a["params"].shape == (11, 3) and len(header["files"]) == 4
+
+
+def test_old_partial_log_is_recovered(tmp_path):
+    base = tmp_path / "p.npz"
+    part = tmp_path / "p.npz.partial"           # what earlier versions left behind
+    part.write_bytes(b"".join(msgpack.packb({"index": i, "timestamp": 0.0, "converged": True,
+                                             "params": np.ones(2, np.float32).tobytes()})
+                              for i in range(3)))
+    made = recover(base)
+    assert len(made) == 1 and not part.exists()
+    assert len(load_stream(made[0])[1]["index"]) == 3
+
+
+def test_crashed_fragmented_video_is_readable_and_recovered(tmp_path):
+    base = tmp_path / "v.mp4"
+    w = VideoWriter(stamped_path(base), 25, fragmented=True)
+    for i in range(60):
+        w.write(_frame(i))
+    tmp = w._tmp
+    size = tmp.stat().st_size
+    with open(tmp, "r+b") as f:             # a torn last fragment
+        f.truncate(size - 100)
+    n = _count(tmp)
+    assert n >= 60 - 25, n                  # readable to within a second before recovery
+    w._c = None                             # abandoned, as after kill -9
+    made = recover(base)
+    assert len(made) == 1 and not tmp.exists()
+    assert _count(made[0]) == n
+    (tmp_path / ".v.mp4.abc.tmp.mp4").write_bytes(b"\0" * 48)   # unreadable leftover
+    assert recover(base) == [] and leftovers(base) == []
+
+
+def test_segments_and_retention(tmp_path):
+    base = tmp_path / "v.mp4"
+    v = SegmentedVideo(base, 25, segment_s=1.0)
+    for i in range(60):
+        v.write(_frame(i))
+    v.close()
+    files = recordings(base)
+    assert [_count(p) for p in files] == [25, 25, 10]
+    sizes = [p.stat().st_size for p in files]
+    removed = prune(files, keep_mb=(sizes[-1] + sizes[-2] + 1) / 1e6)
+    assert removed == files[:1] and recordings(base) == files[1:]
+    old = files[1]
+    os.utime(old, (time.time() - 3 * 86400,) * 2)
+    assert Retention(keep_days=2).apply(base) == [old]
+    assert recordings(base) == files[2:]    # the newest is always kept
+
+
+# ---- kill -9 of both daemons ----------------------------------------------------------
+def _free_port():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def _digest(paths):
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in paths}
+
+
+def test_kill_9_leaves_readable_recordings_and_restarts_into_new_files(box_model, mock_base,
+                                                                         tmp_path):
+    key = tmp_path / "link.key"
+    key.write_text(secrets.token_hex(32) + "\n")
+    key.chmod(0o600)
+    port = _free_port()
+    d = tmp_path / "rec"
+    rx_cfg, tx_cfg = tmp_path / "rx.toml", tmp_path / "tx.toml"
+    rx_cfg.write_text(f'[link]\nkey_file = "{key}"\n[output]\nwidth = 180\nheight = 144\n')
+    tx_cfg.write_text(f'[link]\nkey_file = "{key}"\n[record]\nframes = "{d}/tx.mp4"\n')
+    bases = {k: d / k for k in ("rx.mp4", "rx.npz", "tx.mp4", "tx.npz")}
+
+    def start(tag, tx_args=(), rx_args=()):
+        mgr_rx, mgr_tx = FakeManager(tmp_path / f"rx{tag}.sock"), FakeManager(
+            tmp_path / f"tx{tag}.sock")
+        rx = _spawn("firmware_host.receive",
+                    ["-c", str(rx_cfg), "--link", f"udp://@:{port}", "--model", str(box_model),
+                     "--output", f"file:{bases['rx.mp4']}", "--record-params",
+                     str(bases["rx.npz"]), *rx_args], mgr_rx.env(), tmp_path / f"rx{tag}.log")
+        tx = _spawn("firmware_host.capture",
+                    ["-c", str(tx_cfg), "--camera", mock_base, "--link",
+                     f"udp://127.0.0.1:{port}", "--model", str(box_model), "--record-params",
+                     str(bases["tx.npz"]), *tx_args], mgr_tx.env(), tmp_path / f"tx{tag}.log")
+        return rx, tx, mgr_rx, mgr_tx
+
+    # earlier recordings of every kind, which nothing may touch
+    old = set()
+    for k, b in bases.items():
+        p = stamped_path(b, now=0)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        if k.endswith(".mp4"):
+            with VideoWriter(p, 25) as w:
+                w.write(_frame(0))
+        else:
+            r = StreamRecorder(b, {"role": "old"})
+            r.add(0, 0.0, np.zeros(3))
+            p = r.close()
+        old.add(p)
+    digest = _digest(old)
+    procs = []
+    try:
+        # run B: killed mid-recording
+        rx, tx, mrx, mtx = start("b")
+        procs += [rx, tx]
+        assert mrx.wait_for("READY", 120, "1"), (tmp_path / "rxb.log").read_text()
+        t_ready = time.monotonic()
+        assert mtx.wait_for("READY", 120, "1"), (tmp_path / "txb.log").read_text()
+        time.sleep(2.0)
+        for p in (tx, rx):
+            p.send_signal(signal.SIGKILL)
+        t_kill = time.monotonic()
+        for p in (tx, rx):
+            p.wait(10)
+        left = {k: leftovers(b) for k, b in bases.items()}
+        assert all(len(v) == 1 for v in left.values()), left
+        # every recording readable up to within a second (25 frames) of the kill
+        tx_rows = len(read_log(left["tx.npz"][0])[1])
+        rx_rows = len(read_log(left["rx.npz"][0])[1])
+        assert tx_rows >= 25 and rx_rows >= tx_rows - 25, (tx_rows, rx_rows)
+        n_tx_video = _count(left["tx.mp4"][0])
+        assert n_tx_video >= tx_rows - 25, (n_tx_video, tx_rows)
+        n_rx_video = _count(left["rx.mp4"][0])
+        assert n_rx_video >= 25 * (t_kill - t_ready) - 25, (n_rx_video, t_kill - t_ready)
+        # run C: the restart recovers B's files and records into new ones
+        rx, tx, mrx, mtx = start("c")
+        procs += [rx, tx]
+        assert mrx.wait_for("READY", 120, "1") and mtx.wait_for("READY", 120, "1")
+        for p in (tx, rx):
+            p.send_signal(signal.SIGTERM)
+        assert tx.wait(60) == 0 and rx.wait(60) == 0, (tmp_path / "rxc.log").read_text()
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+    assert _digest(old) == digest                         # run A's files untouched
+    for b in bases.values():
+        assert len(recordings(b)) == 3 and leftovers(b) == [], (b, recordings(b))
+    print(f"rows at kill: tx {tx_rows}, rx {rx_rows}; video frames readable: tx {n_tx_video}, "
+          f"rx {n_rx_video} of {25 * (t_kill - t_ready):.0f} ticks")
+    recovered = {b: recordings(b)[1] for b in bases.values()}
+    assert _count(recovered[bases["tx.mp4"]]) == n_tx_video
+    assert len(load_stream(recovered[bases["tx.npz"]])[1]["index"]) == tx_rows
+    assert len(load_stream(recovered[bases["rx.npz"]])[1]["index"]) == rx_rows
+    assert _count(recovered[bases["rx.mp4"]]) >= n_rx_video - 1
+    assert "recovered" in (tmp_path / "rxc.log").read_text()
