@@ -131,8 +131,8 @@ def prune(files: list[Path], keep_days: float = 0.0, keep_mb: float = 0.0,
             continue
         total -= sizes[p]
         removed.append(p)
-        log.info("retention: removed %s (%s)", p, "older than %g days" % keep_days if old
-                 else "over %g MB" % keep_mb)
+        why = f"older than {keep_days:g} days" if old else f"over {keep_mb:g} MB"
+        log.info("retention: removed %s (%s)", p, why)
     return removed
 
 

@@ -96,9 +96,8 @@ def test_end_to_end(transport, box_model, mock_base, tmp_path):
     pb = sr["playout"]
     states = ("starting", "good", "interpolated", "held", "decaying", "link_lost")
     assert sum(pb[s] for s in states) == sr["ticks"] == sr["output_frames"]
-    from vsynth.video import video_info
-
     from firmware_host.recording import recordings
+    from vsynth.video import video_info
 
     videos = recordings(out)
     assert len(videos) == 1, videos

@@ -12,7 +12,6 @@ import time
 
 import msgpack
 import numpy as np
-import pytest
 
 from firmware_host.record import StreamRecorder, load_stream
 from firmware_host.recording import (
