@@ -79,6 +79,9 @@ def _check(cfg: dict) -> None:
     if bad:
         raise ConfigError(f"camera.controls: unknown control(s) {bad} (known: "
                           f"{', '.join(sorted(CONTROLS))})")
+    from firmware_host.checks import check_capture
+
+    check_capture(cfg)
 
 
 def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, camera_opener=None,

@@ -59,9 +59,10 @@ def _overrides(args):
 def _check(cfg: dict) -> None:
     check_model_and_link(cfg["model"]["path"], cfg["link"])
     scheme = cfg["output"]["url"].partition(":")[0]
-    if scheme not in ("file", "stdout", "null"):
+    if scheme not in ("file", "stdout", "null", "http", "v4l2"):
         raise ConfigError(f"output.url: unknown output {cfg['output']['url']!r} "
-                          "(file:PATH.mp4, stdout:, null:)")
+                          "(file:PATH.mp4, stdout:, http://HOST:PORT/, v4l2:///dev/videoN, "
+                          "null:)")
     if scheme == "file":
         from vsynth.video import CONTAINERS
 
@@ -77,6 +78,9 @@ def _check(cfg: dict) -> None:
         raise ConfigError("output.fps must be in (0, 120]")
     if cfg["playout"]["depth"] < 1:
         raise ConfigError("playout.depth must be at least 1")
+    from firmware_host.checks import check_receive
+
+    check_receive(cfg)
 
 
 def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link_opener=None):

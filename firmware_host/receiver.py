@@ -86,7 +86,7 @@ class ReceivePipeline:
         self.stats = {"ticks": 0, "late_ticks": 0, "loss_events": 0, "render_ms": 0.0,
                       "first_index": None, "last_index": None, "frames_received": 0,
                       "playout_resyncs": 0, "render_skipped": 0,
-                      "render_errors": 0}
+                      "render_errors": 0, "bytes_received": 0}
         self.states: list[str] = []
         self.ready = False
         self._last_params: np.ndarray | None = None
@@ -152,6 +152,7 @@ class ReceivePipeline:
             left = until - time.monotonic()
             packets = self.link.recv(max(0.0, min(left, 0.02)))
             for p in packets:
+                self.stats["bytes_received"] += len(p)
                 self._events(self.rx.feed_datagram(p))
             for r in self.rx.replies():
                 self.link.send(r)

@@ -132,6 +132,10 @@ def run_daemon(args, log: logging.Logger, default_config: str, schema: dict, ove
         apply_overrides(cfg, overrides(args))
         setup_logging(cfg["service"]["log_level"])
         check(cfg)
+        if args.check_config:
+            from firmware_host.checks import check_deep
+
+            check_deep(cfg)
     except ConfigError as e:
         log.error("bad configuration: %s", e)
         return EX_CONFIG

@@ -20,9 +20,32 @@ import serial
 from firmware_host.link.base import Link, LinkError, LinkURL
 from vsynth.codec import MAX_PACKET, Deframer, frame
 
-__all__ = ["SerialLink"]
+__all__ = ["SerialLink", "serial_settings"]
 
 _OPTIONS = {"baud", "write_timeout", "queue", "max_packet", "rtscts", "repeat"}
+
+
+def serial_settings(url: LinkURL) -> dict:
+    """The options of a ``serial://`` URL, checked (``LinkError`` naming a bad one)."""
+    url.check_options(_OPTIONS)
+    if not url.path:
+        raise LinkError("serial:// link needs a device path, e.g. serial:///dev/ttyUSB0")
+    s = {"baud": url.option("baud", 19200, int),
+         "max_packet": url.option("max_packet", MAX_PACKET, int),
+         "write_timeout": url.option("write_timeout", 1.0, float),
+         "rtscts": url.option("rtscts", False, bool), "repeat": url.option("repeat", 1, int),
+         "queue": url.option("queue", 16, int)}
+    if not 50 <= s["baud"] <= 4_000_000:
+        raise LinkError(f"serial:// baud={s['baud']} is not a baud rate (50..4000000)")
+    if not s["write_timeout"] > 0:
+        raise LinkError("serial:// write_timeout must be positive")
+    if not 1 <= s["repeat"] <= 4:
+        raise LinkError("serial:// repeat must be 1..4")
+    if not 1 <= s["queue"] <= 4096:
+        raise LinkError("serial:// queue must be 1..4096")
+    if not 16 <= s["max_packet"] <= 65536:
+        raise LinkError("serial:// max_packet must be 16..65536")
+    return s
 
 
 class SerialLink(Link):
@@ -32,28 +55,19 @@ class SerialLink(Link):
 
     def __init__(self, url: LinkURL) -> None:
         super().__init__()
-        url.check_options(_OPTIONS)
-        if not url.path:
-            raise LinkError("serial:// link needs a device path, e.g. serial:///dev/ttyUSB0")
-        self.baud = url.option("baud", 19200, int)
-        self.max_packet = url.option("max_packet", MAX_PACKET, int)
-        wt = url.option("write_timeout", 1.0, float)
-        if not wt > 0:
-            raise LinkError("serial:// write_timeout must be positive")
+        s = serial_settings(url)
+        self.baud, self.max_packet, self.repeat = s["baud"], s["max_packet"], s["repeat"]
         try:
             self.port = serial.Serial(url.path, baudrate=self.baud, timeout=0,
-                                      write_timeout=wt, rtscts=url.option("rtscts", False, bool))
+                                      write_timeout=s["write_timeout"], rtscts=s["rtscts"])
         except (serial.SerialException, ValueError) as e:
             raise LinkError(f"cannot open serial port {url.path}: {e}") from e
-        self.repeat = url.option("repeat", 1, int)
-        if not 1 <= self.repeat <= 4:
-            raise LinkError("serial:// repeat must be 1..4")
         self.deframer = Deframer(self.max_packet)
-        self._queue: collections.deque[bytes] = collections.deque(
-            maxlen=max(1, url.option("queue", 16, int)))
+        self._queue: collections.deque[bytes] = collections.deque(maxlen=s["queue"])
         self._cv = threading.Condition()
         self._resync = True
-        self.stats.update(write_timeouts=0, write_errors=0)
+        self.stats.update(write_timeouts=0, write_errors=0, crc_errors=0, cobs_errors=0,
+                          oversize=0, short=0, bytes_discarded=0)
         self._writer = threading.Thread(target=self._write_loop, name=f"serial-tx {url.path}",
                                         daemon=True)
         self._writer.start()
@@ -103,6 +117,8 @@ class SerialLink(Link):
             return []
         out = self.deframer.feed(data)
         self.stats["received"] += len(out)
+        for k in ("crc_errors", "cobs_errors", "oversize", "short", "bytes_discarded"):
+            self.stats[k] = self.deframer.stats.get(k, 0)   # framing errors, in the stats
         return out
 
     def pending(self) -> int:

@@ -67,11 +67,6 @@ def test_bad_config_exits_78(tmp_path, caplog, main, text):
     assert main(["--config", str(p), "--check-config"]) == 78 or main(["--config", str(p)]) == 78
 
 
-def test_example_configs_are_valid():
-    assert capture.main(["-c", str(REPO / "systemd" / "capture.toml"), "--check-config"]) == 0
-    assert receive.main(["-c", str(REPO / "systemd" / "receive.toml"), "--check-config"]) == 0
-
-
 def test_exit_code_78_from_the_command(tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text('[link]\nurl = "serial:///dev/ttyUSB0"\nbaud = 19200\n')

@@ -1,0 +1,314 @@
+"""``http://HOST:PORT/``: a live page of the received face and the link's state.
+
+The receiver's frames go to a small HTTP server (bound to 127.0.0.1 unless HOST says
+otherwise, e.g. ``http://0.0.0.0:8080/``; at most :data:`MAX_CLIENTS` connections at once,
+more get 503):
+
+==================  ===================================================================
+``/``               the page: the face, and beside it link state, bit rate, loss and
+                    concealment (``/live.js`` draws it; no inline script, a strict CSP)
+``/frame?after=N``  the next frame after display number N as JPEG (waits up to 2 s);
+                    headers ``X-Frame`` (display number) and ``X-Camera-Ms`` (the camera
+                    time of a decoded frame). ``&shown=M`` reports that frame M is on
+                    screen: the server measures camera-to-display latency from it
+``/state``          JSON: the receiver's state and counters, and the live view's own
+==================  ===================================================================
+
+Frames are JPEG-encoded only when a page asks for them, so an unwatched live view costs
+nothing but a reference to the last frame.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import logging
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from urllib.parse import parse_qs, urlsplit
+
+import cv2
+import numpy as np
+
+from firmware_host.outputs import FrameSink
+
+__all__ = ["LiveView", "parse_http_url", "MAX_CLIENTS", "live_state"]
+
+log = logging.getLogger(__name__)
+
+#: Connections served at once (a page holds one or two).
+MAX_CLIENTS = 8
+_MASK = 0xFFFFFFFF
+
+_PAGE = """<!doctype html>
+<html><head><meta charset="utf-8"><title>vsynth: live</title>
+<style>body{font-family:sans-serif;background:#111;color:#eee;display:flex;gap:1em;
+margin:1em}#face{background:#000;max-width:75vw}table td{padding:.2em .6em}
+.bad{color:#f66}</style></head>
+<body><img id="face" alt="the received face">
+<table id="state"><tr><td>link</td><td id="link">-</td></tr>
+<tr><td>bit rate</td><td id="bitrate">-</td></tr>
+<tr><td>lost frames</td><td id="loss">-</td></tr>
+<tr><td>concealment</td><td id="conceal">-</td></tr>
+<tr><td>frames shown</td><td id="shown">0</td></tr></table>
+<script src="/live.js"></script></body></html>
+"""
+
+_SCRIPT = """"use strict";
+window.liveSeen = new Set();
+window.liveErrors = 0;
+const img = document.getElementById("face");
+let last = 0, shown = 0;
+function step() {
+  fetch("/frame?after=" + last + "&shown=" + shown, {cache: "no-store"}).then(r => {
+    if (r.status !== 200) throw new Error("frame: HTTP " + r.status);
+    last = parseInt(r.headers.get("X-Frame"), 10);
+    return r.blob();
+  }).then(b => {
+    const url = URL.createObjectURL(b);
+    img.onload = () => {
+      URL.revokeObjectURL(url);
+      shown = last;
+      window.liveSeen.add(last);
+      document.getElementById("shown").textContent = window.liveSeen.size;
+      step();
+    };
+    img.src = url;
+  }).catch(e => { window.liveErrors += 1; setTimeout(step, 200); });
+}
+function state() {
+  fetch("/state", {cache: "no-store"}).then(r => r.json()).then(s => {
+    const link = document.getElementById("link");
+    link.textContent = s.state;
+    link.className = s.state === "good" ? "" : "bad";
+    document.getElementById("bitrate").textContent = Math.round(s.bitrate_bps) + " bit/s";
+    document.getElementById("loss").textContent = s.lost_frames + " (" +
+      (100 * s.loss_ratio).toFixed(1) + " %)";
+    document.getElementById("conceal").textContent = s.concealment + " (" +
+      s.concealed + " frames)";
+  }).catch(e => {}).finally(() => setTimeout(state, 500));
+}
+step();
+state();
+"""
+
+
+def parse_http_url(url: str) -> tuple[str, int]:
+    """``(host, port)`` of ``http://HOST:PORT/`` (an empty HOST is 127.0.0.1)."""
+    u = urlsplit(url)
+    if u.scheme != "http":
+        raise ValueError(f"live view URL {url!r}: must start with http://")
+    if u.query or u.path not in ("", "/"):
+        raise ValueError(f"live view URL {url!r}: only http://HOST:PORT/ (no path or "
+                         "options)")
+    try:
+        port = u.port
+    except ValueError:
+        raise ValueError(f"live view URL {url!r}: bad port") from None
+    if port is None:
+        raise ValueError(f"live view URL {url!r} needs a port, e.g. http://127.0.0.1:8080/")
+    return u.hostname or "127.0.0.1", port
+
+
+def live_state(pipe, bitrate_bps: float = 0.0) -> dict:
+    """What the page shows beside the face, from a :class:`ReceivePipeline`."""
+    if pipe is None:
+        return {"state": "starting", "bitrate_bps": 0.0, "lost_frames": 0, "loss_ratio": 0.0,
+                "concealment": "", "concealed": 0}
+    states = pipe.states
+    state = states[-1] if states else "starting"
+    rx = pipe.rx.stats
+    pb = pipe._playout_stats()
+    got = pipe.stats["frames_received"]
+    lost = rx.get("lost_frames", 0)
+    return {"state": state, "remote_status": pipe.remote_status,
+            "bitrate_bps": bitrate_bps,
+            "frames_received": got, "lost_frames": lost,
+            "loss_ratio": lost / max(1, got + lost),
+            "concealment": state if state in ("interpolated", "held", "decaying") else "none",
+            "concealed": pb["interpolated"] + pb["held"] + pb["decaying"]}
+
+
+class _Server(ThreadingHTTPServer):
+    daemon_threads = True
+    allow_reuse_address = True
+
+    def __init__(self, addr, view: LiveView) -> None:
+        self.view = view
+        self.slots = threading.BoundedSemaphore(MAX_CLIENTS)
+        super().__init__(addr, _Handler)
+
+    def process_request(self, request, client_address):
+        if not self.slots.acquire(blocking=False):       # bounded: refuse, do not queue
+            self.view.stats["refused"] += 1
+            try:
+                request.sendall(b"HTTP/1.1 503 Service Unavailable\r\nContent-Length: 0\r\n"
+                                b"Connection: close\r\n\r\n")
+            except OSError:
+                pass
+            self.shutdown_request(request)
+            return
+        super().process_request(request, client_address)
+
+    def process_request_thread(self, request, client_address):
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self.slots.release()
+
+
+class _Handler(BaseHTTPRequestHandler):
+    protocol_version = "HTTP/1.1"
+    timeout = 30
+
+    def log_message(self, fmt, *args):      # the journal is not an access log
+        log.debug("%s %s", self.client_address[0], fmt % args)
+
+    def _send(self, code: int, ctype: str, body: bytes, headers: dict | None = None) -> None:
+        self.send_response(code)
+        self.send_header("Content-Type", ctype)
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.send_header("X-Content-Type-Options", "nosniff")
+        self.send_header("Content-Security-Policy",
+                         "default-src 'self'; img-src 'self' blob:; style-src 'unsafe-inline'")
+        for k, v in (headers or {}).items():
+            self.send_header(k, v)
+        self.end_headers()
+        self.wfile.write(body)
+
+    def do_GET(self):
+        view: LiveView = self.server.view
+        u = urlsplit(self.path)
+        q = parse_qs(u.query)
+        if u.path == "/":
+            return self._send(200, "text/html; charset=utf-8", _PAGE.encode())
+        if u.path == "/live.js":
+            return self._send(200, "text/javascript; charset=utf-8", _SCRIPT.encode())
+        if u.path == "/state":
+            body = json.dumps({**view.state(), "view": view.summary()}).encode()
+            return self._send(200, "application/json", body)
+        if u.path == "/frame":
+            try:
+                after = int(q.get("after", ["0"])[0])
+                shown = int(q.get("shown", ["0"])[0])
+            except ValueError:
+                return self._send(400, "text/plain", b"after and shown are integers\n")
+            view.shown(shown)
+            got = view.next_jpeg(after, 2.0)
+            if got is None:
+                return self._send(503, "text/plain", b"no frame yet\n")
+            n, cam_ms, jpeg = got
+            return self._send(200, "image/jpeg", jpeg, {
+                "X-Frame": str(n), "X-Camera-Ms": "" if cam_ms is None else str(cam_ms)})
+        return self._send(404, "text/plain", b"not found\n")
+
+
+class LiveView(FrameSink):
+    """The ``http://`` output (see the module docstring).
+
+    Parameters
+    ----------
+    url : str
+        ``http://HOST:PORT/`` (port 0: any free port, see :attr:`address`).
+    quality : int
+        JPEG quality.
+    """
+
+    def __init__(self, url: str, quality: int = 80) -> None:
+        super().__init__()
+        host, port = parse_http_url(url)
+        self.quality = quality
+        self._cv = threading.Condition()
+        self._n = 0
+        self._frame: np.ndarray | None = None
+        self._cam_ms: dict[int, int] = {}
+        self._jpeg: tuple[int, bytes] | None = None
+        self._pipe = None
+        self.latency_ms: collections.deque[float] = collections.deque(maxlen=4096)
+        self._bytes: collections.deque[tuple[float, int]] = collections.deque(maxlen=64)
+        self.stats = {"served": 0, "refused": 0, "encoded": 0}
+        try:
+            self._srv = _Server((host, port), self)
+        except OSError as e:
+            raise ValueError(f"live view {url}: cannot listen on {host}:{port}: "
+                             f"{e.strerror or e}") from None
+        self.address = self._srv.server_address[:2]
+        self._t = threading.Thread(target=self._srv.serve_forever, name="live-view",
+                                   daemon=True)
+        self._t.start()
+        log.info("live view on http://%s:%d/", *self.address)
+
+    def attach(self, pipe) -> None:
+        """Show ``pipe``'s state (a :class:`ReceivePipeline`) beside the face."""
+        self._pipe = pipe
+
+    def state(self) -> dict:
+        """:func:`live_state`, with the link's bit rate over the last seconds."""
+        now = time.monotonic()
+        got = self._pipe.stats.get("bytes_received", 0) if self._pipe is not None else 0
+        with self._cv:
+            self._bytes.append((now, got))
+            while len(self._bytes) > 2 and now - self._bytes[0][0] > 5.0:
+                self._bytes.popleft()
+            (t0, b0) = self._bytes[0]
+        rate = 8 * (got - b0) / (now - t0) if now - t0 > 0.2 else 0.0
+        return live_state(self._pipe, rate)
+
+    def write(self, frame: np.ndarray) -> None:
+        src = getattr(self._pipe, "shown_source", None)
+        with self._cv:
+            self._n += 1
+            self._frame = frame
+            if src is not None:
+                self._cam_ms[self._n] = int(src[1])
+                while len(self._cam_ms) > 256:
+                    del self._cam_ms[min(self._cam_ms)]
+            self._cv.notify_all()
+        self.last = frame
+        self.n_frames += 1
+
+    def next_jpeg(self, after: int, timeout: float) -> tuple[int, int | None, bytes] | None:
+        """``(number, camera ms, jpeg)`` of the newest frame after ``after``."""
+        end = time.monotonic() + timeout
+        with self._cv:
+            while self._n <= after or self._frame is None:
+                left = end - time.monotonic()
+                if left <= 0 or (self._frame is not None and after > self._n):
+                    break           # a page from before a restart: send what there is
+                self._cv.wait(left)
+            if self._frame is None:
+                return None
+            n, frame, cam = self._n, self._frame, self._cam_ms.get(self._n)
+            cached = self._jpeg
+        if cached is not None and cached[0] == n:
+            jpeg = cached[1]
+        else:
+            ok, buf = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+            jpeg = buf.tobytes()
+            self._jpeg = (n, jpeg)
+            self.stats["encoded"] += 1
+        self.stats["served"] += 1
+        return n, cam, jpeg
+
+    def shown(self, n: int) -> None:
+        """A page reports frame ``n`` on screen: camera-to-display latency."""
+        with self._cv:
+            cam = self._cam_ms.get(n)
+        if cam is not None:
+            lat = ((int(time.monotonic() * 1000) & _MASK) - cam) & _MASK
+            if lat < 2**31:
+                self.latency_ms.append(float(lat))
+
+    def summary(self) -> dict:
+        s = {**self.stats, "frames": self.n_frames}
+        if self.latency_ms:
+            s["latency_ms_p50"] = float(np.percentile(list(self.latency_ms), 50))
+        return s
+
+    def close(self) -> Path | None:
+        self._srv.shutdown()
+        self._srv.server_close()
+        return None
