@@ -118,7 +118,8 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, cam
     usb = {"vendor": c["usb_vendor"], "product": c["usb_product"], "serial": c["usb_serial"]}
     camera = CameraWorker(c["url"], queue, stop, c["read_timeout"], c["reopen_interval"],
                           c["stall_reset"], c["controls"], usb, opener=camera_opener)
-    link = LinkKeeper(lk["url"], lk["reopen_interval"], opener=link_opener)
+    link = LinkKeeper(lk["url"], lk["reopen_interval"], opener=link_opener,
+                      missing_timeout=lk["missing_timeout"])
     recorder = frames = None
     keep = Retention(rec["keep_days"], rec["keep_mb"])
     if rec["params"]:

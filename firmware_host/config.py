@@ -43,6 +43,8 @@ CAPTURE_SCHEMA: dict[str, dict[str, tuple]] = {
         "url": (str, "serial:///dev/ttyUSB0?baud=19200", "link URL (serial://, udp://, "
                                                           "file://)"),
         "reopen_interval": (float, 1.0, "seconds between attempts to reopen a lost link"),
+        "missing_timeout": (float, 120.0, "seconds a link may stay unopenable before the "
+                                          "service fails, reporting it (0: retry for ever)"),
         "key_file": (str, "", "file holding the HMAC key (hex); empty: no authentication"),
         "bundle": (int, 1, "frames per packet"),
         "hello_interval": (float, 2.0, "seconds between periodic HELLO packets"),
@@ -76,6 +78,8 @@ RECEIVE_SCHEMA: dict[str, dict[str, tuple]] = {
     "link": {
         "url": (str, "udp://@:5005", "link URL to listen on"),
         "reopen_interval": (float, 1.0, "seconds between attempts to reopen a lost link"),
+        "missing_timeout": (float, 120.0, "seconds a link may stay unopenable before the "
+                                          "service fails, reporting it (0: retry for ever)"),
         "key_file": (str, "", "file holding the HMAC key (hex); empty: no authentication"),
         "bitrate": (float, 1300.0, "target payload rate, bit/s (must match the sender)"),
     },

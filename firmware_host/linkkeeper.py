@@ -2,8 +2,11 @@
 
 A serial adapter that vanishes (unplugged) makes reads fail or its writer count errors;
 the keeper then closes the link and tries ``open_link(url)`` again every
-``reopen_interval`` seconds. Sending while the link is down drops the packet (counted):
-the sender must never block on a dead or slow peer.
+``reopen_interval`` seconds. A link that stays down longer than ``missing_timeout`` does
+not heal by waiting: :meth:`LinkKeeper.ensure` raises :class:`LinkUnavailable` and the
+daemon fails, saying why (STATUS, journal), for systemd to restart it. Sending while the
+link is down drops the packet (counted): the sender must never block on a dead or slow
+peer.
 """
 
 from __future__ import annotations
@@ -13,9 +16,13 @@ import time
 
 from firmware_host.link import LinkError, open_link
 
-__all__ = ["LinkKeeper"]
+__all__ = ["LinkKeeper", "LinkUnavailable"]
 
 log = logging.getLogger(__name__)
+
+
+class LinkUnavailable(LinkError):
+    """The link could not be opened for longer than the configured timeout."""
 
 
 class LinkKeeper:
@@ -29,10 +36,15 @@ class LinkKeeper:
         ``opener(url) -> Link`` (default :func:`firmware_host.link.open_link`).
     on_connect : callable, optional
         Called with no arguments after every successful (re)open.
+    missing_timeout : float
+        Seconds the link may stay down before :meth:`ensure` raises
+        :class:`LinkUnavailable` (0: retry for ever).
     """
 
     def __init__(self, url: str, reopen_interval: float = 1.0, opener=None,
-                 on_connect=None) -> None:
+                 on_connect=None, missing_timeout: float = 0.0) -> None:
+        self.missing_timeout = missing_timeout
+        self._down_since = time.monotonic()
         self.url = url
         self.reopen_interval = reopen_interval
         self._open = opener or open_link
@@ -55,6 +67,10 @@ class LinkKeeper:
         if self.link is not None:
             return True
         now = time.monotonic() if now is None else now
+        if self.missing_timeout > 0 and now - self._down_since > self.missing_timeout:
+            raise LinkUnavailable(f"link {self.url}: cannot open for "
+                                  f"{now - self._down_since:.1f}"
+                                  f" s (link.missing_timeout): {self.last_error}")
         if now < self._next_try:
             return False
         self._next_try = now + self.reopen_interval
@@ -95,6 +111,7 @@ class LinkKeeper:
             pass
         self.link = None
         self._next_try = time.monotonic() + self.reopen_interval
+        self._down_since = time.monotonic()
 
     def send(self, packet: bytes) -> bool:
         """Queue one packet; False (and counted) if the link is down."""

@@ -107,7 +107,8 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link
     coding = coding_for_model(model, lk["bitrate"], o["fps"])
     table = coding.table
     renderer = Renderer(model, (o["height"], o["width"]), bg)
-    link = LinkKeeper(lk["url"], lk["reopen_interval"], opener=link_opener)
+    link = LinkKeeper(lk["url"], lk["reopen_interval"], opener=link_opener,
+                      missing_timeout=lk["missing_timeout"])
     recorder = None
     rec = cfg["record"]
     keep = Retention(rec["keep_days"], rec["keep_mb"])

@@ -211,7 +211,7 @@ class ReceivePipeline:
                 self.latency_ms.append(float(lat))
         self.stats["ticks"] += 1
         self.states.append(state.value)
-        if not self.ready:
+        if not self.ready and self.link.up:     # READY once the pipeline really flows
             self.ready = True
             self.notifier.ready("rendering")
         if self.notifier.watchdog_due():

@@ -401,7 +401,7 @@ class CapturePipeline:
             self._t_first = self._t_last
             self._proc0 = time.process_time()
             self._proc_frames0 = self.stats["processed"]
-        if not self.ready:
+        if not self.ready and self.link.up:     # READY once the pipeline really flows
             self.ready = True
             self.notifier.ready(f"tracking: first frame processed ({self.camera.info})")
             log.info("ready: first frame processed")

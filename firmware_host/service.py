@@ -1,8 +1,9 @@
 """What both daemons share: logging, configuration loading, signals, exit codes, stats.
 
 Exit codes: 0 clean stop, 78 (``EX_CONFIG``) bad configuration -- the units set
-``RestartPreventExitStatus=78`` so systemd does not restart into the same error -- and
-1 for anything else.
+``RestartPreventExitStatus=78`` so systemd does not restart into the same error --, 69
+(``EX_UNAVAILABLE``) a link device missing past ``link.missing_timeout`` (reported in
+STATUS and the journal; systemd restarts the service), and 1 for anything else.
 """
 
 from __future__ import annotations
@@ -16,11 +17,13 @@ from pathlib import Path
 
 from firmware_host.config import EX_CONFIG, ConfigError, load_config
 
-__all__ = ["EX_OK", "EX_CONFIG", "EX_FAILURE", "setup_logging", "config_from_args",
-           "install_signals", "write_stats", "read_key", "load_face_model", "apply_overrides",
-           "check_model_and_link", "run_daemon"]
+__all__ = ["EX_OK", "EX_CONFIG", "EX_FAILURE", "EX_UNAVAILABLE", "setup_logging",
+           "config_from_args", "install_signals", "write_stats", "read_key", "load_face_model",
+           "apply_overrides", "check_model_and_link", "run_daemon"]
 
 EX_OK, EX_FAILURE = 0, 1
+#: A device stayed unavailable past its timeout (sysexits EX_UNAVAILABLE): restartable.
+EX_UNAVAILABLE = 69
 
 
 def setup_logging(level: str = "info") -> None:
@@ -124,6 +127,7 @@ def run_daemon(args, log: logging.Logger, default_config: str, schema: dict, ove
     ``check(cfg)`` raises ConfigError; ``build_pipeline(cfg, stop, notifier)`` and
     ``finish(pipe, cfg) -> (summary, ok)`` are the daemon's own.
     """
+    from firmware_host.linkkeeper import LinkUnavailable
     from firmware_host.notify import Notifier
 
     setup_logging("info")
@@ -154,6 +158,10 @@ def run_daemon(args, log: logging.Logger, default_config: str, schema: dict, ove
     except (ConfigError, ValueError) as e:  # ValueError: e.g. a bad option found on open
         log.error("bad configuration: %s", e)
         code = EX_CONFIG
+    except LinkUnavailable as e:           # cannot heal by waiting: say so and fail
+        log.error("%s", e)
+        notifier.status(f"failed: {e}")
+        code = EX_UNAVAILABLE
     except Exception:
         log.exception("%s failed", log.name)
         code = EX_FAILURE

@@ -144,3 +144,23 @@ def test_example_configs_are_valid_with_their_devices(tmp_path):
     finally:
         os.close(pty_master)
         os.close(pty_slave)
+
+
+def test_a_device_missing_past_its_timeout_fails_and_says_so(tmp_path, key, caplog,
+                                                              monkeypatch):
+    """At start a missing serial device is waited for, never READY, then reported (STATUS,
+    journal) and the service exits 69 for systemd to restart it: not retried silently."""
+    from .fakes import FakeManager
+
+    mgr = FakeManager(tmp_path / "n.sock")
+    monkeypatch.setenv("NOTIFY_SOCKET", mgr.path)
+    text = _receive("serial:///dev/ttyNOPE9").replace(
+        "[output]", "missing_timeout = 0.5\n[output]\nwidth = 64\nheight = 64", 1)
+    try:
+        code, errors = _run(receive.main, tmp_path, key, text, (), caplog, check=False)
+    finally:
+        mgr.close()
+    assert code == 69
+    assert len(errors) == 1 and "s (link.missing_timeout)" in errors[0]
+    assert "/dev/ttyNOPE9" in errors[0]
+    assert not mgr.times("READY") and any(s.startswith("failed: link") for s in mgr.statuses())
