@@ -188,3 +188,50 @@ def received_matches_sent(sender_pipe_rec_path, receiver_rec_path):
             common += 1
             mismatch += int(not np.array_equal(sent[int(i)], p))
     return common, mismatch
+
+
+class TrajectorySender:
+    """A sender without camera or tracker: a smooth synthetic trajectory coded by
+    :class:`vsynth.codec.Sender` and sent over UDP at ``fps`` from a thread (cheap enough
+    to drive a receiver in tests that are about its outputs)."""
+
+    def __init__(self, model_path, port, key=None, fps=25.0, bitrate=1300.0, seed=0):
+        from vsynth.codec import Authenticator, Sender, smooth_trajectory
+        from vsynth.model import load_model
+
+        table = coding_for_model(load_model(model_path), bitrate).table
+        self.frames = table.mean + smooth_trajectory(table.clip / 3, 2000, seed=seed)
+        self.codec = Sender(table, auth=Authenticator(key, "sender") if key else None)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.addr, self.fps = ("127.0.0.1", port), fps
+        self.sent = 0
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._loop, daemon=True)
+        self._t.start()
+
+    def _send(self, packets):
+        for p in packets:
+            try:
+                self.sock.sendto(p, self.addr)
+            except OSError:
+                pass
+
+    def _loop(self):
+        self._send([self.codec.hello()])
+        t = time.monotonic()
+        while not self._stop.is_set():
+            self._send(self.codec.push(self.frames[self.sent % len(self.frames)]))
+            self.sent += 1
+            try:
+                while True:
+                    self._send(self.codec.handle(self.sock.recv(2048)))
+            except OSError:
+                pass
+            t += 1.0 / self.fps
+            self._stop.wait(max(0.0, t - time.monotonic()))
+
+    def close(self):
+        self._stop.set()
+        self._t.join(5)
+        self.sock.close()
