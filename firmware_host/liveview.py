@@ -9,8 +9,12 @@ more get 503):
                     concealment (``/live.js`` draws it; no inline script, a strict CSP)
 ``/frame?after=N``  the next frame after display number N as JPEG (waits up to 2 s);
                     headers ``X-Frame`` (display number) and ``X-Camera-Ms`` (the camera
-                    time of a decoded frame). ``&shown=M`` reports that frame M is on
-                    screen: the server measures camera-to-display latency from it
+                    time of a decoded frame)
+``/stream``         every frame as it is rendered, on one response: a line
+                    ``NUMBER CAMERA_MS LENGTH`` then LENGTH bytes of JPEG (a slow reader
+                    gets the newest frame, never a backlog)
+``/shown?n=N``      the page reports frame N on screen: the server measures the
+                    camera-to-display latency from it
 ``/state``          JSON: the receiver's state and counters, and the live view's own
 ==================  ===================================================================
 
@@ -57,26 +61,60 @@ margin:1em}#face{background:#000;max-width:75vw}table td{padding:.2em .6em}
 """
 
 _SCRIPT = """"use strict";
+// Frames arrive on one long response (/stream): each is a line "number camera_ms length"
+// and that many JPEG bytes. The newest complete frame is shown once the previous one is
+// on screen; "/shown" reports what is on screen (the server measures latency from it).
 window.liveSeen = new Set();
 window.liveErrors = 0;
 const img = document.getElementById("face");
-let last = 0, shown = 0;
-function step() {
-  fetch("/frame?after=" + last + "&shown=" + shown, {cache: "no-store"}).then(r => {
-    if (r.status !== 200) throw new Error("frame: HTTP " + r.status);
-    last = parseInt(r.headers.get("X-Frame"), 10);
-    return r.blob();
-  }).then(b => {
-    const url = URL.createObjectURL(b);
-    img.onload = () => {
-      URL.revokeObjectURL(url);
-      shown = last;
-      window.liveSeen.add(last);
-      document.getElementById("shown").textContent = window.liveSeen.size;
-      step();
-    };
-    img.src = url;
-  }).catch(e => { window.liveErrors += 1; setTimeout(step, 200); });
+let pending = null, busy = false;
+function show() {
+  if (busy || pending === null) return;
+  const [n, blob] = pending;
+  pending = null;
+  busy = true;
+  const url = URL.createObjectURL(blob);
+  img.onload = () => {
+    URL.revokeObjectURL(url);
+    busy = false;
+    window.liveSeen.add(n);
+    document.getElementById("shown").textContent = window.liveSeen.size;
+    fetch("/shown?n=" + n, {cache: "no-store"}).catch(e => {});
+    show();
+  };
+  img.onerror = () => { busy = false; window.liveErrors += 1; show(); };
+  img.src = url;
+}
+function concat(a, b) {
+  const c = new Uint8Array(a.length + b.length);
+  c.set(a);
+  c.set(b, a.length);
+  return c;
+}
+async function stream() {
+  const r = await fetch("/stream", {cache: "no-store"});
+  if (r.status !== 200) throw new Error("stream: HTTP " + r.status);
+  const reader = r.body.getReader();
+  let buf = new Uint8Array(0);
+  for (;;) {
+    const {value, done} = await reader.read();
+    if (done) return;
+    buf = concat(buf, value);
+    for (;;) {
+      const nl = buf.indexOf(10);
+      if (nl < 0) break;
+      const [n, cam, len] = new TextDecoder().decode(buf.subarray(0, nl)).split(" ");
+      const size = parseInt(len, 10);
+      if (buf.length < nl + 1 + size) break;
+      pending = [parseInt(n, 10), new Blob([buf.slice(nl + 1, nl + 1 + size)],
+                                            {type: "image/jpeg"})];
+      buf = buf.slice(nl + 1 + size);
+      show();
+    }
+  }
+}
+function run() {
+  stream().catch(e => { window.liveErrors += 1; }).finally(() => setTimeout(run, 500));
 }
 function state() {
   fetch("/state", {cache: "no-store"}).then(r => r.json()).then(s => {
@@ -90,7 +128,7 @@ function state() {
       s.concealed + " frames)";
   }).catch(e => {}).finally(() => setTimeout(state, 500));
 }
-step();
+run();
 state();
 """
 
@@ -179,6 +217,27 @@ class _Handler(BaseHTTPRequestHandler):
         self.end_headers()
         self.wfile.write(body)
 
+    def _stream(self, view: LiveView) -> None:
+        self.close_connection = True
+        self.send_response(200)
+        self.send_header("Content-Type", "application/octet-stream")
+        self.send_header("Cache-Control", "no-store")
+        self.send_header("X-Content-Type-Options", "nosniff")
+        self.send_header("Connection", "close")
+        self.end_headers()
+        after = 0
+        while not view.closed:
+            got = view.next_jpeg(after, 2.0)
+            if got is None or got[0] == after:
+                continue
+            after, cam, jpeg = got
+            try:
+                self.wfile.write(f"{after} {'' if cam is None else cam} {len(jpeg)}\n"
+                                 .encode() + jpeg)
+                self.wfile.flush()
+            except OSError:
+                return
+
     def do_GET(self):
         view: LiveView = self.server.view
         u = urlsplit(self.path)
@@ -190,13 +249,19 @@ class _Handler(BaseHTTPRequestHandler):
         if u.path == "/state":
             body = json.dumps({**view.state(), "view": view.summary()}).encode()
             return self._send(200, "application/json", body)
+        if u.path == "/stream":
+            return self._stream(view)
+        if u.path == "/shown":
+            try:
+                view.shown(int(q.get("n", ["0"])[0]))
+            except ValueError:
+                return self._send(400, "text/plain", b"n is an integer\n")
+            return self._send(204, "text/plain", b"")
         if u.path == "/frame":
             try:
                 after = int(q.get("after", ["0"])[0])
-                shown = int(q.get("shown", ["0"])[0])
             except ValueError:
-                return self._send(400, "text/plain", b"after and shown are integers\n")
-            view.shown(shown)
+                return self._send(400, "text/plain", b"after is an integer\n")
             got = view.next_jpeg(after, 2.0)
             if got is None:
                 return self._send(503, "text/plain", b"no frame yet\n")
@@ -227,6 +292,7 @@ class LiveView(FrameSink):
         self._cam_ms: dict[int, int] = {}
         self._jpeg: tuple[int, bytes] | None = None
         self._pipe = None
+        self.closed = False
         self.latency_ms: collections.deque[float] = collections.deque(maxlen=4096)
         self._bytes: collections.deque[tuple[float, int]] = collections.deque(maxlen=64)
         self.stats = {"served": 0, "refused": 0, "encoded": 0}
@@ -309,6 +375,7 @@ class LiveView(FrameSink):
         return s
 
     def close(self) -> Path | None:
+        self.closed = True
         self._srv.shutdown()
         self._srv.server_close()
         return None
