@@ -29,7 +29,7 @@ import json
 import logging
 import threading
 import time
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from http.server import BaseHTTPRequestHandler
 from pathlib import Path
 from urllib.parse import parse_qs, urlsplit
 
@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 
 from firmware_host.outputs import FrameSink
+from vsynth.httpserve import BoundedHTTPServer
 
 __all__ = ["LiveView", "parse_http_url", "MAX_CLIENTS", "live_state"]
 
@@ -169,32 +170,12 @@ def live_state(pipe, bitrate_bps: float = 0.0) -> dict:
             "concealed": pb["interpolated"] + pb["held"] + pb["decaying"]}
 
 
-class _Server(ThreadingHTTPServer):
-    daemon_threads = True
-    allow_reuse_address = True
+class _Server(BoundedHTTPServer):
+    max_connections = MAX_CLIENTS
 
     def __init__(self, addr, view: LiveView) -> None:
         self.view = view
-        self.slots = threading.BoundedSemaphore(MAX_CLIENTS)
         super().__init__(addr, _Handler)
-
-    def process_request(self, request, client_address):
-        if not self.slots.acquire(blocking=False):       # bounded: refuse, do not queue
-            self.view.stats["refused"] += 1
-            try:
-                request.sendall(b"HTTP/1.1 503 Service Unavailable\r\nContent-Length: 0\r\n"
-                                b"Connection: close\r\n\r\n")
-            except OSError:
-                pass
-            self.shutdown_request(request)
-            return
-        super().process_request(request, client_address)
-
-    def process_request_thread(self, request, client_address):
-        try:
-            super().process_request_thread(request, client_address)
-        finally:
-            self.slots.release()
 
 
 class _Handler(BaseHTTPRequestHandler):
@@ -295,7 +276,7 @@ class LiveView(FrameSink):
         self.closed = False
         self.latency_ms: collections.deque[float] = collections.deque(maxlen=4096)
         self._bytes: collections.deque[tuple[float, int]] = collections.deque(maxlen=64)
-        self.stats = {"served": 0, "refused": 0, "encoded": 0}
+        self.stats = {"served": 0, "encoded": 0}
         try:
             self._srv = _Server((host, port), self)
         except OSError as e:
@@ -369,7 +350,7 @@ class LiveView(FrameSink):
                 self.latency_ms.append(float(lat))
 
     def summary(self) -> dict:
-        s = {**self.stats, "frames": self.n_frames}
+        s = {**self.stats, "frames": self.n_frames, "refused": self._srv.refused}
         if self.latency_ms:
             s["latency_ms_p50"] = float(np.percentile(list(self.latency_ms), 50))
         return s

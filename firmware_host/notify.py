@@ -35,12 +35,15 @@ class Notifier:
         self.sock = None
         if self.address:
             self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+            # never block the pipeline when the manager's queue is full: drop the message
+            self.sock.setblocking(False)
         usec = env.get("WATCHDOG_USEC", "")
         pid = env.get("WATCHDOG_PID", "")
         ok = usec.isdigit() and int(usec) > 0 and (not pid or pid == str(os.getpid()))
         #: The watchdog timeout in seconds, or None when there is no watchdog.
         self.watchdog_timeout = int(usec) / 1e6 if ok else None
         self._last_ping = 0.0
+        self.dropped = 0
         self.sent: dict[str, int] = {"READY": 0, "STATUS": 0, "WATCHDOG": 0, "STOPPING": 0}
 
     @property
@@ -54,7 +57,8 @@ class Notifier:
         msg = "\n".join(f"{k}={v}" for k, v in fields.items())
         try:
             self.sock.sendto(msg.encode(), self.address)
-        except OSError as e:
+        except OSError as e:            # BlockingIOError: the manager's queue is full
+            self.dropped += 1
             log.debug("sd_notify failed: %s", e)
             return False
         for k in fields:

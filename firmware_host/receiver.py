@@ -13,12 +13,14 @@ when sender and receiver share a monotonic clock, i.e. run on one host, as in th
 
 from __future__ import annotations
 
+import collections
 import logging
 import time
 
 import cv2
 import numpy as np
 
+from firmware_host.rolling import Rolling
 from vsynth.codec import (
     FramesEvent,
     LossEvent,
@@ -33,6 +35,7 @@ __all__ = ["ReceivePipeline"]
 log = logging.getLogger("vsynth.receive")
 
 _MASK = 0xFFFFFFFF
+_LOCAL_STATUS_S = 2.0       # seconds a local refusal stays on the overlay
 _LABEL = {PlayoutState.LINK_LOST: "LINK LOST", PlayoutState.STARTING: "WAITING FOR SENDER",
           PlayoutState.HELD: "", PlayoutState.DECAYING: "SIGNAL WEAK"}
 
@@ -80,14 +83,16 @@ class ReceivePipeline:
         self.max_frames, self.idle_exit = max_frames, idle_exit
         self.remote_status = ""
         self.local_status = ""
+        self._local_at = 0.0
         self._pending: dict[int, tuple[np.ndarray, int]] = {}
-        self.latency_ms: list[float] = []
-        self.transit_ms: list[float] = []     # camera timestamp -> packet decoded
+        # bounded for months of running: counts and means over all, percentiles over a ring
+        self.latency_ms = Rolling()
+        self.transit_ms = Rolling()           # camera timestamp -> packet decoded
         self.stats = {"ticks": 0, "late_ticks": 0, "loss_events": 0, "render_ms": 0.0,
                       "first_index": None, "last_index": None, "frames_received": 0,
                       "playout_resyncs": 0, "render_skipped": 0,
                       "render_errors": 0, "bytes_received": 0}
-        self.states: list[str] = []
+        self.states: collections.deque[str] = collections.deque(maxlen=256)  # the last ticks
         self.ready = False
         self._last_params: np.ndarray | None = None
         self._last_img: np.ndarray | None = None
@@ -129,6 +134,7 @@ class ReceivePipeline:
                 else:
                     log.warning("receiver: %s: %s", ev.code, ev.text)
                     self.local_status = "" if ev.code == "ok" else ev.code
+                    self._local_at = time.monotonic()
 
     def _resync(self, ev: FramesEvent) -> None:
         """The display ran ahead of the stream during an outage (a sender slower than the
@@ -223,12 +229,21 @@ class ReceivePipeline:
                                  f"{pb['interpolated'] + pb['held'] + pb['decaying']} "
                                  f"concealed")
 
-    def _label(self, img: np.ndarray, state: PlayoutState) -> None:
+    def _label_text(self, state: PlayoutState, now: float | None = None) -> str:
+        """The overlay for ``state``. A local refusal (e.g. AUTH_FAILED) is shown only
+        while it is recent: once nothing more arrives, the link is shown as lost."""
         label = _LABEL.get(state, "")
         if state != PlayoutState.GOOD and self.remote_status:
             label = f"SENDER: {self.remote_status.upper()}"
-        if self.local_status and state in (PlayoutState.STARTING, PlayoutState.LINK_LOST):
+        now = time.monotonic() if now is None else now
+        recent = now - self._local_at <= _LOCAL_STATUS_S
+        if self.local_status and recent and state in (PlayoutState.STARTING,
+                                                      PlayoutState.LINK_LOST):
             label = self.local_status.upper()
+        return label
+
+    def _label(self, img: np.ndarray, state: PlayoutState) -> None:
+        label = self._label_text(state)
         if label:
             cv2.putText(img, label, (16, img.shape[0] - 20), cv2.FONT_HERSHEY_SIMPLEX, 0.9,
                         (0, 0, 255), 2, cv2.LINE_AA)
@@ -276,14 +291,12 @@ class ReceivePipeline:
         s["link"] = dict(self.link.stats)
         s["link_stats"] = self.link.link_stats()
         if self.latency_ms:
-            a = np.array(self.latency_ms)
-            s.update(latency_ms_p50=float(np.percentile(a, 50)),
-                     latency_ms_p99=float(np.percentile(a, 99)),
-                     latency_ms_mean=float(a.mean()), latency_n=int(a.size))
+            a = self.latency_ms
+            s.update(latency_ms_p50=a.percentile(50), latency_ms_p99=a.percentile(99),
+                     latency_ms_mean=a.mean, latency_n=a.n)
         if self.transit_ms:
-            a = np.array(self.transit_ms)
-            s.update(transit_ms_p50=float(np.percentile(a, 50)),
-                     transit_ms_p99=float(np.percentile(a, 99)))
+            a = self.transit_ms
+            s.update(transit_ms_p50=a.percentile(50), transit_ms_p99=a.percentile(99))
         s["render_ms_per_frame"] = s["render_ms"] / max(1, s["ticks"])
         s["notify"] = dict(self.notifier.sent)
         return s

@@ -30,6 +30,7 @@ from firmware_host.camera import (
     open_camera,
 )
 from firmware_host.linkkeeper import LinkKeeper
+from firmware_host.rolling import Rolling
 from vsynth.codec import Sender
 
 __all__ = ["FrameQueue", "CameraWorker", "CapturePipeline"]
@@ -286,7 +287,7 @@ class CapturePipeline:
                       "undecodable": 0,
                       "timestamp_jumps": 0, "status_packets": 0, "tracker_errors": 0, "hellos": 0,
                       "cpu_s": 0.0}
-        self.cpu_ms: list[float] = []
+        self.cpu_ms = Rolling()      # bounded: percentiles over the last frames
         self.ready = False
         self._last_ts: float | None = None
         self._t_first: float | None = None
@@ -460,7 +461,7 @@ class CapturePipeline:
             s["process_cpu_ms_per_frame"] = 1000 * (time.process_time() - self._proc0) / n
         s["cpu_ms_per_frame"] = (1000 * s["cpu_s"] / s["processed"]) if s["processed"] else 0
         if self.cpu_ms:
-            s["cpu_ms_p50"] = float(np.percentile(self.cpu_ms, 50))
-            s["cpu_ms_p99"] = float(np.percentile(self.cpu_ms, 99))
+            s["cpu_ms_p50"] = self.cpu_ms.percentile(50)
+            s["cpu_ms_p99"] = self.cpu_ms.percentile(99)
         s["notify"] = dict(self.notifier.sent)
         return s

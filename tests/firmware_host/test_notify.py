@@ -48,3 +48,18 @@ def test_no_socket_is_a_no_op_and_foreign_watchdog_ignored():
                   "WATCHDOG_PID": "1"})
     assert n.watchdog_timeout is None      # the watchdog belongs to another process
     assert not n.ready()                  # send fails quietly
+
+
+def test_a_full_manager_queue_never_blocks(tmp_path):
+    """A manager that stops reading: notifications are dropped (counted), not waited on."""
+    path = str(tmp_path / "stuck")
+    stuck = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    stuck.bind(path)                        # never read
+    try:
+        n = Notifier({"NOTIFY_SOCKET": path})
+        t0 = time.monotonic()
+        sent = [n.status(f"frame {i}: " + "x" * 200) for i in range(5000)]
+        assert time.monotonic() - t0 < 2.0
+        assert not all(sent) and n.dropped == sent.count(False) > 0
+    finally:
+        stuck.close()

@@ -104,7 +104,7 @@ def test_live_view_bounds_its_connections():
         time.sleep(0.2)
         with pytest.raises(urllib.error.HTTPError) as e:
             urllib.request.urlopen(f"http://127.0.0.1:{view.address[1]}/state", timeout=5)
-        assert e.value.code == 503 and view.stats["refused"] >= 1
+        assert e.value.code == 503 and view.summary()["refused"] >= 1
     finally:
         for s in socks:
             s.close()
@@ -150,3 +150,15 @@ def test_v4l2_output_refuses_a_node_that_is_no_v4l2_device(tmp_path):
     with pytest.raises(ValueError, match="not a V4L2 output device"):
         V4L2Output("v4l2:///dev/video11", (144, 180),
                    opener=lambda p, fl: os.open(node, os.O_WRONLY))   # real ioctl: ENOTTY
+
+
+def test_auth_failed_overlay_gives_way_to_link_lost():
+    from firmware_host.receiver import ReceivePipeline
+    from vsynth.codec import PlayoutState
+
+    pipe = ReceivePipeline.__new__(ReceivePipeline)     # only the overlay's state
+    pipe.remote_status, pipe.local_status, pipe._local_at = "", "auth_failed", 100.0
+    lost = PlayoutState.LINK_LOST
+    assert pipe._label_text(lost, now=100.5) == "AUTH_FAILED"    # while forgeries arrive
+    assert pipe._label_text(lost, now=103.0) == "LINK LOST"      # then: nothing arrives
+    assert pipe._label_text(PlayoutState.GOOD, now=100.5) == ""

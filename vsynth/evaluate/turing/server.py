@@ -27,20 +27,24 @@ import re
 import socket
 import sys
 from http import HTTPStatus
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from http.server import BaseHTTPRequestHandler
 from pathlib import Path
 from urllib.parse import urlsplit
+
+from vsynth.httpserve import BoundedHTTPServer
 
 from ._page import PAGE_CSP, PAGE_HTML
 from .store import ANSWERS, AnswerStore, StoreError
 from .study import CLIP_ID_RE, Study, load_study
 
-__all__ = ["MAX_BODY", "MAX_VIEWERS", "TuringServer", "make_server", "serve"]
+__all__ = ["MAX_BODY", "MAX_VIEWERS", "MAX_CONNECTIONS", "TuringServer", "make_server", "serve"]
 
 log = logging.getLogger("vsynth.turing.server")
 
 MAX_BODY = 4096
 MAX_VIEWERS = 10000
+#: Connections served at once (a viewer's browser opens a few).
+MAX_CONNECTIONS = 64
 _CLIP_PATH = re.compile(r"/clips/([0-9a-f]{32})\.mp4")
 _VIEWER_RE = re.compile(r"[0-9a-f]{32}")
 _RANGE = re.compile(r"bytes=(\d*)-(\d*)")
@@ -266,12 +270,12 @@ class _Handler(BaseHTTPRequestHandler):
             self._json(200, {"ok": True, "answered": k, "total": total, "done": k >= total})
 
 
-class TuringServer(ThreadingHTTPServer):
-    """A threading HTTP server holding one study and its answer store."""
+class TuringServer(BoundedHTTPServer):
+    """A threading HTTP server holding one study and its answer store; at most
+    :data:`MAX_CONNECTIONS` connections are served at once (more get 503)."""
 
-    daemon_threads = True
-    allow_reuse_address = True
     request_queue_size = 64
+    max_connections = MAX_CONNECTIONS
     max_viewers = MAX_VIEWERS
 
     def __init__(self, address, study: Study, store: AnswerStore):
