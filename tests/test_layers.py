@@ -9,7 +9,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 # For each vsynth subpackage, the vsynth subpackages it may import (besides the base modules).
-BASE = {"errors", "npzfile", "parallel", "progress", "video", "speaker", "logs", "__init__"}
+BASE = {"errors", "npzfile", "parallel", "progress", "video", "speaker", "logs", "httpserve",
+        "__init__"}
 ALLOWED = {
     "geometry": set(),
     "model": {"geometry"},
