@@ -31,6 +31,7 @@ from firmware_host.recording import (
     rows_to_arrays,
     stamped_path,
 )
+from firmware_host.rolling import release_memory
 from vsynth.npzfile import load_npz, save_npz
 
 __all__ = ["StreamRecorder", "FrameRecorder", "load_stream", "save_rows", "STREAM_KIND"]
@@ -113,6 +114,7 @@ class StreamRecorder:
         self._rows = []
         if self.retention is not None:
             self.retention.apply(self.path)
+        release_memory()              # a chunk's rows: keep RSS flat over months
 
     def close(self) -> Path | None:
         """Finish the current file; returns the last one written (None if none)."""

@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_host.rolling import release_memory
+
 __all__ = ["stamped_path", "recordings", "leftovers", "prune", "recover", "Retention",
            "SegmentedVideo", "recover_video", "read_log", "LOG_SUFFIX", "MAX_LOG_RECORD"]
 
@@ -227,6 +229,7 @@ class SegmentedVideo:
         self.files.append(path)
         if self.retention is not None:
             self.retention.apply(self.base)
+        release_memory()              # the encoder's buffers: keep RSS flat over months
         return path
 
     def close(self) -> Path | None:

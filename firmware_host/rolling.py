@@ -1,16 +1,20 @@
-"""Bounded statistics for services that run for months: :class:`Rolling`.
+"""Bounded statistics and memory for services that run for months.
 
-Counts and means cover every value ever added; percentiles cover the last ``window``
-values (a ring buffer), so memory stays constant however long the service runs.
+:class:`Rolling`: counts and means cover every value ever added; percentiles cover the
+last ``window`` values, kept in a preallocated ring, so memory is constant from the first
+value on. :func:`release_memory` hands freed heap pages back to the system (glibc keeps
+them otherwise, and a long-running process's RSS creeps up with every burst of
+allocations, e.g. each finished recording file).
 """
 
 from __future__ import annotations
 
-import collections
+import ctypes
+import ctypes.util
 
 import numpy as np
 
-__all__ = ["Rolling"]
+__all__ = ["Rolling", "release_memory"]
 
 
 class Rolling:
@@ -23,12 +27,12 @@ class Rolling:
     """
 
     def __init__(self, window: int = 10000) -> None:
-        self._ring: collections.deque[float] = collections.deque(maxlen=max(1, window))
+        self._ring = np.zeros(max(1, int(window)), np.float64)
         self.n = 0
         self.total = 0.0
 
     def append(self, value: float) -> None:
-        self._ring.append(float(value))
+        self._ring[self.n % self._ring.size] = value
         self.n += 1
         self.total += float(value)
 
@@ -44,6 +48,25 @@ class Rolling:
         return self.total / self.n if self.n else float("nan")
 
     def percentile(self, q: float) -> float:
-        """The ``q``-th percentile of the last ``window`` values."""
-        return float(np.percentile(np.fromiter(self._ring, float), q)) if self._ring \
-            else float("nan")
+        """The ``q``-th percentile of the last ``window`` values (nan before the first)."""
+        if not self.n:
+            return float("nan")
+        return float(np.percentile(self._ring[: min(self.n, self._ring.size)], q))
+
+
+_LIBC = None
+
+
+def release_memory() -> bool:
+    """``malloc_trim(0)``: return free heap memory to the system (glibc only; a no-op
+    elsewhere). Returns whether anything was released."""
+    global _LIBC
+    if _LIBC is None:
+        try:
+            _LIBC = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+            _LIBC.malloc_trim.argtypes = [ctypes.c_size_t]
+        except (OSError, AttributeError):
+            _LIBC = False
+    if not _LIBC:
+        return False
+    return bool(_LIBC.malloc_trim(0))

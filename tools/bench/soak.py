@@ -93,7 +93,7 @@ class Daemon:
         n = len(self.runs)
         self.mgr = Manager(self.folder / f"{self.kind}{n}.sock")
         env = {**os.environ, "PYTHONPATH": str(REPO), "NOTIFY_SOCKET": self.mgr.path,
-               "OMP_NUM_THREADS": "1"}
+               "OMP_NUM_THREADS": "1", "MALLOC_ARENA_MAX": "2"}   # as the units set
         module = "firmware_host.capture" if self.kind == "sender" else "firmware_host.receive"
         self.proc = subprocess.Popen([sys.executable, "-m", module, *self.argv], cwd=REPO,
                                      env=env, stdout=subprocess.DEVNULL,
@@ -272,6 +272,8 @@ def main(argv=None) -> int:
             r["mgr"].close()
     if a.keep:
         out["folder"] = str(tmp)
+        (tmp / "rss.json").write_text(json.dumps(
+            {k: [r["rss"] for r in x.runs] for k, x in d.items()}))
     else:
         shutil.rmtree(tmp, ignore_errors=True)
     print(json.dumps(out))
