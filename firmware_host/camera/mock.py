@@ -90,6 +90,10 @@ def _load(paths: list[Path], size: tuple[int, int] | None, fmt: str, quality: in
 
     key = (tuple(str(p) for p in paths), size, fmt, quality)
     with _LOCK:
+        if key not in _CLIPS and fmt != "BGR":
+            cached = _disk_cache(key, paths)
+            if cached is not None:
+                _CLIPS[key] = cached
         if key not in _CLIPS:
             out, hw = [], None
             for p in paths:
@@ -106,7 +110,43 @@ def _load(paths: list[Path], size: tuple[int, int] | None, fmt: str, quality: in
             if not out:
                 raise CameraMissing(f"mock camera: the clips {paths[0].parent} hold no frames")
             _CLIPS[key] = (out, hw)
+            if fmt != "BGR":
+                _disk_cache(key, paths, (out, hw))
         return _CLIPS[key]
+
+
+_CACHE_KIND = "vsynth.mock_clips"
+
+
+def _disk_cache(key: tuple, paths: list[Path], value=None):
+    """The encoded clips in ``$VSYNTH_MOCK_CACHE`` (default ``/tmp/vsynth-mock-cache``),
+    so a restarted process (a soak's kill -9) opens its camera at once: read (``value``
+    None; None when absent or stale) or written. Keyed by the settings and the clips'
+    sizes and times."""
+    import hashlib
+
+    from vsynth.errors import VsynthError
+    from vsynth.npzfile import load_npz, save_npz
+
+    stamp = [(str(p), p.stat().st_size, p.stat().st_mtime_ns) for p in paths]
+    name = hashlib.sha256(repr((key, stamp)).encode()).hexdigest()[:32]
+    path = Path(os.environ.get("VSYNTH_MOCK_CACHE", "/tmp/vsynth-mock-cache")) / f"{name}.npz"
+    try:
+        if value is None:
+            if not path.is_file():
+                return None
+            _, a = load_npz(path, _CACHE_KIND, (1,), required=("data", "offsets", "hw"))
+            data, off = a["data"].tobytes(), a["offsets"]
+            return ([data[off[i]:off[i + 1]] for i in range(len(off) - 1)],
+                    tuple(int(x) for x in a["hw"]))
+        frames, hw = value
+        off = np.cumsum([0] + [len(f) for f in frames]).astype(np.int64)
+        save_npz(path, {"kind": _CACHE_KIND, "format_version": 1},
+                 {"data": np.frombuffer(b"".join(frames), np.uint8), "offsets": off,
+                  "hw": np.asarray(hw, np.int64)}, compress=False)
+    except (OSError, VsynthError, ValueError, KeyError):
+        return None     # a cache only: any trouble means encoding afresh
+    return None
 
 
 def _ints(text: str) -> set[int]:
