@@ -14,6 +14,7 @@ adapter may appear after the service.
 from __future__ import annotations
 
 import os
+import socket
 import stat
 import tempfile
 from pathlib import Path
@@ -75,11 +76,13 @@ def check_bitrate(value: float, what: str = "link.bitrate") -> None:
         raise ConfigError(f"{what} = {value:g} bit/s: must be in [50, 1e6]")
 
 
-def check_link(url: str, listen_ok: bool = True) -> None:
+def check_link(url: str, deep: bool = False) -> None:
     """The link URL and its options, as far as they can be checked without the device.
 
     UDP links are opened and closed again (typed options, the host resolved, a port to
     listen on bound: a port in use is refused); serial options are parsed and checked.
+    A host name that does not resolve is refused only when ``deep`` (``--check-config``):
+    at start (at boot) the name service may not be up yet, so the link keeper waits.
     """
     from firmware_host.link import LinkError, parse_url
 
@@ -101,6 +104,8 @@ def check_link(url: str, listen_ok: bool = True) -> None:
             raise LinkError(f"unknown scheme {u.scheme!r} (serial://, udp://, file://, "
                             "loop://)")
     except LinkError as e:
+        if not deep and isinstance(e.__cause__, socket.gaierror):
+            return
         raise ConfigError(f"link.url: {e}") from None
 
 
@@ -110,6 +115,7 @@ def check_deep(cfg: dict) -> None:
     loads, the serial device exists."""
     from firmware_host.link import parse_url
 
+    check_link(cfg["link"]["url"], deep=True)
     u = parse_url(cfg["link"]["url"])
     if u.scheme == "serial":
         try:

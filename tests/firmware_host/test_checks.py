@@ -164,3 +164,9 @@ def test_a_device_missing_past_its_timeout_fails_and_says_so(tmp_path, key, capl
     assert len(errors) == 1 and "s (link.missing_timeout)" in errors[0]
     assert "/dev/ttyNOPE9" in errors[0]
     assert not mgr.times("READY") and any(s.startswith("failed: link") for s in mgr.statuses())
+
+
+def test_unresolvable_host_is_refused_by_the_check(tmp_path, key, caplog):
+    # at start it is waited for (the name service may come up after the service)
+    _case(capture.main, tmp_path, key, caplog, _capture(link="udp://no-such-host.invalid:9"),
+          "cannot open UDP link", at_start=False)
