@@ -195,10 +195,15 @@ class SegmentedVideo:
         Seconds of video a file (0: one file until closed).
     retention : Retention, optional
         Applied when each segment is finished.
+    preset : str
+        x264 preset: ``ultrafast`` (a third of ``veryfast``'s CPU time for files a fifth
+        bigger) so a recording competes as little as possible with tracking and
+        rendering on the box's CPU.
     """
 
     def __init__(self, base: str | os.PathLike, fps: float, segment_s: float = 600.0,
-                 retention: Retention | None = None) -> None:
+                 retention: Retention | None = None, preset: str = "ultrafast") -> None:
+        self.preset = preset
         self.base, self.fps = Path(base), float(fps)
         self.base.parent.mkdir(parents=True, exist_ok=True)
         self.segment_frames = int(round(segment_s * fps)) if segment_s > 0 else 0
@@ -213,7 +218,8 @@ class SegmentedVideo:
         from vsynth.video import VideoWriter
 
         if self._w is None:
-            self._w = VideoWriter(stamped_path(self.base), self.fps, fragmented=True)
+            self._w = VideoWriter(stamped_path(self.base), self.fps, preset=self.preset,
+                                  fragmented=True)
             self._n = 0
         self._w.write(frame)
         self._n += 1
