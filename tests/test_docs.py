@@ -139,8 +139,12 @@ def test_documented_outputs(scratch):
 
     for doc in ("docs/speaker.md", "docs/box.md", "docs/turing.md", "docs/evaluate.md"):
         _run(doc, scratch)
+    from firmware_host.recording import recordings
+
     work = scratch[0] / "work"
-    for video in ("mine.mp4", "mine.webm", "received.mp4", "bbaf2n-overlay.mp4"):
+    received = recordings(work / "received.mp4")     # stamped: received.STAMP.mp4
+    assert received, "no received video"
+    for video in ("mine.mp4", "mine.webm", received[-1].name, "bbaf2n-overlay.mp4"):
         with av.open(str(work / video)) as c:
             assert sum(1 for _ in c.decode(video=0)) > 20, video
     assert (work / "study" / "report" / "report.png").is_file()
