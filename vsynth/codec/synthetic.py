@@ -33,7 +33,7 @@ def smooth_trajectory(param_std: np.ndarray, n_frames: int, rho: float = 0.95,
     rng = np.random.default_rng(seed)
     warm = int(10 / max(1e-3, 1 - rho))
     e = rng.standard_normal((n_frames + warm, std.size))
-    from scipy.signal import lfilter   # imported here: it costs the daemons seconds at start
+    from scipy.signal import lfilter  # imported here: it costs the daemons seconds at start
 
     y = e
     for _ in range(order):
