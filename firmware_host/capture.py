@@ -56,6 +56,9 @@ def _overrides(args):
 
 def _check(cfg: dict) -> None:
     from firmware_host.camera import parse_camera_url
+    from firmware_host.checks import check_capture
+
+    check_capture(cfg)       # first: files are stat'ed before anything opens them
 
     check_model_and_link(cfg["tracker"]["model"], cfg["link"])
     try:
@@ -79,9 +82,6 @@ def _check(cfg: dict) -> None:
     if bad:
         raise ConfigError(f"camera.controls: unknown control(s) {bad} (known: "
                           f"{', '.join(sorted(CONTROLS))})")
-    from firmware_host.checks import check_capture
-
-    check_capture(cfg)
 
 
 def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, camera_opener=None,

@@ -57,6 +57,9 @@ def _overrides(args):
 
 
 def _check(cfg: dict) -> None:
+    from firmware_host.checks import check_receive
+
+    check_receive(cfg)       # first: files are stat'ed before anything opens them
     check_model_and_link(cfg["model"]["path"], cfg["link"])
     scheme = cfg["output"]["url"].partition(":")[0]
     if scheme not in ("file", "stdout", "null", "http", "v4l2"):
@@ -78,9 +81,6 @@ def _check(cfg: dict) -> None:
         raise ConfigError("output.fps must be in (0, 120]")
     if cfg["playout"]["depth"] < 1:
         raise ConfigError("playout.depth must be at least 1")
-    from firmware_host.checks import check_receive
-
-    check_receive(cfg)
 
 
 def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link_opener=None):
