@@ -106,6 +106,9 @@ def test_pty_line_with_bit_errors_never_shows_a_wrong_frame():
     assert 0 < res["decoded"] < len(track)
     d = rx.deframer.stats
     assert d["crc_errors"] + d["cobs_errors"] + d["short"] > 0
+    # the link's stats (summed into the daemons' stats files) carry the framing errors
+    assert all(rx.stats[k] == d[k] for k in ("crc_errors", "cobs_errors", "short",
+                                             "oversize", "bytes_discarded"))
 
 
 def test_slow_line_never_blocks_the_producer(line):
