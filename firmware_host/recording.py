@@ -32,7 +32,8 @@ import numpy as np
 from firmware_host.rolling import release_memory
 
 __all__ = ["stamped_path", "recordings", "leftovers", "prune", "recover", "Retention",
-           "SegmentedVideo", "recover_video", "read_log", "LOG_SUFFIX", "MAX_LOG_RECORD"]
+           "SegmentedVideo", "recover_video", "read_log", "rows_to_arrays", "LOG_SUFFIX",
+           "MAX_LOG_RECORD"]
 
 log = logging.getLogger(__name__)
 
