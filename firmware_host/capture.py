@@ -57,6 +57,9 @@ def _overrides(args):
 
 def _check(cfg: dict) -> None:
     from firmware_host.camera import parse_camera_url
+    from firmware_host.checks import check_capture
+
+    check_capture(cfg)       # first: files are stat'ed before anything opens them
 
     check_model_and_link(cfg["tracker"]["model"], cfg["link"])
     try:
@@ -91,6 +94,7 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, cam
 
     from firmware_host.linkkeeper import LinkKeeper
     from firmware_host.record import FrameRecorder, StreamRecorder
+    from firmware_host.recording import Retention
     from firmware_host.sender import CameraWorker, CapturePipeline, FrameQueue
     from firmware_host.tracking import FaceTracker
     from vsynth.codec import Authenticator, coding_for_model
@@ -114,14 +118,17 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, cam
     usb = {"vendor": c["usb_vendor"], "product": c["usb_product"], "serial": c["usb_serial"]}
     camera = CameraWorker(c["url"], queue, stop, c["read_timeout"], c["reopen_interval"],
                           c["stall_reset"], c["controls"], usb, opener=camera_opener)
-    link = LinkKeeper(lk["url"], lk["reopen_interval"], opener=link_opener)
+    link = LinkKeeper(lk["url"], lk["reopen_interval"], opener=link_opener,
+                      missing_timeout=lk["missing_timeout"])
     recorder = frames = None
+    keep = Retention(rec["keep_days"], rec["keep_mb"])
     if rec["params"]:
         recorder = StreamRecorder(rec["params"], {"role": "sender", "model_id": model.model_id,
                                                   "fps": float(table.fps),
-                                                  "table": table.hash})
+                                                  "table": table.hash}, retention=keep)
     if rec["frames"]:
-        frames = FrameRecorder(rec["frames"], table.fps, rec["frames_every"])
+        frames = FrameRecorder(rec["frames"], table.fps, rec["frames_every"],
+                               segment_s=rec["segment_s"], retention=keep)
     return CapturePipeline(tracker, coding, camera, queue, link, notifier, stop,
                            bundle=lk["bundle"], hello_interval=lk["hello_interval"],
                            timestamps=lk["timestamps"],

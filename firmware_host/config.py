@@ -45,6 +45,8 @@ CAPTURE_SCHEMA: dict[str, dict[str, tuple]] = {
         "url": (str, "serial:///dev/ttyUSB0?baud=19200", "link URL (serial://, udp://, "
                                                           "file://)"),
         "reopen_interval": (float, 1.0, "seconds between attempts to reopen a lost link"),
+        "missing_timeout": (float, 120.0, "seconds a link may stay unopenable before the "
+                                          "service fails, reporting it (0: retry for ever)"),
         "key_file": (str, DEFAULT_KEY_FILE, "file holding the HMAC key (hex; created with "
                                             "mode 0600 at first start if missing)"),
         "allow_unauthenticated": (bool, False, "run without a key (key_file empty): "
@@ -67,6 +69,10 @@ CAPTURE_SCHEMA: dict[str, dict[str, tuple]] = {
         "params": (str, "", "record the parameter stream to this .npz (empty: off)"),
         "frames": (str, "", "record raw camera frames to this .mp4 (empty: off)"),
         "frames_every": (int, 1, "record every N-th frame"),
+        "segment_s": (float, 600.0, "seconds of video a recorded file (0: one file a run)"),
+        "keep_days": (float, 0.0, "delete recordings older than this many days (0: keep)"),
+        "keep_mb": (float, 0.0, "delete the oldest recordings beyond this many MB per "
+                                "recording (0: no limit)"),
     },
     "service": {
         "log_level": (str, "info", "debug, info, warning or error"),
@@ -80,6 +86,8 @@ RECEIVE_SCHEMA: dict[str, dict[str, tuple]] = {
     "link": {
         "url": (str, "udp://@:5005", "link URL to listen on"),
         "reopen_interval": (float, 1.0, "seconds between attempts to reopen a lost link"),
+        "missing_timeout": (float, 120.0, "seconds a link may stay unopenable before the "
+                                          "service fails, reporting it (0: retry for ever)"),
         "key_file": (str, DEFAULT_KEY_FILE, "file holding the HMAC key (hex; created with "
                                             "mode 0600 at first start if missing)"),
         "allow_unauthenticated": (bool, False, "run without a key (key_file empty): "
@@ -93,7 +101,9 @@ RECEIVE_SCHEMA: dict[str, dict[str, tuple]] = {
         "background": (str, "", "background image for rendering (empty: black)"),
     },
     "output": {
-        "url": (str, "null:", "file:PATH.mp4, stdout: (raw BGR frames), null: (a sink)"),
+        "url": (str, "null:", "file:PATH.mp4 (fragmented, stamped names), stdout: (raw "
+                              "BGR frames), http://HOST:PORT/ (live page), "
+                              "v4l2:///dev/videoN (v4l2loopback), null: (a sink)"),
         "width": (int, 720, "output width"),
         "height": (int, 576, "output height"),
         "fps": (float, 25.0, "display rate"),
@@ -112,6 +122,10 @@ RECEIVE_SCHEMA: dict[str, dict[str, tuple]] = {
     },
     "record": {
         "params": (str, "", "record the received parameter stream to this .npz"),
+        "segment_s": (float, 600.0, "seconds of video a recorded file (0: one file a run)"),
+        "keep_days": (float, 0.0, "delete recordings older than this many days (0: keep)"),
+        "keep_mb": (float, 0.0, "delete the oldest recordings beyond this many MB per "
+                                "recording (0: no limit)"),
     },
     "pipeline": {
         "stats_file": (str, "", "write the final counters here as JSON on exit"),

@@ -36,7 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"configuration file(s) (default {DEFAULT_CONFIG} if present)")
     p.add_argument("--link", help="override link.url")
     p.add_argument("--key-file", help="override link.key_file")
-    p.add_argument("--output", help="override output.url (file:PATH.mp4, stdout:, null:)")
+    p.add_argument("--output", help="override output.url (file:PATH.mp4, stdout:, "
+                                    "http://HOST:PORT/, v4l2:///dev/videoN, null:)")
     p.add_argument("--model", help="override model.path")
     p.add_argument("--max-frames", type=int, help="override output.max_frames")
     p.add_argument("--idle-exit", type=float, help="override output.idle_exit")
@@ -57,15 +58,19 @@ def _overrides(args):
 
 
 def _check(cfg: dict) -> None:
+    from firmware_host.checks import check_receive
+
+    check_receive(cfg)       # first: files are stat'ed before anything opens them
     check_model_and_link(cfg["model"]["path"], cfg["link"])
     if cfg["link"]["sessions_file"]:
         from firmware_host.sessions import SessionFile
 
         SessionFile(cfg["link"]["sessions_file"])    # readable and a session record
     scheme = cfg["output"]["url"].partition(":")[0]
-    if scheme not in ("file", "stdout", "null"):
+    if scheme not in ("file", "stdout", "null", "http", "v4l2"):
         raise ConfigError(f"output.url: unknown output {cfg['output']['url']!r} "
-                          "(file:PATH.mp4, stdout:, null:)")
+                          "(file:PATH.mp4, stdout:, http://HOST:PORT/, v4l2:///dev/videoN, "
+                          "null:)")
     if scheme == "file":
         from vsynth.video import CONTAINERS
 
@@ -91,6 +96,7 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link
     from firmware_host.outputs import open_output
     from firmware_host.receiver import ReceivePipeline
     from firmware_host.record import StreamRecorder
+    from firmware_host.recording import Retention
     from vsynth.codec import Authenticator, coding_for_model
     from vsynth.render import Renderer
 
@@ -108,24 +114,32 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link
     coding = coding_for_model(model, lk["bitrate"], o["fps"])
     table = coding.table
     renderer = Renderer(model, (o["height"], o["width"]), bg)
-    link = LinkKeeper(lk["url"], lk["reopen_interval"], opener=link_opener)
+    link = LinkKeeper(lk["url"], lk["reopen_interval"], opener=link_opener,
+                      missing_timeout=lk["missing_timeout"])
     recorder = None
-    if cfg["record"]["params"]:
-        recorder = StreamRecorder(cfg["record"]["params"],
+    rec = cfg["record"]
+    keep = Retention(rec["keep_days"], rec["keep_mb"])
+    if rec["params"]:
+        recorder = StreamRecorder(rec["params"],
                                   {"role": "receiver", "model_id": model.model_id,
-                                   "fps": float(table.fps), "table": table.hash})
-    out = output if output is not None else open_output(o["url"], o["fps"])
+                                   "fps": float(table.fps), "table": table.hash},
+                                  retention=keep)
+    out = output if output is not None else open_output(
+        o["url"], o["fps"], (o["height"], o["width"]), rec["segment_s"], keep)
     sessions = None
     if lk["sessions_file"]:
         from firmware_host.sessions import SessionFile
 
         sessions = SessionFile(lk["sessions_file"])
-    return ReceivePipeline(coding, renderer, link, out, notifier, stop,
+    pipe = ReceivePipeline(coding, renderer, link, out, notifier, stop,
                            playout=dict(cfg["playout"]),
                            auth=Authenticator(key, "receiver") if key else None,
                            sessions=sessions,
                            recorder=recorder, fps=o["fps"], overlay=o["overlay"],
                            max_frames=o["max_frames"], idle_exit=o["idle_exit"])
+    if hasattr(out, "attach"):          # the live view shows the pipeline's state
+        out.attach(pipe)
+    return pipe
 
 
 def finish(pipe, cfg: dict) -> tuple[dict, bool]:
