@@ -169,12 +169,7 @@ def check_model(path: str, what: str = "model", load: bool = False) -> None:
 
 
 def _check_common(cfg: dict, model: str, outputs: dict) -> None:
-    from firmware_host.service import read_key
-
-    check_link(cfg["link"]["url"])
-    if cfg["link"]["key_file"]:
-        check_regular_file(cfg["link"]["key_file"], "link.key_file", 4096)
-    read_key(cfg["link"]["key_file"])
+    check_link(cfg["link"]["url"])         # the key file: keyfile.link_key, never blocks
     check_bitrate(cfg["link"]["bitrate"])
     check_model(model)
     rec = cfg["record"]

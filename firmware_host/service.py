@@ -18,7 +18,7 @@ from pathlib import Path
 from firmware_host.config import EX_CONFIG, ConfigError, load_config
 
 __all__ = ["EX_OK", "EX_CONFIG", "EX_FAILURE", "EX_UNAVAILABLE", "setup_logging",
-           "config_from_args", "install_signals", "write_stats", "read_key", "load_face_model",
+           "config_from_args", "install_signals", "write_stats", "load_face_model",
            "apply_overrides", "check_model_and_link", "run_daemon"]
 
 EX_OK, EX_FAILURE = 0, 1
@@ -62,16 +62,6 @@ def write_stats(path: str, stats: dict) -> None:
     tmp = p.with_name(p.name + ".tmp")
     tmp.write_text(json.dumps(stats, indent=1, sort_keys=True, default=str))
     os.replace(tmp, p)
-
-
-def read_key(path: str) -> bytes | None:
-    """The HMAC key from ``key_file`` (None when not configured); bounded, never blocks
-    (:func:`firmware_host.keyfile.read_key_file`)."""
-    if not path:
-        return None
-    from firmware_host.keyfile import read_key_file
-
-    return read_key_file(path)
 
 
 def load_face_model(path: str):

@@ -121,7 +121,7 @@ def test_a_fifo_is_not_read(tmp_path, caplog):
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)
     code, errors = _run(receive.main, tmp_path, fifo, _receive(), (), caplog)   # no hang
-    assert code == 78 and "link.key_file" in errors[0] and "not a regular file" in errors[0]
+    assert code == 78 and "link.key_file" in errors[0] and "a FIFO" in errors[0]
     with pytest.raises(ConfigError, match="not a regular file"):
         check_regular_file(str(fifo), "model", 1 << 20)     # returns at once, no open()
     with pytest.raises(ConfigError, match="is a folder"):

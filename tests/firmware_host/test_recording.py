@@ -206,6 +206,7 @@ def test_kill_9_leaves_readable_recordings_and_restarts_into_new_files(box_model
         rx, tx, mrx, mtx = start("c")
         procs += [rx, tx]
         assert mrx.wait_for("READY", 120, "1") and mtx.wait_for("READY", 120, "1")
+        time.sleep(2.0)     # the new session's handshake, then frames into every recording
         for p in (tx, rx):
             p.send_signal(signal.SIGTERM)
         assert tx.wait(60) == 0 and rx.wait(60) == 0, (tmp_path / "rxc.log").read_text()
