@@ -71,11 +71,19 @@ def test_journal_lines_carry_priority_prefixes(restore_root, monkeypatch, tmp_pa
 
 @pytest.mark.parametrize("daemon, config", [("capture", "capture.toml"),
                                             ("receive", "receive.toml")])
-def test_daemons_log_in_the_same_format(daemon, config):
+def test_daemons_log_in_the_same_format(daemon, config, tmp_path):
     """The daemons' own lines, through a real pipe the journal would read (JOURNAL_STREAM
-    set to it) and through a plain pipe."""
+    set to it) and through a plain pipe. The shipped config with a pty as its serial line
+    and its files under tmp_path, so that it passes the check."""
+    master, slave = os.openpty()
+    over = tmp_path / "over.toml"
+    over.write_text(f'[link]\nurl = "serial://{os.ttyname(slave)}?baud=19200"\n'
+                    f'[pipeline]\nstats_file = "{tmp_path}/stats.json"\n')
     argv = [sys.executable, "-m", f"firmware_host.{daemon}", "--check-config", "-c",
-            str(REPO / "systemd" / config)]
+            str(REPO / "systemd" / config), "-c", str(over)]
+    if daemon == "receive":
+        argv += ["--output", f"file:{tmp_path}/rx.mp4", "--record-params",
+                 str(tmp_path / "rx.npz")]
     r, w = os.pipe()
     st = os.fstat(w)
     env = dict(os.environ, JOURNAL_STREAM=f"{st.st_dev}:{st.st_ino}")
@@ -89,3 +97,5 @@ def test_daemons_log_in_the_same_format(daemon, config):
     plain = subprocess.run(argv, cwd=REPO, env=env, capture_output=True, text=True,
                            timeout=60).stderr
     assert re.fullmatch(rf"\S+ \S+ vsynth\.{daemon}: info: configuration is valid\n", plain)
+    os.close(master)
+    os.close(slave)

@@ -20,8 +20,9 @@ parameter recordings / frames it received) and (frames in the sender's video rec
 frames it processed), the counts taken from each process's last systemd STATUS line
 (at most a second old at a kill, so the ratio can slightly exceed 1); ``overwritten``:
 recording files changed or removed after they were finished; ``rss_growth_*``: the
-least-squares slope of RSS over the last (undisturbed) process of each daemon, after
-``--warmup`` seconds; ``recovery_s_max``: the longest time from a kill to the restarted
+least-squares slope of the per-minute minimum RSS over the last (undisturbed) process of
+each daemon, after ``--warmup`` seconds (``rss_growth_all_samples``: of every sample);
+``recovery_s_max``: the longest time from a kill to the restarted
 daemon's READY (link open and frames flowing).
 """
 
@@ -129,17 +130,24 @@ class Daemon:
         return total
 
 
-def _slope_mb_per_hour(samples, warmup: float) -> float | None:
+def _slope_mb_per_hour(samples, warmup: float, window: float | None = 60.0) -> float | None:
+    """RSS growth (MB/h) of one process after ``warmup`` s: the least-squares slope of the
+    minimum RSS in each ``window`` seconds (None: of every sample). The floor, because RSS
+    saw-tooths by a few MB as recording files and buffers are opened and freed: over a
+    short run the phase of that saw-tooth, not a leak, decides the slope of every sample,
+    while a leak raises the floor."""
     import numpy as np
 
     if not samples:
         return None
     t0 = samples[0][0]
-    pts = [(t - t0, v) for t, v in samples if t - t0 >= warmup]
+    pts = np.array([(t - t0, v) for t, v in samples if t - t0 >= warmup])
+    if window is not None and len(pts):
+        k = ((pts[:, 0] - pts[0, 0]) // window).astype(int)
+        pts = np.array([pts[k == i][np.argmin(pts[k == i, 1])] for i in np.unique(k)])
     if len(pts) < 5:
         return None
-    t, v = np.array(pts).T
-    return float(np.polyfit(t / 3600.0, v, 1)[0])
+    return float(np.polyfit(pts[:, 0] / 3600.0, pts[:, 1], 1)[0])
 
 
 def _signature(paths) -> dict:
@@ -260,6 +268,8 @@ def main(argv=None) -> int:
                                                                a.warmup),
            "rss_growth_mb_per_hour_receiver": _slope_mb_per_hour(
                d["receiver"].runs[-1]["rss"], a.warmup),
+           "rss_growth_all_samples": {k: _slope_mb_per_hour(x.runs[-1]["rss"], a.warmup,
+                                                            None) for k, x in d.items()},
            "recovery_s_max": round(max(recovery), 2) if recovery else None,
            "recovery_s": [round(r, 2) for r in recovery],
            "ratios": {k: round(v, 4) for k, v in ratios.items()},
