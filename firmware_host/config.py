@@ -20,6 +20,17 @@ DEFAULT_KEY_FILE = "/var/lib/vsynth/link.key"
 
 _ANY_INT = {str: (str,), float: (int, float), int: (int,), bool: (bool,), dict: (dict,)}
 
+#: ``[link]`` keys both daemons have: reopening, giving up, authentication.
+_LINK_COMMON: dict[str, tuple] = {
+    "reopen_interval": (float, 1.0, "seconds between attempts to reopen a lost link"),
+    "missing_timeout": (float, 120.0, "seconds a link may stay unopenable before the "
+                                      "service fails, reporting it (0: retry for ever)"),
+    "key_file": (str, DEFAULT_KEY_FILE, "file holding the HMAC key (hex; created with "
+                                        "mode 0600 at first start if missing)"),
+    "allow_unauthenticated": (bool, False, "run without a key (key_file empty): "
+                                           "packets can be forged"),
+}
+
 #: ``vsynth-capture``: section -> key -> (type, default, help).
 CAPTURE_SCHEMA: dict[str, dict[str, tuple]] = {
     "camera": {
@@ -44,13 +55,7 @@ CAPTURE_SCHEMA: dict[str, dict[str, tuple]] = {
     "link": {
         "url": (str, "serial:///dev/ttyUSB0?baud=19200", "link URL (serial://, udp://, "
                                                           "file://)"),
-        "reopen_interval": (float, 1.0, "seconds between attempts to reopen a lost link"),
-        "missing_timeout": (float, 120.0, "seconds a link may stay unopenable before the "
-                                          "service fails, reporting it (0: retry for ever)"),
-        "key_file": (str, DEFAULT_KEY_FILE, "file holding the HMAC key (hex; created with "
-                                            "mode 0600 at first start if missing)"),
-        "allow_unauthenticated": (bool, False, "run without a key (key_file empty): "
-                                               "packets can be forged"),
+        **_LINK_COMMON,
         "bundle": (int, 6, "frames per packet, 1-8 (6 at 25 fps adds 200 ms)"),
         "hello_interval": (float, 2.0, "seconds without a packet sent before a keepalive "
                                        "HELLO (none while frames flow)"),
@@ -85,13 +90,7 @@ CAPTURE_SCHEMA: dict[str, dict[str, tuple]] = {
 RECEIVE_SCHEMA: dict[str, dict[str, tuple]] = {
     "link": {
         "url": (str, "udp://@:5005", "link URL to listen on"),
-        "reopen_interval": (float, 1.0, "seconds between attempts to reopen a lost link"),
-        "missing_timeout": (float, 120.0, "seconds a link may stay unopenable before the "
-                                          "service fails, reporting it (0: retry for ever)"),
-        "key_file": (str, DEFAULT_KEY_FILE, "file holding the HMAC key (hex; created with "
-                                            "mode 0600 at first start if missing)"),
-        "allow_unauthenticated": (bool, False, "run without a key (key_file empty): "
-                                               "packets can be forged"),
+        **_LINK_COMMON,
         "sessions_file": (str, "", "one-way links (no back channel for challenges): "
                                    "record of accepted sender sessions (empty: off)"),
         "bitrate": (float, 1300.0, "target payload rate, bit/s (must match the sender)"),

@@ -33,6 +33,15 @@ if not os.path.exists(KEY_FILE):
     os.close(fd)
 
 
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
 def _apply(cfg, over):
     for k, v in over.items():
         section, key = k.split(".")

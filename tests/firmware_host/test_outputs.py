@@ -17,39 +17,15 @@ import pytest
 
 from firmware_host.liveview import MAX_CLIENTS, LiveView
 from firmware_host.v4l2out import FOURCC, VIDIOC_S_FMT, V4L2Format, V4L2Output
+from tests.browser import chromium_page
 from vsynth.speaker import default_model_path
 
-from .harness import Run, TrajectorySender, receive_config
-
-
-def _free_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from .harness import Run, TrajectorySender, free_udp_port, receive_config
 
 
 @pytest.fixture
 def browser_page(tmp_path):
-    from tests.vsynth.evaluate.turing.test_turing_browser import ARGS, CHROMIUM, _missing
-
-    if not os.path.isfile(CHROMIUM):
-        _missing(f"Chromium at {CHROMIUM}")
-    try:
-        from playwright import sync_api
-    except ImportError:
-        _missing("the playwright package")
-    with sync_api.sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(
-            str(tmp_path / "chromium-profile"), executable_path=CHROMIUM, headless=True,
-            args=ARGS, viewport={"width": 800, "height": 400})
-        try:
-            pg = ctx.new_page()
-            pg.set_default_timeout(15000)
-            yield pg
-        finally:
-            ctx.close()
+    yield from chromium_page(tmp_path / "chromium-profile", 800, 400)
 
 
 def _until(page, expr, timeout=20.0):
@@ -63,7 +39,7 @@ def test_live_page_shows_the_face_changing(browser_page, tmp_path):
     key = secrets.token_bytes(32)
     (tmp_path / "k").write_text(key.hex())
     (tmp_path / "k").chmod(0o600)
-    port = _free_port()
+    port = free_udp_port()
     view = LiveView("http://127.0.0.1:0/")
     assert view.address[0] == "127.0.0.1"
     model = default_model_path()

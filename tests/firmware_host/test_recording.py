@@ -7,7 +7,6 @@ import hashlib
 import os
 import secrets
 import signal
-import socket
 import time
 
 import msgpack
@@ -27,6 +26,7 @@ from firmware_host.recording import (
 from vsynth.video import VideoWriter, iter_frames
 
 from .fakes import FakeManager
+from .harness import free_udp_port
 from .test_e2e import _spawn
 
 
@@ -127,14 +127,6 @@ def test_segments_and_retention(tmp_path):
 
 
 # ---- kill -9 of both daemons ----------------------------------------------------------
-def _free_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def _digest(paths):
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in paths}
 
@@ -144,7 +136,7 @@ def test_kill_9_leaves_readable_recordings_and_restarts_into_new_files(box_model
     key = tmp_path / "link.key"
     key.write_text(secrets.token_hex(32) + "\n")
     key.chmod(0o600)
-    port = _free_port()
+    port = free_udp_port()
     d = tmp_path / "rec"
     rx_cfg, tx_cfg = tmp_path / "rx.toml", tmp_path / "tx.toml"
     rx_cfg.write_text(f'[link]\nkey_file = "{key}"\n[output]\nwidth = 180\nheight = 144\n')

@@ -24,7 +24,7 @@ from firmware_host.config import ConfigError
 from vsynth.codec import Authenticator, Kind, Sender, coding_for_model, peek
 
 from .conftest import REPO
-from .harness import TEST_KEY, Run, receive_config
+from .harness import TEST_KEY, Run, free_udp_port, receive_config
 
 
 def _sleep_until(pred, timeout, step=0.02):
@@ -47,21 +47,13 @@ def UdpSender(table, port, key=TEST_KEY):
     return PacedSender(table, port, key)
 
 
-def _free_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def _receiver(box_model, port):
     return Run("receive", receive_config(box_model, f"udp://127.0.0.1:{port}?listen=1"))
 
 
 def test_sender_restart_with_clock_stepped_back_recovers_within_3s(box_model, table,
                                                                    monkeypatch):
-    port = _free_port()
+    port = free_udp_port()
     rx = _receiver(box_model, port)
     tx = UdpSender(table, port)
     tx.start()
@@ -88,7 +80,7 @@ def test_sender_restart_with_clock_stepped_back_recovers_within_3s(box_model, ta
 
 
 def test_recorded_traffic_replayed_after_a_receiver_restart_is_refused(box_model, table):
-    port = _free_port()
+    port = free_udp_port()
     rx = _receiver(box_model, port)
     tx = UdpSender(table, port)
     tx.start()
@@ -118,7 +110,7 @@ def test_recorded_traffic_replayed_after_a_receiver_restart_is_refused(box_model
 
 
 def test_forged_packets_never_change_the_reply_address(box_model, table):
-    port = _free_port()
+    port = free_udp_port()
     rx = _receiver(box_model, port)
     tx = UdpSender(table, port)
     tx.start()
@@ -161,7 +153,7 @@ def test_forged_packets_never_change_the_reply_address(box_model, table):
 
 
 def test_status_with_control_characters_is_logged_escaped(box_model, table, caplog):
-    port = _free_port()
+    port = free_udp_port()
     rx = _receiver(box_model, port)
     tx = UdpSender(table, port)
     tx.start()

@@ -10,45 +10,17 @@ is a failure.
 from __future__ import annotations
 
 import os
-import shutil
 import time
-from pathlib import Path
 
 import pytest
 
+from tests.browser import chromium_page
 from vsynth.evaluate.turing import chi2_vs_chance, summarise, wilson_interval
-
-CHROMIUM = os.environ.get("VSYNTH_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync",
-        "--disable-extensions", "--mute-audio"]
-
-
-def _missing(what: str):
-    msg = f"headless browser test needs {what} (run .ci/install-browser.sh)"
-    if os.environ.get("VSYNTH_REQUIRE_BROWSER") == "1":
-        pytest.fail(msg + "; VSYNTH_REQUIRE_BROWSER=1 makes this a failure")
-    pytest.skip(msg)
 
 
 @pytest.fixture
 def page(tmp_path):
-    if not Path(CHROMIUM).is_file():
-        _missing(f"Chromium at {CHROMIUM}")
-    try:
-        from playwright import sync_api
-    except ImportError:
-        _missing("the playwright package")
-    with sync_api.sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(
-            str(tmp_path / "chromium-profile"), executable_path=CHROMIUM, headless=True,
-            args=ARGS, viewport={"width": 800, "height": 640})
-        try:
-            pg = ctx.new_page()
-            pg.set_default_timeout(15000)
-            yield pg
-        finally:
-            ctx.close()
+    yield from chromium_page(tmp_path / "chromium-profile", 800, 640)
 
 
 def _plan(key: dict) -> str:
