@@ -33,6 +33,16 @@ if not os.path.exists(KEY_FILE):
     os.close(fd)
 
 
+def wait_until(pred, timeout: float, step: float = 0.02) -> bool:
+    """Poll ``pred()`` every ``step`` s until it is true (True) or ``timeout`` s pass."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(step)
+    return False
+
+
 def free_udp_port() -> int:
     """A UDP port on 127.0.0.1 that was free a moment ago."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

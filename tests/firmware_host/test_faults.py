@@ -26,17 +26,9 @@ from .harness import (
     capture_config,
     receive_config,
     received_matches_sent,
+    wait_until,
 )
 from .ptyline import Line
-
-
-def _sleep_until(pred, timeout, step=0.05):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step)
-    return False
 
 
 @pytest.fixture
@@ -140,7 +132,7 @@ def test_watchdog_expires_when_the_pipeline_hangs(box_model, mock_base, tmp_path
         run = Run("capture", capture_config(box_model, mock_base, "udp://127.0.0.1:9"),
                   notifier=Notifier(mgr.env(watchdog_sec=wd)), tracker=tracker)
         assert mgr.wait_for("READY", 90, "1")
-        assert _sleep_until(lambda: tracker.n >= 30, 90)
+        assert wait_until(lambda: tracker.n >= 30, 90, step=0.05)
         time.sleep(2.5 * wd)
         pings = mgr.times("WATCHDOG", "1")
         assert [t for t in pings if t < tracker.hung_at], "pinged while frames flowed"
@@ -214,14 +206,14 @@ def test_serial_port_vanishes_and_returns(box_model, mock_base, line, tmp_path):
                                        f"serial://{line.a_link}?baud=19200&write_timeout=0.3",
                                        link__reopen_interval=0.25,
                                        record__params=str(tmp_path / "tx.npz")))
-    assert _sleep_until(lambda: rx.pipe.stats["frames_received"] > 10, 90)
+    assert wait_until(lambda: rx.pipe.stats["frames_received"] > 10, 90, step=0.05)
     line.vanish()
     t_gone = time.monotonic()
-    assert _sleep_until(lambda: tx.pipe.link.stats["losses"] >= 1, 5)
+    assert wait_until(lambda: tx.pipe.link.stats["losses"] >= 1, 5, step=0.05)
     time.sleep(1.0)
     got_before = rx.pipe.stats["frames_received"]
     line.come_back()
-    assert _sleep_until(lambda: rx.pipe.stats["frames_received"] > got_before + 10, 60)
+    assert wait_until(lambda: rx.pipe.stats["frames_received"] > got_before + 10, 60, step=0.05)
     st = tx.finish()
     time.sleep(0.5)
     sr = rx.finish()
@@ -240,7 +232,7 @@ def test_peer_stops_reading_sender_never_blocks(box_model, mock_base, line):
     tx = Run("capture", capture_config(box_model, mock_base,
                                        f"serial://{line.a_link}?baud=19200&write_timeout=0.2"
                                        "&queue=4", link__bundle=1))   # many packets
-    assert _sleep_until(lambda: tx.pipe.stats["processed"] > 10, 90)
+    assert wait_until(lambda: tx.pipe.stats["processed"] > 10, 90, step=0.05)
     line.paused.set()                      # nobody reads the line any more ...
     fd = os.open(os.ttyname(line.a_slave), os.O_WRONLY | os.O_NONBLOCK)
     try:                                   # ... and its buffer is full
@@ -251,7 +243,7 @@ def test_peer_stops_reading_sender_never_blocks(box_model, mock_base, line):
     finally:
         os.close(fd)
     link = tx.pipe.link.link
-    assert _sleep_until(lambda: link.stats["write_timeouts"] >= 1, 15), link.stats
+    assert wait_until(lambda: link.stats["write_timeouts"] >= 1, 15, step=0.05), link.stats
     n0, t0 = tx.pipe.stats["processed"], time.monotonic()      # the line is blocked now
     time.sleep(2.0)
     n1, t1 = tx.pipe.stats["processed"], time.monotonic()

@@ -24,16 +24,7 @@ from firmware_host.config import ConfigError
 from vsynth.codec import Authenticator, Kind, Sender, coding_for_model, peek
 
 from .conftest import REPO
-from .harness import TEST_KEY, Run, free_udp_port, receive_config
-
-
-def _sleep_until(pred, timeout, step=0.02):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step)
-    return False
+from .harness import TEST_KEY, Run, free_udp_port, receive_config, wait_until
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +49,7 @@ def test_sender_restart_with_clock_stepped_back_recovers_within_3s(box_model, ta
     tx = UdpSender(table, port)
     tx.start()
     try:
-        assert _sleep_until(lambda: rx.pipe.stats["frames_received"] > 25, 30)
+        assert wait_until(lambda: rx.pipe.stats["frames_received"] > 25, 30)
         tx.close()
         real_time, real_ns = time.time, time.time_ns
         monkeypatch.setattr(time, "time", lambda: real_time() - 60.0)   # no RTC, no NTP
@@ -68,7 +59,7 @@ def test_sender_restart_with_clock_stepped_back_recovers_within_3s(box_model, ta
         t0 = time.monotonic()
         tx2.start()
         try:
-            assert _sleep_until(lambda: rx.pipe.rx.session == tx2.codec.session
+            assert wait_until(lambda: rx.pipe.rx.session == tx2.codec.session
                                 and rx.pipe.stats["frames_received"] > got + 10, 3.0)
             recovery = time.monotonic() - t0
         finally:
@@ -85,7 +76,7 @@ def test_recorded_traffic_replayed_after_a_receiver_restart_is_refused(box_model
     tx = UdpSender(table, port)
     tx.start()
     try:
-        assert _sleep_until(lambda: rx.pipe.stats["frames_received"] > 50, 30)
+        assert wait_until(lambda: rx.pipe.stats["frames_received"] > 50, 30)
     finally:
         tx.close()
         rx.finish()
@@ -118,7 +109,7 @@ def test_forged_packets_never_change_the_reply_address(box_model, table):
     attacker.bind(("127.0.0.1", 0))
     attacker.settimeout(0.05)
     try:
-        assert _sleep_until(lambda: rx.pipe.stats["frames_received"] > 25, 30)
+        assert wait_until(lambda: rx.pipe.stats["frames_received"] > 25, 30)
         real = tx.address
         link = rx.pipe.link.link
         assert link.peer == real
@@ -145,7 +136,7 @@ def test_forged_packets_never_change_the_reply_address(box_model, table):
         assert len(got) <= 12
         assert rx.pipe.rx.session == tx.codec.session
         n = rx.pipe.stats["frames_received"]
-        assert _sleep_until(lambda: rx.pipe.stats["frames_received"] > n + 10, 5)
+        assert wait_until(lambda: rx.pipe.stats["frames_received"] > n + 10, 5)
     finally:
         attacker.close()
         tx.close()
@@ -158,11 +149,11 @@ def test_status_with_control_characters_is_logged_escaped(box_model, table, capl
     tx = UdpSender(table, port)
     tx.start()
     try:
-        assert _sleep_until(lambda: rx.pipe.stats["frames_received"] > 10, 30)
+        assert wait_until(lambda: rx.pipe.stats["frames_received"] > 10, 30)
         with caplog.at_level(logging.WARNING, logger="vsynth.receive"):
             tx.send([tx.codec.status("no_camera", "gone\nvsynth.receive: ERROR: forged"
                                       "\x1b[2J\r")])
-            assert _sleep_until(lambda: rx.pipe.remote_status == "no_camera", 5)
+            assert wait_until(lambda: rx.pipe.remote_status == "no_camera", 5)
     finally:
         tx.close()
         rx.finish()

@@ -34,6 +34,7 @@ import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -42,6 +43,7 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
+from vsynth.evaluate.stream.videocodec import SETTINGS as VIDEO_SETTINGS  # noqa: E402
 from vsynth.evaluate.stream.videocodec import CodecSetting  # noqa: E402
 
 CURVE = (700, 1000, 1300, 1700, 2400)
@@ -49,25 +51,20 @@ OPERATING = 1300
 BUNDLE = 6               # the shipped link.bundle: (6 - 1) / 25 fps = 200 ms
 _X26 = (51, 45, 39, 33, 27)  # lean sweeps: five CRF points, ~3-60 kbit/s on these clips
 _AV1 = (63, 55, 47, 39, 31)
-_X265 = "log-level=error:info=0"
-#: Real-time and best-offline presets per encoder (one keyframe a session or clip).
-SETTINGS = {
-    "x264-veryslow": CodecSetting("x264-veryslow", "libx264", "h264",
-                                  {"preset": "veryslow", "tune": "psnr"}, "crf", _X26),
-    "x264-veryfast": CodecSetting("x264-veryfast", "libx264", "h264",
-                                  {"preset": "veryfast", "tune": "zerolatency"}, "crf", _X26,
-                                  "real-time"),
-    "x265-veryslow": CodecSetting("x265-veryslow", "libx265", "hevc",
-                                  {"preset": "veryslow", "tune": "psnr",
-                                   "x265-params": _X265}, "crf", _X26, nal="hevc"),
-    "x265-fast": CodecSetting("x265-fast", "libx265", "hevc",
-                              {"preset": "fast", "tune": "zerolatency", "x265-params": _X265},
-                              "crf", _X26, "real-time", "hevc"),
-    "svtav1-p2": CodecSetting("svtav1-p2", "libsvtav1", "libdav1d", {"preset": "2"}, "crf",
-                              _AV1, nal="av1"),
-    "svtav1-p10": CodecSetting("svtav1-p10", "libsvtav1", "libdav1d", {"preset": "10"}, "crf",
-                               _AV1, "real-time", "av1"),
-}
+
+
+def _lean(setting: CodecSetting) -> CodecSetting:
+    """``setting`` with this bench's five-point sweep (fewer encodes of 30 s sessions)."""
+    return replace(setting, qualities=_AV1 if setting.encoder == "libsvtav1" else _X26)
+
+
+#: Real-time and best-offline presets per encoder (one keyframe a session or clip): the
+#: stream evaluation's settings, x265 at its best offline preset (veryslow).
+SETTINGS: dict[str, CodecSetting] = {}
+for _s in VIDEO_SETTINGS.values():
+    if _s.name == "x265-slow":
+        _s = replace(_s, name="x265-veryslow", options={**_s.options, "preset": "veryslow"})
+    SETTINGS[_s.name] = _lean(_s)
 QUICK = {"x264-veryfast": SETTINGS["x264-veryfast"]}
 
 

@@ -18,6 +18,7 @@ import os
 import re
 import threading
 import unicodedata
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -86,11 +87,12 @@ class Speech:
         return Speech(audio, self.sample_rate, out, self.dropped)
 
 
-class Voice:
+class Voice(ABC):
     """A text-to-speech voice. Subclasses implement :meth:`synthesise`."""
 
     name = "voice"
 
+    @abstractmethod
     def synthesise(self, text: str, rate: float = 1.0) -> Speech:
         """Speak ``text`` at ``rate`` (1.0 normal, 2.0 twice as fast).
 
@@ -99,7 +101,6 @@ class Voice:
         SpeechError
             If nothing in the text can be said.
         """
-        raise NotImplementedError
 
 
 # ---- text the voices can say ------------------------------------------------------------
