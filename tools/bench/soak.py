@@ -4,11 +4,13 @@
 ``vsynth-capture`` (mock camera on the GRID clips of ``--data DIR``, 720x576, 25 fps)
 sends over UDP on loopback (authenticated: a fresh 0600 key file) to ``vsynth-receive``
 (output ``file:`` MP4, as on the box); the sender records its parameters and camera
-frames, the receiver its parameters, in 60 s segments under a temporary folder. During
-the first 60 % of ``--minutes``, each daemon is killed with SIGKILL three times at random
-moments (``--seed``) and restarted at once, as ``Restart=always`` would; the rest runs
-undisturbed, and both are stopped with SIGTERM at the end. RSS (``/proc/PID/status``) is
-sampled every 2 s. The last line printed is JSON::
+frames, the receiver its parameters, in 60 s segments under a temporary folder. Within
+``--kill-window`` (by default 10-60 % of ``--minutes``), each daemon is killed with
+SIGKILL three times at random moments (``--seed``) and restarted at once, as
+``Restart=always`` would; the rest runs undisturbed, and both are stopped with SIGTERM at
+the end. For an hours-long soak, kill early (``--kill-window 0.02,0.15``) so that the last
+processes run long. RSS (``/proc/PID/status``) is sampled every 2 s; ``--plot PNG``
+draws it. The last line printed is JSON::
 
     {"minutes": M, "kills": 6, "recordings_readable": 1.0, "frames_recorded_ratio": ...,
      "overwritten": 0, "rss_growth_mb_per_hour_sender": ...,
@@ -150,6 +152,38 @@ def _slope_mb_per_hour(samples, warmup: float, window: float | None = 60.0) -> f
     return float(np.polyfit(pts[:, 0] / 3600.0, pts[:, 1], 1)[0])
 
 
+def _plot_rss(daemons: dict, t0: float, warmup: float, path) -> None:
+    """RSS (MB) against minutes since the start, one line per process, the part the slope
+    is fitted on drawn thicker; kills are where a line ends."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vsynth.npzfile import atomic_path
+
+    fig, axes = plt.subplots(len(daemons), 1, figsize=(9, 5), sharex=True)
+    for ax, (kind, x) in zip(axes, daemons.items(), strict=True):
+        for i, r in enumerate(x.runs):
+            t = [(s[0] - t0) / 60 for s in r["rss"]]
+            v = [s[1] for s in r["rss"]]
+            last = i == len(x.runs) - 1
+            ax.plot(t, v, lw=1.4 if last else 0.8, color="C0" if last else "C7")
+            if last and t:
+                ax.axvline(t[0] + warmup / 60, color="C3", lw=0.6, ls="--")
+        settled = [s[1] for r in x.runs for s in r["rss"] if s[0] - r["started"] > 30]
+        if settled:   # the first seconds (imports) would squash the scale
+            ax.set_ylim(min(settled) - 5, max(settled) + 5)
+        ax.set_ylabel(f"{kind} RSS (MB)")
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("minutes (dashed: end of the last process's warm-up)")
+    fig.tight_layout()
+    tmp, final = atomic_path(path, ".png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, final)
+
+
 def _signature(paths) -> dict:
     out = {}
     for p in paths:
@@ -179,10 +213,19 @@ def main(argv=None) -> int:
     p.add_argument("--kills", type=int, default=3, help="kills of each daemon (3)")
     p.add_argument("--warmup", type=float, default=60.0,
                    help="seconds of each process's life left out of the RSS fit (60)")
+    p.add_argument("--kill-window", default="0.1,0.6", metavar="A,B",
+                   help="kills fall between these fractions of the run (0.1,0.6)")
+    p.add_argument("--plot", metavar="PNG", help="draw RSS over time for every process")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--model", help="face model (default: the bundled speaker)")
     p.add_argument("--keep", action="store_true", help="keep the recordings folder")
     a = p.parse_args(argv)
+    try:
+        lo, hi = (float(x) for x in a.kill_window.split(","))
+    except ValueError:
+        p.error("--kill-window wants two fractions, e.g. 0.02,0.15")
+    if not 0 <= lo <= hi <= 1:
+        p.error("--kill-window wants 0 <= A <= B <= 1")
     clips = Path(a.data) / "grid_s1"
     if not (clips / "video").is_dir():
         print(f"no GRID clips under {clips}", file=sys.stderr)
@@ -206,7 +249,7 @@ def main(argv=None) -> int:
                                          "--output", f"file:{rec}/rx.mp4"], tmp)}
     rng = random.Random(a.seed)
     total = a.minutes * 60
-    plan = sorted((rng.uniform(0.1, 0.6) * total, kind) for kind in KINDS
+    plan = sorted((rng.uniform(lo, hi) * total, kind) for kind in KINDS
                   for _ in range(a.kills))
     from firmware_host.recording import recordings
 
@@ -280,6 +323,8 @@ def main(argv=None) -> int:
     for x in d.values():
         for r in x.runs:
             r["mgr"].close()
+    if a.plot:
+        _plot_rss(d, t0, a.warmup, a.plot)
     if a.keep:
         out["folder"] = str(tmp)
         (tmp / "rss.json").write_text(json.dumps(
