@@ -14,7 +14,7 @@ sys.path.insert(0, str(REPO / "tools" / "box"))
 
 
 def test_recordings_become_tracks(box_model, mock_base, tmp_path):
-    from update_codebook import stream_to_track
+    from update_codebook import gather, stream_to_track
 
     from firmware_host.record import load_stream
     from firmware_host.recording import recordings
@@ -44,10 +44,34 @@ def test_recordings_become_tracks(box_model, mock_base, tmp_path):
     info = video_info(videos[0])
     assert (info["width"], info["height"]) == (720, 576)
     assert s["frame_recorder"]["written"] + s["frame_recorder"]["dropped"] == 20
+    (tmp_path / "s1.txt").write_text("bin blue at f two now\n")
+    streams = gather(tmp_path, tmp_path / "corpus")      # the stamped names become s1
+    assert streams == {"s1": tmp_path / "s1.params.npz"}
+    assert (tmp_path / "corpus" / "s1.mp4").resolve() == videos[0].resolve()
+    assert (tmp_path / "corpus" / "s1.txt").read_text().startswith("bin blue")
     model = load_model(box_model)
-    assert stream_to_track(tmp_path / "s1.params.npz", model, tmp_path / "s1.npz") == 40
+    assert stream_to_track(streams["s1"], model, tmp_path / "s1.npz") == 40
     t = load_track(tmp_path / "s1.npz", model.model_id)
     assert t.n_frames == 40 and t.landmarks.shape == (40, 68, 2)
+
+
+def test_sessions_left_out_without_words_or_in_pieces(tmp_path, caplog):
+    from update_codebook import gather
+
+    s = tmp_path / "sessions"
+    s.mkdir()
+    for name in ("a.20261222T010000Z.mp4", "a.txt",            # one file: kept
+                 "b.20261222T010000Z.mp4", "b.20261222T011000Z.mp4", "b.txt",  # two
+                 "c.mp4",                                       # no words
+                 "d.mpg", "d.align", "d.params.20261222T010000Z-1.npz"):
+        (s / name).write_bytes(b"x")
+    streams = gather(s, tmp_path / "corpus")
+    assert sorted(p.name for p in (tmp_path / "corpus").iterdir()) == [
+        "a.mp4", "a.txt", "d.align", "d.mpg"]
+    assert streams == {"d": s / "d.params.npz"}
+    assert "b: left out (2 video files)" in caplog.text
+    assert "c: left out (no NAME.txt" in caplog.text
+    gather(s, tmp_path / "corpus")                              # again: links replaced
 
 
 def test_calibration_capture_step(mock_base, tmp_path):

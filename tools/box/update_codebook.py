@@ -3,16 +3,20 @@
 
 A *session folder* holds, per recorded sentence ``NAME``:
 
-* ``NAME.mp4`` (or ``.mpg``) -- the raw frames the box recorded (``[record] frames``),
-  with the sentence's audio, and ``NAME.txt`` (its words) or ``NAME.align`` (GRID word
-  timings) -- the corpus layout ``vsynth align`` reads;
-* optionally ``NAME.params.npz`` -- the parameter stream the box tracked live
-  (``[record] params``); when present it is used as the track, else the video is tracked.
+* ``NAME.mp4`` (or another video suffix) -- the raw frames the box recorded, with the
+  sentence's audio: ``[record] frames = ".../NAME.mp4"`` names them ``NAME.STAMP.mp4``
+  (the UTC start time), which counts as ``NAME`` here;
+* ``NAME.txt`` (its words) or ``NAME.align`` (GRID word timings);
+* optionally the parameter stream the box tracked live, ``[record] params =
+  ".../NAME.params.npz"`` (files ``NAME.params.STAMP.npz``, joined); when present it is
+  the track, else the video is tracked.
 
-Steps: (1) ``vsynth align SESSIONS -o WORK/align`` (forced alignment to phones);
-(2) tracks: each ``NAME.params.npz`` converted to a track file, the rest by
-``vsynth track SESSIONS -m MODEL -o WORK/tracks``; (3) ``vsynth codebook add CODEBOOK
---tracks WORK/tracks --alignments WORK/align -m MODEL [-o OUT]``.
+Steps: (0) the session laid out as a corpus of links, ``WORK/corpus/NAME.mp4`` and
+``NAME.txt|.align`` (a sentence recorded in several video files is left out, with a
+warning); (1) ``vsynth align WORK/corpus -o WORK/align`` (forced alignment to phones);
+(2) tracks: each live parameter stream converted to a track file, the rest by ``vsynth
+track`` into ``WORK/tracks``; (3) ``vsynth codebook add CODEBOOK --tracks WORK/tracks
+--alignments WORK/align -m MODEL [-o OUT]``.
 
 Example::
 
@@ -24,14 +28,61 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
+import re
 import sys
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["stream_to_track", "main"]
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))   # run from a checkout
+from vsynth.corpus.layout import VIDEO_SUFFIXES  # noqa: E402
+
+__all__ = ["gather", "stream_to_track", "main"]
 
 log = logging.getLogger("vsynth.box.codebook")
+
+#: ``NAME[.params][.STAMP[-N]].SUFFIX``: a file as the box's recorders name it.
+_RECORDED = re.compile(r"^(?P<name>.+?)(?P<params>\.params)?(?:\.\d{8}T\d{6}Z(?:-\d+)?)?"
+                       r"(?P<suffix>\.[^.]+)$")
+
+
+def gather(sessions: Path, corpus: Path) -> dict[str, Path]:
+    """Lay a session folder out as a corpus of links, ``corpus/NAME.SUFFIX`` (the video)
+    and ``corpus/NAME.txt`` / ``.align``; returns, by name, the base of each live
+    parameter stream (for :func:`firmware_host.record.load_stream`).
+
+    A sentence without words, or recorded in more than one video file, is left out with
+    a warning: its audio and frames would not match one transcript.
+    """
+    videos: dict[str, list[Path]] = {}
+    streams: dict[str, Path] = {}
+    for f in sorted(sessions.iterdir()):
+        m = _RECORDED.match(f.name)
+        if not m or not f.is_file():
+            continue
+        name, suffix = m["name"], m["suffix"].lower()
+        if m["params"] and suffix == ".npz":
+            streams[name] = sessions / f"{name}.params.npz"
+        elif not m["params"] and suffix in VIDEO_SUFFIXES:
+            videos.setdefault(name, []).append(f)
+    corpus.mkdir(parents=True, exist_ok=True)
+    for name, files in videos.items():
+        words = [sessions / f"{name}{s}" for s in (".txt", ".align")]
+        words = [w for w in words if w.is_file()]
+        if len(files) > 1 or not words:
+            log.warning("%s: left out (%s)", name, f"{len(files)} video files" if
+                        len(files) > 1 else "no NAME.txt or NAME.align beside it")
+            continue
+        for src in (files[0], *words):
+            _link(src, corpus / f"{name}{src.suffix}")
+    return streams
+
+
+def _link(src: Path, dst: Path) -> None:
+    if dst.is_symlink() or dst.exists():
+        dst.unlink()
+    os.symlink(src.resolve(), dst)
 
 
 def stream_to_track(stream_path: Path, model, out: Path) -> int:
@@ -40,7 +91,6 @@ def stream_to_track(stream_path: Path, model, out: Path) -> int:
     Frames the tracker lost (``converged`` false) stay flagged so ``codebook add``
     interpolates short losses and skips sentences with too many.
     """
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
     from firmware_host.record import load_stream
     from vsynth.fit import Track, save_track
 
@@ -67,7 +117,6 @@ def main(argv=None) -> int:
     p.add_argument("--work", help="folder for alignments and tracks (default SESSIONS/work)")
     p.add_argument("-j", "--jobs", type=int, default=1)
     a = p.parse_args(argv)
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
     from vsynth.cli import main as vsynth_main
     from vsynth.logs import setup_logging
 
@@ -80,19 +129,18 @@ def main(argv=None) -> int:
 
     sessions = Path(a.sessions)
     work = Path(a.work) if a.work else sessions / "work"
-    align, tracks = work / "align", work / "tracks"
+    corpus, align, tracks = work / "corpus", work / "align", work / "tracks"
     tracks.mkdir(parents=True, exist_ok=True)
-    if vsynth(["align", str(sessions), "-o", str(align), "-j", str(a.jobs)]):
+    streams = gather(sessions, corpus)
+    if vsynth(["align", str(corpus), "-o", str(align), "-j", str(a.jobs)]):
         log.warning("some sessions could not be aligned (see above); continuing with "
                     "the others")
     model = load_model(a.model)
-    live = sorted(sessions.glob("*.params.npz"))
-    for s in live:
-        name = s.name[: -len(".params.npz")]
-        n = stream_to_track(s, model, tracks / f"{name}.npz")
+    for name, base in streams.items():
+        n = stream_to_track(base, model, tracks / f"{name}.npz")
         log.info("%s: %d live-tracked frames", name, n)
-    videos = [v for v in sorted(sessions.iterdir())
-              if v.suffix.lower() in (".mp4", ".mpg", ".avi", ".mkv")
+    videos = [v for v in sorted(corpus.iterdir())
+              if v.suffix.lower() in VIDEO_SUFFIXES
               and not (tracks / f"{v.stem}.npz").exists()]
     if videos and vsynth(["track", *map(str, videos), "-m", a.model, "-o", str(tracks),
                           "-j", str(a.jobs)]):
