@@ -121,7 +121,7 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, tracker=None, cam
     link = LinkKeeper(lk["url"], lk["reopen_interval"], opener=link_opener,
                       missing_timeout=lk["missing_timeout"])
     recorder = frames = None
-    keep = Retention(rec["keep_days"], rec["keep_mb"])
+    keep = Retention.from_config(rec)
     if rec["params"]:
         recorder = StreamRecorder(rec["params"], {"role": "sender", "model_id": model.model_id,
                                                   "fps": float(table.fps),

@@ -173,7 +173,7 @@ def _check_common(cfg: dict, model: str, outputs: dict) -> None:
     check_bitrate(cfg["link"]["bitrate"])
     check_model(model)
     rec = cfg["record"]
-    for key in ("segment_s", "keep_days", "keep_mb"):
+    for key in ("segment_s", "keep_days", "keep_mb", "keep_free_mb"):
         if rec[key] < 0:
             raise ConfigError(f"record.{key} must not be negative")
     for what, path in outputs.items():

@@ -20,6 +20,16 @@ DEFAULT_KEY_FILE = "/var/lib/vsynth/link.key"
 
 _ANY_INT = {str: (str,), float: (int, float), int: (int,), bool: (bool,), dict: (dict,)}
 
+#: ``[record]`` keys both daemons have: segments and retention.
+_RECORD_COMMON: dict[str, tuple] = {
+    "segment_s": (float, 600.0, "seconds of video a recorded file (0: one file a run)"),
+    "keep_days": (float, 0.0, "delete recordings older than this many days (0: keep)"),
+    "keep_mb": (float, 0.0, "delete the oldest recordings beyond this many MB per "
+                            "recording (0: no limit)"),
+    "keep_free_mb": (float, 500.0, "delete the oldest recordings while the disk has less "
+                                   "than this many MB free (0: no limit)"),
+}
+
 #: ``[link]`` keys both daemons have: reopening, giving up, authentication.
 _LINK_COMMON: dict[str, tuple] = {
     "reopen_interval": (float, 1.0, "seconds between attempts to reopen a lost link"),
@@ -74,10 +84,7 @@ CAPTURE_SCHEMA: dict[str, dict[str, tuple]] = {
         "params": (str, "", "record the parameter stream to this .npz (empty: off)"),
         "frames": (str, "", "record raw camera frames to this .mp4 (empty: off)"),
         "frames_every": (int, 1, "record every N-th frame"),
-        "segment_s": (float, 600.0, "seconds of video a recorded file (0: one file a run)"),
-        "keep_days": (float, 0.0, "delete recordings older than this many days (0: keep)"),
-        "keep_mb": (float, 0.0, "delete the oldest recordings beyond this many MB per "
-                                "recording (0: no limit)"),
+        **_RECORD_COMMON,
     },
     "service": {
         "log_level": (str, "info", "debug, info, warning or error"),
@@ -121,10 +128,7 @@ RECEIVE_SCHEMA: dict[str, dict[str, tuple]] = {
     },
     "record": {
         "params": (str, "", "record the received parameter stream to this .npz"),
-        "segment_s": (float, 600.0, "seconds of video a recorded file (0: one file a run)"),
-        "keep_days": (float, 0.0, "delete recordings older than this many days (0: keep)"),
-        "keep_mb": (float, 0.0, "delete the oldest recordings beyond this many MB per "
-                                "recording (0: no limit)"),
+        **_RECORD_COMMON,
     },
     "pipeline": {
         "stats_file": (str, "", "write the final counters here as JSON on exit"),

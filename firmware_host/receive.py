@@ -118,7 +118,7 @@ def build_pipeline(cfg: dict, stop: threading.Event, notifier, output=None, link
                       missing_timeout=lk["missing_timeout"])
     recorder = None
     rec = cfg["record"]
-    keep = Retention(rec["keep_days"], rec["keep_mb"])
+    keep = Retention.from_config(rec)
     if rec["params"]:
         recorder = StreamRecorder(rec["params"],
                                   {"role": "receiver", "model_id": model.model_id,

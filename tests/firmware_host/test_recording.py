@@ -126,6 +126,29 @@ def test_segments_and_retention(tmp_path):
     assert recordings(base) == files[2:]    # the newest is always kept
 
 
+def test_retention_keeps_the_disk_from_filling(tmp_path, monkeypatch, caplog):
+    import firmware_host.recording as recording
+
+    base = tmp_path / "p.npz"
+    files = [base.with_name(f"p.20261222T01000{i}Z.npz") for i in range(4)]
+    for f in files:
+        f.write_bytes(b"x" * 1000)
+    free = {"mb": 499.9985}                       # 1.5 kB short of the 500 MB floor
+
+    def fake_free(path):
+        return free["mb"] + 0.001 * sum(not f.exists() for f in files)
+
+    monkeypatch.setattr(recording, "free_mb", fake_free)
+    keep = Retention(keep_free_mb=500)
+    assert keep.apply(base) == files[:2]           # each deletion frees 1 kB: two go
+    assert recordings(base) == files[2:]
+    assert "under 500 MB free on the disk" in caplog.text
+    free["mb"] = 10_000
+    assert keep.apply(base) == []                  # room enough: nothing deleted
+    free["mb"] = 0
+    assert keep.apply(base) == files[2:3]          # a full disk: all but the newest go
+
+
 # ---- kill -9 of both daemons ----------------------------------------------------------
 def _digest(paths):
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in paths}
