@@ -155,7 +155,9 @@ def finish(pipe, cfg: dict) -> tuple[dict, bool]:
     summary = pipe.summary()
     summary["link_unsent_at_exit"] = left
     if pipe.frame_recorder is not None:
-        summary["frame_recorder"] = dict(pipe.frame_recorder.stats)
+        summary["frame_recorder"] = pipe.frame_recorder.stats
+    if pipe.recorder is not None:
+        summary["params_recorder"] = {"rows": pipe.recorder.n, **pipe.recorder.pause.stats()}
     pipe.link.close()
     write_stats(cfg["pipeline"]["stats_file"], summary)
     log.info("stopped: %d frames processed, %d coded, %d dropped, %d tracking lost, "

@@ -53,6 +53,7 @@ class FileOutput(FrameSink):
         if retention is not None:
             retention.apply(path)
         self._w = SegmentedVideo(path, fps, segment_s, retention)
+        self.pause = self._w.pause      # a full disk pauses the recording, not the service
 
     def write(self, frame: np.ndarray) -> None:
         self._w.write(frame)

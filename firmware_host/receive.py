@@ -157,6 +157,10 @@ def finish(pipe, cfg: dict) -> tuple[dict, bool]:
             ok = False
     summary = pipe.summary()
     summary["output_frames"] = pipe.output.n_frames
+    if pipe.recorder is not None:
+        summary["params_recorder"] = {"rows": pipe.recorder.n, **pipe.recorder.pause.stats()}
+    if hasattr(pipe.output, "pause"):
+        summary["output_recording"] = pipe.output.pause.stats()
     pipe.link.close()
     write_stats(cfg["pipeline"]["stats_file"], summary)
     log.info("stopped: %d ticks, %d frames received, %d lost, %d concealed, latency p50 "

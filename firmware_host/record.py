@@ -24,6 +24,7 @@ import numpy as np
 
 from firmware_host.recording import (
     LOG_SUFFIX,
+    Pause,
     Retention,
     SegmentedVideo,
     recordings,
@@ -77,8 +78,10 @@ class StreamRecorder:
         self.files: list[Path] = []
         self.n = 0
         self.closed = False
+        self.pause = Pause(str(self.path))
 
     def _open(self) -> None:
+        self.pause.resume(self.path, self.retention)
         self._final = stamped_path(self.path)
         self.log_path = self._final.with_name(self._final.name + LOG_SUFFIX)
         self._f = open(self.log_path, "xb")
@@ -87,29 +90,52 @@ class StreamRecorder:
 
     def add(self, index: int, timestamp: float, params: np.ndarray, converged: bool = True,
             vectors: dict | None = None, **extra) -> None:
-        """One row; ``vectors`` are further float32 arrays (e.g. ``decoded``)."""
-        if self._f is None:
-            self._open()
+        """One row; ``vectors`` are further float32 arrays (e.g. ``decoded``). Dropped
+        while :attr:`pause` is on (after a write failure)."""
+        if self.pause.paused():
+            return
         vecs = {"params": params, **(vectors or {})}
         row = {"index": int(index), "timestamp": float(timestamp), "converged": bool(converged),
                **{k: float(v) for k, v in extra.items()},
                **{k: np.asarray(v, np.float32).reshape(-1).tobytes() for k, v in vecs.items()}}
-        self._f.write(msgpack.packb(row))
-        self._f.flush()
+        try:
+            if self._f is None:
+                self._open()
+            self._f.write(msgpack.packb(row))
+            self._f.flush()
+        except OSError as e:
+            self._abandon(e)
+            return
         self._rows.append(row)
         self.n += 1
         if len(self._rows) >= self.chunk_rows:
             self._finish()
 
+    def _abandon(self, e: OSError) -> None:
+        """After a write failure: the log (flushed up to its last whole row) stays on disk
+        for :func:`recover`; rows are dropped until the pause ends."""
+        f, self._f, self._rows = self._f, None, []
+        if f is not None:
+            try:
+                f.close()
+            except OSError:
+                pass
+        self.pause.failed(e)
+
     def _finish(self) -> None:
         """The current chunk's log becomes its ``.npz``."""
         if self._f is None:
             return
-        self._f.close()
+        try:
+            self._f.close()
+            if self._rows:
+                save_rows(self._final, self.header, self._rows)
+                self.files.append(self._final)
+        except OSError as e:                # the log holds every row: recovered later
+            self._f = None
+            self._abandon(e)
+            return
         self._f = None
-        if self._rows:
-            save_rows(self._final, self.header, self._rows)
-            self.files.append(self._final)
         self.log_path.unlink(missing_ok=True)
         self._rows = []
         if self.retention is not None:
@@ -168,7 +194,7 @@ class FrameRecorder:
         self._cv = threading.Condition()
         self._stop = False
         self._n = 0
-        self.stats = {"written": 0, "dropped": 0}
+        self._late = 0                # dropped because the encoder fell behind
         self._t = threading.Thread(target=self._loop, name="frame-recorder", daemon=True)
         self._t.start()
 
@@ -178,7 +204,7 @@ class FrameRecorder:
             return
         with self._cv:
             if len(self._q) == self._q.maxlen:
-                self.stats["dropped"] += 1
+                self._late += 1
             self._q.append(image)
             self._cv.notify()
 
@@ -191,7 +217,14 @@ class FrameRecorder:
                     return
                 img = self._q.popleft()
             self._w.write(img)
-            self.stats["written"] += 1
+
+    @property
+    def stats(self) -> dict:
+        """Frames ``written``, ``dropped`` (the encoder behind, or paused after a write
+        failure) and write ``errors``."""
+        pause = self._w.pause
+        return {"written": self._w.n_frames, "dropped": self._late + pause.dropped,
+                "errors": pause.errors}
 
     def close(self) -> Path | None:
         with self._cv:

@@ -156,6 +156,52 @@ def prune(files: list[Path], keep_days: float = 0.0, keep_mb: float = 0.0,
     return removed
 
 
+class Pause:
+    """What a recording does when its disk fails (full, read-only, gone): it logs the error,
+    drops what comes for ``retry_s`` seconds, then tries again in a new file. The service
+    goes on: a recording never stops the face. What the failed file held stays on disk
+    and is recovered (:func:`recover`) before the next file starts.
+
+    Attributes
+    ----------
+    errors : int
+        Write failures so far.
+    dropped : int
+        Frames or rows not recorded while paused.
+    """
+
+    def __init__(self, what: str, retry_s: float = 30.0) -> None:
+        self.what, self.retry_s = what, float(retry_s)
+        self.errors = self.dropped = 0
+        self._until = 0.0
+
+    def failed(self, e: OSError) -> None:
+        """The write that raised ``e`` is lost (counted as dropped); pause."""
+        self.errors += 1
+        self.dropped += 1
+        self._until = time.monotonic() + self.retry_s
+        log.error("recording %s: %s; paused for %g s (the service goes on)", self.what, e,
+                  self.retry_s)
+
+    def resume(self, base: Path, retention: Retention | None) -> None:
+        """Before a new file after a failure: make room (retention) and finish what the
+        failed file held (:func:`recover`)."""
+        if self.errors:
+            if retention is not None:
+                retention.apply(base)
+            recover(base)
+
+    def paused(self) -> bool:
+        """True (and the caller's frame or row counted as dropped) while paused."""
+        if time.monotonic() < self._until:
+            self.dropped += 1
+            return True
+        return False
+
+    def stats(self) -> dict:
+        return {"errors": self.errors, "dropped": self.dropped}
+
+
 # ---- video ---------------------------------------------------------------------------
 def _final_of_tmp(tmp: Path, base: Path) -> Path:
     """The finished name of a temporary video (``.NAME.XXXX.tmp.SUFFIX`` -> ``NAME``), or a
@@ -175,7 +221,7 @@ def recover_video(tmp: Path, final: Path) -> int:
 
     try:
         src = av.open(str(tmp))
-    except (av.error.FFmpegError, OSError):
+    except av.error.InvalidDataError:
         return 0
     n = 0
     with src:
@@ -185,15 +231,17 @@ def recover_video(tmp: Path, final: Path) -> int:
         try:
             with av.open(str(dst_tmp), mode="w") as out:
                 ostream = out.add_stream_from_template(src.streams.video[0])
-                try:
-                    for pkt in src.demux(src.streams.video[0]):
-                        if pkt.dts is None or pkt.size == 0:
-                            continue
-                        pkt.stream = ostream
-                        out.mux(pkt)
-                        n += 1
-                except (av.error.FFmpegError, OSError):
-                    pass            # the torn last fragment: keep what came before it
+                packets = src.demux(src.streams.video[0])
+                while True:
+                    try:
+                        pkt = next(packets)
+                    except (StopIteration, av.error.FFmpegError):
+                        break       # the end, or the torn last fragment: keep what came before
+                    if pkt.dts is None or pkt.size == 0:
+                        continue
+                    pkt.stream = ostream
+                    out.mux(pkt)    # a write error (full disk) propagates: tmp is kept
+                    n += 1
             if n:
                 os.replace(dst_tmp, dst)
         finally:
@@ -226,20 +274,31 @@ class SegmentedVideo:
         self.base.parent.mkdir(parents=True, exist_ok=True)
         self.segment_frames = int(round(segment_s * fps)) if segment_s > 0 else 0
         self.retention = retention
+        self.pause = Pause(str(self.base))
         self._w = None
         self._n = 0
         self.n_frames = 0
         self.files: list[Path] = []
 
     def write(self, frame: np.ndarray) -> None:
-        """Append one ``(H, W, 3)`` uint8 BGR frame."""
+        """Append one ``(H, W, 3)`` uint8 BGR frame (dropped while :attr:`pause` is on)."""
         from vsynth.video import VideoWriter
 
-        if self._w is None:
-            self._w = VideoWriter(stamped_path(self.base), self.fps, preset=self.preset,
-                                  fragmented=True)
-            self._n = 0
-        self._w.write(frame)
+        if self.pause.paused():
+            return
+        try:
+            if self._w is None:
+                self.pause.resume(self.base, self.retention)
+                self._w = VideoWriter(stamped_path(self.base), self.fps, preset=self.preset,
+                                      fragmented=True)
+                self._n = 0
+            self._w.write(frame)
+        except OSError as e:
+            if self._w is not None:
+                self._w.abandon()
+                self._w = None
+            self.pause.failed(e)
+            return
         self._n += 1
         self.n_frames += 1
         if self.segment_frames and self._n >= self.segment_frames:
@@ -249,7 +308,11 @@ class SegmentedVideo:
         w, self._w = self._w, None
         if w is None:
             return None
-        path = w.close()
+        try:
+            path = w.close()
+        except OSError as e:                 # the temporary file is kept (fragmented)
+            self.pause.failed(e)
+            return None
         self.files.append(path)
         if self.retention is not None:
             self.retention.apply(self.base)
@@ -313,11 +376,7 @@ def rows_to_arrays(rows: list[dict]) -> dict[str, np.ndarray]:
 def _recover_log(p: Path, base: Path) -> Path | None:
     from firmware_host.record import save_rows
 
-    try:
-        header, rows = read_log(p)
-    except OSError as e:
-        log.warning("recovery: cannot read %s: %s", p, e)
-        return None
+    header, rows = read_log(p)
     good = [r for r in rows if rows and set(r) == set(rows[0])]
     if not good:
         return None
@@ -341,12 +400,15 @@ def recover(base: str | os.PathLike) -> list[Path]:
             else:
                 final = _final_of_tmp(p, base)
                 final = final if recover_video(p, final) else None
-        except Exception as e:          # never let a broken leftover stop the service
+        except OSError as e:            # a full or failing disk: the data stays for later
+            log.warning("recovery of %s failed: %s (kept for the next try)", p, e)
+            continue
+        except Exception as e:          # broken contents: never let them stop the service
             log.warning("recovery of %s failed: %s (removed)", p, e)
             final = None
         if final is not None:
             made.append(final)
-            log.warning("recovered %s from %s (left by a crash)", final.name, p.name)
+            log.warning("recovered %s from %s (left unfinished)", final.name, p.name)
         else:
             log.warning("removed %s: left by a crash, nothing readable", p.name)
         p.unlink(missing_ok=True)

@@ -139,7 +139,12 @@ class VideoWriter:
             self._opts.update(tune="zerolatency", g=str(max(1, round(fps / 2))))
             container = {"movflags": "frag_keyframe+empty_moov+default_base_moof",
                          "flush_packets": "1"}
-        self._c = av.open(str(self._tmp), mode="w", format=fmt, options=container)
+        self._fragmented = fragmented
+        try:
+            self._c = av.open(str(self._tmp), mode="w", format=fmt, options=container)
+        except BaseException:
+            self._tmp.unlink(missing_ok=True)
+            raise
         self._v = None
         self._audio, self._rate = audio, sample_rate
         self.n_frames = 0
@@ -207,8 +212,10 @@ class VideoWriter:
             self._c.close()
             os.replace(self._tmp, self._final)
         except BaseException:
-            self._c.close()
-            self._tmp.unlink(missing_ok=True)
+            if self._fragmented:    # readable up to its last fragment: keep it to recover
+                self.abandon()
+            else:
+                self.abort()
             raise
         return self._final
 
@@ -218,6 +225,15 @@ class VideoWriter:
             self._c.close()
         finally:
             self._tmp.unlink(missing_ok=True)
+
+    def abandon(self) -> Path:
+        """Stop writing after a failure (a full disk), keeping the temporary file: a
+        fragmented video stays readable up to its last whole fragment. Returns its path."""
+        try:
+            self._c.close()
+        except (av.error.FFmpegError, OSError):
+            pass                    # the failure that brought us here, again
+        return self._tmp
 
     def __enter__(self):
         return self

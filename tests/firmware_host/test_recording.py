@@ -149,6 +149,66 @@ def test_retention_keeps_the_disk_from_filling(tmp_path, monkeypatch, caplog):
     assert keep.apply(base) == files[2:3]          # a full disk: all but the newest go
 
 
+# ---- a full disk -----------------------------------------------------------------------
+_FULL_DISK = r"""
+import json, resource, signal, sys, time
+import numpy as np
+from firmware_host.record import StreamRecorder
+from firmware_host.recording import SegmentedVideo
+
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)     # a write past the limit: EFBIG, like ENOSPC
+soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+folder = sys.argv[1]
+video = SegmentedVideo(folder + "/v.mp4", 25, segment_s=0)
+rows = StreamRecorder(folder + "/p.npz", {"role": "test"}, chunk_rows=10_000)
+for r in (video, rows):
+    r.pause.retry_s = 0.5
+rng = np.random.default_rng(0)
+for i in range(150):
+    if i == 50:                                     # the disk fills up...
+        resource.setrlimit(resource.RLIMIT_FSIZE, (60_000, hard))
+    if i == 100:                                    # ... and is cleared
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+        time.sleep(0.6)
+    video.write(rng.integers(0, 255, (96, 128, 3), np.uint8))    # noise: big frames
+    rows.add(i, i / 25, np.full(200, i, np.float32))
+video.close()
+rows.close()
+print(json.dumps({"video": video.pause.stats(), "rows": rows.pause.stats(),
+                  "written": video.n_frames, "rows_written": rows.n}))
+"""
+
+
+def test_a_full_disk_pauses_recording_and_keeps_what_was_written(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from .conftest import REPO
+
+    out = subprocess.run([sys.executable, "-c", _FULL_DISK, str(tmp_path)], cwd=REPO,
+                         env={**os.environ, "PYTHONPATH": str(REPO)}, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr          # the writer's caller never sees an error
+    r = json.loads(out.stdout.splitlines()[-1])
+    assert "paused for 0.5 s" in out.stderr
+    for kind in ("video", "rows"):
+        assert r[kind]["errors"] >= 1 and r[kind]["dropped"] >= 1
+    assert r["written"] + r["video"]["dropped"] == 150
+    assert r["rows_written"] + r["rows"]["dropped"] == 150
+    assert not leftovers(tmp_path / "v.mp4") and not leftovers(tmp_path / "p.npz")
+    videos = recordings(tmp_path / "v.mp4")
+    assert len(videos) >= 2                         # the failed file, then a new one
+    frames = [_count(v) for v in videos]
+    # every frame written before a failure, but for its unfinished fragment (half a second)
+    assert 0 <= r["written"] - sum(frames) <= 13 * r["video"]["errors"], (frames, r)
+    assert frames[0] >= 20                          # the failed file, recovered
+    assert frames[-1] == 50                         # after the disk was cleared
+    index = load_stream(tmp_path / "p.npz")[1]["index"]
+    assert len(index) == r["rows_written"] and index[0] == 0 and index[-1] == 149
+    assert np.all(np.diff(index) > 0)
+
+
 # ---- kill -9 of both daemons ----------------------------------------------------------
 def _digest(paths):
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in paths}
