@@ -20,6 +20,7 @@ import time
 import cv2
 import numpy as np
 
+from firmware_host.recording import paused_note
 from firmware_host.rolling import Rolling
 from vsynth.codec import (
     FramesEvent,
@@ -237,7 +238,9 @@ class ReceivePipeline:
             self.notifier.status(f"{state.value}: {self.stats['frames_received']} frames "
                                  f"received, {self.rx.stats['lost_frames']} lost, "
                                  f"{pb['interpolated'] + pb['held'] + pb['decaying']} "
-                                 f"concealed")
+                                 f"concealed" + paused_note(
+                                     getattr(self.recorder, "pause", None),
+                                     getattr(self.output, "pause", None)))
 
     def _label_text(self, state: PlayoutState, now: float | None = None) -> str:
         """The overlay for ``state``. A local refusal (e.g. AUTH_FAILED) is shown only

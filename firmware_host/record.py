@@ -219,6 +219,10 @@ class FrameRecorder:
             self._w.write(img)
 
     @property
+    def pause(self) -> Pause:
+        return self._w.pause
+
+    @property
     def stats(self) -> dict:
         """Frames ``written``, ``dropped`` (the encoder behind, or paused after a write
         failure) and write ``errors``."""

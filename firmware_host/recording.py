@@ -198,8 +198,18 @@ class Pause:
             return True
         return False
 
+    @property
+    def active(self) -> bool:
+        return time.monotonic() < self._until
+
     def stats(self) -> dict:
         return {"errors": self.errors, "dropped": self.dropped}
+
+
+def paused_note(*pauses: Pause | None) -> str:
+    """``", recording paused (disk)"`` for a service's STATUS line while any of its
+    recordings is paused after a write failure, else ``""``."""
+    return ", recording paused (disk)" if any(p is not None and p.active for p in pauses) else ""
 
 
 # ---- video ---------------------------------------------------------------------------

@@ -32,6 +32,7 @@ from firmware_host.camera import (
     open_camera,
 )
 from firmware_host.linkkeeper import LinkKeeper
+from firmware_host.recording import paused_note
 from firmware_host.rolling import Rolling
 from vsynth.codec import Sender
 
@@ -337,9 +338,13 @@ class CapturePipeline:
             s = self.stats
             self.notifier.status(f"{state}: {s['processed']} frames, {s['coded']} coded, "
                                  f"{self.dropped_total()} dropped, {s['tracking_lost']} lost, "
-                                 f"link {'up' if self.link.up else 'down'}")
+                                 f"link {'up' if self.link.up else 'down'}"
+                                 + paused_note(*self._record_pauses()))
 
     _tracking_lost = False
+
+    def _record_pauses(self) -> list:
+        return [r.pause for r in (self.recorder, self.frame_recorder) if r is not None]
 
     def dropped_total(self) -> int:
         return self.queue.dropped + self.camera.counters()["dropped"]

@@ -209,6 +209,18 @@ def test_a_full_disk_pauses_recording_and_keeps_what_was_written(tmp_path):
     assert np.all(np.diff(index) > 0)
 
 
+def test_a_paused_recording_shows_in_the_status_line():
+    from firmware_host.recording import Pause, paused_note
+
+    a, b = Pause("a", retry_s=0.3), Pause("b")
+    assert paused_note(a, b, None) == ""
+    a.failed(OSError(28, "No space left on device"))
+    assert paused_note(None, a, b) == ", recording paused (disk)" and a.paused()
+    time.sleep(0.35)
+    assert paused_note(a, b) == "" and not a.paused()
+    assert a.stats() == {"errors": 1, "dropped": 2}     # the failed write and one paused
+
+
 # ---- kill -9 of both daemons ----------------------------------------------------------
 def _digest(paths):
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in paths}
