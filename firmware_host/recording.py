@@ -191,16 +191,15 @@ class Pause:
                 retention.apply(base)
             recover(base)
 
-    def paused(self) -> bool:
-        """True (and the caller's frame or row counted as dropped) while paused."""
-        if time.monotonic() < self._until:
-            self.dropped += 1
-            return True
-        return False
-
     @property
     def active(self) -> bool:
         return time.monotonic() < self._until
+
+    def paused(self) -> bool:
+        """True (and the caller's frame or row counted as dropped) while paused."""
+        on = self.active
+        self.dropped += on
+        return on
 
     def stats(self) -> dict:
         return {"errors": self.errors, "dropped": self.dropped}

@@ -47,31 +47,42 @@ def test_recordings_become_tracks(box_model, mock_base, tmp_path):
     (tmp_path / "s1.txt").write_text("bin blue at f two now\n")
     streams = gather(tmp_path, tmp_path / "corpus")      # the stamped names become s1
     assert streams == {"s1": tmp_path / "s1.params.npz"}
-    assert (tmp_path / "corpus" / "s1.mp4").resolve() == videos[0].resolve()
-    assert (tmp_path / "corpus" / "s1.txt").read_text().startswith("bin blue")
+    speech = tmp_path / "corpus" / "speech"
+    assert (speech / "s1.mp4").resolve() == videos[0].resolve()
+    assert (speech / "s1.txt").read_text().startswith("bin blue")
+    assert not list((tmp_path / "corpus" / "video").iterdir())   # the stream is the track
     model = load_model(box_model)
     assert stream_to_track(streams["s1"], model, tmp_path / "s1.npz") == 40
     t = load_track(tmp_path / "s1.npz", model.model_id)
     assert t.n_frames == 40 and t.landmarks.shape == (40, 68, 2)
 
 
-def test_sessions_left_out_without_words_or_in_pieces(tmp_path, caplog):
+def test_sessions_become_a_corpus_to_align_and_to_track(tmp_path, caplog):
     from update_codebook import gather
 
     s = tmp_path / "sessions"
     s.mkdir()
-    for name in ("a.20261222T010000Z.mp4", "a.txt",            # one file: kept
-                 "b.20261222T010000Z.mp4", "b.20261222T011000Z.mp4", "b.txt",  # two
-                 "c.mp4",                                       # no words
-                 "d.mpg", "d.align", "d.params.20261222T010000Z-1.npz"):
+    for name in ("a.20261222T010000Z.mp4", "a.txt",                  # a video: tracked
+                 "b.20261222T010000Z.mp4", "b.20261222T011000Z.mp4", "b.txt", "b.wav",
+                 "c.mp4",                                             # no words
+                 "d.mpg", "d.align", "d.params.20261222T010000Z-1.npz",
+                 "e.wav", "e.txt", "e.params.20261222T010000Z.npz",   # no video needed
+                 "f.txt"):                                            # words only: ignored
         (s / name).write_bytes(b"x")
-    streams = gather(s, tmp_path / "corpus")
-    assert sorted(p.name for p in (tmp_path / "corpus").iterdir()) == [
-        "a.mp4", "a.txt", "d.align", "d.mpg"]
-    assert streams == {"d": s / "d.params.npz"}
-    assert "b: left out (2 video files)" in caplog.text
+    corpus = tmp_path / "corpus"
+    streams = gather(s, corpus)
+
+    def names(d):
+        return sorted(p.name for p in (corpus / d).iterdir())
+
+    assert names("speech") == ["a.mp4", "a.txt", "d.align", "d.mpg", "e.txt", "e.wav"]
+    assert names("video") == ["a.mp4"]
+    assert streams == {"d": s / "d.params.npz", "e": s / "e.params.npz"}
+    assert "b: left out (2 video files and no live stream)" in caplog.text
     assert "c: left out (no NAME.txt" in caplog.text
-    gather(s, tmp_path / "corpus")                              # again: links replaced
+    assert "f:" not in caplog.text
+    (s / "b.params.20261222T010000Z.npz").write_bytes(b"x")         # now b has a track
+    assert "b" in gather(s, corpus) and "b.wav" in names("speech")  # links replaced
 
 
 def test_calibration_capture_step(mock_base, tmp_path):

@@ -3,20 +3,21 @@
 
 A *session folder* holds, per recorded sentence ``NAME``:
 
-* ``NAME.mp4`` (or another video suffix) -- the raw frames the box recorded, with the
-  sentence's audio: ``[record] frames = ".../NAME.mp4"`` names them ``NAME.STAMP.mp4``
-  (the UTC start time), which counts as ``NAME`` here;
 * ``NAME.txt`` (its words) or ``NAME.align`` (GRID word timings);
-* optionally the parameter stream the box tracked live, ``[record] params =
-  ".../NAME.params.npz"`` (files ``NAME.params.STAMP.npz``, joined); when present it is
-  the track, else the video is tracked.
+* the picture: the parameter stream the box tracked live, ``[record] params =
+  ".../NAME.params.npz"`` (files ``NAME.params.STAMP.npz``, joined), or else one video,
+  ``[record] frames = ".../NAME.mp4"`` (``NAME.STAMP.mp4``: the UTC start time counts as
+  ``NAME`` here), which is tracked;
+* the sound: ``NAME.wav`` (or ``.flac``), else the video's own audio track. The box
+  records no audio: record the sentence's audio so that it starts with the recording,
+  or bring videos with sound.
 
-Steps: (0) the session laid out as a corpus of links, ``WORK/corpus/NAME.mp4`` and
-``NAME.txt|.align`` (a sentence recorded in several video files is left out, with a
-warning); (1) ``vsynth align WORK/corpus -o WORK/align`` (forced alignment to phones);
-(2) tracks: each live parameter stream converted to a track file, the rest by ``vsynth
-track`` into ``WORK/tracks``; (3) ``vsynth codebook add CODEBOOK --tracks WORK/tracks
---alignments WORK/align -m MODEL [-o OUT]``.
+Steps: (0) the session laid out as links, ``WORK/corpus/speech`` (sound and words) and
+``WORK/corpus/video`` (videos to track); (1) ``vsynth align WORK/corpus/speech -o
+WORK/align`` (forced alignment to phones); (2) tracks: each live parameter stream
+converted to a track file, the videos by ``vsynth track`` into ``WORK/tracks``; (3)
+``vsynth codebook add CODEBOOK --tracks WORK/tracks --alignments WORK/align -m MODEL
+[-o OUT]``.
 
 Example::
 
@@ -42,40 +43,60 @@ __all__ = ["gather", "stream_to_track", "main"]
 
 log = logging.getLogger("vsynth.box.codebook")
 
+AUDIO_SUFFIXES = (".wav", ".flac")
 #: ``NAME[.params][.STAMP[-N]].SUFFIX``: a file as the box's recorders name it.
 _RECORDED = re.compile(r"^(?P<name>.+?)(?P<params>\.params)?(?:\.\d{8}T\d{6}Z(?:-\d+)?)?"
                        r"(?P<suffix>\.[^.]+)$")
 
 
 def gather(sessions: Path, corpus: Path) -> dict[str, Path]:
-    """Lay a session folder out as a corpus of links, ``corpus/NAME.SUFFIX`` (the video)
-    and ``corpus/NAME.txt`` / ``.align``; returns, by name, the base of each live
-    parameter stream (for :func:`firmware_host.record.load_stream`).
+    """Lay a session folder out as two corpora of links: ``corpus/speech/NAME.*`` (the
+    sentence's audio, ``NAME.wav`` / ``.flac`` if there is one, else its video) with
+    ``NAME.txt`` / ``.align``, to align; and ``corpus/video/NAME.*``, to track, for the
+    sentences without a live parameter stream. Returns, by name, the base of each live
+    stream (for :func:`firmware_host.record.load_stream`).
 
-    A sentence without words, or recorded in more than one video file, is left out with
-    a warning: its audio and frames would not match one transcript.
+    A sentence without words, or with neither a stream nor exactly one video file to
+    track, or nothing to hear, is left out with a warning.
     """
-    videos: dict[str, list[Path]] = {}
-    streams: dict[str, Path] = {}
+    found: dict[str, dict] = {}
     for f in sorted(sessions.iterdir()):
         m = _RECORDED.match(f.name)
         if not m or not f.is_file():
             continue
-        name, suffix = m["name"], m["suffix"].lower()
-        if m["params"] and suffix == ".npz":
-            streams[name] = sessions / f"{name}.params.npz"
-        elif not m["params"] and suffix in VIDEO_SUFFIXES:
-            videos.setdefault(name, []).append(f)
-    corpus.mkdir(parents=True, exist_ok=True)
-    for name, files in videos.items():
-        words = [sessions / f"{name}{s}" for s in (".txt", ".align")]
-        words = [w for w in words if w.is_file()]
-        if len(files) > 1 or not words:
-            log.warning("%s: left out (%s)", name, f"{len(files)} video files" if
-                        len(files) > 1 else "no NAME.txt or NAME.align beside it")
+        got = found.setdefault(m["name"], {"video": [], "audio": None, "words": [],
+                                           "stream": None})
+        suffix = m["suffix"].lower()
+        if m["params"]:
+            if suffix == ".npz":
+                got["stream"] = sessions / f"{m['name']}.params.npz"
+        elif suffix in VIDEO_SUFFIXES:
+            got["video"].append(f)
+        elif suffix in AUDIO_SUFFIXES and f.name == m["name"] + suffix:
+            got["audio"] = f
+        elif suffix in (".txt", ".align") and f.name == m["name"] + suffix:
+            got["words"].append(f)
+    speech, video = corpus / "speech", corpus / "video"
+    for d in (speech, video):
+        d.mkdir(parents=True, exist_ok=True)
+    streams = {}
+    for name, got in found.items():
+        one_video = got["video"][0] if len(got["video"]) == 1 else None
+        hear = got["audio"] or one_video
+        why = ("no NAME.txt or NAME.align" if not got["words"] else
+               "nothing to hear: no NAME.wav and not one video" if hear is None else
+               f"{len(got['video'])} video files and no live stream"
+               if got["stream"] is None and one_video is None else "")
+        if why:
+            if got["video"] or got["stream"] or got["audio"]:
+                log.warning("%s: left out (%s)", name, why)
             continue
-        for src in (files[0], *words):
-            _link(src, corpus / f"{name}{src.suffix}")
+        for src in (hear, *got["words"]):
+            _link(src, speech / f"{name}{src.suffix}")
+        if got["stream"] is not None:
+            streams[name] = got["stream"]
+        else:
+            _link(one_video, video / f"{name}{one_video.suffix}")
     return streams
 
 
@@ -132,16 +153,15 @@ def main(argv=None) -> int:
     corpus, align, tracks = work / "corpus", work / "align", work / "tracks"
     tracks.mkdir(parents=True, exist_ok=True)
     streams = gather(sessions, corpus)
-    if vsynth(["align", str(corpus), "-o", str(align), "-j", str(a.jobs)]):
+    if vsynth(["align", str(corpus / "speech"), "-o", str(align), "-j", str(a.jobs)]):
         log.warning("some sessions could not be aligned (see above); continuing with "
                     "the others")
     model = load_model(a.model)
     for name, base in streams.items():
         n = stream_to_track(base, model, tracks / f"{name}.npz")
         log.info("%s: %d live-tracked frames", name, n)
-    videos = [v for v in sorted(corpus.iterdir())
-              if v.suffix.lower() in VIDEO_SUFFIXES
-              and not (tracks / f"{v.stem}.npz").exists()]
+    videos = [v for v in sorted((corpus / "video").iterdir())
+              if not (tracks / f"{v.stem}.npz").exists()]
     if videos and vsynth(["track", *map(str, videos), "-m", a.model, "-o", str(tracks),
                           "-j", str(a.jobs)]):
         log.warning("some videos lost frames or failed to track (see above)")
