@@ -13,6 +13,7 @@ adapter may appear after the service.
 
 from __future__ import annotations
 
+import logging
 import os
 import socket
 import stat
@@ -20,6 +21,8 @@ import tempfile
 from pathlib import Path
 
 from firmware_host.config import ConfigError
+
+log = logging.getLogger("vsynth.checks")
 
 __all__ = ["check_capture", "check_receive", "check_deep", "check_link",
            "check_camera", "check_writable", "check_regular_file", "check_bitrate",
@@ -178,6 +181,23 @@ def _check_common(cfg: dict, model: str, outputs: dict) -> None:
             raise ConfigError(f"record.{key} must not be negative")
     for what, path in outputs.items():
         check_writable(path, what)
+        if path and what != "pipeline.stats_file":
+            warn_low_disk(path, what, rec["keep_free_mb"])
+
+
+def warn_low_disk(path: str, what: str, keep_free_mb: float) -> None:
+    """Warn when a recording's disk already has less free space than ``keep_free_mb``:
+    the service will run, deleting its oldest recordings to keep that much free."""
+    from firmware_host.recording import free_mb
+
+    d = Path(path).parent
+    while not d.exists():
+        d = d.parent
+    free = free_mb(d)
+    if keep_free_mb > 0 and free < keep_free_mb:
+        log.warning("%s: %s has %.0f MB free, under record.keep_free_mb = %g: the oldest "
+                    "recordings will be deleted to keep that much free", what, d, free,
+                    keep_free_mb)
 
 
 def check_capture(cfg: dict) -> None:

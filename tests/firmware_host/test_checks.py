@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 import os
 import secrets
+import shutil
 import socket
 
 import pytest
@@ -172,3 +173,14 @@ def test_unresolvable_host_is_refused_by_the_check(tmp_path, key, caplog):
     # at start it is waited for (the name service may come up after the service)
     _case(capture.main, tmp_path, key, caplog, _capture(link="udp://no-such-host.invalid:9"),
           "cannot open UDP link", at_start=False)
+
+
+def test_a_disk_already_low_is_a_warning_not_an_error(tmp_path, key, caplog):
+    free = shutil.disk_usage(tmp_path).free / 1e6
+    text = _receive() + f'[record]\nparams = "{tmp_path}/rec/rx.npz"\n'
+    code, errors = _run(receive.main, tmp_path, key, text + f"keep_free_mb = {free * 2:.0f}\n",
+                        caplog=caplog)
+    assert code == 0 and not errors
+    assert "record.params" in caplog.text and "oldest recordings will be deleted" in caplog.text
+    code, _ = _run(receive.main, tmp_path, key, text + "keep_free_mb = 1\n", caplog=caplog)
+    assert code == 0 and "oldest recordings will be deleted" not in caplog.text
