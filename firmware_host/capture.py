@@ -157,7 +157,7 @@ def finish(pipe, cfg: dict) -> tuple[dict, bool]:
     if pipe.frame_recorder is not None:
         summary["frame_recorder"] = pipe.frame_recorder.stats
     if pipe.recorder is not None:
-        summary["params_recorder"] = {"rows": pipe.recorder.n, **pipe.recorder.pause.stats()}
+        summary["params_recorder"] = pipe.recorder.stats
     pipe.link.close()
     write_stats(cfg["pipeline"]["stats_file"], summary)
     log.info("stopped: %d frames processed, %d coded, %d dropped, %d tracking lost, "

@@ -158,7 +158,7 @@ def finish(pipe, cfg: dict) -> tuple[dict, bool]:
     summary = pipe.summary()
     summary["output_frames"] = pipe.output.n_frames
     if pipe.recorder is not None:
-        summary["params_recorder"] = {"rows": pipe.recorder.n, **pipe.recorder.pause.stats()}
+        summary["params_recorder"] = pipe.recorder.stats
     if hasattr(pipe.output, "pause"):
         summary["output_recording"] = pipe.output.pause.stats()
     pipe.link.close()

@@ -111,6 +111,11 @@ class StreamRecorder:
         if len(self._rows) >= self.chunk_rows:
             self._finish()
 
+    @property
+    def stats(self) -> dict:
+        """Rows recorded, rows ``dropped`` after a write failure, and write ``errors``."""
+        return {"rows": self.n, **self.pause.stats()}
+
     def _abandon(self, e: OSError) -> None:
         """After a write failure: the log (flushed up to its last whole row) stays on disk
         for :func:`recover`; rows are dropped until the pause ends."""

@@ -44,6 +44,8 @@ def test_recordings_become_tracks(box_model, mock_base, tmp_path):
     info = video_info(videos[0])
     assert (info["width"], info["height"]) == (720, 576)
     assert s["frame_recorder"]["written"] + s["frame_recorder"]["dropped"] == 20
+    assert s["frame_recorder"]["errors"] == 0
+    assert s["params_recorder"] == {"rows": 40, "errors": 0, "dropped": 0}
     (tmp_path / "s1.txt").write_text("bin blue at f two now\n")
     streams = gather(tmp_path, tmp_path / "corpus")      # the stamped names become s1
     assert streams == {"s1": tmp_path / "s1.params.npz"}
