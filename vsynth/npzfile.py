@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 import zipfile
 from pathlib import Path
@@ -17,7 +18,7 @@ import numpy as np
 
 from vsynth.errors import FormatError, missing_file
 
-__all__ = ["save_npz", "load_npz", "atomic_write_bytes", "atomic_path"]
+__all__ = ["save_npz", "load_npz", "atomic_write_bytes", "atomic_path", "is_temporary"]
 
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # the zip format's epoch
 _UMASK = os.umask(0)
@@ -35,6 +36,16 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> tuple[Path, Path]:
     os.close(fd)
     os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the file the usual mode
     return Path(tmp), final
+
+
+#: The names :func:`atomic_path` gives: ``.NAME.XXXXXXXX.tmp[SUFFIX]``.
+_TEMPORARY = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp(\.[^.]+)?$")
+
+
+def is_temporary(name: str) -> bool:
+    """Whether a file name is one of :func:`atomic_path`'s temporaries (left behind only
+    by a writer that died before its rename)."""
+    return bool(_TEMPORARY.match(name))
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:

@@ -27,7 +27,7 @@ from pathlib import Path
 import vsynth
 from vsynth.corpus import list_clips
 from vsynth.errors import VsynthError
-from vsynth.npzfile import atomic_write_bytes
+from vsynth.npzfile import atomic_write_bytes, is_temporary
 from vsynth.parallel import Task
 from vsynth.progress import progress
 from vsynth.speaker import MANIFEST
@@ -237,7 +237,21 @@ def run_build(build: Build, stages: list[Stage], backend) -> dict:
         except OSError:
             raise VsynthError(f"{build.out}: another speaker build is running on this "
                               "folder") from None
-        return _run(build, stages, backend)
+        _sweep_temporaries(build.out)     # a crashed build's
+        try:
+            return _run(build, stages, backend)
+        finally:
+            _sweep_temporaries(build.out)  # workers killed mid-write (their jobs re-ran)
+
+
+def _sweep_temporaries(folder: Path) -> None:
+    """Remove the temporary files of atomic writes that never finished. Safe under the
+    build lock: no other build writes here, and a job is only done once renamed."""
+    stale = [p for p in folder.rglob(".*") if p.is_file() and is_temporary(p.name)]
+    for p in stale:
+        p.unlink(missing_ok=True)
+    if stale:
+        log.info("removed %d unfinished temporary files (writers that died)", len(stale))
 
 
 def _run(build: Build, stages: list[Stage], backend) -> dict:

@@ -79,7 +79,10 @@ def test_deleting_tracks_redoes_only_those(speaker_copy, small_corpus):
     before = _files(speaker_copy / "tracks", "*.npz")
     for n in gone:
         (speaker_copy / "tracks" / f"{n}.npz").unlink()
+    stale = speaker_copy / "tracks" / f".{gone[0]}.npz.k1ll3d_x.tmp.npz"   # a dead writer's
+    stale.write_bytes(b"PK\x03\x04 torn")
     rc, m = build(small_corpus, speaker_copy, "-j", "2")
+    assert not stale.exists()
     assert rc == 1  # the corrupt clip's failure stands (its input is unchanged)
     ran = {s: v["ran"] for s, v in m["stages"].items()}
     assert ran == {"calibrate": 0, "model": 0, "draft": 0, "refine": 0, "align": 0,
