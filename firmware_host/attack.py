@@ -127,24 +127,22 @@ def attack_receiver(start_receiver, table, key: bytes, n_forged: int = 300) -> d
                 forger.hello(), forger.status("no_camera", "forged"), _flip(genuine, rng),
                 os.urandom(int(rng.integers(2, 60)))]
 
+        def send_forgeries(pause):
+            for i in range(n_forged // 2):
+                for p in forged(i):
+                    attacker.sendto(p, ("127.0.0.1", port))
+                    res["forged_sent"] += 1
+                time.sleep(pause)
+                check_reply()
+
         # 1. Forgeries while the genuine sender runs: the reply address must not move.
-        for i in range(n_forged // 2):
-            for p in forged(i):
-                attacker.sendto(p, ("127.0.0.1", port))
-                res["forged_sent"] += 1
-            time.sleep(0.003)
-            check_reply()
+        send_forgeries(0.003)
         tx.close()
         time.sleep(0.3)
         check_reply()
         # 2. Forgeries after it stopped: every accepted packet would be a forged one.
         before = pipe.rx.stats["packets"]
-        for i in range(n_forged // 2):
-            for p in forged(i):
-                attacker.sendto(p, ("127.0.0.1", port))
-                res["forged_sent"] += 1
-            time.sleep(0.002)
-            check_reply()
+        send_forgeries(0.002)
         time.sleep(0.3)
         res["forged_accepted"] = pipe.rx.stats["packets"] - before
         # 3. Replay the recorded session to the running receiver ...

@@ -51,6 +51,14 @@ def check_regular_file(path: str, what: str, max_bytes: int) -> Path:
     return p
 
 
+def _existing_ancestor(path: Path) -> Path:
+    """The nearest of ``path``'s parents that exists (where a file would be made)."""
+    d = path.parent
+    while not d.exists():
+        d = d.parent
+    return d
+
+
 def check_writable(path: str, what: str) -> None:
     """A file can be created at ``path``: its folder exists (or the nearest existing
     ancestor is a folder where it can be made) and a probe file can be written there."""
@@ -59,9 +67,7 @@ def check_writable(path: str, what: str) -> None:
     p = Path(path)
     if p.is_dir():
         raise ConfigError(f"{what}: {path} is a folder, not a file")
-    d = p.parent
-    while not d.exists():
-        d = d.parent
+    d = _existing_ancestor(p)
     if not d.is_dir():
         raise ConfigError(f"{what}: cannot create {path}: {d} is not a folder")
     if not os.access(d, os.W_OK | os.X_OK):
@@ -190,9 +196,7 @@ def warn_low_disk(path: str, what: str, keep_free_mb: float) -> None:
     the service will run, deleting its oldest recordings to keep that much free."""
     from firmware_host.recording import free_mb
 
-    d = Path(path).parent
-    while not d.exists():
-        d = d.parent
+    d = _existing_ancestor(Path(path))
     free = free_mb(d)
     if keep_free_mb > 0 and free < keep_free_mb:
         log.warning("%s: %s has %.0f MB free, under record.keep_free_mb = %g: the oldest "
