@@ -166,7 +166,7 @@ def check_model(path: str, what: str = "model", load: bool = False) -> None:
     names a folder; the bundled one when empty); with ``load``, a valid face model."""
     from firmware_host.service import load_face_model
     from vsynth.errors import VsynthError
-    from vsynth.speaker import model_path
+    from vsynth.paths import model_path
 
     try:
         p = model_path(path)

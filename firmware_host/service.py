@@ -68,7 +68,7 @@ def load_face_model(path: str):
     """The face model (the bundled default speaker when ``path`` is empty)."""
     from vsynth.errors import VsynthError
     from vsynth.model import load_model
-    from vsynth.speaker import model_path
+    from vsynth.paths import model_path
 
     try:
         return load_model(model_path(path))
@@ -87,7 +87,7 @@ def check_model_and_link(model: str, link: dict) -> None:
     """The checks both daemons make: the model file exists, the key reads, the link URL."""
     from firmware_host.link import LinkError, parse_url
     from vsynth.errors import VsynthError
-    from vsynth.speaker import model_path
+    from vsynth.paths import model_path
 
     try:
         if model and not model_path(model).is_file():

@@ -19,7 +19,7 @@ def box_model(grid_dir, tmp_path_factory) -> Path:
     """
     from vsynth.fit import FAILURE_KEY
     from vsynth.model import load_model
-    from vsynth.speaker import default_model_path
+    from vsynth.paths import default_model_path
 
     model = load_model(default_model_path())
     if FAILURE_KEY in model.extras:

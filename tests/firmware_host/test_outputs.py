@@ -18,7 +18,7 @@ import pytest
 from firmware_host.liveview import MAX_CLIENTS, LiveView
 from firmware_host.v4l2out import FOURCC, VIDIOC_S_FMT, V4L2Format, V4L2Output
 from tests.browser import chromium_page
-from vsynth.speaker import default_model_path
+from vsynth.paths import default_model_path
 
 from .harness import Run, TrajectorySender, free_udp_port, receive_config
 

@@ -40,7 +40,7 @@ def _model(args, tmp: Path) -> Path:
     sys.path.insert(0, str(REPO))
     from vsynth.fit import FAILURE_KEY
     from vsynth.model import load_model
-    from vsynth.speaker import default_model_path
+    from vsynth.paths import default_model_path
 
     path = Path(args.model) if args.model else default_model_path()
     model = load_model(path)

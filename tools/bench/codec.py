@@ -344,7 +344,7 @@ def main() -> None:
     a.bundle = BUNDLE
     from vsynth.evaluate.stream.report import IMPAIRMENTS
     from vsynth.model import load_model
-    from vsynth.speaker import default_codebook_path, default_model_path
+    from vsynth.paths import default_codebook_path, default_model_path
     model_path = a.model or default_model_path()
     model = load_model(model_path)
     held, rest = select_clips(a.data, a.offset, a.clips)

@@ -239,7 +239,7 @@ def _provenance(sources, skipped) -> dict:
 
 def _load(path):
     from vsynth.codebook import load_codebook
-    from vsynth.speaker import default_codebook_path
+    from vsynth.paths import default_codebook_path
 
     return load_codebook(path or default_codebook_path())
 

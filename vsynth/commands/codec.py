@@ -149,7 +149,7 @@ def _synthetic(args) -> int:
 
 def _model(path):
     from vsynth.model import load_model
-    from vsynth.speaker import default_model_path
+    from vsynth.paths import default_model_path
     return load_model(path or default_model_path())
 
 

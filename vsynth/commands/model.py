@@ -200,7 +200,7 @@ def run_refine(args) -> int:
 
 def run_info(args) -> int:
     from vsynth.model import load_model
-    from vsynth.speaker import default_model_path
+    from vsynth.paths import default_model_path
 
     info = load_model(args.model or default_model_path()).info()
     info["settings"].pop("frames", None)

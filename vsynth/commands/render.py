@@ -55,7 +55,7 @@ def run(args) -> int:
     from vsynth.npzfile import atomic_path
     from vsynth.progress import progress
     from vsynth.render import Renderer, mode_sweep
-    from vsynth.speaker import default_model_path
+    from vsynth.paths import default_model_path
     from vsynth.video import iter_frames, write_video
 
     model = load_model(args.model or default_model_path())

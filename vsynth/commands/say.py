@@ -178,13 +178,13 @@ def run(args) -> int:
     from vsynth.codebook import load_codebook
     from vsynth.model import load_model
     from vsynth.npzfile import save_npz
-    from vsynth.speaker import default_codebook_path, default_model_path
+    from vsynth.paths import default_codebook_path, default_model_path
     from vsynth.synth import SynthesisOptions
 
     if not args.out and not args.params:
         raise UsageError("give -o OUT.mp4 and/or --params OUT.npz")
     if args.speaker:
-        from vsynth.speaker import speaker_files
+        from vsynth.paths import speaker_files
 
         m, c = speaker_files(args.speaker)
         args.model, args.codebook = args.model or m, args.codebook or c

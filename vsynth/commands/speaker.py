@@ -172,7 +172,7 @@ def _summary(m: dict) -> dict:
 
 def run_info(args) -> int:
     from vsynth.errors import VsynthError
-    from vsynth.speaker import MANIFEST
+    from vsynth.paths import MANIFEST
 
     p = args.folder / MANIFEST
     if not p.is_file():

@@ -137,7 +137,7 @@ def test_momentum_is_fitted_stored_and_used():
 
 def test_bundled_model_carries_the_stream_coding():
     from vsynth.model import load_model
-    from vsynth.speaker import default_model_path
+    from vsynth.paths import default_model_path
     a, b = load_model(default_model_path()), load_model(default_model_path())
     assert StreamCoding.in_extras(a.extras)
     ca, cb = coding_for_model(a, 1300.0), coding_for_model(b, 1300.0, 25.0)

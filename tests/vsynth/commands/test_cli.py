@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from vsynth.cli import COMMANDS, main
-from vsynth.speaker import default_codebook_path, default_model_path
+from vsynth.paths import default_codebook_path, default_model_path
 
 REPO = Path(__file__).resolve().parents[3]
 README = str(REPO / "README.md")

@@ -8,7 +8,7 @@ from vsynth.cli import EXIT_DATA, EXIT_USAGE, main
 from vsynth.codebook import load_codebook
 from vsynth.model import load_model
 from vsynth.npzfile import load_npz
-from vsynth.speaker import default_codebook_path, default_model_path
+from vsynth.paths import default_codebook_path, default_model_path
 from vsynth.video import read_frames
 
 

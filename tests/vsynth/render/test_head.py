@@ -8,7 +8,7 @@ from vsynth.geometry.transform import compose_similarity
 from vsynth.model import load_model
 from vsynth.render import Renderer
 from vsynth.render.head import MovingHead, head_region
-from vsynth.speaker import default_codebook_path, default_model_path
+from vsynth.paths import default_codebook_path, default_model_path
 
 
 @pytest.fixture(scope="module")

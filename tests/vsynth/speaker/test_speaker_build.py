@@ -23,7 +23,7 @@ def test_local_build_makes_a_speaker_and_lists_the_corrupt_clip(local_speaker):
     from vsynth.codebook import load_codebook
     from vsynth.fit import load_track
     from vsynth.model import load_model
-    from vsynth.speaker import speaker_files
+    from vsynth.paths import speaker_files
 
     out, rc, m = local_speaker
     assert rc == 1  # finished, one clip failed

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from vsynth.errors import ModelError
-from vsynth.speaker import codebook_path, default_model_path, model_path, speaker_files
+from vsynth.paths import codebook_path, default_model_path, model_path, speaker_files
 
 REPO = Path(__file__).resolve().parents[3]
 

@@ -6,7 +6,7 @@ import pytest
 from vsynth.codebook import load_codebook
 from vsynth.geometry.transform import compose_similarity, invert_similarity
 from vsynth.model import load_model
-from vsynth.speaker import default_codebook_path, default_model_path
+from vsynth.paths import default_codebook_path, default_model_path
 from vsynth.speech import text_to_phones
 from vsynth.synth import Synthesiser
 from vsynth.synth.motion import NonSpeechMotion, detect_blinks, eye_opening, head_position

@@ -71,7 +71,7 @@ def run_stream(a, held: list[str], rest: list[str], curve: tuple, operating: flo
     from vsynth.fit import load_track
     from vsynth.model import load_model
     from vsynth.render import Renderer
-    from vsynth.speaker import default_model_path
+    from vsynth.paths import default_model_path
 
     model = load_model(a.model or default_model_path())
     train_names = getattr(a, "train_names", None)

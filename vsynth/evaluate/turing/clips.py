@@ -125,7 +125,7 @@ def make_clips(corpus: str | os.PathLike, k: int, modes: Sequence[str] | None, s
     from vsynth.codebook import MODES, load_codebook
     from vsynth.corpus import list_clips
     from vsynth.model import load_model
-    from vsynth.speaker import default_codebook_path, default_model_path
+    from vsynth.paths import default_codebook_path, default_model_path
     from vsynth.synth import Synthesiser, SynthesisOptions
 
     model = load_model(model_path or default_model_path())

@@ -198,7 +198,7 @@ def test_make_clips_tracks_and_aligns_new_recordings(grid_dir, tmp_path):
     from vsynth.evaluate.learn import QUICK_GRID
     from vsynth.evaluate.protocol import EvalSentence
     from vsynth.model import load_model
-    from vsynth.speaker import default_codebook_path, default_model_path
+    from vsynth.paths import default_codebook_path, default_model_path
     from vsynth.synth.learned import train_learned
 
     model = load_model(default_model_path())
