@@ -13,13 +13,20 @@ reconstruction (must be 0).
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
 
-from firmware_host.link import loop_pair
-from firmware_host.link.base import Link
-from firmware_host.link.soak import run_soak
-from vsynth.codec import CodecTable, smooth_trajectory
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from firmware_host.link import loop_pair  # noqa: E402
+from firmware_host.link.base import Link  # noqa: E402
+from firmware_host.link.soak import run_soak  # noqa: E402
+from tools.harness.synthetic import smooth_trajectory  # noqa: E402
+from vsynth.codec import CodecTable, TableSettings  # noqa: E402
 
 
 class _OneWay(Link):
@@ -41,7 +48,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=2500)
     a = ap.parse_args()
     std = 3.0 * 0.85 ** np.arange(25)
-    table = CodecTable.build("bench", std, bitrate=1300)      # keyframe every 25 frames
+    table = CodecTable.build("bench", std, TableSettings(bitrate=1300))   # keyframe every 25
     x = smooth_trajectory(std, a.frames, rho=0.9, order=2, seed=1)
     cases = [(f"loss={p}&burst={b}", 2) for p in (0.05, 0.1, 0.2) for b in (1, 4)]
     cases += [(f"stream=1&ber={e}", bb) for e in (1e-4, 1e-3) for bb in (1, 4)]

@@ -14,10 +14,25 @@ evaluated on the second half).
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
 
-from vsynth.codec import Authenticator, CodecTable, Sender, encode_track, frame, smooth_trajectory
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from tools.harness.synthetic import smooth_trajectory  # noqa: E402
+from vsynth.codec import (  # noqa: E402
+    Authenticator,
+    CodecTable,
+    Sender,
+    TableSettings,
+    encode_track,
+    fit_table,
+    frame,
+)
 
 
 def code(table, x, bundle=4):
@@ -52,10 +67,11 @@ def main() -> None:
         for rho, order in ((0.9, 1), (0.95, 1), (0.8, 2), (0.9, 2)):
             x = smooth_trajectory(std, a.frames, rho=rho, order=order, seed=n)
             lag1 = np.mean([np.corrcoef(x[1:, k], x[:-1, k])[0, 1] for k in range(n)])
-            tm = CodecTable.build("bench", std, bitrate=a.bitrate, rho=float(lag1))
+            tm = CodecTable.build("bench", std, TableSettings(bitrate=a.bitrate,
+                                                              rho=float(lag1)))
             bm, sm = code(tm, x)
             half = len(x) // 2
-            tt = CodecTable.build("bench", std, bitrate=a.bitrate, train=x[:half])
+            tt = fit_table("bench", std, x[:half], TableSettings(bitrate=a.bitrate))
             bt, st = code(tt, x[half:])
             w = [wire(tt, x[half:], b) for b in (1, 2, 4, 5)]
             wk = wire(tt, x[half:], 4, key=bytes(32))

@@ -49,8 +49,8 @@ from vsynth.evaluate.stream.metrics import MOUTH, box_from_points, psnr  # noqa:
 from vsynth.fit import FaceDetector, Tracker, make_fitter  # noqa: E402
 from vsynth.fit.trackfile import Track, load_track, save_track  # noqa: E402
 from vsynth.model import load_model  # noqa: E402
-from vsynth.render import Renderer  # noqa: E402
 from vsynth.paths import default_model_path  # noqa: E402
+from vsynth.render import Renderer  # noqa: E402
 from vsynth.video import read_frames  # noqa: E402
 
 

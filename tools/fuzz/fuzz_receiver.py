@@ -17,8 +17,10 @@ import sys
 import atheris
 import numpy as np
 
+from tools.harness.synthetic import smooth_trajectory
+
 with atheris.instrument_imports(include=["vsynth"]):
-    from vsynth.codec import CodecTable, FramesEvent, Receiver, Sender, frame, smooth_trajectory
+    from vsynth.codec import CodecTable, FramesEvent, Receiver, Sender, frame
 
 STD = 3.0 * 0.85 ** np.arange(25)
 TABLE = CodecTable.build("fuzz-model", STD)

@@ -3,10 +3,12 @@
 Pure computation (numpy, scipy, msgpack, stdlib): no device I/O.  The pieces, in data-flow
 order:
 
-``table``      :class:`CodecTable` -- steps, priors and predictor, from the model
+``table``      :class:`CodecTable` -- steps, priors and predictor, from the model and
+               the :class:`TableSettings`
 ``transform``  :class:`StreamCoding` -- parameters <-> decorrelated codec coordinates and
                the table over them; :func:`coding_for_model` (both ends of a link)
-``coder``      :class:`FrameEncoder` / :class:`FrameDecoder` -- frames <-> coded bytes
+``coder``      :class:`FrameEncoder` / :class:`FrameDecoder` -- frames <-> coded bytes;
+               :func:`fit_table` -- a table whose step is measured on a track
 ``packet``     the wire format: 2-byte FRAMES headers, versioned control packets
 ``auth``       :class:`Authenticator` (session-bound truncated HMAC-SHA256 tags),
                :class:`ReplayWindow`
@@ -42,6 +44,7 @@ from vsynth.codec.coder import (
     FrameDecoder,
     FrameEncoder,
     encode_track,
+    fit_table,
     measure_bits,
 )
 from vsynth.codec.framing import Deframer, cobs_decode, cobs_encode, crc16, frame
@@ -74,13 +77,13 @@ from vsynth.codec.stream import (
     StatusEvent,
     context,
 )
-from vsynth.codec.synthetic import smooth_trajectory
-from vsynth.codec.table import CODEC_VERSION, CodecTable
-from vsynth.codec.transform import StreamCoding, coding_for_model
+from vsynth.codec.table import CODEC_VERSION, CodecTable, TableSettings
+from vsynth.codec.transform import CodingDesign, StreamCoding, coding_for_model
 
 __all__ = [
-    "CODEC_VERSION", "CodecTable", "StreamCoding", "coding_for_model",
-    "FrameEncoder", "FrameDecoder", "encode_track", "measure_bits", "MAX_BUNDLE",
+    "CODEC_VERSION", "CodecTable", "TableSettings", "StreamCoding", "CodingDesign",
+    "coding_for_model", "FrameEncoder", "FrameDecoder", "encode_track", "measure_bits",
+    "fit_table", "MAX_BUNDLE",
     "PACKET_VERSION", "MAX_PACKET", "MAX_WIRE_BUNDLE", "NO_NONCE", "STATUS_CODES", "Kind",
     "Packet", "Hello", "Frames", "KeyframeRequest", "Status", "Challenge",
     "PacketVersionError", "pack_packet", "unpack_packet", "peek", "sanitise",
@@ -88,5 +91,4 @@ __all__ = [
     "Deframer", "frame", "cobs_encode", "cobs_decode", "crc16",
     "Sender", "Receiver", "context", "Event", "FramesEvent", "StatusEvent", "LossEvent",
     "PlayoutBuffer", "PlayoutState",
-    "smooth_trajectory",
 ]

@@ -32,17 +32,27 @@ receiver, whose state is still the one after that frame, can decode it.
 
 from __future__ import annotations
 
+import dataclasses
 from collections import OrderedDict
 
 import numpy as np
 
 from vsynth.codec.quantise import quantise
 from vsynth.codec.rangecoder import PROB_BITS, RangeDecoder, RangeEncoder
-from vsynth.codec.table import N_ACTIVITY, N_DELTA_CTX, N_INTRA_CTX, PRIOR_ONE, CodecTable
+from vsynth.codec.table import (
+    N_ACTIVITY,
+    N_DELTA_CTX,
+    N_INTRA_CTX,
+    PRIOR_ONE,
+    STEP_GRID,
+    STEP_LIMIT,
+    CodecTable,
+    TableSettings,
+)
 from vsynth.errors import CodecError
 
 __all__ = ["FrameEncoder", "FrameDecoder", "encode_track", "measure_bits", "train_priors",
-           "MAX_BUNDLE", "MAX_BACK"]
+           "fit_table", "MAX_BUNDLE", "MAX_BACK"]
 
 MAX_BUNDLE = 64
 MAX_BACK = 4096     # furthest reference (in frames) a bundle may name
@@ -442,8 +452,6 @@ def train_priors(table: CodecTable, frames, weight: float = 8.0) -> CodecTable:
     -------
     CodecTable
     """
-    import dataclasses
-
     tracks = [frames] if isinstance(frames, np.ndarray) else list(frames)
     m, c = table.mean.astype(np.float64), table.clip.astype(np.float64)
     cnt = _Counter(table.prior_delta.size, table.prior_intra.size)
@@ -467,3 +475,59 @@ def train_priors(table: CodecTable, frames, weight: float = 8.0) -> CodecTable:
     info = dict(table.info, priors_trained_on=int(n_frames))
     return dataclasses.replace(table, prior_delta=fit(table.prior_delta, cnt.delta),
                                prior_intra=fit(table.prior_intra, cnt.intra), info=info)
+
+
+def fit_table(model_id: str, param_std: np.ndarray, train: np.ndarray,
+              settings: TableSettings = TableSettings(), *, mean: np.ndarray | None = None,
+              bundle: int = 4) -> CodecTable:
+    """:meth:`CodecTable.build` with the global step chosen by coding a training track.
+
+    Each candidate step gets context priors fitted to ``train`` (:func:`train_priors`) and
+    is measured by coding ``train`` in bundles of ``bundle`` frames; the finest step whose
+    measured rate meets ``settings.bitrate`` is kept (searched from the rate model's
+    choice outwards, then bisected).
+
+    Parameters
+    ----------
+    model_id : str
+    param_std : ndarray, shape (n_params,)
+    train : ndarray, shape (n_frames, n_params)
+        A real or synthetic track.
+    settings : TableSettings
+    mean : ndarray, shape (n_params,), optional
+    bundle : int
+
+    Returns
+    -------
+    CodecTable
+        Its ``info`` adds ``bits_per_frame_train`` and ``train_bundle``.
+    """
+    def at(e: int | None) -> CodecTable:
+        return CodecTable.build(model_id, param_std, settings, mean=mean, step_exponent=e)
+
+    e = at(None).info["global_step_exponent"]
+    train = np.asarray(train, dtype=np.float32)
+    n = np.asarray(param_std).size
+    if train.ndim != 2 or train.shape[1] != n or train.shape[0] < 2:
+        raise CodecError(f"train must have shape (n_frames >= 2, {n})")
+    target = float(settings.bitrate) / float(settings.fps)
+
+    def measured(e: int) -> float:
+        return measure_bits(train_priors(at(e), train), train, bundle=bundle)
+
+    # Search near the model's answer first: widen until bracketed, then bisect.
+    lo, hi = e - STEP_GRID, e + STEP_GRID
+    while measured(lo) <= target and lo > -STEP_LIMIT:
+        lo -= 4 * STEP_GRID
+    while measured(hi) > target and hi < STEP_LIMIT:
+        hi += 4 * STEP_GRID
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if measured(mid) <= target:
+            hi = mid
+        else:
+            lo = mid
+    best = at(hi)
+    info = dict(best.info, bits_per_frame_train=round(measured(hi), 3),
+                train_bundle=int(bundle))
+    return train_priors(dataclasses.replace(best, info=info), train)

@@ -63,21 +63,21 @@ class PlayoutBuffer:
         Extra frames tolerated above ``depth`` before the oldest are dropped.
     max_frames : int
         Hard bound on buffered frames.
-    restart_gap : int
-        A frame numbered this far behind playback means the sender restarted: the buffer
-        starts over (instead of discarding everything as late).
     """
+
+    #: A frame numbered this far behind playback means the sender restarted: the buffer
+    #: starts over (instead of discarding everything as late).
+    RESTART_GAP = 50
 
     def __init__(self, mean: np.ndarray, depth: int = 2, max_interp: int = 3, hold: int = 5,
                  decay: int = 20, lost_after: int = 50, slack: int = 4,
-                 max_frames: int = 256, restart_gap: int = 50) -> None:
+                 max_frames: int = 256) -> None:
         self.mean = np.asarray(mean, dtype=np.float32).reshape(-1).copy()
         self.n_params = self.mean.size
         self.depth = max(1, int(depth))
         self.max_interp = max(0, int(max_interp))
         self.hold, self.decay, self.lost_after = int(hold), max(1, int(decay)), int(lost_after)
         self.slack, self.max_frames = int(slack), int(max_frames)
-        self.restart_gap = int(restart_gap)
         self.reset()
         self.stats = {"pushed": 0, "rejected": 0, "late": 0, "dropped": 0, "restarts": 0,
                       **{s.value: 0 for s in PlayoutState}}
@@ -109,7 +109,7 @@ class PlayoutBuffer:
         if not ok:
             self.stats["rejected"] += 1
             return
-        if self._play is not None and int(first_index) < self._play - self.restart_gap:
+        if self._play is not None and int(first_index) < self._play - self.RESTART_GAP:
             self.reset()
             self.stats["restarts"] += 1
         for i in range(f.shape[0]):

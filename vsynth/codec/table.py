@@ -3,9 +3,10 @@
 A :class:`CodecTable` holds per-parameter quantiser steps, the mean face, clip ranges, the
 predictor and the initial probabilities of the adaptive entropy coder.  It is built
 deterministically by :meth:`CodecTable.build` from the model id, the parameter standard
-deviations (square roots of the PCA eigenvalues), optional perceptual weights and a bitrate
-target, and is stored in the model file as plain arrays plus a JSON-able dict
-(:meth:`CodecTable.to_entries` / :meth:`CodecTable.from_entries`).  Its :attr:`hash`
+deviations (square roots of the PCA eigenvalues), optional perceptual weights and the
+:class:`TableSettings` (bitrate target, rate model, quantiser, predictor), and is stored
+in the model file as plain arrays plus a JSON-able dict (:meth:`CodecTable.to_entries` /
+:meth:`CodecTable.from_entries`).  Its :attr:`hash`
 (SHA-256 of a canonical serialisation, 8 bytes) travels in the HELLO packet.
 
 Step sizes
@@ -16,8 +17,9 @@ error of independent quantisation errors ``e_k`` is ``sum_k (w_k e_k)^2``.  The 
 high-rate allocation for that weighted MSE gives every parameter the same weighted step:
 ``step_k = D / w_k``.  Parameters whose spread is far below the step are then (almost)
 never coded (reverse water-filling falls out of the dead-zone quantiser).  ``D`` is picked
-on the grid ``2**(i/16)`` as the finest step whose rate meets ``bitrate / fps`` bits a frame:
-estimated from a Gaussian model of the residuals, or measured by coding a training track.
+on the grid ``2**(i/16)`` as the finest step whose rate meets ``bitrate / fps`` bits a frame,
+estimated from a Gaussian model of the residuals (measured by coding a training track
+instead: :func:`vsynth.codec.coder.fit_table`, which runs the coder on candidate tables).
 """
 
 from __future__ import annotations
@@ -30,9 +32,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vsynth.codec.quantise import gaussian_rate, quantised_gaussian_pmf
-from vsynth.errors import CodecError
+from vsynth.errors import CodecError, FormatError
+from vsynth.npzfile import load_npz, save_npz
 
-__all__ = ["CODEC_VERSION", "N_ACTIVITY", "N_DELTA_CTX", "N_INTRA_CTX", "CodecTable"]
+__all__ = ["CODEC_VERSION", "N_ACTIVITY", "N_DELTA_CTX", "N_INTRA_CTX", "PRIOR_ONE",
+           "STEP_GRID", "STEP_LIMIT", "CodecTable", "TableSettings"]
 
 CODEC_VERSION = 2   # 2: 15-bit probabilities, zero flags | frame activity, momentum_k
 N_ACTIVITY = 4    # nonzero residuals already coded in the frame: 0, 1, 2-4, >= 5
@@ -40,9 +44,43 @@ N_ACTIVITY = 4    # nonzero residuals already coded in the frame: 0, 1, 2-4, >= 
 #: |q| > 1, > 2, > 3, >= 4 (4)
 N_DELTA_CTX = 2 * N_ACTIVITY + 7
 N_INTRA_CTX = 6   # zero, sign, |q|>1, >2, >3, >=4
-_GRID = 16        # steps per octave of the global step D
+STEP_GRID = 16    # steps per octave of the global step D
+STEP_LIMIT = 1024  # global step exponents searched: -STEP_LIMIT .. STEP_LIMIT
 PRIOR_ONE = 1 << 15   # priors are P(bit = 0) in 1/32768 units (the range coder's)
 _KIND = "codec_table"
+
+
+@dataclass(frozen=True)
+class TableSettings:
+    """The scalar settings a table is built from (:meth:`CodecTable.build`).
+
+    Attributes
+    ----------
+    bitrate : float
+        Target payload rate in bit/s (coded frames only, no packet headers).
+    fps : float
+        Nominal frame rate.
+    rho : float
+        Assumed frame-to-frame correlation of the parameters, for the rate model (unless
+        the build is given measured ``delta_std``).
+    offset : float
+        Quantiser rounding offset (dead zone ``(1 - offset) * step``).
+    keyframe_interval : int
+        Frames between periodic keyframes.
+    leak, momentum : float
+        Predictor coefficients.
+    clip_sigmas : float
+        ``clip = clip_sigmas * param_std``.
+    """
+
+    bitrate: float = 1300.0
+    fps: float = 25.0
+    rho: float = 0.95
+    offset: float = 0.4
+    keyframe_interval: int = 25
+    leak: float = 1.0
+    momentum: float = 0.0
+    clip_sigmas: float = 10.0
 
 
 def _priors(pmf: np.ndarray, n_ctx: int) -> np.ndarray:
@@ -235,12 +273,11 @@ class CodecTable:
     # --- construction ---------------------------------------------------------------------
 
     @classmethod
-    def build(cls, model_id: str, param_std: np.ndarray, weights: np.ndarray | None = None,
-              bitrate: float = 1300.0, fps: float = 25.0, *, mean: np.ndarray | None = None,
-              rho: float = 0.95, delta_std: np.ndarray | None = None, offset: float = 0.4,
-              keyframe_interval: int = 25, leak: float = 1.0, momentum: float = 0.0,
-              clip_sigmas: float = 10.0, train: np.ndarray | None = None,
-              train_bundle: int = 4, momentum_k: np.ndarray | None = None) -> CodecTable:
+    def build(cls, model_id: str, param_std: np.ndarray,
+              settings: TableSettings = TableSettings(), *, weights: np.ndarray | None = None,
+              mean: np.ndarray | None = None, delta_std: np.ndarray | None = None,
+              momentum_k: np.ndarray | None = None, step_exponent: int | None = None
+              ) -> CodecTable:
         """Build the table for a bitrate target, deterministically.
 
         Parameters
@@ -249,37 +286,27 @@ class CodecTable:
         param_std : ndarray, shape (n_params,)
             Standard deviation of each parameter (sqrt of the PCA eigenvalues); zeros are
             raised to ``1e-6 * max``.
+        settings : TableSettings
+            Bitrate target, frame rate, rate model, quantiser and predictor.
         weights : ndarray, shape (n_params,), optional
             Measured effect of each parameter on the rendered face (RMS pixel change per
             unit); ones when omitted. Zero means "invisible": the parameter is not coded.
-        bitrate : float
-            Target payload rate in bit/s (coded frames only, no packet headers).
-        fps : float
         mean : ndarray, shape (n_params,), optional
             Mean parameters (zeros, the PCA convention, when omitted).
-        rho : float
-            Assumed frame-to-frame correlation of the parameters, for the rate model.
         delta_std : ndarray, shape (n_params,), optional
-            Measured std of frame-to-frame differences; overrides ``rho``.
-        offset : float
-            Quantiser rounding offset (dead zone ``(1 - offset) * step``).
-        keyframe_interval : int
-        leak, momentum : float
-            Predictor coefficients.
+            Measured std of frame-to-frame differences; overrides ``settings.rho``.
         momentum_k : ndarray, shape (n_params,), optional
-            Per-parameter momentum (added to ``momentum``).
-        clip_sigmas : float
-            ``clip = clip_sigmas * param_std``.
-        train : ndarray, shape (n_frames, n_params), optional
-            A real or synthetic track: when given, the context priors are fitted to it
-            (:func:`~vsynth.codec.coder.train_priors`) and ``D`` is chosen by coding it
-            (measured bits, in bundles of ``train_bundle`` frames) instead of by the rate
-            model.
+            Per-parameter momentum (added to ``settings.momentum``).
+        step_exponent : int, optional
+            Use the global step ``D = 2**(step_exponent / STEP_GRID)`` instead of the
+            finest one whose modelled rate meets the target (how
+            :func:`~vsynth.codec.coder.fit_table` tries steps on a track).
 
         Returns
         -------
         CodecTable
         """
+        o = settings
         std = np.asarray(param_std, dtype=np.float64)
         if (std.ndim != 1 or std.size == 0 or not np.all(np.isfinite(std)) or np.any(std < 0)
                 or not std.max() > 0):
@@ -290,19 +317,19 @@ class CodecTable:
         w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64)
         if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0):
             raise CodecError(f"weights must be {n} finite non-negative numbers")
-        if not bitrate > 0:
+        if not o.bitrate > 0:
             raise CodecError("bitrate must be positive")
         mean = np.zeros(n) if mean is None else np.asarray(mean, dtype=np.float64)
         if delta_std is None:
-            dstd = std * np.sqrt(2.0 * (1.0 - float(rho)))
+            dstd = std * np.sqrt(2.0 * (1.0 - float(o.rho)))
         else:
             dstd = np.asarray(delta_std, dtype=np.float64)
             if dstd.shape != (n,) or np.any(~np.isfinite(dstd)) or np.any(dstd < 0):
                 raise CodecError(f"delta_std must be {n} finite non-negative numbers")
-        target = float(bitrate) / float(fps)
+        target = float(o.bitrate) / float(o.fps)
 
         def steps_for(e: int) -> np.ndarray:
-            d = 2.0 ** (e / _GRID)
+            d = 2.0 ** (e / STEP_GRID)
             with np.errstate(divide="ignore"):
                 s = np.where(w > 0, d / np.where(w > 0, w, 1.0), np.inf)
             return np.clip(s, std * 2.0 ** -16, std * 16.0).astype(np.float32)
@@ -311,70 +338,38 @@ class CodecTable:
             s = steps.astype(np.float64)
             # Closed-loop residual: motion plus the previous frame's reconstruction error,
             # which sits anywhere in the dead zone when most symbols are zero.
-            err_var = np.minimum(((1.0 - offset) * s) ** 2 / 3.0, std ** 2)
-            h_delta = gaussian_rate(np.sqrt(dstd ** 2 + err_var), s, offset)
-            h_intra = gaussian_rate(std, s, offset)
-            g = float(keyframe_interval)
+            err_var = np.minimum(((1.0 - o.offset) * s) ** 2 / 3.0, std ** 2)
+            h_delta = gaussian_rate(np.sqrt(dstd ** 2 + err_var), s, o.offset)
+            h_intra = gaussian_rate(std, s, o.offset)
+            g = float(o.keyframe_interval)
             return float(np.sum(((g - 1) * h_delta + h_intra) / g))
 
-        def make(e: int, bits_est: float, measured: float | None) -> CodecTable:
-            s = steps_for(e).astype(np.float64)
-            err_var = np.minimum(((1.0 - offset) * s) ** 2 / 3.0, std ** 2)
-            pd = _priors(quantised_gaussian_pmf(np.sqrt(dstd ** 2 + err_var), s, offset),
-                         N_DELTA_CTX)
-            shifts, hpmf = _intra_model(std, s, offset)
-            pi = _priors(hpmf, N_INTRA_CTX)
-            info = {"bitrate_target": float(bitrate), "bits_per_frame_target": target,
-                    "bits_per_frame_model": round(bits_est, 3), "rho": float(rho),
-                    "global_step_exponent": e, "global_step": 2.0 ** (e / _GRID),
-                    "weights_given": weights is not None,
-                    "delta_std_given": delta_std is not None}
-            if measured is not None:
-                info["bits_per_frame_train"] = round(measured, 3)
-                info["train_bundle"] = int(train_bundle)
-            return cls(model_id=model_id, fps=float(fps), steps=s.astype(np.float32),
-                       mean=mean.astype(np.float32),
-                       clip=(clip_sigmas * std).astype(np.float32), prior_delta=pd,
-                       prior_intra=pi, offset=float(offset), leak=float(leak),
-                       momentum=float(momentum), keyframe_interval=int(keyframe_interval),
-                       info=info, intra_shift=shifts, momentum_k=momentum_k)
-
-        def search(rate) -> int:
-            lo, hi = -1024, 1024   # rate(lo) > target >= rate(hi), rate decreasing in e
+        e = step_exponent
+        if e is None:
+            lo, hi = -STEP_LIMIT, STEP_LIMIT   # rate(lo) > target >= rate(hi), decreasing
             while hi - lo > 1:
                 mid = (lo + hi) // 2
-                if rate(mid) <= target:
+                if model_bits(steps_for(mid)) <= target:
                     hi = mid
                 else:
                     lo = mid
-            return hi
-
-        e = search(lambda e: model_bits(steps_for(e)))
-        if train is None:
-            return make(e, model_bits(steps_for(e)), None)
-        from vsynth.codec.coder import measure_bits, train_priors  # lazy: coder imports us
-
-        train = np.asarray(train, dtype=np.float32)
-        if train.ndim != 2 or train.shape[1] != n or train.shape[0] < 2:
-            raise CodecError(f"train must have shape (n_frames >= 2, {n})")
-
-        def measured(e: int) -> float:
-            t = train_priors(make(e, 0.0, None), train)
-            return measure_bits(t, train, bundle=train_bundle)
-
-        # Search near the model's answer first: widen until bracketed, then bisect.
-        lo, hi = e - _GRID, e + _GRID
-        while measured(lo) <= target and lo > -1024:
-            lo -= 4 * _GRID
-        while measured(hi) > target and hi < 1024:
-            hi += 4 * _GRID
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if measured(mid) <= target:
-                hi = mid
-            else:
-                lo = mid
-        return train_priors(make(hi, model_bits(steps_for(hi)), measured(hi)), train)
+            e = hi
+        s = steps_for(e).astype(np.float64)
+        err_var = np.minimum(((1.0 - o.offset) * s) ** 2 / 3.0, std ** 2)
+        pd = _priors(quantised_gaussian_pmf(np.sqrt(dstd ** 2 + err_var), s, o.offset),
+                     N_DELTA_CTX)
+        shifts, hpmf = _intra_model(std, s, o.offset)
+        pi = _priors(hpmf, N_INTRA_CTX)
+        info = {"bitrate_target": float(o.bitrate), "bits_per_frame_target": target,
+                "bits_per_frame_model": round(model_bits(steps_for(e)), 3),
+                "rho": float(o.rho), "global_step_exponent": e,
+                "global_step": 2.0 ** (e / STEP_GRID), "weights_given": weights is not None,
+                "delta_std_given": delta_std is not None}
+        return cls(model_id=model_id, fps=float(o.fps), steps=s.astype(np.float32),
+                   mean=mean.astype(np.float32), clip=(o.clip_sigmas * std).astype(np.float32),
+                   prior_delta=pd, prior_intra=pi, offset=float(o.offset), leak=float(o.leak),
+                   momentum=float(o.momentum), keyframe_interval=int(o.keyframe_interval),
+                   info=info, intra_shift=shifts, momentum_k=momentum_k)
 
     # --- persistence ----------------------------------------------------------------------
 
@@ -422,15 +417,12 @@ class CodecTable:
 
     def save(self, path: str | os.PathLike) -> None:
         """Save as a standalone ``.npz`` (kind ``codec_table``)."""
-        from vsynth.npzfile import save_npz
         header, arrays = self.to_entries()
         save_npz(path, {"kind": _KIND, "format_version": 1, **header}, arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> CodecTable:
         """Load a table written by :meth:`save`."""
-        from vsynth.errors import FormatError
-        from vsynth.npzfile import load_npz
         try:
             header, arrays = load_npz(path, _KIND, (1,), error=FormatError)
         except FormatError as e:

@@ -10,7 +10,7 @@ a parameter vector ``x`` to codec coordinates
     ``z = (x - origin) @ F``,   ``F = L B``,   ``G = L L^T``,
 
 ``G`` the image metric of the model (``e^T G e`` is the mean squared luma change of a
-parameter error ``e``; measured by :func:`vsynth.evaluate.stream.sensitivity.render_metric`,
+parameter error ``e``; measured by :func:`vsynth.render.sensitivity.render_metric`,
 which needs the renderer, so it is an *input* here), ``L`` its whitening (an error of
 ``|e|`` in any ``z`` coordinate costs the same image MSE) and ``B`` the orthonormal
 eigenbasis (Karhunen-Loeve transform) of the frame-to-frame differences of
@@ -31,6 +31,7 @@ attributes (see :func:`coding_for_model`).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from dataclasses import dataclass, field
@@ -38,11 +39,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vsynth.codec.coder import measure_bits, train_priors
-from vsynth.codec.table import CodecTable
+from vsynth.codec.table import CodecTable, TableSettings
 from vsynth.errors import CodecError
 
-__all__ = ["StreamCoding", "coding_for_model", "model_spread", "EXTRAS_PREFIX", "POSE_STD",
-           "PHOTO_STD"]
+__all__ = ["StreamCoding", "CodingDesign", "coding_for_model", "model_spread",
+           "EXTRAS_PREFIX", "POSE_STD", "PHOTO_STD"]
 
 EXTRAS_PREFIX = "stream_"
 #: Spread of the pose ``(a, b, tx, ty)`` when no tracks were measured (a head-mounted
@@ -57,9 +58,9 @@ _PRIOR_KEYS = ("prior_delta", "prior_intra")
 #: predicts from quantised frames, whose last step is noisier than the track's).
 MOMENTUM_MIN_GAIN_DB = 0.25
 MOMENTUM_SHRINK = 0.75
-#: Build settings a stored coding may carry (anything else is refused).
-_BUILD_KEYS = {"bitrate", "bitrate_requested", "fps", "offset", "keyframe_interval", "leak",
-               "momentum", "rho", "clip_sigmas"}
+#: Build settings a stored coding may carry (anything else is refused): the table's, and
+#: the payload rate its bitrate target was calibrated for.
+_BUILD_KEYS = {f.name for f in dataclasses.fields(TableSettings)} | {"bitrate_requested"}
 
 
 def _fix_signs(b: np.ndarray) -> np.ndarray:
@@ -92,6 +93,27 @@ def model_spread(model) -> np.ndarray:
     return std
 
 
+@dataclass(frozen=True)
+class CodingDesign:
+    """How :meth:`StreamCoding.from_metric` fits the map.
+
+    Attributes
+    ----------
+    metric : {"full", "diag"}
+        Whiten the full image metric or only scale by ``sqrt(diag(G))``.
+    basis : {"klt", "identity"}
+        Decorrelate the frame-to-frame differences, or not.
+    momentum : bool
+        Fit a per-coordinate momentum (least squares of each coordinate's step on its
+        previous step, kept where it gains at least ``MOMENTUM_MIN_GAIN_DB``, shrunk by
+        ``MOMENTUM_SHRINK``).
+    """
+
+    metric: str = "full"
+    basis: str = "klt"
+    momentum: bool = True
+
+
 @dataclass(frozen=True, eq=False)
 class StreamCoding:
     """Parameters <-> codec coordinates, and the codec table over those coordinates.
@@ -107,8 +129,9 @@ class StreamCoding:
     z_std, z_delta_std : ndarray, shape (n_params,)
         Spreads of ``z`` and of its frame-to-frame differences the table was built from.
     build : dict
-        :meth:`CodecTable.build` settings besides the spreads (``bitrate`` is the
-        rate-model target; ``bitrate_requested`` the payload rate it was calibrated for).
+        The :class:`~vsynth.codec.table.TableSettings` given (``bitrate`` is the
+        rate-model target), and ``bitrate_requested``, the payload rate it was calibrated
+        for.
     priors : tuple of two uint16 ndarrays, optional
         Context priors trained on tracks (:meth:`trained`) that replace the table's
         Gaussian-model ones; they belong to this build (a coding with other settings
@@ -173,16 +196,15 @@ class StreamCoding:
             if momentum.shape != (n,) or not np.all(np.abs(momentum) <= 1.0):
                 raise CodecError("stream coding: momentum must be n_params numbers in "
                                  "[-1, 1]")
-        kw = {k: v for k, v in build.items() if k != "bitrate_requested"}
-        table = CodecTable.build(f"{model_id}:{cls._digest(origin, matrix)}", z_std,
-                                 delta_std=z_dstd, momentum_k=momentum, **kw)
+        settings = TableSettings(**{k: v for k, v in build.items() if k != "bitrate_requested"})
+        table = CodecTable.build(f"{model_id}:{cls._digest(origin, matrix)}", z_std, settings,
+                                 delta_std=z_dstd, momentum_k=momentum)
         if priors is not None:
             pd, pi = (np.asarray(p) for p in priors)
             if pd.shape != table.prior_delta.shape or pi.shape != table.prior_intra.shape:
                 raise CodecError("stream coding: stored priors have the wrong shape")
             if pd.dtype.kind not in "iu" or pi.dtype.kind not in "iu":
                 raise CodecError("stream coding: stored priors are not integers")
-            import dataclasses
             table = dataclasses.replace(table, prior_delta=pd, prior_intra=pi,
                                         info=dict(table.info, priors_trained=True))
             priors = (table.prior_delta, table.prior_intra)
@@ -203,8 +225,8 @@ class StreamCoding:
     @classmethod
     def from_metric(cls, model_id: str, origin: np.ndarray, G: np.ndarray,
                     tracks: list[np.ndarray], floor_std: np.ndarray | None = None,
-                    bitrate: float = 1300.0, fps: float = 25.0, metric: str = "full",
-                    basis: str = "klt", momentum: bool = True, **build_kw) -> StreamCoding:
+                    bitrate: float = 1300.0, fps: float = 25.0,
+                    design: CodingDesign = CodingDesign(), **build_kw) -> StreamCoding:
         """Fit the map on training tracks, given the model's image metric.
 
         Parameters
@@ -221,16 +243,11 @@ class StreamCoding:
             what they imply (so the clip range covers other sessions).
         bitrate, fps : float
             Rate-model target (bit/s) and frame rate.
-        metric : {"full", "diag"}
-            Whiten the full metric or only scale by ``sqrt(diag(G))``.
-        basis : {"klt", "identity"}
-            Decorrelate the frame-to-frame differences, or not.
-        momentum : bool
-            Fit a per-coordinate momentum (least squares of each coordinate's step on
-            its previous step, kept where it gains at least ``MOMENTUM_MIN_GAIN_DB``,
-            shrunk by ``MOMENTUM_SHRINK``).
+        design : CodingDesign
+            Which metric is whitened, which basis decorrelates, whether momentum is fitted.
         **build_kw
-            :meth:`CodecTable.build` settings (``offset``, ``leak``, ``keyframe_interval``).
+            Other :class:`~vsynth.codec.table.TableSettings` (``offset``, ``leak``,
+            ``keyframe_interval``).
 
         Returns
         -------
@@ -240,6 +257,7 @@ class StreamCoding:
         n = G.shape[0]
         if G.shape != (n, n) or not np.all(np.isfinite(G)):
             raise CodecError("stream coding: G must be a finite square matrix")
+        metric, basis = design.metric, design.basis
         if metric == "full":
             g = G + np.eye(n) * (1e-6 * np.trace(G) / n)
             ev, V = np.linalg.eigh(g)
@@ -266,7 +284,7 @@ class StreamCoding:
             z_std = np.maximum(z_std, np.sqrt((np.asarray(floor_std) ** 2) @ (F ** 2)))
         z_dstd = np.sqrt(np.mean(dz ** 2, axis=0))
         mom = None
-        if momentum:
+        if design.momentum:
             zs = [a @ B for a in u if len(a) >= 3]
             d1 = np.concatenate([np.diff(a, axis=0)[1:] for a in zs])
             d0 = np.concatenate([np.diff(a, axis=0)[:-1] for a in zs])
@@ -279,7 +297,7 @@ class StreamCoding:
         return cls._make(model_id, origin, F, z_std, z_dstd, build, momentum=mom)
 
     def with_build(self, **changes) -> StreamCoding:
-        """The same map with other :meth:`CodecTable.build` settings (e.g. ``bitrate``);
+        """The same map with other table settings (e.g. ``bitrate``);
         trained priors are kept only when nothing changes."""
         base = self.table.model_id.rsplit(":", 1)[0]
         build = {**self.build, **changes}

@@ -52,9 +52,8 @@ def _number(text: str, kind: type):
             f"{text!r} is not {'an integer' if kind is int else 'a number'}") from None
 
 
-def float_range(lo: float | None = None, hi: float | None = None, lo_open: bool = False,
-                hi_open: bool = False):
-    """A type accepting floats in [lo, hi] (``lo_open``/``hi_open``: exclude the end)."""
+def float_range(lo: float | None = None, hi: float | None = None, lo_open: bool = False):
+    """A type accepting floats in [lo, hi] (``lo_open``: excluding ``lo``)."""
     def check(text: str) -> float:
         x = _number(text, float)
         if x != x or x in (float("inf"), float("-inf")):
@@ -62,9 +61,8 @@ def float_range(lo: float | None = None, hi: float | None = None, lo_open: bool 
         if lo is not None and (x < lo or (lo_open and x == lo)):
             raise argparse.ArgumentTypeError(f"must be {'>' if lo_open else '>='} {lo:g}, "
                                              f"got {text}")
-        if hi is not None and (x > hi or (hi_open and x == hi)):
-            raise argparse.ArgumentTypeError(f"must be {'<' if hi_open else '<='} {hi:g}, "
-                                             f"got {text}")
+        if hi is not None and x > hi:
+            raise argparse.ArgumentTypeError(f"must be <= {hi:g}, got {text}")
         return x
     check.__name__ = "number"
     return check

@@ -53,9 +53,9 @@ def run(args) -> int:
     from vsynth.errors import VsynthError
     from vsynth.model import load_model
     from vsynth.npzfile import atomic_path
+    from vsynth.paths import default_model_path
     from vsynth.progress import progress
     from vsynth.render import Renderer, mode_sweep
-    from vsynth.paths import default_model_path
     from vsynth.video import iter_frames, write_video
 
     model = load_model(args.model or default_model_path())

@@ -29,8 +29,8 @@ from vsynth.corpus import list_clips
 from vsynth.errors import VsynthError
 from vsynth.npzfile import atomic_write_bytes, is_temporary
 from vsynth.parallel import Task
-from vsynth.progress import progress
 from vsynth.paths import MANIFEST
+from vsynth.progress import progress
 from vsynth.speaker.hashing import file_sha256
 
 __all__ = ["BuildOptions", "Build", "Job", "Stage", "run_build", "FORMAT_VERSION"]

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from vsynth.errors import VsynthError
 from vsynth.npzfile import atomic_path
+from vsynth.pipelines.coding import CodingOptions, fit_file
 from vsynth.speaker.hashing import file_sha256, npz_content_id
 
 __all__ = ["calibrate", "build_model", "refine_model", "track", "align", "build_codebook",
@@ -134,7 +135,7 @@ def learn_codebook(codebook: str, model: str, out: str, learn: bool, grid: str,
 
 @_data_errors_returned
 def fit_coding(model: str, tracks: list[str], out: str, options: dict) -> dict:
-    """Fit the stream coding and write the speaker's model with it (``vsynth codec fit``)."""
-    from vsynth.commands.codec import fit_file
-
-    return fit_file(model, tracks, out, **options)
+    """Fit the stream coding and write the speaker's model with it (``vsynth codec fit``);
+    ``options`` are :class:`CodingOptions` fields and ``float16``."""
+    coding = {k: v for k, v in options.items() if k != "float16"}
+    return fit_file(model, tracks, out, CodingOptions(**coding), options["float16"])

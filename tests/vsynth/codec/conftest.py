@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vsynth.codec import CodecTable, smooth_trajectory
+from tools.harness.synthetic import smooth_trajectory
+from vsynth.codec import CodecTable, TableSettings
 
 N_PARAMS = 25
 
@@ -22,7 +23,7 @@ def std() -> np.ndarray:
 
 @pytest.fixture(scope="session")
 def table(std) -> CodecTable:
-    return CodecTable.build("test-model-1", std, bitrate=1300.0, fps=25.0)
+    return CodecTable.build("test-model-1", std, TableSettings(bitrate=1300.0, fps=25.0))
 
 
 @pytest.fixture(scope="session")

@@ -3,7 +3,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vsynth.codec import CodecTable, FrameDecoder, FrameEncoder, measure_bits, smooth_trajectory
+from tools.harness.synthetic import smooth_trajectory
+from vsynth.codec import (
+    CodecTable,
+    FrameDecoder,
+    FrameEncoder,
+    TableSettings,
+    fit_table,
+    measure_bits,
+)
 from vsynth.errors import CodecError
 
 
@@ -32,7 +40,7 @@ def test_error_bounded_by_dead_zone(table, track):
 
 
 def test_keyframes_at_interval_and_on_request(std):
-    t = CodecTable.build("m", std, keyframe_interval=10)
+    t = CodecTable.build("m", std, TableSettings(keyframe_interval=10))
     x = smooth_trajectory(std, 40, seed=2)
     enc = FrameEncoder(t)
     keys = []
@@ -104,14 +112,14 @@ def test_out_of_range_frames_are_clipped(table):
 def test_rate_target_met_on_synthetic_tracks(std, rho, order, limit):
     """1300 bit/s at 25 fps = 52 bits a frame, measured (not modelled)."""
     x = smooth_trajectory(std, 800, rho=rho, order=order, seed=11)
-    t = CodecTable.build("m", std, bitrate=1300, rho=rho)
+    t = CodecTable.build("m", std, TableSettings(bitrate=1300, rho=rho))
     assert measure_bits(t, x, bundle=4) <= limit * 1.1   # model-chosen steps, +-10%
-    t = CodecTable.build("m", std, bitrate=1300, train=x[:400])
+    t = fit_table("m", std, x[:400], TableSettings(bitrate=1300))
     assert measure_bits(t, x[400:], bundle=4) <= limit * 1.05   # held-out half
 
 
 def test_periodic_keyframes_start_bundles(std):
-    t = CodecTable.build("m", std, keyframe_interval=5)
+    t = CodecTable.build("m", std, TableSettings(keyframe_interval=5))
     x = smooth_trajectory(std, 40, seed=2)
     enc = FrameEncoder(t)
     masks = [enc.encode(x[i:i + 2])[0] for i in range(0, 40, 2)]

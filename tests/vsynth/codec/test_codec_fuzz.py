@@ -9,6 +9,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from tools.harness.synthetic import smooth_trajectory
 from vsynth.codec import (
     Authenticator,
     CodecTable,
@@ -17,7 +18,6 @@ from vsynth.codec import (
     Receiver,
     Sender,
     frame,
-    smooth_trajectory,
 )
 
 STD = 3.0 * 0.85 ** np.arange(25)

@@ -10,6 +10,7 @@ from vsynth.codec import (
     Receiver,
     Sender,
     StatusEvent,
+    TableSettings,
     frame,
 )
 
@@ -63,7 +64,8 @@ def test_lossless_end_to_end_identical(table, track):
 def test_model_and_table_mismatch_refused_with_clear_status(std, track):
     mine = CodecTable.build("model-A", std)
     for other, code in [(CodecTable.build("model-B", std), "model_mismatch"),
-                        (CodecTable.build("model-A", std, bitrate=900), "table_mismatch")]:
+                        (CodecTable.build("model-A", std, TableSettings(bitrate=900)),
+                         "table_mismatch")]:
         r = Receiver(mine)
         ev = _run(Sender(other, bundle=1), r, track[:20])
         st = [e for e in ev if isinstance(e, StatusEvent)]

@@ -3,13 +3,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vsynth.codec import CodecTable, measure_bits, smooth_trajectory
+from tools.harness.synthetic import smooth_trajectory
+from vsynth.codec import CodecTable, TableSettings, fit_table, measure_bits
 from vsynth.errors import CodecError
 
 
 def test_build_is_deterministic_and_hash_round_trips(std, tmp_path):
-    a = CodecTable.build("m", std, bitrate=1300)
-    b = CodecTable.build("m", std.copy(), bitrate=1300)
+    a = CodecTable.build("m", std, TableSettings(bitrate=1300))
+    b = CodecTable.build("m", std.copy(), TableSettings(bitrate=1300))
     assert a.hash == b.hash and a == b
     header, arrays = a.to_entries()
     assert all(isinstance(v, np.ndarray) and v.dtype != object for v in arrays.values())
@@ -22,13 +23,13 @@ def test_build_is_deterministic_and_hash_round_trips(std, tmp_path):
 
 
 def test_hash_changes_with_anything_that_matters(std):
-    base = CodecTable.build("m", std, bitrate=1300)
-    assert CodecTable.build("m2", std, bitrate=1300).hash != base.hash
-    assert CodecTable.build("m", std, bitrate=1000).hash != base.hash
-    assert CodecTable.build("m", std * 1.5, bitrate=1300).hash != base.hash
+    base = CodecTable.build("m", std, TableSettings(bitrate=1300))
+    assert CodecTable.build("m2", std, TableSettings(bitrate=1300)).hash != base.hash
+    assert CodecTable.build("m", std, TableSettings(bitrate=1000)).hash != base.hash
+    assert CodecTable.build("m", std * 1.5, TableSettings(bitrate=1300)).hash != base.hash
     w = np.ones_like(std)
     w[0] = 3.0
-    assert CodecTable.build("m", std, w, bitrate=1300).hash != base.hash
+    assert CodecTable.build("m", std, TableSettings(bitrate=1300), weights=w).hash != base.hash
 
 
 def test_tampered_entries_refused(std):
@@ -60,21 +61,21 @@ def test_constant_parameter_accepted(std):
 def test_steps_follow_weights(std):
     w = np.ones_like(std)
     w[3] = 4.0
-    t = CodecTable.build("m", std, w)
+    t = CodecTable.build("m", std, weights=w)
     s = t.steps
     assert s[3] == pytest.approx(s[2] / 4, rel=1e-5)
-    t0 = CodecTable.build("m", std, np.r_[0.0, np.ones(std.size - 1)])
+    t0 = CodecTable.build("m", std, weights=np.r_[0.0, np.ones(std.size - 1)])
     assert t0.steps[0] == pytest.approx(16 * std[0], rel=1e-5)  # invisible: never coded
 
 
 def test_lower_bitrate_gives_coarser_steps(std):
-    steps = [CodecTable.build("m", std, bitrate=b).steps for b in (2600, 1300, 650)]
+    steps = [CodecTable.build("m", std, TableSettings(bitrate=b)).steps for b in (2600, 1300, 650)]
     assert np.all(steps[0] < steps[1]) and np.all(steps[1] < steps[2])
 
 
 def test_training_track_meets_the_target(std):
     train = smooth_trajectory(std, 300, rho=0.9, order=2, seed=3)
-    t = CodecTable.build("m", std, bitrate=1300, train=train)
+    t = fit_table("m", std, train, TableSettings(bitrate=1300))
     bits = measure_bits(t, train, bundle=4)
     assert bits <= 52.0
     assert t.info["bits_per_frame_train"] == pytest.approx(bits, abs=1e-3)

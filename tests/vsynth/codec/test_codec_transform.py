@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tools.harness.synthetic import smooth_trajectory
 from vsynth.codec import FrameDecoder, FrameEncoder, StreamCoding, coding_for_model
-from vsynth.codec.synthetic import smooth_trajectory
 from vsynth.errors import CodecError
 
 N_SHAPE, N_APP = 4, 5

@@ -191,8 +191,7 @@ def _cases(f: Path):
           "2"], 66, "no such file"),
         # codec
         (["codec"], 2, "required: ACTION"),
-        (["codec", "synthetic", "--bundle", "0"], 2, "--bundle: must be >= 1"),
-        (["codec", "synthetic", "--rho", "1"], 2, "--rho: must be < 1"),
+        (["codec", "rate", README, "--bundle", "0"], 2, "--bundle: must be >= 1"),
         (["codec", "rate", m], 66, "no such file"),
         (["codec", "rate", README], 65, "not a .npy or .npz file"),
         (["codec", "info", "-m", README], 65, "not a vsynth face model file"),

@@ -2,8 +2,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from tools.harness.synthetic import smooth_trajectory
 from vsynth.cli import main
-from vsynth.codec import smooth_trajectory
 
 
 def test_codec_rate_on_a_track(tmp_path, capsys):
@@ -16,7 +16,3 @@ def test_codec_rate_on_a_track(tmp_path, capsys):
     np.save(tmp_path / "bad.npy", np.zeros(5))
     assert main(["codec", "rate", str(tmp_path / "bad.npy")]) == 65
 
-
-def test_codec_synthetic(capsys):
-    assert main(["codec", "synthetic", "--frames", "200", "--params", "10"]) == 0
-    assert "param SNR" in capsys.readouterr().out

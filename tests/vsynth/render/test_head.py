@@ -6,9 +6,9 @@ import pytest
 from vsynth.codebook import load_codebook
 from vsynth.geometry.transform import compose_similarity
 from vsynth.model import load_model
+from vsynth.paths import default_codebook_path, default_model_path
 from vsynth.render import Renderer
 from vsynth.render.head import MovingHead, head_region
-from vsynth.paths import default_codebook_path, default_model_path
 
 
 @pytest.fixture(scope="module")

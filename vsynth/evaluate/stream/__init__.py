@@ -2,15 +2,15 @@
 
 Modules, in the order a measurement uses them:
 
-``sensitivity``  render Jacobian / image metric of the parameters (finite differences at
-                 the mean face), BT.601 luma, parameter spreads
-``coding``       :class:`StreamCoding`: image-metric whitening + decorrelating basis in
-                 front of :class:`vsynth.codec.CodecTable`, stored in ``model.extras``
 ``metrics``      mouth and face boxes, PSNR, mouth motion ratio and frozen-mouth share
 ``ratequality``  payload / wire rate, PSNR loss, added landmark error, packet loss
 ``videocodec``   libx264 / libx265 / libsvtav1 through PyAV, one keyframe per clip
 ``compare``      pooling, codec floors, rate for <= 5 % frozen, rate for equal mouth PSNR
-``report``       the bench run (``tools/bench/codec.py``): JSON, PNG plots, tables
+``report``       the bench's report (``tools/bench/codec.py``): JSON, PNG plots, tables
+
+The stream coding these measure is :class:`vsynth.codec.StreamCoding`, fitted by
+:mod:`vsynth.pipelines.coding` from the image metric of :mod:`vsynth.render.sensitivity`
+(which also gives the BT.601 luma); the bench's run is :mod:`vsynth.pipelines.stream`.
 
 Definitions (all on BT.601 luma, full range, grey levels):
 
@@ -28,7 +28,6 @@ Definitions (all on BT.601 luma, full range, grey levels):
   < 0.25.  For the stream, "decoded" is the rendering of the decoded parameters.
 """
 
-from vsynth.evaluate.stream.coding import StreamCoding
 from vsynth.evaluate.stream.compare import interpolate_rate, pool, summarise_setting
 from vsynth.evaluate.stream.metrics import (
     box_psnr,
@@ -48,16 +47,9 @@ from vsynth.evaluate.stream.ratequality import (
     lossy_playout,
     wire_bits,
 )
-from vsynth.evaluate.stream.sensitivity import (
-    luma,
-    render_jacobian,
-    render_metric,
-    render_sensitivity,
-)
 from vsynth.evaluate.stream.videocodec import SETTINGS, CodecSetting, encode_clip
 
 __all__ = [
-    "StreamCoding", "render_jacobian", "render_metric", "render_sensitivity", "luma",
     "mouth_box", "face_box", "psnr", "box_psnr", "mask_psnr", "mouth_motion",
     "motion_summary", "Clip", "code_track", "wire_bits", "lossy_playout", "clip_quality",
     "evaluate_coding", "bauds_that_fit", "SETTINGS", "CodecSetting", "encode_clip",

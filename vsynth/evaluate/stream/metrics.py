@@ -1,6 +1,6 @@
 """Image measures shared by the stream and the video-codec comparison.
 
-All measures work on BT.601 luma (:func:`~vsynth.evaluate.stream.sensitivity.luma`,
+All measures work on BT.601 luma (:func:`~vsynth.render.sensitivity.luma`,
 grey levels 0-255, float32) of frames ``(n_frames, H, W)``.
 
 Boxes are ``(x0, y0, x1, y1)`` integer pixel bounds (``x1``, ``y1`` exclusive), fixed

@@ -32,10 +32,10 @@ from vsynth.codec import (
     PlayoutState,
     Receiver,
     Sender,
+    StreamCoding,
     encode_track,
     frame,
 )
-from vsynth.evaluate.stream.coding import StreamCoding
 from vsynth.evaluate.stream.metrics import (
     box_psnr,
     face_box,
@@ -44,9 +44,9 @@ from vsynth.evaluate.stream.metrics import (
     mouth_box,
     mouth_motion,
 )
-from vsynth.evaluate.stream.sensitivity import luma
 from vsynth.model import FaceModel
 from vsynth.render import Renderer
+from vsynth.render.sensitivity import luma
 
 __all__ = ["Channel", "Clip", "code_track", "wire_bits", "lossy_playout", "render_luma",
            "face_masks", "clip_quality", "evaluate_coding", "SERIAL_BAUDS", "bauds_that_fit"]

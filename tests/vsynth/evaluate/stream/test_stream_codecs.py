@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vsynth.codec import smooth_trajectory
+from tools.harness.synthetic import smooth_trajectory
+from vsynth.codec import StreamCoding
 from vsynth.evaluate.stream.ratequality import Channel, code_track, lossy_playout, wire_bits
 from vsynth.evaluate.stream.videocodec import SETTINGS, encode_clip, source_luma, stream_bytes
 
@@ -44,7 +45,6 @@ def test_sei_units_not_counted():
 
 def _coding():
     """A StreamCoding over a synthetic 'model' (no rendering needed)."""
-    from vsynth.evaluate.stream.coding import StreamCoding
     n = 12
     std = 3.0 * 0.8 ** np.arange(n)
     mix = np.linalg.qr(np.random.default_rng(1).normal(size=(n, n)))[0]
@@ -95,7 +95,6 @@ class _Sink:
 
 
 def test_extras_rebuild_same_table():
-    from vsynth.evaluate.stream.coding import StreamCoding
     c, _ = _coding()
 
     class _M:   # the two attributes from_model reads

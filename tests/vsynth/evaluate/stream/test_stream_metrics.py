@@ -17,7 +17,7 @@ from vsynth.evaluate.stream.metrics import (
     psnr,
 )
 from vsynth.evaluate.stream.ratequality import bauds_that_fit
-from vsynth.evaluate.stream.sensitivity import luma
+from vsynth.render.sensitivity import luma
 
 
 def _talking(n=30, h=40, w=50, seed=0):

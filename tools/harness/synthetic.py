@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.signal import lfilter
 
 __all__ = ["smooth_trajectory"]
 
@@ -32,10 +33,7 @@ def smooth_trajectory(param_std: np.ndarray, n_frames: int, rho: float = 0.95,
     std = np.asarray(param_std, dtype=np.float64)
     rng = np.random.default_rng(seed)
     warm = int(10 / max(1e-3, 1 - rho))
-    e = rng.standard_normal((n_frames + warm, std.size))
-    from scipy.signal import lfilter  # imported here: it costs the daemons seconds at start
-
-    y = e
+    y = rng.standard_normal((n_frames + warm, std.size))
     for _ in range(order):
         y = lfilter([1.0], [1.0, -rho], y, axis=0)
     y = y[warm:]

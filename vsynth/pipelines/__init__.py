@@ -1,0 +1,13 @@
+"""File-level jobs: read the inputs, run the library, write the outputs.
+
+Beneath the speaker build (:mod:`vsynth.speaker`) and the CLI (:mod:`vsynth.commands`),
+above everything else: each ``vsynth`` subcommand is argument parsing plus one call of a
+function here, and a speaker build's workers call the same functions.
+
+``say``       :class:`~vsynth.pipelines.say.Talker`: text or a recording -> video
+``model``     a face model from labelled frames; refined on its tracked frames
+``track``     video clips -> track files (:class:`~vsynth.pipelines.track.ClipTracker`)
+``codebook``  tracks + alignments -> codebook; the learned synthesis model in it
+``coding``    the link's stream coding fitted on tracks, and measured
+``stream``    the stream's measurement run behind ``tools/bench/codec.py``
+"""
