@@ -22,6 +22,7 @@ import re
 import sys
 
 from vsynth import __version__
+from vsynth.commands.options import check_paths, has_outputs
 from vsynth.errors import (
     EXIT_CANTCREAT,
     EXIT_CONFIG,
@@ -35,6 +36,7 @@ from vsynth.errors import (
     EXIT_USAGE,
     VsynthError,
 )
+from vsynth.logs import setup_logging
 
 __all__ = ["main", "build_parser", "COMMANDS", "EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE",
            "EXIT_DATA", "EXIT_NOINPUT", "EXIT_INTERNAL", "EXIT_CANTCREAT", "EXIT_IOERR",
@@ -116,8 +118,6 @@ def _subparsers(p: argparse.ArgumentParser):
 def _finish(p: argparse.ArgumentParser) -> None:
     """Give a registered command (and its actions) the global options and, where it
     writes files, ``--mkdir``."""
-    from vsynth.commands.options import has_outputs
-
     _global_options(p, again=True)
     if has_outputs(p) and "--mkdir" not in p._option_string_actions:
         p.add_argument("--mkdir", action="store_true",
@@ -175,8 +175,6 @@ def _level(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Run ``vsynth ARGV``; returns the exit code (never raises, except SystemExit from a
     command's own ``sys.exit``)."""
-    from vsynth.logs import setup_logging
-
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv)
     try:
@@ -189,8 +187,6 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     cmd_log = logging.getLogger(f"vsynth.{args.command}")
     try:
-        from vsynth.commands.options import check_paths
-
         check_paths(args._parser, args)
         return int(args.func(args) or 0)
     except VsynthError as e:

@@ -26,6 +26,7 @@ Dask workers must see the task's paths (a shared filesystem) and run the same vs
 
 from __future__ import annotations
 
+import hashlib
 import heapq
 import itertools
 import logging
@@ -40,7 +41,10 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
 from concurrent.futures import wait as wait_futures
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
+
+import vsynth
 
 __all__ = ["process_pool", "Task", "Done", "LocalBackend", "DaskBackend", "open_backend",
            "BackendError"]
@@ -237,11 +241,6 @@ def _task_deaths(dask_scheduler, key):
 
 def code_id() -> str:
     """A hash of the vsynth source this process runs (workers must run the same code)."""
-    import hashlib
-    from pathlib import Path
-
-    import vsynth
-
     root = Path(vsynth.__file__).parent
     h = hashlib.sha256()
     for p in sorted(root.rglob("*.py")):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
+from contextlib import contextmanager
 from fractions import Fraction
 from pathlib import Path
 
@@ -16,8 +17,8 @@ import numpy as np
 from vsynth.errors import UsageError, VideoError, missing_file
 from vsynth.npzfile import atomic_path
 
-__all__ = ["read_frames", "iter_frames", "video_info", "VideoWriter", "write_video",
-           "CONTAINERS"]
+__all__ = ["read_frames", "read_clip", "iter_frames", "video_info", "VideoWriter",
+           "write_video", "CONTAINERS"]
 
 #: Output containers by file extension: (PyAV format, video codec, pixel format, audio
 #: codec or None). H.264 in MP4/MOV/MKV plays everywhere; WebM is VP9 (+ Opus); GIF uses
@@ -29,6 +30,22 @@ CONTAINERS = {
     ".webm": ("webm", "libvpx-vp9", "yuv420p", "libopus"),
     ".gif": ("gif", "gif", "rgb8", None),
 }
+
+
+@contextmanager
+def _video_stream(path: str | os.PathLike):
+    """``(container, first video stream)`` of a video file; decoding errors inside the
+    block become :class:`VideoError` naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise missing_file(path, VideoError)
+    try:
+        with av.open(str(path)) as c:
+            if not c.streams.video:
+                raise VideoError(f"{path}: no video stream")
+            yield c, c.streams.video[0]
+    except av.error.FFmpegError as e:
+        raise VideoError(f"{path}: cannot decode video ({e})") from e
 
 
 def iter_frames(path: str | os.PathLike) -> Iterator[np.ndarray]:
@@ -43,19 +60,10 @@ def iter_frames(path: str | os.PathLike) -> Iterator[np.ndarray]:
     VideoError
         If the file is missing, is not a video, or its stream is corrupt.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise missing_file(path, VideoError)
-    try:
-        with av.open(str(path)) as c:
-            if not c.streams.video:
-                raise VideoError(f"{path}: no video stream")
-            stream = c.streams.video[0]
-            stream.thread_type = "AUTO"
-            for frame in c.decode(stream):
-                yield np.ascontiguousarray(frame.to_ndarray(format="bgr24"))
-    except av.error.FFmpegError as e:
-        raise VideoError(f"{path}: cannot decode video ({e})") from e
+    with _video_stream(path) as (c, stream):
+        stream.thread_type = "AUTO"
+        for frame in c.decode(stream):
+            yield np.ascontiguousarray(frame.to_ndarray(format="bgr24"))
 
 
 def read_frames(path: str | os.PathLike, min_frames: int = 1) -> np.ndarray:
@@ -74,6 +82,45 @@ def read_frames(path: str | os.PathLike, min_frames: int = 1) -> np.ndarray:
     if len(frames) < min_frames:
         raise VideoError(f"{path}: only {len(frames)} frames decoded (need {min_frames})")
     return np.stack(frames)
+
+
+def read_clip(path: str | os.PathLike, min_frames: int = 1) -> tuple[np.ndarray, float]:
+    """Decode every frame of a clip to track, refusing a corrupt or truncated stream.
+
+    Returns
+    -------
+    frames : ndarray, shape (n_frames, H, W, 3), uint8, BGR
+    fps : float
+
+    Raises
+    ------
+    VideoError
+        Naming the file, when decoding fails, when frames are missing (a gap in the
+        presentation timestamps, where a corrupt stretch was skipped), or when fewer than
+        ``min_frames`` frames decode (a truncated file).
+    """
+    path = Path(path)
+    frames, pts = [], []
+    with _video_stream(path) as (c, s):
+        fps = float(s.average_rate or s.guessed_rate or 25)
+        tb = float(s.time_base) if s.time_base else None
+        for fr in c.decode(s):
+            frames.append(np.ascontiguousarray(fr.to_ndarray(format="bgr24")))
+            pts.append(fr.pts)
+    if not frames:
+        raise VideoError(f"{path}: no frames decoded")
+    if tb and all(p is not None for p in pts) and len(pts) > 1:
+        d = np.diff(np.array(pts, np.float64)) * tb * fps
+        bad = np.flatnonzero((d > 1.5) | (d <= 0))
+        if len(bad):
+            i = int(bad[0])
+            raise VideoError(f"{path}: corrupt stream: frames missing or out of order after "
+                             f"frame {i} (t = {pts[i] * tb:.2f} s, next frame "
+                             f"{d[i]:.1f} frame periods later)")
+    if len(frames) < max(1, min_frames):
+        raise VideoError(f"{path}: truncated or empty stream: {len(frames)} frames decoded, "
+                         f"expected at least {min_frames}")
+    return np.stack(frames), fps
 
 
 def video_info(path: str | os.PathLike) -> dict:

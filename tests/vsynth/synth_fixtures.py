@@ -3,7 +3,7 @@
 import numpy as np
 
 from vsynth.codebook import build_codebook
-from vsynth.model import build_face_model
+from vsynth.model import Components, build_face_model
 
 PHONE_SEQS = [["sil", "B", "IH", "N", "B", "L", "UW", "sil"],
               ["sil", "P", "L", "EY", "S", "R", "EH", "D", "sil"],
@@ -18,7 +18,8 @@ def small_model(seed=0):
     shapes = base + rng.normal(scale=1.5, size=(30, 7, 2)) + 5
     images = [np.clip(rng.normal(128, 40, (64, 64, 3)), 0, 255).astype(np.uint8)
               for _ in shapes]
-    return build_face_model(images, shapes, shape_variance=0.999, appearance_variance=0.99,
+    return build_face_model(images, shapes,
+                            Components(shape_variance=0.999, appearance_variance=0.99),
                             reference_pixels=None)   # the tiny faces at their own size
 
 

@@ -53,10 +53,10 @@ from appliance import run_pipeline  # noqa: E402
 from firmware_host.camera.base import Frame, encode_frame  # noqa: E402
 from firmware_host.tracking import FaceTracker  # noqa: E402
 from vsynth.calibrate import label_videos  # noqa: E402
-from vsynth.commands.model import build_from_folder  # noqa: E402
 from vsynth.corpus import list_clips  # noqa: E402
 from vsynth.model import load_model  # noqa: E402
 from vsynth.paths import default_model_path  # noqa: E402
+from vsynth.pipelines.model import build_from_folder  # noqa: E402
 from vsynth.video import iter_frames  # noqa: E402
 
 ALGORITHM = "project-out-ic"        # the sender's default ([tracker] algorithm)

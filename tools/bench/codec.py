@@ -98,15 +98,10 @@ def select_clips(data: Path, offset: int, n: int) -> tuple[list[str], list[str]]
 
 # --- tracks -------------------------------------------------------------------------------
 
-def _track_one(args):
-    video, out = args
-    from vsynth.commands.track import track_clip
-    return track_clip(video, out)
-
-
-def ensure_tracks(names, data: Path, folder: Path, model_path: Path, jobs: int) -> None:
+def ensure_tracks(names, data: Path, folder: Path, model_path: Path, model_id: str,
+                  jobs: int) -> None:
     """Track every clip of ``names`` whose track is missing or of another video."""
-    from vsynth.commands.track import _init_worker
+    from vsynth.pipelines.track import TrackerSetup, track_clip
     folder.mkdir(parents=True, exist_ok=True)
     todo = []
     for n in names:
@@ -120,10 +115,12 @@ def ensure_tracks(names, data: Path, folder: Path, model_path: Path, jobs: int) 
     if not todo:
         return
     t0 = time.time()
-    with ProcessPoolExecutor(max_workers=max(1, jobs), initializer=_init_worker,
-                             initargs=(str(model_path), None, None),
+    setup = TrackerSetup(str(model_path), model_id)
+    with ProcessPoolExecutor(max_workers=max(1, jobs),
                              mp_context=multiprocessing.get_context("spawn")) as ex:
-        for (video, out), r in zip(todo, ex.map(_track_one, todo), strict=True):
+        videos, outs = zip(*todo, strict=True)
+        for video, out, r in zip(videos, outs, ex.map(track_clip, [setup] * len(todo), videos,
+                                                      outs), strict=True):
             if r["error"]:
                 raise SystemExit(f"tracking {video} failed: {r['error']}")
             (Path(out).with_suffix(".sha256")).write_text(sha_file(Path(video)))
@@ -243,9 +240,9 @@ def stream_sessions(a, stream: dict, held: list[str], tracks: Path, bg) -> dict:
     session), every byte counted, and the receiver's frames' quality."""
     from vsynth.codec import coding_for_model
     from vsynth.evaluate.stream.ratequality import clip_quality
-    from vsynth.evaluate.stream.report import load_clips
     from vsynth.evaluate.stream.sessions import split, stream_session
     from vsynth.model import load_model
+    from vsynth.pipelines.stream import load_clips
     from vsynth.render import Renderer
     model = load_model(stream["coding"]["model_file"])
     coding = coding_for_model(model)
@@ -342,9 +339,9 @@ def main() -> None:
         a.clips, a.train, a.calibrate_tracks, a.quality_clips = 3, 8, 4, 2
     a.out.mkdir(parents=True, exist_ok=True)
     a.bundle = BUNDLE
-    from vsynth.evaluate.stream.report import IMPAIRMENTS
     from vsynth.model import load_model
     from vsynth.paths import default_codebook_path, default_model_path
+    from vsynth.pipelines.stream import IMPAIRMENTS
     model_path = a.model or default_model_path()
     model = load_model(model_path)
     held, rest = select_clips(a.data, a.offset, a.clips)
@@ -352,7 +349,7 @@ def main() -> None:
     a.train_names = rest[::step][: a.train]
     a.tracks = a.out / f"tracks-{key_of(model=model.model_id, code=code_hash('vsynth/fit'))}"
     _log("held-out clips:", " ".join(held))
-    ensure_tracks(held + a.train_names, a.data, a.tracks, model_path, a.jobs)
+    ensure_tracks(held + a.train_names, a.data, a.tracks, model_path, model.model_id, a.jobs)
     # The receiver renders over the speaker's own background (shipped with the model).
     bg = np.load(default_codebook_path(), allow_pickle=False)["background"]
     import cv2
@@ -362,9 +359,11 @@ def main() -> None:
     a.background = cv2.resize(bg, (w, h)) if bg.shape[:2] != (h, w) else bg
     a.impairments = IMPAIRMENTS[1:2] if a.quick else (IMPAIRMENTS[1], IMPAIRMENTS[4],
                                                       IMPAIRMENTS[6])
-    from vsynth.evaluate.stream.report import _jsonable, run_stream, write_report
+    from vsynth.evaluate.stream.report import _jsonable, write_report
     from vsynth.npzfile import atomic_write_bytes
-    skey = key_of(code=code_hash("vsynth/codec", "vsynth/evaluate/stream", "vsynth/render"),
+    from vsynth.pipelines.stream import run_stream
+    skey = key_of(code=code_hash("vsynth/codec", "vsynth/evaluate/stream", "vsynth/render",
+                                 "vsynth/pipelines"),
                   model=model.model_id, held=held, train=a.train_names,
                   tracks=[sha_file(a.tracks / f"{n}.npz") for n in held + a.train_names],
                   calibrate=a.calibrate_tracks, kf=a.keyframe_interval, bundle=BUNDLE,

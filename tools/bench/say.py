@@ -43,10 +43,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from vsynth.codebook import load_codebook  # noqa: E402
-from vsynth.commands.say import EDGE_SILENCE, Talker  # noqa: E402
 from vsynth.errors import SpeechError  # noqa: E402
 from vsynth.model import load_model  # noqa: E402
 from vsynth.paths import default_codebook_path, default_model_path  # noqa: E402
+from vsynth.pipelines.say import EDGE_SILENCE, Talker  # noqa: E402
 from vsynth.speech import align_audio  # noqa: E402
 from vsynth.speech.voice import load_voice  # noqa: E402
 from vsynth.synth.motion import detect_blinks, eye_opening, head_position  # noqa: E402

@@ -143,8 +143,8 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(levelname)s %(name)s: %(message)s")
     from vsynth.evaluate.learn import DEFAULT_GRID, QUICK_GRID
-    from vsynth.evaluate.protocol import load_sentences
-    from vsynth.evaluate.run import evaluate_corpus, rewrite_report
+    from vsynth.evaluate.protocol import Sweep, load_sentences
+    from vsynth.evaluate.run import ReportOptions, evaluate_corpus, rewrite_report
     from vsynth.model import load_model
     if args.report_only:
         print(json.dumps(rewrite_report(args.work / "eval")))
@@ -167,11 +167,12 @@ def main(argv=None) -> int:
              f"{', '.join(map(str, args.tracks)) or 'vsynth track'}); phones: "
              f"{', '.join(map(str, args.alignments)) or 'pocketsphinx'}. Pixel errors on "
              f"every {args.pixel_every}-th frame. ") + NOTES
-    line = evaluate_corpus(model, train, test, args.work / "eval", _ints(args.n),
-                           args.modes.split(","), _ints(args.contexts), args.pixel_every,
-                           grid=QUICK_GRID if args.grid == "quick" else DEFAULT_GRID,
-                           test_sweep=not args.no_test_sweep, notes=notes,
-                           context_ns=_ints(args.context_n) if args.context_n else None)
+    sweep = Sweep(_ints(args.n), args.modes.split(","), _ints(args.contexts),
+                  _ints(args.context_n) if args.context_n else None,
+                  on_test=not args.no_test_sweep)
+    line = evaluate_corpus(model, train, test, args.work / "eval", sweep,
+                           QUICK_GRID if args.grid == "quick" else DEFAULT_GRID,
+                           args.pixel_every, ReportOptions(notes=notes))
     print(json.dumps(line))
     return 0
 

@@ -6,7 +6,6 @@ import argparse
 import json
 import logging
 import sys
-from pathlib import Path
 
 from vsynth.commands.options import (
     input_dir,
@@ -15,7 +14,6 @@ from vsynth.commands.options import (
     partial_failure,
     positive_int,
 )
-from vsynth.errors import EXIT_NOINPUT
 
 __all__ = ["register"]
 
@@ -46,25 +44,10 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from vsynth.speech.batch import align_corpus, boundary_summary, find_clips
+    # here, not at the top: --help stays free of numpy
+    from vsynth.pipelines.align import align_folder
 
-    clips = find_clips(Path(args.corpus))
-    if args.limit:
-        clips = clips[: args.limit]
-    if not clips:
-        log.error("%s: no media files found", args.corpus)
-        return EXIT_NOINPUT
-    out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
-    results = align_corpus(clips, out, jobs=args.jobs, constrain=args.constrain)
-    summary = boundary_summary(results)
-    failures = {r.name: r.error for r in results if r.error}
+    summary, failures, n = align_folder(args.corpus, args.output, args.jobs, args.constrain,
+                                        args.limit, args.report)
     print(json.dumps(summary), file=sys.stdout)
-    if args.report:
-        from vsynth.npzfile import atomic_write_bytes
-
-        atomic_write_bytes(args.report, json.dumps(
-            {"summary": summary, "failures": failures}, indent=1).encode())
-    log.info("%d of %d clips aligned; TextGrids in %s", len(results) - len(failures),
-             len(results), args.output)
-    return partial_failure(failures, log, "clips", len(results))
+    return partial_failure(failures, log, "clips", n)

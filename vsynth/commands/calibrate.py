@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import logging
-from pathlib import Path
-
 from vsynth.commands.model import add_reference_option
 from vsynth.commands.options import (
     input_dir,
@@ -15,9 +12,6 @@ from vsynth.commands.options import (
     output_file,
     positive_int,
 )
-from vsynth.corpus import list_clips
-
-log = logging.getLogger(__name__)
 
 
 def register(sub) -> None:
@@ -49,16 +43,10 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from vsynth.calibrate import label_videos
-    from vsynth.commands.model import build_from_folder
+    # here, not at the top: --help stays free of numpy
+    from vsynth.pipelines.model import Labelling, calibrate_corpus
 
-    clips = list_clips(args.corpus)[:: args.every]
-    out = Path(args.out)
-    label_videos([c.video for c in clips], out, args.frames, args.stride, args.seed)
-    log.info("review %s, correct any .pts by hand, and re-run to rebuild", out / "montage.png")
-    if not args.label_only:
-        corpus = {"corpus": Path(args.corpus).resolve().name, "clips": len(clips),
-                  "every": args.every, "stride": args.stride, "seed": args.seed}
-        build_from_folder(out, Path(args.model or out / "model.npz"), detector=args.detector,
-                          provenance=corpus, reference_pixels=args.reference_pixels)
+    calibrate_corpus(args.corpus, args.out,
+                     Labelling(args.frames, args.every, args.stride, args.seed), args.model,
+                     args.detector, args.reference_pixels, args.label_only)
     return 0

@@ -4,12 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 
 from vsynth.commands.options import input_dir, input_file, nonnegative_int, output_dir
-from vsynth.errors import UsageError
-
-log = logging.getLogger(__name__)
+from vsynth.synth.options import SynthesisOptions
 
 MODES = ("shape", "separate", "combined")
 
@@ -87,38 +84,16 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from vsynth.evaluate.learn import DEFAULT_GRID, QUICK_GRID
-    from vsynth.evaluate.protocol import default_settings, load_sentences
-    from vsynth.evaluate.report import write_json
-    from vsynth.evaluate.run import evaluate_corpus, leave_one_out
-    from vsynth.model import load_model
-    from vsynth.synth import SynthesisOptions
+    # here, not at the top: --help stays free of numpy
+    from vsynth.pipelines.evaluate import Sentences, Sweep, evaluate_folders
 
-    if not (args.test_tracks or args.holdout_every or args.loo):
-        raise UsageError("give --test-tracks, --holdout-every K or --loo N")
-    if args.holdout_every == 1:
-        raise UsageError("--holdout-every 1 would hold out every sentence; use K >= 2")
-    model = load_model(args.model)
-    train = load_sentences(args.tracks, args.alignments, model_id=model.model_id)
-    test = None
-    if args.test_tracks:
-        test = load_sentences(args.test_tracks, args.test_alignments or args.alignments,
-                              model_id=model.model_id)
-    elif args.holdout_every:
-        test = train[::args.holdout_every]
-        train = [s for i, s in enumerate(train) if i % args.holdout_every]
-    base = SynthesisOptions(centre=not args.no_centre)
-    if test:
-        line = evaluate_corpus(model, train, test, args.out, args.n, args.modes, args.contexts,
-                               args.pixel_every, base,
-                               QUICK_GRID if args.grid == "quick" else DEFAULT_GRID,
-                               test_sweep=not args.no_test_sweep, video=args.video)
+    data = Sentences(args.tracks, args.alignments, args.test_tracks, args.test_alignments,
+                     args.holdout_every)
+    sweep = Sweep(args.n, args.modes, args.contexts,
+                  base=SynthesisOptions(centre=not args.no_centre),
+                  on_test=not args.no_test_sweep)
+    line = evaluate_folders(args.model, data, args.out, sweep, args.grid, args.pixel_every,
+                            args.loo, args.video)
+    if line is not None:
         print(json.dumps(line))
-    if args.loo:
-        step = max(1, len(train) // args.loo)
-        names = [s.name for s in train[::step][:args.loo]]
-        res = leave_one_out(model, train, names, default_settings(
-            args.n, args.modes, args.contexts, base=base))
-        write_json(f"{args.out}/loo.json", res)
-        log.info("leave-one-out results in %s/loo.json", args.out)
     return 0

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import logging
-from pathlib import Path
-
 from vsynth.commands.options import (
     IMAGE,
     VIDEO,
@@ -14,8 +11,6 @@ from vsynth.commands.options import (
     output_file,
     positive_float,
 )
-
-log = logging.getLogger(__name__)
 
 
 def register(sub) -> None:
@@ -45,49 +40,9 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    import zipfile
+    # here, not at the top: --help stays free of numpy
+    from vsynth.pipelines.render import render_file
 
-    import cv2
-    import numpy as np
-
-    from vsynth.errors import VsynthError
-    from vsynth.model import load_model
-    from vsynth.npzfile import atomic_path
-    from vsynth.paths import default_model_path
-    from vsynth.progress import progress
-    from vsynth.render import Renderer, mode_sweep
-    from vsynth.video import iter_frames, write_video
-
-    model = load_model(args.model or default_model_path())
-    if args.params:
-        if not zipfile.is_zipfile(args.params):
-            raise VsynthError(f"{args.params}: not an .npz file")
-        try:
-            with np.load(args.params, allow_pickle=False) as z:
-                if "params" not in z.files:
-                    raise VsynthError(f"{args.params}: no 'params' array")
-                traj = np.asarray(z["params"], np.float32)
-        except (OSError, ValueError, zipfile.BadZipFile) as e:
-            raise VsynthError(f"{args.params}: unreadable ({e})") from e
-        if traj.ndim != 2 or traj.shape[1] != model.n_params:
-            raise VsynthError(f"{args.params}: params must be (n_frames, {model.n_params}), "
-                              f"got {traj.shape}")
-    else:
-        traj = mode_sweep(model, args.sweep or "combined", args.modes)
-    bg = None
-    if args.background:
-        img = cv2.imread(args.background)
-        bg = img if img is not None else next(iter_frames(args.background))
-    r = Renderer(model, tuple(args.size) if args.size else None, background=bg)
-    frames = progress(r.frames(traj), total=len(traj), desc="rendering", unit="frame")
-    out = Path(args.out)
-    if out.suffix.lower() == ".png":
-        frames = list(frames)
-        pick = np.linspace(0, len(frames) - 1, min(8, len(frames))).astype(int)
-        tmp, final = atomic_path(out, ".png")
-        cv2.imwrite(str(tmp), np.hstack([frames[i] for i in pick]))
-        tmp.replace(final)
-    else:
-        write_video(out, frames, fps=args.fps)
-    log.info("wrote %s (%d frames)", out, len(traj))
+    render_file(args.out, args.model, args.params, args.sweep or "combined", args.modes,
+                args.background, tuple(args.size) if args.size else None, args.fps)
     return 0

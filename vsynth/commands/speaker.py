@@ -10,8 +10,6 @@ from pathlib import Path
 
 log = logging.getLogger("vsynth.speaker")
 
-EXIT_CONFIG = 78
-
 DESCRIPTION = """\
 Build a speaker folder from a corpus of recordings (GRID-style video/ + align/ folders, or
 media files with NAME.txt transcripts): calibration frames with proposed landmarks and a
@@ -105,10 +103,11 @@ def register(sub) -> None:
     i.set_defaults(func=run_info)
 
 
-def options_from_args(args):
-    from vsynth.speaker.pipeline import BuildOptions
+def run_build(args) -> int:
+    # here, not at the top: --help stays free of numpy
+    from vsynth.speaker.build import BuildOptions, build_speaker
 
-    return BuildOptions(
+    options = BuildOptions(
         frames=args.frames, every=args.every, stride=args.stride, seed=args.seed,
         recalibrate=args.recalibrate,
         detector=str(Path(args.detector).resolve()) if args.detector else None,
@@ -125,40 +124,14 @@ def options_from_args(args):
                 "calibrate_tracks": args.calibrate_tracks, "quant_offset": args.quant_offset},
         coding_exclude=sorted(args.coding_exclude), learn=not args.no_learn,
         learn_grid=args.learn_grid, float16=args.float16)
-
-
-def run_build(args) -> int:
-    from vsynth.parallel import BackendError, open_backend
-    from vsynth.speaker.pipeline import Build, run_build
-    from vsynth.speaker.stages import STAGES
-
-    if not args.corpus.is_dir():
-        raise FileNotFoundError(f"{args.corpus}: no such corpus folder")
-    options = options_from_args(args)
-    if options.detector and not Path(options.detector).is_file():
-        raise FileNotFoundError(f"{options.detector}: no such face detector model")
-    build = Build(args.corpus, args.out, options)
-    try:
-        backend = open_backend(args.jobs, args.dask, args.scheduler)
-    except BackendError as e:
-        log.error("%s", e)
-        return EXIT_CONFIG
-    try:
-        log.info("building speaker %s from %d clips on %s", build.out, len(build.clips),
-                 backend.address)
-        m = run_build(build, STAGES, backend)
-    except BackendError as e:
-        log.error("%s", e)
-        return EXIT_CONFIG
-    finally:
-        backend.close()
+    m = build_speaker(args.corpus, args.out, options, args.jobs, args.dask, args.scheduler)
     for f in m["failures"]:
         log.error("%s %s: %s", f["stage"], f["clip"], f["reason"])
     for r in m["requeued"]:
         log.warning("%s %s: re-run after %d worker death(s)", r["stage"], r["clip"],
                     r["lost_workers"])
     print(json.dumps(_summary(m)))
-    log.info("speaker ready: vsynth say -s %s \"...\" -o out.mp4", build.out)
+    log.info("speaker ready: vsynth say -s %s \"...\" -o out.mp4", Path(args.out).resolve())
     return 1 if m["failures"] else 0
 
 
@@ -171,17 +144,9 @@ def _summary(m: dict) -> dict:
 
 
 def run_info(args) -> int:
-    from vsynth.errors import VsynthError
-    from vsynth.paths import MANIFEST
+    # here, not at the top: --help stays free of numpy
+    from vsynth.speaker.build import speaker_info
 
-    p = args.folder / MANIFEST
-    if not p.is_file():
-        raise FileNotFoundError(f"{p}: no such manifest (not a speaker folder)")
-    try:
-        m = json.loads(p.read_text())
-    except ValueError as e:
-        raise VsynthError(f"{p}: unreadable manifest ({e})") from None
-    m.pop("items", None)
-    json.dump(m, sys.stdout, indent=1)
+    json.dump(speaker_info(args.folder), sys.stdout, indent=1)
     print()
     return 0

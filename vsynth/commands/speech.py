@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 from vsynth.commands.options import (
     float_range,
@@ -21,7 +20,6 @@ from vsynth.commands.options import (
     output_file,
     positive_int,
 )
-from vsynth.errors import UsageError
 
 __all__ = ["register"]
 
@@ -70,25 +68,10 @@ def register(subparsers) -> None:
 
 
 def _phones(args) -> int:
-    from vsynth.speech import (
-        Aligner,
-        DurationModel,
-        load_audio,
-        text_to_phones,
-        write_textgrid,
-    )
+    # here, not at the top: --help stays free of numpy
+    from vsynth.pipelines.speech import text_phones
 
-    if not args.text.strip():
-        raise UsageError("nothing to say: the text is empty")
-    words = None
-    if args.audio:
-        al = Aligner().align(load_audio(args.audio), 16000, args.text)
-        phones, words = al.phones, al.words
-    else:
-        model = DurationModel.load(args.durations) if args.durations else None
-        phones = text_to_phones(args.text, rate=args.rate, durations=model)
-    if args.textgrid:
-        write_textgrid(args.textgrid, words or [], phones)
+    phones = text_phones(args.text, args.rate, args.durations, args.audio, args.textgrid)
     if args.json:
         print(json.dumps([[p, round(a, 4), round(b, 4)] for p, a, b in phones]))
     else:
@@ -98,62 +81,27 @@ def _phones(args) -> int:
 
 
 def _pronounce(args) -> int:
-    from vsynth.speech import Lexicon, normalise_text
+    # here, not at the top: --help stays free of numpy
+    from vsynth.pipelines.speech import pronunciations
 
-    lex = Lexicon(g2p=not args.no_g2p)
-    toks = normalise_text(" ".join(args.words))
-    lex.transcribe(toks)  # one error listing every unknown word when g2p is off
-    for t in toks:
-        mark = "" if lex.known(t) else "  (letter-to-sound)"
-        for pron in lex.pronunciations(t, stress=True):
-            print(f"{t}\t{' '.join(pron)}{mark}")
+    for token, pron, known in pronunciations(args.words, g2p=not args.no_g2p):
+        print(f"{token}\t{' '.join(pron)}{'' if known else '  (letter-to-sound)'}")
     return 0
 
 
-def _load_dir(folder: Path):
-    from vsynth.errors import SpeechError
-    from vsynth.speech import read_textgrid
-
-    files = sorted(folder.glob("*.TextGrid"))
-    if not files:
-        raise SpeechError(f"{folder}: no .TextGrid files")
-    out = []
-    for f in files:
-        tiers = read_textgrid(f)
-        if "words" not in tiers or "phones" not in tiers:
-            raise SpeechError(f"{f}: needs tiers 'words' and 'phones'")
-        fix = [[s._replace(label=s.label or "sil") for s in tiers[t]] for t in ("words", "phones")]
-        out.append((f.stem, fix[0], fix[1]))
-    return out
-
-
 def _inventory(args) -> int:
-    from vsynth.npzfile import atomic_write_bytes
-    from vsynth.speech import format_inventory, phone_inventory
+    # here, not at the top: --help stays free of numpy
+    from vsynth.pipelines.speech import inventory_file
 
-    utts = _load_dir(Path(args.folder))
-    inv = phone_inventory(p for _, _, p in utts)
-    print(format_inventory(inv, top=args.top))
-    if args.json:
-        atomic_write_bytes(args.json, json.dumps(inv, indent=1).encode())
+    print(inventory_file(args.folder, args.top, args.json))
     return 0
 
 
 def _durations(args) -> int:
-    from vsynth.speech import default_lexicon, evaluate_durations, fit_corpus
+    # here, not at the top: --help stays free of numpy
+    from vsynth.pipelines.speech import durations_file
 
-    utts = _load_dir(Path(args.folder))
-    lex = default_lexicon()
-    if args.holdout and args.holdout > 1:
-        test = [(w, p) for i, (_, w, p) in enumerate(utts) if i % args.holdout == 0]
-        train = [(w, p) for i, (_, w, p) in enumerate(utts) if i % args.holdout != 0]
-        model = fit_corpus(train, lex, ridge=args.ridge)
-        res = evaluate_durations(model, train, test, lex)
-        res.update(n_train_clips=len(train), n_test_clips=len(test))
+    res = durations_file(args.folder, args.output, args.holdout, args.ridge, args.source)
+    if res is not None:
         print(json.dumps(res))
-    model = fit_corpus([(w, p) for _, w, p in utts], lex, ridge=args.ridge)
-    model.info["source"] = args.source or Path(args.folder).resolve().name
-    model.info["n_clips"] = len(utts)
-    if args.output:
-        model.save(args.output)
     return 0

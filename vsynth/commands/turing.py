@@ -134,8 +134,8 @@ def register(subparsers) -> None:
 
 
 def _prepare(args) -> int:
-    from vsynth.evaluate.turing import clips_from_folder, make_clips, write_study
-    from vsynth.evaluate.turing.clips import folder_fps
+    # here, not at the top: --help stays free of numpy
+    from vsynth.evaluate.turing import clips_from_folder, folder_fps, make_clips, write_study
 
     if args.from_clips:
         clips = clips_from_folder(args.from_clips, modes=args.modes,
@@ -156,6 +156,7 @@ def _prepare(args) -> int:
 
 
 def _serve(args) -> int:
+    # here, not at the top: --help stays free of numpy
     from vsynth.evaluate.turing import serve
 
     try:
@@ -168,6 +169,7 @@ def _serve(args) -> int:
 
 
 def _report(args) -> int:
+    # here, not at the top: --help stays free of numpy
     from vsynth.evaluate.turing import write_report
 
     _, text, paths = write_report(args.study, args.output)
@@ -178,6 +180,7 @@ def _report(args) -> int:
 
 
 def _simulate(args) -> int:
+    # here, not at the top: --help stays free of numpy
     from vsynth.evaluate.turing import AnswerStore, load_study, simulate_viewers
 
     study = load_study(args.study)

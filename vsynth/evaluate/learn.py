@@ -21,6 +21,10 @@ The chosen learned configuration is then trained again on every training sentenc
 validation), with the chosen epochs, gain and closure, and carries the whole choice in its
 ``info`` (stored in the codebook). Test sentences never enter: callers pass only training
 sentences.
+
+Model selection is evaluation, so it lives here, beneath the pipelines: training the
+learned model into a codebook (:func:`vsynth.pipelines.codebook.learn_file`, ``vsynth
+codebook learn`` and the speaker build's learn stage) imports this module, downwards.
 """
 
 from __future__ import annotations

@@ -68,6 +68,7 @@ from vsynth.evaluate.metrics import (
     rms_pixels,
     rms_points,
 )
+from vsynth.fit import load_track
 from vsynth.model import FaceModel
 from vsynth.speech import phones_from_textgrid, read_textgrid
 from vsynth.synth import FALLBACK_MODE, Synthesiser, SynthesisOptions
@@ -76,6 +77,7 @@ from vsynth.synth.learned import LearnedModel
 from vsynth.synth.lips import lip_gap
 
 __all__ = ["EvalSentence", "Setting", "read_params", "load_sentences", "default_settings",
+           "Sweep",
            "Evaluator", "METRICS", "MOUTH_PAD", "TIE", "best_setting"]
 
 log = logging.getLogger(__name__)
@@ -148,8 +150,7 @@ def read_params(path: str | os.PathLike, model_id: str | None = None,
         plain = "__header__" not in z.files and "header" not in z.files
         if plain and "params" in z.files:
             return np.asarray(z["params"], np.float32)
-    from vsynth.fit.trackfile import load_track  # the tracker's own format
-    tr = load_track(path, model_id)
+    tr = load_track(path, model_id)  # else the tracker's own format
     P = np.array(tr.params, np.float32)
     lost = ~np.asarray(tr.converged, bool)
     if lost.mean() > max_lost:
@@ -199,7 +200,6 @@ def load_sentences(track_dir, align_dir, names: Sequence[str] | None = None,
 
 def _track_source(path) -> str:
     """The video a vsynth track file was made from ("" for other files)."""
-    from vsynth.fit.trackfile import load_track
     try:
         return load_track(path).source
     except VsynthError:
@@ -228,6 +228,34 @@ def default_settings(ns: Sequence[int] = range(1, 11), modes: Sequence[str] = MO
                 o = replace(base, mode=mode, n_best=int(n), context=int(c))
                 out.append(Setting(f"{mode}_C{c}_n{n}", "synth", o, c in pixel_contexts))
     return out
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """The unit-selection settings an evaluation sweeps (and chooses from on validation).
+
+    Attributes
+    ----------
+    ns, modes, contexts, context_ns
+        As :func:`default_settings`.
+    base : SynthesisOptions
+        The options every setting starts from.
+    on_test : bool
+        Also measure the whole sweep on the test sentences, as a diagnostic (the paper's
+        Figs. 3 and 4); nothing is chosen from it.
+    """
+
+    ns: Sequence[int] = range(1, 11)
+    modes: Sequence[str] = MODES
+    contexts: Sequence[int] = (0, 1, 2)
+    context_ns: Sequence[int] | None = None
+    base: SynthesisOptions = SynthesisOptions()
+    on_test: bool = True
+
+    def settings(self) -> list[Setting]:
+        """:func:`default_settings` of the sweep, with pixel errors at C = 1."""
+        return default_settings(self.ns, self.modes, self.contexts, pixel_contexts=(1,),
+                                base=self.base, context_ns=self.context_ns)
 
 
 def _landmarks(model: FaceModel, P: np.ndarray) -> np.ndarray:

@@ -8,11 +8,13 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from vsynth.evaluate.protocol import TIE
 from vsynth.npzfile import atomic_path, atomic_write_bytes
 from vsynth.synth.learned import LearnedConfig
+from vsynth.video import write_video
 
 __all__ = ["targets", "TARGETS", "write_json", "plot_correlation", "plot_rms", "plot_lips",
            "plot_learned_validation", "write_report", "side_by_side", "baseline_ratios",
@@ -451,9 +453,6 @@ def plot_learned_validation(rows: list[dict], path, criterion: str = "corr_mouth
 def side_by_side(path, model, real: np.ndarray, synth: np.ndarray, fps: float = 25.0,
                  size: tuple[int, int] | None = None, label: bool = True) -> Path:
     """An MP4 of the real track rendered through the model beside the synthetic track."""
-    import cv2
-
-    from vsynth.video import write_video
     size = tuple(size or model.settings.get("image_size", (288, 360)))
 
     def frames():

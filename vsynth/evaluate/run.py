@@ -17,7 +17,7 @@ import logging
 import statistics
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,9 +29,9 @@ from vsynth.evaluate.learn import CRITERION, DEFAULT_GRID, choose, train_final
 from vsynth.evaluate.protocol import (
     Evaluator,
     Setting,
+    Sweep,
     _landmarks,
     background_frame,
-    default_settings,
 )
 from vsynth.evaluate.report import (
     _nan,
@@ -47,9 +47,10 @@ from vsynth.evaluate.report import (
 )
 from vsynth.evaluate.sheet import contact_sheet, write_png
 from vsynth.synth import Synthesiser, SynthesisOptions
+from vsynth.video import read_frames
 
-__all__ = ["evaluate_corpus", "diagnostics", "rewrite_report", "leave_one_out", "CRITERION",
-           "time_synthesis"]
+__all__ = ["evaluate_corpus", "ReportOptions", "diagnostics", "rewrite_report",
+           "leave_one_out", "CRITERION", "time_synthesis"]
 
 log = logging.getLogger(__name__)
 
@@ -102,12 +103,28 @@ def _progress(name: str) -> Callable:
     return report
 
 
-def evaluate_corpus(model, train, test, out_dir, ns: Sequence[int] = range(1, 11),
-                    modes: Sequence[str] = MODES, contexts: Sequence[int] = (0, 1, 2),
-                    pixel_every: int = 10, base: SynthesisOptions | None = None,
-                    grid=DEFAULT_GRID, test_sweep: bool = True, sheets: int = 3,
-                    video: str | None = None, notes: str = "",
-                    context_ns: Sequence[int] | None = None) -> dict:
+@dataclass(frozen=True)
+class ReportOptions:
+    """What :func:`evaluate_corpus` shows beside the numbers.
+
+    Attributes
+    ----------
+    sheets : int
+        Contact sheets of this many test sentences (with their recorded video where the
+        sentence knows its ``source``).
+    video : str, optional
+        The test sentence of the side-by-side video (default: the first).
+    notes : str
+        A paragraph for the top of ``report.md``.
+    """
+
+    sheets: int = 3
+    video: str | None = None
+    notes: str = ""
+
+
+def evaluate_corpus(model, train, test, out_dir, sweep: Sweep = Sweep(), grid=DEFAULT_GRID,
+                    pixel_every: int = 10, report: ReportOptions = ReportOptions()) -> dict:
     """Choose on validation, measure on ``test``, write the outputs; return the bench line.
 
     Parameters
@@ -116,34 +133,28 @@ def evaluate_corpus(model, train, test, out_dir, ns: Sequence[int] = range(1, 11
     train, test : list of EvalSentence
         Disjoint (checked).
     out_dir : path
-    ns, modes, contexts, context_ns
-        The unit-selection sweep (chosen from on validation).
+    sweep : Sweep
+        The unit-selection settings (chosen from on validation).
     grid : sequence of LearnedConfig
         The learned settings searched on validation.
-    test_sweep : bool
-        Also measure the whole sweep on the test, as a diagnostic (the paper's Figs. 3
-        and 4); nothing is chosen from it.
-    sheets : int
-        Contact sheets of this many test sentences (with their recorded video where the
-        sentence knows its ``source``).
-    video : str, optional
-        The test sentence of the side-by-side video (default: the first).
+    pixel_every : int
+        Pixel errors on every this many-th frame (0: none).
+    report : ReportOptions
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    base = base or SynthesisOptions()
-    sweep = default_settings(ns, modes, contexts, pixel_contexts=(1,), base=base,
-                             context_ns=context_ns)
-    baselines = [s for s in sweep if s.label.startswith("baseline_")]
+    base = sweep.base
+    swept = sweep.settings()
+    baselines = [s for s in swept if s.label.startswith("baseline_")]
     t0 = time.process_time()
-    choice, _ = choose(model, train, grid, sweep, fps=25.0)
+    choice, _ = choose(model, train, grid, swept, fps=25.0)
     ev = Evaluator(model, train, test, pixel_every)
     learned = train_final(model, train, choice, ev.cb.phone_map)
     log.info("chosen on validation and trained in %.0f s CPU", time.process_time() - t0)
     chosen_us = Setting.from_description(choice.unit_selection)
     chosen = [chosen_us, Setting("learned", "learned", base, learned=learned)]
-    rest = [s for s in sweep if s.label not in {c.label for c in chosen} and
-            not s.label.startswith("baseline_")] if test_sweep else []
+    rest = [s for s in swept if s.label not in {c.label for c in chosen} and
+            not s.label.startswith("baseline_")] if sweep.on_test else []
     settings = baselines + chosen + rest + diagnostics(base)
     res = ev.run(settings, _progress("heldout"))
     timing = {"learned": time_synthesis(ev, chosen[1]),
@@ -157,8 +168,8 @@ def evaluate_corpus(model, train, test, out_dir, ns: Sequence[int] = range(1, 11
                   "heldout": res, "default": default, "timing": timing, "line": line,
                   "targets": targets(line)}
     everything["repeatability"] = _repeatability(ev, train, chosen)
-    everything["sheets"] = _sheets(ev, out, chosen, sheets)
-    sent = next((s for s in test if s.name == video), test[0])
+    everything["sheets"] = _sheets(ev, out, chosen, report.sheets)
+    sent = next((s for s in test if s.name == report.video), test[0])
     syn = ev.synthetic_track(chosen[1] if default == "learned" else chosen_us, sent)
     side_by_side(out / f"side_by_side_{sent.name}.mp4", model, sent.params, syn, ev.cb.fps)
     everything["video"] = str(out / f"side_by_side_{sent.name}.mp4")
@@ -167,7 +178,7 @@ def evaluate_corpus(model, train, test, out_dir, ns: Sequence[int] = range(1, 11
         ev.cb.learned = {"header": lm_header, "arrays": lm_arrays}
         ev.cb.save(out / "codebook_learned.npz")
     write_json(out / "results.json", everything)
-    _write_outputs(out, everything, notes)
+    _write_outputs(out, everything, report.notes)
     return line
 
 
@@ -186,7 +197,6 @@ def _repeatability(ev: Evaluator, train, chosen: list[Setting]) -> dict:
 def _sheets(ev: Evaluator, out: Path, chosen: list[Setting], k: int) -> list[str]:
     """Contact sheets of ``k`` test sentences (evenly spaced): learned, then unit selection
     in each driving mode at the chosen n and C."""
-    from vsynth.video import read_frames
     us = chosen[0].options
     rows = [chosen[1]] + [Setting(f"{m}_C{us.context}_n{us.n_best}", "synth",
                                   replace(us, mode=m)) for m in MODES]

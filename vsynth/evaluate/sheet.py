@@ -13,8 +13,10 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 
+import cv2
 import numpy as np
 
+from vsynth.npzfile import atomic_write_bytes
 from vsynth.synth.features import frame_phones
 from vsynth.synth.lips import bilabial_spans, lip_gap
 
@@ -54,8 +56,9 @@ def _box(centre: np.ndarray, width: float, shape: tuple[int, int], aspect: float
 
 def contact_sheet(model, video_frames: np.ndarray | None, tracks: dict[str, np.ndarray],
                   phones, fps: float, mouth_index: Sequence[int], title: str = "",
-                  frames: Sequence[int] | None = None, scale: int = 3) -> np.ndarray:
-    """One sentence's sheet.
+                  scale: int = 3) -> np.ndarray:
+    """One sentence's sheet: the frames of :func:`mouth_frames` (a 68-point model; else six
+    evenly spaced frames).
 
     Parameters
     ----------
@@ -68,9 +71,6 @@ def contact_sheet(model, video_frames: np.ndarray | None, tracks: dict[str, np.n
     phones : sequence of (label, start_s, end_s)
     mouth_index : sequence of int
         The mouth's landmark indices.
-    frames : sequence of int, optional
-        Frames to show (default :func:`mouth_frames` for a 68-point model, else six evenly
-        spaced).
     scale : int
         Crops are enlarged this many times.
 
@@ -78,14 +78,12 @@ def contact_sheet(model, video_frames: np.ndarray | None, tracks: dict[str, np.n
     -------
     image : ndarray, shape (H, W, 3) uint8 BGR
     """
-    import cv2
-
     names = list(tracks)
     real = tracks[names[0]]
     lms = {k: np.stack([model.landmarks(p) for p in v]) for k, v in tracks.items()}
-    if frames is None and model.shape.n_points == 68:
+    if model.shape.n_points == 68:
         frames = mouth_frames(lip_gap(lms[names[0]]), phones, fps)
-    elif frames is None:  # no lips to find closures by: evenly spaced frames
+    else:  # no lips to find closures by: evenly spaced frames
         frames = list(np.linspace(0, len(real) - 1, 6).round().astype(int))
     size = tuple(model.settings.get("image_size", (288, 360)))
     if video_frames is not None:
@@ -130,9 +128,6 @@ def contact_sheet(model, video_frames: np.ndarray | None, tracks: dict[str, np.n
 
 def write_png(path: str | os.PathLike, image: np.ndarray) -> None:
     """Write a BGR image as PNG, atomically."""
-    import cv2
-
-    from vsynth.npzfile import atomic_write_bytes
     ok, buf = cv2.imencode(".png", image)
     if not ok:
         raise ValueError(f"{path}: PNG encoding failed")

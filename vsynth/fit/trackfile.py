@@ -54,6 +54,17 @@ class Track:
                              f"landmarks {self.landmarks.shape}, residual "
                              f"{self.residual.shape}, converged {self.converged.shape}")
 
+    @classmethod
+    def from_steps(cls, steps, fps: float, model_id: str, source: str = "",
+                   algorithm: str = "") -> Track:
+        """The track of :meth:`vsynth.fit.Tracker.track`'s steps (one a frame); ``info``
+        records where each frame's fit started (``starts``)."""
+        res = [s.result for s in steps]
+        return cls(params=[r.params for r in res], landmarks=[r.landmarks for r in res],
+                   residual=[r.residual for r in res], converged=[r.converged for r in res],
+                   fps=fps, model_id=model_id, source=source, algorithm=algorithm,
+                   info={"starts": [s.start for s in steps]})
+
     @property
     def n_frames(self) -> int:
         return len(self.params)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -14,13 +15,33 @@ from vsynth.model.combined import fit_combined_model
 from vsynth.model.face import N_PHOTO, N_POSE, FaceModel
 from vsynth.model.shape import fit_shape_model
 
-__all__ = ["build_face_model", "DEFAULT_REFERENCE_PIXELS"]
+__all__ = ["build_face_model", "Components", "DEFAULT_REFERENCE_PIXELS"]
 
 log = logging.getLogger(__name__)
 
 #: Texture pixels of a model's reference frame unless asked otherwise: about the GRID s1
 #: face at 360x288 (100 px across), enough for its mouth and small enough to track in 3 ms.
 DEFAULT_REFERENCE_PIXELS = 10_000
+
+
+@dataclass(frozen=True)
+class Components:
+    """How many principal components each of a model's PCAs keeps.
+
+    Attributes
+    ----------
+    shape_variance, appearance_variance, combined_variance : float
+        Share of variance kept.
+    n_shape, n_appearance, n_combined : int, optional
+        A number of components instead (overrides the share).
+    """
+
+    shape_variance: float = 0.98
+    appearance_variance: float = 0.98
+    combined_variance: float = 0.98
+    n_shape: int | None = None
+    n_appearance: int | None = None
+    n_combined: int | None = None
 
 
 def frame_scales(smodel, shapes: np.ndarray) -> np.ndarray:
@@ -51,11 +72,8 @@ def _mesh_area(shape: np.ndarray, triangles: np.ndarray) -> float:
                               - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0])).sum())
 
 
-def build_face_model(images, shapes: np.ndarray, shape_variance: float = 0.98,
-                     appearance_variance: float = 0.98, combined_variance: float = 0.98,
-                     n_shape: int | None = None, n_appearance: int | None = None,
-                     n_combined: int | None = None, margin: int = 2,
-                     reference_pixels: int | None = DEFAULT_REFERENCE_PIXELS,
+def build_face_model(images, shapes: np.ndarray, components: Components = Components(),
+                     margin: int = 2, reference_pixels: int | None = DEFAULT_REFERENCE_PIXELS,
                      settings: dict | None = None) -> FaceModel:
     """Build shape, appearance and combined models from labelled images.
 
@@ -64,8 +82,8 @@ def build_face_model(images, shapes: np.ndarray, shape_variance: float = 0.98,
     images : sequence of ndarray, each (H, W, 3) uint8 BGR
     shapes : ndarray, shape (n_images, n_points, 2)
         The landmarks of each image (any markup; every image the same).
-    shape_variance, appearance_variance, combined_variance : float
-        Share of variance each PCA keeps (ignored where ``n_*`` is given).
+    components : Components
+        Share of variance, or number of components, each PCA keeps.
     margin : int
         Pixels of reference frame around the mean shape.
     reference_pixels : int, optional
@@ -85,7 +103,8 @@ def build_face_model(images, shapes: np.ndarray, shape_variance: float = 0.98,
         raise ValueError(f"{len(images)} images but {len(shapes)} shapes")
     if len(shapes) < 3:
         raise ValueError("a model needs at least 3 labelled images")
-    smodel = fit_shape_model(shapes, shape_variance, n_shape)
+    k = components
+    smodel = fit_shape_model(shapes, k.shape_variance, k.n_shape)
     triangles = triangulate(smodel.mean)
     if reference_pixels is not None:
         if reference_pixels < 500:
@@ -99,7 +118,7 @@ def build_face_model(images, shapes: np.ndarray, shape_variance: float = 0.98,
     frame = ReferenceFrame(ref_shape, triangles, (h, w), interpolation=cv2.INTER_CUBIC)
     textures = np.stack([frame.sample(ImagePyramid(im), s)
                          for im, s in zip(images, shapes, strict=True)])
-    amodel = fit_appearance_model(frame, textures, appearance_variance, n_appearance)
+    amodel = fit_appearance_model(frame, textures, k.appearance_variance, k.n_appearance)
     # The model frame is the reference frame: the mean shape sits where the texture does.
     smodel = smodel.translated(offset)
     proj = [smodel.project(s) for s in shapes]
@@ -109,11 +128,12 @@ def build_face_model(images, shapes: np.ndarray, shape_variance: float = 0.98,
     ba = np.stack([p[0] for p in ba_photo]).astype(np.float64)
     photo = np.stack([p[1] for p in ba_photo])
     cmodel = fit_combined_model(bs, ba, smodel.pca.variances, amodel.pca.variances,
-                                combined_variance, n_combined)
+                                k.combined_variance, k.n_combined)
     st = dict(settings or {})
     st.update({"n_images": len(shapes), "n_points": int(shapes.shape[1]),
-               "shape_variance": shape_variance, "appearance_variance": appearance_variance,
-               "combined_variance": combined_variance, "reference_pixels": reference_pixels,
+               "shape_variance": k.shape_variance,
+               "appearance_variance": k.appearance_variance,
+               "combined_variance": k.combined_variance, "reference_pixels": reference_pixels,
                "image_size": [int(images[0].shape[0]), int(images[0].shape[1])],
                "mean_pose": poses.mean(0).tolist(), "mean_photometric": photo.mean(0).tolist(),
                "layout": {"pose": N_POSE, "photometric": N_PHOTO}})

@@ -14,6 +14,7 @@ own (the variance of the Laplacian of luma inside the detail region, ratio neare
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -28,7 +29,7 @@ from vsynth.model.appearance import (
 from vsynth.model.combined import fit_combined_model
 from vsynth.model.face import FaceModel
 
-__all__ = ["refine_model", "detail_region"]
+__all__ = ["refine_model", "DetailOptions", "detail_region"]
 
 log = logging.getLogger(__name__)
 
@@ -73,10 +74,33 @@ def _sharpness(model: FaceModel, lumas: np.ndarray, region: np.ndarray) -> np.nd
     return np.array(out)
 
 
+@dataclass(frozen=True)
+class DetailOptions:
+    """The detail bank :func:`refine_model` builds, and how its ``k`` is chosen.
+
+    Attributes
+    ----------
+    n_exemplars : int
+        Frames in the bank (drawn at random, ``seed``, from the fit's frames).
+    n_key : int
+        Appearance parameters compared to find a texture's nearest exemplars.
+    ks : tuple of int
+        Candidate numbers of exemplars averaged per texture.
+    validation_every : int
+        Every this many-th clip (sorted by name) is held out of the fit to choose ``k``.
+    seed : int
+    """
+
+    n_exemplars: int = 1000
+    n_key: int = 30
+    ks: tuple[int, ...] = (1, 2, 3, 5)
+    validation_every: int = 7
+    seed: int = 0
+
+
 def refine_model(model: FaceModel, images, landmarks: np.ndarray, groups, *,
                  n_appearance: int | None = None, combined_variance: float = 0.98,
-                 n_exemplars: int = 1000, n_key: int = 30, ks=(1, 2, 3, 5),
-                 validation_every: int = 7, seed: int = 0) -> tuple[FaceModel, dict]:
+                 detail: DetailOptions = DetailOptions()) -> tuple[FaceModel, dict]:
     """Re-fit the appearance and combined models on tracked frames and add a detail bank.
 
     Parameters
@@ -87,12 +111,13 @@ def refine_model(model: FaceModel, images, landmarks: np.ndarray, groups, *,
     landmarks : ndarray, shape (n_frames, n_points, 2)
         The tracked landmarks of each image.
     groups : sequence of str
-        The clip of each frame: every ``validation_every``-th clip (sorted by name) is held
-        out of the fit and used only to choose the detail's ``k``.
+        The clip of each frame: every ``detail.validation_every``-th clip (sorted by name)
+        is held out of the fit and used only to choose the detail's ``k``.
     n_appearance : int, optional
         Appearance components; default as many as ``model`` has.
-    n_exemplars, n_key, ks
-        Detail bank size, appearance parameters compared, candidate ``k``.
+    combined_variance : float
+        Share of variance the combined model keeps.
+    detail : DetailOptions
 
     Returns
     -------
@@ -106,8 +131,9 @@ def refine_model(model: FaceModel, images, landmarks: np.ndarray, groups, *,
     groups = np.asarray(groups)
     if not len(images) == len(landmarks) == len(groups):
         raise ValueError("images, landmarks and groups differ in length")
+    o = detail
     names = sorted(set(groups.tolist()))
-    every = max(2, min(validation_every, len(names)))    # a few clips: still hold one out
+    every = max(2, min(o.validation_every, len(names)))    # a few clips: still hold one out
     held = set(names[every - 1::every]) if len(names) > 1 else set()
     val = np.isin(groups, list(held))
     if val.all() or (~val).sum() < 10:
@@ -129,13 +155,13 @@ def refine_model(model: FaceModel, images, landmarks: np.ndarray, groups, *,
     luma = ((gn - recon).reshape(len(gn), -1, app.channels) @ _GREY).astype(np.float32)
     trial = FaceModel(model.shape, app, comb, dict(model.settings))
     region, weights = detail_region(trial)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(o.seed)
     train = np.flatnonzero(~val)
-    ex = np.sort(rng.choice(train, min(n_exemplars, len(train)), replace=False))
+    ex = np.sort(rng.choice(train, min(o.n_exemplars, len(train)), replace=False))
     res = luma[ex][:, region]
     scale = float(np.percentile(np.abs(res), 99.9)) / 127.0 or 1.0
     q = np.clip(np.round(res / scale), -127, 127).astype(np.int8)
-    keys = ba[ex, :n_key].astype(np.float32)
+    keys = ba[ex, :o.n_key].astype(np.float32)
     report = {"frames": int(len(train)), "validation_frames": int(val.sum()),
               "clips": len(names) - len(held), "validation_clips": len(held),
               "clip_names": [n for n in names if n not in held],
@@ -146,20 +172,20 @@ def refine_model(model: FaceModel, images, landmarks: np.ndarray, groups, *,
         rl = (recon[val].reshape(val.sum(), -1, app.channels) @ _GREY)
         own = _sharpness(trial, gl, region)
         ratios = {}
-        for k in ks:
+        for k in o.ks:
             bank = DetailBank(keys, q, scale, region, weights, int(k))
             with_detail = rl.copy()
             for i, b in enumerate(ba[val]):
                 with_detail[i, region] += bank.detail(b)
             ratios[int(k)] = float(np.median(_sharpness(trial, with_detail, region) / own))
         ratios[0] = float(np.median(_sharpness(trial, rl, region) / own))
-        k_best = min(ks, key=lambda k: abs(np.log(ratios[int(k)])))
+        k_best = min(o.ks, key=lambda k: abs(np.log(ratios[int(k)])))
         report["validation_sharpness_ratio"] = ratios
     else:
-        k_best = ks[len(ks) // 2]
+        k_best = o.ks[len(o.ks) // 2]
     report["k"] = int(k_best)
-    detail = DetailBank(keys, q, scale, region, weights, int(k_best))
-    app = AppearanceModel(frame, app.pca, app.channels, detail)
+    bank = DetailBank(keys, q, scale, region, weights, int(k_best))
+    app = AppearanceModel(frame, app.pca, app.channels, bank)
     settings = dict(model.settings)
     settings.update({"refined": report, "refined_from": model.model_id})
     refined = FaceModel(model.shape, app, comb, settings)

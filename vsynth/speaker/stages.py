@@ -17,6 +17,7 @@ from pathlib import Path
 from vsynth.speaker import tasks
 from vsynth.speaker.hashing import file_sha256, job_key
 from vsynth.speaker.pipeline import Build, Job, Stage
+from vsynth.speech.batch import find_clips
 
 __all__ = ["STAGES"]
 
@@ -158,8 +159,6 @@ def finish_track(b: Build, stage: str = "track") -> dict:
 
 
 def plan_align(b: Build) -> list[Job]:
-    from vsynth.speech.batch import find_clips
-
     words = {c.name: c.align for c in find_clips(b.corpus)}
     b.alignments.mkdir(parents=True, exist_ok=True)
     _drop_orphans(b.alignments, ".TextGrid", {c.name for c in b.clips})

@@ -1,4 +1,4 @@
-"""What a worker runs for each stage of a speaker build: the CLI commands' own functions.
+"""What a worker runs for each stage of a speaker build: the commands' own pipelines.
 
 Every function here takes plain values (paths as strings, numbers) and returns a small dict
 that says what it made; a failure caused by the data (a corrupt clip, too few faces) is
@@ -12,12 +12,21 @@ from __future__ import annotations
 import functools
 import logging
 import os
+import shutil
 from pathlib import Path
 
+from vsynth.calibrate import label_videos
+from vsynth.codebook import load_codebook
 from vsynth.errors import VsynthError
+from vsynth.fit import load_track
+from vsynth.model import Components, load_model
 from vsynth.npzfile import atomic_path
+from vsynth.pipelines.codebook import MIN_LEARN_SENTENCES, build_file, learn_file
 from vsynth.pipelines.coding import CodingOptions, fit_file
+from vsynth.pipelines.model import RefineOptions, build_from_folder, refine_file
+from vsynth.pipelines.track import TrackerSetup, track_clip
 from vsynth.speaker.hashing import file_sha256, npz_content_id
+from vsynth.speech.batch import Clip, align_clip
 
 __all__ = ["calibrate", "build_model", "refine_model", "track", "align", "build_codebook",
            "learn_codebook", "fit_coding"]
@@ -42,8 +51,6 @@ def calibrate(videos: list[str], folder: str, frames: int, stride: int, seed: in
 
     ``label_videos`` keeps an existing ``.pts``; ``edited`` (name -> hash of the original
     proposal) says which of them were corrected by hand, so they stay known as edited."""
-    from vsynth.calibrate import label_videos
-
     names = label_videos(videos, folder, frames, stride, seed)
     proposals = {n: file_sha256(Path(folder) / f"{n}.pts") for n in names}
     return {"frames": len(names), "proposals": {**proposals, **edited}}
@@ -51,38 +58,26 @@ def calibrate(videos: list[str], folder: str, frames: int, stride: int, seed: in
 
 @_data_errors_returned
 def build_model(folder: str, out: str, detector: str | None, options: dict) -> dict:
-    """Build the face model from the labelled folder (``vsynth model build``)."""
-    from vsynth.commands.model import build_from_folder
-    from vsynth.model import load_model
-
-    build_from_folder(Path(folder), Path(out), detector=detector, **options)
+    """Build the face model from the labelled folder (``vsynth model build``); ``options``
+    are :class:`~vsynth.model.Components` fields."""
+    build_from_folder(folder, out, Components(**options), detector=detector)
     return {"model_id": load_model(out).model_id}
 
 
 @_data_errors_returned
 def refine_model(model: str, corpus: str, tracks: str, labelled: str, out: str,
                  detector: str | None, options: dict) -> dict:
-    """Refine the model on its tracked frames, add the detail bank (``vsynth model refine``)."""
-    from vsynth.commands.model import refine_file
-
-    return {"model_id": refine_file(model, corpus, tracks, labelled, out, detector=detector,
-                                    **options).model_id}
-
-
-_TRACKER: dict = {}
+    """Refine the model on its tracked frames, add the detail bank (``vsynth model refine``);
+    ``options`` are :class:`~vsynth.pipelines.model.RefineOptions` fields."""
+    return {"model_id": refine_file(model, corpus, tracks, labelled, out,
+                                    RefineOptions(**options), detector).model_id}
 
 
 def track(video: str, out: str, model: str, model_id: str, detector: str | None,
           algorithm: str | None, min_frames: int) -> dict:
-    """Track one clip (``vsynth track``); the tracker is set up once per worker and model."""
-    from vsynth.commands import track as cmd
-    from vsynth.fit import load_track
-
-    setup = (model, model_id, detector, algorithm)
-    if _TRACKER.get("setup") != setup:
-        cmd._init_worker(model, detector, algorithm)
-        _TRACKER["setup"] = setup
-    r = cmd.track_clip(video, out, None, min_frames)
+    """Track one clip (``vsynth track``) with the worker's tracker for this model."""
+    r = track_clip(TrackerSetup(model, model_id, detector, algorithm), video, out, None,
+                   min_frames)
     fps = None if r["error"] else load_track(out).fps
     return {"error": r["error"], "frames": r["frames"], "lost": len(r["lost"]), "fps": fps}
 
@@ -90,8 +85,6 @@ def track(video: str, out: str, model: str, model_id: str, detector: str | None,
 def align(name: str, media: str, align_file: str | None, out_dir: str,
           constrain: bool) -> dict:
     """Force-align one clip to phones (``vsynth align``)."""
-    from vsynth.speech.batch import Clip, align_clip
-
     r = align_clip(Clip(name, Path(media), Path(align_file) if align_file else None), out_dir,
                    constrain)
     return {"error": r.error, "phones": len(r.phones)}
@@ -101,8 +94,6 @@ def align(name: str, media: str, align_file: str | None, out_dir: str,
 def build_codebook(tracks: str, alignments: str, model: str, out: str, max_lost: float,
                    nu: float | None, float16: bool) -> dict:
     """Build the codebook from the tracks and alignments (``vsynth codebook build``)."""
-    from vsynth.commands.codebook import build_file
-
     cb, skipped = build_file(tracks, alignments, model, out, max_lost, nu, float16)
     return {"codebook_id": npz_content_id(out), "sentences": cb.n_sentences,
             "units": cb.n_units, "fps": cb.fps, "names": list(cb.names), "skipped": skipped}
@@ -113,11 +104,6 @@ def learn_codebook(codebook: str, model: str, out: str, learn: bool, grid: str,
                    float16: bool) -> dict:
     """The speaker's codebook: with the learned synthesis model (``vsynth codebook learn``)
     when asked and there are sentences enough, else the built codebook as it is."""
-    import shutil
-
-    from vsynth.codebook import load_codebook
-    from vsynth.commands.codebook import MIN_LEARN_SENTENCES, learn_file
-
     n = load_codebook(codebook).n_sentences
     if learn and n >= MIN_LEARN_SENTENCES:
         learned = learn_file(codebook, model, out, grid, float16)

@@ -22,7 +22,7 @@ import numpy as np
 from vsynth.errors import SpeechError
 from vsynth.speech.audio import to_int16
 from vsynth.speech.lexicon import Lexicon, default_lexicon
-from vsynth.speech.phones import normalise_phone
+from vsynth.speech.phones import VOWELS, normalise_phone
 from vsynth.speech.segments import Segment
 from vsynth.speech.text import normalise_text
 
@@ -419,8 +419,6 @@ def _trim_edge_stops(words: list[Segment], phones: list[Segment], cap: float
 
 def _split_span(pron: list[str], f0: int, f1: int) -> list[tuple[str, int, int]]:
     """Share frames ``f0..f1`` among the phones, vowels weighted 2, consonants 1."""
-    from vsynth.speech.phones import VOWELS
-
     w = np.array([2.0 if p in VOWELS else 1.0 for p in pron])
     n = len(pron)
     edges = f0 + np.round(np.concatenate([[0], np.cumsum(w)]) / w.sum() * (f1 - f0))

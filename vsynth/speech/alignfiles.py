@@ -19,6 +19,7 @@ from pathlib import Path
 
 from vsynth.errors import SpeechError, missing_file
 from vsynth.npzfile import atomic_write_bytes
+from vsynth.speech.phones import normalise_phone
 from vsynth.speech.segments import Segment, check_segments
 
 __all__ = [
@@ -311,8 +312,6 @@ def phones_from_textgrid(path: str | os.PathLike, tier: str | None = None) -> li
     SpeechError
         If there is no such tier or a label is not a phone.
     """
-    from vsynth.speech.phones import normalise_phone
-
     tiers = read_textgrid(path)
     if tier is None:
         names = {n.lower(): n for n in tiers}

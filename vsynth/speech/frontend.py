@@ -13,8 +13,12 @@ import re
 from pathlib import Path
 
 from vsynth.errors import SpeechError
+from vsynth.speech.align import align_audio
+from vsynth.speech.alignfiles import phones_from_textgrid, read_align, read_lab
+from vsynth.speech.audio import load_audio
 from vsynth.speech.duration import DurationModel, contexts_for_words, default_durations
 from vsynth.speech.lexicon import Lexicon, default_lexicon
+from vsynth.speech.phones import normalise_phone
 from vsynth.speech.segments import Segment
 from vsynth.speech.text import normalise_text
 
@@ -109,9 +113,6 @@ def timed_phones(source: str | os.PathLike, transcript: str | None = None,
     SpeechError
         If no transcript can be found for audio, or the file cannot be used.
     """
-    from vsynth.speech.alignfiles import phones_from_textgrid, read_align, read_lab
-    from vsynth.speech.phones import normalise_phone
-
     path = Path(source)
     suffix = path.suffix.lower()
     if suffix == ".textgrid":
@@ -131,7 +132,4 @@ def timed_phones(source: str | os.PathLike, transcript: str | None = None,
                 transcript = " ".join(s.label for s in read_align(cand))
     if transcript is None:
         raise SpeechError(f"{path}: give a transcript to align this recording to")
-    from vsynth.speech.align import align_audio
-    from vsynth.speech.audio import load_audio
-
     return align_audio(load_audio(path), 16000, transcript)

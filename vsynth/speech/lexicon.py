@@ -20,6 +20,7 @@ import threading
 from collections.abc import Iterable
 
 from vsynth.errors import SpeechError
+from vsynth.speech.g2p import default_g2p
 from vsynth.speech.phones import normalise_phone
 
 __all__ = ["Lexicon", "default_lexicon", "pronounce", "LETTER_NAMES"]
@@ -116,9 +117,7 @@ class Lexicon:
         if not self.g2p:
             raise SpeechError(f"word not in the dictionary: {word!r}")
         if word not in self._guessed:
-            if self._g2p_model is None:
-                from vsynth.speech.g2p import default_g2p
-
+            if self._g2p_model is None:  # loaded on the first word not in the dictionary
                 self._g2p_model = default_g2p()
             letters = re.sub(r"[^a-z]", "", word)
             if not letters:

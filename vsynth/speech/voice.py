@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from vsynth.errors import SpeechError
+from vsynth.speech.align import SAMPLE_RATE, align_audio
 from vsynth.speech.segments import Segment
 
 __all__ = ["Speech", "Voice", "ESpeakVoice", "PiperVoiceFile", "VoiceError", "NoVoiceError",
@@ -422,8 +423,6 @@ class PiperVoiceFile(Voice):
 
     def synthesise(self, text: str, rate: float = 1.0) -> Speech:
         from scipy.signal import resample_poly
-
-        from vsynth.speech.align import SAMPLE_RATE, align_audio
 
         sayable, dropped = _check_text(text, rate)
         gap = np.zeros(int(self.sentence_pause * self.sample_rate), np.float32)

@@ -8,6 +8,7 @@ import numpy as np
 from scipy.interpolate import make_smoothing_spline
 
 from vsynth.codebook import Codebook, frame_times
+from vsynth.synth.options import SynthesisOptions
 from vsynth.synth.select import Selection
 
 __all__ = ["concatenate_units", "smooth", "n_frames_for", "sentence_means", "pooled_mean",
@@ -70,24 +71,25 @@ def pose_mean(cb: Codebook, mode: str, pose: np.ndarray, exclude=frozenset(),
     return ym + ((pose_features(pose) - mu) / sd) @ coef
 
 
-def concatenate_units(cb: Codebook, mode: str, phones: Sequence[tuple[str, float, float]],
-                      selections: Sequence[Selection], fps: float, centre: bool = False,
-                      exclude=frozenset(), overlap: float = 0.0,
-                      offset: np.ndarray | None = None) -> np.ndarray:
-    """Blend each phone's units over its frames and lay the phones end to end.
+def concatenate_units(cb: Codebook, phones: Sequence[tuple[str, float, float]],
+                      selections: Sequence[Selection], fps: float, options: SynthesisOptions,
+                      exclude=frozenset(), offset: np.ndarray | None = None) -> np.ndarray:
+    """Blend each phone's units over its frames and lay the phones end to end, at ``fps``
+    frames a second, in the driving mode, centring and cross-fade of ``options`` (its
+    ``mode`` a codebook mode, see :data:`vsynth.codebook.MODES`).
 
     Each target frame time ``t`` in phone ``[T0, T1)`` maps linearly into each selected
     unit ``[a, b]`` (``a + (t - T0) / (T1 - T0) · (b - a)``), i.e. the unit is time-warped
     to the target duration; the units' Hermite trajectories are read there and blended
     with the selection's weights.
 
-    With ``centre``, each unit is read relative to its source sentence's mean and the
+    With ``options.centre``, each unit is read relative to its source sentence's mean and the
     result is offset by ``offset`` (default: the pooled mean of the sentences not
     excluded; see :func:`pose_mean` for one that follows the head pose): the per-take
     offsets of head pose and jaw outline that no phone predicts then do not jump at the
     joins between units from different sentences.
 
-    With ``overlap`` > 0, units cross-fade instead of meeting at a hard join: each unit is
+    With ``options.overlap`` > 0, units cross-fade instead of meeting at a hard join: each unit is
     read (through the same linear time warp, extended into its own source context) beyond
     its phone's ends, and at each boundary the two phones' blends are mixed with linear
     weights over ``± overlap · min(d_left, d_right)`` (the two weights sum to one).
@@ -96,6 +98,7 @@ def concatenate_units(cb: Codebook, mode: str, phones: Sequence[tuple[str, float
     -------
     trajectory : ndarray, shape (n_frames, D)
     """
+    mode, centre, overlap = options.mode, options.centre, options.overlap
     n = n_frames_for(phones, fps)
     t = frame_times(n, fps)
     dur = np.array([max(T1 - T0, 0.0) for _, T0, T1 in phones])

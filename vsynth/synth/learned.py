@@ -11,7 +11,7 @@ weighted against shape, keeping the components that hold ``components`` of the v
 The regressor is either ridge regression (closed form) or a small ReLU network trained by
 Adam (:mod:`vsynth.synth.mlp`), optionally an ensemble of networks that differ only in
 their seed. After training, two constants are set on validation sentences
-(:mod:`vsynth.evaluate.learned`): ``gain``, which scales the predicted deviation (a
+(:mod:`vsynth.evaluate.learn`): ``gain``, which scales the predicted deviation (a
 regression shrinks towards the mean), and the lip closure at /p b m/
 (:func:`vsynth.synth.lips.close_lips`).
 
@@ -39,7 +39,7 @@ from vsynth.synth.features import (
     phone_features,
     phone_ids,
 )
-from vsynth.synth.mlp import forward, train_mlp
+from vsynth.synth.mlp import Training, forward, train_mlp
 
 __all__ = ["LearnedConfig", "LearnedModel", "OffsetModel", "train_learned", "fit_offset",
            "take_features", "RECORD_VERSION", "training_targets"]
@@ -436,9 +436,9 @@ def train_learned(sentences: Sequence[TrainSentence], config: LearnedConfig, fps
         if on_epoch is not None and j == 0:
             def cb(epoch, layers):
                 on_epoch(epoch, replace(model, members=[layers]))
-        model.members.append(train_mlp(Z, Y, config.hidden, config.epochs, config.seed + j,
-                                       config.lr, config.batch, config.dropout, config.ridge,
-                                       on_epoch=cb))
+        training = Training(config.hidden, config.epochs, config.seed + j, config.lr,
+                            config.batch, config.dropout, weight_decay=config.ridge)
+        model.members.append(train_mlp(Z, Y, training, on_epoch=cb))
     return model
 
 

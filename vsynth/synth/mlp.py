@@ -9,10 +9,11 @@ the same data and seed give the same weights.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["init_layers", "forward", "train_mlp"]
+__all__ = ["init_layers", "forward", "train_mlp", "Training"]
 
 Layers = list[tuple[np.ndarray, np.ndarray]]
 
@@ -37,9 +38,39 @@ def forward(layers: Layers, X: np.ndarray) -> np.ndarray:
     return h
 
 
-def train_mlp(X: np.ndarray, Y: np.ndarray, hidden: tuple[int, ...], epochs: int,
-              seed: int = 0, lr: float = 1e-3, batch: int = 128, dropout: float = 0.0,
-              weight_decay: float = 0.0, sample_weight: np.ndarray | None = None,
+@dataclass(frozen=True)
+class Training:
+    """An MLP's shape and how :func:`train_mlp` trains it.
+
+    Attributes
+    ----------
+    hidden : tuple of int
+        Width of each hidden layer.
+    epochs : int
+        Passes over the data; the learning rate decays linearly to a tenth over them.
+    seed : int
+        Seeds the initial weights, the mini-batch order and the dropout masks.
+    lr : float
+        Initial Adam learning rate.
+    batch : int
+        Mini-batch size.
+    dropout : float
+        Share of hidden units dropped in training (inverted dropout).
+    weight_decay : float
+        L2 penalty on the weights (not the biases), decoupled from Adam's scaling (AdamW).
+    """
+
+    hidden: tuple[int, ...]
+    epochs: int
+    seed: int = 0
+    lr: float = 1e-3
+    batch: int = 128
+    dropout: float = 0.0
+    weight_decay: float = 0.0
+
+
+def train_mlp(X: np.ndarray, Y: np.ndarray, training: Training,
+              sample_weight: np.ndarray | None = None,
               on_epoch: Callable[[int, Layers], None] | None = None) -> Layers:
     """Fit an MLP to ``Y`` from ``X`` by mini-batch Adam on the mean squared error.
 
@@ -48,14 +79,7 @@ def train_mlp(X: np.ndarray, Y: np.ndarray, hidden: tuple[int, ...], epochs: int
     X : ndarray, shape (n, n_in)
         Standardised inputs.
     Y : ndarray, shape (n, n_out)
-    hidden : tuple of int
-        Width of each hidden layer.
-    epochs : int
-        Passes over the data; the learning rate decays linearly to a tenth over them.
-    dropout : float
-        Share of hidden units dropped in training (inverted dropout).
-    weight_decay : float
-        L2 penalty on the weights (not the biases), decoupled from Adam's scaling (AdamW).
+    training : Training
     sample_weight : ndarray, shape (n,), optional
         Weight of each row in the loss (mean 1).
     on_epoch : callable, optional
@@ -65,18 +89,20 @@ def train_mlp(X: np.ndarray, Y: np.ndarray, hidden: tuple[int, ...], epochs: int
     -------
     layers : list of (W, b)
     """
-    rng = np.random.default_rng(seed)
+    t = training
+    lr, batch, dropout, weight_decay = t.lr, t.batch, t.dropout, t.weight_decay
+    rng = np.random.default_rng(t.seed)
     X = np.asarray(X, np.float32)
     Y = np.asarray(Y, np.float32)
     w = None if sample_weight is None else np.asarray(sample_weight, np.float32)
-    layers = init_layers([X.shape[1], *hidden, Y.shape[1]], rng)
+    layers = init_layers([X.shape[1], *t.hidden, Y.shape[1]], rng)
     params = [p for layer in layers for p in layer]
     m1 = [np.zeros_like(p) for p in params]
     m2 = [np.zeros_like(p) for p in params]
     b1, b2, eps, step = 0.9, 0.999, 1e-8, 0
     n = len(X)
-    steps = epochs * int(np.ceil(n / batch))
-    for epoch in range(1, epochs + 1):
+    steps = t.epochs * int(np.ceil(n / batch))
+    for epoch in range(1, t.epochs + 1):
         order = rng.permutation(n)
         for i in range(0, n, batch):
             idx = order[i:i + batch]

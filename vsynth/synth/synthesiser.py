@@ -95,8 +95,7 @@ class Synthesiser:
         offset = None
         if options.centre and options.pose_offset and rest is not None:
             offset = pose_mean(cb, options.mode, np.asarray(rest)[m.layout["pose"]], exclude)
-        raw = smooth(concatenate_units(cb, options.mode, phones, sel, cb.fps,
-                                       options.centre, exclude, options.overlap, offset),
+        raw = smooth(concatenate_units(cb, phones, sel, cb.fps, options, exclude, offset),
                      options.smoothing)
         L = m.layout
         out = np.repeat((m.mean_params() if rest is None else rest)[None].astype(np.float32),

@@ -352,7 +352,7 @@ def test_quiet_by_default(tmp_path, capsys):
     code, _, err = run(["say", "hello", "--params", tmp_path / "t.npz"], capsys)
     assert code == 0 and err == ""
     code, _, err = run(["-v", "say", "hello", "--params", tmp_path / "t.npz"], capsys)
-    assert code == 0 and "vsynth.commands.say: info: " in err
+    assert code == 0 and "vsynth.pipelines.say: info: " in err
     code, _, err = run(["say", "hello 🙂", "--no-audio", "--params", tmp_path / "t.npz"],
                        capsys)
     assert err.strip() == ("vsynth.speech.text: warning: dropped 1 word that has no English "

@@ -1,11 +1,8 @@
-"""Model and codebook headers record portable provenance, never the build machine's paths."""
+"""Model headers record portable provenance, never the build machine's paths."""
 
 from __future__ import annotations
 
-import json
-
 from vsynth.cli import main
-from vsynth.commands.codebook import _provenance
 from vsynth.model import load_model
 
 
@@ -36,10 +33,3 @@ def test_model_build_records_names_not_paths(grid_calibration, tmp_path, capsys)
     assert main(["model", "info", str(out)]) == 0
     assert str(tmp_path) not in capsys.readouterr().out
 
-
-def test_codebook_provenance_names_the_corpora():
-    sources = ["/data/grid_s1/video/bbaf2n.mpg", "/data/grid_s1/video/bbal8p.mpg",
-               "/elsewhere/takes/t1.mp4", ""]
-    p = _provenance(sources, {"x": "no alignment"})
-    assert p == {"corpora": ["grid_s1", "takes"], "n_tracks": 4, "n_skipped": 1}
-    assert json.dumps(p).count("/") == 0

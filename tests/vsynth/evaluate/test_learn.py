@@ -9,8 +9,8 @@ import pytest
 from tests.vsynth.synth_fixtures import eval_sentences
 from vsynth.evaluate.learn import QUICK_GRID, choose, validation_split
 from vsynth.evaluate.metrics import amplitude_ratio, av_lag, bilabial_gap_ratio
-from vsynth.evaluate.protocol import EvalSentence, default_settings
-from vsynth.evaluate.run import evaluate_corpus
+from vsynth.evaluate.protocol import EvalSentence, Sweep, default_settings
+from vsynth.evaluate.run import ReportOptions, evaluate_corpus
 from vsynth.synth.lips import lip_gap
 
 
@@ -38,8 +38,9 @@ def test_validation_never_touches_the_test_sentences(model, corpus, tmp_path):
     assert set(choice.fit) | set(choice.validation) == train_ids
     assert not set(choice.fit) & set(choice.validation)
     assert not (set(choice.fit) | set(choice.validation)) & test_ids
-    line = evaluate_corpus(model, train, test, tmp_path, ns=[1, 2], modes=["separate"],
-                           contexts=[1], pixel_every=0, grid=QUICK_GRID, sheets=1)
+    line = evaluate_corpus(model, train, test, tmp_path,
+                           Sweep(ns=[1, 2], modes=["separate"], contexts=[1]), QUICK_GRID,
+                           pixel_every=0, report=ReportOptions(sheets=1))
     res = json.loads((tmp_path / "results.json").read_text())
     v = res["validation"]
     assert not (set(v["fit"]) | set(v["validation"])) & set(res["test"])

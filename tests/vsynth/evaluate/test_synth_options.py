@@ -1,5 +1,7 @@
 """The synthesis options the evaluation introduced: centring, cross-fade, pose offset."""
 
+from dataclasses import replace
+
 import numpy as np
 
 from tests.vsynth.synth_fixtures import PHONE_SEQS, sentence
@@ -8,13 +10,16 @@ from vsynth.synth import Synthesiser, SynthesisOptions, concatenate_units, selec
 from vsynth.synth.concatenate import pooled_mean, pose_features, pose_mean
 
 
-def test_defaults_off_reproduce_the_papers_joins(model, codebook):
+def test_the_papers_joins_are_the_options_turned_off(model, codebook):
     phones = codebook.sentence_phones(2)
     sel = select_units(codebook, "separate", phones, 3, 1, exclude={2})
-    a = concatenate_units(codebook, "separate", phones, sel, codebook.fps)
-    b = concatenate_units(codebook, "separate", phones, sel, codebook.fps, centre=False,
-                          overlap=0.0)
-    np.testing.assert_array_equal(a, b)
+    paper = SynthesisOptions(mode="separate", centre=False, overlap=0.0)
+    a = concatenate_units(codebook, phones, sel, codebook.fps, paper)
+    np.testing.assert_array_equal(a, concatenate_units(codebook, phones, sel, codebook.fps,
+                                                       paper))
+    ours = concatenate_units(codebook, phones, sel, codebook.fps,
+                             SynthesisOptions(mode="separate"), exclude={2})
+    assert a.shape == ours.shape and not np.allclose(a, ours)
 
 
 def test_centring_a_single_sentence_returns_it(model):
@@ -41,16 +46,18 @@ def test_crossfade_of_a_sentence_with_itself_changes_nothing(model):
     params, phones = sentence(model, ["sil", "B", "IH", "N", "B", "L", "UW", "sil"], seed=4)
     cb = build_codebook(model, [("only", params, phones)])
     sel = select_units(cb, "separate", phones, 1, 1)
-    hard = concatenate_units(cb, "separate", phones, sel, cb.fps, overlap=0.0)
-    soft = concatenate_units(cb, "separate", phones, sel, cb.fps, overlap=0.5)
+    o = SynthesisOptions(mode="separate", centre=False)
+    hard = concatenate_units(cb, phones, sel, cb.fps, replace(o, overlap=0.0))
+    soft = concatenate_units(cb, phones, sel, cb.fps, replace(o, overlap=0.5))
     np.testing.assert_allclose(soft, hard, atol=1e-6)
 
 
 def test_crossfade_blends_neighbours_near_boundaries_only(codebook):
     phones = codebook.sentence_phones(3)
     sel = select_units(codebook, "separate", phones, 2, 1, exclude={3})
-    hard = concatenate_units(codebook, "separate", phones, sel, codebook.fps, overlap=0.0)
-    soft = concatenate_units(codebook, "separate", phones, sel, codebook.fps, overlap=0.25)
+    o = SynthesisOptions(mode="separate", centre=False)
+    hard = concatenate_units(codebook, phones, sel, codebook.fps, replace(o, overlap=0.0))
+    soft = concatenate_units(codebook, phones, sel, codebook.fps, replace(o, overlap=0.25))
     assert np.all(np.isfinite(soft)) and not np.allclose(soft, hard)
     t = (np.arange(len(hard)) + 0.5) / codebook.fps
     bounds = np.array([b for _, _, b in phones[:-1]])

@@ -34,7 +34,7 @@ def fit_data(grid_dir, tmp_path_factory) -> Data:
     pytest.importorskip("dlib", reason="labelling test frames needs dlib (vsynth[test])")
     from vsynth.calibrate import DlibLabeller
     from vsynth.fit import calibrate_fitter, make_fitter
-    from vsynth.model import build_face_model
+    from vsynth.model import Components, build_face_model
 
     clips = list_clips(grid_dir)
     train_clips = clips[::64][:5]
@@ -54,7 +54,7 @@ def fit_data(grid_dir, tmp_path_factory) -> Data:
 
     tr_ims, tr_shapes = label(train_clips, 6)
     te_ims, te_shapes = label(test_clips, 15)
-    model = build_face_model(tr_ims, tr_shapes, n_shape=12, n_appearance=30)
+    model = build_face_model(tr_ims, tr_shapes, Components(n_shape=12, n_appearance=30))
     fitter = make_fitter(model)
     calibrate_fitter(fitter, tr_ims, tr_shapes)
     path = tmp_path_factory.mktemp("fitmodel") / "model.npz"

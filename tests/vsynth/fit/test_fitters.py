@@ -12,7 +12,7 @@ from vsynth.fit import (
     make_fitter,
 )
 from vsynth.geometry import inter_ocular
-from vsynth.model import build_face_model
+from vsynth.model import Components, build_face_model
 
 ALGORITHMS = sorted(FITTERS)
 
@@ -123,7 +123,8 @@ def test_works_for_any_landmark_count(fit_data):
     """A 40-point markup (a subset of the 68), eye corners at other indices."""
     keep = np.r_[0:17:2, 17:27:2, 27:36:2, 36:48, 48:60:2, 60:68:3][:40]
     shapes = fit_data.train_shapes[:, keep]
-    model = build_face_model(fit_data.train_images, shapes, n_shape=8, n_appearance=15)
+    model = build_face_model(fit_data.train_images, shapes,
+                             Components(n_shape=8, n_appearance=15))
     i, j = int(np.flatnonzero(keep == 36)[0]), int(np.flatnonzero(keep == 45)[0])
     fitter = make_fitter(model)
     rng = np.random.default_rng(3)

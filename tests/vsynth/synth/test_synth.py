@@ -42,8 +42,8 @@ def test_time_warp_keeps_segment_ends(codebook):
     # times hit the boundaries.
     target = [(codebook.phone_set[codebook.unit_phone[u]], 0.0, 1.0)]
     fps = 1000.0
-    out = concatenate_units(codebook, "separate", target,
-                            [Selection(np.array([u]), np.ones(1))], fps)
+    out = concatenate_units(codebook, target, [Selection(np.array([u]), np.ones(1))], fps,
+                            SynthesisOptions(mode="separate", centre=False, overlap=0.0))
     np.testing.assert_allclose(out[0], tr(np.array([a + 0.0005 * (b - a)]))[0], atol=1e-6)
     np.testing.assert_allclose(out[-1], tr(np.array([b - 0.0005 * (b - a)]))[0], atol=1e-6)
 

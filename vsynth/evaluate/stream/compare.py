@@ -35,8 +35,7 @@ ABR_TARGET = 1000
 
 
 def measure_encoding(frames_bgr: np.ndarray, setting: CodecSetting, mouth_box, face_box,
-                     quality: int | None = None, bit_rate: int | None = None,
-                     src_y: np.ndarray | None = None, fps: int = 25,
+                     quality: int | None = None, bit_rate: int | None = None, fps: int = 25,
                      face_mask: np.ndarray | None = None) -> dict:
     """Encode one clip at one operating point and measure it (a JSON-able dict).
 
@@ -49,7 +48,7 @@ def measure_encoding(frames_bgr: np.ndarray, setting: CodecSetting, mouth_box, f
         stream's face PSNR uses -- ``psnr_face_db`` is measured in it (``psnr_facebox_db``
         keeps the box).
     """
-    src = source_luma(frames_bgr) if src_y is None else src_y
+    src = source_luma(frames_bgr)
     bits, y, key = encode_clip_detail(frames_bgr, setting, quality, bit_rate, fps)
     box = box_psnr(y, src, face_box)
     return {"bits": int(bits), "frames": int(len(y)), "key_bits": int(key),

@@ -10,7 +10,7 @@ report gives, per mode, % correct with a 95% interval and χ² against chance (T
 - :func:`summarise`, :func:`write_report`, :func:`simulate_viewers`
 """
 
-from .clips import clips_from_folder, make_clips
+from .clips import clips_from_folder, folder_fps, make_clips
 from .report import write_report
 from .server import make_server, serve
 from .simulate import expected_accuracy, simulate_viewers
@@ -25,6 +25,7 @@ __all__ = [
     "write_study",
     "load_study",
     "clips_from_folder",
+    "folder_fps",
     "make_clips",
     "AnswerStore",
     "StoreError",

@@ -4,10 +4,23 @@ from __future__ import annotations
 
 import logging
 import os
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
+from vsynth.codebook import MODES, load_codebook
+from vsynth.corpus import list_clips
 from vsynth.errors import VsynthError
+from vsynth.evaluate.protocol import load_sentences
+from vsynth.fit import DEFAULT_ALGORITHM, FaceDetector, Track, Tracker, make_fitter, save_track
+from vsynth.geometry import IBUG68
+from vsynth.model import load_model
+from vsynth.paths import default_codebook_path, default_model_path
+from vsynth.render import Renderer
+from vsynth.speech.batch import Clip, align_clip
+from vsynth.synth import Synthesiser, SynthesisOptions
 from vsynth.video import read_frames, video_info
 
 from .study import MODE_RE, SentenceClips
@@ -118,16 +131,6 @@ def make_clips(corpus: str | os.PathLike, k: int, modes: Sequence[str] | None, s
         If the corpus has fewer than ``k`` usable clips, or the learned mode is asked for
         with codebook sentences.
     """
-    import tempfile
-
-    import numpy as np
-
-    from vsynth.codebook import MODES, load_codebook
-    from vsynth.corpus import list_clips
-    from vsynth.model import load_model
-    from vsynth.paths import default_codebook_path, default_model_path
-    from vsynth.synth import Synthesiser, SynthesisOptions
-
     model = load_model(model_path or default_model_path())
     cb = load_codebook(codebook_path or default_codebook_path(), model.model_id)
     clips = list_clips(corpus)
@@ -170,22 +173,20 @@ def make_clips(corpus: str | os.PathLike, k: int, modes: Sequence[str] | None, s
                       cb.sentence_phones(s), frozenset({s}))
                      for s in sorted(rng.choice(held, k, replace=False).tolist())]
     rest = cb.background_params if cb.background_params is not None else model.mean_params()
-    return [_render(model, cb, syn, name, params, phones, excl, modes, rest,
-                    SynthesisOptions) for name, params, phones, excl in sentences]
+    return [_render(syn, sentence, modes, rest) for sentence in sentences]
 
 
-def _render(model, cb, syn, name, params, phones, exclude, modes, rest, options
+def _render(syn: Synthesiser, sentence: tuple, modes: Sequence[str], rest: np.ndarray
             ) -> SentenceClips:
-    """One sentence's real and synthetic clips at the background frame's pose."""
-    import numpy as np
-
-    from vsynth.geometry import IBUG68
-    from vsynth.render import Renderer
-
-    render = Renderer(model, background=cb.background)
+    """One sentence's (name, real params, phones, excluded codebook sentences) real and
+    synthetic clips at the background frame's pose ``rest``."""
+    name, params, phones, exclude = sentence
+    model = syn.model
+    render = Renderer(model, background=syn.codebook.background)
     real = np.array(params, np.float32)
     real[:, :6] = rest[:6]
-    synth = {m: syn.trajectory(phones, options(mode=m), rest, exclude=exclude)[:len(real)]
+    synth = {m: syn.trajectory(phones, SynthesisOptions(mode=m), rest,
+                               exclude=exclude)[:len(real)]
              for m in modes}
     tracks = [real, *synth.values()]
     if model.shape.n_points == 68:
@@ -202,17 +203,6 @@ def _render(model, cb, syn, name, params, phones, exclude, modes, rest, options
 def _track_and_align(model, clip, work) -> tuple:
     """Track a clip with ``model`` and force-align it (both cached in ``work``): its
     parameters (n_frames, n_params), lost frames interpolated, and its phones."""
-    from vsynth.evaluate.protocol import load_sentences
-    from vsynth.fit import (
-        DEFAULT_ALGORITHM,
-        FaceDetector,
-        Track,
-        Tracker,
-        make_fitter,
-        save_track,
-    )
-    from vsynth.speech.batch import Clip, align_clip
-
     folder = Path(work)
     (folder / "tracks").mkdir(parents=True, exist_ok=True)
     (folder / "align").mkdir(parents=True, exist_ok=True)
@@ -220,13 +210,8 @@ def _track_and_align(model, clip, work) -> tuple:
     if not tpath.is_file():
         frames = read_frames(clip.video)
         tracker = Tracker(make_fitter(model, DEFAULT_ALGORITHM), FaceDetector())
-        res = [s.result for s in tracker.track(frames)]
-        save_track(tpath, Track(params=[r.params for r in res],
-                                landmarks=[r.landmarks for r in res],
-                                residual=[r.residual for r in res],
-                                converged=[r.converged for r in res], fps=25.0,
-                                model_id=model.model_id, source=str(clip.video),
-                                algorithm=tracker.fitter.name))
+        save_track(tpath, Track.from_steps(tracker.track(frames), 25.0, model.model_id,
+                                           str(clip.video), tracker.fitter.name))
     if not (folder / "align" / f"{clip.name}.TextGrid").is_file():
         r = align_clip(Clip(clip.name, clip.video, clip.align), folder / "align")
         if r.error:

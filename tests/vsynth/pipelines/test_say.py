@@ -1,0 +1,34 @@
+"""Where ``say``'s timing comes from: a voice, a recording, a phones file, or durations."""
+
+from __future__ import annotations
+
+import pytest
+
+from vsynth.errors import UsageError
+from vsynth.pipelines.say import EDGE_SILENCE, Utterance, timed_phones_for
+from vsynth.speech import text_to_phones, write_textgrid
+
+
+def test_the_voice_times_the_phones_and_brings_the_audio():
+    phones, audio, rate = timed_phones_for(Utterance("bin blue at f two now"))
+    assert phones[0][0] == "sil" and phones[0][2] >= EDGE_SILENCE - 0.05
+    assert audio is not None and abs(len(audio) / rate - phones[-1][2]) < 0.1
+
+
+def test_durations_phones_file_and_no_audio(tmp_path):
+    phones, audio, _ = timed_phones_for(Utterance("bin blue at f two now", no_audio=True))
+    assert audio is None and phones == [tuple(p) for p in text_to_phones("bin blue at f two now")]
+    write_textgrid(tmp_path / "p.TextGrid", [("bin blue", 0.0, phones[-1][2])], phones)
+    again, audio, _ = timed_phones_for(Utterance(phones=tmp_path / "p.TextGrid"))
+    assert audio is None and [p for p, _, _ in again] == [p for p, _, _ in phones]
+
+
+@pytest.mark.parametrize("u, why", [
+    (Utterance("  "), "nothing to say"),
+    (Utterance(), "nothing to say"),
+    (Utterance("hello", audio="x.wav", voice="espeak-ng:en-us"), "bring their own timing"),
+    (Utterance(phones="x.TextGrid", no_audio=True), "bring their own timing"),
+])
+def test_what_cannot_be_said_is_a_usage_error(u, why):
+    with pytest.raises(UsageError, match=why):
+        timed_phones_for(u)

@@ -1,0 +1,230 @@
+"""Codebooks from files: ``vsynth codebook build|add|learn|info|similarity``.
+
+:func:`build_file` pairs track files with TextGrid alignments by name
+(:func:`load_sentences`) and builds a codebook (:func:`vsynth.codebook.build_codebook`);
+:func:`add_file` extends one; :func:`learn_file` trains the learned synthesis model on a
+codebook's sentences, every setting chosen on validation sentences split from them
+(:func:`vsynth.evaluate.learn.learn`), and stores it in the codebook.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+
+from vsynth.codebook import Codebook, add_sentences, build_codebook, load_codebook
+from vsynth.errors import VsynthError
+from vsynth.evaluate.learn import DEFAULT_GRID, QUICK_GRID, learn
+from vsynth.evaluate.protocol import EvalSentence
+from vsynth.fit import load_track
+from vsynth.model import load_model
+from vsynth.npzfile import atomic_path
+from vsynth.paths import default_codebook_path
+from vsynth.speech import phones_from_textgrid
+from vsynth.video import iter_frames
+
+__all__ = ["load_sentences", "build_file", "add_file", "learn_file", "MIN_LEARN_SENTENCES",
+           "codebook_info", "similarity_matrix", "plot_similarity"]
+
+log = logging.getLogger(__name__)
+
+#: Fewest codebook sentences :func:`learn_file` trains on (some are held out to validate).
+MIN_LEARN_SENTENCES = 10
+
+
+def _interpolate_lost(params: np.ndarray, lost: np.ndarray) -> np.ndarray:
+    """``params`` (n_frames, n_params) with the ``lost`` (n_frames,) bool frames
+    interpolated linearly from the others."""
+    if not lost.any():
+        return params
+    good = np.flatnonzero(~lost)
+    out = params.copy()
+    for k in range(params.shape[1]):
+        out[lost, k] = np.interp(np.flatnonzero(lost), good, params[good, k])
+    return out
+
+
+def load_sentences(tracks: str | os.PathLike, alignments: str | os.PathLike, model_id: str,
+                   max_lost: float):
+    """Pair track files with TextGrids by name.
+
+    Sentences with more than ``max_lost`` of their frames lost are skipped (and so are
+    tracks without an alignment); shorter losses are interpolated.
+
+    Returns
+    -------
+    sentences : list of (name, params (n_frames, n_params), phones)
+    fps : float
+    sources : list of str
+        The video each track was made from.
+    skipped : dict of str to str
+        Name -> why it was left out.
+    """
+    files = sorted(Path(tracks).glob("*.npz"))
+    if not files:
+        raise VsynthError(f"{tracks}: no track files")
+    sentences, sources, skipped, fps = [], [], {}, None
+    for f in files:
+        tg = Path(alignments) / f"{f.stem}.TextGrid"
+        if not tg.is_file():
+            skipped[f.stem] = "no alignment"
+            continue
+        t = load_track(f, model_id)
+        lost = ~t.converged
+        if lost.mean() > max_lost:
+            skipped[f.stem] = f"{lost.sum()} of {t.n_frames} frames lost"
+            continue
+        params = _interpolate_lost(t.params, lost)
+        phones = [tuple(p) for p in phones_from_textgrid(tg)]
+        if fps is not None and abs(t.fps - fps) > 1e-6:
+            raise VsynthError(f"{f}: {t.fps} fps, the other tracks are {fps}")
+        fps = t.fps
+        sentences.append((f.stem, params, phones))
+        sources.append(t.source)
+    for name, why in skipped.items():
+        log.warning("skipped %s: %s", name, why)
+    if not sentences:
+        raise VsynthError("no usable sentences")
+    return sentences, fps, sources, skipped
+
+
+def _background(sentences, sources) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The first frame of the first sentence (GRID opens in silence, mouth at rest), and
+    its parameters."""
+    for (name, params, _), src in zip(sentences, sources, strict=True):
+        if src and Path(src).is_file():
+            return next(iter(iter_frames(src))), params[0]
+        log.warning("no source video for %s; trying the next sentence", name)
+    log.warning("no background frame found: faces will be drawn on black")
+    return None, None
+
+
+def _provenance(sources, skipped) -> dict:
+    """Portable provenance for the codebook's settings: the corpora the tracked videos
+    came from (folder names: .../grid_s1/video/x.mpg -> grid_s1) and the counts."""
+    corpora = set()
+    for src in sources:
+        if src:
+            folder = Path(src).parent
+            corpora.add((folder.parent if folder.name == "video" else folder).name)
+    return {"corpora": sorted(corpora), "n_tracks": len(sources), "n_skipped": len(skipped)}
+
+
+def build_file(tracks, alignments, model, out, max_lost: float = 0.2,
+               nu: float | None = None, float16: bool = False) -> tuple[Codebook, dict]:
+    """Build and save a codebook from track and TextGrid folders.
+
+    Returns
+    -------
+    codebook : Codebook
+    skipped : dict of str to str
+        The sentences left out, and why.
+    """
+    model = load_model(model)
+    sentences, fps, sources, skipped = load_sentences(tracks, alignments, model.model_id,
+                                                      max_lost)
+    bg, bgp = _background(sentences, sources)
+    cb = build_codebook(model, sentences, fps, nu, bg, bgp)
+    cb.settings.update(_provenance(sources, skipped))
+    cb.save(out, float16=float16)
+    log.info("wrote %s: %d sentences, %d units", out, cb.n_sentences, cb.n_units)
+    return cb, skipped
+
+
+def add_file(codebook, tracks, alignments, model, out=None, max_lost: float = 0.2,
+             float16: bool = False) -> dict:
+    """Add the tracked and aligned sentences of two folders to a codebook file and save
+    it to ``out`` (default: in place); returns the sentences skipped, and why.
+
+    A learned synthesis model in the codebook was trained without the new sentences: it
+    is dropped (train it again with :func:`learn_file`)."""
+    model = load_model(model)
+    cb = load_codebook(codebook, model.model_id)
+    sentences, fps, sources, skipped = load_sentences(tracks, alignments, model.model_id,
+                                                      max_lost)
+    if abs(fps - cb.fps) > 1e-6:
+        raise VsynthError(f"tracks are {fps} fps, the codebook {cb.fps}")
+    new = add_sentences(cb, model, sentences)
+    old = new.settings.get("corpora", [])
+    new.settings.update(_provenance(sources, skipped))
+    new.settings["corpora"] = sorted(set(old) | set(new.settings["corpora"]))
+    if cb.learned is not None:
+        log.warning("the codebook's learned model was trained without the new sentences and "
+                    "is dropped: run 'vsynth codebook learn' on the result")
+    new.save(out or codebook, float16=float16)
+    log.info("codebook now %d sentences (%+d)", new.n_sentences,
+             new.n_sentences - cb.n_sentences)
+    return skipped
+
+
+def learn_file(codebook, model_path, out, grid: str = "full", float16: bool = False) -> dict:
+    """Train the learned model on a codebook file's sentences and write the codebook with
+    it (``vsynth codebook learn``; also a stage of ``vsynth speaker build``).
+
+    ``grid`` is ``"full"`` or ``"quick"`` (:data:`vsynth.evaluate.learn.QUICK_GRID`).
+    Returns the codebook's ``learned`` summary."""
+    model = load_model(model_path)
+    cb = load_codebook(codebook, model.model_id).bind(model)
+    sentences = [EvalSentence(cb.names[s], cb.params[cb.offsets[s]:cb.offsets[s + 1]],
+                              cb.sentence_phones(s)) for s in range(cb.n_sentences)]
+    if len(sentences) < MIN_LEARN_SENTENCES:
+        raise VsynthError(f"{codebook}: {len(sentences)} sentences are too few to train on "
+                          f"and validate (need at least {MIN_LEARN_SENTENCES})")
+    lm, choice = learn(model, sentences, cb.phone_map,
+                       QUICK_GRID if grid == "quick" else DEFAULT_GRID, fps=cb.fps)
+    header, arrays = lm.to_record()
+    cb.learned = {"header": header, "arrays": arrays}
+    cb.save(out, float16=float16)
+    log.info("wrote %s: learned model on %d sentences; default mode %s", out,
+             len(sentences), choice.default_mode)
+    return cb.info()["learned"]
+
+
+def codebook_info(path: str | os.PathLike | None) -> dict:
+    """A codebook's summary (default: the bundled speaker's)."""
+    return load_codebook(path or default_codebook_path()).info()
+
+
+def similarity_matrix(path: str | os.PathLike | None, mode: str
+                      ) -> tuple[list[str], np.ndarray, float]:
+    """The phoneme similarity matrix of a driving mode over the phones the codebook has
+    (default: the bundled speaker's).
+
+    Returns
+    -------
+    labels : list of str
+    S : ndarray, shape (n_phones, n_phones)
+    nu : float
+        The spread it was made with.
+    """
+    cb = load_codebook(path or default_codebook_path())
+    present = sorted({int(p) for p in cb.unit_phone})
+    return ([cb.phone_set[i] for i in present], cb.similarity[mode][np.ix_(present, present)],
+            float(cb.sim_info[mode]["nu"]))
+
+
+def plot_similarity(path: str | os.PathLike | None, mode: str, png: str | os.PathLike
+                    ) -> Path:
+    """Draw :func:`similarity_matrix` as a heat map with phone labels into ``png``
+    (atomically); returns the file written."""
+    import matplotlib  # here: only this drawing needs it (seconds of import)
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels, S, nu = similarity_matrix(path, mode)
+    fig, ax = plt.subplots(figsize=(9, 8))
+    im = ax.imshow(S, cmap="viridis", vmin=0, vmax=1)
+    ax.set_xticks(range(len(labels)), labels, rotation=90, fontsize=8)
+    ax.set_yticks(range(len(labels)), labels, fontsize=8)
+    ax.set_title(f"phoneme similarity S (mode {mode}, ν = {nu:.3g})")
+    fig.colorbar(im, ax=ax, shrink=0.8)
+    fig.tight_layout()
+    tmp, final = atomic_path(png, ".png")
+    fig.savefig(tmp, dpi=100)
+    tmp.replace(final)
+    log.info("wrote %s", final)
+    return final
