@@ -27,7 +27,8 @@ OUT = REPO / "docs" / "architecture.svg"
 #: Box fill by family: the model/fit/render core, the stand-alone layers, the top, the box.
 COLOURS = {"core": "#dbe9f6", "alone": "#dff0d8", "top": "#fbe5c8", "box": "#e8e8e8",
            "base": "#f4f4f4"}
-FAMILY = {"speech": "alone", "codec": "alone", "evaluate": "top", "cli": "top",
+FAMILY = {"speech": "alone", "codec": "alone", "evaluate": "top", "pipelines": "top",
+          "speaker": "top", "cli": "top",
           "base": "base"}
 
 

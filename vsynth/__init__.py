@@ -5,8 +5,8 @@ trajectories, and concatenative visual speech synthesis from those trajectories
 (after "Towards videorealistic synthetic visual speech").
 
 The package is layered (see docs/ARCHITECTURE.md): ``geometry`` <- ``model`` <- ``fit``,
-``render`` <- ``codebook``, ``synth``; ``speech`` and ``codec`` stand alone; ``evaluate`` and
-the CLI sit on top.
+``render`` <- ``codebook``, ``synth``; ``speech`` and ``codec`` stand alone; ``evaluate``
+above them, then ``pipelines`` (file-level jobs), the ``speaker`` build and the CLI.
 """
 
 from vsynth.errors import VsynthError

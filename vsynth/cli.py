@@ -1,9 +1,11 @@
 """The ``vsynth`` command: one subcommand per stage of the data flow.
 
 Each subcommand lives in ``vsynth/commands/<name>.py`` and exposes ``register(subparsers)``,
-which adds its parser and sets ``func`` to a callable ``func(args) -> int``. Only the
-module of the command being run is imported (``vsynth --help`` imports none), so help is
-instant; the one-line summaries for ``vsynth --help`` are in :data:`COMMANDS`.
+which adds its parser and sets ``func`` to a callable ``func(args) -> int`` that turns the
+arguments into a call of :mod:`vsynth.pipelines`. Only the module of the command being
+run is imported (``vsynth --help`` imports none, and a command imports its pipeline only
+when it runs), so help is instant; the one-line summaries for ``vsynth --help`` are in
+:data:`COMMANDS`.
 
 Every failure takes one path (:func:`main`): one line on stderr and an exit code from
 :mod:`vsynth.errors` -- 2 usage (with the usage line), 65 bad data, 66 missing input,

@@ -1,1 +1,2 @@
-"""Subcommands of the ``vsynth`` CLI; each module exposes ``register(subparsers)``."""
+"""Subcommands of the ``vsynth`` CLI; each module exposes ``register(subparsers)`` and
+run functions that call one :mod:`vsynth.pipelines` function each."""
