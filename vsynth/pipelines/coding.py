@@ -124,9 +124,8 @@ def fit_file(model_path: str | os.PathLike | None, track_paths, out: str | os.Pa
     model = load_model(model_path or default_model_path())
     tracks = [np.asarray(load_track(t).params, np.float32) for t in track_paths]
     log.info("render Jacobian of %d parameters", model.n_params)
-    G = render_metric(render_jacobian(model, model_spread(model)))
     step = max(1, len(tracks) // max(1, o.calibrate_tracks))
-    c = fit_coding(model, tracks, o.bitrate, o.fps, G=G, bundle=o.bundle,
+    c = fit_coding(model, tracks, o.bitrate, o.fps, bundle=o.bundle,
                    calibrate_tracks=tracks[::step][:o.calibrate_tracks],
                    keyframe_interval=o.keyframe_interval, offset=o.quant_offset)
     model.extras.update(c.to_extras())
