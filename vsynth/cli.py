@@ -1,9 +1,11 @@
 """The ``vsynth`` command: one subcommand per stage of the data flow.
 
 Each subcommand lives in ``vsynth/commands/<name>.py`` and exposes ``register(subparsers)``,
-which adds its parser and sets ``func`` to a callable ``func(args) -> int``. Only the
-module of the command being run is imported (``vsynth --help`` imports none), so help is
-instant; the one-line summaries for ``vsynth --help`` are in :data:`COMMANDS`.
+which adds its parser and sets ``func`` to a callable ``func(args) -> int`` that turns the
+arguments into a call of :mod:`vsynth.pipelines`. Only the module of the command being
+run is imported (``vsynth --help`` imports none, and a command imports its pipeline only
+when it runs), so help is instant; the one-line summaries for ``vsynth --help`` are in
+:data:`COMMANDS`.
 
 Every failure takes one path (:func:`main`): one line on stderr and an exit code from
 :mod:`vsynth.errors` -- 2 usage (with the usage line), 65 bad data, 66 missing input,
@@ -22,6 +24,7 @@ import re
 import sys
 
 from vsynth import __version__
+from vsynth.commands.options import check_paths, has_outputs
 from vsynth.errors import (
     EXIT_CANTCREAT,
     EXIT_CONFIG,
@@ -35,6 +38,7 @@ from vsynth.errors import (
     EXIT_USAGE,
     VsynthError,
 )
+from vsynth.logs import setup_logging
 
 __all__ = ["main", "build_parser", "COMMANDS", "EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE",
            "EXIT_DATA", "EXIT_NOINPUT", "EXIT_INTERNAL", "EXIT_CANTCREAT", "EXIT_IOERR",
@@ -116,8 +120,6 @@ def _subparsers(p: argparse.ArgumentParser):
 def _finish(p: argparse.ArgumentParser) -> None:
     """Give a registered command (and its actions) the global options and, where it
     writes files, ``--mkdir``."""
-    from vsynth.commands.options import has_outputs
-
     _global_options(p, again=True)
     if has_outputs(p) and "--mkdir" not in p._option_string_actions:
         p.add_argument("--mkdir", action="store_true",
@@ -175,8 +177,6 @@ def _level(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Run ``vsynth ARGV``; returns the exit code (never raises, except SystemExit from a
     command's own ``sys.exit``)."""
-    from vsynth.logs import setup_logging
-
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv)
     try:
@@ -189,8 +189,6 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     cmd_log = logging.getLogger(f"vsynth.{args.command}")
     try:
-        from vsynth.commands.options import check_paths
-
         check_paths(args._parser, args)
         return int(args.func(args) or 0)
     except VsynthError as e:

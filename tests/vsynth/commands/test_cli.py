@@ -191,8 +191,7 @@ def _cases(f: Path):
           "2"], 66, "no such file"),
         # codec
         (["codec"], 2, "required: ACTION"),
-        (["codec", "synthetic", "--bundle", "0"], 2, "--bundle: must be >= 1"),
-        (["codec", "synthetic", "--rho", "1"], 2, "--rho: must be < 1"),
+        (["codec", "rate", README, "--bundle", "0"], 2, "--bundle: must be >= 1"),
         (["codec", "rate", m], 66, "no such file"),
         (["codec", "rate", README], 65, "not a .npy or .npz file"),
         (["codec", "info", "-m", README], 65, "not a vsynth face model file"),
@@ -353,7 +352,7 @@ def test_quiet_by_default(tmp_path, capsys):
     code, _, err = run(["say", "hello", "--params", tmp_path / "t.npz"], capsys)
     assert code == 0 and err == ""
     code, _, err = run(["-v", "say", "hello", "--params", tmp_path / "t.npz"], capsys)
-    assert code == 0 and "vsynth.commands.say: info: " in err
+    assert code == 0 and "vsynth.pipelines.say: info: " in err
     code, _, err = run(["say", "hello 🙂", "--no-audio", "--params", tmp_path / "t.npz"],
                        capsys)
     assert err.strip() == ("vsynth.speech.text: warning: dropped 1 word that has no English "
