@@ -30,7 +30,7 @@ import time
 import numpy as np
 
 from firmware_host.link import open_link
-from vsynth.codec import Authenticator, Kind, Sender, peek
+from vsynth.codec import Authenticator, Kind, Packetiser, peek
 
 __all__ = ["PacedSender", "attack_receiver"]
 
@@ -40,7 +40,7 @@ class PacedSender(threading.Thread):
 
     def __init__(self, table, port: int, key: bytes, fps: float = 25.0, bundle: int = 6):
         super().__init__(daemon=True)
-        self.codec = Sender(table, auth=Authenticator(key, "sender"), bundle=bundle)
+        self.codec = Packetiser(table, auth=Authenticator(key, "sender"), bundle=bundle)
         self.link = open_link(f"udp://127.0.0.1:{port}?bind=127.0.0.1")
         self.address = self.link.address   # bound now: where the receiver sees us
         self.fps = fps
@@ -119,7 +119,7 @@ def attack_receiver(start_receiver, table, key: bytes, n_forged: int = 300) -> d
             if link.peer != tx.address:
                 res["reply_hijacked"] += 1
 
-        forger = Sender(table, auth=Authenticator(b"\x5a" * 32, "sender"), bundle=1)
+        forger = Packetiser(table, auth=Authenticator(b"\x5a" * 32, "sender"), bundle=1)
 
         def forged(i):
             genuine = tx.sent[-1 - i % min(len(tx.sent), 20)]

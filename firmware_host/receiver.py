@@ -23,11 +23,11 @@ import numpy as np
 from firmware_host.recording import paused_note
 from firmware_host.rolling import Rolling
 from vsynth.codec import (
+    Depacketiser,
     FramesEvent,
     LossEvent,
     PlayoutBuffer,
     PlayoutState,
-    Receiver,
     StatusEvent,
 )
 
@@ -77,7 +77,7 @@ class ReceivePipeline:
         self.coding, self.table = coding, coding.table
         table = coding.table
         self.notifier, self.stop = notifier, stop
-        self.rx = Receiver(table, auth=auth, sessions=sessions)
+        self.rx = Depacketiser(table, auth=auth, sessions=sessions)
         self._playout_args = dict(playout or {})
         self._playout_base: dict[str, int] = {}
         self.playout = PlayoutBuffer(table.mean, **self._playout_args)

@@ -34,7 +34,7 @@ from firmware_host.camera import (
 from firmware_host.linkkeeper import LinkKeeper
 from firmware_host.recording import paused_note
 from firmware_host.rolling import Rolling
-from vsynth.codec import Sender
+from vsynth.codec import Packetiser
 
 __all__ = ["FrameQueue", "CameraWorker", "CapturePipeline"]
 
@@ -283,11 +283,9 @@ class CapturePipeline:
         self.recorder, self.frame_recorder = recorder, frame_recorder
         self.max_frames = max_frames
         self.watchdog_while_missing = watchdog_while_missing
-        self._stamp: float | None = None
         self._rec_pending: list[tuple] = []
-        self.codec = Sender(table, auth=auth, bundle=bundle, hello_interval=hello_interval,
-                            timestamps=timestamps,
-                            clock=self._clock)
+        self.codec = Packetiser(table, auth=auth, bundle=bundle, hello_interval=hello_interval,
+                                timestamps=timestamps)
         link.on_connect = self._connected
         self.stats = {"taken": 0, "processed": 0, "coded": 0, "tracking_lost": 0,
                       "undecodable": 0,
@@ -302,10 +300,6 @@ class CapturePipeline:
         self._state = "starting"
         self._state_sent = 0.0
         self._last_status_text = 0.0
-
-    # ---- codec clock: packets carry the camera timestamp of their frame ----------------
-    def _clock(self) -> float:
-        return self._stamp if self._stamp is not None else time.monotonic()
 
     def _connected(self) -> None:
         self.codec.encoder.request_keyframe()
@@ -381,10 +375,7 @@ class CapturePipeline:
             self.stats["cpu_s"] += time.thread_time() - c0
             return
         if r.converged:
-            self._stamp = ts
-            packets = self.codec.push(self.coding.forward(r.params))
-            self._stamp = None
-            self._send(packets)
+            self._send(self.codec.push(self.coding.forward(r.params), ts))
             self.stats["coded"] += 1
             self._tracking_lost = False
         else:

@@ -11,7 +11,14 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_host.link.base import Link
-from vsynth.codec import Authenticator, CodecTable, FramesEvent, PlayoutBuffer, Receiver, Sender
+from vsynth.codec import (
+    Authenticator,
+    CodecTable,
+    Depacketiser,
+    FramesEvent,
+    Packetiser,
+    PlayoutBuffer,
+)
 
 __all__ = ["run_soak"]
 
@@ -47,9 +54,9 @@ def run_soak(table: CodecTable, track: np.ndarray, tx: Link, rx: Link, bundle: i
     import time
 
     clock = _Clock() if not real_time else time.monotonic
-    s = Sender(table, auth=Authenticator(key, "sender") if key else None, bundle=bundle,
+    s = Packetiser(table, auth=Authenticator(key, "sender") if key else None, bundle=bundle,
                clock=clock)
-    r = Receiver(table, auth=Authenticator(key, "receiver") if key else None, clock=clock)
+    r = Depacketiser(table, auth=Authenticator(key, "receiver") if key else None, clock=clock)
     play = PlayoutBuffer(table.mean, depth=depth or bundle + 1)
     refs: dict[int, np.ndarray] = {}
     got: dict[int, np.ndarray] = {}

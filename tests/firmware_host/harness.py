@@ -16,9 +16,9 @@ from firmware_host.notify import Notifier
 from firmware_host.outputs import FrameSink
 from vsynth.codec import (
     Authenticator,
+    Depacketiser,
     FramesEvent,
     LossEvent,
-    Receiver,
     StatusEvent,
     coding_for_model,
 )
@@ -120,7 +120,7 @@ class Watcher:
 
         self.coding = coding_for_model(load_model(model_path), bitrate)
         self.table = self.coding.table
-        self.rx = Receiver(self.table, auth=Authenticator(TEST_KEY, "receiver"))
+        self.rx = Depacketiser(self.table, auth=Authenticator(TEST_KEY, "receiver"))
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
@@ -239,12 +239,12 @@ class TrajectorySender:
     to drive a receiver in tests that are about its outputs)."""
 
     def __init__(self, model_path, port, key=None, fps=25.0, bitrate=1300.0, seed=0):
-        from vsynth.codec import Authenticator, Sender, smooth_trajectory
+        from vsynth.codec import Authenticator, Packetiser, smooth_trajectory
         from vsynth.model import load_model
 
         table = coding_for_model(load_model(model_path), bitrate).table
         self.frames = table.mean + smooth_trajectory(table.clip / 3, 2000, seed=seed)
-        self.codec = Sender(table, auth=Authenticator(key, "sender") if key else None)
+        self.codec = Packetiser(table, auth=Authenticator(key, "sender") if key else None)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.addr, self.fps = ("127.0.0.1", port), fps

@@ -21,7 +21,7 @@ import pytest
 from firmware_host import capture, receive
 from firmware_host.attack import PacedSender
 from firmware_host.config import ConfigError
-from vsynth.codec import Authenticator, Kind, Sender, coding_for_model, peek
+from vsynth.codec import Authenticator, Kind, Packetiser, coding_for_model, peek
 
 from .conftest import REPO
 from .harness import TEST_KEY, Run, free_udp_port, receive_config, wait_until
@@ -113,7 +113,7 @@ def test_forged_packets_never_change_the_reply_address(box_model, table):
         real = tx.address
         link = rx.pipe.link.link
         assert link.peer == real
-        forger = Sender(table, auth=Authenticator(b"\x01" * 32, "sender"), bundle=1)
+        forger = Packetiser(table, auth=Authenticator(b"\x01" * 32, "sender"), bundle=1)
         replay = list(tx.sent[-20:])
         for i in range(200):                       # forged HELLO/FRAMES/STATUS, replays
             for p in forger.push(tx.frames[i]) + [forger.status("no_camera", "x"),
@@ -244,20 +244,20 @@ def test_key_file_created_at_first_start_with_mode_0600(tmp_path, caplog):
 def test_one_way_link_refuses_a_replayed_session_after_a_restart(table, tmp_path):
     """No back channel: a persisted record of accepted sessions replaces the challenge."""
     from firmware_host.sessions import SessionFile
-    from vsynth.codec import Receiver, frame
+    from vsynth.codec import Depacketiser, frame
 
     path = tmp_path / "sessions"
-    s = Sender(table, auth=Authenticator(TEST_KEY, "sender"), bundle=2)
+    s = Packetiser(table, auth=Authenticator(TEST_KEY, "sender"), bundle=2)
     z = np.repeat(table.mean[None], 20, axis=0)
     recorded = b"".join(frame(p) for f in z for p in s.push(f))
-    r = Receiver(table, auth=Authenticator(TEST_KEY, "receiver"), sessions=SessionFile(path))
+    r = Depacketiser(table, auth=Authenticator(TEST_KEY, "receiver"), sessions=SessionFile(path))
     assert sum(len(e.frames) for e in r.feed(recorded) if hasattr(e, "frames")) == 20
     assert path.read_text().strip() == f"{s.session:016x}"
-    again = Receiver(table, auth=Authenticator(TEST_KEY, "receiver"),
+    again = Depacketiser(table, auth=Authenticator(TEST_KEY, "receiver"),
                      sessions=SessionFile(path))          # restarted, the record on disk
     assert not [e for e in again.feed(recorded) if hasattr(e, "frames")]
     assert again.session is None and again.stats["known_sessions_refused"] >= 1
-    s2 = Sender(table, auth=Authenticator(TEST_KEY, "sender"), bundle=2)   # a new start
+    s2 = Packetiser(table, auth=Authenticator(TEST_KEY, "sender"), bundle=2)   # a new start
     ev = again.feed(b"".join(frame(p) for f in z for p in s2.push(f)))
     assert sum(len(e.frames) for e in ev if hasattr(e, "frames")) == 20
     bad = tmp_path / "bad"

@@ -17,7 +17,14 @@ import argparse
 
 import numpy as np
 
-from vsynth.codec import Authenticator, CodecTable, Sender, encode_track, frame, smooth_trajectory
+from vsynth.codec import (
+    Authenticator,
+    CodecTable,
+    Packetiser,
+    encode_track,
+    frame,
+    smooth_trajectory,
+)
 
 
 def code(table, x, bundle=4):
@@ -28,7 +35,7 @@ def code(table, x, bundle=4):
 
 def wire(table, x, bundle, key=None, stream=True):
     now = [0.0]
-    s = Sender(table, bundle=bundle, auth=Authenticator(key, "sender") if key else None,
+    s = Packetiser(table, bundle=bundle, auth=Authenticator(key, "sender") if key else None,
                hello_interval=5.0, clock=lambda: now[0])
     total = 0
     for f in x:

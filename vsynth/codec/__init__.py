@@ -11,7 +11,10 @@ order:
 ``auth``       :class:`Authenticator` (session-bound truncated HMAC-SHA256 tags),
                :class:`ReplayWindow`
 ``framing``    COBS + CRC-16 framing for byte streams, :class:`Deframer`
-``stream``     :class:`Sender` / :class:`Receiver` state machines (handshake, loss)
+``session``    what both ends share: session ids, the handshake, the tags' context
+``packetiser`` :class:`Packetiser` -- the sending side: frames -> packets, HELLO, replies
+``depacketiser`` :class:`Depacketiser` -- the receiving side: packets -> frames and
+               events, challenges, keyframe requests, loss
 ``playout``    :class:`PlayoutBuffer` concealment
 
 Wiring (sketch)::
@@ -20,10 +23,10 @@ Wiring (sketch)::
     table = coding.table                             # its hash travels in HELLO
 
     # capture box                                  # receiver
-    tx = Sender(table, auth=auth, bundle=6)          rx = Receiver(table, auth=auth)
-    for params in tracker:                           for pkt in link.recv(0.01):
+    tx = Packetiser(table, auth=auth, bundle=6)      rx = Depacketiser(table, auth=auth)
+    for params, t in tracker:                        for pkt in link.recv(0.01):
         z = coding.forward(params)                       for ev in rx.feed_datagram(pkt):
-        for pkt in tx.push(z):                               if isinstance(ev, FramesEvent):
+        for pkt in tx.push(z, t):                            if isinstance(ev, FramesEvent):
             link.send(pkt)                                       play.push(ev.first_index,
     for pkt in link.recv(0):                                               ev.frames)
         for r in tx.handle(pkt):                     for r in rx.replies(): link.send(r)
@@ -44,36 +47,36 @@ from vsynth.codec.coder import (
     encode_track,
     measure_bits,
 )
-from vsynth.codec.framing import Deframer, cobs_decode, cobs_encode, crc16, frame
-from vsynth.codec.packet import (
-                               MAX_PACKET,
-                               MAX_WIRE_BUNDLE,
-                               NO_NONCE,
-                               PACKET_VERSION,
-                               STATUS_CODES,
-                               Challenge,
-                               Frames,
-                               Hello,
-                               KeyframeRequest,
-                               Kind,
-                               Packet,
-                               PacketVersionError,
-                               Status,
-                               pack_packet,
-                               peek,
-                               sanitise,
-                               unpack_packet,
-)
-from vsynth.codec.playout import PlayoutBuffer, PlayoutState
-from vsynth.codec.stream import (
+from vsynth.codec.depacketiser import (
+    Depacketiser,
     Event,
     FramesEvent,
     LossEvent,
-    Receiver,
-    Sender,
     StatusEvent,
-    context,
 )
+from vsynth.codec.framing import Deframer, cobs_decode, cobs_encode, crc16, frame
+from vsynth.codec.packet import (
+    MAX_PACKET,
+    MAX_WIRE_BUNDLE,
+    NO_NONCE,
+    PACKET_VERSION,
+    STATUS_CODES,
+    Challenge,
+    Frames,
+    Hello,
+    KeyframeRequest,
+    Kind,
+    Packet,
+    PacketVersionError,
+    Status,
+    pack_packet,
+    peek,
+    sanitise,
+    unpack_packet,
+)
+from vsynth.codec.packetiser import Packetiser
+from vsynth.codec.playout import PlayoutBuffer, PlayoutState
+from vsynth.codec.session import context
 from vsynth.codec.synthetic import smooth_trajectory
 from vsynth.codec.table import CODEC_VERSION, CodecTable
 from vsynth.codec.transform import StreamCoding, coding_for_model
@@ -86,7 +89,7 @@ __all__ = [
     "PacketVersionError", "pack_packet", "unpack_packet", "peek", "sanitise",
     "AuthError", "Authenticator", "ReplayWindow", "parse_key", "tag_length",
     "Deframer", "frame", "cobs_encode", "cobs_decode", "crc16",
-    "Sender", "Receiver", "context", "Event", "FramesEvent", "StatusEvent", "LossEvent",
+    "Packetiser", "Depacketiser", "context", "Event", "FramesEvent", "StatusEvent", "LossEvent",
     "PlayoutBuffer", "PlayoutState",
     "smooth_trajectory",
 ]

@@ -7,7 +7,7 @@ With a pre-shared key every packet travels as ``packet + tag`` where::
 ``role`` is ``b"S"`` for packets from the sender and ``b"R"`` for packets from the
 receiver (a packet cannot be reflected back to its origin); ``context`` is what the
 packet does not carry in full but the receiver knows: the session id and the full
-64-bit counter (:mod:`vsynth.codec.stream` builds it), so a packet of an old session, or
+64-bit counter (:func:`vsynth.codec.session.context`), so a packet of an old session, or
 one whose counter the receiver reconstructs differently, fails the check.  The tag is
 checked (constant time) before the packet is parsed.
 

@@ -32,7 +32,7 @@ Payloads:
 * STATUS ``{"code": str, "text": str}`` -- one of :data:`STATUS_CODES` and a message; the
   text is sanitised on reading (:func:`sanitise`: control characters escaped).
 * CHALLENGE ``{"nonce": bin(8)}`` -- a receiver's random challenge; the sender's next
-  HELLO echoes it, which proves that HELLO is fresh (:mod:`vsynth.codec.stream`).
+  HELLO echoes it, which proves that HELLO is fresh (:mod:`vsynth.codec.session`).
 
 Varints are LEB128 (7 bits a byte).  :func:`unpack_packet` is bounded (every msgpack limit
 is set from the packet size) and validates every field; it raises

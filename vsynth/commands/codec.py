@@ -82,7 +82,8 @@ def _load_track(path: str, key: str | None) -> np.ndarray:
 def _measure(table: CodecTable, x: np.ndarray, bundle: int) -> dict:
     import numpy as np
 
-    from vsynth.codec import Sender, encode_track, frame
+    from vsynth.codec import Packetiser as Sender
+    from vsynth.codec import encode_track, frame
 
     y, nbytes = encode_track(table, x, bundle)
     err = np.sum((y - x) ** 2)

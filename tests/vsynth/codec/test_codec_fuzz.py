@@ -13,9 +13,9 @@ from vsynth.codec import (
     Authenticator,
     CodecTable,
     Deframer,
+    Depacketiser,
     FramesEvent,
-    Receiver,
-    Sender,
+    Packetiser,
     frame,
     smooth_trajectory,
 )
@@ -26,7 +26,7 @@ TRACK = smooth_trajectory(STD, 24, seed=9)
 
 
 def _session(bundle=4, auth=None):
-    s = Sender(TABLE, bundle=bundle, auth=auth)
+    s = Packetiser(TABLE, bundle=bundle, auth=auth)
     pkts, refs = [], {}
     for f in TRACK:
         for p in s.push(f):
@@ -75,7 +75,7 @@ def _check_frames(events):
           suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, len(PKTS) - 1), st.data())
 def test_mutated_datagrams(k, data):
-    r = Receiver(TABLE)
+    r = Depacketiser(TABLE)
     for p in PKTS[:k]:
         r.feed_datagram(p)
     bad = data.draw(mutated(PKTS[k]))
@@ -91,7 +91,7 @@ def test_mutated_datagrams(k, data):
 @given(mutated(STREAM), st.integers(1, 64))
 def test_mutated_stream_crc_protects_frames(stream, chunk):
     """Through COBS + CRC, every frame that comes out is exactly one the sender coded."""
-    r = Receiver(TABLE)
+    r = Depacketiser(TABLE)
     for i in range(0, len(stream), chunk):
         for e in r.feed(stream[i:i + chunk]):
             if isinstance(e, FramesEvent):
@@ -107,7 +107,7 @@ APKTS, AREFS = _session(bundle=2, auth=Authenticator(KEY, "sender"))
 @settings(max_examples=150, deadline=None, derandomize=True)
 @given(st.integers(0, len(APKTS) - 1), st.data())
 def test_mutated_authenticated_datagrams_never_decode(k, data):
-    r = Receiver(TABLE, auth=Authenticator(KEY, "receiver"))
+    r = Depacketiser(TABLE, auth=Authenticator(KEY, "receiver"))
     for p in APKTS[:k]:
         r.feed_datagram(p)
     bad = data.draw(mutated(APKTS[k]))
@@ -124,7 +124,7 @@ def test_mutated_authenticated_datagrams_never_decode(k, data):
                                                                         max_size=6),
                     max_leaves=20))
 def test_arbitrary_msgpack_objects(obj):
-    r = Receiver(TABLE)
+    r = Depacketiser(TABLE)
     r.feed_datagram(PKTS[0])
     for o in (obj, [1, 2, 0, 0, obj], [1, 1, 0, 0, obj], [1, 4, 0, 0, obj], [1, 2, 5, 5,
                                                                                [0, 4, 1, 0, obj]]):
@@ -139,7 +139,7 @@ def test_arbitrary_msgpack_objects(obj):
 
 def test_memory_bounded_on_endless_garbage():
     d = Deframer()
-    r = Receiver(TABLE)
+    r = Depacketiser(TABLE)
     rng = np.random.default_rng(0)
     tracemalloc.start()
     base = tracemalloc.get_traced_memory()[0]

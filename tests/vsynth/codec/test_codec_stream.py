@@ -5,10 +5,10 @@ import numpy as np
 from vsynth.codec import (
     Authenticator,
     CodecTable,
+    Depacketiser,
     FramesEvent,
     LossEvent,
-    Receiver,
-    Sender,
+    Packetiser,
     StatusEvent,
     frame,
 )
@@ -46,7 +46,7 @@ def _frames(events):
 
 
 def test_lossless_end_to_end_identical(table, track):
-    s, r = Sender(table, bundle=4), Receiver(table)
+    s, r = Packetiser(table, bundle=4), Depacketiser(table)
     refs = {}
     events = []
     for i, f in enumerate(track):
@@ -64,15 +64,15 @@ def test_model_and_table_mismatch_refused_with_clear_status(std, track):
     mine = CodecTable.build("model-A", std)
     for other, code in [(CodecTable.build("model-B", std), "model_mismatch"),
                         (CodecTable.build("model-A", std, bitrate=900), "table_mismatch")]:
-        r = Receiver(mine)
-        ev = _run(Sender(other, bundle=1), r, track[:20])
+        r = Depacketiser(mine)
+        ev = _run(Packetiser(other, bundle=1), r, track[:20])
         st = [e for e in ev if isinstance(e, StatusEvent)]
         assert st and st[0].code == code and "model" in st[0].text
         assert not _frames(ev) and r.stats["refused"] == 20
 
 
 def test_frames_before_hello_wait_and_request(table, track):
-    s, r = Sender(table, bundle=1), Receiver(table)
+    s, r = Packetiser(table, bundle=1), Depacketiser(table)
     s.hello()                                 # this HELLO is lost
     ev = []
     for f in track[:3]:
@@ -89,7 +89,7 @@ def test_frames_before_hello_wait_and_request(table, track):
 
 def test_loss_triggers_request_and_recovery(table, track):
     clock = Clock()
-    s, r = Sender(table, bundle=1, clock=clock), Receiver(table, clock=clock)
+    s, r = Packetiser(table, bundle=1, clock=clock), Depacketiser(table, clock=clock)
     ev = _run(s, r, track[:60], drop={5})     # packet 5 = frame 4 (packet 0 is HELLO)
     losses = [e for e in ev if isinstance(e, LossEvent)]
     assert losses and losses[0].expected == 4
@@ -103,7 +103,7 @@ def test_loss_triggers_request_and_recovery(table, track):
 
 def test_recovery_bundle_decodes_identically(table, track):
     clock = Clock()
-    s, r = Sender(table, bundle=3, clock=clock), Receiver(table, clock=clock)
+    s, r = Packetiser(table, bundle=3, clock=clock), Depacketiser(table, clock=clock)
     events, refs, sent = [], {}, 0
     for f in track[:90]:
         clock.t += 0.04
@@ -124,10 +124,10 @@ def test_recovery_bundle_decodes_identically(table, track):
 
 
 def test_sender_restart_is_followed(table, track):
-    r = Receiver(table)
-    ev = _run(Sender(table, bundle=1), r, track[:30])
+    r = Depacketiser(table)
+    ev = _run(Packetiser(table, bundle=1), r, track[:30])
     assert len(_frames(ev)) == 30
-    ev = _run(Sender(table, bundle=1), r, track[30:40])    # new session, indices from 0
+    ev = _run(Packetiser(table, bundle=1), r, track[30:40])    # new session, indices from 0
     assert sorted(_frames(ev)) == list(range(10))
     assert any(isinstance(e, StatusEvent) and "new sender session" in e.text for e in ev)
     assert r.stats["stale"] == 0
@@ -135,8 +135,8 @@ def test_sender_restart_is_followed(table, track):
 
 def _auth_pair(table, clock=None, **kw):
     clock = clock or Clock()
-    return (Sender(table, auth=Authenticator(KEY, "sender"), clock=clock, **kw),
-            Receiver(table, auth=Authenticator(KEY, "receiver"), clock=clock))
+    return (Packetiser(table, auth=Authenticator(KEY, "sender"), clock=clock, **kw),
+            Depacketiser(table, auth=Authenticator(KEY, "receiver"), clock=clock))
 
 
 def _exchange(s, r, packets, source=None):
@@ -179,14 +179,14 @@ def test_authenticated_stream_rejects_forgery_and_replay(table, track):
     for p in pkts:                                  # replay
         assert not _frames(r.feed_datagram(p))
     assert r.stats["replays"] - n >= 9
-    forged = Sender(table, auth=Authenticator(b"x" * 32, "sender"), bundle=1)
+    forged = Packetiser(table, auth=Authenticator(b"x" * 32, "sender"), bundle=1)
     ev = []
     for f in track[10:15]:
         for p in forged.push(f):
             ev += r.feed_datagram(p)
     assert not _frames(ev) and r.stats["auth_failures"] >= 5
     assert any(isinstance(e, StatusEvent) and e.code == "auth_failed" for e in ev)
-    unsigned = Sender(table, bundle=1)
+    unsigned = Packetiser(table, bundle=1)
     for f in track[:3]:
         for p in unsigned.push(f):
             assert not _frames(r.feed_datagram(p))
@@ -201,7 +201,7 @@ def test_replay_to_a_restarted_receiver_is_refused(table, track):
         recorded += out
         _exchange(s, r, out)
     recorded += s.handle(r.replies()[0]) if r.replies() else []
-    fresh = Receiver(table, auth=Authenticator(KEY, "receiver"), clock=clock)
+    fresh = Depacketiser(table, auth=Authenticator(KEY, "receiver"), clock=clock)
     ev = []
     for p in recorded:                               # every packet the link carried
         ev += fresh.feed_datagram(p, "attacker")
@@ -217,7 +217,7 @@ def test_restarted_sender_with_any_clock_recovers_at_once(table, track):
         box.t += 0.04
         _exchange(s, r, s.push(f))
     box.t -= 60.0                                     # the box's clock stepped back
-    s2 = Sender(table, auth=Authenticator(KEY, "sender"), clock=box, bundle=2)
+    s2 = Packetiser(table, auth=Authenticator(KEY, "sender"), clock=box, bundle=2)
     ev = []
     for f in track[20:30]:
         clock.t += 0.04
@@ -227,7 +227,7 @@ def test_restarted_sender_with_any_clock_recovers_at_once(table, track):
 
 
 def test_status_passes_through(table):
-    s, r = Sender(table), Receiver(table)
+    s, r = Packetiser(table), Depacketiser(table)
     r.feed(frame(s.hello()))
     ev = r.feed(frame(s.status("no_camera", "camera unplugged\nforged")))
     assert ev == [StatusEvent("no_camera", "camera unplugged\\nforged", remote=True)]
@@ -235,7 +235,7 @@ def test_status_passes_through(table):
 
 def test_replies_rate_limited(table):
     clock = Clock()
-    s, r = Sender(table), Receiver(table, clock=clock)
+    s, r = Packetiser(table), Depacketiser(table, clock=clock)
     r.feed_datagram(s.hello())
     assert len(r.replies()) == 1 and r.replies() == []
     clock.t += 0.6
@@ -244,16 +244,33 @@ def test_replies_rate_limited(table):
 
 def test_other_packet_version_reported_clearly(table, track):
     import msgpack
-    r = Receiver(table)
+    r = Depacketiser(table)
     ev = r.feed_datagram(bytes((0x34, 0)) + msgpack.packb({"code": "ok", "text": ""}))
     assert ev and ev[0].code == "version_mismatch" and "version 3" in ev[0].text
-    ev = _run(Sender(table, bundle=1), r, track[:8])   # a good peer still gets through
+    ev = _run(Packetiser(table, bundle=1), r, track[:8])   # a good peer still gets through
     assert len(_frames(ev)) == 8
 
 
 def test_sender_survives_garbage_replies(table):
-    s = Sender(table)
+    s = Packetiser(table)
     for junk in (b"", b"\x00", b"\x95\x01\x03\x00\x00\x80", bytes(range(256)), b"\xc1" * 9,
                  bytes((0x25, 0)) + b"\x81"):
         assert s.handle(junk) == []
     assert s.stats["bad_replies"] == 6
+
+
+def test_frames_carry_the_timestamp_of_their_last_frame(table, track):
+    """``push(frame, timestamp)``: the FRAMES packet is stamped with its last frame's
+    capture time, not the time it is coded; without a timestamp, with the clock's."""
+    clock = Clock()
+    s = Packetiser(table, bundle=2, clock=clock, timestamps=True)
+    r = Depacketiser(table, clock=clock)
+    ev = []
+    for i, f in enumerate(track[:4]):
+        for p in s.push(f, timestamp=990.0 + i * 0.04):      # camera time, 10 s ago
+            ev += r.feed(frame(p))
+    clock.t += 0.5
+    for p in s.push(track[4]) + s.flush():
+        ev += r.feed(frame(p))
+    stamps = [e.timestamp_ms for e in ev if isinstance(e, FramesEvent)]
+    assert stamps == [990_040, 990_120, 1_000_500]

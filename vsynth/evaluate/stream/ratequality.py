@@ -27,13 +27,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsynth.codec import (
+    Depacketiser as Receiver,
+)
+from vsynth.codec import (
     FramesEvent,
     PlayoutBuffer,
     PlayoutState,
-    Receiver,
-    Sender,
     encode_track,
     frame,
+)
+from vsynth.codec import (
+    Packetiser as Sender,
 )
 from vsynth.evaluate.stream.coding import StreamCoding
 from vsynth.evaluate.stream.metrics import (

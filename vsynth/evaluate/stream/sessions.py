@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from vsynth.codec import Authenticator, FramesEvent, Receiver, Sender, frame
+from vsynth.codec import Authenticator, FramesEvent, frame
+from vsynth.codec import Depacketiser as Receiver
+from vsynth.codec import Packetiser as Sender
 from vsynth.evaluate.stream.compare import pool
 from vsynth.evaluate.stream.metrics import box_psnr, mask_psnr, mouth_motion
 from vsynth.evaluate.stream.videocodec import CodecSetting, encode_clip_detail, source_luma

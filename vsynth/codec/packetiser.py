@@ -1,0 +1,215 @@
+"""The sending side of a stream: parameter frames -> packet bytes (the packetiser).
+
+:class:`Packetiser` bundles codec-coordinate frames into FRAMES packets (range-coded by
+:class:`~vsynth.codec.coder.FrameEncoder`), sends HELLO first and as a keepalive, STATUS
+on request, and answers the receiver's CHALLENGEs and KEYFRAME_REQUESTs. The session
+protocol both ends follow is :mod:`vsynth.codec.session`; the receiving side is
+:class:`~vsynth.codec.depacketiser.Depacketiser`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from vsynth.codec.auth import Authenticator, ReplayWindow
+from vsynth.codec.coder import FrameEncoder
+from vsynth.codec.packet import (
+    MAX_WIRE_BUNDLE,
+    NO_NONCE,
+    Frames,
+    Hello,
+    KeyframeRequest,
+    Kind,
+    Packet,
+    Status,
+    pack_packet,
+    peek,
+    unpack_packet,
+)
+from vsynth.codec.session import context, new_session_id, to_ms
+from vsynth.codec.table import CODEC_VERSION, CodecTable
+from vsynth.errors import CodecError
+
+__all__ = ["Packetiser"]
+
+log = logging.getLogger(__name__)
+
+
+class Packetiser:
+    """Code frames into packets.
+
+    Parameters
+    ----------
+    table : CodecTable
+    auth : Authenticator, optional
+        Signs every packet (role ``"sender"``); None only when explicitly unauthenticated.
+    bundle : int
+        Frames per FRAMES packet (1..8); more frames amortise the header and tag but add
+        ``(bundle - 1) / fps`` of latency (6 at 25 fps: 200 ms).
+    hello_interval : float
+        Seconds of silence after which :meth:`poll` sends a keepalive HELLO.
+    clock : callable
+        Seconds, monotonic (``time.monotonic``); injectable for tests.
+    request_holdoff : float
+        Seconds during which a repeated identical KEYFRAME_REQUEST or CHALLENGE is ignored.
+    timestamps : bool
+        Put a 16-bit sender-clock timestamp (ms) in every FRAMES packet (2 bytes; the
+        receiver then measures latency when both share a clock).
+
+    Notes
+    -----
+    A KEYFRAME_REQUEST naming the last frame the receiver decoded is answered by a bundle
+    predicted from that frame (cheap) when the encoder still holds its state, otherwise by
+    a keyframe; a CHALLENGE by a HELLO echoing its nonce and a keyframe.
+    """
+
+    def __init__(self, table: CodecTable, auth: Authenticator | None = None, bundle: int = 6,
+                 hello_interval: float = 2.0, clock: Callable[[], float] = time.monotonic,
+                 request_holdoff: float = 0.3, timestamps: bool = False) -> None:
+        if not 1 <= bundle <= MAX_WIRE_BUNDLE:
+            raise ValueError(f"bundle must be 1..{MAX_WIRE_BUNDLE}")
+        self.table = table
+        self.auth = auth
+        self.bundle = bundle
+        self.hello_interval = hello_interval
+        self.clock = clock
+        self.timestamps = timestamps
+        self.encoder = FrameEncoder(table)
+        self.session = new_session_id()
+        self.seq = 0                       # control packets' counter, from 0 per session
+        self.nonce = NO_NONCE              # the receiver challenge the next HELLO answers
+        self.frame_index = 0
+        self._pending: list[np.ndarray] = []
+        self._taken = 0.0                  # timestamp of the last frame pushed
+        self.last_first_index: int | None = None   # the last FRAMES packet's frames, as
+        self.last_decoded: np.ndarray | None = None  # the receiver will decode them
+        self._last_hello: float | None = None
+        self._last_sent: float | None = None
+        self.request_holdoff = request_holdoff
+        self.peer_reason: str | None = None   # why the receiver last asked (e.g. a mismatch)
+        self._last_req: tuple = (None, None, -1e300)
+        self._last_challenge: tuple = (None, -1e300)
+        self.stats = {"packets": 0, "frames": 0, "payload_bytes": 0, "packet_bytes": 0,
+                      "keyframe_requests": 0, "recoveries": 0, "bad_replies": 0,
+                      "challenges": 0, "hellos": 0}
+        self._replay = ReplayWindow()
+
+    def _emit(self, data: bytes, ctx: bytes) -> bytes:
+        if self.auth:
+            data = self.auth.sign(data, ctx)
+        self._last_sent = self.clock()
+        self.stats["packets"] += 1
+        self.stats["packet_bytes"] += len(data)
+        return data
+
+    def _control(self, kind: Kind, payload) -> bytes:
+        seq = self.seq
+        self.seq += 1
+        return self._emit(pack_packet(Packet(kind, seq, payload)), context(self.session, seq))
+
+    def hello(self) -> bytes:
+        """A HELLO: codec version, model, table hash, frame rate, session, the challenge it
+        answers and the next frame index."""
+        self._last_hello = self.clock()
+        self.stats["hellos"] += 1
+        t = self.table
+        return self._control(Kind.HELLO, Hello(CODEC_VERSION, t.model_id, t.hash_bytes,
+                                               float(t.fps), t.n_params, self.session,
+                                               self.nonce, self.encoder.next_index))
+
+    def status(self, code: str, text: str = "") -> bytes:
+        """A STATUS packet (e.g. ``"no_camera"``, ``"tracking_lost"``, ``"ok"``)."""
+        return self._control(Kind.STATUS, Status(code, text[:200]))
+
+    def push(self, frame: np.ndarray, timestamp: float | None = None) -> list[bytes]:
+        """Add one frame (n_params,) taken at ``timestamp`` (seconds of the monotonic
+        clock, e.g. the camera's; default now); return the packets now due (possibly
+        none). A FRAMES packet carries the timestamp of its last frame."""
+        out = [self.hello()] if self._last_hello is None else []
+        self._pending.append(np.asarray(frame, dtype=np.float32).reshape(-1))
+        self._taken = self.clock() if timestamp is None else timestamp
+        self.frame_index += 1
+        if len(self._pending) >= self.bundle:
+            out.extend(self.flush())
+        return out
+
+    def poll(self) -> list[bytes]:
+        """A keepalive HELLO when nothing was sent for ``hello_interval`` s (else none)."""
+        if self._last_sent is None or self.clock() - self._last_sent >= self.hello_interval:
+            return [self.hello()]
+        return []
+
+    def flush(self) -> list[bytes]:
+        """Send the frames pushed so far as one FRAMES packet (none if there are none)."""
+        if not self._pending:
+            return []
+        frames = np.stack(self._pending)
+        self._pending = []
+        first = self.encoder.next_index
+        keymask, data, decoded = self.encoder.encode(frames)
+        self.last_first_index = first
+        self.last_decoded = decoded
+        self.stats["frames"] += len(frames)
+        self.stats["payload_bytes"] += len(data)
+        ts = (to_ms(self._taken) & 0xFFFF) if self.timestamps else None
+        pkt = Packet(Kind.FRAMES, first, Frames(first, len(frames), keymask & 1,
+                                                self.encoder.last_back, data), ts)
+        return [self._emit(pack_packet(pkt), context(self.session, first))]
+
+    def handle(self, data: bytes) -> list[bytes]:
+        """Process one packet from the receiver; return packets to send in reply.
+
+        Never raises on bad input (counted in ``stats["bad_replies"]``).
+        """
+        try:
+            kind, counter, _, _ = peek(bytes(data))
+            if kind not in (Kind.CHALLENGE, Kind.KEYFRAME_REQUEST, Kind.STATUS):
+                raise CodecError(f"a {kind.name} packet is not for a sender")
+            if kind == Kind.CHALLENGE:
+                ctx = context(0, counter)
+            else:
+                ctx = context(self.session, counter, self.nonce)
+            body = self.auth.verify(data, ctx) if self.auth else bytes(data)
+            pkt = unpack_packet(body)
+            if kind != Kind.CHALLENGE and self.auth and not self._replay.accept(pkt.seq):
+                raise CodecError("replayed packet")
+        except (CodecError, TypeError, ValueError, IndexError) as e:
+            self.stats["bad_replies"] += 1
+            log.debug("sender: refused a reply: %s", e)
+            return []
+        now = self.clock()
+        if pkt.kind == Kind.CHALLENGE:
+            nonce = pkt.payload.nonce
+            # One answer per holdoff whatever the nonce: replayed old challenges must not
+            # make the sender spend its line on HELLOs and keyframes.
+            if 0 <= now - self._last_challenge[1] < self.request_holdoff:
+                return []
+            self._last_challenge = (nonce, now)
+            if nonce != self.nonce:
+                self.nonce = nonce
+                self._replay = ReplayWindow()   # the receiver's counters restart with it
+            self.stats["challenges"] += 1
+            self.encoder.request_keyframe()
+            return [self.hello()]
+        if pkt.kind == Kind.STATUS:
+            self.peer_reason = pkt.payload.code
+            return []
+        if pkt.kind == Kind.KEYFRAME_REQUEST:
+            req: KeyframeRequest = pkt.payload
+            if (req.last_index, req.reason) == self._last_req[:2] and \
+                    0 <= now - self._last_req[2] < self.request_holdoff:
+                return []          # the answer to this one is already on its way
+            self._last_req = (req.last_index, req.reason, now)
+            self.peer_reason = req.reason
+            self.stats["keyframe_requests"] += 1
+            if req.last_index >= 0 and self.encoder.recover_from(req.last_index):
+                self.stats["recoveries"] += 1
+            else:
+                self.encoder.request_keyframe()
+            if req.reason == "waiting_for_hello":
+                return [self.hello()]
+        return []
