@@ -82,7 +82,7 @@ def scratch(tmp_path_factory):
     bin_dir.mkdir()
     for script, module in (("vsynth", "vsynth.cli"), ("vsynth-capture", "firmware_host.capture"),
                            ("vsynth-receive", "firmware_host.receive"),
-                           ("vsynth-keygen", "firmware_host.keyfile")):
+                           ("vsynth-keygen", "firmware_host.daemon.keyfile")):
         p = bin_dir / script
         p.write_text(f'#!/bin/sh\nexec "{sys.executable}" -m {module} "$@"\n')
         p.chmod(0o755)

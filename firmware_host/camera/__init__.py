@@ -6,8 +6,10 @@
 ``mock://?clips=DIR&missing=2&unplug_at=5&unplug_for=2``        corpus clips + faults
 ==============================================================  =============================
 
-Every camera returns the newest :class:`Frame` from :meth:`Camera.read` with a monotonic
-timestamp and counts what it skipped; device errors derive from ``OSError``.
+:data:`CAMERAS` maps each scheme to its class, which declares its options
+(``OPTIONS``). Every camera returns the newest :class:`Frame` from :meth:`Camera.read`
+with a monotonic timestamp and counts what it skipped; device errors derive from
+``OSError``. ``usb``: pyusb discovery, descriptors and resets of a wedged UVC camera.
 """
 
 from __future__ import annotations
@@ -18,14 +20,20 @@ from firmware_host.camera.base import (
     CameraGone,
     CameraMissing,
     CameraTimeout,
-    CameraURL,
     CorruptFrame,
     Frame,
-    parse_camera_url,
 )
+from firmware_host.camera.filecam import FileCamera
+from firmware_host.camera.mock import MockCamera
+from firmware_host.camera.v4l2 import V4L2Camera
+from firmware_host.urls import Registry
 
-__all__ = ["open_camera", "Camera", "CameraError", "CameraGone", "CameraMissing",
-           "CameraTimeout", "CorruptFrame", "Frame", "CameraURL", "parse_camera_url"]
+__all__ = ["open_camera", "CAMERAS", "Camera", "CameraError", "CameraGone", "CameraMissing",
+           "CameraTimeout", "CorruptFrame", "Frame"]
+
+#: URL scheme -> camera class (a bad camera URL is a ``ValueError``).
+CAMERAS = Registry("camera", ValueError,
+                   {"v4l2": V4L2Camera, "file": FileCamera, "mock": MockCamera})
 
 
 def open_camera(url: str, controls: dict | None = None, **backend) -> Camera:
@@ -47,15 +55,5 @@ def open_camera(url: str, controls: dict | None = None, **backend) -> Camera:
     ValueError
         A malformed URL or an unknown option (named).
     """
-    u = parse_camera_url(url)
-    if u.scheme == "v4l2":
-        from firmware_host.camera.v4l2 import V4L2Camera
-        return V4L2Camera(u, controls=controls, **backend)
-    if u.scheme == "file":
-        from firmware_host.camera.filecam import FileCamera
-        return FileCamera(u)
-    if u.scheme == "mock":
-        from firmware_host.camera.mock import MockCamera
-        return MockCamera(u, url)
-    raise ValueError(f"unknown camera scheme {u.scheme!r} in {url!r} (v4l2://, file://, "
-                     "mock://)")
+    cls, u = CAMERAS.backend(url)
+    return cls(u, controls=controls, **backend)

@@ -20,10 +20,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from firmware_host.urls import convert_option, refuse_unknown, split_url
+from firmware_host.urls import Backend
 
 __all__ = ["Frame", "Camera", "CameraError", "CameraMissing", "CameraGone", "CameraTimeout",
-           "CorruptFrame", "CameraURL", "parse_camera_url", "FORMATS", "encode_frame"]
+           "CorruptFrame", "FORMATS", "encode_frame", "fourcc"]
 
 #: Frame formats: fourcc -> what ``Frame.data`` holds.
 FORMATS = {"MJPG": "JPEG bytes", "YUYV": "packed 4:2:2 bytes (2 per pixel)",
@@ -147,32 +147,17 @@ def encode_frame(image: np.ndarray, fmt: str, quality: int = 85):
     raise ValueError(f"unknown camera format {fmt!r} (one of {', '.join(FORMATS)})")
 
 
-@dataclass(frozen=True)
-class CameraURL:
-    """A parsed camera URL ``scheme://path?key=value``."""
-
-    scheme: str
-    path: str
-    options: dict
-
-    def get(self, name: str, default, typ=str):
-        """Option ``name`` converted with ``typ``; :class:`ValueError` naming it if bad."""
-        return convert_option(self.options, name, default, typ, "camera", ValueError)
-
-    def check(self, allowed: set[str]) -> None:
-        """Refuse unknown options, naming them."""
-        refuse_unknown(self.options, allowed, f"{self.scheme}:// camera", ValueError)
+def fourcc(text: str) -> str:
+    """A four-character pixel format code as cameras name it (``mjpg`` -> ``MJPG``)."""
+    return text.upper()
 
 
-def parse_camera_url(url: str) -> CameraURL:
-    """Split ``v4l2:///dev/video0?width=720`` into scheme, path and options."""
-    u, opts = split_url(url, "camera", "v4l2://, file://, mock://", ValueError)
-    path = (u.netloc + u.path) if u.scheme == "mock" else u.path
-    return CameraURL(u.scheme.lower(), path, opts)
+class Camera(Backend, ABC):
+    """Base class: opened from its URL, ``read(timeout)``, ``close``, counters in ``stats``.
 
-
-class Camera(ABC):
-    """Base class: ``open``, ``read(timeout)``, ``close`` and counters in ``stats``.
+    A subclass is constructed as ``Camera(url, controls=None)`` from a parsed
+    :class:`~firmware_host.urls.DeviceURL`; ``controls`` are V4L2 controls to lock (a
+    camera without controls, a file or the mock, ignores them).
 
     Attributes
     ----------

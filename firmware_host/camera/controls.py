@@ -13,7 +13,7 @@ import fcntl
 import logging
 import os
 
-__all__ = ["CONTROLS", "AUTO_OFF", "VIDIOC_G_CTRL", "VIDIOC_S_CTRL", "V4L2Controls",
+__all__ = ["CONTROLS", "AUTO_OFF", "VIDIOC_G_CTRL", "VIDIOC_S_CTRL", "V4L2Controls", "iowr",
            "lock_controls"]
 
 log = logging.getLogger(__name__)
@@ -51,12 +51,13 @@ class _Control(ctypes.Structure):
     _fields_ = [("id", ctypes.c_uint32), ("value", ctypes.c_int32)]
 
 
-def _iowr(kind: str, nr: int, size: int) -> int:
+def iowr(kind: str, nr: int, size: int) -> int:
+    """The number of a read-write ioctl (the kernel's ``_IOWR(kind, nr, size)``)."""
     return (3 << 30) | (size << 16) | (ord(kind) << 8) | nr
 
 
-VIDIOC_G_CTRL = _iowr("V", 27, ctypes.sizeof(_Control))   # 0xC008561B
-VIDIOC_S_CTRL = _iowr("V", 28, ctypes.sizeof(_Control))   # 0xC008561C
+VIDIOC_G_CTRL = iowr("V", 27, ctypes.sizeof(_Control))   # 0xC008561B
+VIDIOC_S_CTRL = iowr("V", 28, ctypes.sizeof(_Control))   # 0xC008561C
 
 
 class V4L2Controls:

@@ -7,34 +7,37 @@ make a 360x288 GRID clip a 720x576 camera).
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
 import cv2
 
-from firmware_host.camera.base import (
-    Camera,
-    CameraGone,
-    CameraMissing,
-    CameraTimeout,
-    CameraURL,
-    Frame,
-)
+from firmware_host.camera.base import Camera, CameraGone, CameraMissing, CameraTimeout, Frame
+from firmware_host.urls import DeviceURL, Spec
+from vsynth.errors import VideoError
+from vsynth.video import read_frames, video_info
 
 __all__ = ["FileCamera"]
-
-_OPTIONS = {"loop", "fps", "scale"}
 
 
 class FileCamera(Camera):
     """A video file as a camera (frames paced by the monotonic clock)."""
 
-    def __init__(self, url: CameraURL) -> None:
-        super().__init__()
-        url.check(_OPTIONS)
-        from vsynth.errors import VideoError
-        from vsynth.video import read_frames, video_info
+    FORM = "file://PATH"
+    OPTIONS = {"loop": Spec(bool, False, "start again at the end"),
+               "fps": Spec(float, None, "pace (default the file's rate; 0: as fast as read)",
+                           minval=0),
+               "scale": Spec(float, 1.0, "resize factor", above=0)}
 
+    @classmethod
+    def check(cls, url: DeviceURL, deep: bool = False) -> None:
+        if not os.path.isfile(url.path) or not os.access(url.path, os.R_OK):
+            raise ValueError(f"file camera: {url.path}: not a readable file")
+
+    def __init__(self, url: DeviceURL, controls: dict | None = None) -> None:
+        super().__init__()
+        o = url.read(self.OPTIONS)
         path = Path(url.path)
         if not path.is_file():
             raise CameraMissing(f"file camera: {path}: no such file")
@@ -43,9 +46,9 @@ class FileCamera(Camera):
             self.frames = read_frames(path)
         except VideoError as e:
             raise CameraMissing(f"file camera: {e}") from e
-        self.loop = url.get("loop", False, bool)
-        self.fps = url.get("fps", float(info["fps"] or 25.0), float)
-        s = url.get("scale", 1.0, float)
+        self.loop = o["loop"]
+        self.fps = float(info["fps"] or 25.0) if o["fps"] is None else o["fps"]
+        s = o["scale"]
         h, w = self.frames.shape[1:3]
         self.height, self.width = int(round(h * s)), int(round(w * s))
         self._n = 0

@@ -32,6 +32,7 @@ opened in the process, so they survive reopening):
 
 from __future__ import annotations
 
+import hashlib
 import os
 import threading
 import time
@@ -46,17 +47,18 @@ from firmware_host.camera.base import (
     CameraGone,
     CameraMissing,
     CameraTimeout,
-    CameraURL,
     CorruptFrame,
     Frame,
     encode_frame,
+    fourcc,
 )
+from firmware_host.urls import DeviceURL, Spec
+from vsynth.corpus.layout import VIDEO_SUFFIXES
+from vsynth.errors import VsynthError
+from vsynth.npzfile import load_npz, save_npz
+from vsynth.video import iter_frames
 
 __all__ = ["MockCamera", "clip_paths", "reset_mock_devices"]
-
-_OPTIONS = {"clips", "n", "width", "height", "fps", "missing", "unplug_at", "unplug_for",
-            "stall_at", "stall_for", "corrupt", "corrupt_every", "jump", "frames", "start",
-            "format", "quality", "switch_at"}
 
 _EPOCHS: dict[str, float] = {}
 _CLIPS: dict[tuple, list] = {}
@@ -71,8 +73,6 @@ def reset_mock_devices() -> None:
 
 def clip_paths(folder: str | os.PathLike, n: int) -> list[Path]:
     """The first ``n`` clips of a corpus folder (``video/*`` or ``*`` video files), sorted."""
-    from vsynth.corpus.layout import VIDEO_SUFFIXES
-
     d = Path(folder)
     d = d / "video" if (d / "video").is_dir() else d
     paths = sorted(p for p in d.glob("*") if p.suffix.lower() in VIDEO_SUFFIXES) \
@@ -86,8 +86,6 @@ def _load(paths: list[Path], size: tuple[int, int] | None, fmt: str, quality: in
           ) -> tuple[list, tuple[int, int]]:
     """Every frame of the clips, resized to ``size`` (W, H) if given, encoded as ``fmt``,
     and the frames' (height, width)."""
-    from vsynth.video import iter_frames
-
     key = (tuple(str(p) for p in paths), size, fmt, quality)
     with _LOCK:
         if key not in _CLIPS and fmt != "BGR":
@@ -123,11 +121,6 @@ def _disk_cache(key: tuple, paths: list[Path], value=None):
     so a restarted process (a soak's kill -9) opens its camera at once: read (``value``
     None; None when absent or stale) or written. Keyed by the settings and the clips'
     sizes and times."""
-    import hashlib
-
-    from vsynth.errors import VsynthError
-    from vsynth.npzfile import load_npz, save_npz
-
     stamp = [(str(p), p.stat().st_size, p.stat().st_mtime_ns) for p in paths]
     name = hashlib.sha256(repr((key, stamp)).encode()).hexdigest()[:32]
     path = Path(os.environ.get("VSYNTH_MOCK_CACHE", "/tmp/vsynth-mock-cache")) / f"{name}.npz"
@@ -156,41 +149,57 @@ def _ints(text: str) -> set[int]:
 class MockCamera(Camera):
     """A paced camera playing corpus clips (see the module docstring for the URL)."""
 
-    def __init__(self, url: CameraURL, raw: str = "mock://") -> None:
+    FORM = "mock://?clips=DIR"
+    OPTIONS = {
+        "clips": Spec(str, "", "corpus folder (default $VSYNTH_MOCK_CLIPS)"),
+        "n": Spec(int, 2, "clips played", minval=1),
+        "width": Spec(int, 0, "scale the clips to this width (with height)", minval=1),
+        "height": Spec(int, 0, "scale the clips to this height (with width)", minval=1),
+        "fps": Spec(float, 25.0, "frame rate", above=0),
+        "format": Spec(fourcc, "MJPG", "what the device sends", choices=tuple(FORMATS)),
+        "quality": Spec(int, 85, "JPEG quality", minval=1, maxval=100),
+        "start": Spec(float, 0.0, "seconds the device's epoch is shifted by"),
+        "missing": Spec(float, 0.0, "seconds not plugged in at first", minval=0),
+        "unplug_at": Spec(float, -1.0, "seconds when it vanishes (-1: never)"),
+        "unplug_for": Spec(float, 0.0, "seconds it stays away", minval=0),
+        "stall_at": Spec(float, -1.0, "seconds when it stalls (-1: never)"),
+        "stall_for": Spec(float, 0.0, "seconds the stall lasts", minval=0),
+        "corrupt": Spec(str, "", "sequence numbers of corrupt frames, I,J,..."),
+        "corrupt_every": Spec(int, 0, "every N-th frame corrupt (0: none)", minval=0),
+        "jump": Spec(str, "", "timestamp glitches, I:DT,..."),
+        "frames": Spec(int, 0, "frames produced, then a stall for ever (0: no end)",
+                       minval=0),
+        "switch_at": Spec(int, -1, "frame from which the other format is sent (-1: never)"),
+    }
+
+    def __init__(self, url: DeviceURL, controls: dict | None = None) -> None:
         super().__init__()
-        url.check(_OPTIONS)
-        g = url.get
-        self.format = g("format", "MJPG").upper()
-        if self.format not in FORMATS:
-            raise ValueError(f"mock camera: format {self.format!r} is not one of "
-                             f"{', '.join(FORMATS)}")
-        w, h = g("width", 0, int), g("height", 0, int)
-        if (w > 0) != (h > 0) or w < 0 or h < 0:
+        o = url.read(self.OPTIONS)
+        self.format = o["format"]
+        w, h = o["width"], o["height"]
+        if (w > 0) != (h > 0):
             raise ValueError("mock camera: give both width and height, or neither")
-        self.fps = g("fps", 25.0, float)
-        self.switch_at = g("switch_at", -1, int)
-        self.missing = g("missing", 0.0, float)
-        self.unplug = (g("unplug_at", -1.0, float), g("unplug_for", 0.0, float))
-        self.stall = (g("stall_at", -1.0, float), g("stall_for", 0.0, float))
-        self.corrupt = _ints(g("corrupt", ""))
-        self.corrupt_every = g("corrupt_every", 0, int)
+        self.fps = o["fps"]
+        self.switch_at = o["switch_at"]
+        self.missing = o["missing"]
+        self.unplug = (o["unplug_at"], o["unplug_for"])
+        self.stall = (o["stall_at"], o["stall_for"])
+        self.corrupt = _ints(o["corrupt"])
+        self.corrupt_every = o["corrupt_every"]
         self.jumps = {int(k): float(v) for k, v in
-                      (p.split(":") for p in g("jump", "").split(",") if p.strip())}
-        self.max_frames = g("frames", 0, int)
-        folder = g("clips", os.environ.get("VSYNTH_MOCK_CLIPS", ""))
+                      (p.split(":") for p in o["jump"].split(",") if p.strip())}
+        self.max_frames = o["frames"]
+        folder = o["clips"] or os.environ.get("VSYNTH_MOCK_CLIPS", "")
         if not folder:
             raise CameraMissing("mock camera: no clips folder (clips=DIR or "
                                 "$VSYNTH_MOCK_CLIPS)")
-        quality = g("quality", 85, int)
-        if not 1 <= quality <= 100:
-            raise ValueError(f"mock camera: quality {quality} is not in 1-100")
         self.frames, (self.height, self.width) = _load(    # cached after the first open
-            clip_paths(folder, g("n", 2, int)), (w, h) if w else None, self.format, quality)
+            clip_paths(folder, o["n"]), (w, h) if w else None, self.format, o["quality"])
         with _LOCK:
-            self.epoch = _EPOCHS.setdefault(raw, time.monotonic() + g("start", 0.0, float))
+            self.epoch = _EPOCHS.setdefault(url.url, time.monotonic() + o["start"])
         t = self._t()
         if t < self.missing or self._in(self.unplug, t):
-            raise CameraMissing(f"mock camera {raw}: no device (t = {t:.2f} s)")
+            raise CameraMissing(f"mock camera {url.url}: no device (t = {t:.2f} s)")
         self._last: int | None = None
         self._gone = False
         self._rng = np.random.default_rng(0)

@@ -35,17 +35,16 @@ from firmware_host.camera.base import (
     CameraGone,
     CameraMissing,
     CameraTimeout,
-    CameraURL,
     CorruptFrame,
     Frame,
+    fourcc,
 )
 from firmware_host.camera.controls import V4L2Controls, lock_controls
+from firmware_host.urls import DeviceURL, Spec
 
 __all__ = ["V4L2Camera", "opencv_capture"]
 
 log = logging.getLogger(__name__)
-
-_OPTIONS = {"width", "height", "fps", "format", "buffers", "timeout"}
 
 
 def opencv_capture(device: str, timeout_ms: int):
@@ -60,7 +59,7 @@ class V4L2Camera(Camera):
 
     Parameters
     ----------
-    url : CameraURL
+    url : DeviceURL
     controls : dict of str to int, optional
         Controls to lock after opening (:func:`~firmware_host.camera.controls.lock_controls`).
     capture_factory, ioctl, opener : callable, optional
@@ -69,19 +68,23 @@ class V4L2Camera(Camera):
         ``exists(path) -> bool`` for the device node (default :func:`os.path.exists`).
     """
 
-    def __init__(self, url: CameraURL, controls: dict | None = None, capture_factory=None,
+    FORM = "v4l2:///dev/videoN"
+    OPTIONS = {"width": Spec(int, 720, "frame width", minval=1),
+               "height": Spec(int, 576, "frame height", minval=1),
+               "fps": Spec(float, 25.0, "frame rate", above=0),
+               "format": Spec(fourcc, "MJPG", "what the camera sends", choices=("MJPG", "YUYV")),
+               "buffers": Spec(int, 2, "driver buffers (used: 2-4)", minval=1),
+               "timeout": Spec(float, 1.0, "open and read timeout", above=0, unit="s")}
+
+    def __init__(self, url: DeviceURL, controls: dict | None = None, capture_factory=None,
                  ioctl=None, opener=None, exists=None) -> None:
         super().__init__()
-        url.check(_OPTIONS)
+        o = url.read(self.OPTIONS)
         self.device = url.path or "/dev/video0"
-        self.width, self.height = url.get("width", 720, int), url.get("height", 576, int)
-        self.fps = url.get("fps", 25.0, float)
-        fourcc = url.get("format", "MJPG").upper()
-        if fourcc not in ("MJPG", "YUYV"):
-            raise ValueError(f"camera {self.device}: format {fourcc!r} is not MJPG or YUYV")
-        self.format = fourcc
-        self.buffers = min(4, max(2, url.get("buffers", 2, int)))
-        self.timeout = url.get("timeout", 1.0, float)
+        self.width, self.height, self.fps = o["width"], o["height"], o["fps"]
+        self.format = o["format"]
+        self.buffers = min(4, max(2, o["buffers"]))
+        self.timeout = o["timeout"]
         self._exists = exists or os.path.exists
         if not self._exists(self.device):
             raise CameraMissing(f"camera {self.device}: no such device")
@@ -89,7 +92,7 @@ class V4L2Camera(Camera):
         cap = factory(self.device, int(self.timeout * 1000))
         if cap is None or not cap.isOpened():
             raise CameraMissing(f"camera {self.device}: cannot be opened")
-        cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*fourcc))
+        cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*self.format))
         cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
         cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.width)
         cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.height)

@@ -8,33 +8,38 @@
 ``file:///path?mode=w``                   record / play back the framed byte stream
 ========================================  ====================================================
 
-Packets are bytes from :class:`vsynth.codec.Sender` (signed if a key is configured);
-:func:`default_auth` says whether a URL should require a key.
+:data:`LINKS` maps each scheme to its class, which declares its options (``OPTIONS``).
+Packets are bytes from :class:`vsynth.codec.Packetiser` (signed when a key is
+configured). :class:`~firmware_host.link.keeper.LinkKeeper` keeps a link open, reopening
+it after a loss.
 """
 
 from __future__ import annotations
 
-from firmware_host.link.base import Link, LinkError, LinkURL, default_auth, parse_url
+from firmware_host.link.base import Link, LinkError
+from firmware_host.link.file import FileLink
 from firmware_host.link.impair import Impairment
-from firmware_host.link.loop import LoopLink, loop_pair
+from firmware_host.link.loop import LoopLink
+from firmware_host.link.serial_link import SerialLink
+from firmware_host.link.udp import UdpLink
+from firmware_host.urls import Registry
 
-__all__ = ["open_link", "Link", "LinkError", "LinkURL", "parse_url", "default_auth",
-           "Impairment", "LoopLink", "loop_pair"]
+__all__ = ["open_link", "loop_pair", "LINKS", "Link", "LinkError", "Impairment", "LoopLink"]
+
+#: URL scheme -> link class.
+LINKS = Registry("link", LinkError,
+                 {"serial": SerialLink, "udp": UdpLink, "loop": LoopLink, "file": FileLink})
 
 
 def open_link(url: str) -> Link:
     """Open the link named by ``url`` (see the module docstring)."""
-    u = parse_url(url)
-    if u.scheme == "serial":
-        from firmware_host.link.serial_link import SerialLink
-        return SerialLink(u)
-    if u.scheme == "udp":
-        from firmware_host.link.udp import UdpLink
-        return UdpLink(u, url)
-    if u.scheme == "loop":
-        return LoopLink.echo(u)
-    if u.scheme == "file":
-        from firmware_host.link.file import FileLink
-        return FileLink(u)
-    raise LinkError(f"unknown link scheme {u.scheme!r} in {url!r} "
-                    "(serial://, udp://, loop://, file://)")
+    cls, u = LINKS.backend(url)
+    return cls(u)
+
+
+def loop_pair(url: str = "loop://") -> tuple[LoopLink, LoopLink]:
+    """Two connected in-memory ends; options of ``url`` apply to both directions."""
+    cls, u = LINKS.backend(url)
+    if cls is not LoopLink:
+        raise LinkError(f"loop_pair needs a loop:// URL, got {url!r}")
+    return LoopLink.pair(u)

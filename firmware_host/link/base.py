@@ -1,71 +1,20 @@
-"""The transport interface every link implements, and URL parsing."""
+"""The transport interface every link implements, and its error."""
 
 from __future__ import annotations
 
-import ipaddress
-import socket
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
 
-from firmware_host.urls import convert_option, refuse_unknown, split_url
+from firmware_host.urls import Backend
 
-__all__ = ["LinkError", "Link", "LinkURL", "parse_url", "default_auth"]
+__all__ = ["LinkError", "Link"]
 
 
 class LinkError(OSError):
     """A link cannot be opened or used (bad URL, missing device, closed link)."""
 
 
-@dataclass(frozen=True)
-class LinkURL:
-    """A parsed link URL: ``scheme://host:port/path?key=value``."""
-
-    scheme: str
-    host: str
-    port: int | None
-    path: str
-    options: dict[str, str]
-
-    def option(self, name: str, default, typ=str):
-        """Option ``name`` converted by ``typ`` (``LinkError`` naming it if unparsable)."""
-        return convert_option(self.options, name, default, typ, "link", LinkError)
-
-    def check_options(self, allowed: set[str]) -> None:
-        """Refuse unknown options (a typo must not silently change behaviour)."""
-        refuse_unknown(self.options, allowed, f"{self.scheme}:// link", LinkError)
-
-
-def parse_url(url: str) -> LinkURL:
-    """Split a link URL (``serial:///dev/ttyUSB0?baud=19200``, ``udp://host:5005``, ...)."""
-    u, opts = split_url(url, "link", "serial://, udp://, loop://, file://", LinkError)
-    try:
-        port = u.port
-    except ValueError as e:
-        raise LinkError(f"link URL {url!r}: bad port") from e
-    return LinkURL(u.scheme.lower(), u.hostname or "", port, u.path, opts)
-
-
-def default_auth(url: str) -> bool:
-    """Whether packets on ``url`` should be authenticated when no setting says otherwise.
-
-    Off for a point-to-point serial line, loop and file links; on for UDP unless the peer
-    (or bind address) is loopback.
-    """
-    u = parse_url(url)
-    if u.scheme != "udp":
-        return False
-    host = u.host or "0.0.0.0"
-    try:
-        return not ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        try:
-            return not ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
-        except OSError:
-            return True
-
-
-class Link(ABC):
-    """A packet transport.
+class Link(Backend, ABC):
+    """A packet transport, constructed from its parsed URL as ``Link(url)``.
 
     ``send`` never blocks the caller for long (stream links queue and drop the oldest
     packet when the line is slower than the producer); ``recv`` waits at most ``timeout``

@@ -7,25 +7,23 @@ a serial line can be replayed here and vice versa.
 
 from __future__ import annotations
 
-from firmware_host.link.base import Link, LinkError, LinkURL
+from firmware_host.link.base import Link, LinkError
+from firmware_host.urls import DeviceURL, Spec
 from vsynth.codec import Deframer, frame
 
 __all__ = ["FileLink"]
-
-_OPTIONS = {"mode"}
 
 
 class FileLink(Link):
     """Write or read a framed packet stream in a file."""
 
+    FORM = "file:///PATH"
+    OPTIONS = {"mode": Spec(str, "r", "read, write or append", choices=("r", "w", "a"))}
     stream = True
 
-    def __init__(self, url: LinkURL) -> None:
+    def __init__(self, url: DeviceURL) -> None:
         super().__init__()
-        url.check_options(_OPTIONS)
-        self.mode = url.option("mode", "r")
-        if self.mode not in ("r", "w", "a"):
-            raise LinkError("file:// mode must be r, w or a")
+        self.mode = url.read(self.OPTIONS)["mode"]
         if not url.path:
             raise LinkError("file:// link needs a path")
         try:

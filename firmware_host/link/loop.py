@@ -1,5 +1,5 @@
 """In-process links for tests: ``loop://`` (what is sent comes back, like pyserial's) and
-:func:`loop_pair` (two connected ends).
+:meth:`LoopLink.pair` (two connected ends; :func:`firmware_host.link.loop_pair` by URL).
 
 Options: ``stream`` (0; 1 frames packets onto a byte stream with COBS + CRC and delivers
 them through a :class:`~vsynth.codec.Deframer`), ``loss``, ``burst``, ``ber`` (bit errors,
@@ -13,29 +13,26 @@ from __future__ import annotations
 import collections
 import threading
 
-from firmware_host.link.base import Link, LinkError, LinkURL, parse_url
+from firmware_host.link.base import Link, LinkError
 from firmware_host.link.impair import Impairment
+from firmware_host.urls import DeviceURL, Spec
 from vsynth.codec import Deframer, frame
 
-__all__ = ["LoopLink", "loop_pair"]
-
-_OPTIONS = {"stream", "loss", "burst", "ber", "seed", "queue", "repeat"}
+__all__ = ["LoopLink"]
 
 
 class _Pipe:
     """One direction: impairments, then a queue of packets (or of stream bytes)."""
 
-    def __init__(self, url: LinkURL, seed_offset: int) -> None:
-        self.stream = url.option("stream", False, bool)
-        self.imp = Impairment(url.option("loss", 0.0, float), url.option("burst", 1.0, float),
-                              url.option("ber", 0.0, float),
-                              url.option("seed", 0, int) + seed_offset)
+    def __init__(self, o: dict, seed_offset: int) -> None:
+        self.stream = o["stream"]
+        self.imp = Impairment(o["loss"], o["burst"], o["ber"], o["seed"] + seed_offset)
         if self.imp.ber > 0 and not self.stream:
             raise LinkError("loop:// ber needs stream=1 (datagrams have no bit errors here)")
-        self.q: collections.deque = collections.deque(maxlen=url.option("queue", 1024, int))
+        self.q: collections.deque = collections.deque(maxlen=o["queue"])
         self.cv = threading.Condition()
         self.deframer = Deframer() if self.stream else None
-        self.repeat = url.option("repeat", 1, int)
+        self.repeat = o["repeat"]
 
     def put(self, packet: bytes) -> bool:
         sent = False
@@ -64,18 +61,32 @@ class _Pipe:
 
 
 class LoopLink(Link):
-    """One end of an in-memory link."""
+    """One end of an in-memory link: ``LoopLink(url)`` hears what it sends;
+    :meth:`pair` makes two connected ends."""
 
-    def __init__(self, tx: _Pipe, rx: _Pipe) -> None:
+    FORM = "loop://"
+    OPTIONS = {"stream": Spec(bool, False, "frame packets onto a byte stream"),
+               "loss": Spec(float, 0.0, "fraction of packets lost", minval=0, below=1),
+               "burst": Spec(float, 1.0, "mean length of a loss burst", minval=1),
+               "ber": Spec(float, 0.0, "bit error rate (stream only)", minval=0, below=1),
+               "seed": Spec(int, 0, "random seed"),
+               "queue": Spec(int, 1024, "packets buffered", minval=1),
+               "repeat": Spec(int, 1, "copies of every packet", minval=1)}
+
+    def __init__(self, url: DeviceURL, pipes: tuple[_Pipe, _Pipe] | None = None) -> None:
         super().__init__()
-        self._tx, self._rx = tx, rx
-        self.stream = tx.stream
+        if pipes is None:
+            p = _Pipe(url.read(self.OPTIONS), 0)
+            pipes = (p, p)
+        self._tx, self._rx = pipes
+        self.stream = self._tx.stream
 
     @classmethod
-    def echo(cls, url: LinkURL) -> LoopLink:
-        url.check_options(_OPTIONS)
-        p = _Pipe(url, 0)
-        return cls(p, p)
+    def pair(cls, url: DeviceURL) -> tuple[LoopLink, LoopLink]:
+        """Two connected ends; the options of ``url`` apply to both directions."""
+        o = url.read(cls.OPTIONS)
+        ab, ba = _Pipe(o, 0), _Pipe(o, 1)
+        return cls(url, (ab, ba)), cls(url, (ba, ab))
 
     @property
     def deframer(self) -> Deframer | None:
@@ -99,13 +110,3 @@ class LoopLink(Link):
         out = self._rx.get(timeout)
         self.stats["received"] += len(out)
         return out
-
-
-def loop_pair(url: str = "loop://") -> tuple[LoopLink, LoopLink]:
-    """Two connected in-memory ends; options of ``url`` apply to both directions."""
-    u = parse_url(url)
-    if u.scheme != "loop":
-        raise LinkError(f"loop_pair needs a loop:// URL, got {url!r}")
-    u.check_options(_OPTIONS)
-    ab, ba = _Pipe(u, 0), _Pipe(u, 1)
-    return LoopLink(ab, ba), LoopLink(ba, ab)

@@ -12,50 +12,51 @@ zero byte is sent first, and again after a write timeout, so the far end resynch
 from __future__ import annotations
 
 import collections
+import os
 import select
+import stat
 import threading
 
 import serial
 
-from firmware_host.link.base import Link, LinkError, LinkURL
+from firmware_host.link.base import Link, LinkError
+from firmware_host.urls import DeviceURL, Spec
 from vsynth.codec import MAX_PACKET, Deframer, frame
 
-__all__ = ["SerialLink", "serial_settings"]
-
-_OPTIONS = {"baud", "write_timeout", "queue", "max_packet", "rtscts", "repeat"}
-
-
-def serial_settings(url: LinkURL) -> dict:
-    """The options of a ``serial://`` URL, checked (``LinkError`` naming a bad one)."""
-    url.check_options(_OPTIONS)
-    if not url.path:
-        raise LinkError("serial:// link needs a device path, e.g. serial:///dev/ttyUSB0")
-    s = {"baud": url.option("baud", 19200, int),
-         "max_packet": url.option("max_packet", MAX_PACKET, int),
-         "write_timeout": url.option("write_timeout", 1.0, float),
-         "rtscts": url.option("rtscts", False, bool), "repeat": url.option("repeat", 1, int),
-         "queue": url.option("queue", 16, int)}
-    if not 50 <= s["baud"] <= 4_000_000:
-        raise LinkError(f"serial:// baud={s['baud']} is not a baud rate (50..4000000)")
-    if not s["write_timeout"] > 0:
-        raise LinkError("serial:// write_timeout must be positive")
-    if not 1 <= s["repeat"] <= 4:
-        raise LinkError("serial:// repeat must be 1..4")
-    if not 1 <= s["queue"] <= 4096:
-        raise LinkError("serial:// queue must be 1..4096")
-    if not 16 <= s["max_packet"] <= 65536:
-        raise LinkError("serial:// max_packet must be 16..65536")
-    return s
+__all__ = ["SerialLink"]
 
 
 class SerialLink(Link):
     """A framed packet link over a serial port (writer thread, drop-oldest queue)."""
 
+    FORM = "serial:///dev/ttyUSB0"
+    OPTIONS = {"baud": Spec(int, 19200, "line rate", minval=50, maxval=4_000_000),
+               "write_timeout": Spec(float, 1.0, "a write's timeout", above=0, unit="s"),
+               "queue": Spec(int, 16, "packets waiting to be written", minval=1, maxval=4096),
+               "max_packet": Spec(int, MAX_PACKET, "largest packet", minval=16, maxval=65536),
+               "rtscts": Spec(bool, False, "hardware flow control"),
+               "repeat": Spec(int, 1, "copies of every packet", minval=1, maxval=4)}
     stream = True
 
-    def __init__(self, url: LinkURL) -> None:
+    @classmethod
+    def check(cls, url: DeviceURL, deep: bool = False) -> None:
+        """A device path; with ``deep``, a character device there (at start a missing
+        adapter is waited for instead)."""
+        if not url.path:
+            raise LinkError("serial:// link needs a device path, e.g. serial:///dev/ttyUSB0")
+        if not deep:
+            return
+        try:
+            mode = os.stat(url.path).st_mode
+        except OSError as e:
+            raise LinkError(f"serial device {url.path}: {e.strerror or e}") from None
+        if not stat.S_ISCHR(mode):
+            raise LinkError(f"{url.path} is not a character device")
+
+    def __init__(self, url: DeviceURL) -> None:
         super().__init__()
-        s = serial_settings(url)
+        s = url.read(self.OPTIONS)
+        self.check(url)
         self.baud, self.max_packet, self.repeat = s["baud"], s["max_packet"], s["repeat"]
         try:
             self.port = serial.Serial(url.path, baudrate=self.baud, timeout=0,

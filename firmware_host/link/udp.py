@@ -18,30 +18,45 @@ from __future__ import annotations
 import select
 import socket
 
-from firmware_host.link.base import Link, LinkError, LinkURL
+from firmware_host.link.base import Link, LinkError
+from firmware_host.urls import DeviceURL, Spec
 from vsynth.codec import MAX_PACKET
 
 __all__ = ["UdpLink"]
-
-_OPTIONS = {"listen", "max_packet", "repeat", "bind"}
 
 
 class UdpLink(Link):
     """Datagram packet link."""
 
-    def __init__(self, url: LinkURL, raw: str = "") -> None:
+    FORM = "udp://HOST:PORT"
+    OPTIONS = {"listen": Spec(bool, False, "bind HOST:PORT and receive"),
+               "max_packet": Spec(int, MAX_PACKET, "largest datagram accepted", minval=16,
+                                  maxval=65536),
+               "repeat": Spec(int, 1, "copies of every datagram", minval=1, maxval=4),
+               "bind": Spec(str, "", "a sender's local address, ADDR or ADDR:PORT")}
+
+    @classmethod
+    def check(cls, url: DeviceURL, deep: bool = False) -> None:
+        """Opened and closed again: the host resolved, a port to listen on bound (a port in
+        use is refused). A host name that does not resolve is refused only when ``deep``:
+        at boot the name service may not be up yet, so the link keeper waits for it."""
+        try:
+            cls(url).close()
+        except LinkError as e:
+            if deep or not isinstance(e.__cause__, socket.gaierror):
+                raise
+
+    def __init__(self, url: DeviceURL) -> None:
         super().__init__()
-        url.check_options(_OPTIONS)
+        o = url.read(self.OPTIONS)
+        listen = o["listen"] or url.url.startswith("udp://@")
         if url.port is None:
-            raise LinkError(f"udp:// link needs a port: {raw!r}")
-        listen = url.option("listen", False, bool) or raw.startswith("udp://@")
+            raise LinkError(f"udp:// link needs a port: {url.url!r}")
         host = url.host or ("0.0.0.0" if listen else "")
         if not host:
-            raise LinkError(f"udp:// link needs a host to send to: {raw!r}")
-        self.max_packet = url.option("max_packet", MAX_PACKET, int)
-        self.repeat = url.option("repeat", 1, int)
-        if not 1 <= self.repeat <= 4:
-            raise LinkError("udp:// repeat must be 1..4")
+            raise LinkError(f"{url.url!r} has no host: udp://HOST:PORT sends, "
+                            f"udp://@:{url.port} listens")
+        self.max_packet, self.repeat = o["max_packet"], o["repeat"]
         self.listen = listen
         try:
             fam = socket.getaddrinfo(host, url.port, type=socket.SOCK_DGRAM)[0]
@@ -52,12 +67,12 @@ class UdpLink(Link):
                 self.peer = None
             else:
                 self.peer = fam[4]
-                bind = url.option("bind", "")
-                if bind:
-                    addr, _, port = bind.rpartition(":") if ":" in bind else (bind, "", "0")
+                if o["bind"]:
+                    addr, _, port = o["bind"].rpartition(":") if ":" in o["bind"] else \
+                        (o["bind"], "", "0")
                     self.sock.bind((addr.strip("[]"), int(port or 0)))
         except OSError as e:
-            raise LinkError(f"cannot open UDP link {raw!r}: {e}") from e
+            raise LinkError(f"cannot open UDP link {url.url!r}: {e}") from e
         self.stats.update(oversize=0, send_errors=0)
 
     @property

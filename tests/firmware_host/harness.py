@@ -10,18 +10,24 @@ import time
 
 import numpy as np
 
-from firmware_host import capture, receive
-from firmware_host.config import CAPTURE_SCHEMA, RECEIVE_SCHEMA, defaults
-from firmware_host.notify import Notifier
-from firmware_host.outputs import FrameSink
+from firmware_host.capture import daemon as capture
+from firmware_host.capture.settings import CaptureSettings
+from firmware_host.daemon.notify import Notifier
+from firmware_host.receive import daemon as receive
+from firmware_host.receive.settings import ReceiveSettings
+from firmware_host.receive.sink import FrameSink
+from firmware_host.recording import load_stream
 from vsynth.codec import (
     Authenticator,
     Depacketiser,
     FramesEvent,
     LossEvent,
+    Packetiser,
     StatusEvent,
     coding_for_model,
+    smooth_trajectory,
 )
+from vsynth.model import load_model
 
 #: The link key every in-process pipeline of the tests shares (authentication is on by
 #: default; a test wanting none sets link__key_file="" and link__allow_unauthenticated).
@@ -53,26 +59,27 @@ def free_udp_port() -> int:
 
 
 def _apply(cfg, over):
+    """``section__key=value`` keyword arguments set on settings ``cfg``."""
     for k, v in over.items():
-        section, key = k.split(".")
-        assert key in cfg[section], k
-        cfg[section][key] = v
+        section, key = k.split("__")
+        assert hasattr(getattr(cfg, section), key), k
+        setattr(getattr(cfg, section), key, v)
     return cfg
 
 
 def capture_config(model, camera, link, **over):
-    cfg = defaults(CAPTURE_SCHEMA)
-    cfg["camera"]["url"], cfg["link"]["url"], cfg["tracker"]["model"] = camera, link, str(model)
-    cfg["link"]["key_file"] = KEY_FILE
-    return _apply(cfg, {k.replace("__", "."): v for k, v in over.items()})
+    cfg = CaptureSettings()
+    cfg.camera.url, cfg.link.url, cfg.model.path = camera, link, str(model)
+    cfg.link.key_file = KEY_FILE
+    return _apply(cfg, over)
 
 
 def receive_config(model, link, **over):
-    cfg = defaults(RECEIVE_SCHEMA)
-    cfg["link"]["url"], cfg["model"]["path"] = link, str(model)
-    cfg["link"]["key_file"] = KEY_FILE
-    cfg["output"].update(width=180, height=144)     # keep rendering cheap in-process
-    return _apply(cfg, {k.replace("__", "."): v for k, v in over.items()})
+    cfg = ReceiveSettings()
+    cfg.link.url, cfg.model.path = link, str(model)
+    cfg.link.key_file = KEY_FILE
+    cfg.output.width, cfg.output.height = 180, 144     # keep rendering cheap in-process
+    return _apply(cfg, over)
 
 
 class Run:
@@ -116,11 +123,9 @@ class Watcher:
     """A UDP endpoint decoding everything the sender sends (STATUS codes, frames)."""
 
     def __init__(self, model_path, bitrate=1300.0):
-        from vsynth.model import load_model
-
         self.coding = coding_for_model(load_model(model_path), bitrate)
         self.table = self.coding.table
-        self.rx = Depacketiser(self.table, auth=Authenticator(TEST_KEY, "receiver"))
+        self.depacketiser = Depacketiser(self.table, auth=Authenticator(TEST_KEY, "receiver"))
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
@@ -141,7 +146,7 @@ class Watcher:
                 data, addr = self.sock.recvfrom(65536)
             except OSError:
                 continue
-            for ev in self.rx.feed_datagram(data, addr):
+            for ev in self.depacketiser.feed_datagram(data, addr):
                 if isinstance(ev, StatusEvent) and ev.remote:
                     self.status.append((time.monotonic(), ev.code, ev.text))
                 elif isinstance(ev, FramesEvent):
@@ -150,11 +155,11 @@ class Watcher:
                         self.arrival[ev.first_index + i] = time.monotonic()
                 elif isinstance(ev, LossEvent):
                     self.losses += 1
-            if self.rx.reply_to is not None:
-                self.peer = self.rx.reply_to
-            for c, to in self.rx.challenges():
+            if self.depacketiser.reply_to is not None:
+                self.peer = self.depacketiser.reply_to
+            for c, to in self.depacketiser.challenges():
                 self.sock.sendto(c, to)
-            for r in self.rx.replies():
+            for r in self.depacketiser.replies():
                 if self.peer is not None:
                     self.sock.sendto(r, self.peer)
 
@@ -220,8 +225,6 @@ class LossyProxy:
 
 def received_matches_sent(sender_pipe_rec_path, receiver_rec_path):
     """Compare two recorded streams by frame index: ``(n_common, n_mismatch)``."""
-    from firmware_host.record import load_stream
-
     _, tx = load_stream(sender_pipe_rec_path)
     _, rx = load_stream(receiver_rec_path)
     sent = {int(i): d for i, d in zip(tx["index"], tx["decoded"], strict=True) if i >= 0}
@@ -235,16 +238,13 @@ def received_matches_sent(sender_pipe_rec_path, receiver_rec_path):
 
 class TrajectorySender:
     """A sender without camera or tracker: a smooth synthetic trajectory coded by
-    :class:`vsynth.codec.Sender` and sent over UDP at ``fps`` from a thread (cheap enough
-    to drive a receiver in tests that are about its outputs)."""
+    :class:`vsynth.codec.Packetiser` and sent over UDP at ``fps`` from a thread (cheap
+    enough to drive a receiver in tests that are about its outputs)."""
 
     def __init__(self, model_path, port, key=None, fps=25.0, bitrate=1300.0, seed=0):
-        from vsynth.codec import Authenticator, Packetiser, smooth_trajectory
-        from vsynth.model import load_model
-
         table = coding_for_model(load_model(model_path), bitrate).table
         self.frames = table.mean + smooth_trajectory(table.clip / 3, 2000, seed=seed)
-        self.codec = Packetiser(table, auth=Authenticator(key, "sender") if key else None)
+        self.packetiser = Packetiser(table, auth=Authenticator(key, "sender") if key else None)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.addr, self.fps = ("127.0.0.1", port), fps
@@ -261,14 +261,14 @@ class TrajectorySender:
                 pass
 
     def _loop(self):
-        self._send([self.codec.hello()])
+        self._send([self.packetiser.hello()])
         t = time.monotonic()
         while not self._stop.is_set():
-            self._send(self.codec.push(self.frames[self.sent % len(self.frames)]))
+            self._send(self.packetiser.push(self.frames[self.sent % len(self.frames)]))
             self.sent += 1
             try:
                 while True:
-                    self._send(self.codec.handle(self.sock.recv(2048)))
+                    self._send(self.packetiser.handle(self.sock.recv(2048)))
             except OSError:
                 pass
             t += 1.0 / self.fps

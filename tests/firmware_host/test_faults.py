@@ -16,7 +16,7 @@ import time
 import numpy as np
 import pytest
 
-from firmware_host.notify import Notifier
+from firmware_host.daemon.notify import Notifier
 
 from .fakes import FakeManager
 from .harness import (
@@ -80,7 +80,7 @@ def test_camera_stall_is_reset_and_recovers(box_model, mock_base, watcher):
 
 
 def test_corrupt_frames_timestamp_jumps_and_tracker_errors(box_model, mock_base, watcher):
-    from firmware_host.tracking import FaceTracker
+    from firmware_host.capture.tracking import FaceTracker
     from vsynth.model import load_model
 
     class Flaky(FaceTracker):
@@ -110,7 +110,7 @@ def test_corrupt_frames_timestamp_jumps_and_tracker_errors(box_model, mock_base,
 
 
 def test_watchdog_expires_when_the_pipeline_hangs(box_model, mock_base, tmp_path):
-    from firmware_host.tracking import FaceTracker
+    from firmware_host.capture.tracking import FaceTracker
     from vsynth.model import load_model
 
     release = threading.Event()

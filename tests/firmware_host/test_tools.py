@@ -16,8 +16,7 @@ sys.path.insert(0, str(REPO / "tools" / "box"))
 def test_recordings_become_tracks(box_model, mock_base, tmp_path):
     from update_codebook import gather, stream_to_track
 
-    from firmware_host.record import load_stream
-    from firmware_host.recording import recordings
+    from firmware_host.recording import load_stream, recordings
     from vsynth.fit import load_track
     from vsynth.model import load_model
     from vsynth.video import video_info

@@ -1,8 +1,8 @@
 import pytest
 
-from firmware_host.camera import parse_camera_url
-from firmware_host.link import LinkError, parse_url
-from firmware_host.urls import convert_option, refuse_unknown, split_url
+from firmware_host.camera import CAMERAS
+from firmware_host.link import LINKS, LinkError
+from firmware_host.urls import Spec, convert_option, read_options, refuse_unknown, split_url
 
 
 def test_split_url_refuses_no_scheme_and_repeated_options():
@@ -25,10 +25,32 @@ def test_options_convert_and_unknown_ones_are_named():
 
 
 def test_camera_and_link_urls_share_the_rules():
-    cam = parse_camera_url("mock://clip?width=720&loop=yes")
-    assert (cam.scheme, cam.path, cam.get("width", 0, int), cam.get("loop", False, bool)) == \
-        ("mock", "clip", 720, True)
-    link = parse_url("serial:///dev/ttyUSB0?baud=19200")
-    assert (link.path, link.option("baud", 9600, int)) == ("/dev/ttyUSB0", 19200)
+    specs = {"width": Spec(int, 0), "loop": Spec(bool, False)}
+    cam = CAMERAS.parse("mock://clip?width=720&loop=yes")
+    assert (cam.scheme, cam.location, cam.read(specs)) == \
+        ("mock", "clip", {"width": 720, "loop": True})
+    link = LINKS.parse("serial:///dev/ttyUSB0?baud=19200")
+    assert (link.path, link.read({"baud": Spec(int, 9600)})) == ("/dev/ttyUSB0",
+                                                                 {"baud": 19200})
     with pytest.raises(LinkError, match="bad port"):
-        parse_url("udp://host:99999")
+        LINKS.parse("udp://host:99999")
+
+
+def test_option_limits_are_declared_and_named():
+    specs = {"repeat": Spec(int, 1, minval=1, maxval=4), "loss": Spec(float, 0.0, below=1),
+             "mode": Spec(str, "r", choices=("r", "w"))}
+    assert read_options({}, specs, "x:// link", LinkError) == {"repeat": 1, "loss": 0.0,
+                                                                "mode": "r"}
+    for opts, match in (({"repeat": "9"}, "repeat=9: must be 1..4"),
+                        ({"loss": "1"}, "loss=1: must be < 1"),
+                        ({"loss": "nan"}, "loss=nan: must be finite"),
+                        ({"mode": "x"}, "mode='x': must be one of r, w")):
+        with pytest.raises(LinkError, match=match):
+            read_options(opts, specs, "x:// link", LinkError)
+
+
+def test_messages_list_the_registered_schemes():
+    with pytest.raises(LinkError, match=r"unknown link scheme 'tcp' in 'tcp://x' \(serial:///"
+                                        r"dev/ttyUSB0, udp://HOST:PORT, loop://, file:///PATH\)"):
+        LINKS.backend("tcp://x")
+    assert CAMERAS.forms() == "v4l2:///dev/videoN, file://PATH, mock://?clips=DIR"

@@ -1,6 +1,6 @@
 """The link under attack, with real UDP sockets and the real receive pipeline.
 
-A sender (the codec's :class:`~vsynth.codec.Sender` on a real UDP socket, paced at 25 fps)
+A sender (a :class:`~vsynth.codec.Packetiser` on a real UDP socket, paced at 25 fps)
 talks to ``vsynth-receive``'s pipeline running in-process; an attacker on another socket
 forges, replays and redirects.  Also: the daemons refuse to start without a key unless
 unauthenticated mode is explicit, and key files that are not keys are configuration errors.
@@ -18,10 +18,21 @@ import time
 import numpy as np
 import pytest
 
-from firmware_host import capture, receive
-from firmware_host.attack import PacedSender
-from firmware_host.config import ConfigError
-from vsynth.codec import Authenticator, Kind, Packetiser, coding_for_model, peek
+from firmware_host.capture import daemon as capture
+from firmware_host.daemon.config import ConfigError
+from firmware_host.daemon.keyfile import link_key, read_key_file
+from firmware_host.receive import daemon as receive
+from firmware_host.receive.sessions import SessionFile
+from tools.harness.attack import PacedSender
+from vsynth.codec import (
+    Authenticator,
+    Depacketiser,
+    Kind,
+    Packetiser,
+    coding_for_model,
+    frame,
+    peek,
+)
 
 from .conftest import REPO
 from .harness import TEST_KEY, Run, free_udp_port, receive_config, wait_until
@@ -59,7 +70,7 @@ def test_sender_restart_with_clock_stepped_back_recovers_within_3s(box_model, ta
         t0 = time.monotonic()
         tx2.start()
         try:
-            assert wait_until(lambda: rx.pipe.rx.session == tx2.codec.session
+            assert wait_until(lambda: rx.pipe.depacketiser.session == tx2.packetiser.session
                                 and rx.pipe.stats["frames_received"] > got + 10, 3.0)
             recovery = time.monotonic() - t0
         finally:
@@ -90,7 +101,7 @@ def test_recorded_traffic_replayed_after_a_receiver_restart_is_refused(box_model
                 attacker.sendto(p, ("127.0.0.1", port))
                 time.sleep(0.001)
         time.sleep(0.5)
-        r = rx2.pipe.rx
+        r = rx2.pipe.depacketiser
         assert r.session is None and r.reply_to is None
         assert rx2.pipe.stats["frames_received"] == 0
         assert r.stats["unanswered_hellos"] > 0 and r.stats["no_session"] > 0
@@ -124,7 +135,7 @@ def test_forged_packets_never_change_the_reply_address(box_model, table):
                 assert link.peer == real
             time.sleep(0.002)
         time.sleep(0.3)
-        assert link.peer == real and rx.pipe.rx.reply_to == real
+        assert link.peer == real and rx.pipe.depacketiser.reply_to == real
         got = []
         while True:
             try:
@@ -134,7 +145,7 @@ def test_forged_packets_never_change_the_reply_address(box_model, table):
         # the attacker hears only rate-limited challenges, never a keyframe request
         assert all(peek(p)[0] == Kind.CHALLENGE for p in got)
         assert len(got) <= 12
-        assert rx.pipe.rx.session == tx.codec.session
+        assert rx.pipe.depacketiser.session == tx.packetiser.session
         n = rx.pipe.stats["frames_received"]
         assert wait_until(lambda: rx.pipe.stats["frames_received"] > n + 10, 5)
     finally:
@@ -151,7 +162,7 @@ def test_status_with_control_characters_is_logged_escaped(box_model, table, capl
     try:
         assert wait_until(lambda: rx.pipe.stats["frames_received"] > 10, 30)
         with caplog.at_level(logging.WARNING, logger="vsynth.receive"):
-            tx.send([tx.codec.status("no_camera", "gone\nvsynth.receive: ERROR: forged"
+            tx.send([tx.packetiser.status("no_camera", "gone\nvsynth.receive: ERROR: forged"
                                       "\x1b[2J\r")])
             assert wait_until(lambda: rx.pipe.remote_status == "no_camera", 5)
     finally:
@@ -224,18 +235,16 @@ def test_bad_key_files_are_configuration_errors(main, tmp_path, caplog):
 
 
 def test_key_file_created_at_first_start_with_mode_0600(tmp_path, caplog):
-    from firmware_host.keyfile import link_key, read_key_file
-
     path = tmp_path / "link.key"
     log = logging.getLogger("vsynth.test")
     with caplog.at_level(logging.INFO):
-        assert link_key({"key_file": str(path)}, log, create=False) is None
+        assert link_key(str(path), False, log, create=False) is None
         assert not path.exists()                       # --check-config creates nothing
-        key = link_key({"key_file": str(path)}, log)
+        key = link_key(str(path), False, log)
     assert path.stat().st_mode & 0o777 == 0o600 and len(key) == 32
     assert read_key_file(path) == key and "copy this file" in caplog.text
-    assert link_key({"key_file": str(path)}, log) == key   # the second start reads it
-    r = subprocess.run([sys.executable, "-m", "firmware_host.keyfile", str(path)],
+    assert link_key(str(path), False, log) == key   # the second start reads it
+    r = subprocess.run([sys.executable, "-m", "firmware_host.daemon.keyfile", str(path)],
                        cwd=REPO, capture_output=True, text=True,
                        env={**os.environ, "PYTHONPATH": str(REPO)})
     assert r.returncode == 78 and "already exists" in r.stderr   # never overwritten
@@ -243,9 +252,6 @@ def test_key_file_created_at_first_start_with_mode_0600(tmp_path, caplog):
 
 def test_one_way_link_refuses_a_replayed_session_after_a_restart(table, tmp_path):
     """No back channel: a persisted record of accepted sessions replaces the challenge."""
-    from firmware_host.sessions import SessionFile
-    from vsynth.codec import Depacketiser, frame
-
     path = tmp_path / "sessions"
     s = Packetiser(table, auth=Authenticator(TEST_KEY, "sender"), bundle=2)
     z = np.repeat(table.mean[None], 20, axis=0)
@@ -254,7 +260,7 @@ def test_one_way_link_refuses_a_replayed_session_after_a_restart(table, tmp_path
     assert sum(len(e.frames) for e in r.feed(recorded) if hasattr(e, "frames")) == 20
     assert path.read_text().strip() == f"{s.session:016x}"
     again = Depacketiser(table, auth=Authenticator(TEST_KEY, "receiver"),
-                     sessions=SessionFile(path))          # restarted, the record on disk
+                         sessions=SessionFile(path))          # restarted, the record on disk
     assert not [e for e in again.feed(recorded) if hasattr(e, "frames")]
     assert again.session is None and again.stats["known_sessions_refused"] >= 1
     s2 = Packetiser(table, auth=Authenticator(TEST_KEY, "sender"), bundle=2)   # a new start

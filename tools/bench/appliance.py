@@ -110,7 +110,7 @@ def run_pipeline(clips: Path, model: Path, frames: int, transport: str = "udp",
             rx_link, tx_link = f"udp://@:{port}", f"udp://127.0.0.1:{port}"
         camera = f"mock://?clips={clips}&{camera_options}"
         key = tmp / "link.key"      # authentication on, as shipped: one key for both ends
-        from firmware_host.keyfile import create_key_file
+        from firmware_host.daemon.keyfile import create_key_file
 
         create_key_file(key)
         rx = _spawn("firmware_host.receive",

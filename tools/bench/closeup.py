@@ -51,7 +51,7 @@ sys.path.insert(0, str(REPO / "tools" / "bench"))
 from appliance import run_pipeline  # noqa: E402
 
 from firmware_host.camera.base import Frame, encode_frame  # noqa: E402
-from firmware_host.tracking import FaceTracker  # noqa: E402
+from firmware_host.capture.tracking import FaceTracker  # noqa: E402
 from vsynth.calibrate import label_videos  # noqa: E402
 from vsynth.commands.model import build_from_folder  # noqa: E402
 from vsynth.corpus import list_clips  # noqa: E402

@@ -281,12 +281,12 @@ def attacks(model_path: Path) -> dict:
     import tempfile
     import threading
 
-    from firmware_host import receive
-    from firmware_host.attack import attack_receiver
-    from firmware_host.config import RECEIVE_SCHEMA, defaults
-    from firmware_host.keyfile import create_key_file, read_key_file
-    from firmware_host.notify import Notifier
-    from firmware_host.outputs import FrameSink
+    from firmware_host.daemon.keyfile import create_key_file, read_key_file
+    from firmware_host.daemon.notify import Notifier
+    from firmware_host.receive import daemon as receive
+    from firmware_host.receive.settings import ReceiveSettings
+    from firmware_host.receive.sink import FrameSink
+    from tools.harness.attack import attack_receiver
     from vsynth.codec import coding_for_model
     from vsynth.model import load_model
     d = Path(tempfile.mkdtemp(prefix="vsynth-attack-"))
@@ -294,10 +294,10 @@ def attacks(model_path: Path) -> dict:
     key = read_key_file(d / "link.key")
 
     def start(port):
-        cfg = defaults(RECEIVE_SCHEMA)
-        cfg["link"].update(url=f"udp://127.0.0.1:{port}?listen=1", key_file=str(d / "link.key"))
-        cfg["model"]["path"] = str(model_path)
-        cfg["output"].update(width=180, height=144)
+        cfg = ReceiveSettings()
+        cfg.link.url, cfg.link.key_file = f"udp://127.0.0.1:{port}?listen=1", str(d / "link.key")
+        cfg.model.path = str(model_path)
+        cfg.output.width, cfg.output.height = 180, 144
         stop = threading.Event()
         pipe = receive.build_pipeline(cfg, stop, Notifier({}), output=FrameSink())
         t = threading.Thread(target=pipe.run, daemon=True)

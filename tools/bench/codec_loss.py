@@ -13,13 +13,16 @@ reconstruction (must be 0).
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))   # tools.harness
 
-from firmware_host.link import loop_pair
-from firmware_host.link.base import Link
-from firmware_host.link.soak import run_soak
-from vsynth.codec import CodecTable, smooth_trajectory
+import numpy as np  # noqa: E402
+
+from firmware_host.link import Link, loop_pair  # noqa: E402
+from tools.harness.soak import run_soak  # noqa: E402
+from vsynth.codec import CodecTable, smooth_trajectory  # noqa: E402
 
 
 class _OneWay(Link):

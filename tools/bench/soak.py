@@ -199,7 +199,7 @@ def _readable(path: Path) -> int | None:
             from vsynth.video import iter_frames
 
             return sum(1 for _ in iter_frames(path))
-        from firmware_host.record import load_stream
+        from firmware_host.recording import load_stream
 
         return len(load_stream(path)[1]["index"])
     except Exception:

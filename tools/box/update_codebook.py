@@ -54,7 +54,7 @@ def gather(sessions: Path, corpus: Path) -> dict[str, Path]:
     sentence's audio, ``NAME.wav`` / ``.flac`` if there is one, else its video) with
     ``NAME.txt`` / ``.align``, to align; and ``corpus/video/NAME.*``, to track, for the
     sentences without a live parameter stream. Returns, by name, the base of each live
-    stream (for :func:`firmware_host.record.load_stream`).
+    stream (for :func:`firmware_host.recording.load_stream`).
 
     A sentence without words, or with neither a stream nor exactly one video file to
     track, or nothing to hear, is left out with a warning.
@@ -112,7 +112,7 @@ def stream_to_track(stream_path: Path, model, out: Path) -> int:
     Frames the tracker lost (``converged`` false) stay flagged so ``codebook add``
     interpolates short losses and skips sentences with too many.
     """
-    from firmware_host.record import load_stream
+    from firmware_host.recording import load_stream
     from vsynth.fit import Track, save_track
 
     header, a = load_stream(stream_path)

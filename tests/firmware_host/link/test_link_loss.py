@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from firmware_host.link import loop_pair
-from firmware_host.link.soak import run_soak
+from tools.harness.soak import run_soak
 from vsynth.codec import CodecTable, smooth_trajectory
 
 STD = 3.0 * 0.85 ** np.arange(25)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from firmware_host.link import open_link
-from firmware_host.link.soak import run_soak
+from tools.harness.soak import run_soak
 from vsynth.codec import CodecTable, smooth_trajectory
 
 BAUD = 19200

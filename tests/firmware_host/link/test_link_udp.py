@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware_host.link import LinkError, default_auth, open_link
-from firmware_host.link.soak import run_soak
+from firmware_host.link import LinkError, open_link
+from tools.harness.soak import run_soak
 from vsynth.codec import CodecTable, smooth_trajectory
 
 STD = 3.0 * 0.85 ** np.arange(25)
@@ -57,13 +57,6 @@ def test_udp_drops_oversize_and_garbage():
     finally:
         tx.close()
         rx.close()
-
-
-def test_default_auth():
-    assert default_auth("udp://10.1.2.3:5005") and default_auth("udp://@:5005")
-    assert not default_auth("udp://127.0.0.1:5005") and not default_auth("udp://[::1]:5005")
-    assert not default_auth("serial:///dev/ttyUSB0?baud=19200")
-    assert not default_auth("loop://")
 
 
 def test_file_link_records_and_replays(tmp_path):

@@ -51,11 +51,11 @@ def test_missing_folders_and_plain_folders(tmp_path):
 
 
 def test_the_daemons_refuse_a_folder_without_a_model(tmp_path):
-    from firmware_host.config import ConfigError
-    from firmware_host.service import check_model_and_link
+    from firmware_host.daemon.checks import check_model
+    from firmware_host.daemon.config import ConfigError
 
     with pytest.raises(ConfigError, match="not a speaker folder"):
-        check_model_and_link(str(tmp_path), {"key_file": "", "url": "udp://@:5005"})
+        check_model(str(tmp_path), "model.path")
 
 
 def test_lower_layers_import_only_the_folder_helpers():

@@ -1,0 +1,7 @@
+"""Helpers shared by the tests and the benchmarks (not installed with the package).
+
+``attack``  a hostile peer against a running receiver over UDP (forgeries, replays, a
+            sender restarted with its clock behind)
+``soak``    a track through packetiser -> any link pair -> depacketiser -> playout buffer,
+            every decoded frame compared bit for bit
+"""
