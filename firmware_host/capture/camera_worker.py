@@ -82,7 +82,6 @@ class CameraWorker:
         self.state = "starting"
         self.detail = ""
         self.fatal: Exception | None = None
-        self.first_seq: int | None = None
         self.last_seq: int | None = None
         self.stats = {"opens": 0, "open_failures": 0, "losses": 0, "stalls": 0,
                       "usb_resets": 0, "frames": 0, "dropped": 0, "corrupt": 0,
@@ -92,7 +91,6 @@ class CameraWorker:
         self._cam = None
         self._last_frame = time.monotonic()
         self._thread = threading.Thread(target=self._run, name="camera", daemon=True)
-        self.changes = 0
 
     def start(self) -> None:
         self._thread.start()
@@ -104,7 +102,6 @@ class CameraWorker:
         if state != self.state:
             log.log(logging.INFO if state == "ok" else logging.WARNING, "camera %s: %s (%s)",
                     self.url, state, detail)
-            self.changes += 1
         self.state, self.detail = state, detail
 
     def counters(self) -> dict:
@@ -176,8 +173,6 @@ class CameraWorker:
         self._last_frame = time.monotonic()
         if self.state != "ok":
             self._set("ok", "frames flowing again")
-        if self.first_seq is None:
-            self.first_seq = f.seq
         if self.last_seq is not None and f.seq <= self.last_seq:
             self.stats["seq_restarts"] += 1   # a reopened device counts afresh
         self.last_seq = f.seq

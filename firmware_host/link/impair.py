@@ -33,10 +33,6 @@ class Impairment:
         self._bad = False
         self.stats = {"packets": 0, "lost": 0, "bytes": 0, "bit_flips": 0}
 
-    @property
-    def active(self) -> bool:
-        return self.loss > 0 or self.ber > 0
-
     def drop(self) -> bool:
         """Whether the next packet is lost."""
         self.stats["packets"] += 1

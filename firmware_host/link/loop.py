@@ -93,11 +93,6 @@ class LoopLink(Link):
         """The receiving side's deframer (stream mode), for its error counters."""
         return self._rx.deframer
 
-    @property
-    def impairment(self) -> Impairment:
-        """The sending side's impairment, for its counters."""
-        return self._tx.imp
-
     def send(self, packet: bytes) -> None:
         self._check_open()
         if self._tx.put(packet):
