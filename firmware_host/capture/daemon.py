@@ -16,7 +16,7 @@ import cv2
 from firmware_host.capture.camera_worker import CameraWorker, FrameQueue
 from firmware_host.capture.pipeline import CaptureParts, CapturePipeline
 from firmware_host.capture.settings import CaptureSettings
-from firmware_host.capture.tracking import FaceTracker
+from firmware_host.capture.tracking import CameraTracker
 from firmware_host.daemon.config import ConfigError
 from firmware_host.daemon.notify import Notifier
 from firmware_host.daemon.service import (
@@ -45,7 +45,7 @@ def build_pipeline(settings: CaptureSettings, stop: threading.Event, notifier: N
     auth = link_authenticator(settings.link, "sender", log)
     if tracker is None:
         try:
-            tracker = FaceTracker(model, t.algorithm, t.detector or None, t.decode_octave)
+            tracker = CameraTracker(model, t.algorithm, t.detector or None, t.decode_octave)
         except (OSError, ValueError) as e:
             raise ConfigError(f"tracker: {e}") from None
     coding = coding_for_model(model, settings.link.bitrate)

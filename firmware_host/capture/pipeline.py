@@ -2,7 +2,7 @@
 
 The *camera thread* (:class:`~firmware_host.capture.camera_worker.CameraWorker`) fills a
 drop-oldest queue. The *pipeline loop* (the caller's thread) takes each frame, tracks it
-(:class:`~firmware_host.capture.tracking.FaceTracker`), maps the parameters to codec
+(:class:`~firmware_host.capture.tracking.CameraTracker`), maps the parameters to codec
 coordinates (:meth:`vsynth.codec.StreamCoding.forward`), bundles them into packets
 (:class:`vsynth.codec.Packetiser`, each FRAMES packet stamped with its frames' camera
 time) and queues them on the link (:class:`~firmware_host.link.keeper.LinkKeeper`), which
@@ -58,7 +58,7 @@ class CaptureParts:
     Attributes
     ----------
     tracker : object
-        ``track(frame) -> TrackedFrame`` (:class:`~firmware_host.capture.tracking.FaceTracker`).
+        ``track(frame) -> TrackedFrame`` (:class:`~firmware_host.capture.tracking.CameraTracker`).
     coding : vsynth.codec.StreamCoding
         Parameters <-> codec coordinates and the codec table.
     camera : CameraWorker

@@ -23,7 +23,7 @@ from firmware_host.camera import Frame
 from vsynth.fit import FAILURE_KEY, FaceDetector, Tracker, make_fitter
 from vsynth.geometry import ImagePyramid
 
-__all__ = ["FaceTracker", "TrackedFrame"]
+__all__ = ["CameraTracker", "TrackedFrame"]
 
 log = logging.getLogger(__name__)
 
@@ -39,8 +39,9 @@ class TrackedFrame:
     landmarks: np.ndarray
 
 
-class FaceTracker:
-    """``track(frame) -> TrackedFrame`` around :class:`vsynth.fit.Tracker`.
+class CameraTracker:
+    """Camera frames -> parameters: :class:`vsynth.fit.Tracker` on each frame decoded at the
+    model's scale, the pose expressed for the model's training image size.
 
     Parameters
     ----------

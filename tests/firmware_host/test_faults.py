@@ -80,10 +80,10 @@ def test_camera_stall_is_reset_and_recovers(box_model, mock_base, watcher):
 
 
 def test_corrupt_frames_timestamp_jumps_and_tracker_errors(box_model, mock_base, watcher):
-    from firmware_host.capture.tracking import FaceTracker
+    from firmware_host.capture.tracking import CameraTracker
     from vsynth.model import load_model
 
-    class Flaky(FaceTracker):
+    class Flaky(CameraTracker):
         n = 0
 
         def track(self, image):
@@ -110,12 +110,12 @@ def test_corrupt_frames_timestamp_jumps_and_tracker_errors(box_model, mock_base,
 
 
 def test_watchdog_expires_when_the_pipeline_hangs(box_model, mock_base, tmp_path):
-    from firmware_host.capture.tracking import FaceTracker
+    from firmware_host.capture.tracking import CameraTracker
     from vsynth.model import load_model
 
     release = threading.Event()
 
-    class Hanging(FaceTracker):
+    class Hanging(CameraTracker):
         n = 0
 
         def track(self, image):

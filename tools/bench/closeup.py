@@ -51,7 +51,7 @@ sys.path.insert(0, str(REPO / "tools" / "bench"))
 from appliance import run_pipeline  # noqa: E402
 
 from firmware_host.camera.base import Frame, encode_frame  # noqa: E402
-from firmware_host.capture.tracking import FaceTracker  # noqa: E402
+from firmware_host.capture.tracking import CameraTracker  # noqa: E402
 from vsynth.calibrate import label_videos  # noqa: E402
 from vsynth.commands.model import build_from_folder  # noqa: E402
 from vsynth.corpus import list_clips  # noqa: E402
@@ -67,7 +67,7 @@ def iod_error(found: np.ndarray, truth: np.ndarray) -> float:
                  / np.linalg.norm(truth[36] - truth[45]))
 
 
-def track_clip(tracker: FaceTracker, video: Path):
+def track_clip(tracker: CameraTracker, video: Path):
     """Track one clip as the box does; yields (image, result, the stage times in ms)."""
     tracker.reset()
     for i, img in enumerate(iter_frames(video)):
@@ -110,9 +110,9 @@ def main(argv=None) -> int:
     model = load_model(calib / "model.npz")
     used = {c.name for c in calib_clips}
 
-    tracker = FaceTracker(model, ALGORITHM, str(args.detector) if args.detector else None)
+    tracker = CameraTracker(model, ALGORITHM, str(args.detector) if args.detector else None)
     grid = grid_clips(args.grid, len(clips))
-    grid_tracker = FaceTracker(load_model(default_model_path()), ALGORITHM,
+    grid_tracker = CameraTracker(load_model(default_model_path()), ALGORITHM,
                                str(args.detector) if args.detector else None)
     track_ms, decode_ms, grid_ms, lost, n_frames = [], [], [], 0, 0
     err_held, err_all, widths, size = [], [], [], None
