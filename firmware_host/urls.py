@@ -107,7 +107,8 @@ class Spec:
     even: bool = False
     unit: str = ""
 
-    def _num(self, v) -> str:
+    def with_unit(self, v) -> str:
+        """``v`` as messages print it, with the unit."""
         return f"{show(v)} {self.unit}" if self.unit else show(v)
 
     def limits(self) -> str:
@@ -115,13 +116,13 @@ class Spec:
         lo, hi = self.minval, self.maxval
         parts = []
         if lo is not None and hi is not None:
-            parts.append(f"{show(lo)}..{self._num(hi)}")
+            parts.append(f"{show(lo)}..{self.with_unit(hi)}")
         elif self.above is not None and hi is not None:
-            parts.append(f"in ({show(self.above)}, {self._num(hi)}]")
+            parts.append(f"in ({show(self.above)}, {self.with_unit(hi)}]")
         elif lo is not None and self.below is not None:
-            parts.append(f"in [{show(lo)}, {self._num(self.below)})")
+            parts.append(f"in [{show(lo)}, {self.with_unit(self.below)})")
         else:
-            parts += [f"{op} {self._num(b)}" for op, b in
+            parts += [f"{op} {self.with_unit(b)}" for op, b in
                       ((">=", lo), (">", self.above), ("<=", hi), ("<", self.below))
                       if b is not None]
         if self.choices is not None:
@@ -153,16 +154,16 @@ class Spec:
         return f"must be {self.limits()}" if out else None
 
 
-def read_options(options: dict[str, str], specs: dict[str, Spec], label: str,
+def read_options(options: dict[str, str], specs: dict[str, Spec], scheme: str, what: str,
                  error: type[Exception]) -> dict:
     """Every option of ``specs``, typed: given ones converted and checked, the others
-    their defaults; ``error`` naming an unknown, unparsable or out-of-range option
-    (``label``: e.g. ``udp:// link``)."""
+    their defaults; ``error`` naming an unknown, unparsable or out-of-range option of a
+    ``scheme`` URL of a ``what`` (``"udp"``, ``"link"``)."""
+    label = f"{scheme}:// {what}"
     refuse_unknown(options, specs, label, error)
     out = {}
     for name, spec in specs.items():
-        out[name] = v = convert_option(options, name, spec.default, spec.type,
-                                       label.split()[-1], error)
+        out[name] = v = convert_option(options, name, spec.default, spec.type, what, error)
         why = spec.problem(v) if name in options else None
         if why:
             raise error(f"{label} option {name}={show(v)}: {why}")
@@ -195,7 +196,7 @@ class DeviceURL:
 
     def read(self, specs: dict[str, Spec]) -> dict:
         """The options typed and checked against ``specs`` (:func:`read_options`)."""
-        return read_options(self.options, specs, f"{self.scheme}:// {self.what}", self.error)
+        return read_options(self.options, specs, self.scheme, self.what, self.error)
 
 
 class Backend:

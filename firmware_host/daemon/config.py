@@ -25,7 +25,7 @@ from collections.abc import Callable
 from dataclasses import Field, field, fields, replace
 from pathlib import Path
 
-from firmware_host.urls import Spec, show
+from firmware_host.urls import Spec
 
 __all__ = ["ConfigError", "EX_CONFIG", "DEFAULT_KEY_FILE", "RENAMED", "Check", "setting",
            "redefault", "spec_of", "load_settings", "parse_settings", "override", "validate"]
@@ -94,7 +94,7 @@ def _set(settings, section: str, key: str, value, where: str) -> None:
     value = float(value) if typ is float else value
     why = spec.problem(value)
     if why:
-        shown = "" if typ is dict else f" = {show(value)}{' ' + spec.unit if spec.unit else ''}"
+        shown = "" if typ is dict else f" = {spec.with_unit(value)}"
         raise ConfigError(f"{where}: {name}{shown}: {why}")
     setattr(getattr(settings, section), key, value)
 

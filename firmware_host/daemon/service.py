@@ -93,8 +93,8 @@ def build_parser(daemon: Daemon) -> argparse.ArgumentParser:
     defaults = daemon.settings()
     for option, name in daemon.overrides:
         spec = spec_of(defaults, name)
-        p.add_argument(option, dest=name, type=spec.type, metavar=option[2:].upper(),
-                       help=f"override {name} ({spec.describe()})".replace("%", "%%"))
+        p.add_argument(option, dest=name, type=spec.type, metavar=name.split(".")[1].upper(),
+                       help=f"override {name}: {spec.describe()}".replace("%", "%%"))
     p.add_argument("--check-config", action="store_true",
                    help="validate the configuration and exit (0 good, 78 bad)")
     return p

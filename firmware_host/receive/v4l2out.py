@@ -65,7 +65,7 @@ _OPTIONS = {"format": Spec(fourcc, "YUYV", "pixel format written", choices=tuple
 def check_v4l2_url(url: str) -> tuple[str, str]:
     """``(device, format)`` of a ``v4l2:///dev/videoN?format=YUYV`` output URL."""
     u, opts = split_url(url, "output", V4L2Output.FORM, ValueError)
-    fmt = read_options(opts, _OPTIONS, "v4l2:// output", ValueError)["format"]
+    fmt = read_options(opts, _OPTIONS, "v4l2", "output", ValueError)["format"]
     if not u.path.startswith("/dev/"):
         raise ValueError(f"v4l2:// output needs a device path, e.g. v4l2:///dev/video10: "
                          f"{url!r}")

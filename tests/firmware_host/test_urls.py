@@ -39,14 +39,14 @@ def test_camera_and_link_urls_share_the_rules():
 def test_option_limits_are_declared_and_named():
     specs = {"repeat": Spec(int, 1, minval=1, maxval=4), "loss": Spec(float, 0.0, below=1),
              "mode": Spec(str, "r", choices=("r", "w"))}
-    assert read_options({}, specs, "x:// link", LinkError) == {"repeat": 1, "loss": 0.0,
+    assert read_options({}, specs, "x", "link", LinkError) == {"repeat": 1, "loss": 0.0,
                                                                 "mode": "r"}
     for opts, match in (({"repeat": "9"}, "repeat=9: must be 1..4"),
                         ({"loss": "1"}, "loss=1: must be < 1"),
                         ({"loss": "nan"}, "loss=nan: must be finite"),
                         ({"mode": "x"}, "mode='x': must be one of r, w")):
         with pytest.raises(LinkError, match=match):
-            read_options(opts, specs, "x:// link", LinkError)
+            read_options(opts, specs, "x", "link", LinkError)
 
 
 def test_messages_list_the_registered_schemes():

@@ -118,6 +118,6 @@ def test_help_prints_the_limits_from_the_schema(capsys):
     with pytest.raises(SystemExit):
         capture.main(["--help"])
     out = " ".join(capsys.readouterr().out.split())
-    assert "override pipeline.max_frames (stop after this many camera frames (0: run until " \
-           "stopped); int, >= 0, default 0)" in out
+    assert "--max-frames MAX_FRAMES override pipeline.max_frames: stop after this many " \
+           "camera frames (0: run until stopped); int, >= 0, default 0" in out
     assert "camera URL (v4l2:///dev/videoN, file://PATH, mock://?clips=DIR)" in out
