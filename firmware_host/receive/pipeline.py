@@ -98,7 +98,7 @@ class ReceivePipeline:
     """
 
     def __init__(self, settings, parts: ReceiveParts) -> None:
-        self.settings, out = settings, settings.output
+        out = settings.output
         self.renderer, self.link, self.output = parts.renderer, parts.link, parts.output
         self.coding, self.table = parts.coding, parts.coding.table
         self.notifier, self.stop = parts.notifier, parts.stop
