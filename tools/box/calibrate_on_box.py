@@ -15,8 +15,8 @@
 4. *refine*: tracks the captured clips with that model and re-fits its appearance on every
    tracked frame, with the exemplar detail that keeps the lips and teeth sharp
    (``vsynth model refine``), then calibrates tracking again. The model is written to
-   ``--model`` (default ``OUT/model.npz``) for ``tracker.model`` in
-   ``/etc/vsynth/capture.toml``.
+   ``--model`` (default ``OUT/model.npz``) for ``[model] path`` in
+   ``/etc/vsynth/capture.toml`` (and the receiver's ``receive.toml``).
 
 Stop ``vsynth-capture`` first (it owns the camera). Example::
 
