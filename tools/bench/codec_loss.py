@@ -16,15 +16,14 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
+import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from firmware_host.link import loop_pair  # noqa: E402
-from firmware_host.link.base import Link  # noqa: E402
-from firmware_host.link.soak import run_soak  # noqa: E402
+from firmware_host.link import Link, loop_pair  # noqa: E402
+from tools.harness.soak import run_soak  # noqa: E402
 from tools.harness.synthetic import smooth_trajectory  # noqa: E402
 from vsynth.codec import CodecTable, TableSettings  # noqa: E402
 

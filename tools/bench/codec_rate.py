@@ -27,7 +27,7 @@ from tools.harness.synthetic import smooth_trajectory  # noqa: E402
 from vsynth.codec import (  # noqa: E402
     Authenticator,
     CodecTable,
-    Sender,
+    Packetiser,
     TableSettings,
     encode_track,
     fit_table,
@@ -43,7 +43,7 @@ def code(table, x, bundle=4):
 
 def wire(table, x, bundle, key=None, stream=True):
     now = [0.0]
-    s = Sender(table, bundle=bundle, auth=Authenticator(key, "sender") if key else None,
+    s = Packetiser(table, bundle=bundle, auth=Authenticator(key, "sender") if key else None,
                hello_interval=5.0, clock=lambda: now[0])
     total = 0
     for f in x:

@@ -19,7 +19,7 @@ import numpy as np
 
 from vsynth.codec import (
     CodecTable,
-    Sender,
+    Packetiser,
     StreamCoding,
     coding_for_model,
     encode_track,
@@ -181,7 +181,7 @@ def _measure(table: CodecTable, x: np.ndarray, bundle: int) -> dict:
     err = np.sum((y - x) ** 2)
     snr = 10 * np.log10(np.sum((x - x.mean(0)) ** 2) / err) if err > 0 else float("inf")
     now = [0.0]
-    s = Sender(table, bundle=bundle, clock=lambda: now[0])
+    s = Packetiser(table, bundle=bundle, clock=lambda: now[0])
     wire = 0
     for f in x:
         now[0] += 1.0 / table.fps

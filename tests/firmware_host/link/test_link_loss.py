@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 from firmware_host.link import loop_pair
-from firmware_host.link.soak import run_soak
-from vsynth.codec import CodecTable, smooth_trajectory
+from tools.harness.soak import run_soak
+from tools.harness.synthetic import smooth_trajectory
+from vsynth.codec import CodecTable, TableSettings
 
 STD = 3.0 * 0.85 ** np.arange(25)
-TABLE = CodecTable.build("soak-model", STD, bitrate=1300, keyframe_interval=25)
+TABLE = CodecTable.build("soak-model", STD, TableSettings(bitrate=1300, keyframe_interval=25))
 TRACK = smooth_trajectory(STD, 600, rho=0.9, order=2, seed=7)
 KEY = bytes(range(32))
 

@@ -10,12 +10,13 @@ import numpy as np
 import pytest
 
 from firmware_host.link import open_link
-from firmware_host.link.soak import run_soak
-from vsynth.codec import CodecTable, smooth_trajectory
+from tools.harness.soak import run_soak
+from tools.harness.synthetic import smooth_trajectory
+from vsynth.codec import CodecTable, TableSettings
 
 BAUD = 19200
 STD = 3.0 * 0.85 ** np.arange(25)
-TABLE = CodecTable.build("pty-model", STD, bitrate=1300)
+TABLE = CodecTable.build("pty-model", STD, TableSettings(bitrate=1300))
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs os.openpty")
 

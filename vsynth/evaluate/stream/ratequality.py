@@ -4,7 +4,7 @@ For each clip (a track of the speaker and its source video) and each codec table
 
 * **payload rate**: range-coded bytes (the FRAMES data) in bit/s at the table's frame
   rate, coded in bundles as the capture box sends them;
-* **wire rate**: every packet the :class:`~vsynth.codec.Sender` emits (HELLO, FRAMES with
+* **wire rate**: every packet the :class:`~vsynth.codec.Packetiser` emits (HELLO, FRAMES with
   their msgpack headers) after COBS + CRC-16 framing and the delimiter, bit/s;
 * **PSNR loss**: face-region PSNR (luma, against the source video) of the rendering of
   the unquantised parameters minus that of the decoded parameters, in dB; the face
@@ -27,11 +27,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from vsynth.codec import (
+    Depacketiser,
     FramesEvent,
+    Packetiser,
     PlayoutBuffer,
     PlayoutState,
-    Receiver,
-    Sender,
     StreamCoding,
     encode_track,
     frame,
@@ -114,7 +114,7 @@ def wire_bits(coding: StreamCoding, params: np.ndarray, bundle: int = 1,
     """Bits on a framed byte stream (HELLO + FRAMES packets, COBS + CRC + delimiter)."""
     table = coding.table
     now = [0.0]
-    s = Sender(table, bundle=bundle, hello_interval=hello_interval, clock=lambda: now[0])
+    s = Packetiser(table, bundle=bundle, hello_interval=hello_interval, clock=lambda: now[0])
     total = 0
     for f in coding.forward(params):
         now[0] += 1.0 / table.fps
@@ -143,7 +143,7 @@ class Channel:
         self.bad = False
         self.dropped = 0
 
-    def deliver(self, packet: bytes, receiver: Receiver) -> list:
+    def deliver(self, packet: bytes, receiver: Depacketiser) -> list:
         """Send ``packet`` through the channel into ``receiver``; the events it yields."""
         if self.ber > 0:
             data = np.frombuffer(frame(packet), np.uint8).copy()
@@ -166,7 +166,7 @@ def lossy_playout(coding: StreamCoding, params: np.ndarray, channel: Channel, bu
                   back_channel: bool = True) -> tuple[np.ndarray, dict]:
     """What a receiver plays out when the packets cross an impaired ``channel``.
 
-    Sender -> ``channel`` -> :class:`~vsynth.codec.Receiver` ->
+    Packetiser -> ``channel`` -> :class:`~vsynth.codec.Depacketiser` ->
     :class:`~vsynth.codec.PlayoutBuffer` (interpolation, hold, decay); the receiver's
     KEYFRAME_REQUESTs reach the sender (one frame later, unimpaired) when ``back_channel``.
 
@@ -183,8 +183,8 @@ def lossy_playout(coding: StreamCoding, params: np.ndarray, channel: Channel, bu
     n = len(x)
     now = [0.0]
     clock = lambda: now[0]  # noqa: E731
-    s = Sender(table, bundle=bundle, clock=clock)
-    r = Receiver(table, clock=clock)
+    s = Packetiser(table, bundle=bundle, clock=clock)
+    r = Depacketiser(table, clock=clock)
     play = PlayoutBuffer(table.mean, depth=bundle + 1)
     shown: dict[int, np.ndarray] = {}
     replies: list[bytes] = []

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vsynth.codec import Authenticator, FramesEvent, Receiver, Sender, frame
+from vsynth.codec import Authenticator, Depacketiser, FramesEvent, Packetiser, frame
 from vsynth.evaluate.stream.compare import pool
 from vsynth.evaluate.stream.metrics import box_psnr, mask_psnr, mouth_motion
 from vsynth.evaluate.stream.videocodec import CodecSetting, encode_clip_detail, source_luma
@@ -35,7 +35,7 @@ def split(x: np.ndarray, lengths: list[int]) -> list[np.ndarray]:
 
 def stream_session(table, z: np.ndarray, key: bytes | None, bundle: int,
                    hello_interval: float = 2.0) -> dict:
-    """Send a whole session through an authenticated Sender -> Receiver pair.
+    """Send a whole session through an authenticated Packetiser -> Depacketiser pair.
 
     Parameters
     ----------
@@ -56,9 +56,9 @@ def stream_session(table, z: np.ndarray, key: bytes | None, bundle: int,
     """
     t = [0.0]
     clock = lambda: t[0]  # noqa: E731
-    s = Sender(table, auth=Authenticator(key, "sender") if key else None, bundle=bundle,
+    s = Packetiser(table, auth=Authenticator(key, "sender") if key else None, bundle=bundle,
                hello_interval=hello_interval, clock=clock)
-    r = Receiver(table, auth=Authenticator(key, "receiver") if key else None, clock=clock)
+    r = Depacketiser(table, auth=Authenticator(key, "receiver") if key else None, clock=clock)
     fwd = back = 0
     got: dict[int, np.ndarray] = {}
     replies: list[bytes] = []

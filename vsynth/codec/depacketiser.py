@@ -1,0 +1,428 @@
+"""The receiving side of a stream: packet bytes -> decoded frames and events (the
+depacketiser).
+
+:class:`Depacketiser` is fed bytes (:meth:`~Depacketiser.feed` for a framed byte stream,
+:meth:`~Depacketiser.feed_datagram` for one datagram and its source address) and returns
+:class:`Event` values; what it must send back (CHALLENGEs, KEYFRAME_REQUESTs) it queues
+for :meth:`~Depacketiser.challenges` and :meth:`~Depacketiser.replies`. It never raises on
+bad input and never blocks; every rejection is counted in :attr:`Depacketiser.stats`. The
+session protocol both ends follow is :mod:`vsynth.codec.session`; the sending side is
+:class:`~vsynth.codec.packetiser.Packetiser`.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsynth.codec.auth import Authenticator, AuthError, ReplayWindow
+from vsynth.codec.coder import FrameDecoder
+from vsynth.codec.framing import Deframer
+from vsynth.codec.packet import (
+    NO_NONCE,
+    Challenge,
+    Frames,
+    Hello,
+    KeyframeRequest,
+    Kind,
+    Packet,
+    PacketVersionError,
+    nearest_index,
+    pack_packet,
+    peek,
+    unpack_packet,
+)
+from vsynth.codec.session import context, to_ms
+from vsynth.codec.table import CODEC_VERSION, CodecTable
+from vsynth.errors import CodecError
+
+__all__ = ["Depacketiser", "Event", "FramesEvent", "StatusEvent", "LossEvent"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Event:
+    """Base of what :class:`Depacketiser` reports."""
+
+
+@dataclass(frozen=True)
+class FramesEvent(Event):
+    """Decoded frames ``frames`` (n, n_params) float32, numbered from ``first_index``;
+    ``timestamp_ms`` is the sender clock (ms modulo 2**32, reconstructed from 16 bits near
+    the receiver's clock) when the sender sends timestamps, else None."""
+
+    first_index: int
+    frames: np.ndarray
+    timestamp_ms: int | None
+
+
+@dataclass(frozen=True)
+class StatusEvent(Event):
+    """A status change: ``remote`` from the sender's STATUS, else the receiver's own."""
+
+    code: str
+    text: str
+    remote: bool
+
+
+@dataclass(frozen=True)
+class LossEvent(Event):
+    """Frames ``expected .. got - 1`` never arrived (or could not be decoded)."""
+
+    expected: int
+    got: int
+
+
+
+_STAT_KEYS = ("packets", "frames", "auth_failures", "replays", "malformed", "version_errors",
+              "refused", "stale", "lost_frames", "undecodable", "internal_errors",
+              "no_session", "challenges_sent", "challenges_suppressed", "sessions",
+              "unanswered_hellos", "known_sessions_refused")
+
+
+
+class Depacketiser:
+    """Turn received bytes into decoded frames and status events.
+
+    Parameters
+    ----------
+    table : CodecTable
+        The receiver's own table; frames coded with any other are refused.
+    auth : Authenticator, optional
+        Verifies every packet (role ``"receiver"``); None only when explicitly
+        unauthenticated.
+    request_interval : float
+        Minimum seconds between KEYFRAME_REQUESTs.
+    clock : callable
+        Seconds, monotonic.
+    replay_window : int
+        Control packets remembered by the replay window.
+    challenge_interval : float
+        Minimum seconds between CHALLENGEs (they go to unverified sources).
+    sessions : object, optional
+        For one-way links: ``seen(session) -> bool`` and ``add(session)``, a persistent
+        record of accepted session ids; then a HELLO that answers no challenge starts a
+        session whose id is not on record.
+
+    Attributes
+    ----------
+    reply_to : object
+        The source (as passed to :meth:`feed_datagram`) of the packets that verify under
+        the current session: where :meth:`replies` must go (see :meth:`_accepted`).
+    session : int or None
+        The accepted sender session.
+    """
+
+    def __init__(self, table: CodecTable, auth: Authenticator | None = None,
+                 request_interval: float = 0.1, clock: Callable[[], float] = time.monotonic,
+                 replay_window: int = 64, challenge_interval: float = 0.25,
+                 sessions=None) -> None:
+        self.table = table
+        self.auth = auth
+        self.request_interval = request_interval
+        self.challenge_interval = challenge_interval
+        self.clock = clock
+        self.sessions = sessions
+        self.decoder = FrameDecoder(table)
+        self.deframer = Deframer()
+        self._window = replay_window
+        self._replay = ReplayWindow(replay_window)
+        self.stats = dict.fromkeys(_STAT_KEYS, 0)
+        self.peer: Hello | None = None
+        self.session: int | None = None
+        self._session_nonce = NO_NONCE
+        self._nonce = os.urandom(8)         # the challenge a new session's HELLO must echo
+        self.refusal: str | None = "waiting_for_hello"
+        self._refusal_text = "no HELLO from the sender yet"
+        self._expected: int | None = None   # the next frame (older ones are replays)
+        self._hint = 0                      # where the next FRAMES index is looked for
+        self._want_key = True
+        self._last_request: float | None = None
+        self._last_challenge: float | None = None
+        self._seq = 0
+        self._auth_ok = True
+        self._auth_reported: float | None = None
+        self._outbox: list[tuple[bytes, object]] = []
+        self._challenge_replies: list[bytes] = []
+        self.reply_to = None
+        self._reply_seen: float | None = None
+        self.reply_hold = 2.0
+        self.last_packet_at: float | None = None   # clock() of the last accepted packet
+
+    # --- input ----------------------------------------------------------------------------
+
+    def feed(self, data: bytes) -> list[Event]:
+        """Feed bytes of a framed stream (serial, file); return the events they complete."""
+        events: list[Event] = []
+        try:
+            packets = self.deframer.feed(data)
+        except Exception:  # pragma: no cover - Deframer does not raise; belt and braces
+            self.stats["internal_errors"] += 1
+            log.exception("receiver: deframer failed")
+            return events
+        for p in packets:
+            events.extend(self.feed_datagram(p))
+        return events
+
+    def feed_datagram(self, data: bytes, source=None) -> list[Event]:
+        """Feed one unframed packet (a UDP datagram or a deframed packet).
+
+        ``source`` is where it came from (a UDP address; None on a point-to-point line):
+        a CHALLENGE provoked by this packet goes there (:meth:`challenges`), and it
+        becomes :attr:`reply_to` only if the packet verifies under the session.
+        """
+        try:
+            return self._packet(bytes(data), source)
+        except Exception:
+            self.stats["internal_errors"] += 1
+            log.exception("receiver: internal error on a packet (dropped)")
+            return []
+
+    def _auth_failed(self, e: Exception, source) -> list[Event]:
+        self.stats["auth_failures"] += 1
+        self._challenge(source)      # perhaps a new sender session: ask it to prove itself
+        now = self.clock()
+        # Report the change, not every failure, and at most every 10 s (a flood of
+        # forgeries between good packets must not flood the log).
+        if self._auth_ok and (self._auth_reported is None
+                              or not 0 <= now - self._auth_reported < 10.0):
+            self._auth_ok = False
+            self._auth_reported = now
+            return [StatusEvent("auth_failed", str(e), remote=False)]
+        return []
+
+    def _verify(self, data: bytes, ctx: bytes) -> bytes:
+        return self.auth.verify(data, ctx) if self.auth else data
+
+    def _packet(self, data: bytes, source) -> list[Event]:
+        try:
+            kind, counter, hello_session, _ = peek(data)
+        except PacketVersionError as e:
+            # Reported once; not a refusal, so one corrupt datagram cannot stop a good peer.
+            self.stats["version_errors"] += 1
+            if self.stats["version_errors"] == 1 or self.stats["packets"] == 0:
+                return [StatusEvent("version_mismatch", str(e), remote=False)]
+            return []
+        except CodecError as e:
+            self.stats["malformed"] += 1
+            log.debug("receiver: malformed packet: %s", e)
+            return []
+        if kind in (Kind.KEYFRAME_REQUEST, Kind.CHALLENGE):
+            self.stats["malformed"] += 1    # packets for senders
+            return []
+        if kind == Kind.HELLO:
+            session, full = hello_session, counter
+        elif self.session is None:
+            self.stats["no_session"] += 1
+            self._challenge(source)
+            return []
+        else:
+            session = self.session
+            full = counter if kind != Kind.FRAMES else nearest_index(counter, self._hint)
+        try:
+            body = self._verify(data, context(session, full))
+        except AuthError as e:
+            return self._auth_failed(e, source)
+        self._auth_ok = True
+        try:
+            pkt = unpack_packet(body, self._hint if kind == Kind.FRAMES else None)
+        except CodecError as e:
+            self.stats["malformed"] += 1
+            log.debug("receiver: malformed packet: %s", e)
+            return []
+        if kind == Kind.HELLO:
+            return self._hello(pkt, source)
+        if kind == Kind.FRAMES:
+            if self._expected is not None and pkt.seq < self._expected:
+                self.stats["replays" if self.auth else "stale"] += 1
+                return []
+        elif not self._replay.accept(pkt.seq):
+            self.stats["replays"] += 1
+            return []
+        self._accepted(source)
+        if kind == Kind.FRAMES:
+            return self._frames(pkt)
+        return [StatusEvent(pkt.payload.code, pkt.payload.text, remote=True)]
+
+    def _accepted(self, source, new_session: bool = False) -> None:
+        """A packet verified under the session: count it; maybe move the reply address.
+
+        The reply address is sticky: it moves to another source only with a new session
+        or after the current one sent nothing verified for ``reply_hold`` s (a sender
+        behind a NAT that rebinds), so a copy of a genuine packet relayed from elsewhere
+        ahead of the original cannot take it.
+        """
+        now = self.clock()
+        self.stats["packets"] += 1
+        self.last_packet_at = now
+        if source == self.reply_to:
+            self._reply_seen = now
+        elif new_session or self.reply_to is None or self._reply_seen is None or \
+                not 0 <= now - self._reply_seen < self.reply_hold:
+            self.reply_to, self._reply_seen = source, now
+
+    def _challenge(self, source) -> None:
+        """Queue a CHALLENGE to ``source`` (rate-limited; the reply address is unchanged)."""
+        now = self.clock()
+        if self._last_challenge is not None and \
+                0 <= now - self._last_challenge < self.challenge_interval:
+            self.stats["challenges_suppressed"] += 1
+            return
+        self._last_challenge = now
+        data = pack_packet(Packet(Kind.CHALLENGE, 0, Challenge(self._nonce)))
+        data = self.auth.sign(data, context(0, 0)) if self.auth else data
+        self.stats["challenges_sent"] += 1
+        if source is None:
+            self._challenge_replies.append(data)    # a point-to-point line: the only peer
+        else:
+            self._outbox.append((data, source))
+            del self._outbox[:-8]
+
+    def challenges(self) -> list[tuple[bytes, object]]:
+        """CHALLENGE packets to send, each to its own destination (taken once)."""
+        out, self._outbox = self._outbox, []
+        return out
+
+    # --- handshake --------------------------------------------------------------------------
+
+    def _refuse(self, code: str, text: str) -> list[Event]:
+        if self.refusal == code and self._refusal_text == text:
+            return []
+        self.refusal, self._refusal_text = code, text
+        log.warning("receiver: %s", text)
+        return [StatusEvent(code, text, remote=False)]
+
+    def _fresh(self, h: Hello) -> bool:
+        """Whether a HELLO of a new session may start it (see the module docstring)."""
+        if self.auth is None:
+            return True
+        if h.nonce == self._nonce:
+            return True
+        if h.nonce == NO_NONCE and self.sessions is not None:
+            if self.sessions.seen(h.session):
+                self.stats["known_sessions_refused"] += 1
+                return False
+            return True
+        return False
+
+    def _hello(self, pkt: Packet, source) -> list[Event]:
+        h: Hello = pkt.payload
+        t = self.table
+        events: list[Event] = []
+        if h.session != self.session:
+            if not self._fresh(h):
+                self.stats["unanswered_hellos"] += 1
+                self._challenge(source)
+                return []
+            if self.sessions is not None and self.auth is not None:
+                self.sessions.add(h.session)
+            if self.session is not None:
+                events.append(StatusEvent("ok", f"new sender session {h.session:016x}",
+                                          remote=False))
+            self.session, self._session_nonce = h.session, h.nonce
+            self._nonce = os.urandom(8)        # retired: a replay cannot answer it
+            self._replay = ReplayWindow(self._window)
+            self._replay.start_at(pkt.seq)     # the session's older packets: never
+            self._seq = 0
+            self.decoder.invalidate()
+            self._expected = self._hint = h.next_index
+            self._want_key = True
+            self._last_request = None
+            self.stats["sessions"] += 1
+            self._accepted(source, new_session=True)
+        elif not self._replay.accept(pkt.seq):
+            self.stats["replays"] += 1
+            return []
+        else:
+            if h.nonce == self._nonce:        # answers our challenge: counters restart
+                self._session_nonce, self._seq = h.nonce, 0
+                self._nonce = os.urandom(8)
+            elif h.nonce != self._session_nonce:
+                self._challenge(source)       # it answered an old (replayed) challenge
+            # after an outage: where the sender's frames resume (the loss still counts)
+            self._hint = max(self._hint, h.next_index)
+            self._accepted(source)
+        if h.codec_version != CODEC_VERSION:
+            return events + self._refuse("codec_mismatch", f"sender codec version "
+                                         f"{h.codec_version}, receiver codec version "
+                                         f"{CODEC_VERSION}")
+        if h.model_id != t.model_id:
+            return events + self._refuse("model_mismatch", f"sender uses model "
+                                         f"{h.model_id!r}, receiver has model {t.model_id!r}")
+        if h.table_hash != t.hash_bytes or h.n_params != t.n_params:
+            return events + self._refuse(
+                "table_mismatch", f"model {t.model_id!r}: sender codec table "
+                f"{h.table_hash.hex()} ({h.n_params} parameters), receiver {t.hash} "
+                f"({t.n_params}); rebuild both from one model file")
+        self.peer = h
+        if self.refusal is not None:
+            self.refusal = None
+            events.append(StatusEvent("ok", f"sender accepted: model {h.model_id!r}, "
+                                      f"table {t.hash}, {h.fps:g} fps", remote=False))
+        return events
+
+    # --- frames -----------------------------------------------------------------------------
+
+    def _frames(self, pkt: Packet) -> list[Event]:
+        f: Frames = pkt.payload
+        if self.refusal is not None:
+            self.stats["refused"] += f.n_frames      # frames, as every frame counter
+            return []
+        events: list[Event] = []
+        if self._expected is not None and f.first_index > self._expected:
+            self.stats["lost_frames"] += f.first_index - self._expected
+            events.append(LossEvent(self._expected, f.first_index))
+        self._expected = self._hint = f.first_index + f.n_frames
+        if not self.decoder.can_decode(f.keymask, f.first_index, f.back):
+            self.stats["undecodable"] += f.n_frames
+            self._want_key = True
+            return events
+        try:
+            frames = self.decoder.decode(f.keymask, f.n_frames, f.data, f.first_index, f.back)
+        except CodecError as e:
+            self.stats["malformed"] += 1
+            self.stats["undecodable"] += f.n_frames
+            log.debug("receiver: bad frame data: %s", e)
+            self._want_key = True
+            return events
+        self._want_key = False
+        self.stats["frames"] += f.n_frames
+        ts = pkt.timestamp_ms
+        if ts is not None:     # 16 bits on the wire: the full value nearest our clock
+            ts = nearest_index(ts, to_ms(self.clock()), 16) & 0xFFFFFFFF
+        events.append(FramesEvent(f.first_index, frames, ts))
+        return events
+
+    # --- output -----------------------------------------------------------------------------
+
+    @property
+    def wants_keyframe(self) -> bool:
+        """True while the receiver cannot decode (start, loss, corrupt data)."""
+        return self._want_key or self.refusal == "waiting_for_hello"
+
+    def replies(self) -> list[bytes]:
+        """Packets to send back to :attr:`reply_to` now: a rate-limited KEYFRAME_REQUEST
+        (with a session), and on a point-to-point line the pending CHALLENGEs."""
+        out, self._challenge_replies = self._challenge_replies, []
+        if not self.wants_keyframe or self.session is None:
+            return out
+        now = self.clock()
+        if self._last_request is not None and \
+                0 <= now - self._last_request < self.request_interval:
+            return out
+        self._last_request = now
+        last = self.decoder.last_index if self.decoder.synchronised else None
+        why = self.refusal or ("loss" if last is not None else "start")
+        last = -1 if last is None else last
+        seq = self._seq
+        self._seq += 1
+        data = pack_packet(Packet(Kind.KEYFRAME_REQUEST, seq, KeyframeRequest(last, why)))
+        if self.auth:
+            data = self.auth.sign(data, context(self.session, seq, self._session_nonce))
+        return out + [data]
