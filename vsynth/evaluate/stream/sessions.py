@@ -57,7 +57,7 @@ def stream_session(table, z: np.ndarray, key: bytes | None, bundle: int,
     t = [0.0]
     clock = lambda: t[0]  # noqa: E731
     s = Packetiser(table, auth=Authenticator(key, "sender") if key else None, bundle=bundle,
-               hello_interval=hello_interval, clock=clock)
+                   hello_interval=hello_interval, clock=clock)
     r = Depacketiser(table, auth=Authenticator(key, "receiver") if key else None, clock=clock)
     fwd = back = 0
     got: dict[int, np.ndarray] = {}
