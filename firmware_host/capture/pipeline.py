@@ -8,6 +8,10 @@ coordinates (:meth:`vsynth.codec.StreamCoding.forward`), bundles them into packe
 time) and queues them on the link (:class:`~firmware_host.link.keeper.LinkKeeper`), which
 never blocks (serial links drop their oldest packet; a down link drops and counts).
 
+Once the first second of frames is tracked, a fresh still of the session
+(:class:`~firmware_host.capture.still.SessionStill`) goes to the receiver a little at a
+time beside the frames (``link.still_rate`` bit/s; 0: none).
+
 HELLO goes out on every (re)connect, in answer to the receiver's CHALLENGE, and as a
 keepalive after ``hello_interval`` seconds without any packet sent (never while frames
 flow); STATUS packets say when the camera is missing, stalled or tracking is lost (on
@@ -28,6 +32,7 @@ import numpy as np
 
 from firmware_host.camera import CorruptFrame, Frame
 from firmware_host.capture.camera_worker import CameraWorker
+from firmware_host.capture.still import SessionStill
 from firmware_host.daemon.notify import Notifier
 from firmware_host.daemon.rolling import Rolling
 from firmware_host.link.keeper import LinkKeeper
@@ -105,7 +110,8 @@ class CapturePipeline:
         lk = settings.link
         self.packetiser = Packetiser(parts.coding.table, auth=parts.auth, bundle=lk.bundle,
                                      hello_interval=lk.hello_interval,
-                                     timestamps=lk.timestamps)
+                                     timestamps=lk.timestamps, still_rate=lk.still_rate)
+        self.session_still = SessionStill() if lk.still_rate > 0 else None
         self.link.on_connect = self._connected
         self.stats = {"taken": 0, "processed": 0, "coded": 0, "tracking_lost": 0,
                       "undecodable": 0, "timestamp_jumps": 0, "status_packets": 0,
@@ -199,6 +205,10 @@ class CapturePipeline:
         converged = r is not None and r.converged
         if converged:
             self._send(self.packetiser.push(self.coding.forward(r.params), ts))
+            if self.session_still is not None and not self.session_still.done:
+                blob = self.session_still.add(f, r.params, r.landmarks)
+                if blob is not None:
+                    self.packetiser.send_still(blob)
         self.stats["coded" if converged else "tracking_lost"] += 1
         self._tracking_lost = not converged
         dt = time.thread_time() - c0
@@ -292,6 +302,9 @@ class CapturePipeline:
                  queued_at_exit=len(self.queue), packets=self.packetiser.stats["packets"],
                  packet_bytes=self.packetiser.stats["packet_bytes"],
                  keyframe_requests=self.packetiser.stats["keyframe_requests"],
+                 still_packets=self.packetiser.stats["still_packets"],
+                 still_bytes=self.packetiser.stats["still_bytes"],
+                 stills_acked=self.packetiser.stats["stills_acked"],
                  frame_index=self.packetiser.frame_index, link=self.link.stats,
                  link_stats=self.link.link_stats(), state=self._state)
         span = (self._t_last - self._t_first) if self._t_first is not None else 0.0

@@ -39,7 +39,7 @@ __all__ = ["check_regular_file", "check_writable", "check_model", "check_input_f
 
 #: Largest model file read (a model with a detail bank is tens of MB).
 MAX_MODEL_BYTES = 1 << 30
-#: Largest other file read at start (a background image, a detector).
+#: Largest other file read at start (a detector).
 MAX_INPUT_BYTES = 1 << 28
 
 

@@ -7,7 +7,8 @@ unit) and, for a value that names something (a file, a URL, a path written), the
 that looks at it. One validator serves every key of both daemons:
 
 * :func:`load_settings` reads TOML files in order; an unknown section or key, a renamed
-  key (:data:`RENAMED`), a value of the wrong type or outside its limits is refused,
+  key (:data:`RENAMED`) or one that is gone (:data:`REMOVED`), a value of the wrong type
+  or outside its limits is refused,
   naming the file and the key;
 * :func:`override` sets a key from the command line through the same checks;
 * :func:`validate` runs each key's check, in the schema's order, and with ``deep``
@@ -27,7 +28,8 @@ from pathlib import Path
 
 from firmware_host.urls import Spec
 
-__all__ = ["ConfigError", "EX_CONFIG", "DEFAULT_KEY_FILE", "RENAMED", "Check", "setting",
+__all__ = ["ConfigError", "EX_CONFIG", "DEFAULT_KEY_FILE", "RENAMED", "REMOVED", "Check",
+           "setting",
            "redefault", "spec_of", "load_settings", "parse_settings", "override", "validate"]
 
 EX_CONFIG = 78
@@ -35,6 +37,10 @@ EX_CONFIG = 78
 DEFAULT_KEY_FILE = "/var/lib/vsynth/link.key"
 #: Keys that were renamed, old -> new: the old name is refused with the new one named.
 RENAMED = {"tracker.model": "model.path"}
+#: Keys that are gone, old -> why: refused with the reason.
+REMOVED = {"model.background": "the receiver draws faces into the wearer's still, which "
+                               "the model file carries (vsynth model still) and the sender "
+                               "refreshes"}
 
 #: A key's check: ``check(value, "section.key", settings)`` raises :class:`ConfigError`
 #: or returns what ``--check-config`` looks at further (a callable; None: nothing).
@@ -114,6 +120,9 @@ def parse_settings(data: dict, settings, where: str = "<config>"):
                 new = RENAMED[f"{section}.{key}"]
                 raise ConfigError(f"{where}: {section}.{key} is now {new} (set "
                                   f"[{new.split('.')[0]}] {new.split('.')[1]} instead)")
+            if f"{section}.{key}" in REMOVED:
+                raise ConfigError(f"{where}: {section}.{key} is no more: "
+                                  f"{REMOVED[f'{section}.{key}']}")
             if key not in keys:
                 raise ConfigError(f"{where}: unknown key {section}.{key} (allowed in "
                                   f"[{section}]: {', '.join(keys)})")

@@ -15,7 +15,6 @@ import threading
 
 import cv2
 
-from firmware_host.daemon.config import ConfigError
 from firmware_host.daemon.notify import Notifier
 from firmware_host.daemon.service import (
     Daemon,
@@ -27,7 +26,7 @@ from firmware_host.daemon.service import (
     write_stats,
 )
 from firmware_host.receive.outputs import open_output
-from firmware_host.receive.pipeline import ReceiveParts, ReceivePipeline
+from firmware_host.receive.pipeline import STATES, ReceiveParts, ReceivePipeline
 from firmware_host.receive.sessions import SessionFile
 from firmware_host.receive.settings import ReceiveSettings
 from firmware_host.receive.sink import FrameSink, OutputFormat
@@ -44,26 +43,24 @@ def build_pipeline(settings: ReceiveSettings, stop: threading.Event, notifier: N
                    output: FrameSink | None = None, link_opener=None) -> ReceivePipeline:
     """Assemble the receiver from checked settings (injectable parts for tests)."""
     cv2.setNumThreads(1)
-    lk, o, m, rec = settings.link, settings.output, settings.model, settings.record
-    model = load_face_model(m.path)
+    lk, o, rec = settings.link, settings.output, settings.record
+    model = load_face_model(settings.model.path)
     auth = link_authenticator(lk, "receiver", log)
-    bg = None
-    if m.background:
-        bg = cv2.imread(m.background, cv2.IMREAD_COLOR)
-        if bg is None:
-            raise ConfigError(f"model.background: cannot read image {m.background}")
     coding = coding_for_model(model, lk.bitrate, o.fps)
-    renderer = Renderer(model, (o.height, o.width), bg)
+    renderer = Renderer(model, (o.height, o.width))
     keep = Retention.from_settings(rec)
     recorder = StreamRecorder.for_stream(rec.params, "receiver", model.model_id,
                                          coding.table, keep) if rec.params else None
+    display = StreamRecorder.for_stream(rec.display, "display", model.model_id,
+                                        coding.table, keep, states=list(STATES)) \
+        if rec.display else None
     if output is None:
         output = open_output(o.url, OutputFormat(o.fps, (o.height, o.width), rec.segment_s,
                                                  keep))
     sessions = SessionFile(lk.sessions_file) if lk.sessions_file else None
     pipe = ReceivePipeline(settings, ReceiveParts(
         coding, renderer, keep_link(lk, link_opener), output, notifier, stop, auth, sessions,
-        recorder))
+        recorder, display))
     output.attach(pipe)             # the live view shows the pipeline's state
     return pipe
 
@@ -71,7 +68,7 @@ def build_pipeline(settings: ReceiveSettings, stop: threading.Event, notifier: N
 def finish(pipe: ReceivePipeline, settings: ReceiveSettings) -> tuple[dict, bool]:
     """After :meth:`ReceivePipeline.run`: finish the output and the recording, close the
     link, write the stats file. Returns ``(summary, ok)``."""
-    ok = close_all([pipe.output.close] + ([pipe.recorder.close] if pipe.recorder else []),
+    ok = close_all([pipe.output.close] + [r.close for r in (pipe.recorder, pipe.display) if r],
                    log)
     summary = pipe.summary()
     summary["output_frames"] = pipe.output.n_frames

@@ -1,12 +1,16 @@
-"""The receiving pipeline: link -> depacketiser -> concealment -> renderer -> output.
+"""The receiving pipeline: link -> depacketiser -> playout -> picture -> output.
 
 A display clock ticks at the stream's frame rate. Between ticks, packets are read from
 the link (:class:`~firmware_host.link.keeper.LinkKeeper`) and fed to
 :class:`vsynth.codec.Depacketiser`; decoded frames go into a
-:class:`vsynth.codec.PlayoutBuffer`; every tick takes one frame out of it (decoded,
-interpolated, held, decaying to the mean, or the mean face when the link is lost),
-renders it and writes it to the output. When the link is lost (or nothing arrived yet,
-or the sender reports no camera), the frame says so. Keyframe requests go back over the
+:class:`vsynth.codec.PlayoutBuffer`, sized from the bundle the sender's HELLO announces;
+every tick takes one frame out of it (decoded, interpolated, held, decaying to the rest
+face), draws it into the wearer's still with the head moving by the frame's pose
+(:class:`vsynth.render.head.MovingHead`) and writes the whole frame to the output. The
+still is the model file's (:func:`vsynth.model.still.still_of`) until the sender's fresh
+still of this session arrives (STILL packets); before the first frame, and while the link
+is lost, the still itself is shown. With ``output.overlay`` the state is written on frames
+that are not decoded ones. Keyframe requests and still acknowledgements go back over the
 link. Every frame is accounted for in :meth:`ReceivePipeline.summary`; the latency from
 the camera timestamp carried in each packet to the rendered frame is measured (valid
 when sender and receiver share a monotonic clock, i.e. run on one host, as in the tests).
@@ -36,10 +40,16 @@ from vsynth.codec import (
     LossEvent,
     PlayoutBuffer,
     PlayoutState,
+    SessionEvent,
     StatusEvent,
+    StillEvent,
     StreamCoding,
+    unpack_blob,
 )
+from vsynth.errors import VsynthError
+from vsynth.model.still import Still, decode_still_image, still_of
 from vsynth.render import Renderer
+from vsynth.render.head import MovingHead
 
 __all__ = ["ReceiveParts", "ReceivePipeline"]
 
@@ -62,6 +72,7 @@ class ReceiveParts:
         Parameters <-> codec coordinates and the codec table; frames are buffered in codec
         coordinates and mapped back to parameters to be rendered and recorded.
     renderer : vsynth.render.Renderer
+        Draws faces at the output size (its background is replaced by the still).
     link : LinkKeeper
     output : FrameSink
     notifier : Notifier
@@ -71,6 +82,9 @@ class ReceiveParts:
     sessions : SessionFile, optional
         Accepted sessions on record (one-way links).
     recorder : StreamRecorder, optional
+        The received parameter stream.
+    display : StreamRecorder, optional
+        What the display showed, a row a tick (see :meth:`ReceivePipeline._record_tick`).
     """
 
     coding: StreamCoding
@@ -82,6 +96,11 @@ class ReceiveParts:
     auth: Authenticator | None = None
     sessions: SessionFile | None = None
     recorder: StreamRecorder | None = None
+    display: StreamRecorder | None = None
+
+
+#: Playout states, numbered as the display recording stores them.
+STATES = tuple(PlayoutState)
 
 
 class ReceivePipeline:
@@ -103,9 +122,13 @@ class ReceivePipeline:
         self.coding, self.table = parts.coding, parts.coding.table
         self.notifier, self.stop = parts.notifier, parts.stop
         self.depacketiser = Depacketiser(self.table, auth=parts.auth, sessions=parts.sessions)
-        self._playout_args = asdict(settings.playout)
-        self.playout = PlayoutBuffer(self.table.mean, **self._playout_args)
-        self.recorder = parts.recorder
+        self.model = parts.renderer.model
+        self.still = still_of(self.model)
+        self.head: MovingHead | None = None
+        self._use_still(self.still, parts.renderer)
+        self._playout_args = {"fps": out.fps, **asdict(settings.playout)}
+        self.playout = self._new_playout()
+        self.recorder, self.display = parts.recorder, parts.display
         self.fps, self.overlay = out.fps, out.overlay
         self.max_frames, self.idle_exit = out.max_frames, out.idle_exit
         self._playout_base: dict[str, int] = {}
@@ -119,7 +142,8 @@ class ReceivePipeline:
         self.stats = {"ticks": 0, "late_ticks": 0, "loss_events": 0, "render_ms": 0.0,
                       "first_index": None, "last_index": None, "frames_received": 0,
                       "playout_resyncs": 0, "render_skipped": 0,
-                      "render_errors": 0, "bytes_received": 0}
+                      "render_errors": 0, "bytes_received": 0, "fresh_stills": 0,
+                      "bad_stills": 0, "first_good_tick": None, "bundle": None}
         self.states: collections.deque[str] = collections.deque(maxlen=256)  # the last ticks
         self.ready = False
         self._last_params: np.ndarray | None = None
@@ -127,11 +151,50 @@ class ReceivePipeline:
         self._shown: np.ndarray | None = None
         self.shown_source: tuple[int, int] | None = None
 
+    # ---- the picture ---------------------------------------------------------------------
+    def _use_still(self, still: Still | None, renderer: Renderer) -> None:
+        """Draw faces into ``still`` from now on (None: on black, as a model without a
+        still gives)."""
+        if still is None:
+            self.renderer, self.head = renderer, None
+            return
+        self.renderer = Renderer(self.model, renderer.size, still.image)
+        self.head = MovingHead(self.renderer, still.params)
+        self._last_params = None                # draw the next frame anew
+
+    def _new_playout(self) -> PlayoutBuffer:
+        rest = self.table.mean if self.still is None else self.coding.forward(self.still.params)
+        return PlayoutBuffer(rest, **self._playout_args)
+
+    def _fresh_still(self, ev: StillEvent) -> None:
+        """The sender's still of this session: the picture's background from now on."""
+        try:
+            blob = unpack_blob(ev.blob, self.model.n_params)
+            still = Still(decode_still_image(blob.image, "the sender's still"), blob.params)
+        except VsynthError as e:
+            self.stats["bad_stills"] += 1
+            log.warning("the sender's still is unusable (keeping the old one): %s", e)
+            return
+        self.stats["fresh_stills"] += 1
+        log.info("fresh still of the session: %dx%d, %d bytes", still.image.shape[1],
+                 still.image.shape[0], len(ev.blob))
+        self.still = still
+        self.playout.mean = self.coding.forward(still.params).astype(np.float32)
+        self._use_still(still, self.renderer)
+
     # ---- input ---------------------------------------------------------------------------
     def _events(self, events) -> None:
         for ev in events:
             if isinstance(ev, FramesEvent):
                 self._frames(ev)
+            elif isinstance(ev, SessionEvent):
+                log.info("sender session %016x: %d frames a packet at %g fps", ev.session,
+                         ev.bundle, ev.fps)
+                self.stats["bundle"] = ev.bundle
+                self.playout.configure(ev.bundle)    # a depth that cannot work: exit 78
+                self._playout_args["bundle"] = ev.bundle
+            elif isinstance(ev, StillEvent):
+                self._fresh_still(ev)
             elif isinstance(ev, LossEvent):
                 self.stats["loss_events"] += 1
                 log.info("frames %d..%d lost on the link", ev.expected, ev.got - 1)
@@ -141,11 +204,11 @@ class ReceivePipeline:
     def _frames(self, ev: FramesEvent) -> None:
         """Decoded frames: into the playout buffer, the pending ones (for latency) and
         the recording."""
-        late = self.playout.stats["late"]
-        self.playout.push(ev.first_index, ev.frames)
-        if self.playout.stats["late"] - late == len(ev.frames):
-            self._resync(ev)
         arrival = time.monotonic()
+        late = self.playout.stats["late"]
+        self.playout.push(ev.first_index, ev.frames, arrival)
+        if self.playout.stats["late"] - late == len(ev.frames):
+            self._resync(ev, arrival)
         stamp = ev.timestamp_ms
         if stamp is None:      # no timestamps on the wire: stamp on arrival
             stamp = int(arrival * 1000) & _MASK
@@ -176,15 +239,15 @@ class ReceivePipeline:
             self.local_status = "" if ev.code == "ok" else ev.code
             self._local_at = time.monotonic()
 
-    def _resync(self, ev: FramesEvent) -> None:
+    def _resync(self, ev: FramesEvent, arrival: float) -> None:
         """The display ran ahead of the stream during an outage (a sender slower than the
         display rate): every frame that now arrives is "late". Restart the playout buffer
         at the arriving frames rather than showing the link as lost for ever."""
         old = self.playout.stats
-        self.playout = PlayoutBuffer(self.table.mean, **self._playout_args)
+        self.playout = self._new_playout()
         for k in ("pushed", "rejected", "late", "dropped", *(s.value for s in PlayoutState)):
             self._playout_base[k] = self._playout_base.get(k, 0) + old[k]
-        self.playout.push(ev.first_index, ev.frames)
+        self.playout.push(ev.first_index, ev.frames, arrival)
         self.stats["playout_resyncs"] += 1
         log.info("playout resynchronised at frame %d", ev.first_index)
 
@@ -238,10 +301,14 @@ class ReceivePipeline:
             self.stats["render_skipped"] += 1
             src = None
         else:
-            img = self._render(params)
+            img = self._render(params, state)
             if self.overlay:
                 self._label(img, state)
             self._shown = img
+        if state == PlayoutState.GOOD and self.stats["first_good_tick"] is None:
+            self.stats["first_good_tick"] = self.stats["ticks"]
+        if self.display is not None:
+            self._record_tick(params, state)
         self.shown_source = src             # (index, camera ms) of a decoded frame shown
         self.output.write(img)
         self.stats["render_ms"] += 1000 * (time.perf_counter() - t0)
@@ -266,17 +333,33 @@ class ReceivePipeline:
                                      getattr(self.recorder, "pause", None),
                                      self.output.pause))
 
-    def _render(self, params: np.ndarray) -> np.ndarray:
-        """The face for ``params`` (codec coordinates); the last one again if unchanged."""
+    def _record_tick(self, params: np.ndarray, state: PlayoutState) -> None:
+        """One display row: the tick, the frame index it stands for (-1: none; a held
+        tick stands for the frame it waits for), its state and the parameters drawn."""
+        idx = self.playout.index
+        self.display.add(self.stats["ticks"], time.monotonic(), self.coding.inverse(params),
+                         state == PlayoutState.GOOD, frame=-1 if idx is None else idx,
+                         state=STATES.index(state))
+
+    def _draw(self, params: np.ndarray) -> np.ndarray:
+        p = self.coding.inverse(params)
+        return self.head.frame(p) if self.head is not None else self.renderer.frame(p)
+
+    def _render(self, params: np.ndarray, state: PlayoutState) -> np.ndarray:
+        """The frame for ``params`` (codec coordinates); the last one again if unchanged;
+        the still itself before anything arrived and while the link is lost."""
+        if state in (PlayoutState.STARTING, PlayoutState.LINK_LOST) and self.head is not None:
+            self._last_params = None
+            return self.head.still.copy()
         if self._last_params is not None and np.array_equal(params, self._last_params):
-            return self._last_img.copy()      # held / mean face: no need to render again
+            return self._last_img.copy()      # held: no need to render again
         try:
-            img = self.renderer.frame(self.coding.inverse(params))
+            img = self._draw(params)
         except Exception:           # never let one bad frame stop the display
             self.stats["render_errors"] += 1
-            log.exception("rendering failed; showing the mean face")
-            params = self.table.mean
-            img = self.renderer.frame(self.coding.inverse(params))
+            log.exception("rendering failed; showing the rest face")
+            params = self.playout.mean
+            img = self._draw(params)
         self._last_params, self._last_img = params, img.copy()
         return img
 

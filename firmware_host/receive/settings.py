@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from firmware_host.daemon.checks import check_input_file
+from firmware_host.daemon.checks import check_recording
 from firmware_host.daemon.config import redefault, setting
 from firmware_host.daemon.settings import (
     LinkSettings,
@@ -16,8 +16,8 @@ from firmware_host.daemon.settings import (
 from firmware_host.receive.outputs import OUTPUTS, check_output_url
 from firmware_host.receive.sessions import check_sessions_file
 
-__all__ = ["ReceiveSettings", "ReceiveLinkSettings", "ReceiveModelSettings", "OutputSettings",
-           "PlayoutSettings", "ReceiveRecordSettings"]
+__all__ = ["ReceiveSettings", "ReceiveLinkSettings", "OutputSettings", "PlayoutSettings",
+           "ReceiveRecordSettings"]
 
 
 @dataclass
@@ -27,14 +27,6 @@ class ReceiveLinkSettings(LinkSettings):
     sessions_file: str = setting("", "one-way links (no back channel for challenges): "
                                      "record of accepted sender sessions (empty: off)",
                                  check=check_sessions_file)
-
-
-@dataclass
-class ReceiveModelSettings(ModelSettings):
-    """``[model]`` of the receiver: also what the face is drawn on."""
-
-    background: str = setting("", "background image for rendering (empty: black)",
-                              check=check_input_file)
 
 
 @dataclass
@@ -49,22 +41,28 @@ class OutputSettings:
                               minval=0)
     idle_exit: float = setting(0.0, "stop after the link was lost this long (0: never)",
                                minval=0, unit="s")
-    overlay: bool = setting(True, "draw the link state on the frame when not good")
+    overlay: bool = setting(False, "draw the link state on frames that are not decoded "
+                                   "ones (the live page shows it beside the picture anyway)")
 
 
 @dataclass
 class PlayoutSettings:
-    """``[playout]``: the jitter buffer's concealment (:class:`vsynth.codec.PlayoutBuffer`)."""
+    """``[playout]``: the jitter buffer and its concealment
+    (:class:`vsynth.codec.PlayoutBuffer`)."""
 
-    depth: int = setting(2, "frames buffered before playback", minval=1)
+    depth: int = setting(0, "frames buffered (0: the bundle the sender announces plus a "
+                            "margin for the measured jitter; a fixed depth below bundle + 1 "
+                            "is a configuration error when the sender connects)", minval=0,
+                         maxval=250)
     hold: int = setting(5, "frames a lost frame is held", minval=0)
-    decay: int = setting(20, "frames over which a held face decays to the mean", minval=0)
+    decay: int = setting(20, "frames over which a held face decays to the rest face",
+                         minval=0)
     lost_after: int = setting(25, "frames without data before the link is shown as lost",
                               minval=0)
     slack: int = setting(2, "frames tolerated above depth before the oldest are dropped "
                             "(bounds the latency a bursty link adds)", minval=0)
-    max_interp: int = setting(3, "longest run of lost frames bridged by interpolation",
-                              minval=0)
+    max_interp: int = setting(0, "longest run of lost frames bridged by interpolation (0: "
+                                 "two bundles)", minval=0, maxval=250)
 
 
 @dataclass
@@ -73,6 +71,9 @@ class ReceiveRecordSettings(RecordSettings):
 
     params: str = redefault(RecordSettings, "params", "",
                             "record the received parameter stream to this .npz (empty: off)")
+    display: str = setting("", "record what the display showed to this .npz, a row a tick: "
+                               "frame index, playout state, parameters drawn (empty: off)",
+                           check=check_recording)
 
 
 @dataclass
@@ -80,7 +81,7 @@ class ReceiveSettings:
     """Everything ``vsynth-receive`` is configured with, one field a TOML section."""
 
     link: ReceiveLinkSettings = field(default_factory=ReceiveLinkSettings)
-    model: ReceiveModelSettings = field(default_factory=ReceiveModelSettings)
+    model: ModelSettings = field(default_factory=ModelSettings)
     output: OutputSettings = field(default_factory=OutputSettings)
     playout: PlayoutSettings = field(default_factory=PlayoutSettings)
     record: ReceiveRecordSettings = field(default_factory=ReceiveRecordSettings)

@@ -68,12 +68,12 @@ class StreamRecorder:
 
     @classmethod
     def for_stream(cls, path: str | os.PathLike, role: str, model_id: str, table,
-                   retention: Retention | None = None) -> StreamRecorder:
+                   retention: Retention | None = None, **header) -> StreamRecorder:
         """A recorder of one end's parameter stream: the header names the ``role``
-        (``"sender"``, ``"receiver"``), the model and the codec table (its ``fps`` and
-        ``hash``)."""
+        (``"sender"``, ``"receiver"``, ``"display"``), the model and the codec table (its
+        ``fps`` and ``hash``), and whatever else ``header`` holds."""
         return cls(path, {"role": role, "model_id": model_id, "fps": float(table.fps),
-                          "table": table.hash}, retention=retention)
+                          "table": table.hash, **header}, retention=retention)
 
     def _open(self) -> None:
         self.pause.resume(self.path, self.retention)

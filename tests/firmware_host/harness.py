@@ -241,10 +241,12 @@ class TrajectorySender:
     :class:`vsynth.codec.Packetiser` and sent over UDP at ``fps`` from a thread (cheap
     enough to drive a receiver in tests that are about its outputs)."""
 
-    def __init__(self, model_path, port, key=None, fps=25.0, bitrate=1300.0, seed=0):
+    def __init__(self, model_path, port, key=None, fps=25.0, bitrate=1300.0, seed=0,
+                 bundle=6):
         table = coding_for_model(load_model(model_path), bitrate).table
         self.frames = table.mean + smooth_trajectory(table.clip / 3, 2000, seed=seed)
-        self.packetiser = Packetiser(table, auth=Authenticator(key, "sender") if key else None)
+        self.packetiser = Packetiser(table, auth=Authenticator(key, "sender") if key else None,
+                                     bundle=bundle)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.addr, self.fps = ("127.0.0.1", port), fps

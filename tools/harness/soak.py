@@ -57,7 +57,7 @@ def run_soak(table: CodecTable, track: np.ndarray, tx: Link, rx: Link, bundle: i
     s = Packetiser(table, auth=Authenticator(key, "sender") if key else None, bundle=bundle,
                clock=clock)
     r = Depacketiser(table, auth=Authenticator(key, "receiver") if key else None, clock=clock)
-    play = PlayoutBuffer(table.mean, depth=depth or bundle + 1)
+    play = PlayoutBuffer(table.mean, table.fps, bundle=bundle, depth=depth or 0)
     refs: dict[int, np.ndarray] = {}
     got: dict[int, np.ndarray] = {}
     wrong = 0

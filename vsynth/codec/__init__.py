@@ -17,7 +17,10 @@ order:
 ``packetiser`` :class:`Packetiser` -- the sending side: frames -> packets, HELLO, replies
 ``depacketiser`` :class:`Depacketiser` -- the receiving side: packets -> frames and
                events, challenges, keyframe requests, loss
-``playout``    :class:`PlayoutBuffer` concealment
+``still``      a fresh still of the wearer sent a little at a time: :class:`StillSender`
+               (in :class:`Packetiser`), :class:`StillAssembler` (in :class:`Depacketiser`)
+``playout``    :class:`PlayoutBuffer`: the jitter buffer, sized from the sender's bundle,
+               and concealment
 
 Wiring (sketch)::
 
@@ -55,7 +58,9 @@ from vsynth.codec.depacketiser import (
     Event,
     FramesEvent,
     LossEvent,
+    SessionEvent,
     StatusEvent,
+    StillEvent,
 )
 from vsynth.codec.framing import Deframer, cobs_decode, cobs_encode, crc16, frame
 from vsynth.codec.packet import (
@@ -80,6 +85,7 @@ from vsynth.codec.packet import (
 from vsynth.codec.packetiser import Packetiser
 from vsynth.codec.playout import PlayoutBuffer, PlayoutState
 from vsynth.codec.session import context
+from vsynth.codec.still import StillBlob, pack_blob, unpack_blob
 from vsynth.codec.table import CODEC_VERSION, CodecTable, TableSettings
 from vsynth.codec.transform import CodingDesign, StreamCoding, coding_for_model
 
@@ -93,5 +99,6 @@ __all__ = [
     "AuthError", "Authenticator", "ReplayWindow", "parse_key", "tag_length",
     "Deframer", "frame", "cobs_encode", "cobs_decode", "crc16",
     "Packetiser", "Depacketiser", "context", "Event", "FramesEvent", "StatusEvent", "LossEvent",
+    "SessionEvent", "StillEvent", "StillBlob", "pack_blob", "unpack_blob",
     "PlayoutBuffer", "PlayoutState",
 ]

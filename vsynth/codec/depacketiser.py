@@ -5,7 +5,9 @@ depacketiser).
 :meth:`~Depacketiser.feed_datagram` for one datagram and its source address) and returns
 :class:`Event` values; what it must send back (CHALLENGEs, KEYFRAME_REQUESTs) it queues
 for :meth:`~Depacketiser.challenges` and :meth:`~Depacketiser.replies`. It never raises on
-bad input and never blocks; every rejection is counted in :attr:`Depacketiser.stats`. The
+bad input and never blocks; every rejection is counted in :attr:`Depacketiser.stats`.
+A fresh still arriving in STILL packets is reassembled (:mod:`vsynth.codec.still`),
+reported once whole and acknowledged. The
 session protocol both ends follow is :mod:`vsynth.codec.session`; the sending side is
 :class:`~vsynth.codec.packetiser.Packetiser`.
 """
@@ -32,16 +34,19 @@ from vsynth.codec.packet import (
     Kind,
     Packet,
     PacketVersionError,
+    StillAck,
     nearest_index,
     pack_packet,
     peek,
     unpack_packet,
 )
 from vsynth.codec.session import context, to_ms
+from vsynth.codec.still import StillAssembler
 from vsynth.codec.table import CODEC_VERSION, CodecTable
 from vsynth.errors import CodecError
 
-__all__ = ["Depacketiser", "Event", "FramesEvent", "StatusEvent", "LossEvent"]
+__all__ = ["Depacketiser", "Event", "FramesEvent", "StatusEvent", "LossEvent",
+           "SessionEvent", "StillEvent"]
 
 log = logging.getLogger(__name__)
 
@@ -79,11 +84,28 @@ class LossEvent(Event):
     got: int
 
 
+@dataclass(frozen=True)
+class SessionEvent(Event):
+    """A sender was accepted (a new session, or its HELLO announced another bundle):
+    it sends ``bundle`` frames a packet at ``fps``."""
+
+    session: int
+    bundle: int
+    fps: float
+
+
+@dataclass(frozen=True)
+class StillEvent(Event):
+    """A fresh still arrived whole: ``blob`` (:func:`vsynth.codec.still.unpack_blob`)."""
+
+    blob: bytes
+
 
 _STAT_KEYS = ("packets", "frames", "auth_failures", "replays", "malformed", "version_errors",
               "refused", "stale", "lost_frames", "undecodable", "internal_errors",
               "no_session", "challenges_sent", "challenges_suppressed", "sessions",
-              "unanswered_hellos", "known_sessions_refused")
+              "unanswered_hellos", "known_sessions_refused", "still_packets",
+              "still_bytes", "stills")
 
 
 
@@ -154,6 +176,8 @@ class Depacketiser:
         self._reply_seen: float | None = None
         self.reply_hold = 2.0
         self.last_packet_at: float | None = None   # clock() of the last accepted packet
+        self.stills = StillAssembler()
+        self._acks: list[int] = []          # stills to acknowledge
 
     # --- input ----------------------------------------------------------------------------
 
@@ -213,7 +237,7 @@ class Depacketiser:
             self.stats["malformed"] += 1
             log.debug("receiver: malformed packet: %s", e)
             return []
-        if kind in (Kind.KEYFRAME_REQUEST, Kind.CHALLENGE):
+        if kind in (Kind.KEYFRAME_REQUEST, Kind.CHALLENGE, Kind.STILL_ACK):
             self.stats["malformed"] += 1    # packets for senders
             return []
         if kind == Kind.HELLO:
@@ -248,7 +272,19 @@ class Depacketiser:
         self._accepted(source)
         if kind == Kind.FRAMES:
             return self._frames(pkt)
+        if kind == Kind.STILL:
+            return self._still(pkt, len(data))
         return [StatusEvent(pkt.payload.code, pkt.payload.text, remote=True)]
+
+    def _still(self, pkt: Packet, size: int) -> list[Event]:
+        self.stats["still_packets"] += 1
+        self.stats["still_bytes"] += size
+        blob = self.stills.add(pkt.payload)
+        if blob is None:
+            return []
+        self.stats["stills"] += 1
+        self._acks.append(pkt.payload.still_id)
+        return [StillEvent(blob)]
 
     def _accepted(self, source, new_session: bool = False) -> None:
         """A packet verified under the session: count it; maybe move the reply address.
@@ -334,6 +370,8 @@ class Depacketiser:
             self._expected = self._hint = h.next_index
             self._want_key = True
             self._last_request = None
+            self.stills.reset()
+            self.peer = None
             self.stats["sessions"] += 1
             self._accepted(source, new_session=True)
         elif not self._replay.accept(pkt.seq):
@@ -360,6 +398,9 @@ class Depacketiser:
                 "table_mismatch", f"model {t.model_id!r}: sender codec table "
                 f"{h.table_hash.hex()} ({h.n_params} parameters), receiver {t.hash} "
                 f"({t.n_params}); rebuild both from one model file")
+        if self.peer is None or (self.peer.session, self.peer.bundle, self.peer.fps) != \
+                (h.session, h.bundle, h.fps):
+            events.append(SessionEvent(h.session, h.bundle, h.fps))
         self.peer = h
         if self.refusal is not None:
             self.refusal = None
@@ -408,8 +449,12 @@ class Depacketiser:
 
     def replies(self) -> list[bytes]:
         """Packets to send back to :attr:`reply_to` now: a rate-limited KEYFRAME_REQUEST
-        (with a session), and on a point-to-point line the pending CHALLENGEs."""
+        (with a session), STILL_ACKs, and on a point-to-point line the pending
+        CHALLENGEs."""
         out, self._challenge_replies = self._challenge_replies, []
+        if self.session is not None:
+            out += [self._reply(Kind.STILL_ACK, StillAck(i)) for i in self._acks]
+        self._acks = []
         if not self.wants_keyframe or self.session is None:
             return out
         now = self.clock()
@@ -420,9 +465,13 @@ class Depacketiser:
         last = self.decoder.last_index if self.decoder.synchronised else None
         why = self.refusal or ("loss" if last is not None else "start")
         last = -1 if last is None else last
+        return out + [self._reply(Kind.KEYFRAME_REQUEST, KeyframeRequest(last, why))]
+
+    def _reply(self, kind: Kind, payload) -> bytes:
+        """A control packet to the sender, signed under the session."""
         seq = self._seq
         self._seq += 1
-        data = pack_packet(Packet(Kind.KEYFRAME_REQUEST, seq, KeyframeRequest(last, why)))
+        data = pack_packet(Packet(kind, seq, payload))
         if self.auth:
             data = self.auth.sign(data, context(self.session, seq, self._session_nonce))
-        return out + [data]
+        return data

@@ -1,4 +1,4 @@
-"""The packet format (version 2): a compact binary header, msgpack control payloads.
+"""The packet format (version 3): a compact binary header, msgpack control payloads.
 
 Every byte of a FRAMES packet is overhead on a ~1.2 kbit/s stream, so FRAMES carry a
 two-byte header; the rare control packets keep a versioned header and a msgpack payload.
@@ -16,7 +16,7 @@ FRAMES (frames flow: the only packets while the stream runs)::
     [varint back]                                     when B
     range-coded frames
 
-Control packets (HELLO, KEYFRAME_REQUEST, STATUS, CHALLENGE)::
+Control packets (HELLO, KEYFRAME_REQUEST, STATUS, CHALLENGE, STILL, STILL_ACK)::
 
     byte 0   0 v v v k k k k      vvv = :data:`PACKET_VERSION`, kkkk = :class:`Kind`
     [8 bytes session id]          HELLO only (read before the tag is checked)
@@ -25,14 +25,19 @@ Control packets (HELLO, KEYFRAME_REQUEST, STATUS, CHALLENGE)::
 
 Payloads:
 
-* HELLO ``[codec, model, table: bin(8), fps, n, nonce: bin(8), next]`` (an array, keys
-  cost bytes) -- codec version, model id, codec table hash, frame rate, parameter count, the
-  receiver's challenge being answered (zeros: none yet) and the next frame index.
+* HELLO ``[codec, model, table: bin(8), fps, n, nonce: bin(8), next, bundle]`` (an array,
+  keys cost bytes) -- codec version, model id, codec table hash, frame rate, parameter
+  count, the receiver's challenge being answered (zeros: none yet), the next frame index
+  and the frames a FRAMES packet carries (the receiver sizes its jitter buffer from it).
 * KEYFRAME_REQUEST ``{"last": int, "why": str}`` -- last frame decoded (-1: none).
 * STATUS ``{"code": str, "text": str}`` -- one of :data:`STATUS_CODES` and a message; the
   text is sanitised on reading (:func:`sanitise`: control characters escaped).
 * CHALLENGE ``{"nonce": bin(8)}`` -- a receiver's random challenge; the sender's next
   HELLO echoes it, which proves that HELLO is fresh (:mod:`vsynth.codec.session`).
+* STILL ``[id, total, offset, data: bin]`` -- bytes ``offset .. offset + len(data)`` of a
+  fresh still of the wearer, ``total`` bytes in all, sent a little at a time beside the
+  frames (:mod:`vsynth.codec.still`).
+* STILL_ACK ``{"id": int}`` -- the receiver has the whole still ``id`` (receiver -> sender).
 
 Varints are LEB128 (7 bits a byte).  :func:`unpack_packet` is bounded (every msgpack limit
 is set from the packet size) and validates every field; it raises
@@ -51,12 +56,16 @@ from vsynth.errors import CodecError
 
 __all__ = ["PACKET_VERSION", "MAX_PACKET", "MAX_WIRE_BUNDLE", "STATUS_CODES", "SCHEMA",
            "NO_NONCE", "Kind", "Packet", "Hello", "Frames", "KeyframeRequest", "Status",
-           "Challenge", "PacketVersionError", "pack_packet", "unpack_packet", "peek",
+           "Challenge", "StillChunk", "StillAck", "MAX_STILL_BYTES", "STILL_CHUNK",
+           "PacketVersionError", "pack_packet", "unpack_packet", "peek",
            "nearest_index", "sanitise", "is_frames"]
 
-PACKET_VERSION = 2
+#: 3: HELLO carries the bundle size; STILL and STILL_ACK packets.
+PACKET_VERSION = 3
 MAX_PACKET = 1024          # bytes of one packet (header + payload + tag)
 MAX_WIRE_BUNDLE = 8        # frames a FRAMES packet carries at most (3 bits)
+MAX_STILL_BYTES = 1 << 16  # a fresh still, encoded, at most
+STILL_CHUNK = 224          # still bytes a STILL packet carries at most
 NO_NONCE = bytes(8)        # HELLO before any challenge
 _MAX_STR = 200
 _U64 = (1 << 64) - 1
@@ -73,6 +82,8 @@ class Kind(IntEnum):
     KEYFRAME_REQUEST = 3
     STATUS = 4
     CHALLENGE = 5
+    STILL = 6
+    STILL_ACK = 7
 
 
 class PacketVersionError(CodecError):
@@ -89,6 +100,7 @@ class Hello:
     session: int
     nonce: bytes = NO_NONCE
     next_index: int = 0
+    bundle: int = 1
 
 
 @dataclass(frozen=True)
@@ -118,6 +130,19 @@ class Challenge:
 
 
 @dataclass(frozen=True)
+class StillChunk:
+    still_id: int
+    total: int
+    offset: int
+    data: bytes
+
+
+@dataclass(frozen=True)
+class StillAck:
+    still_id: int
+
+
+@dataclass(frozen=True)
 class Packet:
     """One decoded packet; ``payload`` is a :class:`Hello`, :class:`Frames`, ... .
 
@@ -137,11 +162,17 @@ class Packet:
 SCHEMA = {
     Kind.HELLO: [("codec", int, (0, _U32)), ("model", str, _MAX_STR), ("table", bytes, (8, 8)),
                  ("fps", float, (0.0, 1000.0)), ("n", int, (1, 4096)),
-                 ("nonce", bytes, (8, 8)), ("next", int, (0, _U64))],
+                 ("nonce", bytes, (8, 8)), ("next", int, (0, _U64)),
+                 ("bundle", int, (1, MAX_WIRE_BUNDLE))],
     Kind.KEYFRAME_REQUEST: [("last", int, (-1, _U64)), ("why", str, _MAX_STR)],
     Kind.STATUS: [("code", str, _MAX_STR), ("text", str, _MAX_STR)],
     Kind.CHALLENGE: [("nonce", bytes, (8, 8))],
+    Kind.STILL: [("id", int, (0, _U32)), ("total", int, (1, MAX_STILL_BYTES)),
+                 ("offset", int, (0, MAX_STILL_BYTES - 1)), ("data", bytes, (1, STILL_CHUNK))],
+    Kind.STILL_ACK: [("id", int, (0, _U32))],
 }
+#: Control payloads sent as arrays (in :data:`SCHEMA` order) rather than maps.
+_ARRAYS = (Kind.HELLO, Kind.STILL)
 
 
 def sanitise(text: str) -> str:
@@ -251,7 +282,11 @@ def _check(name: str, v: Any, typ: type, bounds: Any) -> Any:
 def _control_to_wire(kind: Kind, p: Any) -> Any:
     if kind == Kind.HELLO:
         return [p.codec_version, p.model_id, bytes(p.table_hash), float(p.fps), p.n_params,
-                bytes(p.nonce), p.next_index]
+                bytes(p.nonce), p.next_index, p.bundle]
+    if kind == Kind.STILL:
+        return [p.still_id, p.total, p.offset, bytes(p.data)]
+    if kind == Kind.STILL_ACK:
+        return {"id": p.still_id}
     if kind == Kind.KEYFRAME_REQUEST:
         return {"last": p.last_index, "why": p.reason}
     if kind == Kind.STATUS:
@@ -261,9 +296,9 @@ def _control_to_wire(kind: Kind, p: Any) -> Any:
 
 def _control_from_wire(kind: Kind, w: Any, session: int | None) -> Any:
     fields = SCHEMA[kind]
-    if kind == Kind.HELLO:
+    if kind in _ARRAYS:
         if type(w) is not list or len(w) != len(fields):
-            raise CodecError(f"HELLO payload: expected an array of {len(fields)}")
+            raise CodecError(f"{kind.name} payload: expected an array of {len(fields)}")
         w = {f[0]: v for f, v in zip(fields, w, strict=True)}
     if type(w) is not dict or set(w) != {f[0] for f in fields}:
         got = sorted(map(str, w)) if isinstance(w, dict) else type(w).__name__
@@ -272,7 +307,13 @@ def _control_from_wire(kind: Kind, w: Any, session: int | None) -> Any:
     v = {k: _check(k, w[k], t, b) for k, t, b in fields}
     if kind == Kind.HELLO:
         return Hello(v["codec"], v["model"], v["table"], v["fps"], v["n"], session,
-                     v["nonce"], v["next"])
+                     v["nonce"], v["next"], v["bundle"])
+    if kind == Kind.STILL:
+        if v["offset"] + len(v["data"]) > v["total"]:
+            raise CodecError("STILL: chunk beyond the still's length")
+        return StillChunk(v["id"], v["total"], v["offset"], v["data"])
+    if kind == Kind.STILL_ACK:
+        return StillAck(v["id"])
     if kind == Kind.KEYFRAME_REQUEST:
         return KeyframeRequest(v["last"], v["why"])
     if kind == Kind.STATUS:

@@ -2,7 +2,8 @@
 
 :class:`Packetiser` bundles codec-coordinate frames into FRAMES packets (range-coded by
 :class:`~vsynth.codec.coder.FrameEncoder`), sends HELLO first and as a keepalive, STATUS
-on request, and answers the receiver's CHALLENGEs and KEYFRAME_REQUESTs. The session
+on request, a fresh still of the wearer a little at a time (:mod:`vsynth.codec.still`),
+and answers the receiver's CHALLENGEs, KEYFRAME_REQUESTs and STILL_ACKs. The session
 protocol both ends follow is :mod:`vsynth.codec.session`; the receiving side is
 :class:`~vsynth.codec.depacketiser.Depacketiser`.
 """
@@ -26,11 +27,13 @@ from vsynth.codec.packet import (
     Kind,
     Packet,
     Status,
+    StillChunk,
     pack_packet,
     peek,
     unpack_packet,
 )
 from vsynth.codec.session import context, new_session_id, to_ms
+from vsynth.codec.still import StillSender
 from vsynth.codec.table import CODEC_VERSION, CodecTable
 from vsynth.errors import CodecError
 
@@ -59,6 +62,8 @@ class Packetiser:
     timestamps : bool
         Put a 16-bit sender-clock timestamp (ms) in every FRAMES packet (2 bytes; the
         receiver then measures latency when both share a clock).
+    still_rate : float
+        Bit/s of STILL packets while a fresh still (:meth:`send_still`) is on its way.
 
     Notes
     -----
@@ -69,7 +74,8 @@ class Packetiser:
 
     def __init__(self, table: CodecTable, auth: Authenticator | None = None, bundle: int = 6,
                  hello_interval: float = 2.0, clock: Callable[[], float] = time.monotonic,
-                 request_holdoff: float = 0.3, timestamps: bool = False) -> None:
+                 request_holdoff: float = 0.3, timestamps: bool = False,
+                 still_rate: float = 4000.0) -> None:
         if not 1 <= bundle <= MAX_WIRE_BUNDLE:
             raise ValueError(f"bundle must be 1..{MAX_WIRE_BUNDLE}")
         self.table = table
@@ -78,6 +84,8 @@ class Packetiser:
         self.hello_interval = hello_interval
         self.clock = clock
         self.timestamps = timestamps
+        self.still_rate = still_rate
+        self.still: StillSender | None = None
         self.encoder = FrameEncoder(table)
         self.session = new_session_id()
         self.seq = 0                       # control packets' counter, from 0 per session
@@ -95,7 +103,8 @@ class Packetiser:
         self._last_challenge: tuple = (None, -1e300)
         self.stats = {"packets": 0, "frames": 0, "payload_bytes": 0, "packet_bytes": 0,
                       "keyframe_requests": 0, "recoveries": 0, "bad_replies": 0,
-                      "challenges": 0, "hellos": 0}
+                      "challenges": 0, "hellos": 0, "still_packets": 0, "still_bytes": 0,
+                      "stills_acked": 0}
         self._replay = ReplayWindow()
 
     def _emit(self, data: bytes, ctx: bytes) -> bytes:
@@ -113,13 +122,26 @@ class Packetiser:
 
     def hello(self) -> bytes:
         """A HELLO: codec version, model, table hash, frame rate, session, the challenge it
-        answers and the next frame index."""
+        answers, the next frame index and the bundle size."""
         self._last_hello = self.clock()
         self.stats["hellos"] += 1
         t = self.table
         return self._control(Kind.HELLO, Hello(CODEC_VERSION, t.model_id, t.hash_bytes,
                                                float(t.fps), t.n_params, self.session,
-                                               self.nonce, self.encoder.next_index))
+                                               self.nonce, self.encoder.next_index,
+                                               self.bundle))
+
+    def send_still(self, blob: bytes) -> None:
+        """Send ``blob`` (:func:`vsynth.codec.still.pack_blob`) as STILL packets from now
+        on, at ``still_rate`` bit/s, until the receiver acknowledges it (a new receiver
+        session gets it again)."""
+        self.still = StillSender(blob, self.still_rate)
+
+    def _still_packet(self, chunk: StillChunk) -> bytes:
+        data = self._control(Kind.STILL, chunk)
+        self.stats["still_packets"] += 1
+        self.stats["still_bytes"] += len(data)
+        return data
 
     def status(self, code: str, text: str = "") -> bytes:
         """A STATUS packet (e.g. ``"no_camera"``, ``"tracking_lost"``, ``"ok"``)."""
@@ -138,10 +160,16 @@ class Packetiser:
         return out
 
     def poll(self) -> list[bytes]:
-        """A keepalive HELLO when nothing was sent for ``hello_interval`` s (else none)."""
-        if self._last_sent is None or self.clock() - self._last_sent >= self.hello_interval:
-            return [self.hello()]
-        return []
+        """What is due besides frames: a keepalive HELLO when nothing was sent for
+        ``hello_interval`` s, the next STILL packet when the still's bucket allows."""
+        now = self.clock()
+        out = []
+        if self._last_sent is None or now - self._last_sent >= self.hello_interval:
+            out.append(self.hello())
+        chunk = self.still.due(now) if self.still is not None else None
+        if chunk is not None:
+            out.append(self._still_packet(chunk))
+        return out
 
     def flush(self) -> list[bytes]:
         """Send the frames pushed so far as one FRAMES packet (none if there are none)."""
@@ -167,7 +195,8 @@ class Packetiser:
         """
         try:
             kind, counter, _, _ = peek(bytes(data))
-            if kind not in (Kind.CHALLENGE, Kind.KEYFRAME_REQUEST, Kind.STATUS):
+            if kind not in (Kind.CHALLENGE, Kind.KEYFRAME_REQUEST, Kind.STATUS,
+                            Kind.STILL_ACK):
                 raise CodecError(f"a {kind.name} packet is not for a sender")
             if kind == Kind.CHALLENGE:
                 ctx = context(0, counter)
@@ -194,7 +223,15 @@ class Packetiser:
                 self._replay = ReplayWindow()   # the receiver's counters restart with it
             self.stats["challenges"] += 1
             self.encoder.request_keyframe()
+            if self.still is not None:
+                self.still.restart()            # perhaps a receiver that never had it
             return [self.hello()]
+        if pkt.kind == Kind.STILL_ACK:
+            if self.still is not None and pkt.payload.still_id == self.still.still_id \
+                    and not self.still.acked:
+                self.still.acked = True
+                self.stats["stills_acked"] += 1
+            return []
         if pkt.kind == Kind.STATUS:
             self.peer_reason = pkt.payload.code
             return []

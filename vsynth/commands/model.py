@@ -1,4 +1,4 @@
-"""``vsynth model build|refine|info``."""
+"""``vsynth model build|refine|still|info``."""
 
 from __future__ import annotations
 
@@ -66,6 +66,23 @@ def register(sub) -> None:
     r.add_argument("--detector", type=input_file, metavar="YUNET.onnx",
                    help="also learn the start-shape map for this YuNet face detector")
     r.set_defaults(func=run_refine)
+    st = s.add_parser(
+        "still", help="choose the model's still: the frame a receiver draws faces into",
+        description="Choose the most restful frame (mouth closed, eyes open, the head "
+                    "where it usually is) among labelled frames or the tracked frames of "
+                    "video clips, and store it with its parameters in the model file (the "
+                    "model id is unchanged). The receiver draws every face it receives "
+                    "into this still, the head moving with the face's pose.")
+    st.add_argument("model", type=input_file, help="the model file")
+    src = st.add_mutually_exclusive_group(required=True)
+    src.add_argument("--labelled", type=input_dir, help="a folder of IMAGE + IMAGE.pts")
+    src.add_argument("--video", type=input_file, nargs="+", help="video clips of the speaker")
+    st.add_argument("-o", "--out", type=output_file(".npz"), required=True,
+                    help="model file (.npz) to write (may be MODEL itself)")
+    st.add_argument("--png", type=output_file(".png"), help="also write the still as a PNG")
+    st.add_argument("--float16", action="store_true",
+                    help="store the appearance basis as float16 (as the bundled model is)")
+    st.set_defaults(func=run_still)
     i = s.add_parser("info", help="print a model's components, variance and reference frame")
     i.add_argument("model", nargs="?", type=input_file,
                    help="model file (default: the bundled speaker)")
@@ -100,6 +117,15 @@ def run_refine(args) -> int:
     refine_file(args.model, args.corpus, args.tracks, args.labelled, args.out,
                 RefineOptions(args.frames, args.components, args.exemplars), args.detector,
                 args.float16)
+    return 0
+
+
+def run_still(args) -> int:
+    # here, not at the top: --help stays free of numpy
+    from vsynth.pipelines.model import still_file
+
+    print(json.dumps(still_file(args.model, args.out, args.labelled, args.video or (),
+                                args.png, args.float16)))
     return 0
 
 

@@ -1,10 +1,11 @@
 """Face models from files: ``vsynth calibrate``, ``vsynth model build|refine|info``.
 
 :func:`build_from_folder` builds a model from a labelled folder (IMAGE + IMAGE.pts) and
-calibrates tracking on the same frames, so every model file can track straight away;
-:func:`calibrate_corpus` first chooses and labels the frames of a corpus;
-:func:`refine_file` re-fits a model's appearance on its tracked frames
-(:func:`vsynth.model.refine_model`) and calibrates tracking again.
+calibrates tracking and chooses the model's still on the same frames, so every model file
+can track, and be drawn whole at the far end, straight away; :func:`calibrate_corpus`
+first chooses and labels the frames of a corpus; :func:`refine_file` re-fits a model's
+appearance on its tracked frames (:func:`vsynth.model.refine_model`) and calibrates
+again; :func:`still_file` chooses a model's still anew (``vsynth model still``).
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ import numpy as np
 
 from vsynth.calibrate import label_videos, read_labelled
 from vsynth.corpus import list_clips
+from vsynth.errors import VsynthError
+from vsynth.evaluate.sheet import write_png
 from vsynth.fit import FaceDetector, calibrate_fitter, load_track, make_fitter
 from vsynth.model import (
     DEFAULT_REFERENCE_PIXELS,
@@ -28,22 +31,25 @@ from vsynth.model import (
     refine_model,
 )
 from vsynth.model.build import Components
+from vsynth.model.still import attach_still, choose_still, still_from_frames
 from vsynth.paths import default_model_path
+from vsynth.pipelines.track import ClipTracker
 from vsynth.progress import progress
-from vsynth.video import iter_frames
+from vsynth.video import iter_frames, read_clip
 
 __all__ = ["Labelling", "RefineOptions", "Components", "build_from_folder",
-           "calibrate_corpus", "calibrate_tracking", "tracked_frames", "refine_file",
-           "model_info"]
+           "calibrate_corpus", "calibrate_on_labelled", "tracked_frames", "refine_file",
+           "still_file", "model_info"]
 
 log = logging.getLogger(__name__)
 
 
-def calibrate_tracking(model: FaceModel, images, shapes: np.ndarray,
-                       detector: str | None = None) -> None:
-    """Learn the detectors' box-to-shape maps and the failure threshold on labelled frames
-    (the Haar cascade's always, and the YuNet ``detector``'s when given); stored in the
-    model's extras.
+def calibrate_on_labelled(model: FaceModel, images, shapes: np.ndarray,
+                          detector: str | None = None) -> None:
+    """What a model learns from its labelled frames besides the PCA, stored in its extras:
+    the detectors' box-to-shape maps and the failure threshold (the Haar cascade's always,
+    the YuNet ``detector``'s when given), and its still -- the most restful of the frames,
+    what a receiver draws faces into (:mod:`vsynth.model.still`).
 
     Done whenever a model is built or refined, so every model file can track straight away.
     """
@@ -52,6 +58,8 @@ def calibrate_tracking(model: FaceModel, images, shapes: np.ndarray,
         summary = calibrate_fitter(fitter, images, shapes, det)
         log.info("%s detector: found %d of %d faces; failure threshold %.4g", det.kind,
                  summary["n_detected"], len(images), summary["threshold"])
+    still = still_from_frames(model, images, np.asarray(shapes))
+    attach_still(model, still.image, still.params)
 
 
 def build_from_folder(folder: str | os.PathLike, out: str | os.PathLike,
@@ -86,7 +94,7 @@ def build_from_folder(folder: str | os.PathLike, out: str | os.PathLike,
                                                if reference_pixels is None
                                                else reference_pixels),
                              settings=settings)
-    calibrate_tracking(model, images, shapes, detector)
+    calibrate_on_labelled(model, images, shapes, detector)
     model.save(out, float16=float16)
     log.info("wrote %s (%d images, model id %s)", out, len(names), model.model_id)
 
@@ -199,11 +207,52 @@ def refine_file(model_path, corpus, tracks, labelled, out,
                                    detail=DetailOptions(n_exemplars=o.exemplars))
     del images
     _, lab_images, lab_shapes = read_labelled(Path(labelled))
-    calibrate_tracking(refined, lab_images, lab_shapes, detector)
+    calibrate_on_labelled(refined, lab_images, lab_shapes, detector)
     refined.save(Path(out), float16=float16)
     log.info("wrote %s (model id %s, refined from %s on %d frames)", out,
              refined.model_id, model.model_id, report["frames"])
     return refined
+
+
+def still_file(model_path, out, labelled=None, videos=(), png=None,
+               float16: bool = False) -> dict:
+    """Choose a model's still from a labelled folder or from video clips (tracked with the
+    model; their converged frames are the candidates) and save the model to ``out`` (its
+    id is unchanged: the still is an extra). ``png`` also writes the still as an image;
+    ``float16`` stores the appearance basis as float16 (as the bundled model is).
+
+    Returns
+    -------
+    dict
+        ``model_id``, ``source`` (the frame's name) and ``size`` ``[height, width]``.
+    """
+    model = load_model(model_path)
+    if labelled:
+        names, images, shapes = read_labelled(Path(labelled))
+        landmarks = np.asarray(shapes)
+    else:
+        names, images, landmarks = [], [], []
+        tracker = ClipTracker(model)
+        for video in videos:
+            frames, _ = read_clip(video)
+            for i, step in enumerate(tracker.tracker.track(frames)):
+                if step.result.converged:
+                    names.append(f"{Path(video).stem}_f{i:03d}")
+                    images.append(frames[i])
+                    landmarks.append(step.result.landmarks)
+            tracker.tracker.reset()
+        if not images:
+            raise VsynthError("no frame of the videos was tracked: no still to choose")
+        landmarks = np.stack(landmarks)
+    i = choose_still(landmarks)
+    still = still_from_frames(model, images[i:i + 1], landmarks[i:i + 1])
+    attach_still(model, still.image, still.params)
+    model.save(out, float16=float16)
+    if png:
+        write_png(png, still.image)
+    log.info("still of %s: %s", model.model_id, names[i])
+    return {"model_id": model.model_id, "source": names[i],
+            "size": list(still.image.shape[:2])}
 
 
 def model_info(path: str | os.PathLike | None) -> dict:

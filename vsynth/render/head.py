@@ -63,21 +63,40 @@ class MovingHead:
         bg = renderer.background
         self._bg = bg
         self._bgf = bg.astype(np.float32)
-        self._mask = head_region(pts, bg.shape[:2])[..., None]
+        mask = head_region(pts, bg.shape[:2])
+        # Only where the region weighs enough to change a grey level is anything warped:
+        # the head's box, not the frame (the same picture at a fraction of the work).
+        ys, xs = np.nonzero(mask > 1e-4)
+        self._box = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1)) \
+            if len(ys) else (slice(0, 0), slice(0, 0))
+        self._mask = mask[self._box][..., None]
 
     def background(self, pose: np.ndarray) -> np.ndarray:
         """The still frame with its head moved to ``pose`` (4,) (output-size pixels)."""
         t = compose_similarity(np.asarray(pose, np.float64), self._rest_inv)
-        if np.abs(t - [1, 0, 0, 0]).max() < 1e-4:  # still: the frame itself
+        if np.abs(t - [1, 0, 0, 0]).max() < 1e-4 or not self._mask.size:  # still: itself
             return self._bg
-        h, w = self._bg.shape[:2]
-        moved = cv2.warpAffine(self._bgf, similarity_matrix(t), (w, h), flags=cv2.INTER_LINEAR,
-                               borderMode=cv2.BORDER_REPLICATE)
-        out = self._bgf + self._mask * (moved - self._bgf)
-        return np.clip(out + 0.5, 0, 255).astype(np.uint8)
+        ys, xs = self._box
+        m = similarity_matrix(t)
+        m[:, 2] -= (xs.start, ys.start)              # into the box's own pixels
+        moved = cv2.warpAffine(self._bgf, m, (xs.stop - xs.start, ys.stop - ys.start),
+                               flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        still = self._bgf[self._box]
+        out = self._bg.copy()
+        out[self._box] = np.clip(still + self._mask * (moved - still) + 0.5, 0, 255)
+        return out
+
+    @property
+    def still(self) -> np.ndarray:
+        """The still frame itself (H, W, 3) uint8 at the output size."""
+        return self._bg
+
+    def frame(self, params: np.ndarray) -> np.ndarray:
+        """One frame (H, W, 3) uint8 of a separate-layout parameter vector."""
+        r = self.renderer
+        return r.frame(params, self.background(r.scaled(params[None])[0][:4]))
 
     def frames(self, trajectory: np.ndarray) -> Iterator[np.ndarray]:
         """Frames (H, W, 3) uint8 of a separate-layout trajectory (n_frames, n_params)."""
-        r = self.renderer
         for p in trajectory:
-            yield r.frame(p, self.background(r.scaled(p[None])[0][:4]))
+            yield self.frame(p)

@@ -151,3 +151,43 @@ def test_stdout_output_survives_a_closed_pipe():
     out.write(img)
     assert out.broken and out.n_frames == 1
     assert open_output("null:").write(img) is None
+
+
+def test_every_output_shows_the_same_picture(tmp_path, grid_dir):
+    """file:, stdout:, http:// and v4l2:// carry the pipeline's frames as they are (no
+    output draws anything of its own): each decodes back to the frames written, within
+    its format's own loss."""
+    import io
+
+    from firmware_host.receive.outputs import FileOutput
+    from vsynth.video import read_frames
+
+    clip = sorted((grid_dir / "video").glob("*.mpg"))[0]
+    frames = [cv2.resize(f, (180, 144), interpolation=cv2.INTER_AREA)
+              for f in read_frames(clip)[:12]]
+    raw = io.BytesIO()
+    node = tmp_path / "video10"
+    v4l2 = V4L2Output("v4l2:///dev/video10", (144, 180), ioctl=lambda fd, req, arg: 0,
+                      opener=lambda p, f: os.open(node, os.O_WRONLY | os.O_CREAT, 0o600))
+    live = LiveView("http://127.0.0.1:0/")
+    files = FileOutput(str(tmp_path / "out.mp4"), 25.0)
+    sinks = [StdoutOutput(raw), v4l2, live, files]
+    for f in frames:
+        for s in sinks:
+            s.write(f)
+    jpeg = live.next_jpeg(0, 1.0)[2]
+    for s in sinks:
+        s.close()
+    got = {
+        "stdout": np.frombuffer(raw.getvalue(), np.uint8).reshape(-1, 144, 180, 3)[-1],
+        "v4l2": cv2.cvtColor(np.frombuffer(node.read_bytes(), np.uint8)[-144 * 180 * 2:]
+                             .reshape(144, 180, 2), cv2.COLOR_YUV2BGR_YUY2),
+        "http": cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR),
+        "file": read_frames(next(tmp_path.glob("out.*.mp4")))[-1],
+    }
+    assert np.array_equal(got["stdout"], frames[-1])
+    for name, img in got.items():
+        assert img.shape == frames[-1].shape, name
+        err = np.abs(img.astype(float) - frames[-1]).mean(-1)
+        blocks = err.reshape(18, 8, 20, 9).mean((1, 3))     # nothing drawn anywhere
+        assert err.mean() < 4 and blocks.max() < 12, (name, err.mean(), blocks.max())

@@ -4,6 +4,7 @@ import msgpack
 import pytest
 
 from vsynth.codec import (
+    PACKET_VERSION,
     Challenge,
     Frames,
     Hello,
@@ -16,18 +17,21 @@ from vsynth.codec import (
     sanitise,
     unpack_packet,
 )
-from vsynth.codec.packet import nearest_index
+from vsynth.codec.packet import MAX_STILL_BYTES, STILL_CHUNK, StillAck, StillChunk, nearest_index
 from vsynth.errors import CodecError
 
 SAMPLES = [
     Packet(Kind.HELLO, 0, Hello(1, "model-a", b"\x01" * 8, 25.0, 25, 2 ** 64 - 1,
-                                b"\x02" * 8, 12345)),
+                                b"\x02" * 8, 12345, 6)),
     Packet(Kind.FRAMES, 10, Frames(10, 4, 1, 0, b"\x00\xff" * 5), 65535),
     Packet(Kind.FRAMES, 200, Frames(200, 8, 0, 9, b"")),
     Packet(Kind.KEYFRAME_REQUEST, 300, KeyframeRequest(-1, "start")),
     Packet(Kind.STATUS, 5, Status("tracking_lost", "no face for 2 s")),
     Packet(Kind.CHALLENGE, 0, Challenge(b"\x07" * 8)),
+    Packet(Kind.STILL, 7, StillChunk(2 ** 32 - 1, 3000, 2800, b"\x05" * 200)),
+    Packet(Kind.STILL_ACK, 8, StillAck(12)),
 ]
+V = PACKET_VERSION << 4
 
 
 @pytest.mark.parametrize("pkt", SAMPLES, ids=lambda p: p.kind.name)
@@ -49,7 +53,7 @@ def test_nearest_index():
     assert nearest_index(250, 3) == 250 and nearest_index(0, 0) == 0
 
 
-def _ctl(kind, payload, version=2, seq=0):
+def _ctl(kind, payload, version=PACKET_VERSION, seq=0):
     return bytes(((version << 4) | kind, seq)) + msgpack.packb(payload, use_bin_type=True)
 
 
@@ -60,15 +64,20 @@ def _ctl(kind, payload, version=2, seq=0):
     (bytes((0xC8, 5, 1)), "reference"),              # a keyframe with a back-reference
     (bytes((0x88, 2, 5)), "reference"),              # reference before frame 0
     (bytes((0xA0, 0, 1)), "timestamp"),
-    (bytes((0x21, 0, 1)), "HELLO header"),
-    (bytes((0x21,)) + bytes(8) + _ctl(1, [1, "m"])[1:], "array of 7"),
+    (bytes((V | 1, 0, 1)), "HELLO header"),
+    (bytes((V | 1,)) + bytes(8) + _ctl(1, [1, "m"])[1:], "array of 8"),
     (_ctl(4, {"code": "bogus", "text": ""}), "unknown code"),
     (_ctl(4, {"code": "ok"}), "keys"),
     (_ctl(3, {"last": -2, "why": ""}), "last"),
     (_ctl(5, {"nonce": b"short"}), "bytes"),
-    (bytes((0x24, 0, 0xC1)), "msgpack"),
+    (bytes((V | 4, 0, 0xC1)), "msgpack"),
     (_ctl(4, {"code": "ok", "text": ""}) + b"\x00", "msgpack"),
-    (bytes((0x24, 0x80)), "varint"),
+    (bytes((V | 4, 0x80)), "varint"),
+    (_ctl(6, [1, 100, 90, b"x" * 11]), "beyond"),                 # a chunk past the end
+    (_ctl(6, [1, MAX_STILL_BYTES + 1, 0, b"x"]), "total"),
+    (_ctl(6, [1, 4000, 0, b"x" * (STILL_CHUNK + 1)]), "data"),
+    (_ctl(6, {"id": 1}), "array of 4"),
+    (_ctl(7, {"id": -1}), "id"),
     (b"", "bytes"),
     (b"\x80", "bytes"),
     (b"\x80" * 2000, "bytes"),
@@ -79,8 +88,8 @@ def test_malformed_refused(data, match):
 
 
 def test_other_versions_are_version_errors():
-    with pytest.raises(PacketVersionError, match="version 3"):
-        unpack_packet(_ctl(4, {"code": "ok", "text": ""}, version=3))
+    with pytest.raises(PacketVersionError, match=f"version {PACKET_VERSION + 1}"):
+        unpack_packet(_ctl(4, {"code": "ok", "text": ""}, version=PACKET_VERSION + 1))
     old = msgpack.packb([1, 2, 0, 0, [0, 1, 1, 0, b""]])      # a version-1 packet
     with pytest.raises(PacketVersionError, match="version 1"):
         unpack_packet(old)
@@ -94,7 +103,7 @@ def test_other_versions_are_version_errors():
 ])
 def test_huge_declared_lengths_fail_fast(body):
     with pytest.raises(CodecError):
-        unpack_packet(bytes((0x24, 0)) + body + b"\x00" * 16)
+        unpack_packet(bytes((V | 4, 0)) + body + b"\x00" * 16)
 
 
 def test_sender_side_validation():

@@ -3,6 +3,7 @@ from __future__ import annotations
 import numpy as np
 
 from vsynth.codec import (
+    PACKET_VERSION,
     Authenticator,
     CodecTable,
     Depacketiser,
@@ -247,8 +248,10 @@ def test_replies_rate_limited(table):
 def test_other_packet_version_reported_clearly(table, track):
     import msgpack
     r = Depacketiser(table)
-    ev = r.feed_datagram(bytes((0x34, 0)) + msgpack.packb({"code": "ok", "text": ""}))
-    assert ev and ev[0].code == "version_mismatch" and "version 3" in ev[0].text
+    other = PACKET_VERSION + 1
+    ev = r.feed_datagram(bytes(((other << 4) | 4, 0)) + msgpack.packb({"code": "ok",
+                                                                        "text": ""}))
+    assert ev and ev[0].code == "version_mismatch" and f"version {other}" in ev[0].text
     ev = _run(Packetiser(table, bundle=1), r, track[:8])   # a good peer still gets through
     assert len(_frames(ev)) == 8
 
@@ -256,7 +259,7 @@ def test_other_packet_version_reported_clearly(table, track):
 def test_sender_survives_garbage_replies(table):
     s = Packetiser(table)
     for junk in (b"", b"\x00", b"\x95\x01\x03\x00\x00\x80", bytes(range(256)), b"\xc1" * 9,
-                 bytes((0x25, 0)) + b"\x81"):
+                 bytes(((PACKET_VERSION << 4) | 5, 0)) + b"\x81"):
         assert s.handle(junk) == []
     assert s.stats["bad_replies"] == 6
 

@@ -185,7 +185,7 @@ def lossy_playout(coding: StreamCoding, params: np.ndarray, channel: Channel, bu
     clock = lambda: now[0]  # noqa: E731
     s = Packetiser(table, bundle=bundle, clock=clock)
     r = Depacketiser(table, clock=clock)
-    play = PlayoutBuffer(table.mean, depth=bundle + 1)
+    play = PlayoutBuffer(table.mean, table.fps, bundle=bundle)   # as the receiver sizes it
     shown: dict[int, np.ndarray] = {}
     replies: list[bytes] = []
     for i in range(n + 3 * bundle + 8):
