@@ -10,7 +10,8 @@ never blocks (serial links drop their oldest packet; a down link drops and count
 
 Once the first second of frames is tracked, a fresh still of the session
 (:class:`~firmware_host.capture.still.SessionStill`) goes to the receiver a little at a
-time beside the frames (``link.still_rate`` bit/s; 0: none).
+time beside the frames (``link.still_rate`` bit/s; 0: none), and a new one whenever the
+scene around the head has changed.
 
 HELLO goes out on every (re)connect, in answer to the receiver's CHALLENGE, and as a
 keepalive after ``hello_interval`` seconds without any packet sent (never while frames
@@ -205,7 +206,7 @@ class CapturePipeline:
         converged = r is not None and r.converged
         if converged:
             self._send(self.packetiser.push(self.coding.forward(r.params), ts))
-            if self.session_still is not None and not self.session_still.done:
+            if self.session_still is not None:
                 blob = self.session_still.add(f, r.params, r.landmarks)
                 if blob is not None:
                     self.packetiser.send_still(blob)

@@ -63,7 +63,7 @@ class CaptureLinkSettings(LinkSettings):
                                          "HELLO (none while frames flow)", above=0, unit="s")
     timestamps: bool = setting(False, "a 16-bit timestamp in every FRAMES packet (2 bytes; "
                                       "latency measurement when both ends share a clock)")
-    still_rate: float = setting(4000.0, "rate of the fresh still of the session sent once "
+    still_rate: float = setting(8000.0, "rate of the fresh still of the session sent once "
                                         "beside the frames (0: none; on a narrow link, the "
                                         "capacity the frames leave free)", minval=0,
                                 maxval=1e6, unit="bit/s")

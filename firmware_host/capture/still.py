@@ -1,4 +1,4 @@
-"""A fresh still of this session, for the receiver to draw faces into.
+"""A fresh still of this session, for the receiver to draw faces into, kept fresh.
 
 The model file carries a still of the wearer from the day the model was calibrated; the
 receiver starts with it. The sender then takes a still of today: among its first
@@ -6,62 +6,106 @@ receiver starts with it. The sender then takes a still of today: among its first
 decoded at half the camera's size, the inside of the face blurred flat (the receiver draws
 the face there) and encoded as WebP; with the frame's parameters it becomes the blob the
 packetiser trickles to the receiver (:mod:`vsynth.codec.still`).
+
+A still goes stale when what lies around the head changes: the camera moves, the light
+changes, another scene begins (a cut). Every ``check_every`` frames the frame is compared
+with the still at 1/8 size, outside the head (:func:`vsynth.render.head.head_region`,
+which the receiver moves with the pose anyway); when the mean difference stays above
+``stale_grey`` grey levels for ``stale_checks`` checks in a row, a new still is taken from
+the next ``recut_candidates`` frames.
 """
 
 from __future__ import annotations
 
 import logging
 
+import cv2
 import numpy as np
 
 from firmware_host.camera import CorruptFrame, Frame
 from vsynth.codec import StillBlob, pack_blob
 from vsynth.model.still import choose_still, encode_still, flatten_face
+from vsynth.render.head import head_region
 
 __all__ = ["SessionStill"]
 
 log = logging.getLogger("vsynth.capture")
 
-#: The still is decoded at 1 / 2**OCTAVE of the camera's size (360x288 of 720x576).
-OCTAVE = 1
+#: The still is decoded at 1 / 2**OCTAVE of the camera's size (360x288 of 720x576), and
+#: compared with the camera at 1 / 2**CHECK_OCTAVE (90x72).
+OCTAVE, CHECK_OCTAVE = 1, 3
 
 
 class SessionStill:
-    """Collects tracked frames until it can choose and encode the session's still.
+    """Chooses, encodes and keeps fresh the session's still.
 
     Parameters
     ----------
     candidates : int
-        Converged frames to choose among (25: the first second).
+        Converged frames the first still is chosen among (25: the first second).
     quality : int
         WebP quality (1-100).
+    check_every, stale_grey, stale_checks, recut_candidates
+        When a still is stale and how fast a new one is taken (see the module docstring).
     """
 
-    def __init__(self, candidates: int = 25, quality: int = 50) -> None:
+    def __init__(self, candidates: int = 25, quality: int = 50, check_every: int = 5,
+                 stale_grey: float = 3.0, stale_checks: int = 2,
+                 recut_candidates: int = 5) -> None:
         self.candidates, self.quality = int(candidates), int(quality)
+        self.check_every, self.stale_grey = int(check_every), float(stale_grey)
+        self.stale_checks, self.recut_candidates = int(stale_checks), int(recut_candidates)
         self._frames: list[tuple[Frame, np.ndarray, np.ndarray]] = []
-        self.done = False
+        self._want = self.candidates        # frames still to collect (0: a still is out)
+        self._small: np.ndarray | None = None  # the still at CHECK_OCTAVE, luma
+        self._outside: np.ndarray | None = None
+        self._seen = 0
+        self._stale = 0
+        self.stills = 0
 
     def add(self, frame: Frame, params: np.ndarray, landmarks: np.ndarray) -> bytes | None:
         """Offer a converged frame (its camera buffer, parameters and landmarks in camera
-        pixels); the blob once enough frames were seen (then never again), else None."""
-        if self.done:
+        pixels); a new still's blob when one is ready, else None."""
+        self._seen += 1
+        if not self._want:
+            if self._seen % self.check_every == 0 and self._is_stale(frame):
+                log.info("the still is stale (frame %d): taking a new one", frame.seq)
+                self._want = self.recut_candidates
             return None
         self._frames.append((frame, np.array(params, np.float32), np.array(landmarks)))
-        if len(self._frames) < self.candidates:
+        if len(self._frames) < self._want:
             return None
-        self.done = True
-        frames, self._frames = self._frames, []
-        i = choose_still(np.stack([lm for _, _, lm in frames]))
-        frame, params, landmarks = frames[i]
+        frames, self._frames, self._want = self._frames, [], 0
+        return self._encode(*frames[choose_still(np.stack([lm for _, _, lm in frames]))])
+
+    def _encode(self, frame: Frame, params: np.ndarray, landmarks: np.ndarray
+                ) -> bytes | None:
         try:
             image = frame.decode(OCTAVE)
+            small = frame.decode(CHECK_OCTAVE)
         except CorruptFrame as e:        # it decoded once; give up on a still rather than fail
             log.warning("the session's still did not decode: %s", e)
             return None
         scale = image.shape[0] / frame.height
         data = encode_still(flatten_face(image, landmarks * scale), "webp", self.quality)
         blob = pack_blob(StillBlob("webp", params, data.tobytes()))
+        k = small.shape[0] / frame.height
+        self._small = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)
+        self._outside = head_region(landmarks * k, small.shape[:2]) < 0.05
+        self._stale = 0
+        self.stills += 1
         log.info("still of the session: frame %d, %dx%d, %d bytes", frame.seq,
                  image.shape[1], image.shape[0], len(blob))
         return blob
+
+    def _is_stale(self, frame: Frame) -> bool:
+        """Whether the scene around the head has moved away from the still's."""
+        try:
+            now = cv2.cvtColor(frame.decode(CHECK_OCTAVE), cv2.COLOR_BGR2GRAY)
+        except CorruptFrame:
+            return False
+        if now.shape != self._small.shape or not self._outside.any():
+            return False
+        diff = float(np.abs(now.astype(np.float32) - self._small)[self._outside].mean())
+        self._stale = self._stale + 1 if diff > self.stale_grey else 0
+        return self._stale >= self.stale_checks

@@ -296,7 +296,8 @@ class ReceivePipeline:
         params, state = self.playout.pop()
         src = self._source(params, state)
         t0 = time.perf_counter()
-        if not render and self._last_img is not None:
+        drawn = render or self._last_img is None
+        if not drawn:
             img = self._shown
             self.stats["render_skipped"] += 1
             src = None
@@ -308,7 +309,7 @@ class ReceivePipeline:
         if state == PlayoutState.GOOD and self.stats["first_good_tick"] is None:
             self.stats["first_good_tick"] = self.stats["ticks"]
         if self.display is not None:
-            self._record_tick(params, state)
+            self._record_tick(params, state, drawn)
         self.shown_source = src             # (index, camera ms) of a decoded frame shown
         self.output.write(img)
         self.stats["render_ms"] += 1000 * (time.perf_counter() - t0)
@@ -333,13 +334,16 @@ class ReceivePipeline:
                                      getattr(self.recorder, "pause", None),
                                      self.output.pause))
 
-    def _record_tick(self, params: np.ndarray, state: PlayoutState) -> None:
+    def _record_tick(self, params: np.ndarray, state: PlayoutState, drawn: bool) -> None:
         """One display row: the tick, the frame index it stands for (-1: none; a held
-        tick stands for the frame it waits for), its state and the parameters drawn."""
+        tick stands for the frame it waits for), its state, whether it was drawn (0: the
+        display was behind and showed the last picture again), the fresh stills received
+        so far (0: the model's still) and the parameters of the tick."""
         idx = self.playout.index
         self.display.add(self.stats["ticks"], time.monotonic(), self.coding.inverse(params),
                          state == PlayoutState.GOOD, frame=-1 if idx is None else idx,
-                         state=STATES.index(state))
+                         state=STATES.index(state), drawn=bool(drawn),
+                         still=self.stats["fresh_stills"])
 
     def _draw(self, params: np.ndarray) -> np.ndarray:
         p = self.coding.inverse(params)

@@ -172,57 +172,6 @@ class Watcher:
         self.sock.close()
 
 
-class LossyProxy:
-    """Forward UDP datagrams A -> B dropping a fraction ``loss`` (seeded); replies pass."""
-
-    def __init__(self, target_port, loss=0.1, seed=0):
-        self.rng = np.random.default_rng(seed)
-        self.loss = loss
-        self.target = ("127.0.0.1", target_port)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.05)
-        self.out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.out.bind(("127.0.0.1", 0))
-        self.out.settimeout(0.05)
-        self.url = f"udp://127.0.0.1:{self.sock.getsockname()[1]}"
-        self.stats = {"forwarded": 0, "dropped": 0}
-        self.client = None
-        self._stop = threading.Event()
-        self._ts = [threading.Thread(target=self._fwd, daemon=True),
-                    threading.Thread(target=self._back, daemon=True)]
-        for t in self._ts:
-            t.start()
-
-    def _fwd(self):
-        while not self._stop.is_set():
-            try:
-                data, self.client = self.sock.recvfrom(65536)
-            except OSError:
-                continue
-            if self.rng.random() < self.loss:
-                self.stats["dropped"] += 1
-                continue
-            self.stats["forwarded"] += 1
-            self.out.sendto(data, self.target)
-
-    def _back(self):
-        while not self._stop.is_set():
-            try:
-                data, _ = self.out.recvfrom(65536)
-            except OSError:
-                continue
-            if self.client is not None:
-                self.sock.sendto(data, self.client)
-
-    def close(self):
-        self._stop.set()
-        for t in self._ts:
-            t.join(1)
-        self.sock.close()
-        self.out.close()
-
-
 def received_matches_sent(sender_pipe_rec_path, receiver_rec_path):
     """Compare two recorded streams by frame index: ``(n_common, n_mismatch)``."""
     _, tx = load_stream(sender_pipe_rec_path)

@@ -19,10 +19,11 @@ import time
 
 import pytest
 
+from tools.harness.ptyline import Line
+
 from .conftest import REPO
 from .fakes import FakeManager
 from .harness import KEY_FILE, received_matches_sent
-from .ptyline import Line
 
 N_FRAMES = 100      # 4 s of camera
 

@@ -17,10 +17,11 @@ import numpy as np
 import pytest
 
 from firmware_host.daemon.notify import Notifier
+from tools.harness.ptyline import Line
+from tools.harness.udpproxy import UdpProxy
 
 from .fakes import FakeManager
 from .harness import (
-    LossyProxy,
     Run,
     Watcher,
     capture_config,
@@ -28,7 +29,6 @@ from .harness import (
     received_matches_sent,
     wait_until,
 )
-from .ptyline import Line
 
 
 @pytest.fixture
@@ -166,7 +166,7 @@ def test_udp_loss_10_percent(box_model, mock_base, tmp_path):
     rx_port_sock.bind(("127.0.0.1", 0))
     port = rx_port_sock.getsockname()[1]
     rx_port_sock.close()
-    proxy = LossyProxy(port, loss=0.10, seed=3)
+    proxy = UdpProxy(port, loss=0.10, seed=3)
     key = tmp_path / "link.key"
     key.write_text("hex:" + "5a" * 32 + "\n")     # signed packets (HMAC) through the loss
     try:

@@ -5,7 +5,8 @@ The mock camera plays real GRID clips (``--data DIR``: the folder holding ``grid
 720x576, 25 fps, into ``vsynth-capture``; packets go over UDP on loopback (or a pty
 serial pair paced at 19200 baud with ``--transport serial``) to ``vsynth-receive``,
 which renders to a ``null:`` sink (``--output`` for a file). Both run as processes, as
-on the box. The last line printed is JSON::
+on the box, with the shipped ``systemd/*.toml`` (paths, key, link and camera overridden).
+The last line printed is JSON::
 
     {"frames": ..., "fps_sustained": ..., "latency_ms_p50": ..., "latency_ms_p99": ...,
      "sender_cpu_ms_per_frame": ..., "dropped": ..., "concealed": ...}
@@ -15,7 +16,9 @@ rate; ``sender_cpu_ms_per_frame`` the CPU time of the whole sender process (all 
 from the first frame on) per frame: one core keeps up with 25 fps while it is under 40 ms;
 latency from the camera timestamp to the rendered frame; ``dropped`` frames the
 sender never coded (queue drops + frames the camera produced that were never read);
-``concealed`` receiver ticks shown interpolated, held or decaying.
+``concealed`` receiver ticks shown interpolated, held or decaying between the first and
+the last good frame: on this perfect link there must be none, and the bench fails (exit 1,
+saying so) when there are.
 
 If the model (``--model``, default the bundled one) has no tracker calibration, one is
 made first from a few dlib-labelled GRID frames (needs the ``dlib`` extra).
@@ -26,12 +29,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -85,65 +88,32 @@ def main(argv=None) -> int:
     if result is None:
         return 1
     print(json.dumps(result))
+    if result["concealed"]:
+        print(f"FAIL: {result['concealed']} frames concealed on a perfect link (the playout "
+              "buffer does not fit the stream)", file=sys.stderr)
+        return 1
     return 0
 
 
 def run_pipeline(clips: Path, model: Path, frames: int, transport: str = "udp",
                  output: str = "null:", camera_options: str = "n=4&fps=25") -> dict | None:
-    """Sender (mock camera on ``clips``) -> link -> receiver, as processes; the result keys
-    of the module docstring, or None (with the logs on stderr) if a process failed."""
+    """Sender (mock camera on ``clips``) -> link -> receiver, as processes with the shipped
+    configurations; the result keys of the module docstring, or None (with the logs on
+    stderr) if a process failed."""
+    sys.path.insert(0, str(REPO))
+    from firmware_host.recording import load_stream
+    from tools.harness.daemons import Link, run_daemons
+
     with tempfile.TemporaryDirectory(prefix="vsynth-bench-") as d:
         tmp = Path(d)
-        line = None
-        if transport == "serial":
-            sys.path.insert(0, str(REPO))
-            from tests.firmware_host.ptyline import Line
-
-            line = Line(tmp)
-            rx_link = f"serial://{line.b_link}?baud=19200"
-            tx_link = f"serial://{line.a_link}?baud=19200"
-        else:
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-            s.close()
-            rx_link, tx_link = f"udp://@:{port}", f"udp://127.0.0.1:{port}"
-        camera = f"mock://?clips={clips}&{camera_options}"
-        key = tmp / "link.key"      # authentication on, as shipped: one key for both ends
-        from firmware_host.daemon.keyfile import create_key_file
-
-        create_key_file(key)
-        rx = _spawn("firmware_host.receive",
-                    ["--link", rx_link, "--key-file", str(key), "--output", output,
-                     "--model", str(model),
-                     "--idle-exit", "1.0", "--stats-file", str(tmp / "rx.json")],
-                    tmp / "rx.log")
-        time.sleep(3.0)
-        tx = _spawn("firmware_host.capture",
-                    ["--camera", camera, "--link", tx_link, "--key-file", str(key),
-                     "--model", str(model),
-                     "--max-frames", str(frames), "--stats-file", str(tmp / "tx.json")],
-                    tmp / "tx.log")
         try:
-            tx.wait(frames / 25 * 4 + 60)
-            rx.wait(120)
-        except subprocess.TimeoutExpired as e:
-            sys.stderr.write(f"timed out: {e}\n")
-            for name in ("tx.log", "rx.log"):
-                sys.stderr.write(f"--- {name}\n" + (tmp / name).read_text()[-3000:])
+            run = run_daemons(tmp, model, f"mock://?clips={clips}&{camera_options}", frames,
+                              Link(transport), receive={"output": {"url": output}})
+        except RuntimeError as e:
+            sys.stderr.write(f"{e}\n")
             return None
-        finally:
-            for proc in (tx, rx):
-                if proc.poll() is None:
-                    proc.kill()
-            if line is not None:
-                line.close()
-        if tx.returncode or rx.returncode:
-            sys.stderr.write((tmp / "tx.log").read_text()[-3000:])
-            sys.stderr.write((tmp / "rx.log").read_text()[-3000:])
-            return None
-        st = json.loads((tmp / "tx.json").read_text())
-        sr = json.loads((tmp / "rx.json").read_text())
+        st, sr = run.capture, run.receive
+        _, display = load_stream(tmp / "display.npz")
     print(f"sender: {st['camera_frames']} camera frames, {st['processed']} processed, "
           f"{st['queue_dropped']} queue drops, {st['camera_dropped']} never read, "
           f"{st['coded']} coded, {st['tracking_lost']} tracking lost; tracking+coding CPU "
@@ -154,15 +124,25 @@ def run_pipeline(clips: Path, model: Path, frames: int, transport: str = "udp",
           f"{sr['ticks']} rendered, playout {sr['playout']}, render "
           f"{sr['render_ms_per_frame']:.1f} ms/frame, load average {os.getloadavg()[0]:.1f}",
           file=sys.stderr)
-    result = {"frames": st["taken"], "fps_sustained": round(st["fps_sustained"], 2),
-              "latency_ms_p50": round(sr.get("latency_ms_p50", float("nan")), 1),
-              "latency_ms_p99": round(sr.get("latency_ms_p99", float("nan")), 1),
-              # the whole sender process (camera thread, tracking, coding, link writer)
-              "sender_cpu_ms_per_frame": round(st.get("process_cpu_ms_per_frame",
-                                                      st["cpu_ms_per_frame"]), 2),
-              "dropped": st["queue_dropped"] + st["camera_dropped"],
-              "concealed": sr["concealed"], "undecodable": st.get("undecodable", 0)}
-    return result
+    return {"frames": st["taken"], "fps_sustained": round(st["fps_sustained"], 2),
+            "latency_ms_p50": round(sr.get("latency_ms_p50", float("nan")), 1),
+            "latency_ms_p99": round(sr.get("latency_ms_p99", float("nan")), 1),
+            # the whole sender process (camera thread, tracking, coding, link writer)
+            "sender_cpu_ms_per_frame": round(st.get("process_cpu_ms_per_frame",
+                                                    st["cpu_ms_per_frame"]), 2),
+            "dropped": st["queue_dropped"] + st["camera_dropped"],
+            "concealed": concealed_while_flowing(display),
+            "undecodable": st.get("undecodable", 0)}
+
+
+def concealed_while_flowing(display: dict) -> int:
+    """Ticks interpolated, held or decaying between the first and the last good frame
+    shown (a perfect link must have none; the sender's end is not a loss)."""
+    state = display["state"].astype(int)
+    good = np.flatnonzero(state == 1)
+    if not len(good):
+        return 0
+    return int(np.isin(state[good[0]:good[-1] + 1], (2, 3, 4)).sum())
 
 
 if __name__ == "__main__":

@@ -49,17 +49,10 @@ from vsynth.evaluate.stream.metrics import MOUTH, box_from_points, psnr  # noqa:
 from vsynth.fit import FaceDetector, Tracker, make_fitter  # noqa: E402
 from vsynth.fit.trackfile import Track, load_track, save_track  # noqa: E402
 from vsynth.model import load_model  # noqa: E402
+from vsynth.model.provenance import clips_seen  # noqa: E402
 from vsynth.paths import default_model_path  # noqa: E402
 from vsynth.render import Renderer  # noqa: E402
 from vsynth.video import read_frames  # noqa: E402
-
-
-def model_clips(model) -> set[str]:
-    """Every clip a model learned from: its labelled frames' clips and refinement clips."""
-    s = model.settings
-    used = {str(f).rsplit("_f", 1)[0] for f in s.get("frames", [])}
-    ref = s.get("refined", {})
-    return used | set(ref.get("clip_names", [])) | set(ref.get("validation_clip_names", []))
 
 
 def track_clip(model, frames, detector) -> Track:
@@ -197,7 +190,7 @@ def main(argv=None) -> int:
     cv2.setNumThreads(1)
     model = load_model(args.model or default_model_path())
     base_model = load_model(args.baseline_model) if args.baseline_model else None
-    seen = model_clips(model) | (model_clips(base_model) if base_model else set())
+    seen = clips_seen(model) | (clips_seen(base_model) if base_model else set())
     clips = [c for c in list_clips(args.data) if c.name not in seen][: args.clips]
     if not clips:
         print("no clip of DATA is unseen by the model", file=sys.stderr)

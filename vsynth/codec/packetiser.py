@@ -75,7 +75,7 @@ class Packetiser:
     def __init__(self, table: CodecTable, auth: Authenticator | None = None, bundle: int = 6,
                  hello_interval: float = 2.0, clock: Callable[[], float] = time.monotonic,
                  request_holdoff: float = 0.3, timestamps: bool = False,
-                 still_rate: float = 4000.0) -> None:
+                 still_rate: float = 8000.0) -> None:
         if not 1 <= bundle <= MAX_WIRE_BUNDLE:
             raise ValueError(f"bundle must be 1..{MAX_WIRE_BUNDLE}")
         self.table = table

@@ -5,8 +5,9 @@ in the model file comes from another day, with other light and clothes. So the s
 encodes a frame of this session (compactly: the face inside it is drawn over anyway) and
 sends it as STILL packets of at most :data:`~vsynth.codec.packet.STILL_CHUNK` bytes,
 paced by a token bucket of ``rate`` bit/s, so the frames' own rate is untouched; the
-receiver reassembles it and acknowledges it with STILL_ACK, after which nothing more is
-sent. What the still costs on the wire is counted on its own.
+receiver reassembles it (a second pass fills what a lossy link lost) and acknowledges it
+with STILL_ACK, after which nothing more is sent. What the still costs on the wire is
+counted on its own.
 
 The still travels as one msgpack map, the *blob*::
 
@@ -84,7 +85,11 @@ def unpack_blob(data: bytes, n_params: int) -> StillBlob:
 
 
 class StillSender:
-    """Chunks of one still, paced by a token bucket.
+    """Chunks of one still, paced by a token bucket, in passes until acknowledged.
+
+    A pass sends every chunk once; the receiver keeps what arrived, so a pass after a lossy
+    one fills its gaps. Without an acknowledgement a new pass starts ``repeat_after`` s
+    after the last, at most ``passes`` in all (a one-way link never acknowledges).
 
     Parameters
     ----------
@@ -94,31 +99,39 @@ class StillSender:
         Bit/s of STILL packets on the wire (``overhead`` bytes a packet counted too).
     overhead : int
         Bytes a STILL packet adds to its chunk (header, tag).
+    repeat_after : float
+    passes : int
     """
 
-    def __init__(self, data: bytes, rate: float, overhead: int = 24) -> None:
+    def __init__(self, data: bytes, rate: float, overhead: int = 24,
+                 repeat_after: float = 2.0, passes: int = 3) -> None:
         if not 0 < len(data) <= MAX_STILL_BYTES:
             raise CodecError(f"a still of {len(data)} bytes (1..{MAX_STILL_BYTES})")
         self.data, self.rate, self.overhead = bytes(data), float(rate), int(overhead)
+        self.repeat_after, self.passes = float(repeat_after), int(passes)
         self.still_id = zlib.crc32(self.data)
-        self.offset = 0
-        self.acked = False
+        self.restart()
         self._tokens = 0.0               # bytes that may go now
         self._at: float | None = None
 
     def restart(self) -> None:
         """Send it again from the start (a new receiver session)."""
-        self.offset, self.acked = 0, False
+        self.offset, self.acked, self.sent_passes = 0, False, 0
+        self._ended: float | None = None
 
     @property
     def done(self) -> bool:
-        """Every byte was sent once (it is sent again only after :meth:`restart`)."""
-        return self.acked or self.offset >= len(self.data)
+        """Acknowledged, or every pass sent (:meth:`restart` starts over)."""
+        return self.acked or self.sent_passes >= self.passes
 
     def due(self, now: float) -> StillChunk | None:
         """The next chunk if the bucket holds enough for it, else None."""
         if self.done:
             return None
+        if self.offset >= len(self.data):          # a pass ended: wait, then again
+            if now - self._ended < self.repeat_after:
+                return None
+            self.offset = 0
         if self._at is not None:
             cap = STILL_CHUNK + self.overhead
             self._tokens = min(cap, self._tokens + (now - self._at) * self.rate / 8)
@@ -130,6 +143,9 @@ class StillSender:
         chunk = StillChunk(self.still_id, len(self.data), self.offset,
                            self.data[self.offset:self.offset + n])
         self.offset += n
+        if self.offset >= len(self.data):
+            self.sent_passes += 1
+            self._ended = now
         return chunk
 
 

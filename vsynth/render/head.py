@@ -62,28 +62,28 @@ class MovingHead:
         pts = renderer.model.landmarks(rest)
         bg = renderer.background
         self._bg = bg
-        self._bgf = bg.astype(np.float32)
         mask = head_region(pts, bg.shape[:2])
         # Only where the region weighs enough to change a grey level is anything warped:
         # the head's box, not the frame (the same picture at a fraction of the work).
         ys, xs = np.nonzero(mask > 1e-4)
         self._box = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1)) \
             if len(ys) else (slice(0, 0), slice(0, 0))
-        self._mask = mask[self._box][..., None]
+        self._w_moved = np.ascontiguousarray(mask[self._box], np.float32)
+        self._w_still = 1.0 - self._w_moved
 
     def background(self, pose: np.ndarray) -> np.ndarray:
         """The still frame with its head moved to ``pose`` (4,) (output-size pixels)."""
         t = compose_similarity(np.asarray(pose, np.float64), self._rest_inv)
-        if np.abs(t - [1, 0, 0, 0]).max() < 1e-4 or not self._mask.size:  # still: itself
+        if np.abs(t - [1, 0, 0, 0]).max() < 1e-4 or not self._w_moved.size:  # still: itself
             return self._bg
         ys, xs = self._box
         m = similarity_matrix(t)
         m[:, 2] -= (xs.start, ys.start)              # into the box's own pixels
-        moved = cv2.warpAffine(self._bgf, m, (xs.stop - xs.start, ys.stop - ys.start),
+        moved = cv2.warpAffine(self._bg, m, (xs.stop - xs.start, ys.stop - ys.start),
                                flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        still = self._bgf[self._box]
         out = self._bg.copy()
-        out[self._box] = np.clip(still + self._mask * (moved - still) + 0.5, 0, 255)
+        out[self._box] = cv2.blendLinear(moved, np.ascontiguousarray(self._bg[self._box]),
+                                         self._w_moved, self._w_still)
         return out
 
     @property

@@ -57,7 +57,7 @@ def test_blob_round_trip_and_refusals():
 
 def test_the_sender_paces_its_chunks_by_the_rate():
     data = bytes(range(256)) * 12                   # 3072 bytes
-    s = StillSender(data, rate=4000.0, overhead=24)
+    s = StillSender(data, rate=4000.0, overhead=24, passes=1)
     t, got, times = 0.0, bytearray(), []
     while not s.done:
         c = s.due(t)
@@ -68,6 +68,25 @@ def test_the_sender_paces_its_chunks_by_the_rate():
     assert bytes(got) == data and len(times) == -(-len(data) // STILL_CHUNK)
     wire = len(data) + 24 * len(times)
     assert times[-1] == pytest.approx(wire * 8 / 4000.0, abs=0.1)    # the rate is kept
+
+
+def test_a_second_pass_fills_what_a_lossy_link_lost_then_the_sender_stops():
+    data = bytes(np.random.default_rng(3).integers(0, 256, 2000, np.uint8))
+    s, a = StillSender(data, rate=1e6, repeat_after=1.0, passes=3), StillAssembler()
+    n_chunks = -(-len(data) // STILL_CHUNK)
+    t, got, sent, done_at = 0.0, None, 0, None
+    while not s.done:
+        c = s.due(t)
+        t += 0.01
+        if c is None:
+            continue
+        sent += 1
+        if sent > n_chunks or sent % 2:          # the first pass loses every other chunk
+            got = a.add(c) or got
+            if got is not None and done_at is None:
+                done_at = sent
+    assert got == data and n_chunks < done_at <= 2 * n_chunks     # the second pass filled it
+    assert s.sent_passes == 3 and sent == 3 * n_chunks              # no acknowledgement
 
 
 def test_the_assembler_takes_chunks_in_any_order_and_starts_over_for_a_new_still():

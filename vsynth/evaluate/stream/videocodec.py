@@ -23,8 +23,8 @@ from fractions import Fraction
 import av
 import numpy as np
 
-__all__ = ["CodecSetting", "SETTINGS", "encode_clip", "encode_clip_detail", "source_luma",
-           "stream_bytes"]
+__all__ = ["CodecSetting", "SETTINGS", "encode_clip", "encode_clip_detail", "encode_psnr",
+           "source_luma", "stream_bytes"]
 
 
 @dataclass(frozen=True)
@@ -144,6 +144,76 @@ def encode_clip(frames_bgr: np.ndarray, setting: CodecSetting, quality: int | No
     return bits, y
 
 
+def _context(setting: CodecSetting, size: tuple[int, int], n: int, quality, bit_rate,
+             fps: int) -> av.CodecContext:
+    """An encoder for one group of ``n`` pictures of ``size`` (H, W), one keyframe."""
+    cc = av.CodecContext.create(setting.encoder, "w")
+    cc.height, cc.width = size
+    cc.pix_fmt = "yuv420p"
+    cc.time_base = Fraction(1, fps)
+    cc.framerate = Fraction(fps, 1)
+    cc.gop_size = n
+    cc.thread_count = 1
+    opts = dict(setting.options)
+    if bit_rate is not None:
+        cc.bit_rate = int(bit_rate)
+    elif quality is not None:
+        opts[setting.quality] = str(int(quality))
+    if setting.encoder == "libx264":
+        opts["x264-params"] = f"keyint={n}:min-keyint={n}:scenecut=0"
+    elif setting.encoder == "libx265":
+        opts["x265-params"] = opts.get("x265-params", "") + f":keyint={n}:min-keyint={n}" \
+            ":scenecut=0"
+    elif setting.encoder == "libsvtav1":
+        opts["svtav1-params"] = f"keyint={n}:scd=0"
+    cc.options = opts
+    return cc
+
+
+def encode_psnr(frames, n: int, size: tuple[int, int], setting: CodecSetting,
+                quality: int | None = None, bit_rate: int | None = None,
+                fps: int = 25) -> tuple[int, np.ndarray]:
+    """Encode ``n`` frames streamed one by one (BGR (H, W, 3) uint8 of ``size``) as one
+    group of pictures, decode them, and measure each decoded frame's whole-frame PSNR-Y
+    against its source as it goes (a long session never sits in memory).
+
+    Returns
+    -------
+    bits : int
+        Coded bits (see :func:`stream_bytes`).
+    psnr : ndarray, shape (n,), float64
+        Full-range luma PSNR of each frame, dB.
+    """
+    cc = _context(setting, size, n, quality, bit_rate, fps)
+    dec = av.CodecContext.create(setting.decoder, "r")
+    dec.thread_count = 1
+    src: list[np.ndarray] = []
+    psnr: list[float] = []
+    bits = 0
+
+    def take(packets):
+        nonlocal bits
+        data = [bytes(p) for p in packets]
+        bits += 8 * stream_bytes(data, setting.nal)
+        for p in packets:
+            for v in dec.decode(p):
+                err = np.mean((_luma(v) - src.pop(0)) ** 2)
+                psnr.append(10 * np.log10(255.0 ** 2 / max(float(err), 1e-10)))
+
+    for i, f in enumerate(frames):
+        vf = _to_yuv(f[None])[0]
+        vf.pts = i
+        src.append(_luma(vf))
+        take(cc.encode(vf))
+    take(cc.encode(None))
+    for v in dec.decode(None):
+        err = np.mean((_luma(v) - src.pop(0)) ** 2)
+        psnr.append(10 * np.log10(255.0 ** 2 / max(float(err), 1e-10)))
+    if len(psnr) != n:
+        raise RuntimeError(f"{setting.name}: decoded {len(psnr)} of {n} frames")
+    return bits, np.array(psnr)
+
+
 def encode_clip_detail(frames_bgr: np.ndarray, setting: CodecSetting,
                        quality: int | None = None, bit_rate: int | None = None,
                        fps: int = 25) -> tuple[int, np.ndarray, int]:
@@ -168,27 +238,8 @@ def encode_clip_detail(frames_bgr: np.ndarray, setting: CodecSetting,
     key_bits : int
         Bits of the first coded packet (the keyframe, parameter sets included).
     """
-    n, H, W = frames_bgr.shape[:3]
-    cc = av.CodecContext.create(setting.encoder, "w")
-    cc.width, cc.height = W, H
-    cc.pix_fmt = "yuv420p"
-    cc.time_base = Fraction(1, fps)
-    cc.framerate = Fraction(fps, 1)
-    cc.gop_size = n
-    cc.thread_count = 1
-    opts = dict(setting.options)
-    if bit_rate is not None:
-        cc.bit_rate = int(bit_rate)
-    elif quality is not None:
-        opts[setting.quality] = str(int(quality))
-    if setting.encoder == "libx264":
-        opts["x264-params"] = f"keyint={n}:min-keyint={n}:scenecut=0"
-    elif setting.encoder == "libx265":
-        opts["x265-params"] = opts.get("x265-params", "") + f":keyint={n}:min-keyint={n}" \
-            ":scenecut=0"
-    elif setting.encoder == "libsvtav1":
-        opts["svtav1-params"] = f"keyint={n}:scd=0"
-    cc.options = opts
+    n = len(frames_bgr)
+    cc = _context(setting, frames_bgr.shape[1:3], n, quality, bit_rate, fps)
     packets = []
     for vf in _to_yuv(frames_bgr):
         packets += cc.encode(vf)
