@@ -133,8 +133,8 @@ class Packetiser:
 
     def send_still(self, blob: bytes) -> None:
         """Send ``blob`` (:func:`vsynth.codec.still.pack_blob`) as STILL packets from now
-        on, at ``still_rate`` bit/s, until the receiver acknowledges it (a new receiver
-        session gets it again)."""
+        on, one behind each FRAMES packet while ``still_rate`` bit/s allow, until the
+        receiver acknowledges it (a new receiver session gets it again)."""
         self.still = StillSender(blob, self.still_rate)
 
     def _still_packet(self, chunk: StillChunk) -> bytes:
@@ -160,16 +160,10 @@ class Packetiser:
         return out
 
     def poll(self) -> list[bytes]:
-        """What is due besides frames: a keepalive HELLO when nothing was sent for
-        ``hello_interval`` s, the next STILL packet when the still's bucket allows."""
-        now = self.clock()
-        out = []
-        if self._last_sent is None or now - self._last_sent >= self.hello_interval:
-            out.append(self.hello())
-        chunk = self.still.due(now) if self.still is not None else None
-        if chunk is not None:
-            out.append(self._still_packet(chunk))
-        return out
+        """A keepalive HELLO when nothing was sent for ``hello_interval`` s (else none)."""
+        if self._last_sent is None or self.clock() - self._last_sent >= self.hello_interval:
+            return [self.hello()]
+        return []
 
     def flush(self) -> list[bytes]:
         """Send the frames pushed so far as one FRAMES packet (none if there are none)."""
@@ -186,7 +180,13 @@ class Packetiser:
         ts = (to_ms(self._taken) & 0xFFFF) if self.timestamps else None
         pkt = Packet(Kind.FRAMES, first, Frames(first, len(frames), keymask & 1,
                                                 self.encoder.last_back, data), ts)
-        return [self._emit(pack_packet(pkt), context(self.session, first))]
+        out = [self._emit(pack_packet(pkt), context(self.session, first))]
+        # A still's chunk goes right behind the frames, when its bucket allows: on a
+        # serial line it is through before the next frames are due, never delaying them.
+        chunk = self.still.due(self.clock()) if self.still is not None else None
+        if chunk is not None:
+            out.append(self._still_packet(chunk))
+        return out
 
     def handle(self, data: bytes) -> list[bytes]:
         """Process one packet from the receiver; return packets to send in reply.

@@ -125,7 +125,8 @@ class StillSender:
         return self.acked or self.sent_passes >= self.passes
 
     def due(self, now: float) -> StillChunk | None:
-        """The next chunk if the bucket holds enough for it, else None."""
+        """The next chunk if the bucket holds enough for it, else None (the bucket holds
+        at most one chunk: a still never goes out in a burst)."""
         if self.done:
             return None
         if self.offset >= len(self.data):          # a pass ended: wait, then again

@@ -198,11 +198,9 @@ def lossy_playout(coding: StreamCoding, params: np.ndarray, channel: Channel, bu
                     play.push(ev.first_index, ev.frames)
         replies = r.replies() if back_channel else []
         f, state = play.pop()
-        # The playout index (evaluation only): the frame just shown is the one before
-        # the buffer's next play position.
-        idx = getattr(play, "_play", None)
-        if state is not PlayoutState.STARTING and idx is not None and 0 < idx <= n:
-            shown[idx - 1] = f
+        # What the display shows for each frame it plays (a held tick waits for its frame)
+        if state in (PlayoutState.GOOD, PlayoutState.INTERPOLATED) and play.index < n:
+            shown[play.index] = f
     first = min(shown) if shown else None
     res = np.empty_like(x)
     last = table.mean.astype(np.float32) if first is None else shown[first]
