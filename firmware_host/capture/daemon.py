@@ -56,9 +56,9 @@ def build_pipeline(settings: CaptureSettings, stop: threading.Event, notifier: N
                                          keep) if rec.params else None
     frames = FrameRecorder(rec.frames, coding.table.fps, rec.frames_every,
                            segment_s=rec.segment_s, retention=keep) if rec.frames else None
-    return CapturePipeline(settings, CaptureParts(
-        tracker, coding, camera, keep_link(settings.link, link_opener), notifier, stop, auth,
-        recorder, frames))
+    link = keep_link(settings.link, link_opener, auth is not None)
+    return CapturePipeline(settings, CaptureParts(tracker, coding, camera, link, notifier,
+                                                  stop, auth, recorder, frames))
 
 
 def finish(pipe: CapturePipeline, settings: CaptureSettings) -> tuple[dict, bool]:

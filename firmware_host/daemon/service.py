@@ -185,10 +185,12 @@ def load_face_model(path: str):
         raise ConfigError(f"model: {e}") from None
 
 
-def keep_link(link, opener=None) -> LinkKeeper:
-    """The :class:`LinkKeeper` of a daemon's ``[link]`` settings (``opener`` for tests)."""
+def keep_link(link, opener=None, authenticated: bool = True) -> LinkKeeper:
+    """The :class:`LinkKeeper` of a daemon's ``[link]`` settings (``opener`` for tests);
+    a serial line of authenticated packets frames them without a CRC (their tags check
+    them; both ends decide alike, by whether they have a key)."""
     return LinkKeeper(link.url, link.reopen_interval, opener=opener,
-                      missing_timeout=link.missing_timeout)
+                      missing_timeout=link.missing_timeout, crc=not authenticated)
 
 
 def link_authenticator(link, role: str, log: logging.Logger) -> Authenticator | None:

@@ -31,10 +31,11 @@ LINKS = Registry("link", LinkError,
                  {"serial": SerialLink, "udp": UdpLink, "loop": LoopLink, "file": FileLink})
 
 
-def open_link(url: str) -> Link:
-    """Open the link named by ``url`` (see the module docstring)."""
+def open_link(url: str, crc: bool = True) -> Link:
+    """Open the link named by ``url`` (see the module docstring); a byte stream frames
+    its packets with a CRC-16 unless ``crc`` is false (authenticated packets)."""
     cls, u = LINKS.backend(url)
-    return cls(u)
+    return cls(u, crc=crc) if cls.stream and cls is not LoopLink else cls(u)
 
 
 def loop_pair(url: str = "loop://") -> tuple[LoopLink, LoopLink]:

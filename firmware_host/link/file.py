@@ -1,8 +1,9 @@
 """File links: ``file:///path/to/capture.vsl?mode=w`` records the framed packet stream,
 ``mode=r`` (default) plays it back (every packet, as fast as :meth:`recv` is called).
 
-The file format is exactly the serial byte stream (COBS + CRC-16 frames), so a capture of
-a serial line can be replayed here and vice versa.
+The file format is exactly the serial byte stream (COBS frames, with a CRC-16 unless the
+packets are authenticated), so a capture of a serial line can be replayed here and vice
+versa.
 """
 
 from __future__ import annotations
@@ -21,8 +22,9 @@ class FileLink(Link):
     OPTIONS = {"mode": Spec(str, "r", "read, write or append", choices=("r", "w", "a"))}
     stream = True
 
-    def __init__(self, url: DeviceURL) -> None:
+    def __init__(self, url: DeviceURL, crc: bool = True) -> None:
         super().__init__()
+        self.crc = crc
         self.mode = url.read(self.OPTIONS)["mode"]
         if not url.path:
             raise LinkError("file:// link needs a path")
@@ -30,7 +32,7 @@ class FileLink(Link):
             self.f = open(url.path, "rb" if self.mode == "r" else self.mode + "b")  # noqa: SIM115
         except OSError as e:
             raise LinkError(f"cannot open {url.path}: {e}") from e
-        self.deframer = Deframer()
+        self.deframer = Deframer(crc=crc)
         self.eof = False
         if self.mode != "r":
             self.f.write(b"\x00")
@@ -39,7 +41,7 @@ class FileLink(Link):
         self._check_open()
         if self.mode == "r":
             raise LinkError("file:// link opened for reading")
-        self.f.write(frame(packet))
+        self.f.write(frame(packet, crc=self.crc))
         self.f.flush()
         self.stats["sent"] += 1
 

@@ -11,6 +11,7 @@ peer.
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 
@@ -42,12 +43,12 @@ class LinkKeeper:
     """
 
     def __init__(self, url: str, reopen_interval: float = 1.0, opener=None,
-                 on_connect=None, missing_timeout: float = 0.0) -> None:
+                 on_connect=None, missing_timeout: float = 0.0, crc: bool = True) -> None:
         self.missing_timeout = missing_timeout
         self._down_since = time.monotonic()
         self.url = url
         self.reopen_interval = reopen_interval
-        self._open = opener or open_link
+        self._open = opener or functools.partial(open_link, crc=crc)
         self.on_connect = on_connect
         self.link = None
         self._next_try = 0.0

@@ -5,8 +5,9 @@ cannot hang the writer), ``queue`` (packets waiting to be written, 16; the oldes
 dropped when full so a slow line never stalls the tracker), ``max_packet`` (1024),
 ``rtscts`` (0), ``repeat`` (1; 2 sends every packet twice: a noisy line's packet loss p
 becomes about p^2 at twice the line rate; receivers drop the duplicates).  Packets are
-framed with COBS + CRC-16 (:func:`vsynth.codec.frame`); a
-zero byte is sent first, and again after a write timeout, so the far end resynchronises.
+framed with COBS (:func:`vsynth.codec.frame`), with a CRC-16 unless the packets are
+authenticated (``crc``: their tags check them); a zero byte is sent first, and again after
+a write timeout, so the far end resynchronises.
 """
 
 from __future__ import annotations
@@ -53,17 +54,18 @@ class SerialLink(Link):
         if not stat.S_ISCHR(mode):
             raise LinkError(f"{url.path} is not a character device")
 
-    def __init__(self, url: DeviceURL) -> None:
+    def __init__(self, url: DeviceURL, crc: bool = True) -> None:
         super().__init__()
         s = url.read(self.OPTIONS)
         self.check(url)
         self.baud, self.max_packet, self.repeat = s["baud"], s["max_packet"], s["repeat"]
+        self.crc = crc
         try:
             self.port = serial.Serial(url.path, baudrate=self.baud, timeout=0,
                                       write_timeout=s["write_timeout"], rtscts=s["rtscts"])
         except (serial.SerialException, ValueError) as e:
             raise LinkError(f"cannot open serial port {url.path}: {e}") from e
-        self.deframer = Deframer(self.max_packet)
+        self.deframer = Deframer(self.max_packet, crc)
         self._queue: collections.deque[bytes] = collections.deque(maxlen=s["queue"])
         self._cv = threading.Condition()
         self._resync = True
@@ -75,7 +77,7 @@ class SerialLink(Link):
 
     def send(self, packet: bytes) -> None:
         self._check_open()
-        data = frame(packet, self.max_packet) * self.repeat
+        data = frame(packet, self.max_packet, self.crc) * self.repeat
         with self._cv:
             if len(self._queue) == self._queue.maxlen:
                 self.stats["dropped"] += 1

@@ -59,7 +59,8 @@ def build_pipeline(settings: ReceiveSettings, stop: threading.Event, notifier: N
                                                  keep))
     sessions = SessionFile(lk.sessions_file) if lk.sessions_file else None
     pipe = ReceivePipeline(settings, ReceiveParts(
-        coding, renderer, keep_link(lk, link_opener), output, notifier, stop, auth, sessions,
+        coding, renderer, keep_link(lk, link_opener, auth is not None), output, notifier,
+        stop, auth, sessions,
         recorder, display))
     output.attach(pipe)             # the live view shows the pipeline's state
     return pipe

@@ -101,6 +101,10 @@ class StillEvent(Event):
     blob: bytes
 
 
+#: Seconds after the session's last verified packet during which a packet that fails its
+#: tag is taken for a corrupted or forged one, not the sign of a new sender session.
+SESSION_ALIVE = 1.0
+
 _STAT_KEYS = ("packets", "frames", "auth_failures", "replays", "malformed", "version_errors",
               "refused", "stale", "lost_frames", "undecodable", "internal_errors",
               "no_session", "challenges_sent", "challenges_suppressed", "sessions",
@@ -210,8 +214,12 @@ class Depacketiser:
 
     def _auth_failed(self, e: Exception, source) -> list[Event]:
         self.stats["auth_failures"] += 1
-        self._challenge(source)      # perhaps a new sender session: ask it to prove itself
         now = self.clock()
+        # Perhaps a new sender session: ask it to prove itself -- unless the session's own
+        # packets still verify (then this one was corrupted or forged: a restarted sender
+        # also announces itself with a HELLO, which is challenged in any case).
+        if self.last_packet_at is None or not 0 <= now - self.last_packet_at < SESSION_ALIVE:
+            self._challenge(source)
         # Report the change, not every failure, and at most every 10 s (a flood of
         # forgeries between good packets must not flood the log).
         if self._auth_ok and (self._auth_reported is None

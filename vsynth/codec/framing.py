@@ -1,7 +1,11 @@
 """Byte-stream framing: COBS, a CRC-16/CCITT and a zero delimiter.
 
 A frame on the wire is ``COBS(packet + crc16_be(packet)) + b"\\x00"`` where the CRC is
-``binascii.crc_hqx(packet, 0xFFFF)`` (CRC-16/CCITT-FALSE).  The delimiter never occurs
+``binascii.crc_hqx(packet, 0xFFFF)`` (CRC-16/CCITT-FALSE) -- or, on an authenticated link,
+``COBS(packet) + b"\\x00"``: every packet then ends in an HMAC tag
+(:mod:`vsynth.codec.auth`) that refuses a corrupted packet far more surely than 16 bits of
+CRC, so the CRC would be two bytes a packet for nothing (both ends frame alike: the
+daemons decide by whether they have a key).  The delimiter never occurs
 inside a frame, so after any corruption the :class:`Deframer` resynchronises at the next
 zero byte.  Frames longer than ``max_packet`` are refused by the sender and skipped by the
 receiver (which then discards bytes up to the next delimiter), so memory stays bounded
@@ -62,20 +66,24 @@ def max_frame_bytes(max_packet: int = MAX_PACKET) -> int:
     return max_packet + 2 + (max_packet + 2) // 254 + 1
 
 
-def frame(packet: bytes, max_packet: int = MAX_PACKET) -> bytes:
-    """Frame one packet for a byte stream (COBS + CRC + delimiter)."""
+def frame(packet: bytes, max_packet: int = MAX_PACKET, crc: bool = True) -> bytes:
+    """Frame one packet for a byte stream (COBS + [CRC] + delimiter)."""
     if not 0 < len(packet) <= max_packet:
         raise CodecError(f"packet of {len(packet)} bytes cannot be framed (1..{max_packet})")
-    return cobs_encode(packet + crc16(packet).to_bytes(2, "big")) + b"\x00"
+    body = packet + crc16(packet).to_bytes(2, "big") if crc else packet
+    return cobs_encode(body) + b"\x00"
 
 
 class Deframer:
-    """Split a byte stream into CRC-checked packets; never raises, memory bounded.
+    """Split a byte stream into (CRC-checked) packets; never raises, memory bounded.
 
     Parameters
     ----------
     max_packet : int
         Longest packet accepted.
+    crc : bool
+        Frames carry a CRC-16 (checked and removed); without, the packets' own tags are
+        the check.
 
     Attributes
     ----------
@@ -84,8 +92,8 @@ class Deframer:
         ``bytes_discarded``.
     """
 
-    def __init__(self, max_packet: int = MAX_PACKET) -> None:
-        self.max_packet = max_packet
+    def __init__(self, max_packet: int = MAX_PACKET, crc: bool = True) -> None:
+        self.max_packet, self.crc = max_packet, crc
         self._limit = max_frame_bytes(max_packet)
         self._buf = bytearray()
         self._discarding = False
@@ -125,9 +133,12 @@ class Deframer:
         except CodecError:
             self.stats["cobs_errors"] += 1
             return None
-        if len(raw) < 3:
+        if len(raw) < (3 if self.crc else 1):
             self.stats["short"] += 1
             return None
+        if not self.crc:
+            self.stats["frames"] += 1
+            return raw
         body, crc = raw[:-2], int.from_bytes(raw[-2:], "big")
         if crc16(body) != crc:
             self.stats["crc_errors"] += 1

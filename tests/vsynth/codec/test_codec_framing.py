@@ -62,3 +62,23 @@ def test_frame_refuses_oversize():
         frame(b"x" * 2000)
     with pytest.raises(CodecError):
         frame(b"")
+
+
+def test_authenticated_links_frame_without_a_crc():
+    """Without the CRC a frame is two bytes shorter; what a bit error damages is then
+    refused by the packet's tag, never delivered as a good packet."""
+    from vsynth.codec import Authenticator
+    from vsynth.codec.auth import AuthError
+
+    auth = Authenticator(b"k" * 32, "sender")
+    check = Authenticator(b"k" * 32, "receiver")
+    pkt = auth.sign(b"\x81\x05frames and more", b"ctx")
+    assert len(frame(pkt, crc=False)) == len(frame(pkt)) - 2
+    d = Deframer(crc=False)
+    assert d.feed(frame(pkt, crc=False)) == [pkt]
+    bad = bytearray(frame(pkt, crc=False))
+    bad[5] ^= 0x10
+    got = d.feed(bytes(bad))
+    assert len(got) == 1 and got[0] != pkt
+    with pytest.raises(AuthError):
+        check.verify(got[0], b"ctx")
