@@ -154,6 +154,8 @@ class VideoWriter:
         MP4/MOV only: write a fragmented file (an empty ``moov``, then one fragment per
         keyframe, a keyframe every half second, flushed to disk as it is written), which
         stays readable up to its last fragment if the process is killed: recordings.
+    metadata : dict of str, optional
+        Container tags (``{"comment": ...}``: how the video was made).
 
     Raises
     ------
@@ -165,7 +167,7 @@ class VideoWriter:
 
     def __init__(self, path, fps: float = 25.0, crf: int = 20, preset: str = "veryfast",
                  audio: np.ndarray | None = None, sample_rate: int = 16000,
-                 fragmented: bool = False):
+                 fragmented: bool = False, metadata: dict[str, str] | None = None):
         suffix = Path(path).suffix.lower()
         if suffix not in CONTAINERS:
             raise VideoError(f"{path}: cannot write {suffix or 'a file without extension'}"
@@ -192,6 +194,7 @@ class VideoWriter:
         except BaseException:
             self._tmp.unlink(missing_ok=True)
             raise
+        self._c.metadata.update(metadata or {})
         self._v = None
         self._audio, self._rate = audio, sample_rate
         self.n_frames = 0

@@ -1,9 +1,10 @@
 """``vsynth say``: text (or a recording, or timed phones) -> a talking-face video.
 
 :func:`timed_phones_for` chooses where an :class:`Utterance`'s timing comes from: a voice
-speaks the text (eSpeak NG, or a Piper voice) and the lips follow the voice's own phone
-timings, a recording is force-aligned to its transcript, timed phones are read from a
-file, or (``no_audio``) the duration model times the text. :class:`Talker` holds a
+speaks the text (by default the neural Piper voice, or eSpeak NG, or another Piper voice)
+and the lips follow the voice's own phone timings, a recording is force-aligned to its
+transcript, timed phones are read from a file, or (``no_audio``) the duration model times
+the text. The :class:`Timing` says which, and the outputs record it. :class:`Talker` holds a
 speaker's model and codebook with its voice-independent machinery (synthesiser, head
 motion and blinks from the speaker's own takes, renderer) and turns timed phones into a
 parameter trajectory and a video.
@@ -16,6 +17,7 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -28,12 +30,13 @@ from vsynth.progress import progress
 from vsynth.render import Renderer
 from vsynth.render.head import MovingHead
 from vsynth.speech import load_audio, text_to_phones, timed_phones
+from vsynth.speech.spoken import spoken_text
 from vsynth.speech.voice import load_voice
 from vsynth.synth import Synthesiser, SynthesisOptions
 from vsynth.synth.motion import NonSpeechMotion
 from vsynth.video import VideoWriter
 
-__all__ = ["EDGE_SILENCE", "Utterance", "timed_phones_for", "Talker"]
+__all__ = ["EDGE_SILENCE", "Utterance", "Timing", "timed_phones_for", "Talker"]
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +59,9 @@ class Utterance:
     phones : path, optional
         Timed phones from a TextGrid or HTK ``.lab`` file.
     voice : str, optional
-        ``espeak-ng:LANGUAGE`` (default ``espeak-ng:en-us``) or a Piper ``VOICE.onnx``.
+        Default: the neural voice (:data:`vsynth.speech.voice.DEFAULT_VOICE`);
+        ``espeak-ng[:LANGUAGE]`` or a Piper ``VOICE.onnx`` (see
+        :func:`~vsynth.speech.voice.load_voice`).
     rate : float
         Speaking rate (2 = twice as fast).
     no_audio : bool
@@ -72,9 +77,36 @@ class Utterance:
     no_audio: bool = False
 
 
-def timed_phones_for(u: Utterance) -> tuple[list, np.ndarray | None, int]:
-    """The target phones ``[(phone, start_s, end_s), ...]``, the audio to mux (float32
-    mono, or None) and its sample rate.
+class Timing(NamedTuple):
+    """Timed phones for an utterance, with the audio to mux and where the timing is from.
+
+    Attributes
+    ----------
+    phones : list of (phone, start_s, end_s)
+    audio : ndarray or None
+        float32 mono, or None for a silent video.
+    sample_rate : int
+    voice : str or None
+        The voice that spoke the text (None for a recording, a phones file or silence).
+    timing_source : str
+        ``"voice"`` (the voice's own phone timing), ``"alignment"`` (a forced alignment of
+        the voice's audio or of a recording), ``"phones"`` (a phones file) or
+        ``"durations"`` (the duration model).
+    """
+
+    phones: list
+    audio: np.ndarray | None
+    sample_rate: int
+    voice: str | None
+    timing_source: str
+
+    def provenance(self) -> dict:
+        """``{"voice": ..., "timing_source": ...}``, for an output's metadata."""
+        return {"voice": self.voice, "timing_source": self.timing_source}
+
+
+def timed_phones_for(u: Utterance) -> Timing:
+    """The target phones, the audio to mux and where the timing came from.
 
     Raises
     ------
@@ -86,17 +118,19 @@ def timed_phones_for(u: Utterance) -> tuple[list, np.ndarray | None, int]:
         raise UsageError("--voice and --no-audio are for spoken text; --audio and --phones "
                          "bring their own timing")
     if u.phones:
-        return [tuple(s) for s in timed_phones(u.phones)], None, 16000
+        return Timing([tuple(s) for s in timed_phones(u.phones)], None, 16000, None, "phones")
     if u.audio:
         transcript = u.transcript or u.text
-        return [tuple(s) for s in timed_phones(u.audio, transcript)], \
-            load_audio(u.audio, 16000), 16000
+        return Timing([tuple(s) for s in timed_phones(u.audio, transcript)],
+                      load_audio(u.audio, 16000), 16000, None, "alignment")
     if not u.text or not u.text.strip():
         raise UsageError("nothing to say: give TEXT, --audio or --phones")
     if u.no_audio:
-        return [tuple(s) for s in text_to_phones(u.text, rate=u.rate)], None, 16000
+        return Timing([tuple(s) for s in text_to_phones(spoken_text(u.text), rate=u.rate)],
+                      None, 16000, None, "durations")
     speech = load_voice(u.voice).synthesise(u.text, u.rate).padded(EDGE_SILENCE, EDGE_SILENCE)
-    return [tuple(s) for s in speech.phones], speech.audio, speech.sample_rate
+    return Timing([tuple(s) for s in speech.phones], speech.audio, speech.sample_rate,
+                  speech.voice, speech.timing)
 
 
 class Talker:
@@ -145,11 +179,15 @@ class Talker:
         return traj
 
     def write(self, path, trajectory: np.ndarray, audio: np.ndarray | None = None,
-              sample_rate: int = 16000) -> Path:
-        """Render ``trajectory`` to a video at ``path`` with ``audio`` muxed in (AAC)."""
+              sample_rate: int = 16000, provenance: dict | None = None) -> Path:
+        """Render ``trajectory`` to a video at ``path`` with ``audio`` muxed in (AAC);
+        ``provenance`` (e.g. :meth:`Timing.provenance`) goes into the file's comment tag."""
         frames = (self.renderer.frames(trajectory) if self.head is None
                   else self.head.frames(trajectory))
-        with VideoWriter(path, self.codebook.fps, audio=audio, sample_rate=sample_rate) as w:
+        comment = "; ".join(f"{k}={v}" for k, v in (provenance or {}).items() if v)
+        with VideoWriter(path, self.codebook.fps, audio=audio, sample_rate=sample_rate,
+                         metadata={"comment": f"vsynth say; {comment}"} if comment else None
+                         ) as w:
             for frame in progress(frames, total=len(trajectory), desc="rendering",
                                   unit="frame"):
                 w.write(frame)
@@ -161,22 +199,25 @@ class Talker:
         (``.npz``: ``params`` (n_frames, n_params) float32 and the phones); returns the
         trajectory. A GIF holds no sound: the lips keep the voice's timing."""
         t0 = time.perf_counter()
-        phones, audio, rate = timed_phones_for(utterance)
+        timing = timed_phones_for(utterance)
+        phones, audio, rate = timing.phones, timing.audio, timing.sample_rate
         traj = self.trajectory(phones, None if audio is None else len(audio) / rate, seed)
         t1 = time.perf_counter()
         cb = self.codebook
-        log.info("%d phones -> %d frames (%.2f s) in %.0f ms", len(phones), len(traj),
-                 len(traj) / cb.fps, 1000 * (t1 - t0))
+        log.info("%d phones -> %d frames (%.2f s) in %.0f ms; voice %s, timing from %s",
+                 len(phones), len(traj), len(traj) / cb.fps, 1000 * (t1 - t0),
+                 timing.voice, timing.timing_source)
         if params_out:
             save_npz(params_out, {"kind": "vsynth.trajectory", "format_version": 1,
                                   "model_id": self.model.model_id, "fps": cb.fps,
                                   "mode": self.options.mode, "still": bool(self.still),
-                                  "phones": [list(p) for p in phones]},
+                                  "phones": [list(p) for p in phones],
+                                  **timing.provenance()},
                      {"params": traj.astype(np.float32)})
         if out:
             if audio is not None and Path(out).suffix.lower() == ".gif":
                 log.info("%s: a GIF has no sound track; the lips keep the voice's timing", out)
                 audio = None
-            self.write(out, traj, audio, rate)
+            self.write(out, traj, audio, rate, timing.provenance())
             log.info("wrote %s in %.0f ms", Path(out), 1000 * (time.perf_counter() - t1))
         return traj
