@@ -1,7 +1,7 @@
 """``vsynth say``: text (or a recording, or timed phones) -> a talking-face video.
 
-By default a voice (eSpeak NG) speaks the text, the lips follow the voice's own phone
-timings, the audio is muxed into the MP4, and the head moves and the eyes blink as the
+By default a neural voice (Piper, en_US-joe-medium, offline) speaks the text, the lips
+follow the voice's own phone timings, the audio is muxed into the MP4, and the head moves and the eyes blink as the
 speaker's did in the corpus. ``--no-audio`` gives the silent video timed by the duration
 model, ``--still`` the paper's still head.
 """
@@ -27,15 +27,15 @@ def register(sub) -> None:
     d = SynthesisOptions()
     p = sub.add_parser(
         "say", help="synthesise a talking face saying some text, as an MP4",
-        description="Speak the text with an offline voice (eSpeak NG), take the phones and "
-                    "their timing from the voice, select and blend codebook units in each "
+        description="Speak the text with an offline neural voice (Piper), take the phones "
+                    "and their timing from the voice, select and blend codebook units in each "
                     "phone's context, smooth, add head motion and blinks taken from the "
                     "speaker's own recordings, and render the face into a frame of the "
                     "speaker, with the speech muxed into the MP4 (AAC). With --audio a "
                     "recording is force-aligned to its transcript and the face is lip-synced "
                     "to it instead.")
-    p.add_argument("text", nargs="?", help="what to say (English; numbers and letters are "
-                                          "spelled out)")
+    p.add_argument("text", nargs="?", help="what to say (English; numbers, abbreviations "
+                                          "and symbols are read as words)")
     p.add_argument("-o", "--out", type=output_file(*VIDEO),
                    help="output video (.mp4, .mkv, .webm or .gif)")
     p.add_argument("--params", type=output_file(".npz"),
@@ -56,9 +56,10 @@ def register(sub) -> None:
     p.add_argument("--rate", type=float_range(0.25, 4), default=1.0,
                    help="speaking rate, 0.25 to 4; 2 = twice as fast (default 1.0)")
     p.add_argument("--voice", metavar="VOICE",
-                   help="the voice: espeak-ng:LANGUAGE (default espeak-ng:en-us), or a Piper "
-                        "voice file VOICE.onnx beside its VOICE.onnx.json (needs the piper "
-                        "extra: pip install 'vsynth[piper]')")
+                   help="the voice: default the neural Piper voice en_US-joe-medium; "
+                        "espeak-ng[:LANGUAGE] for eSpeak NG (en-us unless given: en, de, fr, "
+                        "...); or another Piper voice file VOICE.onnx beside its "
+                        "VOICE.onnx.json")
     p.add_argument("--no-audio", action="store_true",
                    help="no voice: a silent video timed by the duration model")
     p.add_argument("--still", action="store_true",

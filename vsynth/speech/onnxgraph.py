@@ -57,19 +57,22 @@ def _fields(b, i: int, end: int) -> Iterator[tuple[int, int, int, int]]:
             raise ValueError(f"unsupported protobuf wire type {wire}")
 
 
-def _graph(b) -> tuple[int, int]:
-    for field, wire, s, e in _fields(b, 0, len(b)):
-        if field == _GRAPH and wire == _LEN:
-            return s, e
-    raise ValueError("not an ONNX model: no graph")
+def _graph_fields(b) -> Iterator[tuple[int, int, int, int]]:
+    """The fields of the model's graph (of all its ``graph`` fields, which protobuf
+    merges into one: so a model :func:`with_output` made reads as a parser reads it)."""
+    spans = [(s, e) for field, wire, s, e in _fields(b, 0, len(b))
+             if field == _GRAPH and wire == _LEN]
+    if not spans:
+        raise ValueError("not an ONNX model: no graph")
+    for gs, ge in spans:
+        yield from _fields(b, gs, ge)
 
 
 def outputs_of(model: bytes, op_type: str) -> list[str]:
     """Names of the tensors that the main graph's ``op_type`` nodes compute."""
     b = memoryview(model)
-    gs, ge = _graph(b)
     names = []
-    for field, wire, s, e in _fields(b, gs, ge):
+    for field, wire, s, e in _graph_fields(b):
         if field != _NODE or wire != _LEN:
             continue
         outs, op = [], None
@@ -86,9 +89,8 @@ def outputs_of(model: bytes, op_type: str) -> list[str]:
 def graph_outputs(model: bytes) -> list[str]:
     """Names of the main graph's outputs."""
     b = memoryview(model)
-    gs, ge = _graph(b)
     names = []
-    for field, wire, s, e in _fields(b, gs, ge):
+    for field, wire, s, e in _graph_fields(b):
         if field == _GRAPH_OUTPUT and wire == _LEN:
             for f, w, ns, ne in _fields(b, s, e):
                 if f == _NAME and w == _LEN:

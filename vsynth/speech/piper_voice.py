@@ -67,7 +67,8 @@ def _with_durations(path: Path) -> tuple[bytes | str, bool]:
     try:
         names = outputs_of(data, DURATION_OP)
     except ValueError as e:
-        raise VoiceError(f"{path}: not an ONNX model ({e})") from None
+        raise VoiceError(f"{path}: cannot load the Piper voice: not an ONNX model ({e})"
+                         ) from None
     if len(names) != 1:
         log.info("%s: no single %s tensor to time the phones by (%d); its audio will be "
                  "aligned instead", path, DURATION_OP, len(names))

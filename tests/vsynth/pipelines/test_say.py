@@ -10,17 +10,25 @@ from vsynth.speech import text_to_phones, write_textgrid
 
 
 def test_the_voice_times_the_phones_and_brings_the_audio():
-    phones, audio, rate = timed_phones_for(Utterance("bin blue at f two now"))
-    assert phones[0][0] == "sil" and phones[0][2] >= EDGE_SILENCE - 0.05
-    assert audio is not None and abs(len(audio) / rate - phones[-1][2]) < 0.1
+    for voice, name in [(None, "piper:en_US-joe-medium"), ("espeak-ng", "espeak-ng:en-us")]:
+        t = timed_phones_for(Utterance("bin blue at f two now", voice=voice))
+        assert t.phones[0][0] == "sil" and t.phones[0][2] >= EDGE_SILENCE - 0.05
+        assert t.audio is not None and abs(len(t.audio) / t.sample_rate - t.phones[-1][2]) < 0.1
+        assert t.provenance() == {"voice": name, "timing_source": "voice"}
 
 
 def test_durations_phones_file_and_no_audio(tmp_path):
-    phones, audio, _ = timed_phones_for(Utterance("bin blue at f two now", no_audio=True))
+    phones, audio, _, voice, source = timed_phones_for(Utterance("bin blue at f two now",
+                                                                 no_audio=True))
     assert audio is None and phones == [tuple(p) for p in text_to_phones("bin blue at f two now")]
+    assert (voice, source) == (None, "durations")
     write_textgrid(tmp_path / "p.TextGrid", [("bin blue", 0.0, phones[-1][2])], phones)
-    again, audio, _ = timed_phones_for(Utterance(phones=tmp_path / "p.TextGrid"))
-    assert audio is None and [p for p, _, _ in again] == [p for p, _, _ in phones]
+    again = timed_phones_for(Utterance(phones=tmp_path / "p.TextGrid"))
+    assert again.audio is None and [p for p, _, _ in again.phones] == [p for p, _, _ in phones]
+    assert again.provenance() == {"voice": None, "timing_source": "phones"}
+    # the duration model reads the text as the voices do
+    doctor = timed_phones_for(Utterance("Dr. Lee", no_audio=True)).phones
+    assert [p for p, _, _ in doctor][1:5] == ["D", "AA", "K", "T"]
 
 
 @pytest.mark.parametrize("u, why", [
