@@ -1,9 +1,9 @@
 """``vsynth say``: text (or a recording, or timed phones) -> a talking-face video.
 
 By default a neural voice (Piper, en_US-joe-medium, offline) speaks the text, the lips
-follow the voice's own phone timings, the audio is muxed into the MP4, and the head moves and the eyes blink as the
-speaker's did in the corpus. ``--no-audio`` gives the silent video timed by the duration
-model, ``--still`` the paper's still head.
+follow the voice's own phone timings, the audio is muxed into the MP4, and the head moves
+and the eyes blink as the speaker's did in the corpus. ``--no-audio`` gives the silent
+video timed by the duration model, ``--still`` the paper's still head.
 """
 
 from __future__ import annotations

@@ -213,7 +213,7 @@ def test_the_lips_follow_the_voice_within_one_frame(tmp_path, speaker):
         pts = model.shape.instance(traj.astype(np.float64)[:, model.layout["shape"]])
         opening = np.linalg.norm(pts[:, [61, 62, 63]] - pts[:, [67, 66, 65]], axis=-1).mean(1)
         for (before, b0, b1), (p, s, e), (after, a0, a1) in zip(phones, phones[1:],
-                                                               phones[2:]):
+                                                               phones[2:], strict=False):
             if p not in ("P", "B", "M") or before not in VOWELS or after not in VOWELS:
                 continue
             lo, hi = int(np.ceil((b0 + b1) / 2 * cb.fps)), int((a0 + a1) / 2 * cb.fps)
