@@ -80,11 +80,18 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    if not args.out and not args.params:
+        raise UsageError("give -o OUT.mp4 and/or --params OUT.npz")
+    speaking = None
+    if args.text and args.text.strip() and not (args.audio or args.phones or args.no_audio):
+        # here, not at the top: --help stays free of numpy
+        from vsynth.pipelines.speech import speak_in_background
+
+        # the voice speaks while the speaker's code and files load
+        speaking = speak_in_background(args.voice, args.text, args.rate)
     # here, not at the top: --help stays free of numpy
     from vsynth.pipelines.say import Talker, Utterance
 
-    if not args.out and not args.params:
-        raise UsageError("give -o OUT.mp4 and/or --params OUT.npz")
     model, codebook = args.model, args.codebook
     if args.speaker:
         m, c = speaker_files(args.speaker)
@@ -94,5 +101,6 @@ def run(args) -> int:
     talker = Talker.load(model, codebook, opts, args.still,
                          tuple(args.size) if args.size else None)
     talker.say(Utterance(args.text, args.text_opt, args.audio, args.phones, args.voice,
-                         args.rate, args.no_audio), args.out, args.params, args.seed)
+                         args.rate, args.no_audio), args.out, args.params, args.seed,
+               speech=speaking.result() if speaking else None)
     return 0

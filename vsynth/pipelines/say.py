@@ -31,7 +31,7 @@ from vsynth.render import Renderer
 from vsynth.render.head import MovingHead
 from vsynth.speech import load_audio, text_to_phones, timed_phones
 from vsynth.speech.spoken import spoken_text
-from vsynth.speech.voice import load_voice
+from vsynth.speech.voice import Speech, load_voice
 from vsynth.synth import Synthesiser, SynthesisOptions
 from vsynth.synth.motion import NonSpeechMotion
 from vsynth.video import VideoWriter
@@ -105,8 +105,11 @@ class Timing(NamedTuple):
         return {"voice": self.voice, "timing_source": self.timing_source}
 
 
-def timed_phones_for(u: Utterance) -> Timing:
+def timed_phones_for(u: Utterance, speech: Speech | None = None) -> Timing:
     """The target phones, the audio to mux and where the timing came from.
+
+    ``speech`` is the voice's speech of ``u.text`` if it was already synthesised
+    (:func:`~vsynth.speech.voice.speak_in_background`); otherwise the voice speaks here.
 
     Raises
     ------
@@ -128,7 +131,8 @@ def timed_phones_for(u: Utterance) -> Timing:
     if u.no_audio:
         return Timing([tuple(s) for s in text_to_phones(spoken_text(u.text), rate=u.rate)],
                       None, 16000, None, "durations")
-    speech = load_voice(u.voice).synthesise(u.text, u.rate).padded(EDGE_SILENCE, EDGE_SILENCE)
+    speech = (speech or load_voice(u.voice).synthesise(u.text, u.rate)).padded(EDGE_SILENCE,
+                                                                               EDGE_SILENCE)
     return Timing([tuple(s) for s in speech.phones], speech.audio, speech.sample_rate,
                   speech.voice, speech.timing)
 
@@ -193,13 +197,15 @@ class Talker:
                 w.write(frame)
         return Path(path)
 
-    def say(self, utterance: Utterance, out=None, params_out=None, seed: int = 0
-            ) -> np.ndarray:
+    def say(self, utterance: Utterance, out=None, params_out=None, seed: int = 0,
+            speech: Speech | None = None) -> np.ndarray:
         """Say ``utterance`` into a video ``out`` and/or a trajectory file ``params_out``
-        (``.npz``: ``params`` (n_frames, n_params) float32 and the phones); returns the
-        trajectory. A GIF holds no sound: the lips keep the voice's timing."""
+        (``.npz``: ``params`` (n_frames, n_params) float32, the phones, the voice and the
+        timing's source); returns the trajectory. A GIF holds no sound: the lips keep the
+        voice's timing. ``speech``: the utterance already spoken (see
+        :func:`timed_phones_for`)."""
         t0 = time.perf_counter()
-        timing = timed_phones_for(utterance)
+        timing = timed_phones_for(utterance, speech)
         phones, audio, rate = timing.phones, timing.audio, timing.sample_rate
         traj = self.trajectory(phones, None if audio is None else len(audio) / rate, seed)
         t1 = time.perf_counter()

@@ -3,13 +3,16 @@
 :func:`text_phones` times a text (duration model) or aligns it to a recording;
 :func:`pronunciations` looks words up (letter-to-sound for the unknown ones);
 :func:`inventory_file` counts the phones and triphones of a folder of TextGrids and
-:func:`durations_file` fits a duration model to them.
+:func:`durations_file` fits a duration model to them. :func:`speak_in_background` has a
+voice speak while the caller does something else (``vsynth say`` loads the speaker).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import threading
+from concurrent.futures import Future
 from pathlib import Path
 
 from vsynth.errors import SpeechError, UsageError
@@ -29,8 +32,10 @@ from vsynth.speech import (
     text_to_phones,
     write_textgrid,
 )
+from vsynth.speech.voice import load_voice
 
-__all__ = ["text_phones", "pronunciations", "inventory_file", "durations_file"]
+__all__ = ["text_phones", "pronunciations", "inventory_file", "durations_file",
+           "speak_in_background"]
 
 
 def text_phones(text: str, rate: float = 1.0, durations=None, audio=None, textgrid=None
@@ -112,3 +117,30 @@ def durations_file(folder: str | os.PathLike, out: str | os.PathLike | None = No
     if out:
         model.save(out)
     return res
+
+
+def speak_in_background(spec: str | os.PathLike | None, text: str, rate: float = 1.0
+                        ) -> Future:
+    """``load_voice(spec).synthesise(text, rate)`` in a background thread.
+
+    The CLI speaks this way while it imports and loads the speaker: loading the model and
+    synthesising run in onnxruntime's C++ (and the phonemiser's C) without the GIL, so on
+    two cores they are off the critical path (measured: the voice was ready before the
+    speaker, every time).
+
+    Returns
+    -------
+    concurrent.futures.Future
+        Its ``result()`` is the :class:`~vsynth.speech.voice.Speech`, or raises what
+        loading or speaking raised.
+    """
+    future: Future = Future()
+
+    def speak():
+        try:
+            future.set_result(load_voice(spec).synthesise(text, rate))
+        except BaseException as e:  # handed to the caller, raised by future.result()
+            future.set_exception(e)
+
+    threading.Thread(target=speak, name="vsynth-voice", daemon=True).start()
+    return future

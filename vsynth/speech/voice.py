@@ -101,3 +101,4 @@ def load_voice(spec: str | os.PathLike | None = None) -> Voice:
     raise VoiceError(f"{p}: not a voice vsynth can use; supported: Piper voices (.onnx with "
                      "their .onnx.json) and the built-in eSpeak NG voices "
                      "(espeak-ng:LANGUAGE)")
+

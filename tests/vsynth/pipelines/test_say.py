@@ -40,3 +40,14 @@ def test_durations_phones_file_and_no_audio(tmp_path):
 def test_what_cannot_be_said_is_a_usage_error(u, why):
     with pytest.raises(UsageError, match=why):
         timed_phones_for(u)
+
+
+def test_the_voice_can_speak_in_the_background_and_its_errors_come_back(tmp_path):
+    from vsynth.pipelines.speech import speak_in_background
+
+    speaking = speak_in_background("espeak-ng", "bin blue at f two now")
+    missing = speak_in_background(tmp_path / "none.onnx", "hello")
+    t = timed_phones_for(Utterance("bin blue at f two now"), speaking.result())
+    assert t.voice == "espeak-ng:en-us" and t.phones[0][0] == "sil"
+    with pytest.raises(FileNotFoundError):
+        missing.result()
