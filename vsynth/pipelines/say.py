@@ -109,7 +109,7 @@ def timed_phones_for(u: Utterance, speech: Speech | None = None) -> Timing:
     """The target phones, the audio to mux and where the timing came from.
 
     ``speech`` is the voice's speech of ``u.text`` if it was already synthesised
-    (:func:`~vsynth.speech.voice.speak_in_background`); otherwise the voice speaks here.
+    (:func:`vsynth.pipelines.speech.speak_in_background`); otherwise the voice speaks here.
 
     Raises
     ------
