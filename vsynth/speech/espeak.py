@@ -224,7 +224,7 @@ class ESpeakVoice(Voice):
         self.sample_rate = self._lib.sample_rate
 
     def synthesise(self, text: str, rate: float = 1.0) -> Speech:
-        sayable, dropped = prepare_text(text, rate)
+        sayable, dropped = prepare_text(text, rate, self.language.startswith("en"))
         wpm = int(np.clip(round(_NORMAL_WPM * rate), _MIN_WPM, _MAX_WPM))
         samples, events = self._lib.synth(sayable, self.language, wpm)
         sr = self.sample_rate

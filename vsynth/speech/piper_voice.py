@@ -124,10 +124,11 @@ class PiperVoiceFile(Voice):
         self._synthesis_config = piper.SynthesisConfig
         self.name = f"piper:{path.name.removesuffix('.onnx')}"
         self.sample_rate = int(cfg.sample_rate)
+        self.english = str(cfg.espeak_voice).startswith("en")
         self.sentence_pause = sentence_pause
 
     def synthesise(self, text: str, rate: float = 1.0) -> Speech:
-        sayable, dropped = prepare_text(text, rate)
+        sayable, dropped = prepare_text(text, rate, self.english)
         sr = self.sample_rate
         gap = np.zeros(int(self.sentence_pause * sr), np.float32)
         parts: list[np.ndarray] = []

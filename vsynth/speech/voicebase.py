@@ -6,8 +6,8 @@ rate and timed ARPAbet phones that are contiguous and cover the audio, so a face
 lip-synced to the voice's timing; ``timing`` says where that came from (``"voice"``: the
 voice's own phoneme timing; ``"alignment"``: a forced alignment of its audio).
 :func:`prepare_text` is what each voice does to the text first: numbers, abbreviations
-and symbols written as they are said (:func:`vsynth.speech.spoken.spoken_text`) and the
-words of other scripts left out (named in a warning).
+and symbols written as they are said in English (:func:`vsynth.speech.spoken.spoken_text`,
+for English voices) and the words of other scripts left out (named in a warning).
 """
 
 from __future__ import annotations
@@ -177,10 +177,12 @@ def close_edges(segments: list[Segment]) -> list[Segment]:
     return segs
 
 
-def prepare_text(text: str, rate: float) -> tuple[str, list[str]]:
-    """What a voice says of ``text`` (written as it is said, see
-    :func:`~vsynth.speech.spoken.spoken_text`) and the words it leaves out, after checking
-    ``rate``.
+def prepare_text(text: str, rate: float, english: bool = True) -> tuple[str, list[str]]:
+    """What a voice says of ``text`` and the words it leaves out, after checking ``rate``.
+
+    For an ``english`` voice the text is written as it is said
+    (:func:`~vsynth.speech.spoken.spoken_text`); a voice of another language reads its
+    numbers and abbreviations itself.
 
     Raises
     ------
@@ -190,7 +192,8 @@ def prepare_text(text: str, rate: float) -> tuple[str, list[str]]:
     if not rate > 0:
         raise SpeechError(f"speaking rate must be positive, not {rate}")
     sayable, dropped = sayable_words(text)
-    sayable = spoken_text(sayable)
+    if english:
+        sayable = spoken_text(sayable)
     if dropped:
         log.warning("the voice cannot say %d word(s), left out: %s", len(dropped),
                     " ".join(dropped))

@@ -241,3 +241,13 @@ def test_piper_voice_file_errors(tmp_path, piper_voice):
     lone.write_bytes(b"\x3a\x02\x08")  # a graph field cut short
     with pytest.raises(VoiceError, match="cannot load the Piper voice"):
         load_voice(lone)
+
+
+def test_english_voices_are_given_the_text_as_it_is_said():
+    from vsynth.speech.voicebase import prepare_text
+
+    assert prepare_text("Dr. Lee, 3.5 km", 1.0) == ("Doctor Lee, three point five kilometres",
+                                                     [])
+    # a voice of another language reads its own numbers (eSpeak NG's German: "drei")
+    assert prepare_text("Dr. Lee, 3.5 km", 1.0, english=False)[0] == "Dr. Lee, 3.5 km"
+    assert load_voice("espeak-ng:de").synthesise("3").phones[1].label != "TH"
