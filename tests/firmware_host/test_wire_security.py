@@ -23,7 +23,7 @@ from firmware_host.daemon.config import ConfigError
 from firmware_host.daemon.keyfile import link_key, read_key_file
 from firmware_host.receive import daemon as receive
 from firmware_host.receive.sessions import SessionFile
-from tools.harness.attack import PacedSender
+from tools.harness.attack import PacedSender, restart_with_clock_behind
 from vsynth.codec import (
     Authenticator,
     Depacketiser,
@@ -53,32 +53,24 @@ def _receiver(box_model, port):
     return Run("receive", receive_config(box_model, f"udp://127.0.0.1:{port}?listen=1"))
 
 
-def test_sender_restart_with_clock_stepped_back_recovers_within_3s(box_model, table,
-                                                                   monkeypatch):
+def test_a_sender_whose_clock_is_60s_behind_the_previous_ones_is_accepted_within_3s(
+        box_model, table):
+    """A restarted box's clock starts again (from boot, no RTC): behind the previous
+    sender's. The clock here is the one the codec reads (the Packetiser's, which also
+    stamps every FRAMES packet, timestamps on) and the receiver keeps running: it must
+    accept the new sender within one round trip because sessions are random ids with
+    counters from zero (vsynth/codec/session.py), whatever the sender's clock says."""
     port = free_udp_port()
     rx = _receiver(box_model, port)
-    tx = UdpSender(table, port)
-    tx.start()
     try:
-        assert wait_until(lambda: rx.pipe.stats["frames_received"] > 25, 30)
-        tx.close()
-        real_time, real_ns = time.time, time.time_ns
-        monkeypatch.setattr(time, "time", lambda: real_time() - 60.0)   # no RTC, no NTP
-        monkeypatch.setattr(time, "time_ns", lambda: real_ns() - 60 * 10**9)
-        tx2 = UdpSender(table, port)
-        got = rx.pipe.stats["frames_received"]
-        t0 = time.monotonic()
-        tx2.start()
-        try:
-            assert wait_until(lambda: rx.pipe.depacketiser.session == tx2.packetiser.session
-                                and rx.pipe.stats["frames_received"] > got + 10, 3.0)
-            recovery = time.monotonic() - t0
-        finally:
-            tx2.close()
+        r = restart_with_clock_behind(rx.pipe, table, port, TEST_KEY, behind=60.0)
     finally:
         s = rx.finish()
-    assert recovery <= 3.0 and s["receiver"]["sessions"] == 2
-    print(f"\nsender restarted with its clock 60 s back: frames again after {recovery:.2f} s")
+    first, second = r["sessions"]
+    assert r["recovery_s"] is not None and r["recovery_s"] <= 3.0, r
+    assert first != second and s["receiver"]["sessions"] == 2
+    print(f"\na sender 60 s behind the previous one: frames again after "
+          f"{r['recovery_s']:.2f} s")
 
 
 def test_recorded_traffic_replayed_after_a_receiver_restart_is_refused(box_model, table):

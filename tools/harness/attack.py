@@ -16,8 +16,11 @@ pipeline in-process on a UDP port and measures, with packets from another socket
     packets accepted out of the whole recorded session replayed twice to the running
     receiver and to a restarted one;
 ``clock_step_recovery_s``
-    seconds from a sender restart whose wall clock is 60 s behind to the receiver
-    decoding frames of its new session.
+    seconds from the start of a new sender, whose clock (the monotonic clock the codec
+    reads, which also stamps its FRAMES) is 60 s behind the previous sender's, to the
+    receiver decoding frames of its new session: a restarted box (whose clock starts again
+    from boot) is accepted whatever its clock, because sessions are random ids with
+    counters from zero and the tags cover nothing else.
 """
 
 from __future__ import annotations
@@ -39,9 +42,12 @@ class PacedSender(threading.Thread):
     """Frames at ``fps`` from a :class:`~vsynth.codec.Packetiser` over UDP to
     ``127.0.0.1:port``."""
 
-    def __init__(self, table, port: int, key: bytes, fps: float = 25.0, bundle: int = 6):
+    def __init__(self, table, port: int, key: bytes, fps: float = 25.0, bundle: int = 6,
+                 clock=time.monotonic, timestamps: bool = False):
         super().__init__(daemon=True)
-        self.packetiser = Packetiser(table, auth=Authenticator(key, "sender"), bundle=bundle)
+        self.clock = clock
+        self.packetiser = Packetiser(table, auth=Authenticator(key, "sender"), bundle=bundle,
+                                     clock=clock, timestamps=timestamps)
         self.link = open_link(f"udp://127.0.0.1:{port}?bind=127.0.0.1")
         self.address = self.link.address   # bound now: where the receiver sees us
         self.fps = fps
@@ -59,7 +65,7 @@ class PacedSender(threading.Thread):
     def run(self) -> None:
         t0, i = time.monotonic(), 0
         while not self.stop.is_set():
-            self.send(self.packetiser.push(self.frames[i % len(self.frames)]))
+            self.send(self.packetiser.push(self.frames[i % len(self.frames)], self.clock()))
             i += 1
             while time.monotonic() < t0 + i / self.fps:
                 for p in self.link.recv(0.005):
@@ -95,16 +101,50 @@ def _flip(p: bytes, rng) -> bytes:
     return bytes(b)
 
 
-def attack_receiver(start_receiver, table, key: bytes, n_forged: int = 300) -> dict:
+def restart_with_clock_behind(pipe, table, port: int, key: bytes, behind: float = 60.0,
+                              bundle: int = 6, timeout: float = 10.0) -> dict:
+    """A sender runs, stops, and a new one starts whose clock is ``behind`` s behind the
+    first's (timestamps on, so the clock reaches the wire); seconds until ``pipe`` (a
+    running receive pipeline on ``port``) decodes frames of the new session.
+
+    Returns ``{"recovery_s": seconds or None, "sessions": (first id, second id),
+    "first_index": the second session's first frame index decoded}``.
+    """
+    first = PacedSender(table, port, key, bundle=bundle, timestamps=True)
+    first.start()
+    try:
+        if not _wait(lambda: pipe.depacketiser.session == first.packetiser.session
+                     and pipe.stats["frames_received"] > 10, 30):
+            raise RuntimeError("the first sender never got through")
+    finally:
+        first.close()
+    got = pipe.stats["frames_received"]
+    second = PacedSender(table, port, key, bundle=bundle, timestamps=True,
+                         clock=lambda: time.monotonic() - behind)
+    t0 = time.monotonic()
+    second.start()
+    try:
+        ok = _wait(lambda: pipe.depacketiser.session == second.packetiser.session
+                   and pipe.stats["frames_received"] > got, timeout)
+        took = time.monotonic() - t0 if ok else None
+    finally:
+        second.close()
+    return {"recovery_s": took,
+            "sessions": (first.packetiser.session, second.packetiser.session)}
+
+
+def attack_receiver(start_receiver, table, key: bytes, n_forged: int = 300,
+                    bundle: int = 6) -> dict:
     """Measure the four attack figures against receivers from ``start_receiver(port)``.
 
     ``start_receiver(port) -> (pipe, stop)`` starts a receive pipeline listening on
-    ``udp://127.0.0.1:port?listen=1`` in a thread; ``stop()`` stops it.
+    ``udp://127.0.0.1:port?listen=1`` in a thread; ``stop()`` stops it. The genuine
+    senders bundle ``bundle`` frames a packet.
     """
     port = _free_port()
     rng = np.random.default_rng(1)
     pipe, stop = start_receiver(port)
-    tx = PacedSender(table, port, key)
+    tx = PacedSender(table, port, key, bundle=bundle)
     tx.start()
     attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     attacker.bind(("127.0.0.1", 0))
@@ -178,25 +218,9 @@ def attack_receiver(start_receiver, table, key: bytes, n_forged: int = 300) -> d
         res["replayed_accepted"] += pipe.depacketiser.stats["packets"]
         if pipe.depacketiser.reply_to is not None:
             res["reply_hijacked"] += 1
-        # 4. A sender restarted with its wall clock 60 s behind (no RTC, before NTP).
-        first = PacedSender(table, port, key)
-        first.start()
-        _wait(lambda: pipe.stats["frames_received"] > 10, 30)
-        first.close()
-        real_time, real_ns = time.time, time.time_ns
-        time.time = lambda: real_time() - 60.0
-        time.time_ns = lambda: real_ns() - 60 * 10**9
-        try:
-            got = pipe.stats["frames_received"]
-            tx2 = PacedSender(table, port, key)
-            t0 = time.monotonic()
-            tx2.start()
-            ok = _wait(lambda: pipe.depacketiser.session == tx2.packetiser.session
-                       and pipe.stats["frames_received"] > got, 10)
-            res["clock_step_recovery_s"] = time.monotonic() - t0 if ok else None
-            tx2.close()
-        finally:
-            time.time, time.time_ns = real_time, real_ns
+        # 4. A new sender whose clock is 60 s behind the previous one's (a restarted box).
+        res["clock_step_recovery_s"] = restart_with_clock_behind(
+            pipe, table, port, key, bundle=bundle)["recovery_s"]
     finally:
         stop()
         attacker.close()

@@ -1,12 +1,7 @@
-"""Long sessions: held-out clips of one speaker back to back, every byte counted.
+"""Long sessions: held-out clips of one speaker back to back.
 
-The stream side (:func:`stream_session`): one authenticated sender session over the whole
-session, as the capture box runs it -- HELLO, the receiver's CHALLENGE and the HELLO that
-answers it, FRAMES at the shipped bundle, keepalives (none while frames flow), the
-KEYFRAME_REQUESTs the receiver sends back, the closing STATUS -- each packet with its tag
-and serial framing (COBS + CRC-16 + delimiter); ``serial_bits`` adds the 8N1 start and
-stop bits (10 line bits a byte).  The receiver's decoded frames are what is shown (frames
-before the session was accepted show the first decoded frame).
+The stream's side is measured on the shipped daemons' own pipelines
+(``tools/harness/wire.py``, which this library cannot import).
 
 The video-codec side (:func:`codec_session`): the session's frames encoded as one group of
 pictures (one keyframe), measured clip by clip in each clip's face and mouth boxes (mouth
@@ -20,12 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from vsynth.codec import Authenticator, Depacketiser, FramesEvent, Packetiser, frame
 from vsynth.evaluate.stream.compare import pool
 from vsynth.evaluate.stream.metrics import box_psnr, mask_psnr, mouth_motion
 from vsynth.evaluate.stream.videocodec import CodecSetting, encode_clip_detail, source_luma
 
-__all__ = ["stream_session", "codec_session", "cut_free", "split"]
+__all__ = ["codec_session", "cut_free", "split"]
 
 
 def split(x: np.ndarray, lengths: list[int]) -> list[np.ndarray]:
@@ -33,71 +27,9 @@ def split(x: np.ndarray, lengths: list[int]) -> list[np.ndarray]:
     return np.split(x, np.cumsum(lengths)[:-1])
 
 
-def stream_session(table, z: np.ndarray, key: bytes | None, bundle: int,
-                   hello_interval: float = 2.0) -> dict:
-    """Send a whole session through an authenticated Packetiser -> Depacketiser pair.
-
-    Parameters
-    ----------
-    table : CodecTable
-    z : ndarray, shape (n_frames, n_params)
-        The session's frames in codec coordinates.
-    key : bytes or None
-    bundle : int
-    hello_interval : float
-
-    Returns
-    -------
-    dict
-        ``forward_bytes`` (framed packets sender -> receiver), ``wire_bits`` (x 8),
-        ``serial_bits`` (x 10, 8N1), ``back_bytes`` (framed receiver -> sender),
-        ``payload_bytes``, ``packets``, ``frames``, ``start_frames_missing`` and
-        ``shown`` (n_frames, n_params) float32: the frames the receiver decoded.
-    """
-    t = [0.0]
-    clock = lambda: t[0]  # noqa: E731
-    s = Packetiser(table, auth=Authenticator(key, "sender") if key else None, bundle=bundle,
-                   hello_interval=hello_interval, clock=clock)
-    r = Depacketiser(table, auth=Authenticator(key, "receiver") if key else None, clock=clock)
-    fwd = back = 0
-    got: dict[int, np.ndarray] = {}
-    replies: list[bytes] = []
-
-    def deliver(packets):
-        nonlocal fwd
-        for p in packets:
-            f = frame(p)
-            fwd += len(f)
-            for ev in r.feed(f):
-                if isinstance(ev, FramesEvent):
-                    for i, g in enumerate(ev.frames):
-                        got[ev.first_index + i] = g
-
-    n = len(z)
-    for i in range(n + 2):
-        t[0] += 1.0 / table.fps
-        out = [q for p in replies for q in s.handle(p)]   # replies arrive a frame later
-        out += s.push(z[i]) if i < n else (s.flush() if i == n else
-                                             [s.status("sender_stopping", "capture stopped")])
-        out += s.poll()
-        deliver(out)
-        replies = r.replies()
-        back += sum(len(frame(p)) for p in replies)
-    first = min(got) if got else n
-    shown = np.empty((n, table.n_params), np.float32)
-    last = got.get(first, table.mean)
-    for k in range(n):
-        last = got.get(k, last)
-        shown[k] = last
-    return {"forward_bytes": fwd, "wire_bits": 8 * fwd, "serial_bits": 10 * fwd,
-            "back_bytes": back, "payload_bytes": s.stats["payload_bytes"],
-            "packets": s.stats["packets"], "frames": n, "start_frames_missing": first,
-            "hellos": s.stats["hellos"], "challenges": s.stats["challenges"],
-            "keyframe_requests": s.stats["keyframe_requests"], "shown": shown}
-
-
 def codec_session(clips_bgr: list[np.ndarray], boxes: list[tuple], setting: CodecSetting,
-                  quality: int, masks: list[np.ndarray] | None = None) -> dict:
+                  quality: int | None, masks: list[np.ndarray] | None = None,
+                  bit_rate: int | None = None) -> dict:
     """Encode the clips back to back as one group of pictures and measure each clip.
 
     Parameters
@@ -105,9 +37,12 @@ def codec_session(clips_bgr: list[np.ndarray], boxes: list[tuple], setting: Code
     clips_bgr : list of ndarray, each (n_i, H, W, 3) uint8
     boxes : list of (mouth_box, face_box)
     setting : CodecSetting
-    quality : int
+    quality : int or None
+        Value of ``setting.quality`` (constant quality), or None with ``bit_rate``.
     masks : list of ndarray, each (n_i, H, W) bool, optional
         The model's face region per clip: face PSNR is measured there (else the box).
+    bit_rate : int, optional
+        A rate target in bit/s instead of ``quality`` (x264's ABR, SVT-AV1's VBR).
 
     Returns
     -------
@@ -116,7 +51,7 @@ def codec_session(clips_bgr: list[np.ndarray], boxes: list[tuple], setting: Code
         over the clips), ``motion`` / ``source_motion`` (per transition within clips).
     """
     frames = np.concatenate(clips_bgr)
-    bits, y, key = encode_clip_detail(frames, setting, quality)
+    bits, y, key = encode_clip_detail(frames, setting, quality, bit_rate)
     src = source_luma(frames)
     lengths = [len(c) for c in clips_bgr]
     face, mouth, mo, smo = [], [], [], []
