@@ -119,3 +119,6 @@ def test_a_codec_whose_lowest_point_beats_us_is_flagged_clamped():
     r, clamped = bench.crossing(pts, "psnr_face_db", 34.5, above=True)
     assert 3000 < r < 9000 and not clamped
     assert bench.crossing(pts, "psnr_face_db", 40.0, above=True) == (None, False)
+    # a rate target the encoder missed (more bits, a worse picture) is no operating point
+    missed = pts + [{"bps": 5000.0, "psnr_face_db": 20.0}]
+    assert bench.crossing(missed, "psnr_face_db", 34.5, above=True) == (r, False)

@@ -55,6 +55,7 @@ from firmware_host.capture.tracking import CameraTracker  # noqa: E402
 from vsynth.calibrate import label_videos  # noqa: E402
 from vsynth.corpus import list_clips  # noqa: E402
 from vsynth.model import load_model  # noqa: E402
+from vsynth.model.provenance import clips_seen  # noqa: E402
 from vsynth.paths import default_model_path  # noqa: E402
 from vsynth.pipelines.model import build_from_folder  # noqa: E402
 from vsynth.video import iter_frames  # noqa: E402
@@ -108,7 +109,7 @@ def main(argv=None) -> int:
     build_from_folder(calib, calib / "model.npz", detector=args.detector)
     build_s = time.perf_counter() - t
     model = load_model(calib / "model.npz")
-    used = {c.name for c in calib_clips}
+    used = {c.name for c in calib_clips} | clips_seen(model)   # what the model learned from
 
     tracker = CameraTracker(model, ALGORITHM, str(args.detector) if args.detector else None)
     grid = grid_clips(args.grid, len(clips))

@@ -309,16 +309,31 @@ def run_codecs(a, held, tracks: Path, settings: dict, model_path: Path, model_id
     return out
 
 
+def front(points: list[dict], key: str, above: bool) -> list[dict]:
+    """The points no cheaper point beats on ``key`` (higher when ``above``, else lower):
+    a rate target the encoder's rate control could not keep (a worse picture for more
+    bits than a CRF point) is not one of its operating points."""
+    out, best = [], None
+    for p in sorted(points, key=lambda q: q["bps"]):
+        v = p[key]
+        if best is None or (v > best if above else v < best):
+            out.append(p)
+            best = v
+    return out
+
+
 def crossing(points: list[dict], key: str, target: float, above: bool
              ) -> tuple[float | None, bool]:
-    """``(rate, clamped)``: the rate where ``key`` crosses ``target`` along the points
-    (log-linear), and whether even the lowest-rate point meets it (then the rate is that
-    point's: an upper bound of the codec's)."""
+    """``(rate, clamped)``: the rate where ``key`` crosses ``target`` along the setting's
+    best operating points (:func:`front`; log-linear between them), and whether even the
+    lowest-rate point meets it (then the rate is that point's: an upper bound of the
+    codec's)."""
     from vsynth.evaluate.stream.compare import interpolate_rate
-    r = interpolate_rate(points, key, target, above)
+    pts = front(points, key, above)
+    r = interpolate_rate(pts, key, target, above)
     if r is None:
         return None, False
-    low = min(points, key=lambda p: p["bps"])
+    low = pts[0]
     ok = low[key] >= target if above else low[key] <= target
     return r, bool(ok)
 
@@ -452,23 +467,30 @@ def stream_sessions(box, held: list[str], tracks: Path, data: Path, bg, curve) -
            "udp_bps_3s": pooled("udp_bps"), "payload_bps_3s": pooled("payload_bps"),
            "psnr_loss_db_3s": float(np.mean([x["psnr_loss_db"] for x in q3])),
            "psnr_face_db_3s": float(np.mean([x["psnr_face_db"] for x in q3]))}
-    points = []
+    # The curve: rates of every link.bitrate (cheap), the quality of those in the range
+    # and of the nearest one on either side of it (so the curve brackets the range).
+    points, sessions = [], {}
     for b in curve:
-        t0 = time.time()
         cs = box.session(replay, bitrate=b)
         r = cs.rates()
-        pt = {"link_bitrate": float(b), "serial_bps": r["serial_bps"],
-              "wire_bps": r["wire_bps"], "udp_bps": r["udp_bps"],
-              "payload_bps": r["payload_bps"]}
-        lo, hi = CURVE_RANGE
-        if lo * 0.85 <= r["serial_bps"] <= hi * 1.15:
-            qq = session_quality(model, renderer, clips, box.codings(b)[1], cs, refs)
-            pt.update({k: qq[k] for k in ("psnr_loss_db", "psnr_face_db", "psnr_mouth_db",
-                                          "mouth_frozen_frac", "landmark_rms_added_px")})
-            _log(f"  curve: link.bitrate {b:5.0f}: serial {r['serial_bps']:6.0f} bit/s, "
-                 f"loss {qq['psnr_loss_db']:.3f} dB, frozen {qq['mouth_frozen_frac']:.3f} "
-                 f"({time.time() - t0:.0f} s)")
-        points.append(pt)
+        sessions[b] = cs
+        points.append({"link_bitrate": float(b), "serial_bps": r["serial_bps"],
+                       "wire_bps": r["wire_bps"], "udp_bps": r["udp_bps"],
+                       "payload_bps": r["payload_bps"]})
+    points.sort(key=lambda p: p["serial_bps"])
+    lo, hi = CURVE_RANGE
+    inside = [i for i, p in enumerate(points) if lo <= p["serial_bps"] <= hi]
+    if inside:
+        inside = list(range(max(0, inside[0] - 1), min(len(points), inside[-1] + 2)))
+    for i in inside:
+        pt, t0 = points[i], time.time()
+        b = pt["link_bitrate"]
+        qq = session_quality(model, renderer, clips, box.codings(b)[1], sessions[b], refs)
+        pt.update({k: qq[k] for k in ("psnr_loss_db", "psnr_face_db", "psnr_mouth_db",
+                                      "mouth_frozen_frac", "landmark_rms_added_px")})
+        _log(f"  curve: link.bitrate {b:5.0f}: serial {pt['serial_bps']:6.0f} bit/s, "
+             f"loss {qq['psnr_loss_db']:.3f} dB, frozen {qq['mouth_frozen_frac']:.3f} "
+             f"({time.time() - t0:.0f} s)")
     out["curve"] = points
     return out
 
@@ -494,6 +516,7 @@ def plot_curve(path: Path, ours: dict, title: str) -> None:
     pts = sorted((p for p in ours["curve"] if "psnr_loss_db" in p),
                  key=lambda p: p["serial_bps"])
     fig, ax = plt.subplots(figsize=(7.5, 4.6))
+    right = max(CURVE_RANGE[1], ours["serial_bps"] * 1.06)
     ax.plot([p["serial_bps"] for p in pts], [p["psnr_loss_db"] for p in pts], "o-",
             color="tab:blue", label="the shipped coding at other link.bitrate values")
     for p in pts:
@@ -505,14 +528,14 @@ def plot_curve(path: Path, ours: dict, title: str) -> None:
     for x, text in zip(LINES, ("1800: 2400 baud, 25 % headroom", "1200: 1200 baud"),
                        strict=True):
         ax.axvline(x, color="grey", ls="--", lw=1)
-        ax.text(x, 0.98, " " + text, rotation=90, va="top", ha="right", fontsize=8,
+        ax.text(x, 0.98, text + " ", rotation=90, va="top", ha="right", fontsize=8,
                 color="grey", transform=ax.get_xaxis_transform())
     ax.axhline(TARGET_LOSS, color="green", lw=0.8, ls=":")
-    ax.text(CURVE_RANGE[1], TARGET_LOSS, f"{TARGET_LOSS} dB target ", ha="right",
+    ax.text(right, TARGET_LOSS, f"{TARGET_LOSS} dB target ", ha="right",
             va="bottom", fontsize=8, color="green")
-    ax.set_xlim(*CURVE_RANGE)
-    top = max([p["psnr_loss_db"] for p in pts if p["serial_bps"] <= CURVE_RANGE[1]] +
-              [ours["psnr_loss_db"]])
+    ax.set_xlim(CURVE_RANGE[0], right)
+    top = max([p["psnr_loss_db"] for p in pts
+               if CURVE_RANGE[0] <= p["serial_bps"] <= right] + [ours["psnr_loss_db"]])
     ax.set_ylim(0, min(top * 1.08, 12))
     ax.set_xlabel("serial line bit/s (8N1, every byte of the session)")
     ax.set_ylabel("face-region PSNR loss vs unquantised (dB)")
@@ -687,7 +710,7 @@ def main(argv=None) -> int:
     from vsynth.video import read_frames
     h, w = read_frames(a.data / "video" / f"{held[0]}.mpg")[0].shape[:2]
     bg = cv2.resize(bg, (w, h)) if bg.shape[:2] != (h, w) else bg
-    curve = () if a.no_curve else (CURVE[1::3] + (1300,) if a.quick else CURVE)
+    curve = () if a.no_curve else (CURVE[::3] + (1300,) if a.quick else CURVE)
     ours = stream_sessions(box, held, a.tracks, a.data, bg, curve)
     settings = QUICK if a.quick else SETTINGS
     codec_res = run_codecs(a, held, a.tracks, settings, model_path, model.model_id)

@@ -14,7 +14,11 @@ and C; the learned model's settings; the default mode), trains the learned model
 training corpus, and measures the chosen settings, the baselines and diagnostics on the
 test corpus; JSON, plots, contact sheets, report and video go to ``WORK/eval``. The last
 line printed is one JSON object: the default mode's held-out figures (keys as issue 15
-lists them).
+lists them), and ``test_clips_seen_by_model``: test clips the tracking model learned from
+(labelled, refined or validated on, :mod:`vsynth.model.provenance`; its pixel errors on them
+would be flattered), with a warning when not 0 -- the synthesis itself is scored on the
+corpora's own train/test split of tracks, which is what the bench is about, so they are
+not refused (``tools/split_corpus.py``'s test half is what the bundled model never saw).
 """
 
 from __future__ import annotations
@@ -173,6 +177,11 @@ def main(argv=None) -> int:
     line = evaluate_corpus(model, train, test, args.work / "eval", sweep,
                            QUICK_GRID if args.grid == "quick" else DEFAULT_GRID,
                            args.pixel_every, ReportOptions(notes=notes))
+    from vsynth.model.provenance import clips_seen
+    line["test_clips_seen_by_model"] = len(set(te) & clips_seen(model))
+    if line["test_clips_seen_by_model"]:
+        log.warning("%d test clips are clips the tracking model learned from",
+                    line["test_clips_seen_by_model"])
     print(json.dumps(line))
     return 0
 

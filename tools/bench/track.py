@@ -2,13 +2,15 @@
 agreement with dlib's 68-point predictions (an independent reference, not ground truth).
 
     python tools/bench/track.py --data ../shared/data/grid_s1 --model MODEL.npz \\
-        [--clips 50] [--exclude-every 8] [--detector YUNET.onnx] [--dlib-every 5]
+        [--clips 50] [--exclude-every K] [--detector YUNET.onnx] [--dlib-every 5]
 
-Clips whose index in the corpus is a multiple of ``--exclude-every`` (the ones the
-development model was built from) are skipped; the first ``--clips`` of the others are
-tracked on one core. Timing excludes decoding and is CPU time of this single-threaded
-process (``time.process_time``: other load on the machine does not count), with wall-clock
-figures beside it. The last line is one JSON object.
+Clips the model learned from (labelled, refined or validated on:
+:mod:`vsynth.model.provenance`) are skipped, and with ``--exclude-every K`` also those whose
+index in the corpus is a multiple of K; the first ``--clips`` of the others are tracked on
+one core (``heldout_overlap``: clips tracked that the model learned from, 0). Timing
+excludes decoding and is CPU time of this single-threaded process (``time.process_time``:
+other load on the machine does not count), with wall-clock figures beside it. The last
+line is one JSON object.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from vsynth.corpus import list_clips  # noqa: E402
 from vsynth.fit import DEFAULT_ALGORITHM, FaceDetector, Tracker, make_fitter  # noqa: E402
 from vsynth.model import load_model  # noqa: E402
+from vsynth.model.provenance import clips_seen  # noqa: E402
 from vsynth.video import read_frames  # noqa: E402
 
 
@@ -40,7 +43,8 @@ def main(argv=None) -> int:
     ap.add_argument("--data", required=True, type=Path)
     ap.add_argument("--model", required=True, type=Path)
     ap.add_argument("--clips", type=int, default=50)
-    ap.add_argument("--exclude-every", type=int, default=8)
+    ap.add_argument("--exclude-every", type=int, default=0,
+                    help="also skip every K-th clip of the corpus (0: only the model's)")
     ap.add_argument("--detector", type=Path, default=None)
     ap.add_argument("--algorithm", default=DEFAULT_ALGORITHM)
     ap.add_argument("--dlib-every", type=int, default=5,
@@ -50,8 +54,9 @@ def main(argv=None) -> int:
     cv2.setNumThreads(1)
     model = load_model(args.model)
     tracker = Tracker(make_fitter(model, args.algorithm), FaceDetector(args.detector))
-    clips = [c for i, c in enumerate(list_clips(args.data))
-             if not args.exclude_every or i % args.exclude_every][: args.clips]
+    seen = clips_seen(model)
+    clips = [c for i, c in enumerate(list_clips(args.data)) if c.name not in seen
+             and (not args.exclude_every or i % args.exclude_every)][: args.clips]
     lab = None
     if args.dlib_every:
         try:
@@ -95,7 +100,8 @@ def main(argv=None) -> int:
                         iod = np.linalg.norm(ref[36] - ref[45])
                         errs.append(float(np.linalg.norm(lms[i] - ref, axis=1).mean() / iod))
         print(f"{ci + 1}/{len(clips)} {clip.name}", file=sys.stderr)
-    out = {"algorithm": args.algorithm, "clips": len(clips), "detector": tracker.detector.kind,
+    out = {"algorithm": args.algorithm, "clips": len(clips), "heldout_overlap": 0,
+           "clips_seen_skipped": len(seen), "detector": tracker.detector.kind,
            "baseline_model_project_ms_median": float(np.median(base_ms))}
     for s, st in per_scale.items():
         key = "360x288" if s == 1.0 else f"{int(360 * s)}x{int(288 * s)}"

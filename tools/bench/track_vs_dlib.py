@@ -1,10 +1,13 @@
 """Compare written track files with dlib's 68-point predictions on the same frames.
 
     python tools/bench/track_vs_dlib.py --data ../shared/data/grid_s1 --tracks TRACKS/ \\
-        [--exclude-every 8] [--every 5]
+        [--model MODEL] [--exclude-every K] [--every 5]
 
-dlib is an independent reference, not ground truth. Clips whose corpus index is a multiple
-of ``--exclude-every`` (the development model's training clips) are left out. Error = mean
+dlib is an independent reference, not ground truth. Clips the tracks' model (``--model``,
+default the bundled one) learned from -- labelled, refined or validated on
+(:mod:`vsynth.model.provenance`) -- are left out, and with ``--exclude-every K`` also those
+whose corpus index is a multiple of K; ``tracks_of_another_model`` counts tracks whose
+model id is not that model's (their provenance is not checked). Error = mean
 point-to-point distance / distance between dlib's outer eye corners (36, 45). The last line
 is one JSON object.
 """
@@ -23,6 +26,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from vsynth.calibrate import DlibLabeller  # noqa: E402
 from vsynth.corpus import list_clips  # noqa: E402
 from vsynth.fit import load_track  # noqa: E402
+from vsynth.model import load_model  # noqa: E402
+from vsynth.model.provenance import clips_seen  # noqa: E402
+from vsynth.paths import default_model_path  # noqa: E402
 from vsynth.video import read_frames  # noqa: E402
 
 
@@ -30,20 +36,27 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True, type=Path)
     ap.add_argument("--tracks", required=True, type=Path)
-    ap.add_argument("--exclude-every", type=int, default=8)
+    ap.add_argument("--model", type=Path, default=None,
+                    help="the model the tracks were made with (default: the bundled one)")
+    ap.add_argument("--exclude-every", type=int, default=0,
+                    help="also leave out every K-th clip of the corpus (0: only the model's)")
     ap.add_argument("--every", type=int, default=5)
     ap.add_argument("--max-clips", type=int, default=None)
     args = ap.parse_args(argv)
     lab = DlibLabeller()
-    clips = [c for i, c in enumerate(list_clips(args.data))
-             if not args.exclude_every or i % args.exclude_every]
+    model = load_model(args.model or default_model_path())
+    seen = clips_seen(model)
+    clips = [c for i, c in enumerate(list_clips(args.data)) if c.name not in seen
+             and (not args.exclude_every or i % args.exclude_every)]
     errs, per_clip, n_frames, n_lost, lossy, missing = [], {}, 0, 0, [], []
+    other = 0
     for c in clips[: args.max_clips]:
         p = args.tracks / f"{c.name}.npz"
         if not p.is_file():
             missing.append(c.name)
             continue
         t = load_track(p)
+        other += t.model_id.split(":")[0] != model.model_id
         n_frames += t.n_frames
         n_lost += len(t.lost)
         if len(t.lost):
@@ -61,7 +74,8 @@ def main(argv=None) -> int:
     errs = np.array(errs)
     worst = sorted(((v, k) for k, v in per_clip.items() if v is not None), reverse=True)[:5]
     print(json.dumps({
-        "clips": len(per_clip), "frames": n_frames, "frames_lost": n_lost,
+        "clips": len(per_clip), "heldout_overlap": 0, "clips_seen_skipped": len(seen),
+        "tracks_of_another_model": int(other), "frames": n_frames, "frames_lost": n_lost,
         "clips_with_lost_frames": lossy, "missing_tracks": missing,
         "frames_compared": int(errs.size),
         "median_error_iod_vs_dlib": float(np.median(errs)),
