@@ -48,7 +48,6 @@ from firmware_host.receive.pipeline import ReceivePipeline
 from firmware_host.receive.settings import ReceiveSettings
 from firmware_host.receive.sink import FrameSink
 from vsynth.codec import (
-    Deframer,
     FramesEvent,
     Kind,
     cobs_encode,
@@ -108,14 +107,22 @@ class _Port:
         pass
 
 
-def _opener(port: _Port):
-    """``link_opener`` for a daemon: the real link code, its serial device ``port``."""
+def _opener(port: _Port, sent: list[bytes]):
+    """``link_opener`` for a daemon: the real link code, its serial device ``port``;
+    every packet handed to the link is appended to ``sent``."""
 
     def open_(url: str):
         if not url.startswith("serial:"):
             raise ValueError(f"the wire harness runs serial links only, not {url!r}")
         with mock.patch.object(serial_link.serial, "Serial", lambda *a, **k: port):
-            return open_link(url)
+            link = open_link(url)
+        send = link.send
+
+        def kept(packet: bytes) -> None:
+            sent.append(bytes(packet))
+            send(packet)
+        link.send = kept
+        return link
     return open_
 
 
@@ -167,6 +174,8 @@ class WireSession:
     fps : float
     forward, back : list of bytes
         Every write to the line, sender -> receiver and back (framed, as written).
+    sent, replied : list of bytes
+        The packets the sender's (receiver's) link was handed, in order: one a write.
     decoded : dict
         Sender frame index -> the codec-coordinate frame the receiver decoded.
     index_of : ndarray of int
@@ -182,6 +191,8 @@ class WireSession:
     fps: float
     forward: list[bytes]
     back: list[bytes]
+    sent: list[bytes]
+    replied: list[bytes]
     decoded: dict
     index_of: np.ndarray
     cuts: list[int]
@@ -207,13 +218,12 @@ class WireSession:
 
     def packets(self, direction: str = "forward") -> list[tuple[bytes, bytes]]:
         """``(write, packet)`` pairs: each write to the line and the packet it framed."""
-        out = []
-        for w in (self.forward if direction == "forward" else self.back):
-            pk = Deframer().feed(w)
-            if len(pk) != 1:
-                raise RuntimeError(f"a write to the line framed {len(pk)} packets")
-            out.append((w, pk[0]))
-        return out
+        writes, packets = ((self.forward, self.sent) if direction == "forward"
+                           else (self.back, self.replied))
+        if len(writes) != len(packets):
+            raise RuntimeError(f"{len(packets)} packets went to the link and {len(writes)} "
+                               "writes to the line")
+        return list(zip(writes, packets, strict=True))
 
     def keyframes(self) -> list[int]:
         """Source frames where a FRAMES packet starting with a keyframe starts."""
@@ -369,16 +379,20 @@ class ShippedBox:
     def _pair(self, bitrate):
         """A fresh capture pipeline and receive pipeline (new sessions) on a new line."""
         fwd, back = _Line(), _Line()
+        sent: list[bytes] = []
+        replied: list[bytes] = []
         c_coding, r_coding = self.codings(bitrate)
         cs = replace(self.capture_settings, link=replace(self.capture_settings.link))
         rs = replace(self.receive_settings, link=replace(self.receive_settings.link))
         if bitrate is not None:
             cs.link.bitrate = rs.link.bitrate = float(bitrate)
         cap = CapturePipeline(cs, replace(self._cparts["parts"], coding=c_coding,
-                                          link=keep_link(cs.link, _opener(_Port(fwd, back)))))
+                                          link=keep_link(cs.link, _opener(_Port(fwd, back),
+                                                                          sent))))
         rx = ReceivePipeline(rs, replace(self._rparts["parts"], coding=r_coding,
-                                         link=keep_link(rs.link, _opener(_Port(back, fwd)))))
-        return cap, rx, fwd, back
+                                         link=keep_link(rs.link, _opener(_Port(back, fwd),
+                                                                         replied))))
+        return cap, rx, fwd, back, sent, replied
 
     def session(self, clips: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
                 bitrate: float | None = None, tail: int = 2) -> WireSession:
@@ -387,7 +401,7 @@ class ShippedBox:
         ``bitrate`` (default the configured ``link.bitrate``) sets both ends' coding as
         the daemons would build it; ``tail`` ticks run after the last frame.
         """
-        cap, rx, fwd, back = self._pair(bitrate)
+        cap, rx, fwd, back, sent, replied = self._pair(bitrate)
         params = np.concatenate([np.asarray(c[0], np.float32) for c in clips])
         conv = np.concatenate([np.asarray(c[1], bool) for c in clips])
         lms = np.concatenate([np.asarray(c[2]) for c in clips])
@@ -446,7 +460,8 @@ class ShippedBox:
         if cap.stats["tracker_errors"]:
             raise RuntimeError(f"{cap.stats['tracker_errors']} frames failed in the capture "
                                "pipeline's frame step (see the log)")
-        return WireSession(len(params), fps, list(fwd.writes), list(back.writes), decoded,
+        return WireSession(len(params), fps, list(fwd.writes), list(back.writes), sent,
+                           replied, decoded,
                            index_of, cuts, cap.packetiser.auth is not None,
                            dict(cap.packetiser.stats, **{k: cap.stats[k] for k in
                                                          ("coded", "tracking_lost",
