@@ -3,7 +3,7 @@
     python tools/bench/codec.py --data ../shared/data/grid_s1 [--out /tmp/vsynth-rate]
         [--clips 10] [--offset 7] [--clip NAME ...] [--plot docs/rate_loss.png]
         [--capture-config systemd/capture.toml] [--receive-config systemd/receive.toml]
-        [--jobs 1] [--quick] [--refit]
+        [--codecs x264-veryslow,...] [--jobs 1] [--quick] [--refit]
 
 **What is measured is the box.**  Both daemons' pipelines are built by their own
 ``build_pipeline`` from the shipped ``systemd/capture.toml`` and ``receive.toml``
@@ -647,6 +647,9 @@ def parse_args(argv=None):
     ap.add_argument("--plot", type=Path, default=None,
                     help="write the rate/loss curve as a PNG here (e.g. docs/rate_loss.png)")
     ap.add_argument("--no-curve", action="store_true", help="skip the rate/loss curve")
+    ap.add_argument("--codecs", default=None, metavar="NAME,...",
+                    help=f"codec settings to compare (default all: {','.join(SETTINGS)}; "
+                         "--quick: x264-veryfast)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--quick", action="store_true",
                     help="smoke test: 3 clips, one codec setting, a short curve")
@@ -661,6 +664,11 @@ def parse_args(argv=None):
     g.add_argument("--target-loss", type=float, default=TARGET_LOSS)
     g.add_argument("--quality-clips", type=int, default=8)
     a = ap.parse_args(argv)
+    names = a.codecs.split(",") if a.codecs else list(QUICK if a.quick else SETTINGS)
+    bad = [n for n in names if n not in SETTINGS]
+    if bad:
+        ap.error(f"unknown codec settings {bad} (known: {', '.join(SETTINGS)})")
+    a.codec_settings = {n: SETTINGS[n] for n in names}
     if a.quick:
         a.clips, a.train, a.calibrate_tracks, a.quality_clips = 3, 8, 4, 2
     return a
@@ -712,8 +720,7 @@ def main(argv=None) -> int:
     bg = cv2.resize(bg, (w, h)) if bg.shape[:2] != (h, w) else bg
     curve = () if a.no_curve else (CURVE[::3] + (1300,) if a.quick else CURVE)
     ours = stream_sessions(box, held, a.tracks, a.data, bg, curve)
-    settings = QUICK if a.quick else SETTINGS
-    codec_res = run_codecs(a, held, a.tracks, settings, model_path, model.model_id)
+    codec_res = run_codecs(a, held, a.tracks, a.codec_settings, model_path, model.model_id)
     codecs = summarise_codecs(codec_res, ours["psnr_face_db"], ours["psnr_face_db_3s"])
     t0 = time.time()
     att = attacks(box)
@@ -772,7 +779,7 @@ def main(argv=None) -> int:
                      "coding_build": box.capture.coding.build,
                      "auth": "HMAC-SHA256, 4-byte FRAMES tags, 16-byte control tags"
                      if box.capture.packetiser.auth else "none",
-                     "clips": held, "quick": a.quick,
+                     "clips": held, "quick": a.quick, "codecs": list(a.codec_settings),
                      "configs": [str(p) for p in box.configs]},
     }
     if a.refit:

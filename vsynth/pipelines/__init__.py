@@ -13,5 +13,5 @@ function here, and a speaker build's workers call the same functions.
 ``render``    parameters, a trajectory or a mode sweep -> PNG or video
 ``speech``    timed phones, pronunciations, aligned-corpus inventory and durations
 ``evaluate``  the objective evaluation on folders of tracks and alignments
-``stream``    the stream's measurement run behind ``tools/bench/codec.py``
+``stream``    the refitted coding's run behind ``tools/bench/codec.py --refit``
 """

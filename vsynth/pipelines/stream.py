@@ -1,4 +1,5 @@
-"""The measurement run behind ``tools/bench/codec.py``: the stream on held-out clips.
+"""The refit behind ``tools/bench/codec.py --refit``: a stream coding fitted on training
+clips and measured on held-out ones (the bench's main figures are the shipped box's).
 
 :func:`run_stream` fits the stream coding on training clips' tracks
 (:func:`vsynth.pipelines.coding.fit_coding`), sets its operating point on training clips,

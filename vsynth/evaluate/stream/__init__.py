@@ -6,11 +6,14 @@ Modules, in the order a measurement uses them:
 ``ratequality``  payload / wire rate, PSNR loss, added landmark error, packet loss
 ``videocodec``   libx264 / libx265 / libsvtav1 through PyAV, one keyframe per clip
 ``compare``      pooling, codec floors, rate for <= 5 % frozen, rate for equal mouth PSNR
-``report``       the bench's report (``tools/bench/codec.py``): JSON, PNG plots, tables
+``sessions``     the video codecs on long sessions (clips back to back), cut-free estimate
+``report``       the refit's report (``tools/bench/codec.py --refit``): JSON, plots, tables
 
 The stream coding these measure is :class:`vsynth.codec.StreamCoding`, fitted by
 :mod:`vsynth.pipelines.coding` from the image metric of :mod:`vsynth.render.sensitivity`
-(which also gives the BT.601 luma); the bench's run is :mod:`vsynth.pipelines.stream`.
+(which also gives the BT.601 luma); the refit's run is :mod:`vsynth.pipelines.stream`.
+The shipped box's own wire is measured by ``tools/harness/wire.py`` (the daemons'
+pipelines, which this library does not import).
 
 Definitions (all on BT.601 luma, full range, grey levels):
 

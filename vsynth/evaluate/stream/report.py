@@ -1,4 +1,4 @@
-"""The report of ``tools/bench/codec.py``: pooled codecs, comparison numbers, plots, JSON.
+"""The report of ``tools/bench/codec.py --refit``: pooled codecs, comparison numbers, plots, JSON.
 
 :func:`write_report` takes the stream's measurements
 (:func:`vsynth.pipelines.stream.run_stream`) and the video-codec encodings, pools the
