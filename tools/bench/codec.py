@@ -518,7 +518,7 @@ def plot_curve(path: Path, ours: dict, title: str) -> None:
     fig, ax = plt.subplots(figsize=(7.5, 4.6))
     right = max(CURVE_RANGE[1], ours["serial_bps"] * 1.06)
     ax.plot([p["serial_bps"] for p in pts], [p["psnr_loss_db"] for p in pts], "o-",
-            color="tab:blue", label="the shipped coding at other link.bitrate values")
+            color="tab:blue", label="the shipped coding, other link.bitrate (labelled)")
     for p in pts:
         ax.annotate(f"{p['link_bitrate']:.0f}", (p["serial_bps"], p["psnr_loss_db"]),
                     textcoords="offset points", xytext=(4, 4), fontsize=7, color="tab:blue")
@@ -528,8 +528,9 @@ def plot_curve(path: Path, ours: dict, title: str) -> None:
     for x, text in zip(LINES, ("1800: 2400 baud, 25 % headroom", "1200: 1200 baud"),
                        strict=True):
         ax.axvline(x, color="grey", ls="--", lw=1)
-        ax.text(x, 0.98, text + " ", rotation=90, va="top", ha="right", fontsize=8,
-                color="grey", transform=ax.get_xaxis_transform())
+        ax.annotate(text, (x, 0.98), xycoords=("data", "axes fraction"), rotation=90,
+                    textcoords="offset points", xytext=(3, 0), va="top", ha="left",
+                    fontsize=8, color="grey")
     ax.axhline(TARGET_LOSS, color="green", lw=0.8, ls=":")
     ax.text(right, TARGET_LOSS, f"{TARGET_LOSS} dB target ", ha="right",
             va="bottom", fontsize=8, color="green")
@@ -541,7 +542,7 @@ def plot_curve(path: Path, ours: dict, title: str) -> None:
     ax.set_ylabel("face-region PSNR loss vs unquantised (dB)")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
+    ax.legend(fontsize=8, loc="center right")
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
