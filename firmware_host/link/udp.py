@@ -1,7 +1,8 @@
 """UDP links: one packet per datagram, no framing.
 
 * ``udp://HOST:PORT`` -- send to HOST:PORT (the capture box); replies come back to the
-  same socket.
+  same socket, and only datagrams from HOST:PORT are taken (others are counted in
+  ``stats["foreign"]``): a sender hears only its configured peer.
 * ``udp://@:PORT`` (all interfaces) or ``udp://BIND_ADDR:PORT?listen=1`` (one address) --
   bind and receive (the receiver); ``send`` replies to the address set by
   :meth:`UdpLink.set_peer`, which the receiver calls only for a packet that verified under
@@ -73,7 +74,7 @@ class UdpLink(Link):
                     self.sock.bind((addr.strip("[]"), int(port or 0)))
         except OSError as e:
             raise LinkError(f"cannot open UDP link {url.url!r}: {e}") from e
-        self.stats.update(oversize=0, send_errors=0)
+        self.stats.update(oversize=0, send_errors=0, foreign=0)
 
     @property
     def address(self) -> tuple:
@@ -118,6 +119,9 @@ class UdpLink(Link):
                 break  # ICMP errors surface here on Linux; the next datagram is fine
             if len(data) > self.max_packet or not data:
                 self.stats["oversize"] += 1
+                continue
+            if not self.listen and addr[:2] != self.peer[:2]:
+                self.stats["foreign"] += 1     # a sender hears its configured peer only
                 continue
             out.append((data, addr))
             self.stats["received"] += 1

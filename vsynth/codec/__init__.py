@@ -17,6 +17,7 @@ order:
 ``packetiser`` :class:`Packetiser` -- the sending side: frames -> packets, HELLO, replies
 ``depacketiser`` :class:`Depacketiser` -- the receiving side: packets -> frames and
                events, challenges, keyframe requests, loss
+``ratelimit``  :class:`RateLimiter` -- what a peer triggers, limited per source and in all
 ``still``      a fresh still of the wearer sent a little at a time: :class:`StillSender`
                (in :class:`Packetiser`), :class:`StillAssembler` (in :class:`Depacketiser`)
 ``playout``    :class:`PlayoutBuffer`: the jitter buffer, sized from the sender's bundle,
@@ -84,6 +85,7 @@ from vsynth.codec.packet import (
 )
 from vsynth.codec.packetiser import Packetiser
 from vsynth.codec.playout import PlayoutBuffer, PlayoutState
+from vsynth.codec.ratelimit import RateLimiter
 from vsynth.codec.session import context
 from vsynth.codec.still import StillBlob, pack_blob, unpack_blob
 from vsynth.codec.table import CODEC_VERSION, CodecTable, TableSettings
@@ -100,5 +102,5 @@ __all__ = [
     "Deframer", "frame", "cobs_encode", "cobs_decode", "crc16",
     "Packetiser", "Depacketiser", "context", "Event", "FramesEvent", "StatusEvent", "LossEvent",
     "SessionEvent", "StillEvent", "StillBlob", "pack_blob", "unpack_blob",
-    "PlayoutBuffer", "PlayoutState",
+    "PlayoutBuffer", "PlayoutState", "RateLimiter",
 ]

@@ -14,9 +14,11 @@ session protocol both ends follow is :mod:`vsynth.codec.session`; the sending si
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -26,6 +28,7 @@ from vsynth.codec.auth import Authenticator, AuthError, ReplayWindow
 from vsynth.codec.coder import FrameDecoder
 from vsynth.codec.framing import Deframer
 from vsynth.codec.packet import (
+    MAX_WIRE_BUNDLE,
     NO_NONCE,
     Challenge,
     Frames,
@@ -40,6 +43,7 @@ from vsynth.codec.packet import (
     peek,
     unpack_packet,
 )
+from vsynth.codec.ratelimit import RateLimiter
 from vsynth.codec.session import context, to_ms
 from vsynth.codec.still import StillAssembler
 from vsynth.codec.table import CODEC_VERSION, CodecTable
@@ -105,11 +109,28 @@ class StillEvent(Event):
 #: tag is taken for a corrupted or forged one, not the sign of a new sender session.
 SESSION_ALIVE = 1.0
 
+#: Frames a FRAMES packet may start beyond the next frame expected (or the one a HELLO
+#: announced): more than the deepest playout buffer (25 frames of margin and a bundle)
+#: plus two bundles. A packet further ahead (a long outage, or a lucky forgery) is not
+#: taken; the sender is asked for a HELLO, which says where its stream is.
+MAX_AHEAD = 32 + 2 * MAX_WIRE_BUNDLE
+
+#: What a peer can make the receiver report (events, debug lines) without a verified
+#: packet: one line a kind per source every REPORT_EVERY s, at most REPORTS_PER_MIN lines
+#: a kind a minute over all sources (after a first burst of as many).
+REPORT_EVERY, REPORTS_PER_MIN = 30.0, 4
+#: CHALLENGEs: one per source every ``challenge_interval``, at most this many a second in
+#: all (a flood from many sources cannot make the receiver a traffic reflector); as many
+#: again in answer to verified HELLOs.
+CHALLENGES_PER_S = 20
+#: Sources remembered by the per-source limits.
+SOURCES = 16
+
 _STAT_KEYS = ("packets", "frames", "auth_failures", "replays", "malformed", "version_errors",
               "refused", "stale", "lost_frames", "undecodable", "internal_errors",
               "no_session", "challenges_sent", "challenges_suppressed", "sessions",
               "unanswered_hellos", "known_sessions_refused", "still_packets",
-              "still_bytes", "stills")
+              "still_bytes", "stills", "ahead", "conflicts", "reports_suppressed")
 
 
 
@@ -130,11 +151,14 @@ class Depacketiser:
     replay_window : int
         Control packets remembered by the replay window.
     challenge_interval : float
-        Minimum seconds between CHALLENGEs (they go to unverified sources).
+        Minimum seconds between CHALLENGEs to one source (they go to unverified sources;
+        at most :data:`CHALLENGES_PER_S` a second in all).
     sessions : object, optional
         For one-way links: ``seen(session) -> bool`` and ``add(session)``, a persistent
         record of accepted session ids; then a HELLO that answers no challenge starts a
         session whose id is not on record.
+    max_ahead : int
+        Frames a FRAMES packet may start beyond the next one expected (:data:`MAX_AHEAD`).
 
     Attributes
     ----------
@@ -148,7 +172,7 @@ class Depacketiser:
     def __init__(self, table: CodecTable, auth: Authenticator | None = None,
                  request_interval: float = 0.1, clock: Callable[[], float] = time.monotonic,
                  replay_window: int = 64, challenge_interval: float = 0.25,
-                 sessions=None) -> None:
+                 sessions=None, max_ahead: int = MAX_AHEAD) -> None:
         self.table = table
         self.auth = auth
         self.request_interval = request_interval
@@ -166,14 +190,22 @@ class Depacketiser:
         self._nonce = os.urandom(8)         # the challenge a new session's HELLO must echo
         self.refusal: str | None = "waiting_for_hello"
         self._refusal_text = "no HELLO from the sender yet"
-        self._expected: int | None = None   # the next frame (older ones are replays)
+        self._expected: int | None = None   # one past the newest frame taken (losses)
         self._hint = 0                      # where the next FRAMES index is looked for
+        self.max_ahead = max_ahead
+        self._floor = 0                     # frames before it are decoded: never again
+        self._undo = 0                      # the floor before the last packet decoded
+        self._recent: deque[bytes] = deque(maxlen=64)   # digests of FRAMES taken
+        self._ahead = False                 # frames too far ahead: ask for a HELLO
         self._want_key = True
         self._last_request: float | None = None
-        self._last_challenge: float | None = None
+        # a challenge to a verified HELLO and one asking for a HELLO are limited apart:
+        # unverified packets cannot use up what a genuine HELLO needs
+        self._challenge_limits = [RateLimiter(1.0 / challenge_interval, 1, SOURCES,
+                                              CHALLENGES_PER_S, CHALLENGES_PER_S, clock)
+                                  for _ in range(2)]
+        self._limits: dict[str, RateLimiter] = {}
         self._seq = 0
-        self._auth_ok = True
-        self._auth_reported: float | None = None
         self._outbox: list[tuple[bytes, object]] = []
         self._challenge_replies: list[bytes] = []
         self.reply_to = None
@@ -209,8 +241,34 @@ class Depacketiser:
             return self._packet(bytes(data), source)
         except Exception:
             self.stats["internal_errors"] += 1
-            log.exception("receiver: internal error on a packet (dropped)")
+            if self._allowed("internal_error", source) is not None:
+                log.exception("receiver: internal error on a packet (dropped)")
             return []
+
+    def _allowed(self, kind: str, source) -> int | None:
+        """Whether a report of ``kind`` caused by ``source`` may be made now (see
+        :data:`REPORT_EVERY`): None if not, else how many were suppressed before it."""
+        lim = self._limits.get(kind)
+        if lim is None:
+            lim = self._limits[kind] = RateLimiter(
+                1.0 / REPORT_EVERY, 1, SOURCES, REPORTS_PER_MIN / 60.0, REPORTS_PER_MIN,
+                self.clock)
+        n = lim.take(source)
+        if n is None:
+            self.stats["reports_suppressed"] += 1
+        return n
+
+    def _report(self, code: str, text: str, source) -> list[Event]:
+        """A rate-limited local :class:`StatusEvent` about what ``source`` sent."""
+        n = self._allowed(code, source)
+        if n is None:
+            return []
+        more = f" ({n} similar reports suppressed before this one)" if n else ""
+        return [StatusEvent(code, f"{text} from {_where(source)}{more}", remote=False)]
+
+    def _debug(self, kind: str, source, msg: str, *args) -> None:
+        if log.isEnabledFor(logging.DEBUG) and self._allowed(kind, source) is not None:
+            log.debug(msg, *args)
 
     def _auth_failed(self, e: Exception, source) -> list[Event]:
         self.stats["auth_failures"] += 1
@@ -220,14 +278,7 @@ class Depacketiser:
         # also announces itself with a HELLO, which is challenged in any case).
         if self.last_packet_at is None or not 0 <= now - self.last_packet_at < SESSION_ALIVE:
             self._challenge(source)
-        # Report the change, not every failure, and at most every 10 s (a flood of
-        # forgeries between good packets must not flood the log).
-        if self._auth_ok and (self._auth_reported is None
-                              or not 0 <= now - self._auth_reported < 10.0):
-            self._auth_ok = False
-            self._auth_reported = now
-            return [StatusEvent("auth_failed", str(e), remote=False)]
-        return []
+        return self._report("auth_failed", str(e), source)
 
     def _verify(self, data: bytes, ctx: bytes) -> bytes:
         return self.auth.verify(data, ctx) if self.auth else data
@@ -236,14 +287,13 @@ class Depacketiser:
         try:
             kind, counter, hello_session, _ = peek(data)
         except PacketVersionError as e:
-            # Reported once; not a refusal, so one corrupt datagram cannot stop a good peer.
+            # Reported (rate-limited); not a refusal, so one corrupt datagram cannot stop a
+            # good peer.
             self.stats["version_errors"] += 1
-            if self.stats["version_errors"] == 1 or self.stats["packets"] == 0:
-                return [StatusEvent("version_mismatch", str(e), remote=False)]
-            return []
+            return self._report("version_mismatch", str(e), source)
         except CodecError as e:
             self.stats["malformed"] += 1
-            log.debug("receiver: malformed packet: %s", e)
+            self._debug("malformed", source, "receiver: malformed packet: %s", e)
             return []
         if kind in (Kind.KEYFRAME_REQUEST, Kind.CHALLENGE, Kind.STILL_ACK):
             self.stats["malformed"] += 1    # packets for senders
@@ -261,18 +311,18 @@ class Depacketiser:
             body = self._verify(data, context(session, full))
         except AuthError as e:
             return self._auth_failed(e, source)
-        self._auth_ok = True
         try:
             pkt = unpack_packet(body, self._hint if kind == Kind.FRAMES else None)
         except CodecError as e:
             self.stats["malformed"] += 1
-            log.debug("receiver: malformed packet: %s", e)
+            self._debug("malformed", source, "receiver: malformed packet: %s", e)
             return []
         if kind == Kind.HELLO:
             return self._hello(pkt, source)
         if kind == Kind.FRAMES:
-            if self._expected is not None and pkt.seq < self._expected:
-                self.stats["replays" if self.auth else "stale"] += 1
+            why = self._admit(pkt.payload, body)
+            if why is not None:
+                self.stats[why] += 1
                 return []
         elif not self._replay.accept(pkt.seq):
             self.stats["replays"] += 1
@@ -283,6 +333,32 @@ class Depacketiser:
         if kind == Kind.STILL:
             return self._still(pkt, len(data))
         return [StatusEvent(pkt.payload.code, pkt.payload.text, remote=True)]
+
+    def _admit(self, f: Frames, body: bytes) -> str | None:
+        """Why a verified FRAMES packet is not taken (a stats key), or None.
+
+        A lucky forgery (a 4-byte tag) must cost at most its own bundle of wrong face once
+        the genuine stream goes on: it cannot start more than :attr:`max_ahead` frames
+        ahead; frames are taken once (a digest of the last packets); and a packet for
+        frames that were decoded from a *different* packet since the last but one packet
+        (one of the two was forged) makes the decoder wait for a keyframe rather than go
+        on from either.
+        """
+        if f.first_index > max(self._expected or 0, self._hint) + self.max_ahead:
+            self._ahead = True
+            return "ahead"
+        digest = hashlib.blake2b(body, digest_size=8).digest()
+        if digest in self._recent or \
+                f.first_index + 2 * self.max_ahead < (self._expected or 0):
+            return "replays" if self.auth else "stale"
+        if f.first_index < self._floor:
+            if f.first_index < self._undo:
+                return "replays" if self.auth else "stale"
+            self.stats["conflicts"] += 1
+            self.decoder.invalidate()
+            self._floor = self._undo = f.first_index
+        self._recent.append(digest)
+        return None
 
     def _still(self, pkt: Packet, size: int) -> list[Event]:
         self.stats["still_packets"] += 1
@@ -311,16 +387,15 @@ class Depacketiser:
                 not 0 <= now - self._reply_seen < self.reply_hold:
             self.reply_to, self._reply_seen = source, now
 
-    def _challenge(self, source) -> None:
-        """Queue a CHALLENGE to ``source`` (rate-limited; the reply address is unchanged)."""
-        now = self.clock()
-        if self._last_challenge is not None and \
-                0 <= now - self._last_challenge < self.challenge_interval:
+    def _challenge(self, source, session: int = 0, hello_seq: int = 0) -> None:
+        """Queue a CHALLENGE to ``source`` answering the HELLO ``hello_seq`` of sender
+        session ``session`` (0: ask a sender whose session is unknown for a HELLO).
+        Rate-limited per source; the reply address is unchanged."""
+        if not self._challenge_limits[session != 0].allow(source):
             self.stats["challenges_suppressed"] += 1
             return
-        self._last_challenge = now
-        data = pack_packet(Packet(Kind.CHALLENGE, 0, Challenge(self._nonce)))
-        data = self.auth.sign(data, context(0, 0)) if self.auth else data
+        data = pack_packet(Packet(Kind.CHALLENGE, hello_seq, Challenge(self._nonce, session)))
+        data = self.auth.sign(data, context(session, hello_seq)) if self.auth else data
         self.stats["challenges_sent"] += 1
         if source is None:
             self._challenge_replies.append(data)    # a point-to-point line: the only peer
@@ -362,7 +437,7 @@ class Depacketiser:
         if h.session != self.session:
             if not self._fresh(h):
                 self.stats["unanswered_hellos"] += 1
-                self._challenge(source)
+                self._challenge(source, h.session, pkt.seq)
                 return []
             if self.sessions is not None and self.auth is not None:
                 self.sessions.add(h.session)
@@ -375,7 +450,9 @@ class Depacketiser:
             self._replay.start_at(pkt.seq)     # the session's older packets: never
             self._seq = 0
             self.decoder.invalidate()
-            self._expected = self._hint = h.next_index
+            self._expected = self._hint = self._floor = self._undo = h.next_index
+            self._recent.clear()
+            self._ahead = False
             self._want_key = True
             self._last_request = None
             self.stills.reset()
@@ -390,9 +467,10 @@ class Depacketiser:
                 self._session_nonce, self._seq = h.nonce, 0
                 self._nonce = os.urandom(8)
             elif h.nonce != self._session_nonce:
-                self._challenge(source)       # it answered an old (replayed) challenge
+                self._challenge(source, h.session, pkt.seq)   # it answered an old challenge
             # after an outage: where the sender's frames resume (the loss still counts)
             self._hint = max(self._hint, h.next_index)
+            self._ahead = False
             self._accepted(source)
         if h.codec_version != CODEC_VERSION:
             return events + self._refuse("codec_mismatch", f"sender codec version "
@@ -427,7 +505,9 @@ class Depacketiser:
         if self._expected is not None and f.first_index > self._expected:
             self.stats["lost_frames"] += f.first_index - self._expected
             events.append(LossEvent(self._expected, f.first_index))
-        self._expected = self._hint = f.first_index + f.n_frames
+        end = f.first_index + f.n_frames
+        self._expected = end if self._expected is None else max(self._expected, end)
+        self._hint = max(self._hint, end)
         if not self.decoder.can_decode(f.keymask, f.first_index, f.back):
             self.stats["undecodable"] += f.n_frames
             self._want_key = True
@@ -437,10 +517,11 @@ class Depacketiser:
         except CodecError as e:
             self.stats["malformed"] += 1
             self.stats["undecodable"] += f.n_frames
-            log.debug("receiver: bad frame data: %s", e)
+            log.debug("receiver: bad frame data: %s", e)    # verified: the sender's own
             self._want_key = True
             return events
         self._want_key = False
+        self._undo, self._floor = self._floor, end
         self.stats["frames"] += f.n_frames
         ts = pkt.timestamp_ms
         if ts is not None:     # 16 bits on the wire: the full value nearest our clock
@@ -455,6 +536,11 @@ class Depacketiser:
         """True while the receiver cannot decode (start, loss, corrupt data)."""
         return self._want_key or self.refusal == "waiting_for_hello"
 
+    @property
+    def wants_hello(self) -> bool:
+        """True while the sender's frames are too far ahead to take (:data:`MAX_AHEAD`)."""
+        return self._ahead
+
     def replies(self) -> list[bytes]:
         """Packets to send back to :attr:`reply_to` now: a rate-limited KEYFRAME_REQUEST
         (with a session), STILL_ACKs, and on a point-to-point line the pending
@@ -463,7 +549,7 @@ class Depacketiser:
         if self.session is not None:
             out += [self._reply(Kind.STILL_ACK, StillAck(i)) for i in self._acks]
         self._acks = []
-        if not self.wants_keyframe or self.session is None:
+        if not (self.wants_keyframe or self._ahead) or self.session is None:
             return out
         now = self.clock()
         if self._last_request is not None and \
@@ -471,7 +557,8 @@ class Depacketiser:
             return out
         self._last_request = now
         last = self.decoder.last_index if self.decoder.synchronised else None
-        why = self.refusal or ("loss" if last is not None else "start")
+        why = self.refusal or ("waiting_for_hello" if self._ahead else
+                               "loss" if last is not None else "start")
         last = -1 if last is None else last
         return out + [self._reply(Kind.KEYFRAME_REQUEST, KeyframeRequest(last, why))]
 
@@ -483,3 +570,12 @@ class Depacketiser:
         if self.auth:
             data = self.auth.sign(data, context(self.session, seq, self._session_nonce))
         return data
+
+
+def _where(source) -> str:
+    """A packet's source as a report names it."""
+    if source is None:
+        return "the line"
+    if isinstance(source, tuple) and len(source) >= 2:
+        return f"{source[0]}:{source[1]}"
+    return str(source)

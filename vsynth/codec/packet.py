@@ -32,8 +32,12 @@ Payloads:
 * KEYFRAME_REQUEST ``{"last": int, "why": str}`` -- last frame decoded (-1: none).
 * STATUS ``{"code": str, "text": str}`` -- one of :data:`STATUS_CODES` and a message; the
   text is sanitised on reading (:func:`sanitise`: control characters escaped).
-* CHALLENGE ``{"nonce": bin(8)}`` -- a receiver's random challenge; the sender's next
-  HELLO echoes it, which proves that HELLO is fresh (:mod:`vsynth.codec.session`).
+* CHALLENGE ``{"nonce": bin(8), "session": u64}`` -- a receiver's random challenge; the
+  sender's next HELLO echoes it, which proves that HELLO is fresh.  Its sequence number is
+  the control sequence number of the sender's HELLO it answers and ``session`` that
+  HELLO's session (both in the tag's context), so a sender takes only a challenge to its
+  latest HELLO; ``session`` 0 (sequence number 0) asks a sender whose session the
+  receiver does not know for a HELLO, and nothing else (:mod:`vsynth.codec.session`).
 * STILL ``[id, total, offset, data: bin]`` -- bytes ``offset .. offset + len(data)`` of a
   fresh still of the wearer, ``total`` bytes in all, sent a little at a time beside the
   frames (:mod:`vsynth.codec.still`).
@@ -60,7 +64,8 @@ __all__ = ["PACKET_VERSION", "MAX_PACKET", "MAX_WIRE_BUNDLE", "STATUS_CODES", "S
            "PacketVersionError", "pack_packet", "unpack_packet", "peek",
            "nearest_index", "sanitise", "is_frames"]
 
-#: 3: HELLO carries the bundle size; STILL and STILL_ACK packets.
+#: 3: HELLO carries the bundle size; STILL and STILL_ACK packets; a CHALLENGE names the
+#: session and HELLO it answers.
 PACKET_VERSION = 3
 MAX_PACKET = 1024          # bytes of one packet (header + payload + tag)
 MAX_WIRE_BUNDLE = 8        # frames a FRAMES packet carries at most (3 bits)
@@ -127,6 +132,7 @@ class Status:
 @dataclass(frozen=True)
 class Challenge:
     nonce: bytes
+    session: int = 0          # the sender session whose HELLO it answers (0: none known)
 
 
 @dataclass(frozen=True)
@@ -166,7 +172,7 @@ SCHEMA = {
                  ("bundle", int, (1, MAX_WIRE_BUNDLE))],
     Kind.KEYFRAME_REQUEST: [("last", int, (-1, _U64)), ("why", str, _MAX_STR)],
     Kind.STATUS: [("code", str, _MAX_STR), ("text", str, _MAX_STR)],
-    Kind.CHALLENGE: [("nonce", bytes, (8, 8))],
+    Kind.CHALLENGE: [("nonce", bytes, (8, 8)), ("session", int, (0, _U64))],
     Kind.STILL: [("id", int, (0, _U32)), ("total", int, (1, MAX_STILL_BYTES)),
                  ("offset", int, (0, MAX_STILL_BYTES - 1)), ("data", bytes, (1, STILL_CHUNK))],
     Kind.STILL_ACK: [("id", int, (0, _U32))],
@@ -291,7 +297,7 @@ def _control_to_wire(kind: Kind, p: Any) -> Any:
         return {"last": p.last_index, "why": p.reason}
     if kind == Kind.STATUS:
         return {"code": p.code, "text": p.text}
-    return {"nonce": bytes(p.nonce)}
+    return {"nonce": bytes(p.nonce), "session": p.session}
 
 
 def _control_from_wire(kind: Kind, w: Any, session: int | None) -> Any:
@@ -320,7 +326,7 @@ def _control_from_wire(kind: Kind, w: Any, session: int | None) -> Any:
         if v["code"] not in STATUS_CODES:
             raise CodecError(f"STATUS: unknown code {sanitise(v['code'])!r:.40}")
         return Status(v["code"], sanitise(v["text"]))
-    return Challenge(v["nonce"])
+    return Challenge(v["nonce"], v["session"])
 
 
 def pack_packet(pkt: Packet) -> bytes:

@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from vsynth.codec.auth import Authenticator, ReplayWindow
+from vsynth.codec.auth import Authenticator, AuthError, ReplayWindow
 from vsynth.codec.coder import FrameEncoder
 from vsynth.codec.packet import (
     MAX_WIRE_BUNDLE,
@@ -58,7 +58,8 @@ class Packetiser:
     clock : callable
         Seconds, monotonic (``time.monotonic``); injectable for tests.
     request_holdoff : float
-        Seconds during which a repeated identical KEYFRAME_REQUEST or CHALLENGE is ignored.
+        Seconds during which a repeated identical KEYFRAME_REQUEST, or a second CHALLENGE
+        that names no session (it asks only for a HELLO), is ignored.
     timestamps : bool
         Put a 16-bit sender-clock timestamp (ms) in every FRAMES packet (2 bytes; the
         receiver then measures latency when both share a clock).
@@ -69,7 +70,10 @@ class Packetiser:
     -----
     A KEYFRAME_REQUEST naming the last frame the receiver decoded is answered by a bundle
     predicted from that frame (cheap) when the encoder still holds its state, otherwise by
-    a keyframe; a CHALLENGE by a HELLO echoing its nonce and a keyframe.
+    a keyframe; a CHALLENGE to the latest HELLO of this session by a HELLO echoing its
+    nonce and a keyframe (each HELLO is answered once: the answer is a newer HELLO), a
+    CHALLENGE naming no session by a HELLO (at most one a ``request_holdoff``), and any
+    other CHALLENGE (an old one replayed, another session's) not at all.
     """
 
     def __init__(self, table: CodecTable, auth: Authenticator | None = None, bundle: int = 6,
@@ -100,11 +104,12 @@ class Packetiser:
         self.request_holdoff = request_holdoff
         self.peer_reason: str | None = None   # why the receiver last asked (e.g. a mismatch)
         self._last_req: tuple = (None, None, -1e300)
-        self._last_challenge: tuple = (None, -1e300)
+        self._last_probe = -1e300          # when a CHALLENGE naming no session was answered
+        self.hello_seq: int | None = None  # the latest HELLO's sequence number
         self.stats = {"packets": 0, "frames": 0, "payload_bytes": 0, "packet_bytes": 0,
                       "keyframe_requests": 0, "recoveries": 0, "bad_replies": 0,
-                      "challenges": 0, "hellos": 0, "still_packets": 0, "still_bytes": 0,
-                      "stills_acked": 0}
+                      "challenges": 0, "hello_requests": 0, "hellos": 0, "still_packets": 0,
+                      "still_bytes": 0, "stills_acked": 0}
         self._replay = ReplayWindow()
 
     def _emit(self, data: bytes, ctx: bytes) -> bytes:
@@ -124,6 +129,7 @@ class Packetiser:
         """A HELLO: codec version, model, table hash, frame rate, session, the challenge it
         answers, the next frame index and the bundle size."""
         self._last_hello = self.clock()
+        self.hello_seq = self.seq
         self.stats["hellos"] += 1
         t = self.table
         return self._control(Kind.HELLO, Hello(CODEC_VERSION, t.model_id, t.hash_bytes,
@@ -188,6 +194,18 @@ class Packetiser:
             out.append(self._still_packet(chunk))
         return out
 
+    def _challenge_body(self, data: bytes, counter: int) -> bytes:
+        """A CHALLENGE's packet, verified as one to this session's HELLO ``counter`` or as
+        one naming no session (sequence number 0); AuthError otherwise."""
+        if not self.auth:
+            return data
+        try:
+            return self.auth.verify(data, context(self.session, counter))
+        except AuthError:
+            if counter != 0:
+                raise
+        return self.auth.verify(data, context(0, 0))
+
     def handle(self, data: bytes) -> list[bytes]:
         """Process one packet from the receiver; return packets to send in reply.
 
@@ -199,10 +217,10 @@ class Packetiser:
                             Kind.STILL_ACK):
                 raise CodecError(f"a {kind.name} packet is not for a sender")
             if kind == Kind.CHALLENGE:
-                ctx = context(0, counter)
+                body = self._challenge_body(bytes(data), counter)
             else:
                 ctx = context(self.session, counter, self.nonce)
-            body = self.auth.verify(data, ctx) if self.auth else bytes(data)
+                body = self.auth.verify(data, ctx) if self.auth else bytes(data)
             pkt = unpack_packet(body)
             if kind != Kind.CHALLENGE and self.auth and not self._replay.accept(pkt.seq):
                 raise CodecError("replayed packet")
@@ -212,14 +230,18 @@ class Packetiser:
             return []
         now = self.clock()
         if pkt.kind == Kind.CHALLENGE:
-            nonce = pkt.payload.nonce
-            # One answer per holdoff whatever the nonce: replayed old challenges must not
-            # make the sender spend its line on HELLOs and keyframes.
-            if 0 <= now - self._last_challenge[1] < self.request_holdoff:
+            c = pkt.payload
+            if c.session != self.session:       # it knows no session: it wants a HELLO
+                if 0 <= now - self._last_probe < self.request_holdoff:
+                    return []
+                self._last_probe = now
+                self.stats["hello_requests"] += 1
+                return [self.hello()]
+            if pkt.seq != self.hello_seq:       # not to the latest HELLO: answered already
+                self.stats["bad_replies"] += 1
                 return []
-            self._last_challenge = (nonce, now)
-            if nonce != self.nonce:
-                self.nonce = nonce
+            if c.nonce != self.nonce:
+                self.nonce = c.nonce
                 self._replay = ReplayWindow()   # the receiver's counters restart with it
             self.stats["challenges"] += 1
             self.encoder.request_keyframe()

@@ -28,6 +28,7 @@ SAMPLES = [
     Packet(Kind.KEYFRAME_REQUEST, 300, KeyframeRequest(-1, "start")),
     Packet(Kind.STATUS, 5, Status("tracking_lost", "no face for 2 s")),
     Packet(Kind.CHALLENGE, 0, Challenge(b"\x07" * 8)),
+    Packet(Kind.CHALLENGE, 5, Challenge(b"\x07" * 8, 2**64 - 1)),
     Packet(Kind.STILL, 7, StillChunk(2 ** 32 - 1, 3000, 2800, b"\x05" * 200)),
     Packet(Kind.STILL_ACK, 8, StillAck(12)),
 ]
@@ -69,7 +70,8 @@ def _ctl(kind, payload, version=PACKET_VERSION, seq=0):
     (_ctl(4, {"code": "bogus", "text": ""}), "unknown code"),
     (_ctl(4, {"code": "ok"}), "keys"),
     (_ctl(3, {"last": -2, "why": ""}), "last"),
-    (_ctl(5, {"nonce": b"short"}), "bytes"),
+    (_ctl(5, {"nonce": b"short", "session": 1}), "bytes"),
+    (_ctl(5, {"nonce": b"x" * 8}), "session"),
     (bytes((V | 4, 0, 0xC1)), "msgpack"),
     (_ctl(4, {"code": "ok", "text": ""}) + b"\x00", "msgpack"),
     (bytes((V | 4, 0x80)), "varint"),

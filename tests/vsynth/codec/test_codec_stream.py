@@ -13,6 +13,7 @@ from vsynth.codec import (
     StatusEvent,
     TableSettings,
     frame,
+    unpack_packet,
 )
 
 KEY = b"k" * 32
@@ -82,9 +83,12 @@ def test_frames_before_hello_wait_and_request(table, track):
         for p in s.push(f):
             ev += r.feed(frame(p))
     assert not _frames(ev) and r.wants_keyframe
-    (challenge,) = r.replies()                # frames of an unknown session: prove it
-    for p in s.handle(challenge):             # HELLO in reply
+    (challenge,) = r.replies()                # frames of an unknown session: a HELLO?
+    for p in s.handle(challenge):             # HELLO in reply (only that)
         ev += r.feed(frame(p))
+    assert s.stats["hello_requests"] == 1 and s.handle(challenge) == []   # once a holdoff
+    (request,) = r.replies()                  # the session is known: a keyframe, please
+    assert s.handle(request) == []
     for p in s.push(track[3]):                # and a keyframe
         ev += r.feed(frame(p))
     assert list(_frames(ev)) == [3]
@@ -161,9 +165,13 @@ def test_authenticated_session_needs_the_receivers_challenge(table, track):
     for p in first:
         assert r.feed_datagram(p, "A") == []
     assert r.session is None and r.reply_to is None
-    (challenge, to), = r.challenges()                    # rate-limited: one challenge
-    assert to == "A" and r.stats["challenges_suppressed"] == 2
+    # rate-limited per source: one to the HELLO (its session), one for the FRAMES
+    (challenge, to), (probe, _) = r.challenges()
+    assert to == "A" and r.stats["challenges_suppressed"] == 1
+    assert unpack_packet(challenge[:-16]).payload.session == s.session
+    assert unpack_packet(probe[:-16]).payload.session == 0
     ev = _exchange(s, r, s.handle(challenge), "A")       # HELLO echoing the nonce
+    assert s.handle(challenge) == []                     # answered once: a newer HELLO
     assert r.session == s.session and r.reply_to == "A"
     ev += _exchange(s, r, [p for f in track[4:10] for p in s.push(f)], "A")
     assert sorted(_frames(ev)) == list(range(4, 10))     # from the keyframe on
