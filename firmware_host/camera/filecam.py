@@ -18,7 +18,10 @@ from firmware_host.urls import DeviceURL, Spec
 from vsynth.errors import VideoError
 from vsynth.video import read_frames, video_info
 
-__all__ = ["FileCamera"]
+__all__ = ["FileCamera", "MAX_SIDE"]
+
+#: Largest frame side a file camera delivers (pixels, after scaling).
+MAX_SIDE = 4096
 
 
 class FileCamera(Camera):
@@ -28,12 +31,25 @@ class FileCamera(Camera):
     OPTIONS = {"loop": Spec(bool, False, "start again at the end"),
                "fps": Spec(float, None, "pace (default the file's rate; 0: as fast as read)",
                            minval=0),
-               "scale": Spec(float, 1.0, "resize factor", above=0)}
+               "scale": Spec(float, 1.0, "resize factor", above=0, maxval=8)}
 
     @classmethod
     def check(cls, url: DeviceURL, deep: bool = False) -> None:
+        """A readable regular file whose first frame decodes, and not bigger than
+        :data:`MAX_SIDE` pixels a side once scaled."""
         if not os.path.isfile(url.path) or not os.access(url.path, os.R_OK):
             raise ValueError(f"file camera: {url.path}: not a readable file")
+        cap = cv2.VideoCapture(url.path)
+        try:
+            ok, img = cap.read()
+        finally:
+            cap.release()
+        if not ok or img is None:
+            raise ValueError(f"file camera: {url.path}: not a video (no frame decodes)")
+        side = max(img.shape[:2]) * url.read(cls.OPTIONS)["scale"]
+        if side > MAX_SIDE:
+            raise ValueError(f"file camera: {url.path} scaled is {side:.0f} pixels a side "
+                             f"(at most {MAX_SIDE})")
 
     def __init__(self, url: DeviceURL, controls: dict | None = None) -> None:
         super().__init__()

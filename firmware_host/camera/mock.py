@@ -172,6 +172,18 @@ class MockCamera(Camera):
         "switch_at": Spec(int, -1, "frame from which the other format is sent (-1: never)"),
     }
 
+    @classmethod
+    def check(cls, url: DeviceURL, deep: bool = False) -> None:
+        """The clips folder is given and holds clips (a missing one never appears)."""
+        o = url.read(cls.OPTIONS)
+        folder = o["clips"] or os.environ.get("VSYNTH_MOCK_CLIPS", "")
+        if not folder:
+            raise ValueError("mock camera: no clips folder (clips=DIR or $VSYNTH_MOCK_CLIPS)")
+        try:
+            clip_paths(folder, o["n"])
+        except CameraMissing as e:
+            raise ValueError(str(e)) from None
+
     def __init__(self, url: DeviceURL, controls: dict | None = None) -> None:
         super().__init__()
         o = url.read(self.OPTIONS)

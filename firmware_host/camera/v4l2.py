@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 import os
+import stat
 import threading
 import time
 
@@ -75,6 +76,19 @@ class V4L2Camera(Camera):
                "format": Spec(fourcc, "MJPG", "what the camera sends", choices=("MJPG", "YUYV")),
                "buffers": Spec(int, 2, "driver buffers (used: 2-4)", minval=1),
                "timeout": Spec(float, 1.0, "open and read timeout", above=0, unit="s")}
+
+    @classmethod
+    def check(cls, url: DeviceURL, deep: bool = False) -> None:
+        """A device node that exists is a character device (a missing one is waited for:
+        a USB camera may be plugged in later)."""
+        device = url.path or "/dev/video0"
+        try:
+            mode = os.stat(device).st_mode
+        except OSError:
+            return
+        if not stat.S_ISCHR(mode):
+            raise ValueError(f"camera {device}: not a character device (a V4L2 camera is "
+                             "a device node, e.g. /dev/video0)")
 
     def __init__(self, url: DeviceURL, controls: dict | None = None, capture_factory=None,
                  ioctl=None, opener=None, exists=None) -> None:

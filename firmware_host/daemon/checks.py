@@ -23,7 +23,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from firmware_host.camera import CAMERAS
-from firmware_host.daemon.config import ConfigError
+from firmware_host.daemon.config import DEFAULT_KEY_FILE, ConfigError
 from firmware_host.daemon.keyfile import link_key
 from firmware_host.daemon.service import load_face_model
 from firmware_host.link import LINKS
@@ -126,11 +126,24 @@ def check_recording(path: str, what: str, settings) -> None:
                     "recordings will be deleted to keep that much free", what, d, free, keep)
 
 
-def check_key_file(path: str, what: str, settings) -> None:
-    """The link key reads (or could be created at first start), or the link is explicitly
-    unauthenticated (:func:`~firmware_host.daemon.keyfile.link_key`; never blocks)."""
-    link_key(path, settings.link.allow_unauthenticated, logging.getLogger("vsynth"),
-             create=False)
+def check_key_file(path: str, what: str, settings) -> Callable[[], None] | None:
+    """The link key reads (a regular file of one key that only its owner may read, unless
+    ``allow_insecure_key_mode``), or the link is explicitly unauthenticated
+    (:func:`~firmware_host.daemon.keyfile.link_key`; never blocks). A key file that does
+    not exist yet is made at the first start, so only ``--check-config`` refuses it (the
+    other end would not have the key)."""
+    lk = settings.link
+
+    def look() -> None:
+        link_key(path, lk.allow_unauthenticated, logging.getLogger("vsynth"), create=False,
+                 allow_insecure_mode=lk.allow_insecure_key_mode)
+
+    if path and not os.path.lexists(path):
+        if not Path(path).parent.is_dir() and path != DEFAULT_KEY_FILE:
+            look()                  # refused now: no folder to create it in
+        return look
+    look()
+    return None
 
 
 def check_device_url(registry: Registry, url: str, what: str, deep: bool = False

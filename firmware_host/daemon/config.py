@@ -21,6 +21,8 @@ so that systemd does not restart them into the same error (``RestartPreventExitS
 
 from __future__ import annotations
 
+import os
+import stat
 import tomllib
 from collections.abc import Callable
 from dataclasses import Field, field, fields, replace
@@ -28,11 +30,14 @@ from pathlib import Path
 
 from firmware_host.urls import Spec
 
-__all__ = ["ConfigError", "EX_CONFIG", "DEFAULT_KEY_FILE", "RENAMED", "REMOVED", "Check",
+__all__ = ["ConfigError", "EX_CONFIG", "MAX_CONFIG_BYTES", "DEFAULT_KEY_FILE", "RENAMED", "REMOVED", "Check",
            "setting",
-           "redefault", "spec_of", "load_settings", "parse_settings", "override", "validate"]
+           "redefault", "spec_of", "read_config_file", "load_settings", "parse_settings",
+           "override", "validate"]
 
 EX_CONFIG = 78
+#: Largest configuration file read.
+MAX_CONFIG_BYTES = 1 << 20
 #: Where the daemons keep (and at first start create) the link key: their StateDirectory.
 DEFAULT_KEY_FILE = "/var/lib/vsynth/link.key"
 #: Keys that were renamed, old -> new: the old name is refused with the new one named.
@@ -130,6 +135,34 @@ def parse_settings(data: dict, settings, where: str = "<config>"):
     return settings
 
 
+def read_config_file(path: Path) -> str:
+    """The text of a configuration file, read without ever blocking: opened non-blocking,
+    it must be a regular file (not a FIFO, device or folder) of at most
+    :data:`MAX_CONFIG_BYTES` bytes."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such configuration file") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read ({e.strerror or e})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            what = "a FIFO" if stat.S_ISFIFO(st.st_mode) else "not a regular file"
+            raise ConfigError(f"{path}: {what} (a configuration file is a regular file)")
+        data = os.read(fd, MAX_CONFIG_BYTES + 1)
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read ({e.strerror or e})") from None
+    finally:
+        os.close(fd)
+    if len(data) > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{path}: more than {MAX_CONFIG_BYTES} bytes")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: cannot read ({e})") from None
+
+
 def load_settings(paths, cls):
     """``cls()`` (the defaults) updated by TOML files in order (later ones override).
 
@@ -141,11 +174,7 @@ def load_settings(paths, cls):
     settings = cls()
     for p in map(Path, paths):
         try:
-            data = tomllib.loads(p.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"{p}: no such configuration file") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise ConfigError(f"{p}: cannot read ({e})") from None
+            data = tomllib.loads(read_config_file(p))
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"{p}: not valid TOML ({e})") from None
         parse_settings(data, settings, str(p))

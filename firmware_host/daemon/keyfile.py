@@ -11,9 +11,12 @@ every start.
 
 Reading is bounded and never blocks: the file is opened non-blocking and must be a
 regular file of at most :data:`MAX_KEY_FILE` bytes, so a FIFO, a device, a huge file, an
-unreadable file or text that is not a hex / base64 key is a
-:class:`~firmware_host.daemon.config.ConfigError` naming the file, at ``--check-config``
-and at start.
+unreadable file, text that is not a hex / base64 key or more than one line of key (two
+keys pasted into one file) is a :class:`~firmware_host.daemon.config.ConfigError` naming
+the file, at ``--check-config`` and at start. So is a key file that its group or others
+may read (the chmod to run is named), unless ``allow_insecure_key_mode = true``. A key
+file that does not exist yet is an error of ``--check-config`` (the start would create a
+key that the other end does not have).
 """
 
 from __future__ import annotations
@@ -35,8 +38,10 @@ __all__ = ["DEFAULT_KEY_FILE", "MAX_KEY_FILE", "read_key_file", "create_key_file
 MAX_KEY_FILE = 4096
 
 
-def read_key_file(path: str | os.PathLike) -> bytes:
-    """The key in ``path`` (hex, ``hex:...`` or ``base64:...``); ConfigError otherwise."""
+def read_key_file(path: str | os.PathLike, allow_insecure_mode: bool = False) -> bytes:
+    """The key in ``path`` (hex, ``hex:...`` or ``base64:...``, one line); ConfigError
+    otherwise, and for a file its group or others may read unless
+    ``allow_insecure_mode``."""
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError as e:
@@ -58,13 +63,23 @@ def read_key_file(path: str | os.PathLike) -> bytes:
     if len(data) > MAX_KEY_FILE:
         raise ConfigError(f"link.key_file {path}: more than {MAX_KEY_FILE} bytes")
     if st.st_mode & 0o077:
+        if not allow_insecure_mode:
+            raise ConfigError(f"link.key_file {path}: group or others may read it (mode "
+                              f"{st.st_mode & 0o777:o}): run chmod 600 {path} (or set "
+                              "link.allow_insecure_key_mode = true)")
         logging.getLogger("vsynth").warning(
             "link.key_file %s is readable by group or others (mode %o): chmod 600 it",
             path, st.st_mode & 0o777)
     try:
-        return parse_key(data.decode("ascii").strip())
+        lines = [ln for ln in data.decode("ascii").splitlines() if ln.strip()]
     except UnicodeDecodeError:
         raise ConfigError(f"link.key_file {path}: not text (expected a hex key)") from None
+    if len(lines) > 1:
+        raise ConfigError(f"link.key_file {path}: {len(lines)} lines: a key file holds one "
+                          "key on one line (more than one line of key: two keys pasted "
+                          "into one file?)")
+    try:
+        return parse_key(lines[0] if lines else "")
     except (CodecError, ValueError) as e:
         raise ConfigError(f"link.key_file {path}: {e}") from None
 
@@ -92,7 +107,7 @@ def create_key_file(path: str | os.PathLike) -> bytes:
 
 
 def link_key(path: str, allow_unauthenticated: bool, log: logging.Logger,
-             create: bool = True) -> bytes | None:
+             create: bool = True, allow_insecure_mode: bool = False) -> bytes | None:
     """The key of ``link.key_file`` (None: explicitly unauthenticated).
 
     Parameters
@@ -103,8 +118,10 @@ def link_key(path: str, allow_unauthenticated: bool, log: logging.Logger,
         ``link.allow_unauthenticated``: without it an empty ``path`` is refused.
     log : logging.Logger
     create : bool
-        Create a missing key file (first start); False (``--check-config``) only checks
-        that it could be created.
+        Create a missing key file (first start); False (``--check-config``) refuses it:
+        the start would make a key the other end does not have.
+    allow_insecure_mode : bool
+        ``link.allow_insecure_key_mode``: a key file others may read is only a warning.
     """
     if not path:
         if not allow_unauthenticated:
@@ -118,22 +135,18 @@ def link_key(path: str, allow_unauthenticated: bool, log: logging.Logger,
     if allow_unauthenticated:
         log.info("link.allow_unauthenticated is ignored: %s is used", p)
     if not os.path.lexists(p):
-        if not p.parent.is_dir():
-            if not create and str(p) == DEFAULT_KEY_FILE:
-                log.debug("link.key_file %s: created at first start (systemd creates its "
-                          "StateDirectory)", p)
-                return None
+        if not p.parent.is_dir() and not (not create and str(p) == DEFAULT_KEY_FILE):
             raise ConfigError(f"link.key_file {p}: no such file, and its folder does not "
                               "exist to create it in")
         if not create:
-            log.debug("link.key_file %s does not exist yet: it is created at first start",
-                      p)
-            return None
+            raise ConfigError(f"link.key_file {p}: no such file: it will be created at "
+                              "first start; copy it to the other end first (vsynth-keygen "
+                              f"{p} makes one)")
         key = create_key_file(p)
         log.warning("created a new link key %s (mode 0600): copy this file to the other "
                     "end of the link (same key_file), until then its packets are refused", p)
         return key
-    return read_key_file(p)
+    return read_key_file(p, allow_insecure_mode)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -36,6 +36,7 @@ from vsynth.codec import Authenticator
 from vsynth.errors import VsynthError
 from vsynth.logs import setup_logging
 from vsynth.model import load_model
+from vsynth.model.still import still_of
 from vsynth.paths import model_path
 
 __all__ = ["EX_OK", "EX_CONFIG", "EX_FAILURE", "EX_UNAVAILABLE", "Daemon", "run_daemon",
@@ -178,11 +179,14 @@ def write_stats(path: str, stats: dict) -> None:
 
 
 def load_face_model(path: str):
-    """The face model (the bundled default speaker when ``path`` is empty)."""
+    """The face model (the bundled default speaker when ``path`` is empty); the still it
+    carries (the receiver's picture) must decode."""
     try:
-        return load_model(model_path(path))
+        model = load_model(model_path(path))
+        still_of(model)
     except (VsynthError, OSError) as e:
         raise ConfigError(f"model: {e}") from None
+    return model
 
 
 def keep_link(link, opener=None, authenticated: bool = True) -> LinkKeeper:
@@ -196,7 +200,8 @@ def keep_link(link, opener=None, authenticated: bool = True) -> LinkKeeper:
 def link_authenticator(link, role: str, log: logging.Logger) -> Authenticator | None:
     """The packets' authenticator for ``role`` (``"sender"``, ``"receiver"``) from the
     link key (created at first start), or None when explicitly unauthenticated."""
-    key = link_key(link.key_file, link.allow_unauthenticated, log)
+    key = link_key(link.key_file, link.allow_unauthenticated, log,
+                   allow_insecure_mode=link.allow_insecure_key_mode)
     return Authenticator(key, role) if key else None
 
 

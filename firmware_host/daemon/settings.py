@@ -35,6 +35,8 @@ class LinkSettings:
                             check=check_key_file)
     allow_unauthenticated: bool = setting(False, "run without a key (key_file empty): "
                                                  "packets can be forged")
+    allow_insecure_key_mode: bool = setting(False, "accept a key file its group or others "
+                                                   "may read (only a warning)")
     bitrate: float = setting(1300.0, "target payload rate (the model's stored stream "
                                      "coding is rescaled to it; both ends alike)",
                              minval=50, maxval=1e6, unit="bit/s")

@@ -27,6 +27,7 @@ from __future__ import annotations
 import collections
 import json
 import logging
+import socket
 import threading
 import time
 from http.server import BaseHTTPRequestHandler
@@ -176,7 +177,28 @@ class _Server(BoundedHTTPServer):
 
     def __init__(self, addr, view: LiveView) -> None:
         self.view = view
+        self.address_family = _family(addr[0])
         super().__init__(addr, _Handler)
+
+
+def _family(host: str) -> int:
+    return socket.AF_INET6 if ":" in host else socket.AF_INET
+
+
+def check_listen(url: str) -> tuple[str, int]:
+    """``(host, port)`` of a live view URL whose port can be listened on now (bound and
+    released again, as the start would bind it); ValueError naming the URL otherwise."""
+    host, port = parse_http_url(url)
+    s = socket.socket(_family(host), socket.SOCK_STREAM)
+    try:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)   # as the server does
+        s.bind((host, port))
+    except OSError as e:
+        raise ValueError(f"live view {url}: cannot listen on {host}:{port}: "
+                         f"{e.strerror or e}") from None
+    finally:
+        s.close()
+    return host, port
 
 
 class _Handler(BaseHTTPRequestHandler):
@@ -268,7 +290,8 @@ class LiveView(FrameSink):
 
     @classmethod
     def check(cls, url: DeviceURL, deep: bool = False) -> None:
-        parse_http_url(url.url)
+        """The URL's port can be listened on (as at start)."""
+        check_listen(url.url)
 
     @classmethod
     def from_url(cls, url: DeviceURL, fmt: OutputFormat) -> LiveView:

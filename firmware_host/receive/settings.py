@@ -16,7 +16,10 @@ from firmware_host.daemon.settings import (
 from firmware_host.receive.outputs import OUTPUTS, check_output_url
 from firmware_host.receive.sessions import check_sessions_file
 
-__all__ = ["ReceiveSettings", "ReceiveLinkSettings", "OutputSettings", "PlayoutSettings",
+#: Largest output side (pixels): 4K is the most a v4l2loopback reader or a page shows.
+MAX_SIDE = 4096
+
+__all__ = ["MAX_SIDE", "ReceiveSettings", "ReceiveLinkSettings", "OutputSettings", "PlayoutSettings",
            "ReceiveRecordSettings"]
 
 
@@ -34,8 +37,10 @@ class OutputSettings:
     """``[output]``: where the rendered face goes, its size and rate, when to stop."""
 
     url: str = setting("null:", f"output URL ({OUTPUTS.forms()})", check=check_output_url)
-    width: int = setting(720, "output width", minval=16, even=True, unit="px")
-    height: int = setting(576, "output height", minval=16, even=True, unit="px")
+    width: int = setting(720, "output width", minval=16, maxval=MAX_SIDE, even=True,
+                         unit="px")
+    height: int = setting(576, "output height", minval=16, maxval=MAX_SIDE, even=True,
+                          unit="px")
     fps: float = setting(25.0, "display rate", above=0, maxval=120, unit="fps")
     max_frames: int = setting(0, "stop after this many rendered frames (0: until stopped)",
                               minval=0)

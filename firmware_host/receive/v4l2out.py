@@ -13,6 +13,7 @@ import ctypes
 import errno
 import fcntl
 import os
+import stat
 from pathlib import Path
 
 import cv2
@@ -23,7 +24,8 @@ from firmware_host.camera.controls import iowr
 from firmware_host.receive.sink import FrameSink, OutputFormat
 from firmware_host.urls import DeviceURL, Spec, read_options, split_url
 
-__all__ = ["V4L2Output", "VIDIOC_S_FMT", "V4L2Format", "check_v4l2_url", "FOURCC"]
+__all__ = ["V4L2Output", "VIDIOC_S_FMT", "V4L2Format", "check_v4l2_url", "check_v4l2_device",
+           "FOURCC"]
 
 V4L2_BUF_TYPE_VIDEO_OUTPUT = 2
 V4L2_FIELD_NONE = 1
@@ -72,6 +74,20 @@ def check_v4l2_url(url: str) -> tuple[str, str]:
     return u.path, fmt
 
 
+def check_v4l2_device(device: str) -> None:
+    """``device`` is a character device that opens for writing, non-blocking (as a
+    v4l2loopback device does; nothing is written); ValueError naming it otherwise."""
+    try:
+        st = os.stat(device)
+        if not stat.S_ISCHR(st.st_mode):
+            raise ValueError(f"v4l2:// output {device}: not a character device (is "
+                             f"{os.path.realpath(device)} a v4l2loopback device?)")
+        os.close(os.open(device, os.O_WRONLY | os.O_NONBLOCK | os.O_CLOEXEC))
+    except OSError as e:
+        raise ValueError(f"v4l2:// output {device}: {e.strerror or e} (is v4l2loopback "
+                         "loaded? modprobe v4l2loopback)") from None
+
+
 class V4L2Output(FrameSink):
     """Write frames to a v4l2loopback device.
 
@@ -89,7 +105,8 @@ class V4L2Output(FrameSink):
 
     @classmethod
     def check(cls, url: DeviceURL, deep: bool = False) -> None:
-        check_v4l2_url(url.url)
+        """The device opens as at start (:func:`check_v4l2_device`)."""
+        check_v4l2_device(check_v4l2_url(url.url)[0])
 
     @classmethod
     def from_url(cls, url: DeviceURL, fmt: OutputFormat) -> V4L2Output:
