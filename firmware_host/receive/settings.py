@@ -19,8 +19,8 @@ from firmware_host.receive.sessions import check_sessions_file
 #: Largest output side (pixels): 4K is the most a v4l2loopback reader or a page shows.
 MAX_SIDE = 4096
 
-__all__ = ["MAX_SIDE", "ReceiveSettings", "ReceiveLinkSettings", "OutputSettings", "PlayoutSettings",
-           "ReceiveRecordSettings"]
+__all__ = ["MAX_SIDE", "ReceiveSettings", "ReceiveLinkSettings", "OutputSettings",
+           "PlayoutSettings", "ReceiveRecordSettings"]
 
 
 @dataclass
