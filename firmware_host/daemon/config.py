@@ -31,8 +31,8 @@ from pathlib import Path
 from firmware_host.urls import Spec
 
 __all__ = ["ConfigError", "EX_CONFIG", "MAX_CONFIG_BYTES", "DEFAULT_KEY_FILE", "RENAMED",
-           "REMOVED", "Check", "setting", "redefault", "spec_of", "read_config_file", "load_settings", "parse_settings",
-           "override", "validate"]
+           "REMOVED", "Check", "setting", "redefault", "spec_of", "read_config_file",
+           "load_settings", "parse_settings", "override", "validate"]
 
 EX_CONFIG = 78
 #: Largest configuration file read.
