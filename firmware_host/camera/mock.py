@@ -174,11 +174,12 @@ class MockCamera(Camera):
 
     @classmethod
     def check(cls, url: DeviceURL, deep: bool = False) -> None:
-        """The clips folder is given and holds clips (a missing one never appears)."""
+        """A clips folder named (``clips`` or ``$VSYNTH_MOCK_CLIPS``) holds clips: a missing
+        one never appears. (Without one the device is missing, as the tests want it.)"""
         o = url.read(cls.OPTIONS)
         folder = o["clips"] or os.environ.get("VSYNTH_MOCK_CLIPS", "")
         if not folder:
-            raise ValueError("mock camera: no clips folder (clips=DIR or $VSYNTH_MOCK_CLIPS)")
+            return
         try:
             clip_paths(folder, o["n"])
         except CameraMissing as e:

@@ -62,6 +62,7 @@ def read_key_file(path: str | os.PathLike, allow_insecure_mode: bool = False) ->
         os.close(fd)
     if len(data) > MAX_KEY_FILE:
         raise ConfigError(f"link.key_file {path}: more than {MAX_KEY_FILE} bytes")
+    key = _parse_key_text(path, data)
     if st.st_mode & 0o077:
         if not allow_insecure_mode:
             raise ConfigError(f"link.key_file {path}: group or others may read it (mode "
@@ -70,6 +71,11 @@ def read_key_file(path: str | os.PathLike, allow_insecure_mode: bool = False) ->
         logging.getLogger("vsynth").warning(
             "link.key_file %s is readable by group or others (mode %o): chmod 600 it",
             path, st.st_mode & 0o777)
+    return key
+
+
+def _parse_key_text(path, data: bytes) -> bytes:
+    """The one key in a key file's bytes; ConfigError naming ``path`` otherwise."""
     try:
         lines = [ln for ln in data.decode("ascii").splitlines() if ln.strip()]
     except UnicodeDecodeError:

@@ -2,7 +2,8 @@
 
 The receiver's frames go to a small HTTP server (bound to 127.0.0.1 unless HOST says
 otherwise, e.g. ``http://0.0.0.0:8080/``; at most :data:`MAX_CLIENTS` connections at once,
-more get 503):
+each request's headers within 5 s, a slow one's slot given to a new connection, and
+503 only when every slot is serving a request: :mod:`vsynth.httpserve`):
 
 ==================  ===================================================================
 ``/``               the page: the face, and beside it link state, bit rate, loss and
@@ -30,7 +31,6 @@ import logging
 import socket
 import threading
 import time
-from http.server import BaseHTTPRequestHandler
 from pathlib import Path
 from urllib.parse import parse_qs, urlsplit
 
@@ -39,7 +39,7 @@ import numpy as np
 
 from firmware_host.receive.sink import FrameSink, OutputFormat
 from firmware_host.urls import DeviceURL
-from vsynth.httpserve import BoundedHTTPServer
+from vsynth.httpserve import BoundedHTTPServer, DeadlineHandler
 
 __all__ = ["LiveView", "parse_http_url", "MAX_CLIENTS", "live_state"]
 
@@ -201,7 +201,7 @@ def check_listen(url: str) -> tuple[str, int]:
     return host, port
 
 
-class _Handler(BaseHTTPRequestHandler):
+class _Handler(DeadlineHandler):
     protocol_version = "HTTP/1.1"
     timeout = 30
 

@@ -238,7 +238,9 @@ def test_key_file_created_at_first_start_with_mode_0600(tmp_path, caplog):
     path = tmp_path / "link.key"
     log = logging.getLogger("vsynth.test")
     with caplog.at_level(logging.INFO):
-        assert link_key(str(path), False, log, create=False) is None
+        with pytest.raises(ConfigError, match="will be created at first start; copy it to "
+                                              "the other end first"):
+            link_key(str(path), False, log, create=False)   # --check-config: an error
         assert not path.exists()                       # --check-config creates nothing
         key = link_key(str(path), False, log)
     assert path.stat().st_mode & 0o777 == 0o600 and len(key) == 32

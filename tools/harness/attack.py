@@ -18,10 +18,19 @@ pipeline in-process on a UDP port and measures, with packets from another socket
 ``clock_step_recovery_s``
     seconds from a sender restart whose wall clock is 60 s behind to the receiver
     decoding frames of its new session.
+
+:func:`flood` sends forged datagrams at a rate from one socket (``python -m
+tools.harness.attack flood PORT RATE SECONDS`` runs it as a process of its own);
+:func:`forgery_freeze` measures what one accepted forgery costs the picture, and
+:func:`challenge_replay` what recorded CHALLENGEs replayed to a sender cost (both
+in-process, with the real key, on a simulated clock).
 """
 
 from __future__ import annotations
 
+import argparse
+import copy
+import json
 import os
 import socket
 import threading
@@ -30,9 +39,22 @@ import time
 import numpy as np
 
 from firmware_host.link import open_link
-from vsynth.codec import Authenticator, Kind, Packetiser, peek
+from vsynth.codec import (
+    PACKET_VERSION,
+    Authenticator,
+    Depacketiser,
+    Frames,
+    FramesEvent,
+    Kind,
+    Packet,
+    Packetiser,
+    context,
+    pack_packet,
+    peek,
+)
 
-__all__ = ["PacedSender", "attack_receiver"]
+__all__ = ["PacedSender", "attack_receiver", "flood", "forged_datagrams", "forgery_freeze",
+           "challenge_replay"]
 
 
 class PacedSender(threading.Thread):
@@ -201,3 +223,216 @@ def attack_receiver(start_receiver, table, key: bytes, n_forged: int = 300) -> d
         stop()
         attacker.close()
     return res
+
+
+# --- floods --------------------------------------------------------------------------------
+
+def forged_datagrams(table, n: int, seed: int = 0) -> list[bytes]:
+    """``n`` datagrams an attacker without the key sends: wrong-key HELLO, FRAMES and
+    STATUS, packets of another format version and random bytes, in turn."""
+    rng = np.random.default_rng(seed)
+    forger = Packetiser(table, auth=Authenticator(bytes(rng.bytes(32)), "sender"), bundle=1)
+    other = bytes((((PACKET_VERSION + 1) & 7) << 4) | int(Kind.STATUS), 0) + b"\x82" * 8
+    out: list[bytes] = []
+    while len(out) < n:
+        i = len(out)
+        out += forger.push(table.mean) + [forger.hello(), forger.status("no_camera", "x"),
+                                          other[:2 + i % 8],
+                                          bytes(rng.bytes(int(rng.integers(2, 60))))]
+    return out[:n]
+
+
+def flood(port: int, rate: float, seconds: float, table=None, host: str = "127.0.0.1",
+          datagrams: list[bytes] | None = None) -> int:
+    """Send forged datagrams (:func:`forged_datagrams`) to ``host:port`` at ``rate`` a
+    second for ``seconds`` from one socket; return how many were sent."""
+    pool = datagrams if datagrams is not None else forged_datagrams(table, 4096)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setblocking(False)
+    sent, t0 = 0, time.monotonic()
+    try:
+        while (now := time.monotonic()) < t0 + seconds:
+            due = int((now - t0) * rate)
+            while sent < due:
+                try:
+                    s.sendto(pool[sent % len(pool)], (host, port))
+                except (BlockingIOError, ConnectionRefusedError):
+                    pass
+                sent += 1
+            time.sleep(0.002)
+    finally:
+        s.close()
+    return sent
+
+
+# --- one lucky forgery -----------------------------------------------------------------
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _pair(table, key: bytes, clock, bundle: int):
+    return (Packetiser(table, auth=Authenticator(key, "sender"), bundle=bundle, clock=clock),
+            Depacketiser(table, auth=Authenticator(key, "receiver"), clock=clock))
+
+
+def _forgery(s: Packetiser, table, key: bytes, how: str, ahead: int, rng) -> bytes:
+    """A FRAMES packet of ``s``'s session signed with the real key: what a lucky 4-byte tag
+    buys. ``how``: ``"keyframe"`` (a valid keyframe of a wrong face), ``"delta"`` (frames
+    predicted from the sender's own state: they decode, wrongly), ``"junk"`` (random
+    payload). It starts ``ahead`` frames after the sender's next frame."""
+    wrong = np.repeat((table.mean + 0.3 * table.clip * rng.uniform(-1, 1, table.n_params))
+                      [None], s.bundle, axis=0)
+    if how == "delta":
+        enc = copy.deepcopy(s.encoder)
+        first = enc.next_index
+        keymask, data, _ = enc.encode(wrong)
+        back = enc.last_back
+    else:
+        enc = copy.deepcopy(s.encoder)
+        enc.request_keyframe()
+        first = enc.next_index + ahead
+        keymask, data, _ = enc.encode(wrong)
+        back = 0
+        if how == "junk":
+            data = bytes(rng.bytes(len(data)))
+    pkt = Packet(Kind.FRAMES, first, Frames(first, s.bundle, keymask & 1, back, data))
+    return Authenticator(key, "sender").sign(pack_packet(pkt), context(s.session, first))
+
+
+def _run_forgery(table, key: bytes, how: str, ahead: int, bundle: int, seed: int) -> int:
+    """Genuine frames (of the 100 after the forgery) not shown as sent: refused,
+    undecodable, or replaced by the forged ones."""
+    rng = np.random.default_rng(seed)
+    clock = _Clock()
+    s, r = _pair(table, key, clock, bundle)
+    x = table.mean + 0.3 * table.clip * np.sin(np.arange(400)[:, None] / 7.0
+                                                + rng.uniform(0, 6, table.n_params))
+    sent: dict[int, np.ndarray] = {}
+    shown: dict[int, np.ndarray] = {}       # the last frame decoded for an index wins
+
+    def deliver(packets):
+        while packets:
+            nxt = []
+            for p in packets:
+                for ev in r.feed_datagram(p, "sender"):
+                    if isinstance(ev, FramesEvent):
+                        for i, f in enumerate(ev.frames):
+                            shown[ev.first_index + i] = f
+            for q in r.replies() + [c for c, _ in r.challenges()]:
+                nxt += s.handle(q)
+            packets = nxt
+
+    forged_at, at = None, 150 + int(rng.integers(bundle))    # anywhere in a bundle
+    for i in range(len(x)):
+        clock.t += 0.04
+        out = s.push(x[i])
+        if s.last_decoded is not None:
+            for j, f in enumerate(s.last_decoded):
+                sent[s.last_first_index + j] = f
+        if i == at:
+            forged_at = s.encoder.next_index
+            deliver([_forgery(s, table, key, how, ahead, rng)])
+        deliver(out)
+    window = range(forged_at, forged_at + 100)
+    return sum(1 for k in window if k in sent
+               and not (k in shown and np.array_equal(shown[k], sent[k])))
+
+
+def forgery_freeze(table, key: bytes, bundle: int = 6, seeds: int = 3) -> dict:
+    """Frames one accepted forgery costs (the worst over where it lands and what it
+    carries): ``{"freeze_frames": max, "cases": {name: frames}}``."""
+    cases = {}
+    for how, ahead in [("keyframe", 0), ("delta", 0), ("junk", 0), ("keyframe", 1),
+                       ("keyframe", 6), ("keyframe", 20), ("keyframe", 47),
+                       ("keyframe", 127)]:
+        cases[f"{how}+{ahead}"] = max(_run_forgery(table, key, how, ahead, bundle, seed)
+                                      for seed in range(seeds))
+    return {"freeze_frames": max(cases.values()), "cases": cases}
+
+
+# --- recorded challenges replayed to a sender ----------------------------------------------
+
+def challenge_replay(table, key: bytes, loss: float = 0.1, every_s: float = 0.35,
+                     seconds: float = 30.0, bundle: int = 6, replay: bool = True,
+                     seed: int = 0) -> dict:
+    """A sender and a receiver over a link losing ``loss`` of the packets each way; the
+    receiver restarts once (a new nonce); CHALLENGEs recorded from the receiver (before and
+    after the restart) are replayed to the sender every ``every_s`` s (as an attacker
+    who can send from the receiver's address would). Counts what the sender did with
+    the receiver's genuine KEYFRAME_REQUESTs, the frames the receiver could not decode,
+    HELLOs and bytes sent."""
+    rng = np.random.default_rng(seed)
+    clock = _Clock()
+    s, r = _pair(table, key, clock, bundle)
+    x = table.mean + 0.3 * table.clip * np.sin(np.arange(1000)[:, None] / 7.0
+                                                + rng.uniform(0, 6, table.n_params))
+    recorded: list[bytes] = []
+    res = {"keyframe_requests_delivered": 0, "keyframe_requests_refused": 0,
+           "decoded": 0, "undecodable": 0}
+    next_replay = clock.t + every_s
+
+    def to_sender(q: bytes) -> list[bytes]:
+        genuine_request = peek(q)[0] == Kind.KEYFRAME_REQUEST
+        bad = s.stats["bad_replies"]
+        out = s.handle(q)
+        if genuine_request:
+            res["keyframe_requests_delivered"] += 1
+            res["keyframe_requests_refused"] += s.stats["bad_replies"] - bad
+        return out
+
+    def exchange(packets):
+        while packets:
+            nxt = []
+            for p in packets:
+                if rng.random() >= loss:
+                    for ev in r.feed_datagram(p, "sender"):
+                        if isinstance(ev, FramesEvent):
+                            res["decoded"] += len(ev.frames)
+            back = r.replies() + [c for c, _ in r.challenges()]
+            recorded.extend(q for q in back if peek(q)[0] == Kind.CHALLENGE)
+            for q in back:
+                if rng.random() >= loss:
+                    nxt += to_sender(q)
+            packets = nxt
+
+    n = int(seconds * 25)
+    for i in range(n):
+        clock.t += 0.04
+        if i == n // 3:                     # the receiver restarts: a new nonce
+            res["undecodable"] += r.stats["undecodable"]
+            r = Depacketiser(table, auth=Authenticator(key, "receiver"), clock=clock)
+        exchange(s.push(x[i % len(x)]) + s.poll())
+        if replay and recorded and clock.t >= next_replay:
+            next_replay += every_s
+            exchange(s.handle(recorded[int(rng.integers(len(recorded)))]))
+    res["undecodable"] += r.stats["undecodable"]
+    res.update(hellos=s.stats["hellos"], bytes_sent=s.stats["packet_bytes"],
+               challenges_answered=s.stats["challenges"])
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m tools.harness.attack flood PORT RATE SECONDS``: a flood from a process of
+    its own (the count sent is printed as JSON)."""
+    from vsynth.codec import coding_for_model  # only the flood process needs a table
+    from vsynth.model import load_model
+    from vsynth.paths import default_model_path
+
+    ap = argparse.ArgumentParser(prog="python -m tools.harness.attack")
+    ap.add_argument("what", choices=["flood"])
+    ap.add_argument("port", type=int)
+    ap.add_argument("rate", type=float)
+    ap.add_argument("seconds", type=float)
+    a = ap.parse_args(argv)
+    table = coding_for_model(load_model(default_model_path()), 1300.0).table
+    print(json.dumps({"sent": flood(a.port, a.rate, a.seconds, table)}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

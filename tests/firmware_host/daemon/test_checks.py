@@ -139,7 +139,10 @@ def test_example_configs_are_valid_with_their_devices(tmp_path):
     tty = os.ttyname(pty_slave)
     try:
         over = tmp_path / "over.toml"
-        over.write_text(f'[link]\nurl = "serial://{tty}?baud=19200"\n'
+        key = tmp_path / "link.key"             # copied from the other end beforehand
+        key.write_text(secrets.token_hex(32) + "\n")
+        key.chmod(0o600)
+        over.write_text(f'[link]\nurl = "serial://{tty}?baud=19200"\nkey_file = "{key}"\n'
                         f'[pipeline]\nstats_file = "{tmp_path}/stats.json"\n')
         assert capture.main(["-c", str(REPO / "systemd" / "capture.toml"), "-c", str(over),
                              "--check-config"]) == 0

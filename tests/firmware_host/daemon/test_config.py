@@ -93,7 +93,7 @@ def test_the_schema_holds_the_limits(tmp_path, text, match):
 def test_receiver_limits_and_every_default_within_its_limits(tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text('[output]\nwidth = 721\n')
-    with pytest.raises(ConfigError, match="output.width = 721 px: must be >= 16 px, even"):
+    with pytest.raises(ConfigError, match="output.width = 721 px: must be 16..4096 px, even"):
         load_settings([p], ReceiveSettings)
     from dataclasses import fields
 

@@ -76,9 +76,9 @@ def test_live_view_bounds_its_connections():
     view = LiveView("http://127.0.0.1:0/")
     socks = []
     try:
-        for _ in range(MAX_CLIENTS):          # idle keep-alive clients hold every slot
+        for _ in range(MAX_CLIENTS):          # streaming clients hold every slot
             s = socket.create_connection(view.address)
-            s.sendall(b"GET /state HTTP/1.1\r\nHost: x\r\n\r\n")
+            s.sendall(b"GET /stream HTTP/1.1\r\nHost: x\r\n\r\n")
             socks.append(s)
         time.sleep(0.2)
         with pytest.raises(urllib.error.HTTPError) as e:

@@ -27,11 +27,10 @@ import re
 import socket
 import sys
 from http import HTTPStatus
-from http.server import BaseHTTPRequestHandler
 from pathlib import Path
 from urllib.parse import urlsplit
 
-from vsynth.httpserve import BoundedHTTPServer
+from vsynth.httpserve import BoundedHTTPServer, DeadlineHandler
 
 from ._page import PAGE_CSP, PAGE_HTML
 from .store import ANSWERS, AnswerStore, StoreError
@@ -96,7 +95,7 @@ def _validate(route: str, body: object) -> dict:
     return body
 
 
-class _Handler(BaseHTTPRequestHandler):
+class _Handler(DeadlineHandler):
     server: TuringServer
     protocol_version = "HTTP/1.1"
     server_version = "vsynth-turing"
@@ -237,7 +236,11 @@ class _Handler(BaseHTTPRequestHandler):
             self.close_connection = True  # do not read it
             raise ApiError(413, f"request body too large (at most {MAX_BODY} bytes)")
         ctype = self.headers.get("Content-Type", "").split(";")[0].strip().lower()
-        raw = self.rfile.read(n)
+        self.server.arm(self.connection)           # the body is due as the headers were
+        try:
+            raw = self.rfile.read(n)
+        finally:
+            self.server.disarm(self.connection)
         if len(raw) != n:
             self.close_connection = True
             raise ApiError(400, "request body shorter than its Content-Length")
