@@ -28,6 +28,7 @@ from __future__ import annotations
 import collections
 import json
 import logging
+import select
 import socket
 import threading
 import time
@@ -231,8 +232,10 @@ class _Handler(DeadlineHandler):
         self.end_headers()
         after = 0
         while not view.closed:
-            got = view.next_jpeg(after, 2.0)
+            got = view.next_jpeg(after, 0.5)
             if got is None or got[0] == after:
+                if self._gone():
+                    return                  # no frames to write: notice a closed client
                 continue
             after, cam, jpeg = got
             try:
@@ -241,6 +244,15 @@ class _Handler(DeadlineHandler):
                 self.wfile.flush()
             except OSError:
                 return
+
+    def _gone(self) -> bool:
+        """Whether the client closed its end (nothing was written to find out)."""
+        try:
+            if not select.select([self.connection], [], [], 0)[0]:
+                return False
+            return not self.connection.recv(1, socket.MSG_PEEK)
+        except OSError:
+            return True
 
     def do_GET(self):
         view: LiveView = self.server.view

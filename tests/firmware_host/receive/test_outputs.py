@@ -87,7 +87,7 @@ def test_live_view_bounds_its_connections():
     finally:
         for s in socks:
             s.close()
-    time.sleep(0.3)
+    time.sleep(1.5)                           # the streams notice their clients gone
     assert urllib.request.urlopen(f"http://127.0.0.1:{view.address[1]}/state",
                                   timeout=5).status == 200
     view.close()
