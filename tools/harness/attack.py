@@ -232,7 +232,7 @@ def forged_datagrams(table, n: int, seed: int = 0) -> list[bytes]:
     STATUS, packets of another format version and random bytes, in turn."""
     rng = np.random.default_rng(seed)
     forger = Packetiser(table, auth=Authenticator(bytes(rng.bytes(32)), "sender"), bundle=1)
-    other = bytes((((PACKET_VERSION + 1) & 7) << 4) | int(Kind.STATUS), 0) + b"\x82" * 8
+    other = bytes(((((PACKET_VERSION + 1) & 7) << 4) | int(Kind.STATUS), 0)) + b"\x82" * 8
     out: list[bytes] = []
     while len(out) < n:
         i = len(out)

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Case", "CASES", "base_config", "run_case", "error_line"]
+__all__ = ["Case", "CASES", "base_config", "run_case", "error_line", "toml_text"]
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -175,7 +175,8 @@ CASES = [
 ]
 
 
-def _toml(values: dict) -> str:
+def toml_text(values: dict) -> str:
+    """Section -> key -> value as TOML (non-finite floats too)."""
     out = []
     for section, keys in values.items():
         out.append(f"[{section}]")
@@ -272,7 +273,7 @@ def run_case(case: Case, folder: Path, clip: Path, start_s: float = 6.0,
         values.setdefault(section, {}).update(keys)
     held = case.setup(folder) if case.setup is not None else None
     configs = [cfg] + ([folder / "extra.toml"] if (folder / "extra.toml").exists() else [])
-    cfg.write_text(_toml(values))
+    cfg.write_text(toml_text(values))
     try:
         t0 = time.monotonic()
         check = _wait(_spawn(case.daemon, configs, True, folder / "check.log"), check_timeout)

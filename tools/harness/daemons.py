@@ -6,7 +6,8 @@
 sender to take its frames and the receiver to see the link go idle, and returns their
 stats files and logs. The link is UDP on loopback (direct, or through a
 :class:`~tools.harness.udpproxy.UdpProxy` with loss or an outage) or a pty serial pair
-paced at a baud rate (:class:`~tools.harness.ptyline.Line`).
+paced at a baud rate (:class:`~tools.harness.ptyline.Line`). :class:`Receiver` runs
+the receiver alone, on a working base configuration (the hostile tests and bench).
 """
 
 from __future__ import annotations
@@ -20,11 +21,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from firmware_host.daemon.keyfile import create_key_file
+from firmware_host.daemon.keyfile import create_key_file, read_key_file
+from tools.harness.badconfigs import base_config, toml_text
 from tools.harness.ptyline import Line
 from tools.harness.udpproxy import UdpProxy
 
-__all__ = ["Link", "DaemonRun", "run_daemons"]
+__all__ = ["Link", "DaemonRun", "run_daemons", "Receiver"]
 
 REPO = Path(__file__).resolve().parents[2]
 SHIPPED = {"capture": REPO / "systemd" / "capture.toml",
@@ -159,3 +161,40 @@ def run_daemons(folder: Path, model: Path, camera: str, frames: int, link: Link 
 def _tails(folder: Path) -> str:
     return "".join(f"--- {k}.log\n" + (folder / f"{k}.log").read_text()[-3000:]
                    for k in SHIPPED if (folder / f"{k}.log").exists())
+
+
+class Receiver:
+    """``vsynth-receive`` as a process listening on a UDP port of loopback (:attr:`port`,
+    its key :attr:`key`), the working base configuration of
+    :func:`~tools.harness.badconfigs.base_config` with ``output``; its log in ``folder``.
+    Returns once the link is open."""
+
+    def __init__(self, folder: Path, clip: Path, output: str = "null:") -> None:
+        folder.mkdir(parents=True, exist_ok=True)
+        values = base_config("receive", folder, clip)
+        values["output"]["url"] = output
+        self.port = int(values["link"]["url"].split(":")[2].split("?")[0])
+        self.key = read_key_file(folder / "link.key")
+        cfg = folder / "receive.toml"
+        cfg.write_text(toml_text(values))
+        self.log = folder / "receive.log"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "firmware_host.receive", "-c", str(cfg)], cwd=REPO,
+            env={**os.environ, "PYTHONPATH": str(REPO)}, stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL, stderr=open(self.log, "w"))
+        deadline = time.monotonic() + 60
+        while "open" not in self.log.read_text() and time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError("the receiver failed:\n" + self.log.read_text()[-2000:])
+            time.sleep(0.1)
+
+    def lines(self) -> list[str]:
+        return self.log.read_text(errors="replace").splitlines()
+
+    def close(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
