@@ -15,18 +15,27 @@ Tag lengths (:func:`tag_length`):
 
 * FRAMES carry a **4-byte** tag.  They are most of the traffic (a 16-byte tag at 4
   packets a second would cost 512 bit/s, about 40% of the stream), and a forged FRAMES
-  packet buys little: it is accepted with probability 2**-32 per attempt -- at the
-  ~200 shortest packets/s a 19200-baud line carries, one success in ~8 months on
-  average; under a 100 Mbit/s LAN flood (~1.5e5 packets/s), one in ~8 hours -- and a
-  success shows one bundle (<= 8 frames, 0.3 s) of wrong face until the next frame,
-  gains no session, no reply address and no key material (a tag never exposes the key).
+  packet buys little.  It is accepted with probability 2**-32 per attempt, and the
+  receiver checks at most as many as it can process: about 21000 forged FRAMES a second
+  (measured in-process on the 2-core development machine under load; a LAN flood faster
+  than that is dropped by the socket unread), so one success in ~57 hours of flooding on
+  average; at the ~200 shortest packets/s a 19200-baud line carries, one in ~8 months.
+  A success gains no session, no reply address and no key material (a tag never exposes
+  the key), and costs at most one bundle of the picture once the genuine stream goes on
+  (:class:`~vsynth.codec.depacketiser.Depacketiser`): it cannot start more than
+  ``MAX_AHEAD`` (48) frames ahead of the next frame expected, it is taken once, and a
+  genuine packet for the frames it claimed makes the decoder wait for the next keyframe
+  rather than go on from either.  Measured (``tools/bench/hostile.py``, a forgery made
+  with the real key, the worst of where it lands and what it carries: a keyframe of a
+  wrong face, frames predicted from the sender's own state, junk): at most 6 genuine
+  frames (one bundle of 6, 0.24 s) not shown as sent.
 * Control packets (HELLO, STATUS, KEYFRAME_REQUEST, CHALLENGE) carry a **16-byte** tag:
   they start sessions, set the reply address or carry text, and they are rare, so
   full-strength tags cost almost nothing.
 
 :class:`ReplayWindow` rejects any control sequence number seen before or older than the
-window; FRAMES are refused unless their first index is at or after the next frame the
-receiver expects.  Counters start at zero in every session: no wall clock is used, so
+window; a FRAMES packet is refused when it was taken before (a digest of the last 64) or
+starts before the frames decoded from the packet before the last one.  Counters start at zero in every session: no wall clock is used, so
 a clock stepped back changes nothing.
 """
 

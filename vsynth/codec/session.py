@@ -14,11 +14,17 @@ current random challenge nonce:
 
 1. a sender starts and sends HELLO (nonce: zeros) and FRAMES;
 2. the receiver, having no session that verifies them, sends a CHALLENGE with a fresh
-   random nonce back to the packet's *source* (rate-limited: at most one every
-   ``challenge_interval`` s, and never making that source the reply address);
-3. the sender answers with a HELLO echoing the nonce (and a keyframe); the receiver
-   accepts the session, resets its replay state to the HELLO's counters, retires the
-   nonce, and only now takes the HELLO's source as its reply address.
+   random nonce back to the packet's *source* (rate-limited per source: at most one every
+   ``challenge_interval`` s, and never making that source the reply address).  A
+   CHALLENGE to a verified HELLO is bound to it: its sequence number is the HELLO's and
+   its tag's context the HELLO's session (:func:`context`), and the sender takes it only
+   while that HELLO is its latest; other packets get a CHALLENGE naming no session,
+   which only asks the sender for a HELLO;
+3. the sender answers a bound CHALLENGE with a (newer) HELLO echoing the nonce (and a
+   keyframe); the receiver accepts the session, resets its replay state to the HELLO's
+   counters, retires the nonce, and only now takes the HELLO's source as its reply
+   address.  A recorded CHALLENGE replayed to the sender is therefore refused (another
+   session's, or an older HELLO's), and no holdoff drops a genuine re-challenge.
 
 So recorded traffic replayed to a receiver -- even one restarted with no memory -- is
 refused: its HELLOs echo an old nonce (or none) and its other packets verify only under
