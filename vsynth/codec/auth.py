@@ -35,8 +35,8 @@ Tag lengths (:func:`tag_length`):
 
 :class:`ReplayWindow` rejects any control sequence number seen before or older than the
 window; a FRAMES packet is refused when it was taken before (a digest of the last 64) or
-starts before the frames decoded from the packet before the last one.  Counters start at zero in every session: no wall clock is used, so
-a clock stepped back changes nothing.
+starts before the frames decoded from the packet before the last one.  Counters start at
+zero in every session: no wall clock is used, so a clock stepped back changes nothing.
 """
 
 from __future__ import annotations
