@@ -172,6 +172,19 @@ class MockCamera(Camera):
         "switch_at": Spec(int, -1, "frame from which the other format is sent (-1: never)"),
     }
 
+    @classmethod
+    def check(cls, url: DeviceURL, deep: bool = False) -> None:
+        """A clips folder named (``clips`` or ``$VSYNTH_MOCK_CLIPS``) holds clips: a missing
+        one never appears. (Without one the device is missing, as the tests want it.)"""
+        o = url.read(cls.OPTIONS)
+        folder = o["clips"] or os.environ.get("VSYNTH_MOCK_CLIPS", "")
+        if not folder:
+            return
+        try:
+            clip_paths(folder, o["n"])
+        except CameraMissing as e:
+            raise ValueError(str(e)) from None
+
     def __init__(self, url: DeviceURL, controls: dict | None = None) -> None:
         super().__init__()
         o = url.read(self.OPTIONS)

@@ -2,7 +2,8 @@
 
 The receiver's frames go to a small HTTP server (bound to 127.0.0.1 unless HOST says
 otherwise, e.g. ``http://0.0.0.0:8080/``; at most :data:`MAX_CLIENTS` connections at once,
-more get 503):
+each request's headers within 5 s, a slow one's slot given to a new connection, and
+503 only when every slot is serving a request: :mod:`vsynth.httpserve`):
 
 ==================  ===================================================================
 ``/``               the page: the face, and beside it link state, bit rate, loss and
@@ -27,9 +28,10 @@ from __future__ import annotations
 import collections
 import json
 import logging
+import select
+import socket
 import threading
 import time
-from http.server import BaseHTTPRequestHandler
 from pathlib import Path
 from urllib.parse import parse_qs, urlsplit
 
@@ -38,7 +40,7 @@ import numpy as np
 
 from firmware_host.receive.sink import FrameSink, OutputFormat
 from firmware_host.urls import DeviceURL
-from vsynth.httpserve import BoundedHTTPServer
+from vsynth.httpserve import BoundedHTTPServer, DeadlineHandler
 
 __all__ = ["LiveView", "parse_http_url", "MAX_CLIENTS", "live_state"]
 
@@ -176,10 +178,31 @@ class _Server(BoundedHTTPServer):
 
     def __init__(self, addr, view: LiveView) -> None:
         self.view = view
+        self.address_family = _family(addr[0])
         super().__init__(addr, _Handler)
 
 
-class _Handler(BaseHTTPRequestHandler):
+def _family(host: str) -> int:
+    return socket.AF_INET6 if ":" in host else socket.AF_INET
+
+
+def check_listen(url: str) -> tuple[str, int]:
+    """``(host, port)`` of a live view URL whose port can be listened on now (bound and
+    released again, as the start would bind it); ValueError naming the URL otherwise."""
+    host, port = parse_http_url(url)
+    s = socket.socket(_family(host), socket.SOCK_STREAM)
+    try:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)   # as the server does
+        s.bind((host, port))
+    except OSError as e:
+        raise ValueError(f"live view {url}: cannot listen on {host}:{port}: "
+                         f"{e.strerror or e}") from None
+    finally:
+        s.close()
+    return host, port
+
+
+class _Handler(DeadlineHandler):
     protocol_version = "HTTP/1.1"
     timeout = 30
 
@@ -209,8 +232,10 @@ class _Handler(BaseHTTPRequestHandler):
         self.end_headers()
         after = 0
         while not view.closed:
-            got = view.next_jpeg(after, 2.0)
+            got = view.next_jpeg(after, 0.5)
             if got is None or got[0] == after:
+                if self._gone():
+                    return                  # no frames to write: notice a closed client
                 continue
             after, cam, jpeg = got
             try:
@@ -219,6 +244,15 @@ class _Handler(BaseHTTPRequestHandler):
                 self.wfile.flush()
             except OSError:
                 return
+
+    def _gone(self) -> bool:
+        """Whether the client closed its end (nothing was written to find out)."""
+        try:
+            if not select.select([self.connection], [], [], 0)[0]:
+                return False
+            return not self.connection.recv(1, socket.MSG_PEEK)
+        except OSError:
+            return True
 
     def do_GET(self):
         view: LiveView = self.server.view
@@ -268,7 +302,8 @@ class LiveView(FrameSink):
 
     @classmethod
     def check(cls, url: DeviceURL, deep: bool = False) -> None:
-        parse_http_url(url.url)
+        """The URL's port can be listened on (as at start)."""
+        check_listen(url.url)
 
     @classmethod
     def from_url(cls, url: DeviceURL, fmt: OutputFormat) -> LiveView:
