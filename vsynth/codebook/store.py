@@ -18,7 +18,7 @@ from vsynth.codebook.trajectory import Trajectory
 from vsynth.errors import CodebookError
 from vsynth.npzfile import load_npz, save_npz
 
-__all__ = ["Codebook", "MODES", "load_codebook", "SILENCE"]
+__all__ = ["Codebook", "MODES", "load_codebook", "SILENCE", "AUDIO_MODELS"]
 
 MODES = ("shape", "separate", "combined")
 SILENCE = "sil"
@@ -37,7 +37,9 @@ class Codebook:
     speaker at rest and its track, into which synthesised faces are composited.
     ``learned`` is the learned synthesis model trained on these sentences, stored as a
     record ``{"header": dict, "arrays": {name: ndarray}}`` (see
-    :mod:`vsynth.synth.learned`), or None."""
+    :mod:`vsynth.synth.learned`), or None. ``audio`` holds the audio-driven models the same
+    way, by name: ``"audio"`` (hears the recording, needs no transcript) and
+    ``"audio_phones"`` (the recording and its aligned phones)."""
 
     model_id: str
     fps: float
@@ -60,6 +62,7 @@ class Codebook:
     background: np.ndarray | None = None
     background_params: np.ndarray | None = None
     learned: dict | None = None
+    audio: dict = field(default_factory=dict)
     _traj: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -162,6 +165,13 @@ class Codebook:
             header["learned"] = dict(self.learned["header"],
                                      arrays=sorted(self.learned["arrays"]))
             arrays.update({_LEARNED + k: v for k, v in self.learned["arrays"].items()})
+        if self.audio:
+            header["audio_models"] = {}
+            for name, rec in sorted(self.audio.items()):
+                if name not in AUDIO_MODELS:
+                    raise CodebookError(f"unknown audio model {name!r} (use {AUDIO_MODELS})")
+                header["audio_models"][name] = dict(rec["header"], arrays=sorted(rec["arrays"]))
+                arrays.update({f"{name}__{k}": v for k, v in rec["arrays"].items()})
         save_npz(path, header, arrays)
 
     def info(self) -> dict:
@@ -173,11 +183,14 @@ class Codebook:
                 "stand_ins": {self.phone_set[i]: self.phone_set[j]
                               for i, j in enumerate(self.phone_map) if i != j},
                 "modes": sorted(self.similarity), "settings": self.settings,
-                "learned": None if self.learned is None else _learned_info(self.learned)}
+                "learned": None if self.learned is None else _learned_info(self.learned),
+                "audio_models": {k: _learned_info(v) for k, v in sorted(self.audio.items())}}
 
 
 #: Prefix of the learned model's arrays in the file.
 _LEARNED = "learned__"
+#: The audio-driven models a codebook may hold (their arrays are prefixed ``NAME__``).
+AUDIO_MODELS = ("audio", "audio_phones")
 
 _REQUIRED = ("offsets", "params", "unit_sentence", "unit_phone", "unit_start",
              "unit_end", "shape_to_appearance", "phone_map")
@@ -209,7 +222,8 @@ def load_codebook(path: str | os.PathLike, model_id: str | None = None) -> Codeb
             sim_info=dict(header.get("sim_info", {})), phone_map=a["phone_map"].astype(np.int64),
             settings=dict(header.get("settings", {})),
             background=a.get("background"), background_params=a.get("background_params"),
-            learned=_learned_record(header, a, path))
+            learned=_learned_record(header.get("learned"), a, path),
+            audio=_audio_records(header, a, path))
     except (KeyError, TypeError, ValueError) as e:
         raise CodebookError(f"{path}: inconsistent codebook ({type(e).__name__}: {e})") from e
     n_ph, n_s = len(cb.phone_set), len(cb.names)
@@ -256,22 +270,33 @@ def _learned_info(rec: dict) -> dict:
                                               for k in ("label", "score")}}}
 
 
-def _learned_record(header: dict, arrays: dict, path) -> dict | None:
-    """The learned model's record, if the file has one: its header and arrays, checked for
-    presence and finiteness here (the synthesis layer checks their shapes)."""
-    h = header.get("learned")
+def _audio_records(header: dict, arrays: dict, path) -> dict:
+    """The audio-driven models' records by name (empty for a file without any)."""
+    h = header.get("audio_models", {})
+    if not isinstance(h, dict) or any(k not in AUDIO_MODELS for k in h):
+        raise CodebookError(f"{path}: the audio models' header is malformed (names must be "
+                            f"among {AUDIO_MODELS})")
+    return {k: _learned_record(v, arrays, path, f"{k}__", f"audio model {k!r}")
+            for k, v in h.items()}
+
+
+def _learned_record(h: dict | None, arrays: dict, path, prefix: str = _LEARNED,
+                    what: str = "learned model") -> dict | None:
+    """A learned model's record from its header ``h`` (None: the file has none) and the
+    arrays named ``prefix + name``, checked for presence and finiteness here (the
+    synthesis layer checks their shapes)."""
     if h is None:
         return None
     if not isinstance(h, dict) or not isinstance(h.get("arrays"), list):
-        raise CodebookError(f"{path}: the learned model's header is malformed")
+        raise CodebookError(f"{path}: the {what}'s header is malformed")
     names = [str(n) for n in h["arrays"]]
-    missing = [n for n in names if _LEARNED + n not in arrays]
+    missing = [n for n in names if prefix + n not in arrays]
     if missing:
-        raise CodebookError(f"{path}: the learned model lacks arrays {missing[:5]}")
-    rec = {n: arrays[_LEARNED + n] for n in names}
+        raise CodebookError(f"{path}: the {what} lacks arrays {missing[:5]}")
+    rec = {n: arrays[prefix + n] for n in names}
     bad = [n for n, v in rec.items() if v.dtype.kind not in "iuf" or not np.all(np.isfinite(v))]
     if bad:
-        raise CodebookError(f"{path}: the learned model has non-numeric or non-finite "
+        raise CodebookError(f"{path}: the {what} has non-numeric or non-finite "
                             f"arrays {bad[:5]}")
     return {"header": {k: v for k, v in h.items() if k != "arrays"}, "arrays": rec,
             "source": str(path)}

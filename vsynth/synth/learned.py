@@ -29,6 +29,7 @@ import numpy as np
 
 from vsynth.errors import CodebookError
 from vsynth.speech import PHONES
+from vsynth.synth.audio_features import AudioSpec, audio_features, n_audio_features
 from vsynth.synth.concatenate import pose_features
 from vsynth.synth.features import (
     N_PHONES,
@@ -42,15 +43,20 @@ from vsynth.synth.features import (
 from vsynth.synth.mlp import Training, forward, train_mlp
 
 __all__ = ["LearnedConfig", "LearnedModel", "OffsetModel", "train_learned", "fit_offset",
-           "take_features", "RECORD_VERSION", "training_targets"]
+           "take_features", "RECORD_VERSION", "READABLE_VERSIONS", "training_targets",
+           "model_features"]
 
 log = logging.getLogger(__name__)
 
 #: Version of the stored record (header ``version``); bump on any change of its meaning.
-RECORD_VERSION = 1
+#: 2 added the audio window (``config.audio``) and audio-only models (``config.phones``
+#: false); a version-1 record is a phone-driven version-2 record.
+RECORD_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 
-#: One training sentence: speech parameters (n_frames, D) and its phones.
-TrainSentence = tuple[np.ndarray, Sequence[tuple[str, float, float]]]
+#: One training sentence: speech parameters (n_frames, D), its phones and, for a model
+#: with an audio window, its acoustic frames (n_acoustic, n_mels + 3).
+TrainSentence = tuple  # (speech, phones) or (speech, phones, acoustic)
 
 
 @dataclass(frozen=True)
@@ -80,6 +86,12 @@ class LearnedConfig:
         Variance share the output basis keeps.
     appearance_weight : float
         Share of the output basis's variance given to appearance (shape gets the rest).
+    audio : AudioSpec, optional
+        The recording's acoustic features in a window around each frame
+        (:mod:`vsynth.synth.audio_features`): the audio-driven mode. None: phones only.
+    phones : bool
+        Use the phone features (False with ``audio``: the model hears, and needs no
+        transcript).
     """
 
     features: FeatureSpec = field(default_factory=FeatureSpec)
@@ -95,6 +107,12 @@ class LearnedConfig:
     seed: int = 0
     components: float = 0.995
     appearance_weight: float = 0.3
+    audio: AudioSpec | None = None
+    phones: bool = True
+
+    def __post_init__(self):
+        if not self.phones and self.audio is None:
+            raise ValueError("a learned model needs phone features, audio features or both")
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -106,6 +124,7 @@ class LearnedConfig:
         d = dict(d)
         d["features"] = FeatureSpec(**d.get("features", {}))
         d["hidden"] = tuple(d.get("hidden", ()))
+        d["audio"] = None if d.get("audio") is None else AudioSpec(**d["audio"])
         return cls(**d)
 
     def label(self) -> str:
@@ -114,7 +133,36 @@ class LearnedConfig:
         core = (f"ridge{self.ridge:g}" if self.kind == "ridge" else
                 f"mlp{'x'.join(map(str, self.hidden))}_e{self.epochs}_d{self.dropout:g}"
                 + (f"_ens{self.ensemble}" if self.ensemble > 1 else ""))
-        return f"learned_{core}_W{f.frame_window}_R{f.phone_context}_V{self.output_window}"
+        inputs = f"W{f.frame_window}_R{f.phone_context}" if self.phones else "nophones"
+        if self.audio is not None:
+            a = self.audio
+            inputs += f"_A{a.window_ms}s{a.step_ms}m{a.n_mels}"
+        return f"learned_{core}_{inputs}_V{self.output_window}"
+
+
+def model_features(config: LearnedConfig, phones, n_frames: int, fps: float,
+                   phone_map: np.ndarray | None = None, typical: np.ndarray | None = None,
+                   acoustic: np.ndarray | None = None) -> np.ndarray:
+    """The unstandardised inputs (n_frames, n_features) of a learned model: phone features
+    (:func:`~vsynth.synth.features.phone_features`) then the audio window
+    (:func:`~vsynth.synth.audio_features.audio_features`), as the config asks.
+
+    Raises
+    ------
+    ValueError
+        For phones or acoustic frames the config needs and was not given.
+    """
+    cols = []
+    if config.phones:
+        if not phones:
+            raise ValueError("this learned model needs the phones (a transcript)")
+        cols.append(phone_features(phones, n_frames, fps, config.features, phone_map,
+                                   typical))
+    if config.audio is not None:
+        if acoustic is None:
+            raise ValueError("this learned model needs the recording's acoustic features")
+        cols.append(audio_features(acoustic, n_frames, fps, config.audio))
+    return np.concatenate(cols, 1)
 
 
 @dataclass
@@ -224,16 +272,25 @@ class LearnedModel:
     def n_speech(self) -> int:
         return self.basis.shape[1]
 
-    def features(self, phones, n_frames: int) -> np.ndarray:
+    @property
+    def hears(self) -> bool:
+        """Whether the model reads the recording (an audio window)."""
+        return self.config.audio is not None
+
+    def features(self, phones, n_frames: int, acoustic: np.ndarray | None = None
+                 ) -> np.ndarray:
         """Standardised features (n_frames, n_features), float32."""
-        X = phone_features(phones, n_frames, self.fps, self.config.features, self.phone_map,
-                           self.typical)
+        X = model_features(self.config, phones, n_frames, self.fps, self.phone_map,
+                           self.typical, acoustic)
         return ((X - self.x_mean) / self.x_scale).astype(np.float32)
 
-    def predict(self, phones: Sequence[tuple[str, float, float]], n_frames: int
-                ) -> np.ndarray:
-        """Speech-parameter deviations from the take's mean (n_frames, D), gain applied."""
-        Z = self.features(phones, n_frames)
+    def predict(self, phones: Sequence[tuple[str, float, float]] | None, n_frames: int,
+                acoustic: np.ndarray | None = None) -> np.ndarray:
+        """Speech-parameter deviations from the take's mean (n_frames, D), gain applied.
+
+        ``phones`` may be None for an audio-only model; ``acoustic`` (n_acoustic,
+        n_mels + 3) is needed by a model that hears."""
+        Z = self.features(phones, n_frames, acoustic)
         out = np.mean([forward(m, Z) for m in self.members], 0)
         V, K = self.config.output_window, self.basis.shape[0]
         z = overlap_average(out.reshape(n_frames, 2 * V + 1, K)) * self.z_scale
@@ -270,9 +327,9 @@ class LearnedModel:
         CodebookError
             For an unknown version, a missing array or inconsistent shapes.
         """
-        if header.get("version") != RECORD_VERSION:
+        if header.get("version") not in READABLE_VERSIONS:
             raise CodebookError(f"{where}: learned-model version {header.get('version')!r} "
-                                f"is not supported (this vsynth reads {RECORD_VERSION}); "
+                                f"is not supported (this vsynth reads {READABLE_VERSIONS}); "
                                 "re-run 'vsynth codebook learn'")
         try:
             config = LearnedConfig.from_dict(header["config"])
@@ -307,7 +364,9 @@ class LearnedModel:
             (2 * V + 1) * K and all(W.shape[1] == b.shape[0] for W, b in mem) and all(
                 a[0].shape[1] == b[0].shape[0] for a, b in zip(mem[:-1], mem[1:], strict=True))
             for mem in self.members)
-        n_feat = phone_features([("sil", 0.0, 0.1)], 2, self.fps, self.config.features).shape[1]
+        c = self.config
+        n_feat = (phone_features([("sil", 0.0, 0.1)], 2, self.fps, c.features).shape[1]
+                  if c.phones else 0) + (0 if c.audio is None else n_audio_features(c.audio))
         checks = [(self.phone_map.shape == (N_PHONES,) and self.phone_map.min() >= 0
                    and self.phone_map.max() < N_PHONES, "phone_map"),
                   (self.typical.shape == (N_PHONES,) and np.all(self.typical > 0), "typical"),
@@ -379,8 +438,8 @@ def _output_basis(devs: np.ndarray, n_shape: int, appearance_weight: float, keep
 def typical_durations(sentences: Sequence[TrainSentence]) -> np.ndarray:
     """Median duration (s) of each phone over the sentences (0.08 s for unseen phones)."""
     durs: dict[str, list] = {}
-    for _, phones in sentences:
-        for p, a, b in phones:
+    for s in sentences:
+        for p, a, b in s[1] or ():
             durs.setdefault(p, []).append(b - a)
     return np.array([max(float(np.median(durs[p])), 1e-3) if p in durs else 0.08
                      for p in PHONES])
@@ -394,8 +453,9 @@ def train_learned(sentences: Sequence[TrainSentence], config: LearnedConfig, fps
 
     Parameters
     ----------
-    sentences : sequence of (speech (n_frames, D), phones)
-        Speech parameters in the separate layout (shape then appearance), absolute.
+    sentences : sequence of (speech (n_frames, D), phones[, acoustic])
+        Speech parameters in the separate layout (shape then appearance), absolute; with
+        ``config.audio``, the take's acoustic frames (n_acoustic, n_mels + 3) third.
     config : LearnedConfig
     fps : float
     n_shape : int
@@ -412,9 +472,10 @@ def train_learned(sentences: Sequence[TrainSentence], config: LearnedConfig, fps
         raise ValueError(f"unknown learned-model kind {config.kind!r}")
     pmap = np.arange(N_PHONES) if phone_map is None else np.asarray(phone_map, np.int64)
     typical = typical_durations(sentences)
-    X = np.concatenate([phone_features(ph, len(sp), fps, config.features, pmap, typical)
-                        for sp, ph in sentences]).astype(np.float64)
-    devs = [training_targets(sp) for sp, _ in sentences]
+    X = np.concatenate([model_features(config, s[1], len(s[0]), fps, pmap, typical,
+                                       s[2] if len(s) > 2 else None)
+                        for s in sentences]).astype(np.float64)
+    devs = [training_targets(s[0]) for s in sentences]
     basis, w = _output_basis(np.concatenate(devs), n_shape, config.appearance_weight,
                              config.components)
     codes = [(d * w) @ basis.T for d in devs]

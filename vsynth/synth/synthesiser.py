@@ -5,6 +5,8 @@
 - ``combined``: the combined parameters ``c`` are synthesised (eq. 1 gives ``bs``, ``ba``).
 - ``learned``: not unit selection: the codebook's learned model predicts ``bs`` and ``ba``
   from a window of phone features (:mod:`vsynth.synth.learned`).
+- audio-driven (:meth:`Synthesiser.audio_trajectory`): the codebook's audio model
+  predicts them from the recording's acoustic features, with its phones when it has them.
 - ``auto``: the mode the codebook records as best on validation sentences (written with
   its learned model by ``vsynth codebook learn``), else ``separate``.
 
@@ -45,6 +47,84 @@ class Synthesiser:
         self.model = model
         self.codebook = codebook.bind(model)
         self._learned = learned
+        self._audio: dict[str, LearnedModel] = {}
+
+    def audio_model(self, with_phones: bool = False) -> LearnedModel:
+        """The codebook's audio-driven model: the one that also reads phones when
+        ``with_phones`` and the codebook has it, else the audio-only one.
+
+        Raises
+        ------
+        VsynthError
+            For a codebook without an audio model.
+        """
+        recs = self.codebook.audio
+        name = "audio_phones" if with_phones and "audio_phones" in recs else "audio"
+        if name not in recs:
+            raise VsynthError("this codebook has no audio-driven model: train one with "
+                              "'vsynth codebook learn --audio-dir DIR' (the corpus's videos)")
+        if name not in self._audio:
+            rec = recs[name]
+            self._audio[name] = LearnedModel.from_record(
+                rec["header"], rec["arrays"], f"{rec.get('source', 'codebook')} ({name})")
+        return self._audio[name]
+
+    def audio_trajectory(self, acoustic: np.ndarray, n_frames: int, phones=None,
+                         rest: np.ndarray | None = None, model: LearnedModel | None = None,
+                         options: SynthesisOptions = SynthesisOptions()) -> np.ndarray:
+        """Parameters (n_frames, n_params) of a recording, audio-driven.
+
+        Parameters
+        ----------
+        acoustic : ndarray, shape (n_acoustic, n_mels + 3)
+            :func:`vsynth.speech.acoustic.acoustic_frames` of the recording.
+        n_frames : int
+            Video frames to cover.
+        phones : sequence of (label, start_s, end_s), optional
+            The recording's timed phones (a model that reads them needs them; with them
+            the lips close at /p b m/ as the model's validation-chosen closure says).
+        rest : ndarray, shape (n_params,), optional
+            Pose and photometric values (default: the model's mean face).
+        model : LearnedModel, optional
+            Default: :meth:`audio_model` (with phones when ``phones`` are given).
+        options : SynthesisOptions
+            ``centre`` and ``pose_offset`` place the deviations, as for ``learned``.
+        """
+        lm = model if model is not None else self.audio_model(phones is not None)
+        if not lm.hears:
+            raise VsynthError("this learned model does not read audio")
+        if lm.config.phones and not phones:
+            raise VsynthError("this audio model also needs the recording's phones")
+        dev = lm.predict(phones if lm.config.phones else None, n_frames, acoustic)
+        return self._place(lm, dev, phones, n_frames, options, rest)
+
+    def _place(self, lm: LearnedModel, deviation: np.ndarray, phones, n: int,
+               options: SynthesisOptions, rest) -> np.ndarray:
+        """Full parameters (n, n_params): a learned model's deviations (n, D) placed at
+        the take mean its offset model expects (when it has one and there are phones),
+        or the codebook's pose-conditioned mean; lips closed at /p b m/ when the phones
+        place them; pose and photometric values from ``rest``."""
+        cb, m = self.codebook, self.model
+        L = m.layout
+        if lm.n_speech != L["appearance"].stop - L["shape"].start:
+            raise VsynthError(f"the learned model predicts {lm.n_speech} speech parameters, "
+                              f"the face model has {L['appearance'].stop - 6}")
+        if options.centre and options.pose_offset and rest is not None:
+            pose = np.asarray(rest, np.float64)[L["pose"]]
+            offset = (lm.offset(phones, n, cb.fps, pose) if lm.offset is not None and phones
+                      else pose_mean(cb, "separate", pose))
+        else:
+            offset = pooled_mean(cb, "separate")
+        speech = offset + deviation
+        if lm.closure["strength"] > 0 and m.shape.n_points == 68 and phones:
+            ns = m.n_shape
+            gap = lip_gap(m.shape.instance(speech[:, :ns]))
+            speech = close_lips(speech, gap, phones, cb.fps, lm.closure_direction,
+                                lm.closure["target"], lm.closure["strength"])
+        out = np.repeat((m.mean_params() if rest is None else rest)[None].astype(np.float32),
+                        n, 0)
+        out[:, L["shape"].start:L["appearance"].stop] = speech
+        return out
 
     @property
     def learned(self) -> LearnedModel | None:
@@ -124,28 +204,8 @@ class Synthesiser:
         if exclude:
             raise VsynthError("the learned model was trained on every codebook sentence; "
                               "it cannot leave sentences out (evaluate it held-out)")
-        cb, m = self.codebook, self.model
-        L = m.layout
-        if lm.n_speech != L["appearance"].stop - L["shape"].start:
-            raise VsynthError(f"the learned model predicts {lm.n_speech} speech parameters, "
-                              f"the face model has {L['appearance'].stop - 6}")
-        n = n_frames_for(phones, cb.fps)
-        if options.centre and options.pose_offset and rest is not None:
-            pose = np.asarray(rest, np.float64)[L["pose"]]
-            offset = (lm.offset(phones, n, cb.fps, pose) if lm.offset is not None
-                      else pose_mean(cb, "separate", pose))
-        else:
-            offset = pooled_mean(cb, "separate")
-        speech = offset + lm.predict(phones, n)
-        if lm.closure["strength"] > 0 and m.shape.n_points == 68:
-            ns = m.n_shape
-            gap = lip_gap(m.shape.instance(speech[:, :ns]))
-            speech = close_lips(speech, gap, phones, cb.fps, lm.closure_direction,
-                                lm.closure["target"], lm.closure["strength"])
-        out = np.repeat((m.mean_params() if rest is None else rest)[None].astype(np.float32),
-                        n, 0)
-        out[:, L["shape"].start:L["appearance"].stop] = speech
-        return out
+        n = n_frames_for(phones, self.codebook.fps)
+        return self._place(lm, lm.predict(phones, n), phones, n, options, rest)
 
     def selections(self, phones, options: SynthesisOptions = SynthesisOptions(),
                    exclude=frozenset()):
