@@ -64,3 +64,21 @@ def eval_sentences(model, repeats=2):
     from vsynth.evaluate.protocol import EvalSentence
     return [EvalSentence(f"s{i:02d}", *sentence(model, labels, seed=i))
             for i, labels in enumerate(PHONE_SEQS * repeats)]
+
+
+def sentence_audio(phones, rate=16000, seed=0):
+    """A recording that sounds the phones (float32 mono, ``rate`` Hz): each speech phone a
+    voiced buzz at 120 Hz through a resonance set by the label, pauses faint noise."""
+    r = np.random.default_rng(seed)
+    n = int(np.ceil(phones[-1][2] * rate))
+    t = np.arange(n) / rate
+    out = 1e-3 * r.standard_normal(n)
+    for label, a, b in phones:
+        if label in ("sil", "sp"):
+            continue
+        i, j = int(a * rate), min(int(b * rate), n)
+        formant = 300.0 + (sum(map(ord, label)) * 37) % 2500
+        buzz = sum(np.sin(2 * np.pi * 120 * k * t[i:j]) / k for k in range(1, 30)
+                   if abs(120 * k - formant) < 400)
+        out[i:j] += 0.2 * np.asarray(buzz) + 0.01 * r.standard_normal(j - i)
+    return np.clip(out, -1, 1).astype(np.float32)

@@ -14,7 +14,11 @@ and C; the learned model's settings; the default mode), trains the learned model
 training corpus, and measures the chosen settings, the baselines and diagnostics on the
 test corpus; JSON, plots, contact sheets, report and video go to ``WORK/eval``. The last
 line printed is one JSON object: the default mode's held-out figures (keys as issue 15
-lists them).
+lists them) and issue 28's: speech-frame figures, the audio-driven models (trained on the
+training clips' own sound, read from their videos), the lip figures before any gain or
+closure rule (``*_raw``), the machine Turing test (``discriminator_acc_*``) and the
+within-take bound, from a second track of every test clip made with the other fitter
+(``--alt-algorithm``, cached in ``WORK/tracks_alt``).
 """
 
 from __future__ import annotations
@@ -53,6 +57,13 @@ settings chosen on validation.
 `paper_*` rows are the paper's raw cut-and-join synthesis (no centring, hard joins,
 smoothing 2). `oracle_*` rows choose each phone's units by their distance to the real track
 (they look at the answer): the ceiling of unit selection with this codebook, a diagnostic.
+`audio` is the audio-driven learned model (the recording's log-mel, energy, voicing and
+pitch in a ±200 ms window; no phones, no transcript); `audio_phones` adds the phone
+features. `*_speech` metrics are over the frames inside non-pause phones only. `*_raw` rows
+are the learned models before any output gain or closure rule. The machine Turing test
+trains logistic regression and a 64-unit MLP on 1 s windows of mouth parameters (values,
+first and second differences) of validation sentences, real against each mode's synthesis
+by the models trained on the fit sentences, and tests them on the held-out sentences.
 Intervals in the JSON are 95 % t intervals over sentences.
 """
 
@@ -115,6 +126,34 @@ def prepare(corpus: Path, work: Path, model_path: Path, model_id: str, tracks_fr
     return [c.name for c in clips]
 
 
+def prepare_alternative(corpus: Path, work: Path, model_path: Path, model_id: str,
+                        algorithm: str, jobs: int = 1) -> dict:
+    """A second track of every clip of ``corpus`` with another fitting algorithm, in
+    WORK/tracks_alt (made if missing): name -> parameters, for the within-take bound."""
+    from vsynth.corpus.layout import list_clips
+    from vsynth.evaluate.protocol import read_params
+    adir = work / "tracks_alt"
+    adir.mkdir(parents=True, exist_ok=True)
+    clips = list_clips(corpus)
+    need = [c for c in clips if not (adir / f"{c.name}.npz").is_file()]
+    if need:
+        log.info("tracking %d clips of %s with %s (within-take bound)", len(need), corpus,
+                 algorithm)
+        cmd = [sys.executable, "-c", "import sys; from vsynth.cli import main; "
+               "sys.exit(main(sys.argv[1:]))", "track", "-m", str(model_path), "-o", str(adir),
+               "--algorithm", algorithm, "-j", str(jobs)] + [str(c.video) for c in need]
+        r = subprocess.run(cmd, cwd=ROOT)
+        if r.returncode not in (0, 1):
+            raise SystemExit(f"vsynth track --algorithm {algorithm} failed ({r.returncode})")
+    out = {}
+    for c in clips:
+        try:
+            out[c.name] = read_params(adir / f"{c.name}.npz", model_id)
+        except Exception as e:  # a clip the other fitter lost: no bound for it
+            log.warning("%s: no second track (%s)", c.name, e)
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--train", required=True, type=Path)
@@ -137,13 +176,19 @@ def main(argv=None) -> int:
                    help="measure only the chosen settings, baselines and diagnostics on the "
                         "test, not the whole unit-selection sweep (the Fig. 3/4 plots)")
     p.add_argument("-j", "--jobs", type=int, default=1)
+    p.add_argument("--alt-algorithm", default="project-out-ic",
+                   help="the fitter of the test clips' second tracks (within-take bound); "
+                        "'none' to skip")
+    p.add_argument("--no-audio", action="store_true",
+                   help="skip the audio-driven models")
     p.add_argument("--report-only", action="store_true",
                    help="do not re-run: redraw and rewrite WORK/eval from its results.json")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(levelname)s %(name)s: %(message)s")
     from vsynth.evaluate.learn import DEFAULT_GRID, QUICK_GRID
-    from vsynth.evaluate.protocol import Sweep, load_sentences
+    from vsynth.evaluate.learn_audio import AUDIO_GRID, QUICK_AUDIO_GRID
+    from vsynth.evaluate.protocol import Sweep, load_sentences, with_acoustics
     from vsynth.evaluate.run import ReportOptions, evaluate_corpus, rewrite_report
     from vsynth.model import load_model
     if args.report_only:
@@ -161,6 +206,12 @@ def main(argv=None) -> int:
     train = load_sentences(args.work / "tracks", args.work / "align", tr, model.model_id)
     test = load_sentences(args.work / "tracks", args.work / "align", te, model.model_id)
     log.info("train %d sentences, test %d", len(train), len(test))
+    if not args.no_audio:
+        train, test = with_acoustics(train), with_acoustics(test)
+    alternative = None
+    if args.alt_algorithm != "none":
+        alternative = prepare_alternative(args.test, args.work, args.model, model.model_id,
+                                          args.alt_algorithm, args.jobs)
     notes = (f"Train: {args.train} ({len(train)} sentences); test: {args.test} ({len(test)} "
              f"sentences, never in the codebook). Model {model.model_id} ({args.model}). "
              f"Tracks: cached in {args.work / 'tracks'} (sources: "
@@ -172,7 +223,10 @@ def main(argv=None) -> int:
                   on_test=not args.no_test_sweep)
     line = evaluate_corpus(model, train, test, args.work / "eval", sweep,
                            QUICK_GRID if args.grid == "quick" else DEFAULT_GRID,
-                           args.pixel_every, ReportOptions(notes=notes))
+                           args.pixel_every, ReportOptions(notes=notes),
+                           None if args.no_audio else
+                           QUICK_AUDIO_GRID if args.grid == "quick" else AUDIO_GRID,
+                           alternative)
     print(json.dumps(line))
     return 0
 

@@ -54,6 +54,9 @@ def register(sub) -> None:
                     "and the default mode of 'vsynth say' (learned when it beats unit "
                     "selection there). The chosen model is then trained on every sentence and "
                     "stored in the codebook (atomically; a summary is printed as JSON). "
+                    "With --audio-dir the audio-driven models (the recording's sound, alone "
+                    "and with the phones) are chosen and trained the same way and stored "
+                    "too, for 'vsynth say --audio'. "
                     "Deterministic: the same codebook gives the same model.")
     n.add_argument("codebook", type=input_file, help="codebook to train from and write to")
     n.add_argument("-m", "--model", type=input_file, required=True,
@@ -65,6 +68,9 @@ def register(sub) -> None:
     n.add_argument("--grid", choices=["full", "quick"], default="full",
                    help="settings searched on validation: full (the default, minutes of "
                         "CPU) or quick (two small models, for trying things out)")
+    n.add_argument("--audio-dir", metavar="DIR",
+                   help="folder of the sentences' recordings (NAME.wav or the corpus's "
+                        "NAME.mpg): also train the audio-driven models")
     n.set_defaults(func=run_learn)
     i = s.add_parser("info", help="summarise a codebook")
     i.add_argument("codebook", nargs="?", type=input_file,
@@ -102,7 +108,7 @@ def run_learn(args) -> int:
     from vsynth.pipelines.codebook import learn_file
 
     summary = learn_file(args.codebook, args.model, args.out or args.codebook, args.grid,
-                         args.float16)
+                         args.float16, args.audio_dir)
     json.dump(summary, sys.stdout, indent=2)
     print()
     return 0

@@ -41,7 +41,9 @@ def register(sub) -> None:
     p.add_argument("--params", type=output_file(".npz"),
                    help="also (or only) write the trajectory to this .npz")
     p.add_argument("--audio", type=input_file,
-                   help="a recording to lip-sync to (needs the text, or --text)")
+                   help="a recording to lip-sync to: with a codebook that has an audio model the "
+                        "mouth follows its sound (--text optional, adds the phones); else "
+                        "it is force-aligned to --text")
     p.add_argument("--text", dest="text_opt", help="transcript of --audio")
     p.add_argument("--phones", type=input_file,
                    help="take timed phones from a TextGrid or HTK .lab file")

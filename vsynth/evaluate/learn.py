@@ -142,14 +142,16 @@ _KEEP = ("corr_mouth3_mean", "corr_mouth1", "corr_mouth2", "corr_mouth3", "corr_
 
 
 def _speech(sentences: Sequence[EvalSentence]) -> list:
-    return [(np.asarray(s.params, np.float64)[:, 6:], s.phones) for s in sentences]
+    """Training triples ``(speech (n_frames, D), phones, acoustic or None)``."""
+    return [(np.asarray(s.params, np.float64)[:, 6:], s.phones, s.acoustic) for s in sentences]
 
 
 def _with_closure(lm: LearnedModel, face: FaceModel, sentences, fps: float) -> LearnedModel:
     """``lm`` with the closure direction and target of ``sentences`` (68-point models)."""
     if face.shape.n_points != 68:
         return lm
-    direction, target = closure_geometry(face.shape, _speech(sentences), fps)
+    direction, target = closure_geometry(face.shape, [t[:2] for t in _speech(sentences)],
+                                         fps)
     return replace(lm, closure_direction=direction,
                    closure=dict(lm.closure, target=target))
 
@@ -190,8 +192,9 @@ def _record(choice: Choice, row: dict, kind: str) -> dict:
 
 
 def _score(ev: Evaluator, label: str, lm: LearnedModel) -> dict:
-    """One learned model's validation row."""
-    return ev.run([Setting(label, "learned", learned=lm)])["settings"][0]
+    """One learned model's validation row (an ``audio`` setting for a model that hears)."""
+    return ev.run([Setting(label, "audio" if lm.hears else "learned", learned=lm)]
+                  )["settings"][0]
 
 
 def _choose_unit_selection(ev: Evaluator, settings: Sequence[Setting], choice: Choice
@@ -299,18 +302,26 @@ def choose(face: FaceModel, sentences: Sequence[EvalSentence],
     return choice, lm
 
 
+def train_chosen(face: FaceModel, sentences: Sequence[EvalSentence], chosen: dict,
+                 phone_map: np.ndarray, fps: float = 25.0) -> LearnedModel:
+    """A validation choice (``config``, ``gain``, ``closure_strength``, ``offset_ridge``)
+    trained on every sentence."""
+    cfg = LearnedConfig.from_dict(chosen["config"])
+    lm = train_learned(_speech(sentences), cfg, fps, face.n_shape, phone_map)
+    lm = _with_closure(lm, face, sentences, fps)
+    ridge = chosen.get("offset_ridge")
+    if ridge is not None:
+        lm.offset = fit_offset([(s.params, s.phones) for s in sentences], fps, ridge)
+    lm.gain = chosen["gain"]
+    lm.closure["strength"] = chosen["closure_strength"]
+    return lm
+
+
 def train_final(face: FaceModel, sentences: Sequence[EvalSentence], choice: Choice,
                 phone_map: np.ndarray, fps: float = 25.0) -> LearnedModel:
     """The chosen configuration trained on every sentence, with the chosen gain and
     closure, carrying the choice in ``info``."""
-    cfg = LearnedConfig.from_dict(choice.learned["config"])
-    lm = train_learned(_speech(sentences), cfg, fps, face.n_shape, phone_map)
-    lm = _with_closure(lm, face, sentences, fps)
-    ridge = choice.learned.get("offset_ridge")
-    if ridge is not None:
-        lm.offset = fit_offset([(s.params, s.phones) for s in sentences], fps, ridge)
-    lm.gain = choice.learned["gain"]
-    lm.closure["strength"] = choice.learned["closure_strength"]
+    lm = train_chosen(face, sentences, choice.learned, phone_map, fps)
     lm.info = {"trained_on": [s.name for s in sentences], "default_mode": choice.default_mode,
                "choice": choice.to_dict(full=False)}
     return lm

@@ -67,17 +67,19 @@ from vsynth.evaluate.metrics import (
     mean_ci,
     rms_pixels,
     rms_points,
+    speech_frames,
 )
 from vsynth.fit import load_track
 from vsynth.model import FaceModel
 from vsynth.speech import phones_from_textgrid, read_textgrid
+from vsynth.speech.acoustic import N_EXTRA, recording_acoustics
 from vsynth.synth import FALLBACK_MODE, Synthesiser, SynthesisOptions
 from vsynth.synth.concatenate import pooled_mean, pose_mean
 from vsynth.synth.learned import LearnedModel
 from vsynth.synth.lips import lip_gap
 
 __all__ = ["EvalSentence", "Setting", "read_params", "load_sentences", "default_settings",
-           "Sweep",
+           "Sweep", "SPEECH_METRICS", "with_acoustics",
            "Evaluator", "METRICS", "MOUTH_PAD", "TIE", "best_setting"]
 
 log = logging.getLogger(__name__)
@@ -92,18 +94,25 @@ METRICS = ([f"corr_shape{k}" for k in range(1, 6)] + ["corr_shape5_mean"]
            + ["rms_landmarks_face_px", "rms_landmarks_mouth_px", "rms_landmarks_mouth_px_take",
               "rms_pixels_face", "rms_pixels_mouth", "mouth_amplitude_ratio",
               "bilabial_gap_ratio", "av_lag_ms"])
+#: The metrics also taken over speech frames only (as ``NAME_speech``).
+SPEECH_METRICS = ([k for k in METRICS if k.startswith("corr_")]
+                  + ["rms_landmarks_face_px", "rms_landmarks_mouth_px", "mouth_amplitude_ratio"])
+METRICS = METRICS + [f"{k}_speech" for k in SPEECH_METRICS]
 
 
 @dataclass
 class EvalSentence:
     """A tracked, phone-aligned sentence: parameters (n_frames, n_params), phones, the
-    video it was tracked from and its words (both where known)."""
+    video it was tracked from and its words (both where known), and the acoustic frames
+    (n_acoustic, n_mels + 3) of its recording where the audio-driven mode needs them
+    (:func:`with_acoustics`)."""
 
     name: str
     params: np.ndarray
     phones: list
     source: str = ""
     words: list = field(default_factory=list)
+    acoustic: np.ndarray | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -111,7 +120,7 @@ class Setting:
     """One row of the evaluation: the synthesiser with ``options``, or a baseline."""
 
     label: str
-    kind: str = "synth"  # synth | learned | phone_mean | dominance | oracle (a diagnostic)
+    kind: str = "synth"  # synth | learned | audio | phone_mean | dominance | oracle
     options: SynthesisOptions = field(default_factory=SynthesisOptions)
     pixels: bool = True
     learned: LearnedModel | None = field(default=None, compare=False, repr=False)
@@ -122,7 +131,8 @@ class Setting:
              "context": o.context, "decay": o.decay, "smoothing": o.smoothing,
              "centre": o.centre, "overlap": o.overlap, "pose_offset": o.pose_offset}
         if self.learned is not None:
-            d.update(mode="learned", learned=self.learned.config.to_dict(),
+            d.update(mode="audio" if self.kind == "audio" else "learned",
+                     learned=self.learned.config.to_dict(),
                      gain=self.learned.gain, closure=dict(self.learned.closure))
         return d
 
@@ -196,6 +206,47 @@ def load_sentences(track_dir, align_dir, names: Sequence[str] | None = None,
         out.append(EvalSentence(name, P, _clip_phones(phones_from_textgrid(ap), len(P), fps),
                                 _track_source(tp), [tuple(w) for w in words]))
     return out
+
+
+def with_acoustics(sentences: Sequence[EvalSentence], n_mels: int = 40,
+                   audio_dir: str | os.PathLike | None = None) -> list[EvalSentence]:
+    """The sentences with their recordings' acoustic frames (:attr:`EvalSentence.acoustic`).
+
+    The recording is ``audio_dir/NAME.*`` (a ``.wav`` or the corpus's ``.mpg``) when
+    ``audio_dir`` is a folder, ``audio_dir[NAME]`` when it is a mapping of names to files,
+    else the video the track was made from (``source``). Frames already present with
+    ``n_mels`` bands are kept.
+
+    Raises
+    ------
+    VsynthError
+        For a sentence whose recording cannot be found or read.
+    """
+    out = []
+    for s in sentences:
+        if s.acoustic is not None and s.acoustic.shape[1] == n_mels + N_EXTRA:
+            out.append(s)
+            continue
+        out.append(replace(s, acoustic=recording_acoustics(_recording(s, audio_dir), n_mels)))
+    return out
+
+
+def _recording(s: EvalSentence, audio_dir) -> Path:
+    if isinstance(audio_dir, dict):
+        p = audio_dir.get(s.name)
+        if p is None or not Path(p).is_file():
+            raise VsynthError(f"{s.name}: no recording ({p or 'none given'})")
+        return Path(p)
+    if audio_dir is not None:
+        for ext in (".wav", ".mpg", ".mp4", ".flac"):
+            p = Path(audio_dir) / f"{s.name}{ext}"
+            if p.is_file():
+                return p
+        raise VsynthError(f"{s.name}: no recording in {audio_dir} (NAME.wav or NAME.mpg)")
+    if not s.source or not Path(s.source).is_file():
+        raise VsynthError(f"{s.name}: the video it was tracked from ({s.source or 'unknown'}) "
+                          "is not there to hear; give the recordings' folder")
+    return Path(s.source)
 
 
 def _track_source(path) -> str:
@@ -327,14 +378,25 @@ class Evaluator:
         self.size = tuple(model.settings.get("image_size", (288, 360)))
 
     # ---- one trajectory -------------------------------------------------------------
-    def speech(self, setting: Setting, phones, exclude, rest=None, real=None) -> np.ndarray:
+    def speech(self, setting: Setting, phones, exclude, rest=None, real=None,
+               acoustic=None, n_frames: int | None = None) -> np.ndarray:
         """Synthetic speech parameters (n_frames, n_shape + n_appearance).
 
         ``rest`` (n_params,) is the background frame: its head pose places the speech
         parameters' offset when the options ask for it (``pose_offset``). ``real``
         (n_frames, n_params), the real track, is read by the ``oracle`` diagnostic only.
+        ``acoustic`` (the recording's acoustic frames) and ``n_frames`` drive an ``audio``
+        setting; an audio-only model is not given the phones.
         """
         o = setting.options
+        if setting.kind == "audio":
+            if acoustic is None:
+                raise VsynthError("an audio-driven setting needs the sentences' acoustic "
+                                  "frames (with_acoustics)")
+            lm = setting.learned
+            return self.synth.audio_trajectory(
+                acoustic, n_frames, phones if lm.config.phones else None, rest, lm,
+                replace(o, mode="learned"))[:, 6:]
         if setting.kind == "learned":
             syn = Synthesiser(self.model, self.cb, learned=setting.learned)
             return syn.trajectory(phones, replace(o, mode="learned"), rest=rest,
@@ -365,7 +427,8 @@ class Evaluator:
                         ) -> np.ndarray:
         """Full separate-layout track: real pose and photometric, synthetic speech."""
         rest = background_frame(sentence.params)
-        sp = _fit_length(self.speech(setting, sentence.phones, exclude, rest, sentence.params),
+        sp = _fit_length(self.speech(setting, sentence.phones, exclude, rest, sentence.params,
+                                     sentence.acoustic, len(sentence.params)),
                          len(sentence.params))
         out = np.array(sentence.params, np.float32, copy=True)
         out[:, 6:] = sp
@@ -412,10 +475,41 @@ class Evaluator:
         m["rms_landmarks_mouth_px_take"] = rms_points(lr, _landmarks(self.model, take),
                                                       self.mouth_index)
         m.update(self._lips(lr, ls, phones, fps))
+        if phones is not None:
+            m.update(self._speech_only(real, synth, cache, lr, ls,
+                                       speech_frames(phones, len(real), fps)))
         if pixels and "img" in cache:
             m.update(self._pixels(cache, synth, lr, ls))
         else:
             m["rms_pixels_face"] = m["rms_pixels_mouth"] = float("nan")
+        return m
+
+    def _speech_only(self, real, synth, cache, lr, ls, mask) -> dict:
+        """The ``*_speech`` metrics: correlations, landmark errors and the amplitude ratio
+        over the frames of ``mask`` (n_frames,) only."""
+        if mask.sum() < 3:
+            return {}
+        L = self.model.layout
+        m = {}
+        r, s = real[mask], synth[mask]
+        cs = correlation(r[:, L["shape"]][:, :5], s[:, L["shape"]][:, :5])
+        ca = correlation(r[:, L["appearance"]][:, :5], s[:, L["appearance"]][:, :5])
+        for k in range(5):
+            m[f"corr_shape{k + 1}_speech"] = float(cs[k])
+            m[f"corr_app{k + 1}_speech"] = float(ca[k])
+        m["corr_shape5_mean_speech"] = float(np.nanmean(cs))
+        m["corr_app5_mean_speech"] = float(np.nanmean(ca))
+        m["corr_all_mean_speech"] = float(np.nanmean(correlation(r[:, 6:], s[:, 6:])))
+        for key, basis in (("mouth", self.mouth), ("mouthw", self.mouth_within)):
+            cm = correlation(cache[key][mask], basis.params(ls[mask]))
+            for k in range(len(cm)):
+                m[f"corr_{key}{k + 1}_speech"] = float(cm[k])
+            m[f"corr_{key}3_mean_speech"] = float(np.nanmean(cm))
+        m["rms_landmarks_face_px_speech"] = rms_points(lr[mask], ls[mask])
+        m["rms_landmarks_mouth_px_speech"] = rms_points(lr[mask], ls[mask], self.mouth_index)
+        if self.model.shape.n_points == 68:
+            m["mouth_amplitude_ratio_speech"] = amplitude_ratio(lip_gap(lr[mask]),
+                                                                lip_gap(ls[mask]))
         return m
 
     def _lips(self, lr, ls, phones, fps) -> dict:

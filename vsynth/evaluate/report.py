@@ -202,6 +202,16 @@ TARGETS = (
     ("bilabial_gap_ratio <= 1.2", lambda v: v["bilabial_gap_ratio"] <= 1.2),
     ("abs(av_lag_ms) <= 20", lambda v: abs(v["av_lag_ms"]) <= 20),
     ("ms_per_3s_sentence <= 50", lambda v: v["ms_per_3s_sentence"] <= 50),
+    # issue 28: the audio-driven mode, speech frames only, the machine Turing test
+    ("audio_corr_mouth3_mean >= 0.80", lambda v: v["audio_corr_mouth3_mean"] >= 0.80),
+    ("audio_corr_mouth3_speech >= corr_mouth3_speech + 0.05",
+     lambda v: v["audio_corr_mouth3_speech"] >= v["corr_mouth3_speech"] + 0.05),
+    ("corr_mouth3_speech >= unit_selection_corr_mouth3_speech + 0.03",
+     lambda v: v["corr_mouth3_speech"] >= v["unit_selection_corr_mouth3_speech"] + 0.03),
+    ("discriminator_acc_audio <= 0.65", lambda v: v["discriminator_acc_audio"] <= 0.65),
+    ("discriminator_acc_text <= 0.70", lambda v: v["discriminator_acc_text"] <= 0.70),
+    ("abs(audio_av_lag_ms) <= 20", lambda v: abs(v["audio_av_lag_ms"]) <= 20),
+    ("audio_ms_per_3s_sentence <= 100", lambda v: v["audio_ms_per_3s_sentence"] <= 100),
 )
 
 
@@ -268,7 +278,8 @@ def write_report(path, everything: dict, plots: dict, notes: str = "") -> None:
     """
     lines = (["# vsynth objective evaluation", "", notes, ""] + _validation_section(
         everything["validation"], plots) + _heldout_section(everything, plots)
-        + _targets_section(everything) + _ceiling_section(everything.get("repeatability", {}))
+        + _targets_section(everything) + _machine_section(everything)
+        + _ceiling_section(everything.get("repeatability", {}))
         + _sheets_section(plots) + _timing_section(everything.get("timing", {})) + [""])
     atomic_write_bytes(path, "\n".join(lines).encode())
 
@@ -333,6 +344,48 @@ def _heldout_section(everything: dict, plots: dict) -> list[str]:
             _ci(r["summary"][k], 1 if k == "av_lag_ms" else 3) for k, _ in ci_cols) + " |")
     return lines + ["", "### Every row (rows other than the two chosen ones are diagnostics: "
                     "nothing is chosen from them)", ""] + _table(res["settings"]) + [""]
+
+
+def _machine_section(everything: dict) -> list[str]:
+    """Speech-only key rows, the machine Turing test and the within-take bound."""
+    res = everything["heldout"]
+    lines = ["## Speech frames only (inside phones that are not pauses)", "",
+             "| setting | mouth-3 r | mouth-3 r, speech | lm mouth px, speech | amplitude, "
+             "speech |", "|---|---|---|---|---|"]
+    for r in res["settings"]:
+        lab = r["setting"]["label"]
+        if lab in _KEY_ROWS or lab.startswith("audio") or lab.endswith("_raw") \
+                or lab == everything["validation"]["unit_selection"]["label"]:
+            s = r["summary"]
+            lines.append(f"| {lab} | {_ci(s['corr_mouth3_mean'])} | "
+                         f"{_ci(s.get('corr_mouth3_mean_speech', _NAN))} | "
+                         f"{_ci(s.get('rms_landmarks_mouth_px_speech', _NAN))} | "
+                         f"{_ci(s.get('mouth_amplitude_ratio_speech', _NAN))} |")
+    lines += ["", "`*_raw` rows: the learned models before any output gain or lip-closure "
+              "rule (gain 1, no closure), so their amplitude and bilabial ratios are not met "
+              "by construction.", ""]
+    tm = everything.get("turing_machine") or {}
+    if tm:
+        lines += ["## Machine Turing test (1 s windows of mouth parameters and their first "
+                  "and second differences; trained on validation, tested held-out; 0.5 is "
+                  "chance)", "", "| mode | logistic | MLP 64 | best |", "|---|---|---|---|"]
+        for mode, r in tm.items():
+            lines.append(f"| {mode} | {_ci(r['logistic']['accuracy'])} | "
+                         f"{_ci(r['mlp64']['accuracy'])} | {r['best']['classifier']} |")
+        lines.append("")
+    wt = everything.get("within_take")
+    if wt:
+        lines += ["## Within-take bound", "",
+                  f"Two independent tracks of each of {wt['takes']} held-out takes (the "
+                  "default fitter and the other one): mouth-3 agreement r "
+                  f"{_ci(wt['agreement'])} (speech frames {_ci(wt['agreement_speech'])}); "
+                  f"the bound sqrt(r) {_ci(wt['bound'])} (speech frames "
+                  f"{_ci(wt['bound_speech'])}). The cross-take repeatability below is a "
+                  "reference figure, not a bound.", ""]
+    return lines
+
+
+_NAN = {"mean": float("nan"), "lo": float("nan"), "hi": float("nan"), "n": 0}
 
 
 def _targets_section(everything: dict) -> list[str]:

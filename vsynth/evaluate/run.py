@@ -25,7 +25,9 @@ import numpy as np
 from vsynth.codebook import MODES
 from vsynth.errors import VsynthError
 from vsynth.evaluate.ceiling import repeatability
-from vsynth.evaluate.learn import CRITERION, DEFAULT_GRID, choose, train_final
+from vsynth.evaluate.learn import CRITERION, DEFAULT_GRID, choose, train_final, validation_split
+from vsynth.evaluate.learn_audio import AUDIO_GRID, choose_audio, train_audio
+from vsynth.evaluate.machine_test import machine_turing_test, within_take
 from vsynth.evaluate.protocol import (
     Evaluator,
     Setting,
@@ -46,6 +48,8 @@ from vsynth.evaluate.report import (
     write_report,
 )
 from vsynth.evaluate.sheet import contact_sheet, write_png
+from vsynth.speech import load_audio
+from vsynth.speech.acoustic import RATE, acoustic_frames
 from vsynth.synth import Synthesiser, SynthesisOptions
 from vsynth.video import read_frames
 
@@ -94,6 +98,37 @@ def time_synthesis(ev: Evaluator, setting: Setting, repeats: int = 3) -> float:
     return float(statistics.median(per))
 
 
+def time_audio_synthesis(ev: Evaluator, setting: Setting, repeats: int = 3) -> float:
+    """Median CPU milliseconds of one sentence's audio-driven synthesis, scaled to 3 s.
+
+    From decoded samples to the parameter trajectory: the acoustic analysis
+    (:func:`~vsynth.speech.acoustic.acoustic_frames`) and the model, timed as
+    :func:`time_synthesis` (file decoding is not counted: a caller has the samples)."""
+    syn = Synthesiser(ev.model, ev.cb)
+    lm = setting.learned
+    o = replace(setting.options, mode="learned")
+    per = []
+    for s, _ in ev.tests:
+        audio = load_audio(s.source, RATE)
+        rest = background_frame(s.params)
+        n = len(s.params)
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.process_time()
+            A = acoustic_frames(audio, RATE, lm.config.audio.acoustic)
+            syn.audio_trajectory(A, n, s.phones if lm.config.phones else None, rest, lm, o)
+            best = min(best, time.process_time() - t0)
+        per.append(1000.0 * best * 3.0 / max(len(audio) / RATE, 1e-3))
+    return float(statistics.median(per))
+
+
+def _raw(setting: Setting) -> Setting:
+    """A learned setting before any output gain or closure rule (gain 1, no closure)."""
+    lm = replace(setting.learned, gain=1.0,
+                 closure=dict(setting.learned.closure, strength=0.0))
+    return Setting(f"{setting.label}_raw", setting.kind, setting.options, False, learned=lm)
+
+
 def _progress(name: str) -> Callable:
     t0 = time.perf_counter()
 
@@ -124,7 +159,9 @@ class ReportOptions:
 
 
 def evaluate_corpus(model, train, test, out_dir, sweep: Sweep = Sweep(), grid=DEFAULT_GRID,
-                    pixel_every: int = 10, report: ReportOptions = ReportOptions()) -> dict:
+                    pixel_every: int = 10, report: ReportOptions = ReportOptions(),
+                    audio_grids: dict | None = AUDIO_GRID,
+                    alternative: dict | None = None) -> dict:
     """Choose on validation, measure on ``test``, write the outputs; return the bench line.
 
     Parameters
@@ -140,6 +177,12 @@ def evaluate_corpus(model, train, test, out_dir, sweep: Sweep = Sweep(), grid=DE
     pixel_every : int
         Pixel errors on every this many-th frame (0: none).
     report : ReportOptions
+    audio_grids : dict, optional
+        The audio models' grids (:data:`~vsynth.evaluate.learn_audio.AUDIO_GRID`); used when
+        every sentence has its acoustic frames (None: no audio-driven rows).
+    alternative : dict, optional
+        Test sentence name -> a second, independent track of it (another fitter): the
+        within-take bound (:func:`~vsynth.evaluate.machine_test.within_take`).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -147,28 +190,44 @@ def evaluate_corpus(model, train, test, out_dir, sweep: Sweep = Sweep(), grid=DE
     swept = sweep.settings()
     baselines = [s for s in swept if s.label.startswith("baseline_")]
     t0 = time.process_time()
-    choice, _ = choose(model, train, grid, swept, fps=25.0)
+    choice, learned_fit = choose(model, train, grid, swept, fps=25.0)
+    hears = audio_grids is not None and all(s.acoustic is not None for s in [*train, *test])
+    audio_chosen, audio_fit, audio_rows = (choose_audio(model, train, audio_grids)
+                                           if hears else ({}, {}, []))
     ev = Evaluator(model, train, test, pixel_every)
     learned = train_final(model, train, choice, ev.cb.phone_map)
+    audio_models = train_audio(model, train, audio_chosen, ev.cb.phone_map) if hears else {}
     log.info("chosen on validation and trained in %.0f s CPU", time.process_time() - t0)
     chosen_us = Setting.from_description(choice.unit_selection)
     chosen = [chosen_us, Setting("learned", "learned", base, learned=learned)]
+    heard = [Setting(name, "audio", base, learned=lm) for name, lm in audio_models.items()]
+    raws = [_raw(st) for st in chosen[1:] + heard]
     rest = [s for s in swept if s.label not in {c.label for c in chosen} and
             not s.label.startswith("baseline_")] if sweep.on_test else []
-    settings = baselines + chosen + rest + diagnostics(base)
+    settings = baselines + chosen + heard + raws + rest + diagnostics(base)
     res = ev.run(settings, _progress("heldout"))
     timing = {"learned": time_synthesis(ev, chosen[1]),
               chosen_us.label: time_synthesis(ev, chosen_us)}
+    timing.update({st.label: time_audio_synthesis(ev, st) for st in heard})
     default = "learned" if choice.default_mode == "learned" else chosen_us.label
     rows = {r["setting"]["label"]: r for r in res["settings"]}
     line = summary_line(res, rows[default], rows[chosen_us.label], timing[default])
     line["mode"] = choice.default_mode
+    val_rows = choice.to_dict()
+    val_rows["rows"] += audio_rows
+    val_rows["audio"] = audio_chosen
     everything = {"model_id": model.model_id, "train": [s.name for s in train],
-                  "test": [s.name for s in test], "validation": choice.to_dict(),
-                  "heldout": res, "default": default, "timing": timing, "line": line,
-                  "targets": targets(line)}
+                  "test": [s.name for s in test], "validation": val_rows,
+                  "heldout": res, "default": default, "timing": timing}
+    everything["turing_machine"] = _machine_test(model, train, ev, choice, learned_fit,
+                                                 audio_fit, chosen, heard)
+    everything["within_take"] = within_take(ev, alternative) if alternative else None
+    line.update(extra_line(rows, default, chosen_us.label, timing, everything))
+    everything["line"], everything["targets"] = line, targets(line)
     everything["repeatability"] = _repeatability(ev, train, chosen)
     everything["sheets"] = _sheets(ev, out, chosen, report.sheets)
+    if heard:
+        everything["sheets"] += _lipsync_sheets(ev, out, chosen[1], heard)
     sent = next((s for s in test if s.name == report.video), test[0])
     syn = ev.synthetic_track(chosen[1] if default == "learned" else chosen_us, sent)
     side_by_side(out / f"side_by_side_{sent.name}.mp4", model, sent.params, syn, ev.cb.fps)
@@ -180,6 +239,62 @@ def evaluate_corpus(model, train, test, out_dir, sweep: Sweep = Sweep(), grid=DE
     write_json(out / "results.json", everything)
     _write_outputs(out, everything, report.notes)
     return line
+
+
+def _machine_test(model, train, ev: Evaluator, choice, learned_fit, audio_fit: dict,
+                  chosen: list[Setting], heard: list[Setting]) -> dict:
+    """:func:`~vsynth.evaluate.machine_test.machine_turing_test` of unit selection, the
+    learned mode and each audio model: trained on the validation sentences (synthesised
+    by the fit-trained models), tested on the held-out ones."""
+    fit_i, val_i = validation_split([s.name for s in train])
+    val_ev = Evaluator(model, [train[i] for i in fit_i], [train[i] for i in val_i],
+                       pixel_every=0)
+    us = chosen[0]
+    modes = {"unit_selection": (us, us),
+             "text": (Setting("learned", "learned", us.options, learned=learned_fit),
+                      chosen[1])}
+    for st in heard:
+        modes[st.label] = (Setting(st.label, "audio", st.options,
+                                   learned=audio_fit[st.label]), st)
+    return machine_turing_test(val_ev, ev, modes, ev.cb.fps)
+
+
+def _mean(rows: dict, label: str, metric: str):
+    r = rows.get(label)
+    return None if r is None else r["summary"][metric]["mean"]
+
+
+def extra_line(rows: dict, default: str, unit_label: str, timing: dict, everything: dict
+               ) -> dict:
+    """The bench line's keys of issue 28: speech-only figures, raw lip figures, the
+    audio-driven mode, the within-take bound and the machine Turing test."""
+    tm = everything.get("turing_machine") or {}
+    wt = everything.get("within_take") or {}
+
+    def acc(mode):
+        return tm[mode]["best"]["accuracy"]["mean"] if mode in tm else None
+    raw = f"{default}_raw" if f"{default}_raw" in rows else "learned_raw"
+    return {
+        "corr_mouth3_speech": _mean(rows, default, "corr_mouth3_mean_speech"),
+        "unit_selection_corr_mouth3_speech": _mean(rows, unit_label, "corr_mouth3_mean_speech"),
+        "audio_corr_mouth3_mean": _mean(rows, "audio", "corr_mouth3_mean"),
+        "audio_corr_mouth3_speech": _mean(rows, "audio", "corr_mouth3_mean_speech"),
+        "audio_phones_corr_mouth3_mean": _mean(rows, "audio_phones", "corr_mouth3_mean"),
+        "audio_phones_corr_mouth3_speech": _mean(rows, "audio_phones",
+                                                 "corr_mouth3_mean_speech"),
+        "within_take_bound_mouth3": wt["bound"]["mean"] if wt else None,
+        "within_take_bound_mouth3_speech": wt["bound_speech"]["mean"] if wt else None,
+        "mouth_amplitude_ratio_raw": _mean(rows, raw, "mouth_amplitude_ratio"),
+        "bilabial_gap_ratio_raw": _mean(rows, raw, "bilabial_gap_ratio"),
+        "audio_mouth_amplitude_ratio_raw": _mean(rows, "audio_raw", "mouth_amplitude_ratio"),
+        "audio_bilabial_gap_ratio_raw": _mean(rows, "audio_raw", "bilabial_gap_ratio"),
+        "discriminator_acc_text": acc("text"),
+        "discriminator_acc_audio": acc("audio"),
+        "discriminator_acc_audio_phones": acc("audio_phones"),
+        "discriminator_acc_unit_selection": acc("unit_selection"),
+        "audio_av_lag_ms": _mean(rows, "audio", "av_lag_ms"),
+        "audio_ms_per_3s_sentence": timing.get("audio"),
+    }
 
 
 def _repeatability(ev: Evaluator, train, chosen: list[Setting]) -> dict:
@@ -215,6 +330,32 @@ def _sheets(ev: Evaluator, out: Path, chosen: list[Setting], k: int) -> list[str
                             title=f"{s.name}: " + " ".join(p for p, _, _ in s.phones
                                                            if p not in ("sil", "sp")))
         path = out / f"sheet_{s.name}.png"
+        write_png(path, img)
+        paths.append(str(path))
+    return paths
+
+
+def _lipsync_sheets(ev: Evaluator, out: Path, text: Setting, heard: list[Setting],
+                    k: int = 2) -> list[str]:
+    """Contact sheets ``lipsync_NAME.png`` of ``k`` held-out sentences (the first and the
+    middle one): the recording, its track, text-driven and audio-driven synthesis."""
+    picks = [ev.tests[0], ev.tests[len(ev.tests) // 2]][:k] if len(ev.tests) > 1 \
+        else ev.tests[:1]
+    paths = []
+    for s, excl in picks:
+        tracks = {"real (model)": s.params, "text-driven": ev.synthetic_track(text, s, excl)}
+        for st in heard:
+            tracks[{"audio": "audio-driven"}.get(st.label, st.label.replace("_", "+"))] = \
+                ev.synthetic_track(st, s, excl)
+        try:
+            video = read_frames(s.source) if s.source else None
+        except VsynthError as e:  # a sheet without the source row is still useful
+            log.warning("%s: no source video for the contact sheet (%s)", s.name, e)
+            video = None
+        img = contact_sheet(ev.model, video, tracks, s.phones, ev.cb.fps, ev.mouth_index,
+                            title=f"{s.name} (held out): " + " ".join(
+                                p for p, _, _ in s.phones if p not in ("sil", "sp")))
+        path = out / f"lipsync_{s.name}.png"
         write_png(path, img)
         paths.append(str(path))
     return paths

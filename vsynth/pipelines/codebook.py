@@ -18,7 +18,8 @@ import numpy as np
 from vsynth.codebook import Codebook, add_sentences, build_codebook, load_codebook
 from vsynth.errors import VsynthError
 from vsynth.evaluate.learn import DEFAULT_GRID, QUICK_GRID, learn
-from vsynth.evaluate.protocol import EvalSentence
+from vsynth.evaluate.learn_audio import AUDIO_GRID, QUICK_AUDIO_GRID, learn_audio
+from vsynth.evaluate.protocol import EvalSentence, with_acoustics
 from vsynth.fit import load_track
 from vsynth.model import load_model
 from vsynth.npzfile import atomic_path
@@ -160,12 +161,16 @@ def add_file(codebook, tracks, alignments, model, out=None, max_lost: float = 0.
     return skipped
 
 
-def learn_file(codebook, model_path, out, grid: str = "full", float16: bool = False) -> dict:
+def learn_file(codebook, model_path, out, grid: str = "full", float16: bool = False,
+               audio_dir: str | os.PathLike | None = None) -> dict:
     """Train the learned model on a codebook file's sentences and write the codebook with
     it (``vsynth codebook learn``; also a stage of ``vsynth speaker build``).
 
-    ``grid`` is ``"full"`` or ``"quick"`` (:data:`vsynth.evaluate.learn.QUICK_GRID`).
-    Returns the codebook's ``learned`` summary."""
+    ``grid`` is ``"full"`` or ``"quick"`` (:data:`vsynth.evaluate.learn.QUICK_GRID`). With
+    ``audio_dir``, the folder of the sentences' recordings (``NAME.wav`` or the corpus's
+    ``NAME.mpg``), the audio-driven models are trained and stored too
+    (:func:`vsynth.evaluate.learn_audio.learn_audio`). Returns the codebook's ``learned``
+    summary (with ``audio_models`` when trained)."""
     model = load_model(model_path)
     cb = load_codebook(codebook, model.model_id).bind(model)
     sentences = [EvalSentence(cb.names[s], cb.params[cb.offsets[s]:cb.offsets[s + 1]],
@@ -177,10 +182,19 @@ def learn_file(codebook, model_path, out, grid: str = "full", float16: bool = Fa
                        QUICK_GRID if grid == "quick" else DEFAULT_GRID, fps=cb.fps)
     header, arrays = lm.to_record()
     cb.learned = {"header": header, "arrays": arrays}
+    cb.audio = {}
+    if audio_dir is not None:
+        heard = with_acoustics(sentences, audio_dir=audio_dir)
+        models, _ = learn_audio(model, heard, cb.phone_map,
+                                QUICK_AUDIO_GRID if grid == "quick" else AUDIO_GRID, cb.fps)
+        for name, m in models.items():
+            h, a = m.to_record()
+            cb.audio[name] = {"header": h, "arrays": a}
     cb.save(out, float16=float16)
-    log.info("wrote %s: learned model on %d sentences; default mode %s", out,
-             len(sentences), choice.default_mode)
-    return cb.info()["learned"]
+    log.info("wrote %s: learned model on %d sentences; default mode %s; audio models %s", out,
+             len(sentences), choice.default_mode, sorted(cb.audio) or "none")
+    info = cb.info()
+    return dict(info["learned"], audio_models=info["audio_models"])
 
 
 def codebook_info(path: str | os.PathLike | None) -> dict:

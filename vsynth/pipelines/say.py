@@ -3,7 +3,10 @@
 :func:`timed_phones_for` chooses where an :class:`Utterance`'s timing comes from: a voice
 speaks the text (eSpeak NG, or a Piper voice) and the lips follow the voice's own phone
 timings, a recording is force-aligned to its transcript, timed phones are read from a
-file, or (``no_audio``) the duration model times the text. :class:`Talker` holds a
+file, or (``no_audio``) the duration model times the text. With a recording and a codebook
+that has an audio-driven model, the mouth is driven by the recording's own sound instead
+(:meth:`Talker.heard`), with its phones when a transcript is given and no transcript
+needed otherwise. :class:`Talker` holds a
 speaker's model and codebook with its voice-independent machinery (synthesiser, head
 motion and blinks from the speaker's own takes, renderer) and turns timed phones into a
 parameter trajectory and a video.
@@ -28,12 +31,13 @@ from vsynth.progress import progress
 from vsynth.render import Renderer
 from vsynth.render.head import MovingHead
 from vsynth.speech import load_audio, text_to_phones, timed_phones
+from vsynth.speech.acoustic import RATE, acoustic_frames
 from vsynth.speech.voice import load_voice
 from vsynth.synth import Synthesiser, SynthesisOptions
 from vsynth.synth.motion import NonSpeechMotion
 from vsynth.video import VideoWriter
 
-__all__ = ["EDGE_SILENCE", "Utterance", "timed_phones_for", "Talker"]
+__all__ = ["EDGE_SILENCE", "Utterance", "timed_phones_for", "heard_phones_for", "Talker"]
 
 log = logging.getLogger(__name__)
 
@@ -99,6 +103,18 @@ def timed_phones_for(u: Utterance) -> tuple[list, np.ndarray | None, int]:
     return [tuple(s) for s in speech.phones], speech.audio, speech.sample_rate
 
 
+def heard_phones_for(u: Utterance) -> tuple[list | None, np.ndarray, int]:
+    """For the audio-driven mode: the recording's phones (force-aligned to the transcript
+    when one is given, else None: the model hears the sound alone), its samples (float32
+    mono, 16 kHz) and the rate."""
+    if u.voice or u.no_audio or u.phones:
+        raise UsageError("--voice, --no-audio and --phones do not go with the audio-driven "
+                         "mode")
+    transcript = u.transcript or u.text
+    phones = [tuple(s) for s in timed_phones(u.audio, transcript)] if transcript else None
+    return phones, load_audio(u.audio, RATE), RATE
+
+
 class Talker:
     """The ``say`` pipeline with the speaker, voice and motion loaded once.
 
@@ -144,6 +160,34 @@ class Talker:
             traj = self.motion.apply(traj, cb.background_params[:4], seed)
         return traj
 
+    @property
+    def hears(self) -> bool:
+        """Whether ``--audio`` drives the mouth from the sound: the codebook has an audio
+        model and the mode is ``auto`` (another mode asks for phone-driven synthesis)."""
+        return bool(self.codebook.audio) and self.options.mode == "auto"
+
+    def heard(self, audio: np.ndarray, rate: int, phones=None, seed: int = 0) -> np.ndarray:
+        """Audio-driven parameters (n_frames, n_params) covering the whole recording
+        (``ceil(duration * fps)`` frames), with head motion and blinks as
+        :meth:`trajectory`'s.
+
+        Parameters
+        ----------
+        audio : ndarray, shape (n_samples,)
+            Mono samples at ``rate`` (16 kHz).
+        phones : sequence of (label, start_s, end_s), optional
+            The recording's aligned phones (the model that also reads them is used).
+        """
+        cb = self.codebook
+        n = max(2, int(np.ceil(len(audio) / rate * cb.fps)))
+        lm = self.synthesiser.audio_model(phones is not None)
+        A = acoustic_frames(audio, rate, lm.config.audio.acoustic)
+        traj = self.synthesiser.audio_trajectory(A, n, phones, cb.background_params, lm,
+                                                 self.options)
+        if self.motion is not None:
+            traj = self.motion.apply(traj, cb.background_params[:4], seed)
+        return traj
+
     def write(self, path, trajectory: np.ndarray, audio: np.ndarray | None = None,
               sample_rate: int = 16000) -> Path:
         """Render ``trajectory`` to a video at ``path`` with ``audio`` muxed in (AAC)."""
@@ -161,8 +205,13 @@ class Talker:
         (``.npz``: ``params`` (n_frames, n_params) float32 and the phones); returns the
         trajectory. A GIF holds no sound: the lips keep the voice's timing."""
         t0 = time.perf_counter()
-        phones, audio, rate = timed_phones_for(utterance)
-        traj = self.trajectory(phones, None if audio is None else len(audio) / rate, seed)
+        if utterance.audio and self.hears:  # the recording's own sound drives the mouth
+            phones, audio, rate = heard_phones_for(utterance)
+            traj = self.heard(audio, rate, phones, seed)
+            phones = phones or []
+        else:
+            phones, audio, rate = timed_phones_for(utterance)
+            traj = self.trajectory(phones, None if audio is None else len(audio) / rate, seed)
         t1 = time.perf_counter()
         cb = self.codebook
         log.info("%d phones -> %d frames (%.2f s) in %.0f ms", len(phones), len(traj),
@@ -170,7 +219,9 @@ class Talker:
         if params_out:
             save_npz(params_out, {"kind": "vsynth.trajectory", "format_version": 1,
                                   "model_id": self.model.model_id, "fps": cb.fps,
-                                  "mode": self.options.mode, "still": bool(self.still),
+                                  "mode": ("audio" if utterance.audio and self.hears
+                                           else self.options.mode),
+                                  "still": bool(self.still),
                                   "phones": [list(p) for p in phones]},
                      {"params": traj.astype(np.float32)})
         if out:

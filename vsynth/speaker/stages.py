@@ -202,11 +202,14 @@ def finish_codebook(b: Build) -> dict:
 def plan_learn(b: Build) -> list[Job]:
     o = b.options
     model, model_id = tracking_model(b)
-    key = job_key("learn/1", model_id, b.results["codebook"]["codebook_id"], o.learn,
-                  o.learn_grid, o.float16)
+    # The audio-driven models hear the clips' own recordings: their videos are inputs.
+    recordings = {c.name: str(c.video) for c in b.clips}
+    key = job_key("learn/2", model_id, b.results["codebook"]["codebook_id"], o.learn,
+                  o.learn_grid, o.float16, sorted((n, b.sha(Path(v)))
+                                                  for n, v in recordings.items()))
     return [Job("learn", key, tasks.learn_codebook,
                 (str(b.base_codebook), str(model), str(b.codebook), o.learn, o.learn_grid,
-                 o.float16), (b.codebook,))]
+                 o.float16, recordings), (b.codebook,))]
 
 
 def finish_learn(b: Build) -> dict:

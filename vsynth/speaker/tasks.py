@@ -101,12 +101,13 @@ def build_codebook(tracks: str, alignments: str, model: str, out: str, max_lost:
 
 @_data_errors_returned
 def learn_codebook(codebook: str, model: str, out: str, learn: bool, grid: str,
-                   float16: bool) -> dict:
-    """The speaker's codebook: with the learned synthesis model (``vsynth codebook learn``)
+                   float16: bool, recordings: dict | None = None) -> dict:
+    """The speaker's codebook: with the learned synthesis model and the audio-driven
+    models (``vsynth codebook learn``, hearing ``recordings``: clip name -> its video)
     when asked and there are sentences enough, else the built codebook as it is."""
     n = load_codebook(codebook).n_sentences
     if learn and n >= MIN_LEARN_SENTENCES:
-        learned = learn_file(codebook, model, out, grid, float16)
+        learned = learn_file(codebook, model, out, grid, float16, recordings)
     else:
         learned = None
         if learn:

@@ -25,8 +25,10 @@ import numpy as np
 from scipy.signal import get_window
 
 from vsynth.errors import SpeechError
+from vsynth.speech.audio import load_audio
 
-__all__ = ["AcousticSpec", "acoustic_frames", "acoustic_times", "N_EXTRA", "RATE", "HOP_S"]
+__all__ = ["AcousticSpec", "acoustic_frames", "acoustic_times", "recording_acoustics",
+           "N_EXTRA", "RATE", "HOP_S"]
 
 #: Sample rate (Hz) the features are computed at.
 RATE = 16000
@@ -131,6 +133,12 @@ def acoustic_frames(audio: np.ndarray, sample_rate: int = RATE,
         np.float32)
 
 
+def recording_acoustics(path, n_mels: int = 40) -> np.ndarray:
+    """:func:`acoustic_frames` (n_frames, n_mels + 3) of a file's first audio stream (any
+    container :func:`~vsynth.speech.load_audio` reads), resampled to 16 kHz."""
+    return acoustic_frames(load_audio(path, RATE), RATE, AcousticSpec(n_mels=n_mels))
+
+
 def _pitch(x: np.ndarray, hop: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Voicing strength (n,) in [0, 1] and log(f0 / 120 Hz) (n,) of 40 ms windows centred
     on the acoustic frames, by normalised autocorrelation."""
@@ -146,7 +154,12 @@ def _pitch(x: np.ndarray, hop: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     wac = np.fft.irfft(np.abs(np.fft.rfft(w, 2 * length)) ** 2, 2 * length)[:length]
     lo, hi = int(RATE / _F0_RANGE[1]), int(RATE / _F0_RANGE[0])
     r = ac[:, lo:hi + 1] / np.maximum(ac[:, :1], 1e-12) * (wac[0] / wac[lo:hi + 1])
-    k = np.argmax(r, 1)
+    # The shortest lag within 10 % of the best: multiples of the period score as high
+    # (octave errors); then the peak just there.
+    best = r.max(1, keepdims=True)
+    k0 = np.argmax(r >= 0.9 * best, 1)
+    near = np.clip(k0[:, None] + np.arange(12)[None], 0, r.shape[1] - 1)
+    k = near[np.arange(n), np.argmax(np.take_along_axis(r, near, 1), 1)]
     voicing = np.clip(r[np.arange(n), k], 0.0, 1.0)
     quiet = ac[:, 0] < 1e-8 * length  # digital silence: no voicing
     voicing[quiet] = 0.0
