@@ -18,7 +18,8 @@ lists them) and issue 28's: speech-frame figures, the audio-driven models (train
 training clips' own sound, read from their videos), the lip figures before any gain or
 closure rule (``*_raw``), the machine Turing test (``discriminator_acc_*``) and the
 within-take bound, from a second track of every test clip made with the other fitter
-(``--alt-algorithm``, cached in ``WORK/tracks_alt``).
+(``--alt-algorithm``, cached in ``WORK/tracks_alt``) and from dlib's landmarks (cached in
+``WORK/dlib``).
 """
 
 from __future__ import annotations
@@ -126,12 +127,14 @@ def prepare(corpus: Path, work: Path, model_path: Path, model_id: str, tracks_fr
     return [c.name for c in clips]
 
 
-def prepare_alternative(corpus: Path, work: Path, model_path: Path, model_id: str,
+def prepare_alternative(corpus: Path, work: Path, model_path: Path, model,
                         algorithm: str, jobs: int = 1) -> dict:
     """A second track of every clip of ``corpus`` with another fitting algorithm, in
-    WORK/tracks_alt (made if missing): name -> parameters, for the within-take bound."""
+    WORK/tracks_alt (made if missing): name -> image landmarks (n_frames, 68, 2), for the
+    within-take bound."""
     from vsynth.corpus.layout import list_clips
-    from vsynth.evaluate.protocol import read_params
+    from vsynth.evaluate.protocol import _landmarks, read_params
+    model_id = model.model_id
     adir = work / "tracks_alt"
     adir.mkdir(parents=True, exist_ok=True)
     clips = list_clips(corpus)
@@ -148,10 +151,51 @@ def prepare_alternative(corpus: Path, work: Path, model_path: Path, model_id: st
     out = {}
     for c in clips:
         try:
-            out[c.name] = read_params(adir / f"{c.name}.npz", model_id)
+            out[c.name] = _landmarks(model, read_params(adir / f"{c.name}.npz", model_id))
         except Exception as e:  # a clip the other fitter lost: no bound for it
             log.warning("%s: no second track (%s)", c.name, e)
     return out
+
+
+def prepare_dlib(corpus: Path, work: Path) -> dict:
+    """dlib's 68 landmarks on every frame of every clip of ``corpus``, cached in
+    WORK/dlib/NAME.npz (plain arrays; NaN where dlib found no face): name -> landmarks
+    (n_frames, 68, 2), frames without a face interpolated, for the within-take bound.
+    Empty (with a warning) where dlib is not installed."""
+    import numpy as np
+
+    from vsynth.calibrate.label import DlibLabeller
+    from vsynth.corpus.layout import list_clips
+    from vsynth.errors import ConfigError
+    from vsynth.video import read_frames
+    ddir = work / "dlib"
+    ddir.mkdir(parents=True, exist_ok=True)
+    try:
+        labeller = None
+        out = {}
+        for c in list_clips(corpus):
+            f = ddir / f"{c.name}.npz"
+            if not f.is_file():
+                labeller = labeller or DlibLabeller()
+                pts = [labeller(fr) for fr in read_frames(c.video)]
+                L = np.stack([np.full((68, 2), np.nan) if p is None else p for p in pts])
+                np.savez(f, landmarks=L.astype(np.float32))
+            with np.load(f, allow_pickle=False) as z:
+                L = z["landmarks"].astype(np.float64)
+            ok = np.isfinite(L).all((1, 2))
+            if ok.sum() < 0.8 * len(L):
+                log.warning("%s: dlib found the face in %d of %d frames; left out", c.name,
+                            ok.sum(), len(L))
+                continue
+            idx = np.arange(len(L))
+            for k in range(68):
+                for d in range(2):
+                    L[~ok, k, d] = np.interp(idx[~ok], idx[ok], L[ok, k, d])
+            out[c.name] = L
+        return out
+    except ConfigError as e:
+        log.warning("no dlib second track: %s", e)
+        return {}
 
 
 def main(argv=None) -> int:
@@ -179,6 +223,8 @@ def main(argv=None) -> int:
     p.add_argument("--alt-algorithm", default="project-out-ic",
                    help="the fitter of the test clips' second tracks (within-take bound); "
                         "'none' to skip")
+    p.add_argument("--no-dlib", action="store_true",
+                   help="no dlib landmarks as a second track of the test clips")
     p.add_argument("--no-audio", action="store_true",
                    help="skip the audio-driven models")
     p.add_argument("--report-only", action="store_true",
@@ -208,10 +254,12 @@ def main(argv=None) -> int:
     log.info("train %d sentences, test %d", len(train), len(test))
     if not args.no_audio:
         train, test = with_acoustics(train), with_acoustics(test)
-    alternative = None
+    alternative = {}
     if args.alt_algorithm != "none":
-        alternative = prepare_alternative(args.test, args.work, args.model, model.model_id,
-                                          args.alt_algorithm, args.jobs)
+        alternative["other_fitter"] = prepare_alternative(args.test, args.work, args.model,
+                                                          model, args.alt_algorithm, args.jobs)
+    if not args.no_dlib:
+        alternative["dlib"] = prepare_dlib(args.test, args.work)
     notes = (f"Train: {args.train} ({len(train)} sentences); test: {args.test} ({len(test)} "
              f"sentences, never in the codebook). Model {model.model_id} ({args.model}). "
              f"Tracks: cached in {args.work / 'tracks'} (sources: "

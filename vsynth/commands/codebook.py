@@ -71,6 +71,9 @@ def register(sub) -> None:
     n.add_argument("--audio-dir", metavar="DIR",
                    help="folder of the sentences' recordings (NAME.wav or the corpus's "
                         "NAME.mpg): also train the audio-driven models")
+    n.add_argument("--keep-learned", action="store_true",
+                   help="keep the codebook's phone-driven learned model; train only the "
+                        "audio-driven models (needs --audio-dir)")
     n.set_defaults(func=run_learn)
     i = s.add_parser("info", help="summarise a codebook")
     i.add_argument("codebook", nargs="?", type=input_file,
@@ -108,7 +111,7 @@ def run_learn(args) -> int:
     from vsynth.pipelines.codebook import learn_file
 
     summary = learn_file(args.codebook, args.model, args.out or args.codebook, args.grid,
-                         args.float16, args.audio_dir)
+                         args.float16, args.audio_dir, args.keep_learned)
     json.dump(summary, sys.stdout, indent=2)
     print()
     return 0

@@ -12,6 +12,7 @@ track's in both, so only the mouth can give a track away.
 from __future__ import annotations
 
 import logging
+
 import numpy as np
 
 from vsynth.evaluate.discriminate import discriminate
@@ -71,18 +72,23 @@ def within_take(test_ev: Evaluator, alternative: dict[str, np.ndarray], fps: flo
                 ) -> dict:
     """How well two independent tracks of the same take agree: the within-take bound.
 
-    For every held-out take with a second track (another fitter), the correlation ``r`` of
-    the two tracks' mouth parameters (mean over the three), over the whole sentence and
-    over its speech frames. If each track is the true mouth plus its own independent
-    tracking error of equal size, the true mouth correlates ``sqrt(r)`` with either
-    track: no prediction, however good, can be expected to correlate better with a
-    track. That is the bound (a reference, like the cross-take repeatability, but of one
-    take, so nothing of the predictor's task — timing, context, warp — enters it).
+    For every held-out take with a second track, the correlation ``r`` of the two tracks'
+    mouth parameters (mean over the three; the second track's mouth points are put in the
+    same Procrustes-aligned mouth basis), over the whole sentence and over its speech
+    frames. If each track is the true mouth plus its own independent tracking error of
+    equal size, the true mouth correlates ``sqrt(r)`` with either track: no prediction,
+    however good, can be expected to correlate better with a track. That is the bound (a
+    reference, like the cross-take repeatability, but of one take, so nothing of the
+    predictor's task, timing, context or warp, enters it). What it can see depends on how
+    independent the second track is: another fitter of the same appearance model shares
+    the model's own errors (the bound then measures fitting noise only, and comes out
+    high); a tracker of its own (dlib's landmarks) shares none, but has larger errors of
+    its own, which pull ``sqrt(r)`` below the true bound.
 
     Parameters
     ----------
     alternative : dict
-        Sentence name -> parameters (n_frames, n_params) of the second track.
+        Sentence name -> image landmarks (n_frames, n_points, 2) of the second track.
 
     Returns
     -------
@@ -97,7 +103,7 @@ def within_take(test_ev: Evaluator, alternative: dict[str, np.ndarray], fps: flo
             continue
         n = min(len(alt), len(s.params))
         a = test_ev.mouth.params(_landmarks(test_ev.model, s.params[:n]))
-        b = test_ev.mouth.params(_landmarks(test_ev.model, np.asarray(alt, np.float32)[:n]))
+        b = test_ev.mouth.params(np.asarray(alt, np.float64)[:n])
         mask = speech_frames(s.phones, n, fps)
         rows["agreement"].append(float(np.nanmean(correlation(a, b))))
         rows["agreement_speech"].append(float(np.nanmean(correlation(a[mask], b[mask]))))

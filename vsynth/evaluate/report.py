@@ -373,15 +373,22 @@ def _machine_section(everything: dict) -> list[str]:
             lines.append(f"| {mode} | {_ci(r['logistic']['accuracy'])} | "
                          f"{_ci(r['mlp64']['accuracy'])} | {r['best']['classifier']} |")
         lines.append("")
-    wt = everything.get("within_take")
-    if wt:
+    wts = everything.get("within_take") or {}
+    if wts:
         lines += ["## Within-take bound", "",
-                  f"Two independent tracks of each of {wt['takes']} held-out takes (the "
-                  "default fitter and the other one): mouth-3 agreement r "
-                  f"{_ci(wt['agreement'])} (speech frames {_ci(wt['agreement_speech'])}); "
-                  f"the bound sqrt(r) {_ci(wt['bound'])} (speech frames "
-                  f"{_ci(wt['bound_speech'])}). The cross-take repeatability below is a "
-                  "reference figure, not a bound.", ""]
+                  "Each held-out take's track against a second track of the same take: "
+                  "mouth-3 agreement r and the bound sqrt(r), mean [95 % interval] over "
+                  "takes. The other fitter shares the appearance model's own errors (so "
+                  "its bound sees fitting noise only); dlib's landmarks share none but are "
+                  "noisier (so its sqrt(r) falls below the true bound). The cross-take "
+                  "repeatability below is a reference figure, not a bound.", "",
+                  "| second track | takes | r | r, speech | bound | bound, speech |",
+                  "|---|---|---|---|---|---|"]
+        for k, wt in wts.items():
+            lines.append(f"| {k} | {wt['takes']} | {_ci(wt['agreement'])} | "
+                         f"{_ci(wt['agreement_speech'])} | {_ci(wt['bound'])} | "
+                         f"{_ci(wt['bound_speech'])} |")
+        lines.append("")
     return lines
 
 

@@ -181,8 +181,9 @@ def evaluate_corpus(model, train, test, out_dir, sweep: Sweep = Sweep(), grid=DE
         The audio models' grids (:data:`~vsynth.evaluate.learn_audio.AUDIO_GRID`); used when
         every sentence has its acoustic frames (None: no audio-driven rows).
     alternative : dict, optional
-        Test sentence name -> a second, independent track of it (another fitter): the
-        within-take bound (:func:`~vsynth.evaluate.machine_test.within_take`).
+        Source label (``other_fitter``, ``dlib``) -> test sentence name -> image landmarks
+        (n_frames, n_points, 2) of a second, independent track of it: the within-take
+        bound (:func:`~vsynth.evaluate.machine_test.within_take`).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -221,7 +222,7 @@ def evaluate_corpus(model, train, test, out_dir, sweep: Sweep = Sweep(), grid=DE
                   "heldout": res, "default": default, "timing": timing}
     everything["turing_machine"] = _machine_test(model, train, ev, choice, learned_fit,
                                                  audio_fit, chosen, heard)
-    everything["within_take"] = within_take(ev, alternative) if alternative else None
+    everything["within_take"] = {k: within_take(ev, v) for k, v in (alternative or {}).items()}
     line.update(extra_line(rows, default, chosen_us.label, timing, everything))
     everything["line"], everything["targets"] = line, targets(line)
     everything["repeatability"] = _repeatability(ev, train, chosen)
@@ -269,7 +270,9 @@ def extra_line(rows: dict, default: str, unit_label: str, timing: dict, everythi
     """The bench line's keys of issue 28: speech-only figures, raw lip figures, the
     audio-driven mode, the within-take bound and the machine Turing test."""
     tm = everything.get("turing_machine") or {}
-    wt = everything.get("within_take") or {}
+    wts = everything.get("within_take") or {}
+    wt = wts.get("other_fitter") or {}
+    wd = wts.get("dlib") or {}
 
     def acc(mode):
         return tm[mode]["best"]["accuracy"]["mean"] if mode in tm else None
@@ -284,6 +287,8 @@ def extra_line(rows: dict, default: str, unit_label: str, timing: dict, everythi
                                                  "corr_mouth3_mean_speech"),
         "within_take_bound_mouth3": wt["bound"]["mean"] if wt else None,
         "within_take_bound_mouth3_speech": wt["bound_speech"]["mean"] if wt else None,
+        "within_take_bound_mouth3_dlib": wd["bound"]["mean"] if wd else None,
+        "within_take_bound_mouth3_dlib_speech": wd["bound_speech"]["mean"] if wd else None,
         "mouth_amplitude_ratio_raw": _mean(rows, raw, "mouth_amplitude_ratio"),
         "bilabial_gap_ratio_raw": _mean(rows, raw, "bilabial_gap_ratio"),
         "audio_mouth_amplitude_ratio_raw": _mean(rows, "audio_raw", "mouth_amplitude_ratio"),

@@ -162,15 +162,18 @@ def add_file(codebook, tracks, alignments, model, out=None, max_lost: float = 0.
 
 
 def learn_file(codebook, model_path, out, grid: str = "full", float16: bool = False,
-               audio_dir: str | os.PathLike | None = None) -> dict:
+               audio_dir: str | os.PathLike | dict | None = None,
+               keep_learned: bool = False) -> dict:
     """Train the learned model on a codebook file's sentences and write the codebook with
     it (``vsynth codebook learn``; also a stage of ``vsynth speaker build``).
 
     ``grid`` is ``"full"`` or ``"quick"`` (:data:`vsynth.evaluate.learn.QUICK_GRID`). With
     ``audio_dir``, the folder of the sentences' recordings (``NAME.wav`` or the corpus's
     ``NAME.mpg``), the audio-driven models are trained and stored too
-    (:func:`vsynth.evaluate.learn_audio.learn_audio`). Returns the codebook's ``learned``
-    summary (with ``audio_models`` when trained)."""
+    (:func:`vsynth.evaluate.learn_audio.learn_audio`); ``audio_dir`` may also map each
+    sentence name to its file. ``keep_learned`` keeps the codebook's phone-driven model
+    as it is and trains only the audio models. Returns the codebook's ``learned`` summary
+    (with ``audio_models``)."""
     model = load_model(model_path)
     cb = load_codebook(codebook, model.model_id).bind(model)
     sentences = [EvalSentence(cb.names[s], cb.params[cb.offsets[s]:cb.offsets[s + 1]],
@@ -178,10 +181,17 @@ def learn_file(codebook, model_path, out, grid: str = "full", float16: bool = Fa
     if len(sentences) < MIN_LEARN_SENTENCES:
         raise VsynthError(f"{codebook}: {len(sentences)} sentences are too few to train on "
                           f"and validate (need at least {MIN_LEARN_SENTENCES})")
-    lm, choice = learn(model, sentences, cb.phone_map,
-                       QUICK_GRID if grid == "quick" else DEFAULT_GRID, fps=cb.fps)
-    header, arrays = lm.to_record()
-    cb.learned = {"header": header, "arrays": arrays}
+    if keep_learned:
+        if cb.learned is None or audio_dir is None:
+            raise VsynthError(f"{codebook}: keeping the learned model needs one, and the "
+                              "recordings to train the audio models from")
+        default_mode = cb.learned["header"].get("info", {}).get("default_mode")
+    else:
+        lm, choice = learn(model, sentences, cb.phone_map,
+                           QUICK_GRID if grid == "quick" else DEFAULT_GRID, fps=cb.fps)
+        header, arrays = lm.to_record()
+        cb.learned = {"header": header, "arrays": arrays}
+        default_mode = choice.default_mode
     cb.audio = {}
     if audio_dir is not None:
         heard = with_acoustics(sentences, audio_dir=audio_dir)
@@ -192,7 +202,7 @@ def learn_file(codebook, model_path, out, grid: str = "full", float16: bool = Fa
             cb.audio[name] = {"header": h, "arrays": a}
     cb.save(out, float16=float16)
     log.info("wrote %s: learned model on %d sentences; default mode %s; audio models %s", out,
-             len(sentences), choice.default_mode, sorted(cb.audio) or "none")
+             len(sentences), default_mode, sorted(cb.audio) or "none")
     info = cb.info()
     return dict(info["learned"], audio_models=info["audio_models"])
 
