@@ -47,9 +47,14 @@ def register(sub) -> None:
                     "lag. Every setting (unit selection's mode, n and C; the learned "
                     "model's features, windows, regulariser, epochs, gain and closure; the "
                     "default mode) is chosen on validation sentences split from the training "
-                    "sentences; the test sentences only measure. Writes results.json, PNG "
-                    "plots, contact sheets of mouths, report.md and a side-by-side video "
-                    "into --out.")
+                    "sentences; the test sentences only measure. Every metric is also taken "
+                    "over speech frames only. Where the tracked videos are there to hear, "
+                    "the audio-driven models are chosen and measured too. A machine Turing "
+                    "test trains fixed discriminators (logistic regression, a 64-unit MLP) "
+                    "on 1 s windows of mouth parameters of validation sentences, real "
+                    "against each mode's synthesis, and reports their held-out accuracy "
+                    "(0.5 is chance). Writes results.json, PNG plots, contact sheets of "
+                    "mouths, report.md and a side-by-side video into --out.")
     p.add_argument("-m", "--model", type=input_file, required=True,
                    help="face model the tracks used")
     p.add_argument("--tracks", type=input_dir, required=True,
@@ -80,6 +85,9 @@ def register(sub) -> None:
     p.add_argument("--no-centre", action="store_true",
                    help="do not centre units on their sentence mean (the paper's raw joins)")
     p.add_argument("--video", metavar="NAME", help="side-by-side video of this test sentence")
+    p.add_argument("--no-audio", action="store_true",
+                   help="leave out the audio-driven models (default: measured where the "
+                        "tracked videos can be heard)")
     p.set_defaults(func=run)
 
 
@@ -93,7 +101,7 @@ def run(args) -> int:
                   base=SynthesisOptions(centre=not args.no_centre),
                   on_test=not args.no_test_sweep)
     line = evaluate_folders(args.model, data, args.out, sweep, args.grid, args.pixel_every,
-                            args.loo, args.video)
+                            args.loo, args.video, audio=not args.no_audio)
     if line is not None:
         print(json.dumps(line))
     return 0

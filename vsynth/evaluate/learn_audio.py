@@ -45,19 +45,22 @@ __all__ = ["AUDIO_GRID", "QUICK_AUDIO_GRID", "choose_audio", "learn_audio", "tra
 
 log = logging.getLogger(__name__)
 
-_A = AudioSpec()
-#: The audio models' grids searched on validation, by model name.
+_A, _A300 = AudioSpec(), AudioSpec(window_ms=300)
+#: The audio models' grids searched on validation, by model name (a look at validation
+#: sentences of GRID s1 found dropout 0.4 and the 4-frame output window no better, and
+#: the ±300 ms window a little better than ±200 ms for the networks).
 AUDIO_GRID = {
     "audio": (
         LearnedConfig(kind="ridge", ridge=1e-2, phones=False, audio=_A),
-        LearnedConfig(kind="mlp", epochs=40, phones=False, audio=_A),
-        LearnedConfig(kind="mlp", epochs=40, dropout=0.4, phones=False, audio=_A),
-        LearnedConfig(kind="mlp", epochs=40, output_window=4, phones=False, audio=_A),
+        LearnedConfig(kind="mlp", epochs=50, phones=False, audio=_A300),
+        LearnedConfig(kind="mlp", epochs=50, dropout=0.1, phones=False, audio=_A300),
+        LearnedConfig(kind="mlp", epochs=50, hidden=(512, 512), dropout=0.3, phones=False,
+                      audio=_A),
     ),
     "audio_phones": (
         LearnedConfig(kind="ridge", ridge=1e-2, audio=_A),
-        LearnedConfig(kind="mlp", epochs=40, audio=_A),
-        LearnedConfig(kind="mlp", epochs=40, dropout=0.4, audio=_A),
+        LearnedConfig(kind="mlp", epochs=40, audio=_A300),
+        LearnedConfig(kind="mlp", epochs=40, dropout=0.1, audio=_A300),
     ),
 }
 #: A small grid for tests and quick looks.

@@ -32,3 +32,55 @@ def test_durations_phones_file_and_no_audio(tmp_path):
 def test_what_cannot_be_said_is_a_usage_error(u, why):
     with pytest.raises(UsageError, match=why):
         timed_phones_for(u)
+
+
+def _wav(path, audio, rate=16000):
+    import wave
+
+    import numpy as np
+    with wave.open(str(path), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(rate)
+        w.writeframes((np.clip(audio, -1, 1) * 32767).astype("<i2").tobytes())
+
+
+def test_say_audio_without_text_is_as_long_as_the_audio(tmp_path, model, codebook):
+    import av
+    import numpy as np
+
+    from tests.vsynth.synth_fixtures import PHONE_SEQS, sentence, sentence_audio
+    from vsynth.pipelines.say import Talker
+    from vsynth.speech.acoustic import acoustic_frames
+    from vsynth.synth.audio_features import AudioSpec
+    from vsynth.synth.learned import LearnedConfig, train_learned
+    from vsynth.video import read_frames
+
+    cfg = LearnedConfig(kind="ridge", ridge=1e-3, phones=False,
+                        audio=AudioSpec(window_ms=100, n_mels=20))
+    data = []
+    for i, labels in enumerate(PHONE_SEQS * 2):
+        params, phones = sentence(model, labels, seed=i)
+        data.append((params[:, 6:], phones,
+                     acoustic_frames(sentence_audio(phones, seed=i), spec=cfg.audio.acoustic)))
+    h, a = train_learned(data, cfg, 25.0, model.n_shape).to_record()
+    codebook.audio = {"audio": {"header": h, "arrays": a}}
+    try:
+        talker = Talker(model, codebook, still=True)
+        assert talker.hears
+        _, phones = sentence(model, PHONE_SEQS[3], seed=99)
+        audio = sentence_audio(phones, seed=99)[: int(1.37 * 16000)]  # not a whole frame
+        _wav(tmp_path / "in.wav", audio)
+        out = tmp_path / "out.mp4"
+        traj = talker.say(Utterance(audio=tmp_path / "in.wav"), out,
+                          tmp_path / "t.npz")  # no text, no transcript beside it
+        n = int(np.ceil(1.37 * 25))
+        assert len(traj) == n and len(read_frames(out)) == n
+        with av.open(str(out)) as c:
+            assert sorted(s.type for s in c.streams) == ["audio", "video"]
+            assert abs(float(c.duration) / 1e6 - 1.37) < 0.1
+        # the mouth follows the sound: it moves where the recording speaks
+        speech = traj[:, 6:]
+        assert np.ptp(speech, 0).max() > 0.1 * np.sqrt(model.shape.pca.variances).max()
+    finally:
+        codebook.audio = {}
