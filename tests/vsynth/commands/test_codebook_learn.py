@@ -50,3 +50,54 @@ def test_learn_refuses_a_codebook_too_small_or_corrupt(tmp_path):
     (tmp_path / "bad.npz").write_bytes((tmp_path / "cb.npz").read_bytes()[:200])
     assert main(["codebook", "learn", str(tmp_path / "bad.npz"), "-m",
                  str(tmp_path / "m.npz")]) == EXIT_DATA
+
+
+def test_learn_with_recordings_stores_audio_models_that_say_hears(tmp_path, capsys):
+    import wave
+
+    from tests.vsynth.synth_fixtures import sentence_audio
+    from vsynth.speaker import tasks
+
+    model = small_model()
+    model.save(tmp_path / "m.npz")
+    sents = [(f"s{i:02d}",) + sentence(model, labels, seed=i)
+             for i, labels in enumerate(PHONE_SEQS * 3)]
+    build_codebook(model, sents).save(tmp_path / "cb.npz")
+    (tmp_path / "rec").mkdir()
+    for name, _, phones in sents:
+        with wave.open(str(tmp_path / "rec" / f"{name}.wav"), "wb") as w:
+            w.setnchannels(1)
+            w.setsampwidth(2)
+            w.setframerate(16000)
+            a = sentence_audio(phones, seed=int(name[1:]))
+            w.writeframes((a * 32767).astype("<i2").tobytes())
+    assert main(["codebook", "learn", str(tmp_path / "cb.npz"), "-m", str(tmp_path / "m.npz"),
+                 "--grid", "quick", "--audio-dir", str(tmp_path / "rec"),
+                 "-o", str(tmp_path / "heard.npz")]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert sorted(summary["audio_models"]) == ["audio", "audio_phones"]
+    cb = load_codebook(tmp_path / "heard.npz", model.model_id)
+    assert sorted(cb.audio) == ["audio", "audio_phones"] and cb.learned is not None
+    assert cb.audio["audio"]["header"]["config"]["phones"] is False
+    # the speaker build's task trains the same models from the clips it names
+    rec = {n: str(tmp_path / "rec" / f"{n}.wav") for n, _, _ in sents}
+    out = tasks.learn_codebook(str(tmp_path / "cb.npz"), str(tmp_path / "m.npz"),
+                               str(tmp_path / "built.npz"), True, "quick", False, rec)
+    assert sorted(out["learned"]["audio_models"]) == ["audio", "audio_phones"]
+    built = load_codebook(tmp_path / "built.npz", model.model_id)
+    for name in cb.audio:  # deterministic: the same recordings, the same models
+        for k, v in cb.audio[name]["arrays"].items():
+            np.testing.assert_array_equal(v, built.audio[name]["arrays"][k], err_msg=k)
+    # say hears a recording with no transcript
+    assert main(["say", "--audio", str(tmp_path / "rec" / "s03.wav"), "-m",
+                 str(tmp_path / "m.npz"), "--codebook", str(tmp_path / "heard.npz"), "--still",
+                 "--params", str(tmp_path / "t.npz")]) == 0
+    with np.load(tmp_path / "t.npz", allow_pickle=False) as z:
+        assert len(z["params"]) == int(np.ceil(sents[3][2][-1][2] * 25))
+    # --keep-learned keeps the phone-driven model and retrains only the audio ones
+    assert main(["codebook", "learn", str(tmp_path / "heard.npz"), "-m", str(tmp_path / "m.npz"),
+                 "--grid", "quick", "--audio-dir", str(tmp_path / "rec"), "--keep-learned",
+                 "-o", str(tmp_path / "kept.npz")]) == 0
+    kept = load_codebook(tmp_path / "kept.npz", model.model_id)
+    for k, v in cb.learned["arrays"].items():
+        np.testing.assert_array_equal(v, kept.learned["arrays"][k], err_msg=k)
