@@ -143,8 +143,9 @@ def prepare_alternative(corpus: Path, work: Path, model_path: Path, model,
         log.info("tracking %d clips of %s with %s (within-take bound)", len(need), corpus,
                  algorithm)
         cmd = [sys.executable, "-c", "import sys; from vsynth.cli import main; "
-               "sys.exit(main(sys.argv[1:]))", "track", "-m", str(model_path), "-o", str(adir),
-               "--algorithm", algorithm, "-j", str(jobs)] + [str(c.video) for c in need]
+               "sys.exit(main(sys.argv[1:]))", "track", "-m", str(Path(model_path).resolve()),
+               "-o", str(adir.resolve()), "--algorithm", algorithm, "-j", str(jobs)] + [
+            str(Path(c.video).resolve()) for c in need]  # it runs in the repository
         r = subprocess.run(cmd, cwd=ROOT)
         if r.returncode not in (0, 1):
             raise SystemExit(f"vsynth track --algorithm {algorithm} failed ({r.returncode})")
