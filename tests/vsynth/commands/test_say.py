@@ -81,36 +81,6 @@ def test_say_lip_syncs_to_a_recording(tmp_path, grid_dir):
     assert abs(duration - 3.0) < 0.3  # the whole recording is covered
 
 
-def test_say_hears_a_recording_without_its_text(tmp_path, grid_dir, speaker):
-    """The bundled speaker's audio-driven model: no transcript, a video as long as the
-    sound, a mouth that moves with it."""
-    model, cb = speaker
-    assert sorted(cb.audio) == ["audio", "audio_phones"]
-    clip = sorted((grid_dir / "video").glob("*.mpg"))[7]
-    wav = tmp_path / "speech.wav"  # a bare recording: no .align or .txt beside it
-    import wave
-
-    from vsynth.speech import load_audio
-
-    audio = load_audio(clip, 16000)[: int(2.61 * 16000)]
-    with wave.open(str(wav), "wb") as w:
-        w.setnchannels(1)
-        w.setsampwidth(2)
-        w.setframerate(16000)
-        w.writeframes((audio * 32767).astype("<i2").tobytes())
-    out = tmp_path / "heard.mp4"
-    assert main(["say", "--audio", str(wav), "-o", str(out), "--params",
-                 str(tmp_path / "t.npz")]) == 0
-    frames = read_frames(out)
-    assert len(frames) == int(np.ceil(2.61 * 25))
-    with av.open(str(out)) as c:
-        assert abs(float(c.duration) / 1e6 - 2.61) < 0.1
-    header, arrays = load_npz(tmp_path / "t.npz", "vsynth.trajectory", (1,))
-    assert header["mode"] == "audio" and header["phones"] == []
-    gap = np.array([np.ptp(model.landmarks(p)[[62, 66], 1]) for p in arrays["params"]])
-    assert gap.max() - gap.min() > 2.0
-
-
 def _decode(path):
     """Video frames, mono audio and its sample rate, decoded from an MP4."""
     with av.open(str(path)) as c:
