@@ -14,7 +14,13 @@ and C; the learned model's settings; the default mode), trains the learned model
 training corpus, and measures the chosen settings, the baselines and diagnostics on the
 test corpus; JSON, plots, contact sheets, report and video go to ``WORK/eval``. The last
 line printed is one JSON object: the default mode's held-out figures (keys as issue 15
-lists them), and ``test_clips_seen_by_model``: test clips the tracking model learned from
+lists them) and issue 28's: speech-frame figures, the audio-driven models (trained on the
+training clips' own sound, read from their videos), the lip figures before any gain or
+closure rule (``*_raw``), the machine Turing test (``discriminator_acc_*``) and the
+within-take bound, from a second track of every test clip made with the other fitter
+(``--alt-algorithm``, cached in ``WORK/tracks_alt``) and from dlib's landmarks (cached in
+``WORK/dlib``).
+It also prints ``test_clips_seen_by_model``: test clips the tracking model learned from
 (labelled, refined or validated on, :mod:`vsynth.model.provenance`; its pixel errors on them
 would be flattered), with a warning when not 0 -- the synthesis itself is scored on the
 corpora's own train/test split of tracks, which is what the bench is about, so they are
@@ -57,6 +63,13 @@ settings chosen on validation.
 `paper_*` rows are the paper's raw cut-and-join synthesis (no centring, hard joins,
 smoothing 2). `oracle_*` rows choose each phone's units by their distance to the real track
 (they look at the answer): the ceiling of unit selection with this codebook, a diagnostic.
+`audio` is the audio-driven learned model (the recording's log-mel, energy, voicing and
+pitch in a ±200 ms window; no phones, no transcript); `audio_phones` adds the phone
+features. `*_speech` metrics are over the frames inside non-pause phones only. `*_raw` rows
+are the learned models before any output gain or closure rule. The machine Turing test
+trains logistic regression and a 64-unit MLP on 1 s windows of mouth parameters (values,
+first and second differences) of validation sentences, real against each mode's synthesis
+by the models trained on the fit sentences, and tests them on the held-out sentences.
 Intervals in the JSON are 95 % t intervals over sentences.
 """
 
@@ -119,6 +132,78 @@ def prepare(corpus: Path, work: Path, model_path: Path, model_id: str, tracks_fr
     return [c.name for c in clips]
 
 
+def prepare_alternative(corpus: Path, work: Path, model_path: Path, model,
+                        algorithm: str, jobs: int = 1) -> dict:
+    """A second track of every clip of ``corpus`` with another fitting algorithm, in
+    WORK/tracks_alt (made if missing): name -> image landmarks (n_frames, 68, 2), for the
+    within-take bound."""
+    from vsynth.corpus.layout import list_clips
+    from vsynth.evaluate.protocol import _landmarks, read_params
+    model_id = model.model_id
+    adir = work / "tracks_alt"
+    adir.mkdir(parents=True, exist_ok=True)
+    clips = list_clips(corpus)
+    need = [c for c in clips if not (adir / f"{c.name}.npz").is_file()]
+    if need:
+        log.info("tracking %d clips of %s with %s (within-take bound)", len(need), corpus,
+                 algorithm)
+        cmd = [sys.executable, "-c", "import sys; from vsynth.cli import main; "
+               "sys.exit(main(sys.argv[1:]))", "track", "-m", str(Path(model_path).resolve()),
+               "-o", str(adir.resolve()), "--algorithm", algorithm, "-j", str(jobs)] + [
+            str(Path(c.video).resolve()) for c in need]  # it runs in the repository
+        r = subprocess.run(cmd, cwd=ROOT)
+        if r.returncode not in (0, 1):
+            raise SystemExit(f"vsynth track --algorithm {algorithm} failed ({r.returncode})")
+    out = {}
+    for c in clips:
+        try:
+            out[c.name] = _landmarks(model, read_params(adir / f"{c.name}.npz", model_id))
+        except Exception as e:  # a clip the other fitter lost: no bound for it
+            log.warning("%s: no second track (%s)", c.name, e)
+    return out
+
+
+def prepare_dlib(corpus: Path, work: Path) -> dict:
+    """dlib's 68 landmarks on every frame of every clip of ``corpus``, cached in
+    WORK/dlib/NAME.npz (plain arrays; NaN where dlib found no face): name -> landmarks
+    (n_frames, 68, 2), frames without a face interpolated, for the within-take bound.
+    Empty (with a warning) where dlib is not installed."""
+    import numpy as np
+
+    from vsynth.calibrate.label import DlibLabeller
+    from vsynth.corpus.layout import list_clips
+    from vsynth.errors import ConfigError
+    from vsynth.video import read_frames
+    ddir = work / "dlib"
+    ddir.mkdir(parents=True, exist_ok=True)
+    try:
+        labeller = None
+        out = {}
+        for c in list_clips(corpus):
+            f = ddir / f"{c.name}.npz"
+            if not f.is_file():
+                labeller = labeller or DlibLabeller()
+                pts = [labeller(fr) for fr in read_frames(c.video)]
+                L = np.stack([np.full((68, 2), np.nan) if p is None else p for p in pts])
+                np.savez(f, landmarks=L.astype(np.float32))
+            with np.load(f, allow_pickle=False) as z:
+                L = z["landmarks"].astype(np.float64)
+            ok = np.isfinite(L).all((1, 2))
+            if ok.sum() < 0.8 * len(L):
+                log.warning("%s: dlib found the face in %d of %d frames; left out", c.name,
+                            ok.sum(), len(L))
+                continue
+            idx = np.arange(len(L))
+            for k in range(68):
+                for d in range(2):
+                    L[~ok, k, d] = np.interp(idx[~ok], idx[ok], L[ok, k, d])
+            out[c.name] = L
+        return out
+    except ConfigError as e:
+        log.warning("no dlib second track: %s", e)
+        return {}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--train", required=True, type=Path)
@@ -141,15 +226,24 @@ def main(argv=None) -> int:
                    help="measure only the chosen settings, baselines and diagnostics on the "
                         "test, not the whole unit-selection sweep (the Fig. 3/4 plots)")
     p.add_argument("-j", "--jobs", type=int, default=1)
+    p.add_argument("--alt-algorithm", default="project-out-ic",
+                   help="the fitter of the test clips' second tracks (within-take bound); "
+                        "'none' to skip")
+    p.add_argument("--no-dlib", action="store_true",
+                   help="no dlib landmarks as a second track of the test clips")
+    p.add_argument("--no-audio", action="store_true",
+                   help="skip the audio-driven models")
     p.add_argument("--report-only", action="store_true",
                    help="do not re-run: redraw and rewrite WORK/eval from its results.json")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(levelname)s %(name)s: %(message)s")
     from vsynth.evaluate.learn import DEFAULT_GRID, QUICK_GRID
-    from vsynth.evaluate.protocol import Sweep, load_sentences
+    from vsynth.evaluate.learn_audio import AUDIO_GRID, QUICK_AUDIO_GRID
+    from vsynth.evaluate.protocol import Sweep, load_sentences, with_acoustics
     from vsynth.evaluate.run import ReportOptions, evaluate_corpus, rewrite_report
     from vsynth.model import load_model
+    from vsynth.model.provenance import clips_seen
     if args.report_only:
         print(json.dumps(rewrite_report(args.work / "eval")))
         return 0
@@ -165,6 +259,14 @@ def main(argv=None) -> int:
     train = load_sentences(args.work / "tracks", args.work / "align", tr, model.model_id)
     test = load_sentences(args.work / "tracks", args.work / "align", te, model.model_id)
     log.info("train %d sentences, test %d", len(train), len(test))
+    if not args.no_audio:
+        train, test = with_acoustics(train), with_acoustics(test)
+    alternative = {}
+    if args.alt_algorithm != "none":
+        alternative["other_fitter"] = prepare_alternative(args.test, args.work, args.model,
+                                                          model, args.alt_algorithm, args.jobs)
+    if not args.no_dlib:
+        alternative["dlib"] = prepare_dlib(args.test, args.work)
     notes = (f"Train: {args.train} ({len(train)} sentences); test: {args.test} ({len(test)} "
              f"sentences, never in the codebook). Model {model.model_id} ({args.model}). "
              f"Tracks: cached in {args.work / 'tracks'} (sources: "
@@ -176,8 +278,10 @@ def main(argv=None) -> int:
                   on_test=not args.no_test_sweep)
     line = evaluate_corpus(model, train, test, args.work / "eval", sweep,
                            QUICK_GRID if args.grid == "quick" else DEFAULT_GRID,
-                           args.pixel_every, ReportOptions(notes=notes))
-    from vsynth.model.provenance import clips_seen
+                           args.pixel_every, ReportOptions(notes=notes),
+                           None if args.no_audio else
+                           QUICK_AUDIO_GRID if args.grid == "quick" else AUDIO_GRID,
+                           alternative)
     line["test_clips_seen_by_model"] = len(set(te) & clips_seen(model))
     if line["test_clips_seen_by_model"]:
         log.warning("%d test clips are clips the tracking model learned from",

@@ -4,7 +4,10 @@
 speaks the text (by default the neural Piper voice, or eSpeak NG, or another Piper voice)
 and the lips follow the voice's own phone timings, a recording is force-aligned to its
 transcript, timed phones are read from a file, or (``no_audio``) the duration model times
-the text. The :class:`Timing` says which, and the outputs record it. :class:`Talker` holds a
+the text. With a recording and a codebook that has an audio-driven model, the mouth is
+driven by the recording's own sound instead (:meth:`Talker.heard`), with its phones when a
+transcript is given and no transcript needed otherwise. The :class:`Timing` says which,
+and the outputs record it. :class:`Talker` holds a
 speaker's model and codebook with its voice-independent machinery (synthesiser, head
 motion and blinks from the speaker's own takes, renderer) and turns timed phones into a
 parameter trajectory and a video.
@@ -30,13 +33,15 @@ from vsynth.progress import progress
 from vsynth.render import Renderer
 from vsynth.render.head import MovingHead
 from vsynth.speech import load_audio, text_to_phones, timed_phones
+from vsynth.speech.acoustic import RATE, acoustic_frames
 from vsynth.speech.spoken import spoken_text
 from vsynth.speech.voice import Speech, load_voice
 from vsynth.synth import Synthesiser, SynthesisOptions
 from vsynth.synth.motion import NonSpeechMotion
 from vsynth.video import VideoWriter
 
-__all__ = ["EDGE_SILENCE", "Utterance", "Timing", "timed_phones_for", "Talker"]
+__all__ = ["EDGE_SILENCE", "Utterance", "Timing", "timed_phones_for", "heard_phones_for",
+           "Talker"]
 
 log = logging.getLogger(__name__)
 
@@ -91,10 +96,12 @@ class Timing(NamedTuple):
     timing_source : str
         ``"voice"`` (the voice's own phone timing), ``"alignment"`` (a forced alignment of
         the voice's audio or of a recording), ``"phones"`` (a phones file) or
-        ``"durations"`` (the duration model).
+        ``"durations"`` (the duration model) or ``"sound"`` (the recording's own sound
+        drives the mouth; ``phones`` then holds its alignment, or None without a
+        transcript).
     """
 
-    phones: list
+    phones: list | None
     audio: np.ndarray | None
     sample_rate: int
     voice: str | None
@@ -135,6 +142,18 @@ def timed_phones_for(u: Utterance, speech: Speech | None = None) -> Timing:
                                                                                EDGE_SILENCE)
     return Timing([tuple(s) for s in speech.phones], speech.audio, speech.sample_rate,
                   speech.voice, speech.timing)
+
+
+def heard_phones_for(u: Utterance) -> Timing:
+    """For the audio-driven mode: the recording's phones (force-aligned to the transcript
+    when one is given, else None: the model hears the sound alone), its samples (float32
+    mono, 16 kHz) and the rate, with ``timing_source`` ``"sound"``."""
+    if u.voice or u.no_audio or u.phones:
+        raise UsageError("--voice, --no-audio and --phones do not go with the audio-driven "
+                         "mode")
+    transcript = u.transcript or u.text
+    phones = [tuple(s) for s in timed_phones(u.audio, transcript)] if transcript else None
+    return Timing(phones, load_audio(u.audio, RATE), RATE, None, "sound")
 
 
 class Talker:
@@ -182,6 +201,34 @@ class Talker:
             traj = self.motion.apply(traj, cb.background_params[:4], seed)
         return traj
 
+    @property
+    def hears(self) -> bool:
+        """Whether ``--audio`` drives the mouth from the sound: the codebook has an audio
+        model and the mode is ``auto`` (another mode asks for phone-driven synthesis)."""
+        return bool(self.codebook.audio) and self.options.mode == "auto"
+
+    def heard(self, audio: np.ndarray, rate: int, phones=None, seed: int = 0) -> np.ndarray:
+        """Audio-driven parameters (n_frames, n_params) covering the whole recording
+        (``ceil(duration * fps)`` frames), with head motion and blinks as
+        :meth:`trajectory`'s.
+
+        Parameters
+        ----------
+        audio : ndarray, shape (n_samples,)
+            Mono samples at ``rate`` (16 kHz).
+        phones : sequence of (label, start_s, end_s), optional
+            The recording's aligned phones (the model that also reads them is used).
+        """
+        cb = self.codebook
+        n = max(2, int(np.ceil(len(audio) / rate * cb.fps)))
+        lm = self.synthesiser.audio_model(phones is not None)
+        A = acoustic_frames(audio, rate, lm.config.audio.acoustic)
+        traj = self.synthesiser.audio_trajectory(A, n, phones, cb.background_params, lm,
+                                                 self.options)
+        if self.motion is not None:
+            traj = self.motion.apply(traj, cb.background_params[:4], seed)
+        return traj
+
     def write(self, path, trajectory: np.ndarray, audio: np.ndarray | None = None,
               sample_rate: int = 16000, provenance: dict | None = None) -> Path:
         """Render ``trajectory`` to a video at ``path`` with ``audio`` muxed in (AAC);
@@ -205,9 +252,14 @@ class Talker:
         voice's timing. ``speech``: the utterance already spoken (see
         :func:`timed_phones_for`)."""
         t0 = time.perf_counter()
-        timing = timed_phones_for(utterance, speech)
-        phones, audio, rate = timing.phones, timing.audio, timing.sample_rate
-        traj = self.trajectory(phones, None if audio is None else len(audio) / rate, seed)
+        if utterance.audio and self.hears:  # the recording's own sound drives the mouth
+            timing = heard_phones_for(utterance)
+            traj = self.heard(timing.audio, timing.sample_rate, timing.phones, seed)
+        else:
+            timing = timed_phones_for(utterance, speech)
+            traj = self.trajectory(timing.phones, None if timing.audio is None
+                                   else len(timing.audio) / timing.sample_rate, seed)
+        phones, audio, rate = timing.phones or [], timing.audio, timing.sample_rate
         t1 = time.perf_counter()
         cb = self.codebook
         log.info("%d phones -> %d frames (%.2f s) in %.0f ms; voice %s, timing from %s",
@@ -216,7 +268,9 @@ class Talker:
         if params_out:
             save_npz(params_out, {"kind": "vsynth.trajectory", "format_version": 1,
                                   "model_id": self.model.model_id, "fps": cb.fps,
-                                  "mode": self.options.mode, "still": bool(self.still),
+                                  "mode": ("audio" if timing.timing_source == "sound"
+                                           else self.options.mode),
+                                  "still": bool(self.still),
                                   "phones": [list(p) for p in phones],
                                   **timing.provenance()},
                      {"params": traj.astype(np.float32)})
