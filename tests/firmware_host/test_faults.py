@@ -169,6 +169,7 @@ def test_udp_loss_10_percent(box_model, mock_base, tmp_path):
     proxy = UdpProxy(port, loss=0.10, seed=3)
     key = tmp_path / "link.key"
     key.write_text("hex:" + "5a" * 32 + "\n")     # signed packets (HMAC) through the loss
+    key.chmod(0o600)
     try:
         st, sr, (common, mismatch) = _send_receive(
             box_model, mock_base, tmp_path, f"udp://127.0.0.1:{port}?listen=1", proxy.url,

@@ -74,10 +74,14 @@ def test_journal_lines_carry_priority_prefixes(restore_root, monkeypatch, tmp_pa
 def test_daemons_log_in_the_same_format(daemon, config, tmp_path):
     """The daemons' own lines, through a real pipe the journal would read (JOURNAL_STREAM
     set to it) and through a plain pipe. The shipped config with a pty as its serial line
-    and its files under tmp_path, so that it passes the check."""
+    and its files (the key too) under tmp_path, so that it passes the check."""
     master, slave = os.openpty()
+    key = tmp_path / "link.key"
+    key.write_text("hex:" + "5a" * 32 + "\n")
+    key.chmod(0o600)
     over = tmp_path / "over.toml"
     over.write_text(f'[link]\nurl = "serial://{os.ttyname(slave)}?baud=19200"\n'
+                    f'key_file = "{key}"\n'
                     f'[pipeline]\nstats_file = "{tmp_path}/stats.json"\n')
     argv = [sys.executable, "-m", f"firmware_host.{daemon}", "--check-config", "-c",
             str(REPO / "systemd" / config), "-c", str(over)]
