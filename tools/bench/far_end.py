@@ -28,7 +28,7 @@ The camera's session is then coded by x264, x265 and SVT-AV1 (constant quality s
 rate targets below their floors, one keyframe a session): the cheapest setting whose
 whole-frame PSNR-Y reaches ours sets ``far_end_ratio`` against our 5-minute serial rate.
 The last line printed is one JSON object; ``OUT/sheet.png`` is a contact sheet of camera
-and far end.
+and far end, ``OUT/detail.png`` one pair of it at full size.
 """
 
 from __future__ import annotations
@@ -301,7 +301,8 @@ def codec_rates(camera: Camera, seqs: list[int], target: float, codecs: dict) ->
 # ---- the sheet ---------------------------------------------------------------------------
 
 def contact_sheet(run, scores: dict, camera: Camera, path: Path, n: int = 10) -> None:
-    """Camera | far end, ``n`` frames spread over the session (after the fresh still)."""
+    """Camera | far end, ``n`` frames spread over the session (after the fresh still), at a
+    third of the size; ``detail.png`` beside it holds the middle pair at full size."""
     display, seq_of = scores["display"], scores["seq_of"]
     state, frame = display["state"].astype(int), display["frame"].astype(int)
     start = scores["fresh_still_tick"] or 0
@@ -316,6 +317,7 @@ def contact_sheet(run, scores: dict, camera: Camera, path: Path, n: int = 10) ->
                 rows.append(np.hstack([cam, cv2.resize(img, cam.shape[1::-1])]))
             k += 1
     if rows:
+        cv2.imwrite(str(path.with_name("detail.png")), rows[len(rows) // 2])
         sheet = np.vstack([np.hstack(rows[i:i + 2]) for i in range(0, len(rows) - 1, 2)])
         sheet = cv2.resize(sheet, (sheet.shape[1] // 3, sheet.shape[0] // 3),
                            interpolation=cv2.INTER_AREA)
