@@ -113,6 +113,7 @@ class CapturePipeline:
                                      hello_interval=lk.hello_interval,
                                      timestamps=lk.timestamps, still_rate=lk.still_rate)
         self.session_still = SessionStill() if lk.still_rate > 0 else None
+        self._stills: list[bytes] = []  # blobs of the newest still not yet handed over
         self.link.on_connect = self._connected
         self.stats = {"taken": 0, "processed": 0, "coded": 0, "tracking_lost": 0,
                       "undecodable": 0, "timestamp_jumps": 0, "status_packets": 0,
@@ -135,6 +136,15 @@ class CapturePipeline:
         self.packetiser.encoder.request_keyframe()
         self._send([self.packetiser.hello()])
         self._state_sent = 0.0   # repeat the current state to the new peer
+
+    def _next_still(self, blobs: list[bytes] | None) -> None:
+        """A new still's blobs replace any still queued; each goes to the packetiser once
+        the one before it is acknowledged (or all its passes are sent)."""
+        if blobs:
+            self._stills = list(blobs)
+            self.packetiser.send_still(self._stills.pop(0))
+        elif self._stills and self.packetiser.still.done:
+            self.packetiser.send_still(self._stills.pop(0))
 
     def _send(self, packets) -> None:
         for p in packets:
@@ -207,9 +217,7 @@ class CapturePipeline:
         if converged:
             self._send(self.packetiser.push(self.coding.forward(r.params), ts))
             if self.session_still is not None:
-                blob = self.session_still.add(f, r.params, r.landmarks)
-                if blob is not None:
-                    self.packetiser.send_still(blob)
+                self._next_still(self.session_still.add(f, r.params, r.landmarks))
         self.stats["coded" if converged else "tracking_lost"] += 1
         self._tracking_lost = not converged
         dt = time.thread_time() - c0

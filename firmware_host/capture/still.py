@@ -5,7 +5,9 @@ receiver starts with it. The sender then takes a still of today: among its first
 ``candidates`` tracked frames the most restful one (:func:`vsynth.model.still.choose_still`),
 decoded at half the camera's size, the inside of the face blurred flat (the receiver draws
 the face there) and encoded as WebP; with the frame's parameters it becomes the blob the
-packetiser trickles to the receiver (:mod:`vsynth.codec.still`).
+packetiser trickles to the receiver (:mod:`vsynth.codec.still`). The same frame goes first at
+a quarter of the camera's size (a third of the bytes), so that a scene the stored or the last
+still does not show is roughly right within about a second, and sharp a few seconds later.
 
 A still goes stale when what lies around the head changes: the camera moves, the light
 changes, another scene begins (a cut). Every ``check_every`` frames the frame is compared
@@ -31,9 +33,10 @@ __all__ = ["SessionStill"]
 
 log = logging.getLogger("vsynth.capture")
 
-#: The still is decoded at 1 / 2**OCTAVE of the camera's size (360x288 of 720x576), and
-#: compared with the camera at 1 / 2**CHECK_OCTAVE (90x72).
-OCTAVE, CHECK_OCTAVE = 1, 3
+#: The still is sent at 1 / 2**octave of the camera's size for each of OCTAVES in turn
+#: (180x144, then 360x288 of 720x576), and compared with the camera at
+#: 1 / 2**CHECK_OCTAVE (90x72).
+OCTAVES, CHECK_OCTAVE = (2, 1), 3
 
 
 class SessionStill:
@@ -63,9 +66,11 @@ class SessionStill:
         self._stale = 0
         self.stills = 0
 
-    def add(self, frame: Frame, params: np.ndarray, landmarks: np.ndarray) -> bytes | None:
+    def add(self, frame: Frame, params: np.ndarray, landmarks: np.ndarray
+            ) -> list[bytes] | None:
         """Offer a converged frame (its camera buffer, parameters and landmarks in camera
-        pixels); a new still's blob when one is ready, else None."""
+        pixels); when a new still is ready, its blobs to send in turn (coarse, then
+        sharp), else None."""
         self._seen += 1
         if not self._want:
             if self._seen % self.check_every == 0 and self._is_stale(frame):
@@ -79,24 +84,27 @@ class SessionStill:
         return self._encode(*frames[choose_still(np.stack([lm for _, _, lm in frames]))])
 
     def _encode(self, frame: Frame, params: np.ndarray, landmarks: np.ndarray
-                ) -> bytes | None:
+                ) -> list[bytes] | None:
         try:
-            image = frame.decode(OCTAVE)
+            images = [frame.decode(o) for o in OCTAVES]
             small = frame.decode(CHECK_OCTAVE)
         except CorruptFrame as e:        # it decoded once; give up on a still rather than fail
             log.warning("the session's still did not decode: %s", e)
             return None
-        scale = image.shape[0] / frame.height
-        data = encode_still(flatten_face(image, landmarks * scale), "webp", self.quality)
-        blob = pack_blob(StillBlob("webp", params, data.tobytes()))
+        blobs = []
+        for image in images:
+            scale = image.shape[0] / frame.height
+            data = encode_still(flatten_face(image, landmarks * scale), "webp", self.quality)
+            blobs.append(pack_blob(StillBlob("webp", params, data.tobytes())))
         k = small.shape[0] / frame.height
         self._small = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)
         self._outside = head_region(landmarks * k, small.shape[:2]) < 0.05
         self._stale = 0
         self.stills += 1
-        log.info("still of the session: frame %d, %dx%d, %d bytes", frame.seq,
-                 image.shape[1], image.shape[0], len(blob))
-        return blob
+        log.info("still of the session: frame %d, %s bytes", frame.seq, " then ".join(
+            f"{im.shape[1]}x{im.shape[0]} {len(b)}" for im, b in zip(images, blobs,
+                                                                    strict=True)))
+        return blobs
 
     def _is_stale(self, frame: Frame) -> bool:
         """Whether the scene around the head has moved away from the still's."""

@@ -32,6 +32,8 @@ from vsynth.errors import CodecError
 __all__ = ["StillBlob", "pack_blob", "unpack_blob", "StillSender", "StillAssembler"]
 
 _FORMATS = ("webp", "png", "jpeg")
+#: The smallest chunk worth a packet's overhead (bytes), but for a still's last one.
+MIN_CHUNK = 64
 
 
 @dataclass(frozen=True)
@@ -125,8 +127,10 @@ class StillSender:
         return self.acked or self.sent_passes >= self.passes
 
     def due(self, now: float) -> StillChunk | None:
-        """The next chunk if the bucket holds enough for it, else None (the bucket holds
-        at most one chunk: a still never goes out in a burst)."""
+        """The next chunk, as long as the bucket allows (at least :data:`MIN_CHUNK` bytes,
+        or the rest of the still), else None. The bucket holds at most one full chunk: a
+        still never goes out in a burst, and a chunk polled once a FRAMES packet carries
+        what the rate earned since the last one rather than waiting for a full chunk."""
         if self.done:
             return None
         if self.offset >= len(self.data):          # a pass ended: wait, then again
@@ -137,8 +141,9 @@ class StillSender:
             cap = STILL_CHUNK + self.overhead
             self._tokens = min(cap, self._tokens + (now - self._at) * self.rate / 8)
         self._at = now
-        n = min(STILL_CHUNK, len(self.data) - self.offset)
-        if self._tokens < n + self.overhead:
+        rest = len(self.data) - self.offset
+        n = min(STILL_CHUNK, rest, int(self._tokens) - self.overhead)
+        if n < min(MIN_CHUNK, rest):
             return None
         self._tokens -= n + self.overhead
         chunk = StillChunk(self.still_id, len(self.data), self.offset,

@@ -19,7 +19,7 @@ from vsynth.codec import (
     unpack_blob,
 )
 from vsynth.codec.packet import MAX_STILL_BYTES, STILL_CHUNK, StillChunk
-from vsynth.codec.still import StillAssembler, StillSender
+from vsynth.codec.still import MIN_CHUNK, StillAssembler, StillSender
 from vsynth.errors import CodecError
 
 KEY = b"s" * 32
@@ -65,9 +65,25 @@ def test_the_sender_paces_its_chunks_by_the_rate():
             got += c.data
             times.append(t)
         t += 0.01
-    assert bytes(got) == data and len(times) == -(-len(data) // STILL_CHUNK)
+    assert bytes(got) == data
     wire = len(data) + 24 * len(times)
     assert times[-1] == pytest.approx(wire * 8 / 4000.0, abs=0.1)    # the rate is kept
+
+
+def test_polled_once_a_frames_packet_the_still_takes_what_the_rate_earned():
+    """Polled every 240 ms (a FRAMES packet of 6 frames), a chunk carries what 240 ms of
+    the rate bought: no poll waits for a whole chunk, so the rate is kept, not halved."""
+    data = bytes(range(256)) * 14                   # 3584 bytes
+    s = StillSender(data, rate=8000.0, overhead=24, passes=1)
+    t, sizes = 0.0, []
+    while not s.done:
+        c = s.due(t)
+        if c is not None:
+            sizes.append(len(c.data))
+        t += 0.24
+    assert sum(sizes) == len(data) and max(sizes) <= STILL_CHUNK
+    assert all(n >= MIN_CHUNK for n in sizes[:-1])
+    assert t == pytest.approx((len(data) + 24 * len(sizes)) * 8 / 8000.0, abs=0.5)
 
 
 def test_a_second_pass_fills_what_a_lossy_link_lost_then_the_sender_stops():
@@ -129,7 +145,7 @@ def test_a_still_crosses_an_authenticated_link_once_and_is_acknowledged(table):
     got = [e for e in events if isinstance(e, StillEvent)]
     assert len(got) == 1 and got[0].blob == blob
     assert s.still.acked and s.stats["stills_acked"] == 1
-    assert stills == -(-len(blob) // STILL_CHUNK)            # each chunk sent once
+    assert s.still.sent_passes == 1 and stills >= -(-len(blob) // STILL_CHUNK)  # one pass
     assert r.stats["still_bytes"] == s.stats["still_bytes"] > len(blob)
     sessions = [e for e in events if isinstance(e, SessionEvent)]
     assert sessions and sessions[0].bundle == 6 and sessions[0].fps == table.fps
