@@ -6,8 +6,11 @@ receiver starts with it. The sender then takes a still of today: among its first
 decoded at half the camera's size, the inside of the face blurred flat (the receiver draws
 the face there) and encoded as WebP; with the frame's parameters it becomes the blob the
 packetiser trickles to the receiver (:mod:`vsynth.codec.still`). The same frame goes first at
-a quarter of the camera's size (a third of the bytes), so that a scene the stored or the last
+a quarter of the camera's size (under half the bytes), so that a scene the stored or the last
 still does not show is roughly right within about a second, and sharp a few seconds later.
+The WebP qualities are low: the whole frame's error is the drawn face's, not the still's (on
+a GRID frame at 720x576, half size at quality 30 is 2.5 KB and 37.6 dB PSNR-Y, quality 50
+3.2 KB and 39.4 dB; a quarter at quality 20 is 0.9 KB and 31.8 dB).
 
 A still goes stale when what lies around the head changes: the camera moves, the light
 changes, another scene begins (a cut). Every ``check_every`` frames the frame is compared
@@ -33,10 +36,10 @@ __all__ = ["SessionStill"]
 
 log = logging.getLogger("vsynth.capture")
 
-#: The still is sent at 1 / 2**octave of the camera's size for each of OCTAVES in turn
-#: (180x144, then 360x288 of 720x576), and compared with the camera at
+#: The still is sent as (octave, WebP quality) for each of STEPS in turn, at 1 / 2**octave
+#: of the camera's size (180x144, then 360x288 of 720x576), and compared with the camera at
 #: 1 / 2**CHECK_OCTAVE (90x72).
-OCTAVES, CHECK_OCTAVE = (2, 1), 3
+STEPS, CHECK_OCTAVE = ((2, 20), (1, 30)), 3
 
 
 class SessionStill:
@@ -46,16 +49,14 @@ class SessionStill:
     ----------
     candidates : int
         Converged frames the first still is chosen among (25: the first second).
-    quality : int
-        WebP quality (1-100).
     check_every, stale_grey, stale_checks, recut_candidates
         When a still is stale and how fast a new one is taken (see the module docstring).
     """
 
-    def __init__(self, candidates: int = 25, quality: int = 50, check_every: int = 5,
+    def __init__(self, candidates: int = 25, check_every: int = 5,
                  stale_grey: float = 3.0, stale_checks: int = 2,
                  recut_candidates: int = 5) -> None:
-        self.candidates, self.quality = int(candidates), int(quality)
+        self.candidates = int(candidates)
         self.check_every, self.stale_grey = int(check_every), float(stale_grey)
         self.stale_checks, self.recut_candidates = int(stale_checks), int(recut_candidates)
         self._frames: list[tuple[Frame, np.ndarray, np.ndarray]] = []
@@ -86,15 +87,15 @@ class SessionStill:
     def _encode(self, frame: Frame, params: np.ndarray, landmarks: np.ndarray
                 ) -> list[bytes] | None:
         try:
-            images = [frame.decode(o) for o in OCTAVES]
+            images = [frame.decode(o) for o, _ in STEPS]
             small = frame.decode(CHECK_OCTAVE)
         except CorruptFrame as e:        # it decoded once; give up on a still rather than fail
             log.warning("the session's still did not decode: %s", e)
             return None
         blobs = []
-        for image in images:
+        for image, (_, quality) in zip(images, STEPS, strict=True):
             scale = image.shape[0] / frame.height
-            data = encode_still(flatten_face(image, landmarks * scale), "webp", self.quality)
+            data = encode_still(flatten_face(image, landmarks * scale), "webp", quality)
             blobs.append(pack_blob(StillBlob("webp", params, data.tobytes())))
         k = small.shape[0] / frame.height
         self._small = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)

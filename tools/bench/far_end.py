@@ -48,6 +48,7 @@ import numpy as np  # noqa: E402
 
 from firmware_host.camera import open_camera  # noqa: E402
 from firmware_host.camera.base import Frame  # noqa: E402
+from firmware_host.capture.still import STEPS as STILL_STEPS  # noqa: E402
 from firmware_host.recording import load_stream  # noqa: E402
 from firmware_host.recording.names import recordings  # noqa: E402
 from tools.harness.daemons import Link, run_daemons  # noqa: E402
@@ -403,15 +404,18 @@ def main(argv=None) -> int:
 
 def still_baseline(run, camera: Camera) -> float | None:
     """The still alone as the far end (no face drawn): the camera frame the sender chose
-    for its fresh still, sent as a WebP at half size, against every frame of the run."""
+    for its first fresh still, sent as the sender sends its sharp still, against every
+    frame of the run."""
     import re
 
     m = re.search(r"still of the session: frame (\d+)", run.logs["capture"])
     if m is None:
         return None
     still = camera.image(int(m.group(1)))
-    half = cv2.resize(still, (SIZE[1] // 2, SIZE[0] // 2), interpolation=cv2.INTER_AREA)
-    ok, buf = cv2.imencode(".webp", half, [cv2.IMWRITE_WEBP_QUALITY, 50])
+    octave, quality = STILL_STEPS[-1]                    # the sharp one, as the sender sends
+    half = cv2.resize(still, (SIZE[1] >> octave, SIZE[0] >> octave),
+                      interpolation=cv2.INTER_AREA)
+    ok, buf = cv2.imencode(".webp", half, [cv2.IMWRITE_WEBP_QUALITY, quality])
     shown = cv2.resize(cv2.imdecode(buf, cv2.IMREAD_COLOR), SIZE[::-1],
                        interpolation=cv2.INTER_LINEAR)
     _, sent = load_stream(run.folder / "sent.npz")
