@@ -229,7 +229,8 @@ def main(argv=None) -> int:
     ap.add_argument("--flood-s", type=float, default=60.0, help="seconds of log flood")
     ap.add_argument("--only", default=",".join(PARTS), help=f"parts ({', '.join(PARTS)})")
     a = ap.parse_args(argv)
-    clips = sorted((a.data / "grid_s1" / "video").glob("*.mpg"))
+    # absolute: a camera URL file://../x would name a host ".."
+    clips = sorted((a.data.resolve() / "grid_s1" / "video").glob("*.mpg"))
     if not clips:
         ap.error(f"{a.data}/grid_s1/video has no clips")
     out = a.out or Path(tempfile.mkdtemp(prefix="vsynth-hostile-"))
