@@ -34,6 +34,7 @@ and far end, ``OUT/detail.png`` one pair of it at full size.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -274,9 +275,14 @@ def steady_rates(perfect, serial, p_scores, s_scores) -> dict:
             "back_bps_serial": serial.back * 10 / s_scores["duration_s"]}
 
 
-def codec_rates(camera: Camera, seqs: list[int], target: float, codecs: dict) -> dict:
+def codec_rates(camera: Camera, seqs: list[int], target: float, codecs: dict,
+                cache: Path) -> dict:
     """The camera's session through each codec: points (bit/s, median PSNR-Y), the rate
-    that reaches ``target``, whether even the floor beats it."""
+    that reaches ``target``, whether even the floor beats it. Points are kept in the JSON
+    file ``cache`` by the frames' digest (a rerun on the same session encodes nothing)."""
+    digest = hashlib.sha1(b"".join(hashlib.sha1(bytes(camera.encoded[k % len(camera)]))
+                                   .digest() for k in seqs)).hexdigest()[:16]
+    known = json.loads(cache.read_text()) if cache.exists() else {}
     out = {}
     for name, (qualities, rates) in codecs.items():
         s = SETTINGS[name] if name in SETTINGS else None
@@ -284,11 +290,16 @@ def codec_rates(camera: Camera, seqs: list[int], target: float, codecs: dict) ->
             continue
         points = []
         for q, r in [(q, None) for q in qualities] + [(None, r) for r in rates]:
-            t0 = time.time()
-            frames = (camera.image(k) for k in seqs)
-            bits, p = encode_psnr(frames, len(seqs), SIZE, s, quality=q, bit_rate=r)
-            points.append({"quality": q, "target_bps": r,
-                           "bps": bits * FPS / len(seqs), "psnr": float(np.median(p))})
+            t0, key = time.time(), f"{digest} {name} {q} {r}"
+            if key not in known:
+                frames = (camera.image(k) for k in seqs)
+                bits, p = encode_psnr(frames, len(seqs), SIZE, s, quality=q, bit_rate=r)
+                known[key] = {"quality": q, "target_bps": r, "bps": bits * FPS / len(seqs),
+                              "psnr": float(np.median(p))}
+                tmp = cache.with_suffix(".tmp")
+                tmp.write_text(json.dumps(known))
+                tmp.replace(cache)
+            points.append(known[key])
             _log(f"  {name} {'crf ' + str(q) if q is not None else str(r) + ' bit/s'}: "
                  f"{points[-1]['bps']:.0f} bit/s, {points[-1]['psnr']:.2f} dB "
                  f"({time.time() - t0:.0f} s)")
@@ -384,7 +395,7 @@ def main(argv=None) -> int:
         return 1
     seqs = sorted(set(p["seq_of"].values()))
     codecs = codec_rates(camera, seqs, p["psnr_y_whole_db"],
-                         QUICK_CODECS if a.quick else CODECS)
+                         QUICK_CODECS if a.quick else CODECS, a.out / "codec_points.json")
     best = [c["bps_at_far_end_psnr"] for c in codecs.values()
             if c["bps_at_far_end_psnr"] is not None]
     res["codec_bps_at_far_end_psnr_min"] = min(best) if best else None
