@@ -263,9 +263,9 @@ def steady_rates(perfect, serial, p_scores, s_scores) -> dict:
     udp = (c["packet_bytes"] - c["still_bytes"] + UDP_IP_HEADER * packets) * 8 \
         / p_scores["duration_s"]
     sc = serial.capture
-    # the still's packets as framed on the line: COBS (a byte a 254, and one), CRC-16 and
-    # the delimiter, per packet
-    still_framed = sc["still_bytes"] + sc["still_packets"] * 4 + sc["still_bytes"] // 254
+    # the still's packets as framed on the line: COBS (a byte a 254, and one) and the
+    # delimiter, per packet (an authenticated line, as shipped, carries no CRC-16)
+    still_framed = sc["still_bytes"] + sc["still_packets"] * 2 + sc["still_bytes"] // 254
     serial_bps = (serial.forward - still_framed) * 10 / s_scores["duration_s"]
     still_bytes = sc["still_bytes"]
     return {"wire_bps_udp": udp, "serial_bps": serial_bps, "still_bytes": still_bytes,
