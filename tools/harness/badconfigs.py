@@ -259,7 +259,8 @@ def run_case(case: Case, folder: Path, clip: Path, start_s: float = 6.0,
     -------
     dict
         ``check`` / ``start``: exit code (None: still running after the timeout, then
-        stopped); ``check_line`` / ``start_line``: the ``bad configuration`` lines;
+        stopped; the start is given ``start_s`` or twice the check's time, whichever is
+        longer); ``check_line`` / ``start_line``: the ``bad configuration`` lines;
         ``traceback``: whether either log has one; ``start_warnings``: warning and
         error lines the start logged; ``check_s``: seconds the check took.
     """
@@ -278,7 +279,9 @@ def run_case(case: Case, folder: Path, clip: Path, start_s: float = 6.0,
         t0 = time.monotonic()
         check = _wait(_spawn(case.daemon, configs, True, folder / "check.log"), check_timeout)
         check_s = time.monotonic() - t0
-        start = _wait(_spawn(case.daemon, configs, False, folder / "start.log"), start_s)
+        # the start does at least what the check did: on a loaded machine give it as long
+        start = _wait(_spawn(case.daemon, configs, False, folder / "start.log"),
+                      max(start_s, 2 * check_s))
     finally:
         if held is not None:
             held.close()
