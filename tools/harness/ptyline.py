@@ -32,6 +32,8 @@ class Line:
         self.a_master = self.a_slave = None
         self._make_a()
         self.b_master, self.b_slave = os.openpty()
+        if os.path.lexists(self.b_link):       # a link left by an earlier run in this folder
+            os.unlink(self.b_link)
         os.symlink(os.ttyname(self.b_slave), self.b_link)
         self.threads = [threading.Thread(target=self._relay, args=(0,), daemon=True),
                         threading.Thread(target=self._relay, args=(1,), daemon=True)]
