@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import CubicHermiteSpline
 
 __all__ = ["Trajectory", "frame_times"]
 
@@ -34,6 +33,10 @@ class Trajectory:
         if len(t) < 2:
             raise ValueError("a trajectory needs at least 2 frames")
         slopes = np.gradient(self.samples, t, axis=0)
+        # here: scipy.interpolate costs ~0.8 s to import, and `vsynth say` (the learned
+        # model) never reads a unit's trajectory
+        from scipy.interpolate import CubicHermiteSpline
+
         self._spline = CubicHermiteSpline(t, self.samples, slopes, axis=0, extrapolate=False)
         self.start, self.end = t[0], t[-1]
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import Delaunay
 
 __all__ = ["triangulate"]
 
@@ -25,6 +24,9 @@ def triangulate(shape: np.ndarray, min_angle_deg: float = 0.0) -> np.ndarray:
     triangles : ndarray, shape (n_triangles, 3), int32
         Vertex indices, counter-clockwise in ``(x, y)`` with y down.
     """
+    # here: only building a model triangulates, and scipy.spatial costs ~0.5 s to import
+    from scipy.spatial import Delaunay
+
     tri = Delaunay(shape).simplices.astype(np.int32)
     p = shape[tri]
     cross = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])

@@ -1,8 +1,9 @@
 """Fast piecewise-affine warps between an image and a fixed reference frame.
 
 What is fixed per model is precomputed once: the reference frame's mask pixels, the triangle
-each lies in and its barycentric coordinates (stored as a sparse matrix taking the shape's
-vertices to every pixel's source position). Per frame only what depends on the shape is
+each lies in and its barycentric coordinates (a sparse matrix taking the shape's vertices
+to every pixel's source position, made when sampling first needs it: drawing does not, and
+``vsynth say`` need not import scipy). Per frame only what depends on the shape is
 computed, and OpenCV does the pixel work (``cv2.remap``, ``cv2.fillConvexPoly``).
 
 A face far larger than the reference frame is sampled from the octave of its
@@ -16,7 +17,6 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy import sparse
 
 from vsynth.geometry.pyramid import ImagePyramid, octave_for_scale
 
@@ -89,8 +89,9 @@ class ReferenceFrame:
         m, n = len(xs), len(self.shape)
         rows = np.repeat(np.arange(m), 3)
         cols = self.triangles[t].ravel()
-        # (n_pixels, n_points): pixel source position = W @ shape.
-        self._W = sparse.csr_matrix((bary.ravel(), (rows, cols)), shape=(m, n))
+        # (n_pixels, n_points): pixel source position = W @ shape (see `weights`).
+        self._coo = (bary.ravel(), (rows, cols), (m, n))
+        self._W = None
         # For a ring of pixels outside the mask, the nearest mask pixel: rendering pads the
         # texture with it so bilinear lookups at the outline never blend in black.
         dist, labels = cv2.distanceTransformWithLabels(
@@ -112,6 +113,12 @@ class ReferenceFrame:
     @property
     def weights(self):
         """Sparse (n_pixels, n_points) barycentric matrix: pixel sources are ``W @ shape``."""
+        if self._W is None:
+            # here: drawing never needs it, and scipy costs `vsynth say` ~0.4 s to import
+            from scipy import sparse
+
+            values, where, shape = self._coo
+            self._W = sparse.csr_matrix((values, where), shape=shape)
         return self._W
 
     def scale_of(self, shape: np.ndarray) -> float:
@@ -139,7 +146,7 @@ class ReferenceFrame:
         pyr = image if isinstance(image, ImagePyramid) else ImagePyramid(image)
         octave = octave_for_scale(self.scale_of(shape))
         level, (a, b) = pyr.colour(octave) if pyr.channels > 1 else pyr.grey(octave)
-        src = self._W @ (a * shape + b)
+        src = self.weights @ (a * shape + b)
         return remap_points(level, src, self.interpolation).reshape(
             self.n_pixels, -1).astype(np.float32)
 

@@ -14,7 +14,9 @@ The audio-driven synthesis mode (:mod:`vsynth.synth.learned` with an
 
 Level does not count: every log energy is given relative to the recording's loud frames
 (its 90th percentile frame energy), so a quieter or louder recording of the same speech
-gives the same features. Everything is numpy / scipy, deterministic, with no model files.
+gives the same features. Everything is numpy, deterministic, with no model files (the
+Hann window is computed here, as ``scipy.signal.get_window("hann", n)`` computes it: this
+module is imported by ``vsynth say``, and ``scipy.signal`` took half a second to import).
 """
 
 from __future__ import annotations
@@ -22,7 +24,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import get_window
 
 from vsynth.errors import SpeechError
 from vsynth.speech.audio import load_audio
@@ -77,6 +78,17 @@ def _mel_filterbank(n_mels: int, n_fft: int, rate: int, fmin: float, fmax: float
     return fb / np.maximum(fb.sum(1, keepdims=True), 1e-12)
 
 
+def _hann(n: int) -> np.ndarray:
+    """The periodic Hann window (n,) (for spectra), bit for bit ``scipy.signal``'s."""
+    if n <= 1:
+        return np.ones(max(n, 0))
+    fac = np.linspace(-np.pi, np.pi, n + 1)
+    w = np.zeros(n + 1)
+    w += 0.5 * np.cos(0 * fac)
+    w += 0.5 * np.cos(fac)
+    return w[:-1]
+
+
 def _frames(x: np.ndarray, length: int, hop: int, n: int) -> np.ndarray:
     """``n`` windows (n, length) of ``x`` starting every ``hop`` samples (zero-padded)."""
     need = (n - 1) * hop + length
@@ -122,7 +134,7 @@ def acoustic_frames(audio: np.ndarray, sample_rate: int = RATE,
     hop, win = int(round(HOP_S * RATE)), int(round(_WIN_S * RATE))
     n = max(1, int(np.ceil(len(x) / hop)))
     n_fft = 512
-    fr = _frames(x, win, hop, n) * get_window("hann", win, fftbins=True)
+    fr = _frames(x, win, hop, n) * _hann(win)
     power = np.abs(np.fft.rfft(fr, n_fft)) ** 2
     fb = _mel_filterbank(spec.n_mels, n_fft, RATE, spec.fmin, spec.fmax)
     logmel = np.log(power @ fb.T + _LOG_FLOOR)
@@ -146,11 +158,11 @@ def _pitch(x: np.ndarray, hop: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     shift = (length - int(round(_WIN_S * RATE))) // 2  # same centre as the 25 ms frame
     xp = np.pad(x, (shift, 0))
     fr = _frames(xp, length, hop, n)
-    fr = (fr - fr.mean(1, keepdims=True)) * get_window("hann", length, fftbins=True)
+    fr = (fr - fr.mean(1, keepdims=True)) * _hann(length)
     spec = np.fft.rfft(fr, 2 * length)
     ac = np.fft.irfft(np.abs(spec) ** 2, 2 * length)[:, :length]
     # Divide by the window's own autocorrelation, so long lags are not penalised.
-    w = get_window("hann", length, fftbins=True)
+    w = _hann(length)
     wac = np.fft.irfft(np.abs(np.fft.rfft(w, 2 * length)) ** 2, 2 * length)[:length]
     lo, hi = int(RATE / _F0_RANGE[1]), int(RATE / _F0_RANGE[0])
     r = ac[:, lo:hi + 1] / np.maximum(ac[:, :1], 1e-12) * (wac[0] / wac[lo:hi + 1])

@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.interpolate import make_smoothing_spline
 
 from vsynth.codebook import Codebook, frame_times
 from vsynth.synth.options import SynthesisOptions
@@ -148,5 +147,9 @@ def smooth(trajectory: np.ndarray, lam: float) -> np.ndarray:
     """
     if lam <= 0 or len(trajectory) < 5:
         return trajectory
+    # here: scipy.interpolate costs ~0.8 s to import; `vsynth say` (the learned model) only
+    # smooths on the concatenative path
+    from scipy.interpolate import make_smoothing_spline
+
     x = np.arange(len(trajectory), dtype=np.float64)
     return make_smoothing_spline(x, trajectory, lam=lam)(x)

@@ -11,7 +11,9 @@ relative pose, and the eye/brow part of the shape and appearance parameters is r
 the take's, through a weighted least-squares transfer that leaves the mouth and jaw alone.
 
 Blinks are found from the eye opening (:func:`eye_opening`, the eye aspect ratio of the
-68-point landmarks) by :func:`detect_blinks`.
+68-point landmarks) by :func:`detect_blinks`, with a numpy peak finder (:func:`find_dips`)
+that gives what ``scipy.signal.find_peaks`` gives for its arguments: importing
+``scipy.signal`` alone cost ``vsynth say`` more than half a second.
 """
 
 from __future__ import annotations
@@ -20,14 +22,13 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.signal import find_peaks
 
 from vsynth.codebook import Codebook
 from vsynth.geometry.transform import apply_similarity, compose_similarity, invert_similarity
 from vsynth.model import FaceModel
 
-__all__ = ["NonSpeechMotion", "MotionTrack", "eye_opening", "detect_blinks", "head_position",
-           "EYE_POINTS", "BROW_POINTS"]
+__all__ = ["NonSpeechMotion", "MotionTrack", "eye_opening", "detect_blinks", "find_dips",
+           "head_position", "EYE_POINTS", "BROW_POINTS"]
 
 #: iBUG 68-point indices of the eyes (right then left eye, six points each) and brows.
 EYE_POINTS = np.arange(36, 48)
@@ -62,12 +63,84 @@ def detect_blinks(opening: np.ndarray, fps: float, depth: float = 0.25,
     """
     r = np.asarray(opening, np.float64) / max(np.percentile(opening, 75), 1e-9)
     wlen = int(round(fps)) | 1
-    pk, prop = find_peaks(-r, prominence=depth, wlen=wlen, width=(None, max_s * fps))
+    pk, left_bases, right_bases = find_dips(-r, depth, wlen, max_s * fps)
     out = []
-    for k, lo, hi in zip(pk, prop["left_bases"], prop["right_bases"], strict=True):
+    for k, lo, hi in zip(pk, left_bases, right_bases, strict=True):
         a, b = max(lo, k - int(0.2 * fps)), min(hi, k + int(0.3 * fps))
         out.append((a, k, b + 1))
     return np.array(out, np.int64).reshape(-1, 3)
+
+
+def find_dips(x: np.ndarray, prominence: float, wlen: int, max_width: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The peaks of ``x`` at least ``prominence`` prominent within a window of ``wlen``
+    samples and at most ``max_width`` wide at half their prominence, with their bases.
+
+    The same peaks and bases as ``scipy.signal.find_peaks(x, prominence=prominence,
+    wlen=wlen, width=(None, max_width))`` (tests compare them), in numpy:
+
+    - a peak is a sample (the middle one of a flat top) higher than its neighbours;
+    - its bases are the lowest samples on either side, looking no further than ``wlen // 2``
+      samples nor past a higher sample (the nearest one of equal lowest values); its
+      prominence is its height over the higher base;
+    - its width is measured at half its prominence, between the crossings of the signal
+      (linearly interpolated) found walking out from the peak, no further than its bases.
+
+    Returns
+    -------
+    peaks, left_bases, right_bases : ndarray, shape (n_peaks,), int
+    """
+    x = np.ascontiguousarray(x, np.float64)
+    n = len(x)
+    none = np.zeros(0, np.intp)
+    if n < 3:
+        return none, none, none
+    # Runs of equal samples; a run higher than the runs either side is a peak (its middle).
+    start = np.flatnonzero(np.r_[True, x[1:] != x[:-1]])
+    stop = np.r_[start[1:], n] - 1
+    v = x[start]
+    top = np.flatnonzero((v[1:-1] > v[:-2]) & (v[1:-1] > v[2:])) + 1
+    peaks = (start[top] + stop[top]) // 2
+    if not len(peaks):
+        return none, none, none
+    half = max(int(wlen), 2) // 2
+    h = x[peaks]
+    steps = np.arange(half + 1)
+
+    def base(direction):
+        # Samples walking out from each peak (n_peaks, half + 1), until the frame's edge,
+        # the window's edge or a higher sample; the lowest of them (first met of equals).
+        idx = peaks[:, None] + direction * steps
+        inside = (idx >= 0) & (idx < n)
+        vals = np.where(inside, x[np.clip(idx, 0, n - 1)], np.inf)
+        reach = np.cumprod(inside & (vals <= h[:, None]), axis=1).astype(bool)
+        k = np.argmin(np.where(reach, vals, np.inf), axis=1)
+        return peaks + direction * k, vals[np.arange(len(peaks)), k]
+
+    left, left_min = base(-1)
+    right, right_min = base(1)
+    prom = h - np.maximum(left_min, right_min)
+    keep = prom >= prominence
+    peaks, h, prom, left, right = peaks[keep], h[keep], prom[keep], left[keep], right[keep]
+    if not len(peaks):
+        return none, none, none
+    height = h - prom * 0.5
+
+    def crossing(direction, bound):
+        # Walk out from the peak while above ``height`` and short of the base; interpolate.
+        idx = peaks[:, None] + direction * steps
+        go = (direction * (bound[:, None] - idx) > 0)
+        go &= x[np.clip(idx, 0, n - 1)] > height[:, None]
+        i = peaks + direction * np.argmin(np.c_[go, np.zeros(len(peaks), bool)], axis=1)
+        xi = x[i]
+        below = xi < height
+        nxt = x[np.clip(i - direction, 0, n - 1)]
+        step = np.divide(height - xi, nxt - xi, out=np.zeros(len(i)), where=below)
+        return i.astype(np.float64) - direction * step
+
+    width = crossing(1, right) - crossing(-1, left)
+    keep = width <= max_width
+    return peaks[keep], left[keep], right[keep]
 
 
 def head_position(model: FaceModel, params: np.ndarray) -> np.ndarray:

@@ -1,5 +1,10 @@
 """`vsynth say` on the bundled default speaker: the README's first command."""
 
+import json
+import subprocess
+import sys
+from pathlib import Path
+
 import av
 import numpy as np
 import pytest
@@ -10,6 +15,8 @@ from vsynth.model import load_model
 from vsynth.npzfile import load_npz
 from vsynth.paths import default_codebook_path, default_model_path
 from vsynth.video import read_frames
+
+REPO = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(scope="module")
@@ -224,3 +231,31 @@ def test_the_lips_follow_the_voice_within_one_frame(tmp_path, speaker):
     assert n >= 10
     assert missed == 0
     assert missed_late >= 0.75 * n
+
+
+#: What `vsynth say TEXT -o OUT.mp4` has no use for, and each costs its start-up time
+#: (scipy alone cost over a second of CPU: scipy.signal, scipy.interpolate, scipy.sparse).
+SAY_NEEDS_NOT = ("scipy", "matplotlib", "dask", "distributed", "pocketsphinx",
+                 "threadpoolctl", "vsynth.codec", "vsynth.evaluate", "vsynth.fit",
+                 "vsynth.calibrate", "vsynth.speaker")
+
+_SAY_PROBE = """
+import json, os, sys
+from vsynth.cli import main
+code = main(["say", "Lovely weather today.", "-o", sys.argv[1]])
+print(json.dumps({"code": code, "loaded": sorted(m for m in sys.modules
+                  if m.split(".")[0] in sys.argv[2:] or ".".join(m.split(".")[:2]) in sys.argv[2:]),
+                  "blas": os.environ.get("OPENBLAS_NUM_THREADS")}))
+"""
+
+
+def test_say_loads_only_what_it_uses(tmp_path):
+    """The whole `vsynth say` run (voice, speaker, synthesis, motion, rendering, encoding)
+    in a fresh interpreter imports none of :data:`SAY_NEEDS_NOT`."""
+    r = subprocess.run([sys.executable, "-c", _SAY_PROBE, str(tmp_path / "a.mp4"),
+                        *SAY_NEEDS_NOT], cwd=REPO, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    report = json.loads(r.stdout.strip().splitlines()[-1])
+    assert report["code"] == 0 and (tmp_path / "a.mp4").stat().st_size > 0
+    assert report["loaded"] == []

@@ -58,6 +58,17 @@ def test_acoustic_frames_rate_level_voicing_and_pitch():
         acoustic_frames(np.zeros((0,), np.float32))
 
 
+def test_the_hann_window_is_scipys():
+    """The features' window is computed in numpy (``vsynth say`` imports this module and
+    not scipy.signal) and is bit for bit the one scipy gives."""
+    from scipy.signal import get_window
+
+    from vsynth.speech.acoustic import _hann
+
+    for n in (*range(1, 70), 400, 512, 640, 1001):
+        assert np.array_equal(_hann(n), get_window("hann", n, fftbins=True)), n
+
+
 def test_audio_window_taps_around_each_frame():
     A = np.zeros((300, SPEC.acoustic.n_columns), np.float32)
     A[:, 0] = np.arange(300)  # column 0 counts acoustic frames

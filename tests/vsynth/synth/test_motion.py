@@ -1,5 +1,7 @@
 """Non-speech motion from the bundled speaker's takes: head pose and blinks in corpus range."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,13 @@ from vsynth.model import load_model
 from vsynth.paths import default_codebook_path, default_model_path
 from vsynth.speech import text_to_phones
 from vsynth.synth import Synthesiser
-from vsynth.synth.motion import NonSpeechMotion, detect_blinks, eye_opening, head_position
+from vsynth.synth.motion import (
+    NonSpeechMotion,
+    detect_blinks,
+    eye_opening,
+    find_dips,
+    head_position,
+)
 
 TEXT = ("When the sunlight strikes raindrops in the air, they act as a prism and form a "
         "rainbow. The rainbow is a division of white light into many beautiful colours. These "
@@ -43,6 +51,37 @@ def test_blink_detector_finds_dips_of_the_eye_opening():
     opening[50:53] -= [0.01, 0.02, 0.01]  # a flicker, not a blink
     b = detect_blinks(opening, 25.0)
     assert len(b) == 1 and b[0, 0] <= 20 and b[0, 1] == 22 and b[0, 2] >= 25
+
+
+def test_the_dip_finder_is_scipys_find_peaks(speaker):
+    """find_dips (numpy: ``vsynth say`` does not import scipy.signal) finds the peaks and
+    bases scipy.signal.find_peaks finds with the same arguments: on random walks, on
+    signals with flat tops and ties, and on every take of the bundled speaker's eyes."""
+    from scipy.signal import find_peaks
+
+    rng = np.random.default_rng(0)
+    signals = []
+    for i in range(600):
+        n = int(rng.integers(0, 200))
+        signals.append([rng.normal(size=n).cumsum(), rng.integers(0, 4, n).astype(float),
+                        np.round(rng.normal(size=n), 1)][i % 3])
+    model, cb, _ = speaker
+    P = np.asarray(cb.params, np.float64)
+    opening = eye_opening(model.shape.instance(P[:, model.layout["shape"]]))
+    takes = [opening[cb.offsets[s]:cb.offsets[s + 1]] for s in range(cb.n_sentences)]
+    signals += [-o / np.percentile(o, 75) for o in takes]
+    found = 0
+    for k, x in enumerate(signals):
+        prominence, wlen, width = [(0.0, 3, 100.0), (0.5, 7, 2.0), (1.0, 40, 5.0),
+                                   (0.25, 25, 12.5)][k % 4 if k < 600 else 3]
+        with warnings.catch_warnings():  # scipy warns of peaks of zero prominence or width
+            warnings.simplefilter("ignore")
+            want, prop = find_peaks(x, prominence=prominence, wlen=wlen, width=(None, width))
+        got = find_dips(x, prominence, wlen, width)
+        for a, b in zip(got, (want, prop["left_bases"], prop["right_bases"]), strict=True):
+            np.testing.assert_array_equal(a, b)
+        found += len(want)
+    assert found > 1000
 
 
 def test_the_corpus_blinks_and_moves(speaker):
