@@ -4,9 +4,18 @@ By default a neural voice (Piper, en_US-joe-medium, offline) speaks the text, th
 follow the voice's own phone timings, the audio is muxed into the MP4, and the head moves
 and the eyes blink as the speaker's did in the corpus. ``--no-audio`` gives the silent
 video timed by the duration model, ``--still`` the paper's still head.
+
+The command runs numpy's BLAS on one thread (unless ``OPENBLAS_NUM_THREADS`` /
+``OMP_NUM_THREADS`` / ``MKL_NUM_THREADS`` say otherwise): its matrix products are small
+(a frame's texture is one 84 x 30567 product), and idle OpenBLAS workers spinning between
+them cost several times the work itself (measured on two busy cores: 7 ms of CPU a frame
+against 0.3 ms with one thread; the whole command 4.8-6.7 s of CPU against 3.3-3.9 s).
 """
 
 from __future__ import annotations
+
+import os
+import sys
 
 from vsynth.commands.options import (
     VIDEO,
@@ -81,9 +90,19 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def single_blas_thread() -> None:
+    """One BLAS thread for this process (see the module docstring), unless the
+    environment chooses; effective only before numpy loads, so nothing is set when it
+    already has (``main`` called from a program of its own)."""
+    if "numpy" not in sys.modules:
+        for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(name, "1")
+
+
 def run(args) -> int:
     if not args.out and not args.params:
         raise UsageError("give -o OUT.mp4 and/or --params OUT.npz")
+    single_blas_thread()
     speaking = None
     if args.text and args.text.strip() and not (args.audio or args.phones or args.no_audio):
         # here, not at the top: --help stays free of numpy

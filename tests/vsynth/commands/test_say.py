@@ -1,6 +1,7 @@
 """`vsynth say` on the bundled default speaker: the README's first command."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -251,11 +252,15 @@ print(json.dumps({"code": code, "loaded": sorted(m for m in sys.modules
 
 def test_say_loads_only_what_it_uses(tmp_path):
     """The whole `vsynth say` run (voice, speaker, synthesis, motion, rendering, encoding)
-    in a fresh interpreter imports none of :data:`SAY_NEEDS_NOT`."""
+    in a fresh interpreter imports none of :data:`SAY_NEEDS_NOT`, and runs BLAS on one
+    thread unless the environment says otherwise."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
     r = subprocess.run([sys.executable, "-c", _SAY_PROBE, str(tmp_path / "a.mp4"),
-                        *SAY_NEEDS_NOT], cwd=REPO, capture_output=True, text=True,
+                        *SAY_NEEDS_NOT], cwd=REPO, env=env, capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 0, r.stderr
     report = json.loads(r.stdout.strip().splitlines()[-1])
     assert report["code"] == 0 and (tmp_path / "a.mp4").stat().st_size > 0
     assert report["loaded"] == []
+    assert report["blas"] == "1"
