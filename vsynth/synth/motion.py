@@ -27,8 +27,9 @@ from vsynth.codebook import Codebook
 from vsynth.geometry.transform import apply_similarity, compose_similarity, invert_similarity
 from vsynth.model import FaceModel
 
-__all__ = ["NonSpeechMotion", "MotionTrack", "eye_opening", "detect_blinks", "find_dips",
-           "head_position", "EYE_POINTS", "BROW_POINTS"]
+__all__ = ["NonSpeechMotion", "MotionTrack", "eye_opening", "detect_blinks",
+           "detect_blinks_in_takes", "find_dips", "head_position", "EYE_POINTS",
+           "BROW_POINTS"]
 
 #: iBUG 68-point indices of the eyes (right then left eye, six points each) and brows.
 EYE_POINTS = np.arange(36, 48)
@@ -61,14 +62,48 @@ def detect_blinks(opening: np.ndarray, fps: float, depth: float = 0.25,
         ``(start, lowest, end)`` frames; ``end`` exclusive. The span runs from where the
         lids start to close to where they are open again.
     """
-    r = np.asarray(opening, np.float64) / max(np.percentile(opening, 75), 1e-9)
-    wlen = int(round(fps)) | 1
-    pk, left_bases, right_bases = find_dips(-r, depth, wlen, max_s * fps)
-    out = []
-    for k, lo, hi in zip(pk, left_bases, right_bases, strict=True):
-        a, b = max(lo, k - int(0.2 * fps)), min(hi, k + int(0.3 * fps))
-        out.append((a, k, b + 1))
-    return np.array(out, np.int64).reshape(-1, 3)
+    opening = np.asarray(opening)
+    return detect_blinks_in_takes(opening, [0, len(opening)], fps, depth, max_s)[0]
+
+
+def detect_blinks_in_takes(opening: np.ndarray, offsets, fps: float, depth: float = 0.25,
+                           max_s: float = 0.5) -> list[np.ndarray]:
+    """:func:`detect_blinks` of each take ``opening[offsets[s]:offsets[s + 1]]``, all
+    takes at once (a corpus of hundreds of takes in one pass, not one pass a take).
+
+    The takes are laid end to end with a sample higher than any between them, where every
+    walk of the peak finder stops as it stops at a lone take's ends: each take's blinks
+    are the ones it has alone.
+    """
+    opening = np.asarray(opening)
+    offsets = np.asarray(offsets, np.intp)
+    lengths = np.diff(offsets)
+    if not len(lengths):
+        return []
+    # Each take's open level, one percentile call per take length (the same numbers).
+    level = np.empty(len(lengths))
+    for n in np.unique(lengths):
+        which = np.flatnonzero(lengths == n)
+        if n == 0:
+            level[which] = 1e-9
+            continue
+        rows = opening[offsets[which][:, None] + np.arange(n)]
+        level[which] = np.maximum(np.percentile(rows, 75, axis=1), 1e-9)
+    # -opening / level per take, with a wall (+inf) after each take.
+    take_of = np.repeat(np.arange(len(lengths)), lengths)
+    starts = offsets[:-1] - offsets[0] + np.arange(len(lengths))  # each take's start in x
+    x = np.full(len(take_of) + len(lengths), np.inf)
+    x[np.arange(len(take_of)) + take_of] = -(
+        np.asarray(opening[offsets[0]:offsets[-1]], np.float64) / level[take_of])
+    peaks = _local_peaks(x)
+    peaks = peaks[np.isfinite(x[peaks])]                      # not the walls
+    pk, lo, hi = _prominent_narrow(x, peaks, depth, int(round(fps)) | 1, max_s * fps)
+    take = np.searchsorted(starts, pk, side="right") - 1
+    first, lowest = np.maximum(lo, pk - int(0.2 * fps)), pk
+    stop = np.minimum(hi, pk + int(0.3 * fps)) + 1
+    spans = np.stack([first, lowest, stop], 1).astype(np.int64) - starts[take][:, None]
+    cut = np.searchsorted(take, np.arange(1, len(lengths)))
+    return [b.reshape(-1, 3) for b in np.split(spans, cut)]
 
 
 def find_dips(x: np.ndarray, prominence: float, wlen: int, max_width: float
@@ -91,16 +126,28 @@ def find_dips(x: np.ndarray, prominence: float, wlen: int, max_width: float
     peaks, left_bases, right_bases : ndarray, shape (n_peaks,), int
     """
     x = np.ascontiguousarray(x, np.float64)
+    return _prominent_narrow(x, _local_peaks(x), prominence, wlen, max_width)
+
+
+def _local_peaks(x: np.ndarray) -> np.ndarray:
+    """Samples of ``x`` (float64) higher than both neighbours: the middle of a flat top."""
     n = len(x)
-    none = np.zeros(0, np.intp)
     if n < 3:
-        return none, none, none
+        return np.zeros(0, np.intp)
     # Runs of equal samples; a run higher than the runs either side is a peak (its middle).
     start = np.flatnonzero(np.r_[True, x[1:] != x[:-1]])
     stop = np.r_[start[1:], n] - 1
     v = x[start]
     top = np.flatnonzero((v[1:-1] > v[:-2]) & (v[1:-1] > v[2:])) + 1
-    peaks = (start[top] + stop[top]) // 2
+    return (start[top] + stop[top]) // 2
+
+
+def _prominent_narrow(x: np.ndarray, peaks: np.ndarray, prominence: float, wlen: int,
+                      max_width: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``peaks`` of ``x`` prominent and narrow enough, and their bases (see
+    :func:`find_dips`)."""
+    n = len(x)
+    none = np.zeros(0, np.intp)
     if not len(peaks):
         return none, none, none
     half = max(int(wlen), 2) // 2
@@ -108,7 +155,7 @@ def find_dips(x: np.ndarray, prominence: float, wlen: int, max_width: float
     steps = np.arange(half + 1)
 
     def base(direction):
-        # Samples walking out from each peak (n_peaks, half + 1), until the frame's edge,
+        # Samples walking out from each peak (n_peaks, half + 1), until the signal's end,
         # the window's edge or a higher sample; the lowest of them (first met of equals).
         idx = peaks[:, None] + direction * steps
         inside = (idx >= 0) & (idx < n)
@@ -199,12 +246,12 @@ class NonSpeechMotion:
         opening = eye_opening(points)
         position = head_position(model, P)
         self.takes, self.blinks, spread = [], [], []
-        for s in range(codebook.n_sentences):
+        all_blinks = detect_blinks_in_takes(opening, codebook.offsets, self.fps)
+        for s, blinks in enumerate(all_blinks):
             rows = slice(codebook.offsets[s], codebook.offsets[s + 1])
             pose = P[rows, :4]
             rel = _compose(invert_similarity(pose.mean(0)), pose)
             face = P[rows, self._face] - P[rows, self._face].mean(0)
-            blinks = detect_blinks(opening[rows], self.fps)
             self.takes.append((rel, face, blinks))
             self.blinks.append(blinks)
             spread.append(_rms_spread(position[rows]))

@@ -14,6 +14,7 @@ from vsynth.synth import Synthesiser
 from vsynth.synth.motion import (
     NonSpeechMotion,
     detect_blinks,
+    detect_blinks_in_takes,
     eye_opening,
     find_dips,
     head_position,
@@ -82,6 +83,29 @@ def test_the_dip_finder_is_scipys_find_peaks(speaker):
             np.testing.assert_array_equal(a, b)
         found += len(want)
     assert found > 1000
+
+
+def test_blinks_of_all_takes_at_once_are_each_takes_own(speaker):
+    """detect_blinks_in_takes finds in each take the blinks detect_blinks finds in it
+    alone: the bundled corpus's takes, and random takes of other lengths (some empty)."""
+    model, cb, motion = speaker
+    P = np.asarray(cb.params, np.float64)
+    opening = eye_opening(model.shape.instance(P[:, model.layout["shape"]]))
+    cases = [(opening, cb.offsets)]
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        lengths = rng.integers(0, 120, int(rng.integers(1, 8)))
+        offsets = np.r_[0, np.cumsum(lengths)] + 3
+        signal = 0.3 + 0.1 * np.round(rng.normal(size=offsets[-1]), 1)
+        cases.append((signal, offsets))
+    for signal, offsets in cases:
+        got = detect_blinks_in_takes(signal, offsets, cb.fps)
+        assert len(got) == len(offsets) - 1
+        for s, blinks in enumerate(got):
+            take = signal[offsets[s]:offsets[s + 1]]
+            want = detect_blinks(take, cb.fps) if len(take) else np.zeros((0, 3))
+            np.testing.assert_array_equal(blinks, want)
+    assert sum(map(len, motion.blinks)) > 300
 
 
 def test_the_corpus_blinks_and_moves(speaker):
