@@ -82,7 +82,7 @@ def detect_blinks_in_takes(opening: np.ndarray, offsets, fps: float, depth: floa
         return []
     # Each take's open level, one percentile call per take length (the same numbers).
     level = np.empty(len(lengths))
-    for n in np.unique(lengths):
+    for n in sorted(set(lengths.tolist())):
         which = np.flatnonzero(lengths == n)
         if n == 0:
             level[which] = 1e-9
