@@ -4,10 +4,11 @@ A Piper voice's graph computes every phoneme id's duration (the ``Ceil`` of its 
 predictor, in audio frames) but does not output it. Piper's own patch marks that tensor as
 an output with the ``onnx`` package, whose import and model round trip cost about a second
 of CPU per load: more than the voice's whole sentence. This does the same on the
-serialised model in about 40 ms: it walks the protobuf wire format just far enough to find
-the node (``ModelProto.graph`` field 7, ``GraphProto.node`` 1, ``NodeProto.output`` 2 and
-``op_type`` 4, ``GraphProto.output`` 12), then appends a second ``graph`` field holding only
-the new output. Protobuf merges repeated occurrences of a message field, so the parser
+serialised model in about 10 ms (and the copy of the model's bytes): it walks the protobuf
+wire format just far enough to find the node (``ModelProto.graph`` field 7,
+``GraphProto.node`` 1, ``NodeProto.output`` 2 and ``op_type`` 4, ``GraphProto.output`` 12),
+parsing only the nodes whose bytes hold the op type's field, then appends a second
+``graph`` field holding only the new output. Protobuf merges repeated occurrences of a message field, so the parser
 (onnxruntime's) sees the graph with one more output, as :func:`onnx.helper` would make it.
 """
 
@@ -70,10 +71,14 @@ def _graph_fields(b) -> Iterator[tuple[int, int, int, int]]:
 
 def outputs_of(model: bytes, op_type: str) -> list[str]:
     """Names of the tensors that the main graph's ``op_type`` nodes compute."""
-    b = memoryview(model)
+    data = bytes(model)
+    b = memoryview(data)
+    # A node can only be an op_type node if its bytes hold that op_type field: the others
+    # (all but a few of thousands) are passed over without being parsed.
+    op_field = _key_and_length(_OP_TYPE, len(op_type.encode())) + op_type.encode()
     names = []
     for field, wire, s, e in _graph_fields(b):
-        if field != _NODE or wire != _LEN:
+        if field != _NODE or wire != _LEN or data.find(op_field, s, e) < 0:
             continue
         outs, op = [], None
         for f, w, ns, ne in _fields(b, s, e):
@@ -98,16 +103,22 @@ def graph_outputs(model: bytes) -> list[str]:
     return names
 
 
-def _length_delimited(field: int, payload: bytes) -> bytes:
-    def varint(n: int) -> bytes:
-        out = bytearray()
-        while True:
-            low, n = n & 0x7F, n >> 7
-            out.append(low | (0x80 if n else 0))
-            if not n:
-                return bytes(out)
+def _varint_bytes(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        low, n = n & 0x7F, n >> 7
+        out.append(low | (0x80 if n else 0))
+        if not n:
+            return bytes(out)
 
-    return varint(field << 3 | _LEN) + varint(len(payload)) + payload
+
+def _key_and_length(field: int, n: int) -> bytes:
+    """The bytes that start a length-delimited ``field`` of ``n`` bytes."""
+    return _varint_bytes(field << 3 | _LEN) + _varint_bytes(n)
+
+
+def _length_delimited(field: int, payload: bytes) -> bytes:
+    return _key_and_length(field, len(payload)) + payload
 
 
 def with_output(model: bytes, tensor: str) -> bytes:
