@@ -100,9 +100,12 @@ class ReferenceFrame:
         lookup = np.zeros(labels.max() + 1, np.int64)
         lookup[lab_of_mask] = np.arange(m)
         ring = (dist > 0) & (dist <= 3)
-        self._ring = np.nonzero(ring)
-        self._ring_src = lookup[labels[ring]]
-        self._flat = ys * w + xs
+        # Each reference-frame pixel's texture row: its own inside the mask, the nearest
+        # mask pixel's on the ring, and row n_pixels (zeros) elsewhere; a texture image is
+        # one gather through it.
+        self._source = np.full(h * w, m, np.intp)
+        self._source[ys * w + xs] = np.arange(m)
+        self._source[np.flatnonzero(ring.ravel())] = lookup[labels[ring]]
         c = self.shape - self.shape.mean(0)
         self._radius = float(np.sqrt((c * c).sum(1).mean()))
 
@@ -152,13 +155,13 @@ class ReferenceFrame:
 
     def texture_image(self, texture: np.ndarray) -> np.ndarray:
         """Scatter a texture (n_pixels, C) into a (height, width, C) image, padded at the edge."""
-        h, w = self.size
-        c = texture.shape[1]
-        img = np.zeros((h * w, c), np.float32)
-        img[self._flat] = texture
-        img = img.reshape(h, w, c)
-        img[self._ring] = texture[self._ring_src]
-        return img
+        padded = np.zeros((self.n_pixels + 1, texture.shape[1]), np.float32)
+        padded[:-1] = texture
+        return self._texture_image(padded)
+
+    def _texture_image(self, padded: np.ndarray) -> np.ndarray:
+        """:meth:`texture_image` of a float32 texture (n_pixels + 1, C) whose last row is 0."""
+        return padded[self._source].reshape(*self.size, padded.shape[1])
 
     def render(self, texture: np.ndarray, shape: np.ndarray, out: np.ndarray,
                alpha: np.ndarray | None = None) -> np.ndarray:
@@ -195,9 +198,11 @@ class ReferenceFrame:
         mx = a[..., 0] * fx + a[..., 1] * fy + a[..., 2]
         my = a[..., 3] * fx + a[..., 4] * fy + a[..., 5]
         c = out.shape[2] if out.ndim == 3 else 1
-        opacity = np.ones(len(texture), np.float32) if alpha is None else alpha
-        tex = self.texture_image(np.concatenate(
-            [np.clip(texture, 0, 255), opacity[:, None]], 1).astype(np.float32))
+        # The clipped texture and the opacity as one float32 image (C + 1 channels).
+        padded = np.zeros((self.n_pixels + 1, c + 1), np.float32)
+        np.clip(texture, 0, 255, out=padded[:-1, :c], casting="unsafe")
+        padded[:-1, c] = 1.0 if alpha is None else alpha
+        tex = self._texture_image(padded)
         warped = cv2.remap(tex, mx, my, self.interpolation, borderMode=cv2.BORDER_CONSTANT)
         if self.interpolation != cv2.INTER_LINEAR:   # bicubic overshoots at edges
             np.clip(warped, 0.0, 255.0, out=warped)
@@ -223,9 +228,9 @@ def _triangle_ids(shape, triangles, box) -> np.ndarray:
     """Per-pixel triangle index over ``box = (x0, y0, x1, y1)``, -1 outside every triangle."""
     x0, y0, x1, y1 = box
     ids = np.full((y1 - y0, x1 - x0), -1, np.int32)
-    pts = np.round((shape - (x0, y0)) * (1 << _SHIFT)).astype(np.int32)
-    for t, tri in enumerate(triangles):
-        cv2.fillConvexPoly(ids, pts[tri], t, lineType=cv2.LINE_8, shift=_SHIFT)
+    corners = np.round((shape - (x0, y0)) * (1 << _SHIFT)).astype(np.int32)[triangles]
+    for t, tri in enumerate(corners):
+        cv2.fillConvexPoly(ids, tri, t, lineType=cv2.LINE_8, shift=_SHIFT)
     return ids
 
 
