@@ -8,8 +8,9 @@ serialised model in about 10 ms (and the copy of the model's bytes): it walks th
 wire format just far enough to find the node (``ModelProto.graph`` field 7,
 ``GraphProto.node`` 1, ``NodeProto.output`` 2 and ``op_type`` 4, ``GraphProto.output`` 12),
 parsing only the nodes whose bytes hold the op type's field, then appends a second
-``graph`` field holding only the new output. Protobuf merges repeated occurrences of a message field, so the parser
-(onnxruntime's) sees the graph with one more output, as :func:`onnx.helper` would make it.
+``graph`` field holding only the new output. Protobuf merges repeated occurrences of a
+message field, so the parser (onnxruntime's) sees the graph with one more output, as
+:func:`onnx.helper` would make it.
 """
 
 from __future__ import annotations
