@@ -42,11 +42,16 @@ def eye_opening(points: np.ndarray) -> np.ndarray:
 
     Lid-to-lid distance over corner-to-corner width (about 0.3 open, under 0.2 closed).
     """
+    return _eyes_opening(points[..., EYE_POINTS, :])
+
+
+def _eyes_opening(eyes: np.ndarray) -> np.ndarray:
+    """:func:`eye_opening` of the eye points alone (..., 12, 2): landmarks 36-47."""
     def ear(e):
         h = np.linalg.norm(e[..., 1, :] - e[..., 5, :], axis=-1) + np.linalg.norm(
             e[..., 2, :] - e[..., 4, :], axis=-1)
         return h / (2 * np.linalg.norm(e[..., 0, :] - e[..., 3, :], axis=-1) + 1e-12)
-    return 0.5 * (ear(points[..., 36:42, :]) + ear(points[..., 42:48, :]))
+    return 0.5 * (ear(eyes[..., 0:6, :]) + ear(eyes[..., 6:12, :]))
 
 
 def detect_blinks(opening: np.ndarray, fps: float, depth: float = 0.25,
@@ -242,8 +247,12 @@ class NonSpeechMotion:
         L = model.layout
         self._face = slice(L["shape"].start, L["appearance"].stop)
         P = np.asarray(codebook.params, np.float64)
-        points = model.shape.instance(P[:, L["shape"]])
-        opening = eye_opening(points)
+        # Only the eyes' 12 points of every corpus frame (a sixth of the work of all 68;
+        # the same numbers as shape.instance's)
+        bs, cols = P[:, L["shape"]], np.r_[2 * EYE_POINTS[0]:2 * EYE_POINTS[-1] + 2]
+        pca = model.shape.pca
+        eyes = pca.mean[cols] + bs @ pca.components[:bs.shape[1], cols]
+        opening = _eyes_opening(eyes.reshape(len(P), -1, 2))
         position = head_position(model, P)
         self.takes, self.blinks, spread = [], [], []
         all_blinks = detect_blinks_in_takes(opening, codebook.offsets, self.fps)

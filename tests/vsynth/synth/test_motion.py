@@ -105,6 +105,10 @@ def test_blinks_of_all_takes_at_once_are_each_takes_own(speaker):
             take = signal[offsets[s]:offsets[s + 1]]
             want = detect_blinks(take, cb.fps) if len(take) else np.zeros((0, 3))
             np.testing.assert_array_equal(blinks, want)
+    # and the motion library's (from the eye points alone) are the same
+    for mine, theirs in zip(motion.blinks, detect_blinks_in_takes(opening, cb.offsets, cb.fps),
+                            strict=True):
+        np.testing.assert_array_equal(mine, theirs)
     assert sum(map(len, motion.blinks)) > 300
 
 
