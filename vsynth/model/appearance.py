@@ -71,6 +71,18 @@ class DetailBank:
         r = self.residuals[near].astype(np.float32).mean(0)
         return r * (self.scale * self.weights)
 
+    def details(self, ba: np.ndarray) -> np.ndarray:
+        """:meth:`detail` of each row of ``ba`` (n, >= n_key): (n, n_region) float32, the
+        same numbers."""
+        q = np.asarray(ba, np.float32)[:, : self.keys.shape[1]]
+        d2 = ((self.keys[None] - q[:, None]) ** 2).sum(2)
+        n = d2.shape[1]
+        k = min(self.k, n)
+        near = (np.argpartition(d2, k - 1, axis=1)[:, :k] if k < n
+                else np.broadcast_to(np.arange(n), d2.shape))
+        r = self.residuals[near].astype(np.float32).mean(1)
+        return r * (self.scale * self.weights)
+
 
 @dataclass(frozen=True)
 class AppearanceModel:
@@ -107,6 +119,25 @@ class AppearanceModel:
         if detail and self.detail is not None:
             g[self.detail.region] += self.detail.detail(ba)[:, None]
         return (photometric[0] * g + photometric[1]).astype(np.float32, copy=False)
+
+    def textures(self, ba: np.ndarray, photometric: np.ndarray, detail: bool = True
+                 ) -> np.ndarray:
+        """:meth:`texture` of ``n`` frames at once: (n, n_pixels, channels) float32 from
+        ``ba`` (n, k) and ``photometric`` (n, 2).
+
+        The reconstruction is one matrix product for all frames rather than one a frame
+        (a fraction of the CPU, and far less again where idle BLAS threads spin between
+        small products), so a texture may differ from :meth:`texture`'s by float rounding
+        (1e-6 of a normalised grey level); everything else is the same arithmetic.
+        """
+        ba = np.asarray(ba)
+        g = self.pca.reconstruct(np.asarray(ba, self.pca.mean.dtype)).astype(np.float32)
+        g = g.reshape(len(ba), -1, self.channels)
+        if detail and self.detail is not None:
+            g[:, self.detail.region] += self.detail.details(ba)[:, :, None]
+        photometric = np.asarray(photometric)
+        return (photometric[:, 0, None, None] * g + photometric[:, 1, None, None]).astype(
+            np.float32, copy=False)
 
     def project(self, texture: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(ba, photometric)`` of a sampled texture (n_pixels, channels)."""

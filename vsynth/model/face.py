@@ -140,10 +140,19 @@ class FaceModel:
         return self.appearance.texture(params[L["appearance"]], params[L["photometric"]],
                                        detail)
 
+    def textures(self, params: np.ndarray, detail: bool = True) -> np.ndarray:
+        """:meth:`texture` of separate-layout vectors (n, n_params) at once: (n, n_pixels,
+        channels) float32 (see :meth:`AppearanceModel.textures`)."""
+        L = self.layout
+        params = np.asarray(params)
+        return self.appearance.textures(params[:, L["appearance"]], params[:, L["photometric"]],
+                                        detail)
+
     def render(self, params: np.ndarray, out: np.ndarray | None = None,
                size: tuple[int, int] | None = None, alpha: np.ndarray | None = None,
-               detail: bool = True) -> np.ndarray:
-        """Draw the face of ``params`` into ``out`` (or a black image of ``size`` (H, W)).
+               detail: bool = True, texture: np.ndarray | None = None) -> np.ndarray:
+        """Draw the face of ``params`` into ``out`` (or a black image of ``size`` (H, W));
+        ``texture``: its texture if already made (:meth:`textures`).
 
         Returns
         -------
@@ -152,8 +161,9 @@ class FaceModel:
         if out is None:
             h, w = size if size is not None else self.settings.get("image_size", (288, 360))
             out = np.zeros((h, w, self.appearance.channels), np.uint8)
-        return self.frame.render(self.texture(params, detail), self.landmarks(params), out,
-                                 alpha)
+        if texture is None:
+            texture = self.texture(params, detail)
+        return self.frame.render(texture, self.landmarks(params), out, alpha)
 
     # ---- image -> parameters --------------------------------------------------------
     def project(self, image, points: np.ndarray) -> np.ndarray:

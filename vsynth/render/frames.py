@@ -9,7 +9,11 @@ import numpy as np
 
 from vsynth.model import FaceModel
 
-__all__ = ["Renderer", "mode_sweep"]
+__all__ = ["Renderer", "mode_sweep", "BATCH"]
+
+#: Frames whose textures :meth:`Renderer.frames` makes together (one matrix product): a
+#: second of video at 25 fps, 3 MB of float32 textures at the bundled model's size.
+BATCH = 25
 
 
 class Renderer:
@@ -52,14 +56,31 @@ class Renderer:
 
     def frame(self, params: np.ndarray, background: np.ndarray | None = None) -> np.ndarray:
         """One frame (H, W, 3) uint8 from a separate-layout parameter vector."""
+        return self.draw(self.scaled(params), background)
+
+    def draw(self, scaled: np.ndarray, background: np.ndarray | None = None,
+             texture: np.ndarray | None = None) -> np.ndarray:
+        """One frame of parameters already :meth:`scaled` (and their texture if made)."""
         bg = background if background is not None else self.background
         out = bg.copy() if bg is not None else np.zeros((*self.size, 3), np.uint8)
-        return self.model.render(self.scaled(params), out=out, alpha=self.alpha)
+        return self.model.render(scaled, out=out, alpha=self.alpha, texture=texture)
 
     def frames(self, trajectory: np.ndarray, backgrounds=None) -> Iterator[np.ndarray]:
-        """Frames of a trajectory (n_frames, n_params); ``backgrounds`` optional per frame."""
-        for i, p in enumerate(trajectory):
-            yield self.frame(p, None if backgrounds is None else backgrounds[i])
+        """Frames of a trajectory (n_frames, n_params); ``backgrounds`` optional per frame.
+
+        Textures are made :data:`BATCH` frames at a time (:meth:`FaceModel.textures`: a
+        frame may differ from :meth:`frame`'s by a grey level at a few pixels in a
+        million, float rounding).
+        """
+        for i, (p, texture) in enumerate(self.textured(trajectory)):
+            yield self.draw(p, None if backgrounds is None else backgrounds[i], texture)
+
+    def textured(self, trajectory: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """``(scaled parameters, texture)`` of each frame of a trajectory, the textures
+        made :data:`BATCH` frames at a time."""
+        for start in range(0, len(trajectory), BATCH):
+            chunk = self.scaled(np.asarray(trajectory[start:start + BATCH]))
+            yield from zip(chunk, self.model.textures(chunk), strict=True)
 
 
 def _edge_alpha(model: FaceModel, feather: float) -> np.ndarray:

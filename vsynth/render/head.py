@@ -97,6 +97,9 @@ class MovingHead:
         return r.frame(params, self.background(r.scaled(params[None])[0][:4]))
 
     def frames(self, trajectory: np.ndarray) -> Iterator[np.ndarray]:
-        """Frames (H, W, 3) uint8 of a separate-layout trajectory (n_frames, n_params)."""
-        for p in trajectory:
-            yield self.frame(p)
+        """Frames (H, W, 3) uint8 of a separate-layout trajectory (n_frames, n_params);
+        the textures made a batch of frames at a time, as :meth:`Renderer.frames` makes
+        them."""
+        r = self.renderer
+        for p, texture in r.textured(trajectory):
+            yield r.draw(p, self.background(p[:4]), texture)

@@ -54,3 +54,34 @@ def test_frames_draw_the_face_on_the_moved_head(head):
     x, y = int(pts[30, 0]), int(pts[30, 1])  # nose tip
     assert np.abs(f1[y - 10:y + 10, x - 6:x + 14].astype(float)
                   - f0[y - 10:y + 10, x - 10:x + 10]).mean() < 3
+
+
+def _trajectory(cb, n=60):
+    """The codebook's first frames (a real take: the mouth, eyes and head move)."""
+    return np.asarray(cb.params[:n], np.float32)
+
+
+def test_textures_of_many_frames_at_once_are_each_frames_own(head):
+    """FaceModel.textures (one matrix product for a batch of frames) gives each frame's
+    texture but for float rounding, and its detail bank's detail exactly."""
+    model, cb, mh = head
+    traj = _trajectory(cb)
+    many = model.textures(traj)
+    one = np.stack([model.texture(p) for p in traj])
+    assert many.shape == one.shape and many.dtype == np.float32
+    assert np.abs(many - one).max() < 1e-3  # grey levels (0-255)
+    d, ba = model.appearance.detail, traj[:, model.layout["appearance"]]
+    np.testing.assert_array_equal(d.details(ba), np.stack([d.detail(b) for b in ba]))
+
+
+def test_frames_of_a_trajectory_are_its_frames_one_by_one(head):
+    """Renderer.frames and MovingHead.frames (textures made a batch at a time) draw what
+    frame() draws one at a time, to a grey level at a few pixels in a million."""
+    model, cb, mh = head
+    traj = _trajectory(cb)
+    r = mh.renderer
+    for batch, single in ((np.stack(list(r.frames(traj))), np.stack([r.frame(p) for p in traj])),
+                          (np.stack(list(mh.frames(traj))),
+                           np.stack([mh.frame(p) for p in traj]))):
+        d = np.abs(batch.astype(int) - single)
+        assert d.max() <= 1 and (d > 0).mean() < 1e-5
