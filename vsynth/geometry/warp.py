@@ -161,7 +161,7 @@ class ReferenceFrame:
 
     def _texture_image(self, padded: np.ndarray) -> np.ndarray:
         """:meth:`texture_image` of a float32 texture (n_pixels + 1, C) whose last row is 0."""
-        return padded[self._source].reshape(*self.size, padded.shape[1])
+        return np.take(padded, self._source, axis=0).reshape(*self.size, padded.shape[1])
 
     def render(self, texture: np.ndarray, shape: np.ndarray, out: np.ndarray,
                alpha: np.ndarray | None = None) -> np.ndarray:
@@ -192,7 +192,7 @@ class ReferenceFrame:
         # Per-triangle image -> reference affines; row -1 (outside) maps far off the frame.
         A = np.vstack([_affines(shape[self.triangles], self.shape[self.triangles]),
                        np.array([[0, 0, -10, 0, 0, -10]], np.float32)])
-        a = A[ids]  # (h, w, 6)
+        a = np.take(A, ids, axis=0)  # (h, w, 6); take: several times faster than A[ids]
         fx = np.arange(x0, x1, dtype=np.float32)[None, :]
         fy = np.arange(y0, y1, dtype=np.float32)[:, None]
         mx = a[..., 0] * fx + a[..., 1] * fy + a[..., 2]
