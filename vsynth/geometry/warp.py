@@ -1,8 +1,9 @@
 """Fast piecewise-affine warps between an image and a fixed reference frame.
 
 What is fixed per model is precomputed once: the reference frame's mask pixels, the triangle
-each lies in and its barycentric coordinates (stored as a sparse matrix taking the shape's
-vertices to every pixel's source position). Per frame only what depends on the shape is
+each lies in and its barycentric coordinates (a sparse matrix taking the shape's vertices
+to every pixel's source position, made when sampling first needs it: drawing does not, and
+``vsynth say`` need not import scipy). Per frame only what depends on the shape is
 computed, and OpenCV does the pixel work (``cv2.remap``, ``cv2.fillConvexPoly``).
 
 A face far larger than the reference frame is sampled from the octave of its
@@ -16,7 +17,6 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy import sparse
 
 from vsynth.geometry.pyramid import ImagePyramid, octave_for_scale
 
@@ -89,8 +89,9 @@ class ReferenceFrame:
         m, n = len(xs), len(self.shape)
         rows = np.repeat(np.arange(m), 3)
         cols = self.triangles[t].ravel()
-        # (n_pixels, n_points): pixel source position = W @ shape.
-        self._W = sparse.csr_matrix((bary.ravel(), (rows, cols)), shape=(m, n))
+        # (n_pixels, n_points): pixel source position = W @ shape (see `weights`).
+        self._coo = (bary.ravel(), (rows, cols), (m, n))
+        self._W = None
         # For a ring of pixels outside the mask, the nearest mask pixel: rendering pads the
         # texture with it so bilinear lookups at the outline never blend in black.
         dist, labels = cv2.distanceTransformWithLabels(
@@ -99,9 +100,12 @@ class ReferenceFrame:
         lookup = np.zeros(labels.max() + 1, np.int64)
         lookup[lab_of_mask] = np.arange(m)
         ring = (dist > 0) & (dist <= 3)
-        self._ring = np.nonzero(ring)
-        self._ring_src = lookup[labels[ring]]
-        self._flat = ys * w + xs
+        # Each reference-frame pixel's texture row: its own inside the mask, the nearest
+        # mask pixel's on the ring, and row n_pixels (zeros) elsewhere; a texture image is
+        # one gather through it.
+        self._source = np.full(h * w, m, np.intp)
+        self._source[ys * w + xs] = np.arange(m)
+        self._source[np.flatnonzero(ring.ravel())] = lookup[labels[ring]]
         c = self.shape - self.shape.mean(0)
         self._radius = float(np.sqrt((c * c).sum(1).mean()))
 
@@ -112,6 +116,12 @@ class ReferenceFrame:
     @property
     def weights(self):
         """Sparse (n_pixels, n_points) barycentric matrix: pixel sources are ``W @ shape``."""
+        if self._W is None:
+            # here: drawing never needs it, and scipy costs `vsynth say` ~0.4 s to import
+            from scipy import sparse
+
+            values, where, shape = self._coo
+            self._W = sparse.csr_matrix((values, where), shape=shape)
         return self._W
 
     def scale_of(self, shape: np.ndarray) -> float:
@@ -139,19 +149,19 @@ class ReferenceFrame:
         pyr = image if isinstance(image, ImagePyramid) else ImagePyramid(image)
         octave = octave_for_scale(self.scale_of(shape))
         level, (a, b) = pyr.colour(octave) if pyr.channels > 1 else pyr.grey(octave)
-        src = self._W @ (a * shape + b)
+        src = self.weights @ (a * shape + b)
         return remap_points(level, src, self.interpolation).reshape(
             self.n_pixels, -1).astype(np.float32)
 
     def texture_image(self, texture: np.ndarray) -> np.ndarray:
         """Scatter a texture (n_pixels, C) into a (height, width, C) image, padded at the edge."""
-        h, w = self.size
-        c = texture.shape[1]
-        img = np.zeros((h * w, c), np.float32)
-        img[self._flat] = texture
-        img = img.reshape(h, w, c)
-        img[self._ring] = texture[self._ring_src]
-        return img
+        padded = np.zeros((self.n_pixels + 1, texture.shape[1]), np.float32)
+        padded[:-1] = texture
+        return self._texture_image(padded)
+
+    def _texture_image(self, padded: np.ndarray) -> np.ndarray:
+        """:meth:`texture_image` of a float32 texture (n_pixels + 1, C) whose last row is 0."""
+        return np.take(padded, self._source, axis=0).reshape(*self.size, padded.shape[1])
 
     def render(self, texture: np.ndarray, shape: np.ndarray, out: np.ndarray,
                alpha: np.ndarray | None = None) -> np.ndarray:
@@ -182,15 +192,17 @@ class ReferenceFrame:
         # Per-triangle image -> reference affines; row -1 (outside) maps far off the frame.
         A = np.vstack([_affines(shape[self.triangles], self.shape[self.triangles]),
                        np.array([[0, 0, -10, 0, 0, -10]], np.float32)])
-        a = A[ids]  # (h, w, 6)
+        a = np.take(A, ids, axis=0)  # (h, w, 6); take: several times faster than A[ids]
         fx = np.arange(x0, x1, dtype=np.float32)[None, :]
         fy = np.arange(y0, y1, dtype=np.float32)[:, None]
         mx = a[..., 0] * fx + a[..., 1] * fy + a[..., 2]
         my = a[..., 3] * fx + a[..., 4] * fy + a[..., 5]
         c = out.shape[2] if out.ndim == 3 else 1
-        opacity = np.ones(len(texture), np.float32) if alpha is None else alpha
-        tex = self.texture_image(np.concatenate(
-            [np.clip(texture, 0, 255), opacity[:, None]], 1).astype(np.float32))
+        # The clipped texture and the opacity as one float32 image (C + 1 channels).
+        padded = np.zeros((self.n_pixels + 1, c + 1), np.float32)
+        np.clip(texture, 0, 255, out=padded[:-1, :c], casting="unsafe")
+        padded[:-1, c] = 1.0 if alpha is None else alpha
+        tex = self._texture_image(padded)
         warped = cv2.remap(tex, mx, my, self.interpolation, borderMode=cv2.BORDER_CONSTANT)
         if self.interpolation != cv2.INTER_LINEAR:   # bicubic overshoots at edges
             np.clip(warped, 0.0, 255.0, out=warped)
@@ -216,9 +228,9 @@ def _triangle_ids(shape, triangles, box) -> np.ndarray:
     """Per-pixel triangle index over ``box = (x0, y0, x1, y1)``, -1 outside every triangle."""
     x0, y0, x1, y1 = box
     ids = np.full((y1 - y0, x1 - x0), -1, np.int32)
-    pts = np.round((shape - (x0, y0)) * (1 << _SHIFT)).astype(np.int32)
-    for t, tri in enumerate(triangles):
-        cv2.fillConvexPoly(ids, pts[tri], t, lineType=cv2.LINE_8, shift=_SHIFT)
+    corners = np.round((shape - (x0, y0)) * (1 << _SHIFT)).astype(np.int32)[triangles]
+    for t, tri in enumerate(corners):
+        cv2.fillConvexPoly(ids, tri, t, lineType=cv2.LINE_8, shift=_SHIFT)
     return ids
 
 

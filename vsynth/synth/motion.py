@@ -11,7 +11,9 @@ relative pose, and the eye/brow part of the shape and appearance parameters is r
 the take's, through a weighted least-squares transfer that leaves the mouth and jaw alone.
 
 Blinks are found from the eye opening (:func:`eye_opening`, the eye aspect ratio of the
-68-point landmarks) by :func:`detect_blinks`.
+68-point landmarks) by :func:`detect_blinks`, with a numpy peak finder (:func:`find_dips`)
+that gives what ``scipy.signal.find_peaks`` gives for its arguments: importing
+``scipy.signal`` alone cost ``vsynth say`` more than half a second.
 """
 
 from __future__ import annotations
@@ -20,14 +22,14 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.signal import find_peaks
 
 from vsynth.codebook import Codebook
 from vsynth.geometry.transform import apply_similarity, compose_similarity, invert_similarity
 from vsynth.model import FaceModel
 
-__all__ = ["NonSpeechMotion", "MotionTrack", "eye_opening", "detect_blinks", "head_position",
-           "EYE_POINTS", "BROW_POINTS"]
+__all__ = ["NonSpeechMotion", "MotionTrack", "eye_opening", "detect_blinks",
+           "detect_blinks_in_takes", "find_dips", "head_position", "EYE_POINTS",
+           "BROW_POINTS"]
 
 #: iBUG 68-point indices of the eyes (right then left eye, six points each) and brows.
 EYE_POINTS = np.arange(36, 48)
@@ -40,11 +42,16 @@ def eye_opening(points: np.ndarray) -> np.ndarray:
 
     Lid-to-lid distance over corner-to-corner width (about 0.3 open, under 0.2 closed).
     """
+    return _eyes_opening(points[..., EYE_POINTS, :])
+
+
+def _eyes_opening(eyes: np.ndarray) -> np.ndarray:
+    """:func:`eye_opening` of the eye points alone (..., 12, 2): landmarks 36-47."""
     def ear(e):
         h = np.linalg.norm(e[..., 1, :] - e[..., 5, :], axis=-1) + np.linalg.norm(
             e[..., 2, :] - e[..., 4, :], axis=-1)
         return h / (2 * np.linalg.norm(e[..., 0, :] - e[..., 3, :], axis=-1) + 1e-12)
-    return 0.5 * (ear(points[..., 36:42, :]) + ear(points[..., 42:48, :]))
+    return 0.5 * (ear(eyes[..., 0:6, :]) + ear(eyes[..., 6:12, :]))
 
 
 def detect_blinks(opening: np.ndarray, fps: float, depth: float = 0.25,
@@ -60,14 +67,132 @@ def detect_blinks(opening: np.ndarray, fps: float, depth: float = 0.25,
         ``(start, lowest, end)`` frames; ``end`` exclusive. The span runs from where the
         lids start to close to where they are open again.
     """
-    r = np.asarray(opening, np.float64) / max(np.percentile(opening, 75), 1e-9)
-    wlen = int(round(fps)) | 1
-    pk, prop = find_peaks(-r, prominence=depth, wlen=wlen, width=(None, max_s * fps))
-    out = []
-    for k, lo, hi in zip(pk, prop["left_bases"], prop["right_bases"], strict=True):
-        a, b = max(lo, k - int(0.2 * fps)), min(hi, k + int(0.3 * fps))
-        out.append((a, k, b + 1))
-    return np.array(out, np.int64).reshape(-1, 3)
+    opening = np.asarray(opening)
+    return detect_blinks_in_takes(opening, [0, len(opening)], fps, depth, max_s)[0]
+
+
+def detect_blinks_in_takes(opening: np.ndarray, offsets, fps: float, depth: float = 0.25,
+                           max_s: float = 0.5) -> list[np.ndarray]:
+    """:func:`detect_blinks` of each take ``opening[offsets[s]:offsets[s + 1]]``, all
+    takes at once (a corpus of hundreds of takes in one pass, not one pass a take).
+
+    The takes are laid end to end with a sample higher than any between them, where every
+    walk of the peak finder stops as it stops at a lone take's ends: each take's blinks
+    are the ones it has alone.
+    """
+    opening = np.asarray(opening)
+    offsets = np.asarray(offsets, np.intp)
+    lengths = np.diff(offsets)
+    if not len(lengths):
+        return []
+    # Each take's open level, one percentile call per take length (the same numbers).
+    level = np.empty(len(lengths))
+    for n in sorted(set(lengths.tolist())):
+        which = np.flatnonzero(lengths == n)
+        if n == 0:
+            level[which] = 1e-9
+            continue
+        rows = opening[offsets[which][:, None] + np.arange(n)]
+        level[which] = np.maximum(np.percentile(rows, 75, axis=1), 1e-9)
+    # -opening / level per take, with a wall (+inf) after each take.
+    take_of = np.repeat(np.arange(len(lengths)), lengths)
+    starts = offsets[:-1] - offsets[0] + np.arange(len(lengths))  # each take's start in x
+    x = np.full(len(take_of) + len(lengths), np.inf)
+    x[np.arange(len(take_of)) + take_of] = -(
+        np.asarray(opening[offsets[0]:offsets[-1]], np.float64) / level[take_of])
+    peaks = _local_peaks(x)
+    peaks = peaks[np.isfinite(x[peaks])]                      # not the walls
+    pk, lo, hi = _prominent_narrow(x, peaks, depth, int(round(fps)) | 1, max_s * fps)
+    take = np.searchsorted(starts, pk, side="right") - 1
+    first, lowest = np.maximum(lo, pk - int(0.2 * fps)), pk
+    stop = np.minimum(hi, pk + int(0.3 * fps)) + 1
+    spans = np.stack([first, lowest, stop], 1).astype(np.int64) - starts[take][:, None]
+    cut = np.searchsorted(take, np.arange(1, len(lengths)))
+    return [b.reshape(-1, 3) for b in np.split(spans, cut)]
+
+
+def find_dips(x: np.ndarray, prominence: float, wlen: int, max_width: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The peaks of ``x`` at least ``prominence`` prominent within a window of ``wlen``
+    samples and at most ``max_width`` wide at half their prominence, with their bases.
+
+    The same peaks and bases as ``scipy.signal.find_peaks(x, prominence=prominence,
+    wlen=wlen, width=(None, max_width))`` (tests compare them), in numpy:
+
+    - a peak is a sample (the middle one of a flat top) higher than its neighbours;
+    - its bases are the lowest samples on either side, looking no further than ``wlen // 2``
+      samples nor past a higher sample (the nearest one of equal lowest values); its
+      prominence is its height over the higher base;
+    - its width is measured at half its prominence, between the crossings of the signal
+      (linearly interpolated) found walking out from the peak, no further than its bases.
+
+    Returns
+    -------
+    peaks, left_bases, right_bases : ndarray, shape (n_peaks,), int
+    """
+    x = np.ascontiguousarray(x, np.float64)
+    return _prominent_narrow(x, _local_peaks(x), prominence, wlen, max_width)
+
+
+def _local_peaks(x: np.ndarray) -> np.ndarray:
+    """Samples of ``x`` (float64) higher than both neighbours: the middle of a flat top."""
+    n = len(x)
+    if n < 3:
+        return np.zeros(0, np.intp)
+    # Runs of equal samples; a run higher than the runs either side is a peak (its middle).
+    start = np.flatnonzero(np.r_[True, x[1:] != x[:-1]])
+    stop = np.r_[start[1:], n] - 1
+    v = x[start]
+    top = np.flatnonzero((v[1:-1] > v[:-2]) & (v[1:-1] > v[2:])) + 1
+    return (start[top] + stop[top]) // 2
+
+
+def _prominent_narrow(x: np.ndarray, peaks: np.ndarray, prominence: float, wlen: int,
+                      max_width: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``peaks`` of ``x`` prominent and narrow enough, and their bases (see
+    :func:`find_dips`)."""
+    n = len(x)
+    none = np.zeros(0, np.intp)
+    if not len(peaks):
+        return none, none, none
+    half = max(int(wlen), 2) // 2
+    h = x[peaks]
+    steps = np.arange(half + 1)
+
+    def base(direction):
+        # Samples walking out from each peak (n_peaks, half + 1), until the signal's end,
+        # the window's edge or a higher sample; the lowest of them (first met of equals).
+        idx = peaks[:, None] + direction * steps
+        inside = (idx >= 0) & (idx < n)
+        vals = np.where(inside, x[np.clip(idx, 0, n - 1)], np.inf)
+        reach = np.cumprod(inside & (vals <= h[:, None]), axis=1).astype(bool)
+        k = np.argmin(np.where(reach, vals, np.inf), axis=1)
+        return peaks + direction * k, vals[np.arange(len(peaks)), k]
+
+    left, left_min = base(-1)
+    right, right_min = base(1)
+    prom = h - np.maximum(left_min, right_min)
+    keep = prom >= prominence
+    peaks, h, prom, left, right = peaks[keep], h[keep], prom[keep], left[keep], right[keep]
+    if not len(peaks):
+        return none, none, none
+    height = h - prom * 0.5
+
+    def crossing(direction, bound):
+        # Walk out from the peak while above ``height`` and short of the base; interpolate.
+        idx = peaks[:, None] + direction * steps
+        go = (direction * (bound[:, None] - idx) > 0)
+        go &= x[np.clip(idx, 0, n - 1)] > height[:, None]
+        i = peaks + direction * np.argmin(np.c_[go, np.zeros(len(peaks), bool)], axis=1)
+        xi = x[i]
+        below = xi < height
+        nxt = x[np.clip(i - direction, 0, n - 1)]
+        step = np.divide(height - xi, nxt - xi, out=np.zeros(len(i)), where=below)
+        return i.astype(np.float64) - direction * step
+
+    width = crossing(1, right) - crossing(-1, left)
+    keep = width <= max_width
+    return peaks[keep], left[keep], right[keep]
 
 
 def head_position(model: FaceModel, params: np.ndarray) -> np.ndarray:
@@ -122,16 +247,20 @@ class NonSpeechMotion:
         L = model.layout
         self._face = slice(L["shape"].start, L["appearance"].stop)
         P = np.asarray(codebook.params, np.float64)
-        points = model.shape.instance(P[:, L["shape"]])
-        opening = eye_opening(points)
+        # Only the eyes' 12 points of every corpus frame (a sixth of the work of all 68;
+        # the same numbers as shape.instance's)
+        bs, cols = P[:, L["shape"]], np.r_[2 * EYE_POINTS[0]:2 * EYE_POINTS[-1] + 2]
+        pca = model.shape.pca
+        eyes = pca.mean[cols] + bs @ pca.components[:bs.shape[1], cols]
+        opening = _eyes_opening(eyes.reshape(len(P), -1, 2))
         position = head_position(model, P)
         self.takes, self.blinks, spread = [], [], []
-        for s in range(codebook.n_sentences):
+        all_blinks = detect_blinks_in_takes(opening, codebook.offsets, self.fps)
+        for s, blinks in enumerate(all_blinks):
             rows = slice(codebook.offsets[s], codebook.offsets[s + 1])
             pose = P[rows, :4]
             rel = _compose(invert_similarity(pose.mean(0)), pose)
             face = P[rows, self._face] - P[rows, self._face].mean(0)
-            blinks = detect_blinks(opening[rows], self.fps)
             self.takes.append((rel, face, blinks))
             self.blinks.append(blinks)
             spread.append(_rms_spread(position[rows]))
