@@ -106,9 +106,9 @@ def test_a_perfect_link_conceals_nothing_after_the_first_frame(still_model, bund
 
 def test_the_far_end_is_a_whole_frame_like_the_camera(still_model, grid_dir):
     """The real sender on a GRID clip at 720x576: the fresh still of the session arrives,
-    coarse then sharp, and is drawn into; the received frames have no black where the camera has none and
-    look like the camera's frames (PSNR-Y of the last one against the nearest camera
-    frame)."""
+    coarse then sharp, and is drawn into; the received frames have no black where the
+    camera has none and look like the camera's frames (PSNR-Y of the last one against the
+    nearest camera frame)."""
     from vsynth.video import read_frames
 
     port = free_udp_port()
