@@ -17,7 +17,8 @@ Runs on the bundled speaker (or the model and codebook given) and the default vo
 - ``say_3s_total_s``: text to finished MP4 with the voice's audio (voice, synthesis, head
   motion, rendering, encoding), median over repeats in one process; the one-off load of
   model, codebook, voice and motion library is ``load_s``. Also CPU time. The same with
-  eSpeak NG: ``say_3s_espeak_total_s``. The bench runs BLAS on one thread, as the command does.
+  eSpeak NG: ``say_3s_espeak_total_s``. The bench runs BLAS on one thread, as the
+  command does.
 - ``asr_word_acc_default`` / ``asr_word_acc_espeak``: how much of what the voice says a
   recogniser understands: pocketsphinx's general US English model, free recognition, on
   the ten Harvard sentences of list 1 (``tools/harness/asr.py``), each spoken by the
