@@ -177,8 +177,9 @@ def layout(edges: dict[str, set[str]], drawn: dict[str, set[str]]):
             pos = {x: i / max(1, len(ref) - 1) for i, x in enumerate(ref)}
             nb = down if sweep % 2 == 0 else up
             cur = {x: i / max(1, len(rows[r]) - 1) for i, x in enumerate(rows[r])}
-            rows[r].sort(key=lambda x: (side(x), sum(pos.get(n, cur[x]) for n in nb[x]) /
-                                        len(nb[x]) if nb[x] else cur[x]))
+            # summed in sorted order: a set's order (the hash seed) must not change a tie
+            rows[r].sort(key=lambda x: (side(x), sum(sorted(pos.get(n, cur[x]) for n in nb[x]))
+                                        / len(nb[x]) if nb[x] else cur[x]))
     return rows, routes
 
 
