@@ -467,7 +467,8 @@ class CodecTable:
                    prior_delta=pd, prior_intra=pi, offset=float(o.offset), leak=float(o.leak),
                    momentum=float(o.momentum), keyframe_interval=int(o.keyframe_interval),
                    info=info, intra_shift=shifts, momentum_k=momentum_k,
-                   level_steps=levels, slow_from=n if o.slow_from is None else o.slow_from,
+                   level_steps=levels,
+                   slow_from=n if o.slow_from is None else min(int(o.slow_from), n),
                    mode_switch=float(o.mode_switch), anchor=anchor, interp=interp)
 
     # --- persistence ----------------------------------------------------------------------
