@@ -505,6 +505,19 @@ class FrameEncoder:
         self._recover = (last_index, st)
         return True
 
+    def checkpoint(self) -> tuple:
+        """Everything :meth:`encode` changes, for :meth:`restore` (e.g. to code a bundle
+        again as two when its packet came out too large)."""
+        return (self._st.copy(), self._since_key, self._want_key, self.next_index,
+                self.last_back, OrderedDict(self._history), self._recover)
+
+    def restore(self, saved: tuple) -> None:
+        """Return to a :meth:`checkpoint` (as if the bundles since were never coded)."""
+        st, self._since_key, self._want_key, self.next_index, self.last_back, h, \
+            self._recover = saved
+        self._st = st.copy()
+        self._history = OrderedDict(h)
+
     def _checked(self, frames: np.ndarray) -> np.ndarray:
         """``frames`` as float64 (n, n_params), validated and clipped to the table's range."""
         t = self.table

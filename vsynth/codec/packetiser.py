@@ -16,9 +16,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from vsynth.codec.auth import Authenticator, AuthError, ReplayWindow
+from vsynth.codec.auth import FRAMES_TAG, Authenticator, AuthError, ReplayWindow
 from vsynth.codec.coder import FrameEncoder
 from vsynth.codec.packet import (
+    MAX_PACKET,
     MAX_WIRE_BUNDLE,
     NO_NONCE,
     Frames,
@@ -40,6 +41,9 @@ from vsynth.errors import CodecError
 __all__ = ["Packetiser"]
 
 log = logging.getLogger(__name__)
+#: FRAMES header bytes at most: flags, frame index, timestamp, back-reference (a varint
+#: of up to MAX_BACK = 4096 takes 2 bytes; 2 more to spare).
+_FRAMES_HEAD_MAX = 8
 
 
 class Packetiser:
@@ -177,22 +181,37 @@ class Packetiser:
             return []
         frames = np.stack(self._pending)
         self._pending = []
-        first = self.encoder.next_index
-        keymask, data, decoded = self.encoder.encode(frames)
-        self.last_first_index = first
-        self.last_decoded = decoded
-        self.stats["frames"] += len(frames)
-        self.stats["payload_bytes"] += len(data)
-        ts = (to_ms(self._taken) & 0xFFFF) if self.timestamps else None
-        pkt = Packet(Kind.FRAMES, first, Frames(first, len(frames), keymask & 1,
-                                                self.encoder.last_back, data), ts)
-        out = [self._emit(pack_packet(pkt), context(self.session, first))]
+        self.last_first_index = self.encoder.next_index
+        coded = self._frames_packets(frames)
+        self.last_decoded = np.concatenate([d for _, _, d in coded])
+        out = []
+        for first, raw, _ in coded:
+            out.append(self._emit(raw, context(self.session, first)))
         # A still's chunk goes right behind the frames, when its bucket allows: on a
         # serial line it is through before the next frames are due, never delaying them.
         chunk = self.still.due(self.clock()) if self.still is not None else None
         if chunk is not None:
             out.append(self._still_packet(chunk))
         return out
+
+    def _frames_packets(self, frames: np.ndarray) -> list[tuple[int, bytes, np.ndarray]]:
+        """Code ``frames`` as one FRAMES packet ``(first index, unsigned packet, decoded)``,
+        or, when that packet (with its tag) would exceed ``MAX_PACKET`` -- a burst of
+        motion in every coordinate -- as two bundles of half the frames each."""
+        saved = self.encoder.checkpoint()
+        first = self.encoder.next_index
+        keymask, data, decoded = self.encoder.encode(frames)
+        ts = (to_ms(self._taken) & 0xFFFF) if self.timestamps else None
+        pkt = Packet(Kind.FRAMES, first, Frames(first, len(frames), keymask & 1,
+                                                self.encoder.last_back, data), ts)
+        tag = FRAMES_TAG if self.auth else 0
+        if len(frames) > 1 and len(data) + _FRAMES_HEAD_MAX + tag > MAX_PACKET:
+            self.encoder.restore(saved)
+            h = len(frames) // 2
+            return self._frames_packets(frames[:h]) + self._frames_packets(frames[h:])
+        self.stats["frames"] += len(frames)
+        self.stats["payload_bytes"] += len(data)
+        return [(first, pack_packet(pkt), decoded)]
 
     def _challenge_body(self, data: bytes, counter: int) -> bytes:
         """A CHALLENGE's packet, verified as one to this session's HELLO ``counter`` or as
