@@ -432,26 +432,44 @@ def _code_frames(table: CodecTable, st: _State, coder, x: np.ndarray | None, key
     return out
 
 
-def _choose_mode(table: CodecTable, st: _State, x: np.ndarray) -> int:
-    """1 when coding the slow coordinates in every frame of this bundle costs less
-    ``D + mode_switch * bits`` (``D`` the squared error in steps) than interpolating them."""
-    steps = _derived(table).steps
-    cost = []
-    for full in (False, True):
-        c = _Cost()
-        d = _code_frames(table, st.copy(), c, x, False, len(x), full)
-        cost.append(float(np.sum(((d - x) / steps) ** 2)) + table.mode_switch * c.bits)
-    return 1 if cost[1] < cost[0] else 0
+def _trial(table: CodecTable, st: _State, x: np.ndarray, key: bool, full: bool
+           ) -> tuple[float, float]:
+    """``(D + mode_switch * bits, bits)`` of coding ``x`` one way (on a copy of the
+    state), ``D`` the squared error in steps."""
+    c = _Cost()
+    d = _code_frames(table, st.copy(), c, x, key, len(x), full)
+    err = float(np.sum(((d - x) / _derived(table).steps) ** 2))
+    return err + table.mode_switch * c.bits, c.bits
+
+
+def _choose(table: CodecTable, st: _State, x: np.ndarray, key_bits: float
+            ) -> tuple[bool, int]:
+    """The encoder's choice for a bundle not due to be a keyframe: ``(key, mode)``.
+
+    The mode flag: 1 when coding the slow coordinates in every frame costs less than
+    interpolating them (tracker jumps).  A keyframe instead when the bundle costs more
+    than a keyframe (``key_bits``, the last one's size) and a keyframe would cost less
+    than half as much: after a cut the anchor predictor extrapolates the jump, and every
+    frame of the bundle pays for it.  (The margin: a keyframe also resets the contexts
+    and the predictor's history, a cost the trial does not see.)
+    """
+    options = [0, 1] if table.slow_from < table.n_params else [0]
+    costs = [_trial(table, st, x, False, bool(m)) for m in options]
+    mode = min(options, key=lambda m: costs[m][0])
+    if costs[mode][1] > key_bits and \
+            _trial(table, st, x, True, False)[0] < 0.5 * costs[mode][0]:
+        return True, 0
+    return False, mode
 
 
 def _code_bundle(table: CodecTable, st: _State, coder, x: np.ndarray | None, key: bool,
-                 n_frames: int) -> np.ndarray:
-    """One bundle with its mode flag (delta bundles of a table with slow coordinates)."""
+                 n_frames: int, mode: int = 0) -> np.ndarray:
+    """One bundle with its mode flag (delta bundles of a table with slow coordinates);
+    the encoder gives the ``mode``, the decoder reads it."""
     if key or table.slow_from >= table.n_params:
         return _code_frames(table, st, coder, x, key, n_frames, False)
     ctx = _derived(table).lay.mode + st.mode
     if x is not None:
-        mode = _choose_mode(table, st, x)
         coder.bit(st.P, ctx, mode)
     else:
         mode = coder.bit(st.P, ctx)
@@ -486,6 +504,7 @@ class FrameEncoder:
         self._history: OrderedDict[int, _State] = OrderedDict()
         self._history_len = max(1, int(history))
         self._recover: tuple[int, _State] | None = None
+        self._key_bits = 0.0    # the last keyframe bundle's size (0: none yet, always try)
 
     def request_keyframe(self) -> None:
         """Make the next frame a keyframe (e.g. on a receiver's KEYFRAME_REQUEST)."""
@@ -509,12 +528,12 @@ class FrameEncoder:
         """Everything :meth:`encode` changes, for :meth:`restore` (e.g. to code a bundle
         again as two when its packet came out too large)."""
         return (self._st.copy(), self._since_key, self._want_key, self.next_index,
-                self.last_back, OrderedDict(self._history), self._recover)
+                self.last_back, OrderedDict(self._history), self._recover, self._key_bits)
 
     def restore(self, saved: tuple) -> None:
         """Return to a :meth:`checkpoint` (as if the bundles since were never coded)."""
         st, self._since_key, self._want_key, self.next_index, self.last_back, h, \
-            self._recover = saved
+            self._recover, self._key_bits = saved
         self._st = st.copy()
         self._history = OrderedDict(h)
 
@@ -555,8 +574,12 @@ class FrameEncoder:
             self._recover = None
             self._st = st.copy()
             back = first - 1 - last
-        key = self._next_is_key(x.shape[0])
-        out = _code_bundle(self.table, self._st, coder, x, key, x.shape[0])
+        key, mode = self._next_is_key(x.shape[0]), 0
+        if not key:
+            key, mode = _choose(self.table, self._st, x, self._key_bits)
+            if key:
+                self._since_key = x.shape[0] - 1
+        out = _code_bundle(self.table, self._st, coder, x, key, x.shape[0], mode)
         self._st.valid = True
         self.last_back = 0 if key else back
         self.next_index = first + x.shape[0]
@@ -591,7 +614,10 @@ class FrameEncoder:
         x = self._checked(frames)
         enc = RangeEncoder()
         keymask, out = self._code(x, enc)
-        return keymask, enc.finish(), out
+        data = enc.finish()
+        if keymask:
+            self._key_bits = 8.0 * len(data)
+        return keymask, data, out
 
 
 class FrameDecoder:

@@ -62,15 +62,31 @@ def test_every_bundle_length_round_trips_bit_exact(fitted, track, bundle):
 
 def test_slow_coordinates_interpolated_unless_the_mode_flag_says(fitted, std):
     x = smooth_trajectory(std, 120, rho=0.9, order=2, seed=9)
-    x[60:, SLOW:] += 20 * std[SLOW:]            # a tracker jump in the slow tail
+    x[63:, SLOW:] += 4 * std[SLOW:]             # a tracker jump in the slow tail
     enc, dec = FrameEncoder(fitted), FrameDecoder(fitted)
-    modes = []
+    modes, keys = [], []
     for i in range(0, len(x), 6):
         km, data, ref = enc.encode(x[i:i + 6])
         assert np.array_equal(dec.decode(km, len(ref), data), ref)
         modes.append(enc._st.mode)
-    assert modes[60 // 6] == 1                  # the jump's bundle codes them everywhere
+        keys.append(km)
+    assert modes[60 // 6] == 1 and not keys[60 // 6]  # the jump's bundle codes them all
     assert modes.count(0) > modes.count(1)      # most bundles interpolate them
+
+
+def test_a_cut_at_a_bundle_start_is_coded_as_a_keyframe(fitted, std):
+    a = smooth_trajectory(std, 60, rho=0.9, order=2, seed=11)
+    b = smooth_trajectory(std, 60, rho=0.9, order=2, seed=12) + 2 * std
+    x = np.concatenate([a, b])                  # another clip from frame 60
+    enc, dec = FrameEncoder(fitted), FrameDecoder(fitted)
+    keys = []
+    for i in range(0, len(x), 6):
+        km, data, ref = enc.encode(x[i:i + 6])
+        assert np.array_equal(dec.decode(km, len(ref), data), ref)
+        keys.append(i if km else None)
+    assert 60 in keys and 66 not in keys
+    # the periodic keyframes count from it (every 20 frames, at bundle starts)
+    assert [k for k in keys if k is not None] == [0, 24, 48, 60, 84, 108]
 
 
 def test_recovery_after_a_lost_packet(fitted, track):

@@ -287,3 +287,32 @@ def test_frames_carry_the_timestamp_of_their_last_frame(table, track):
         ev += r.feed(frame(p))
     stamps = [e.timestamp_ms for e in ev if isinstance(e, FramesEvent)]
     assert stamps == [990_040, 990_120, 1_000_500]
+
+
+def test_a_bundle_too_large_for_a_packet_goes_as_two(std):
+    """Full-range jumps in every coordinate of a large model overflow one packet: the
+    packetiser codes the bundle again as two halves, which decode as sent."""
+    big = np.tile(std, 8)                       # 200 coordinates
+    t = CodecTable.build("m", big, TableSettings(bitrate=20000.0))
+    rng = np.random.default_rng(0)
+    x = (t.mean + rng.uniform(-1, 1, (24, t.n_params)) * t.clip).astype(np.float32)
+    clock = Clock()
+    s = Packetiser(t, bundle=6, clock=clock)
+    r = Depacketiser(t, clock=clock)
+    packets = []
+    for f in x:
+        packets += s.push(f)
+    frames = [unpack_packet(p).payload for p in packets if p[0] & 0x80]
+    assert all(len(p) <= 1024 for p in packets)
+    assert len(frames) > 4 and sum(f.n_frames for f in frames) == 24
+    assert s.stats["frames"] == 24
+    events = []
+    for p in packets:
+        events += r.feed(frame(p))
+        for q in r.replies():
+            for p2 in s.handle(q):
+                events += r.feed(frame(p2))
+    got = _frames(events)
+    assert len(got) == 24
+    enc_ref = s.last_decoded
+    np.testing.assert_array_equal(got[23], enc_ref[-1])
