@@ -24,7 +24,7 @@ This module depends on numpy only.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -40,7 +40,7 @@ ANCHOR_LAGS = 2
 N_LEVELS = 3
 
 
-@lru_cache(maxsize=None)
+@cache
 def bundle_order(m: int) -> tuple[tuple[int, int, int | None, int], ...]:
     """The coding order of ``m`` delta frames.
 

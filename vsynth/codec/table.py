@@ -1,7 +1,10 @@
 """The codec table: everything encoder and decoder must share, built from the model.
 
-A :class:`CodecTable` holds per-parameter quantiser steps, the mean face, clip ranges, the
-predictor and the initial probabilities of the adaptive entropy coder.  It is built
+A :class:`CodecTable` holds per-parameter quantiser steps (and a multiplier per coding
+level of the hierarchical bundle), the mean face, clip ranges, the predictors (the
+momentum, and the anchor predictors and interpolators fitted on training tracks by
+:mod:`vsynth.codec.predict`), which coordinates are slow, and the initial probabilities
+of every context of the adaptive entropy coder (see :mod:`vsynth.codec.coder`).  It is built
 deterministically by :meth:`CodecTable.build` from the model id, the parameter standard
 deviations (square roots of the PCA eigenvalues), optional perceptual weights and the
 :class:`TableSettings` (bitrate target, rate model, quantiser, predictor), and is stored
@@ -243,7 +246,7 @@ class CodecTable:
     anchor : ndarray of float16, shape (K, ANCHOR_LAGS * n_params, n_params), optional
         Fitted anchor predictors for horizons ``1 .. K`` (``K <= MAX_FIT_BUNDLE``; none
         when omitted: the momentum extrapolation).
-    interp : ndarray of float32, shape (MAX_FIT_BUNDLE + 1, MAX_FIT_BUNDLE, MAX_FIT_BUNDLE + 2), optional
+    interp : ndarray of float32, shape (7, 6, 8), optional
         Interpolator weights (:func:`vsynth.codec.predict.fit_interp`; straight lines when
         omitted).
     prior_last : ndarray of uint16, shape (N_LEVELS, n_params, N_LAST_CTX), optional

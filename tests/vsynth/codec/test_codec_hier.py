@@ -35,7 +35,7 @@ def fitted(std) -> CodecTable:
 
 def _same_state(a, b) -> bool:
     return (len(a.hist) == len(b.hist) and all(np.array_equal(x, y)
-                                               for x, y in zip(a.hist, b.hist))
+                                               for x, y in zip(a.hist, b.hist, strict=True))
             and a.prev_q == b.prev_q and a.P == b.P and a.prev_nz == b.prev_nz
             and a.mode == b.mode and a.valid == b.valid)
 
