@@ -504,7 +504,7 @@ class FrameEncoder:
         self._history: OrderedDict[int, _State] = OrderedDict()
         self._history_len = max(1, int(history))
         self._recover: tuple[int, _State] | None = None
-        self._key_bits = 0.0    # the last keyframe bundle's size (0: none yet, always try)
+        self.last_key_bits = 0.0  # the last keyframe bundle's bits (0: none yet)
 
     def request_keyframe(self) -> None:
         """Make the next frame a keyframe (e.g. on a receiver's KEYFRAME_REQUEST)."""
@@ -528,12 +528,12 @@ class FrameEncoder:
         """Everything :meth:`encode` changes, for :meth:`restore` (e.g. to code a bundle
         again as two when its packet came out too large)."""
         return (self._st.copy(), self._since_key, self._want_key, self.next_index,
-                self.last_back, OrderedDict(self._history), self._recover, self._key_bits)
+                self.last_back, OrderedDict(self._history), self._recover, self.last_key_bits)
 
     def restore(self, saved: tuple) -> None:
         """Return to a :meth:`checkpoint` (as if the bundles since were never coded)."""
         st, self._since_key, self._want_key, self.next_index, self.last_back, h, \
-            self._recover, self._key_bits = saved
+            self._recover, self.last_key_bits = saved
         self._st = st.copy()
         self._history = OrderedDict(h)
 
@@ -576,7 +576,7 @@ class FrameEncoder:
             back = first - 1 - last
         key, mode = self._next_is_key(x.shape[0]), 0
         if not key:
-            key, mode = _choose(self.table, self._st, x, self._key_bits)
+            key, mode = _choose(self.table, self._st, x, self.last_key_bits)
             if key:
                 self._since_key = x.shape[0] - 1
         out = _code_bundle(self.table, self._st, coder, x, key, x.shape[0], mode)
@@ -616,7 +616,7 @@ class FrameEncoder:
         keymask, out = self._code(x, enc)
         data = enc.finish()
         if keymask:
-            self._key_bits = 8.0 * len(data)
+            self.last_key_bits = 8.0 * len(data)
         return keymask, data, out
 
 

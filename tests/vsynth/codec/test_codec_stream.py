@@ -316,3 +316,26 @@ def test_a_bundle_too_large_for_a_packet_goes_as_two(std):
     assert len(got) == 24
     enc_ref = s.last_decoded
     np.testing.assert_array_equal(got[23], enc_ref[-1])
+
+
+def test_a_cut_inside_a_bundle_splits_it_at_the_cut(std):
+    """The face jumps between frames 27 and 28 (another clip): the bundle of frames 24-29
+    goes as 24-27 and, from a keyframe, 28-29, fewer bytes than predicted across it."""
+    from tools.harness.synthetic import smooth_trajectory
+    t = CodecTable.build("m", std, TableSettings(keyframe_interval=500))
+    x = np.concatenate([smooth_trajectory(std, 28, seed=1),
+                        smooth_trajectory(std, 20, seed=2) + 3 * std]).astype(np.float32)
+    clock = Clock()
+    s, r = Packetiser(t, bundle=6, clock=clock), Depacketiser(t, clock=clock)
+    heads, events = [], []
+    for f in x:
+        for p in s.push(f):
+            if p[0] & 0x80:
+                fr = unpack_packet(p).payload
+                heads.append((fr.first_index, fr.n_frames, fr.keymask))
+            events += r.feed(frame(p))
+    assert (24, 4, 0) in heads and (28, 2, 1) in heads
+    assert s.stats["frames"] == 48
+    got = _frames(events)
+    assert sorted(got) == list(range(48))
+    np.testing.assert_array_equal(got[47], s.last_decoded[-1])
