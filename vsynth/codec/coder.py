@@ -78,7 +78,7 @@ from vsynth.codec.table import (
 from vsynth.errors import CodecError
 
 __all__ = ["FrameEncoder", "FrameDecoder", "encode_track", "measure_bits", "train_priors",
-           "fit_table", "MAX_BUNDLE", "MAX_BACK"]
+           "fit_table", "jump_at", "MAX_BUNDLE", "MAX_BACK", "JUMP_RATIO"]
 
 MAX_BUNDLE = 64
 MAX_BACK = 4096     # furthest reference (in frames) a bundle may name
@@ -442,6 +442,42 @@ def _trial(table: CodecTable, st: _State, x: np.ndarray, key: bool, full: bool
     return err + table.mode_switch * c.bits, c.bits
 
 
+#: A frame-to-frame step this many times (squared, in steps) the median of the bundle's
+#: other steps is a jump (a cut, a re-detection), not motion.
+JUMP_RATIO = 9.0
+
+
+def jump_at(table: CodecTable, ref: np.ndarray | None, x: np.ndarray) -> int | None:
+    """Where the face jumps in ``x`` (n, n_params): the frame ``k`` after the largest
+    step (``k = 0``: the step from ``ref``, the frame before the bundle), if that step is
+    ``JUMP_RATIO`` times the median of the others; else None."""
+    y = x if ref is None else np.concatenate([ref[None, :], x])
+    if len(y) < 3:
+        return None
+    d = np.sum(((y[1:] - y[:-1]) / _derived(table).steps) ** 2, axis=1)
+    k = int(np.argmax(d))
+    rest = np.delete(d, k)
+    if d[k] <= JUMP_RATIO * max(float(np.median(rest)), 1e-12):
+        return None
+    return k
+
+
+def _slow_quiet(table: CodecTable, st: _State, x: np.ndarray) -> bool:
+    """Whether the slow coordinates stay within the dead zone of the straight line from
+    the reference to the bundle's last frame: coding them everywhere (mode 1) would then
+    code (almost) nothing more, and the trials are not worth their time (speech moves
+    the slow tail little)."""
+    dv = _derived(table)
+    k = table.slow_from
+    if k >= dv.n or len(x) < 2:
+        return True
+    ref = st.hist[-1][k:]
+    w = (np.arange(1, len(x) + 1) / len(x))[:, None]
+    line = ref + w * (x[-1, k:] - ref)
+    dead = (1.0 - table.offset) * dv.level[1][k:]
+    return bool(np.all(np.abs(x[:-1, k:] - line[:-1]) < dead))
+
+
 def _choose(table: CodecTable, st: _State, x: np.ndarray, key_bits: float
             ) -> tuple[bool, int]:
     """The encoder's choice for a bundle not due to be a keyframe: ``(key, mode)``.
@@ -449,14 +485,18 @@ def _choose(table: CodecTable, st: _State, x: np.ndarray, key_bits: float
     The mode flag: 1 when coding the slow coordinates in every frame costs less than
     interpolating them (tracker jumps).  A keyframe instead when the bundle costs more
     than a keyframe (``key_bits``, the last one's size) and a keyframe would cost less
-    than half as much: after a cut the anchor predictor extrapolates the jump, and every
-    frame of the bundle pays for it.  (The margin: a keyframe also resets the contexts
-    and the predictor's history, a cost the trial does not see.)
+    than half as much and the face jumps into the bundle's first frame (:func:`jump_at`):
+    after a cut the anchor predictor extrapolates the jump, and every frame of the bundle
+    pays for it.  (The margin: a keyframe also resets the contexts and the predictor's
+    history, a cost the trial does not see.)
     """
+    jump = jump_at(table, st.hist[-1], x) == 0
+    if not jump and _slow_quiet(table, st, x):
+        return False, 0
     options = [0, 1] if table.slow_from < table.n_params else [0]
     costs = [_trial(table, st, x, False, bool(m)) for m in options]
     mode = min(options, key=lambda m: costs[m][0])
-    if costs[mode][1] > key_bits and \
+    if costs[mode][1] > key_bits and jump and \
             _trial(table, st, x, True, False)[0] < 0.5 * costs[mode][0]:
         return True, 0
     return False, mode

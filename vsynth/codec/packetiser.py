@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from vsynth.codec.auth import FRAMES_TAG, Authenticator, AuthError, ReplayWindow
-from vsynth.codec.coder import FrameEncoder
+from vsynth.codec.coder import FrameEncoder, jump_at
 from vsynth.codec.packet import (
     MAX_PACKET,
     MAX_WIRE_BUNDLE,
@@ -223,9 +223,10 @@ class Packetiser:
         (a cut, a re-detection), the frames before the jump and, from a keyframe, those
         after it as two bundles, if that is fewer bytes (a bundle is predicted across the
         jump otherwise, its interpolated frames paying for it twice)."""
-        steps = self.table.steps.astype(np.float64)
-        jumps = np.sum(((frames[1:] - frames[:-1]) / steps) ** 2, axis=1)
-        k = int(np.argmax(jumps)) + 1
+        k = jump_at(self.table, None, frames)
+        if k is None:
+            return one          # motion, not a jump: no split (and no second coding)
+        k += 1                  # the first frame after the jump
         after = self.encoder.checkpoint()
         self.encoder.restore(saved)
         two = self._frames_packets(frames[:k]) + self._frames_packets(frames[k:], key=True)
