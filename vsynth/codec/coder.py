@@ -462,20 +462,27 @@ def jump_at(table: CodecTable, ref: np.ndarray | None, x: np.ndarray) -> int | N
     return k
 
 
-def _slow_quiet(table: CodecTable, st: _State, x: np.ndarray) -> bool:
-    """Whether the slow coordinates stay within the dead zone of the straight line from
-    the reference to the bundle's last frame: coding them everywhere (mode 1) would then
-    code (almost) nothing more, and the trials are not worth their time (speech moves
-    the slow tail little)."""
+#: Mean squared deviation (in level-1 steps) of the slow coordinates from a straight line
+#: across the bundle beyond which coding them everywhere wins without trying: it costs a
+#: few bits a value (``mode_switch`` times that is ~1.5), interpolating them ``> 4``.
+LOUD = 4.0
+
+
+def _slow_mode(table: CodecTable, st: _State, x: np.ndarray) -> int | None:
+    """The mode flag where it is clear without the trials: 0 when the slow coordinates
+    stay within the dead zone of the straight line from the reference to the bundle's
+    last frame (mode 1 would code nothing more; speech moves the slow tail little), 1
+    when they are far from it on average (:data:`LOUD`); None: try both."""
     dv = _derived(table)
     k = table.slow_from
     if k >= dv.n or len(x) < 2:
-        return True
+        return 0
     ref = st.hist[-1][k:]
     w = (np.arange(1, len(x) + 1) / len(x))[:, None]
-    line = ref + w * (x[-1, k:] - ref)
-    dead = (1.0 - table.offset) * dv.level[1][k:]
-    return bool(np.all(np.abs(x[:-1, k:] - line[:-1]) < dead))
+    dev = (x[:-1, k:] - (ref + w[:-1] * (x[-1, k:] - ref))) / dv.level[1][k:]
+    if np.all(np.abs(dev) < 1.0 - table.offset):
+        return 0
+    return 1 if float(np.mean(dev ** 2)) > LOUD else None
 
 
 def _choose(table: CodecTable, st: _State, x: np.ndarray, key_bits: float
@@ -491,8 +498,9 @@ def _choose(table: CodecTable, st: _State, x: np.ndarray, key_bits: float
     history, a cost the trial does not see.)
     """
     jump = jump_at(table, st.hist[-1], x) == 0
-    if not jump and _slow_quiet(table, st, x):
-        return False, 0
+    clear = _slow_mode(table, st, x)
+    if not jump and clear is not None:
+        return False, clear
     options = [0, 1] if table.slow_from < table.n_params else [0]
     costs = [_trial(table, st, x, False, bool(m)) for m in options]
     mode = min(options, key=lambda m: costs[m][0])
