@@ -92,7 +92,9 @@ def test_corrupt_frames_timestamp_jumps_and_tracker_errors(box_model, mock_base,
                 raise RuntimeError("simulated tracker bug")
             return super().track(image)
 
-    cam = mock_base + ("&corrupt_every=8&jump=" + ",".join(
+    # 10 fps: every frame is processed even on a loaded machine (a dropped frame would take
+    # its corruption or its glitch with it, and the counts below would not see it)
+    cam = mock_base.replace("fps=25", "fps=10") + ("&corrupt_every=8&jump=" + ",".join(
         [f"{i}:5.0" for i in range(20, 26)] + [f"{i}:-3.0" for i in range(34, 40)]))
     run = Run("capture", capture_config(box_model, cam, watcher.url, pipeline__max_frames=60,
                                         pipeline__status_interval=0.25),
