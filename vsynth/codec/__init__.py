@@ -7,8 +7,6 @@ order:
                the :class:`TableSettings`
 ``transform``  :class:`StreamCoding` -- parameters <-> decorrelated codec coordinates and
                the table over them; :func:`coding_for_model` (both ends of a link)
-``predict``    the hierarchical bundle's coding order, its anchor predictors and
-               interpolators fitted on training tracks
 ``coder``      :class:`FrameEncoder` / :class:`FrameDecoder` -- frames <-> coded bytes;
                :func:`fit_table` -- a table whose step is measured on a track
 ``packet``     the wire format: 2-byte FRAMES headers, versioned control packets

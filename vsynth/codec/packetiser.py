@@ -16,10 +16,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from vsynth.codec.auth import FRAMES_TAG, Authenticator, AuthError, ReplayWindow
-from vsynth.codec.coder import FrameEncoder, jump_at
+from vsynth.codec.auth import Authenticator, AuthError, ReplayWindow
+from vsynth.codec.coder import FrameEncoder
 from vsynth.codec.packet import (
-    MAX_PACKET,
     MAX_WIRE_BUNDLE,
     NO_NONCE,
     Frames,
@@ -41,9 +40,6 @@ from vsynth.errors import CodecError
 __all__ = ["Packetiser"]
 
 log = logging.getLogger(__name__)
-#: FRAMES header bytes at most: flags, frame index, timestamp, back-reference (a varint
-#: of up to MAX_BACK = 4096 takes 2 bytes; 2 more to spare).
-_FRAMES_HEAD_MAX = 8
 
 
 class Packetiser:
@@ -181,60 +177,22 @@ class Packetiser:
             return []
         frames = np.stack(self._pending)
         self._pending = []
-        self.last_first_index = self.encoder.next_index
-        coded = self._frames_packets(frames)
-        self.last_decoded = np.concatenate([d for _, _, d, _ in coded])
+        first = self.encoder.next_index
+        keymask, data, decoded = self.encoder.encode(frames)
+        self.last_first_index = first
+        self.last_decoded = decoded
         self.stats["frames"] += len(frames)
-        self.stats["payload_bytes"] += sum(n for *_, n in coded)
-        out = [self._emit(raw, context(self.session, first)) for first, raw, _, _ in coded]
+        self.stats["payload_bytes"] += len(data)
+        ts = (to_ms(self._taken) & 0xFFFF) if self.timestamps else None
+        pkt = Packet(Kind.FRAMES, first, Frames(first, len(frames), keymask & 1,
+                                                self.encoder.last_back, data), ts)
+        out = [self._emit(pack_packet(pkt), context(self.session, first))]
         # A still's chunk goes right behind the frames, when its bucket allows: on a
         # serial line it is through before the next frames are due, never delaying them.
         chunk = self.still.due(self.clock()) if self.still is not None else None
         if chunk is not None:
             out.append(self._still_packet(chunk))
         return out
-
-    def _frames_packets(self, frames: np.ndarray, key: bool = False
-                        ) -> list[tuple[int, bytes, np.ndarray, int]]:
-        """Code ``frames`` as FRAMES packets ``(first index, unsigned packet, decoded,
-        payload bytes)``: one, or two when that is better (:meth:`_split`); ``key``: the
-        first starts with a keyframe."""
-        saved = self.encoder.checkpoint()
-        if key:
-            self.encoder.request_keyframe()
-        first = self.encoder.next_index
-        keymask, data, decoded = self.encoder.encode(frames)
-        ts = (to_ms(self._taken) & 0xFFFF) if self.timestamps else None
-        pkt = Packet(Kind.FRAMES, first, Frames(first, len(frames), keymask & 1,
-                                                self.encoder.last_back, data), ts)
-        tag = FRAMES_TAG if self.auth else 0
-        if len(frames) > 1 and len(data) + _FRAMES_HEAD_MAX + tag > MAX_PACKET:
-            # motion in every coordinate at once: two bundles of half the frames
-            self.encoder.restore(saved)
-            h = len(frames) // 2
-            return self._frames_packets(frames[:h], key) + self._frames_packets(frames[h:])
-        one = [(first, pack_packet(pkt), decoded, len(data))]
-        if keymask & 1 or len(frames) < 2 or 8 * len(data) <= self.encoder.last_key_bits:
-            return one
-        return self._split(frames, saved, one)
-
-    def _split(self, frames: np.ndarray, saved: tuple, one: list) -> list:
-        """A bundle dearer than a keyframe: when the face jumps between two of its frames
-        (a cut, a re-detection), the frames before the jump and, from a keyframe, those
-        after it as two bundles, if that is fewer bytes (a bundle is predicted across the
-        jump otherwise, its interpolated frames paying for it twice)."""
-        k = jump_at(self.table, None, frames)
-        if k is None:
-            return one          # motion, not a jump: no split (and no second coding)
-        k += 1                  # the first frame after the jump
-        after = self.encoder.checkpoint()
-        self.encoder.restore(saved)
-        two = self._frames_packets(frames[:k]) + self._frames_packets(frames[k:], key=True)
-        # a packet more costs its tag and framing (CRC, COBS, delimiter): ~8 bytes
-        if sum(len(p) for _, p, _, _ in two) + 8 < sum(len(p) for _, p, _, _ in one):
-            return two
-        self.encoder.restore(after)
-        return one
 
     def _challenge_body(self, data: bytes, counter: int) -> bytes:
         """A CHALLENGE's packet, verified as one to this session's HELLO ``counter`` or as

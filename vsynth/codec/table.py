@@ -1,10 +1,7 @@
 """The codec table: everything encoder and decoder must share, built from the model.
 
-A :class:`CodecTable` holds per-parameter quantiser steps (and a multiplier per coding
-level of the hierarchical bundle), the mean face, clip ranges, the predictors (the
-momentum, and the anchor predictors and interpolators fitted on training tracks by
-:mod:`vsynth.codec.predict`), which coordinates are slow, and the initial probabilities
-of every context of the adaptive entropy coder (see :mod:`vsynth.codec.coder`).  It is built
+A :class:`CodecTable` holds per-parameter quantiser steps, the mean face, clip ranges, the
+predictor and the initial probabilities of the adaptive entropy coder.  It is built
 deterministically by :meth:`CodecTable.build` from the model id, the parameter standard
 deviations (square roots of the PCA eigenvalues), optional perceptual weights and the
 :class:`TableSettings` (bitrate target, rate model, quantiser, predictor), and is stored
@@ -34,41 +31,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vsynth.codec.predict import ANCHOR_LAGS, MAX_FIT_BUNDLE, N_LEVELS, default_interp
 from vsynth.codec.quantise import gaussian_rate, quantised_gaussian_pmf
 from vsynth.errors import CodecError, FormatError
 from vsynth.npzfile import load_npz, save_npz
 
-__all__ = ["CODEC_VERSION", "N_ACTIVITY", "N_DELTA_CTX", "N_INTRA_CTX", "N_LAST_CTX",
-           "N_FLAG_CTX", "N_LEVELS", "PRIOR_ONE", "STEP_GRID", "STEP_LIMIT", "CodecTable",
-           "TableSettings"]
+__all__ = ["CODEC_VERSION", "N_ACTIVITY", "N_DELTA_CTX", "N_INTRA_CTX", "PRIOR_ONE",
+           "STEP_GRID", "STEP_LIMIT", "CodecTable", "TableSettings"]
 
-#: 2: 15-bit probabilities, zero flags | frame activity, momentum_k.
-#: 3: hierarchical bundles (anchor first, then bisection), steps and contexts per level,
-#: fitted anchor predictors and interpolators, slow coordinates, significance map.
-CODEC_VERSION = 3
+CODEC_VERSION = 2   # 2: 15-bit probabilities, zero flags | frame activity, momentum_k
 N_ACTIVITY = 4    # nonzero residuals already coded in the frame: 0, 1, 2-4, >= 5
 #: zero | (previous q zero or not) x activity (8), sign | previous q 0/+/- (3),
 #: |q| > 1, > 2, > 3, >= 4 (4)
 N_DELTA_CTX = 2 * N_ACTIVITY + 7
 N_INTRA_CTX = 6   # zero, sign, |q|>1, >2, >3, >=4
-N_LAST_CTX = 2    # "last nonzero of the frame" | first nonzero of the frame or not
-#: per level "any nonzero in the frame" | the previous frame of that level's flag (2 each),
-#: then the bundle's mode flag | the previous bundle's mode (2)
-N_FLAG_CTX = 2 * N_LEVELS + 2
 STEP_GRID = 16    # steps per octave of the global step D
 STEP_LIMIT = 1024  # global step exponents searched: -STEP_LIMIT .. STEP_LIMIT
 PRIOR_ONE = 1 << 15   # priors are P(bit = 0) in 1/32768 units (the range coder's)
 _KIND = "codec_table"
-_INTERP_SHAPE = (MAX_FIT_BUNDLE + 1, MAX_FIT_BUNDLE, MAX_FIT_BUNDLE + 2)
-#: The table's arrays and their stored types (what the hash covers, in this order).
-_ARRAYS = {"steps": np.float32, "mean": np.float32, "clip": np.float32,
-           "prior_delta": np.uint16, "prior_intra": np.uint16, "intra_shift": np.uint8,
-           "momentum_k": np.float32, "level_steps": np.float32, "anchor": np.float16,
-           "interp": np.float32, "prior_last": np.uint16, "prior_flags": np.uint16}
-#: Arrays a version-3 table file must hold (the others have defaults).
-_REQUIRED = ("steps", "mean", "clip", "prior_delta", "prior_intra", "intra_shift",
-             "level_steps", "anchor", "interp", "prior_last", "prior_flags")
 
 
 @dataclass(frozen=True)
@@ -89,18 +68,9 @@ class TableSettings:
     keyframe_interval : int
         Frames between periodic keyframes.
     leak, momentum : float
-        Predictor coefficients (the anchor's fallback beyond the fitted horizons).
+        Predictor coefficients.
     clip_sigmas : float
         ``clip = clip_sigmas * param_std``.
-    level_steps : tuple of 3 floats
-        Step multiplier of each coding level (anchor, first bisection, the rest): the
-        anchor is the reference of the others, so a finer step there pays twice.
-    slow_from : int, optional
-        Coordinates from this one on are coded on the anchor only and interpolated in
-        between (the KLT's slow tail); None codes every coordinate in every frame.
-    mode_switch : float
-        The encoder's Lagrangian (squared error in steps per bit) choosing, bundle by
-        bundle, to code the slow coordinates in every frame after all (tracker jumps).
     """
 
     bitrate: float = 1300.0
@@ -111,9 +81,6 @@ class TableSettings:
     leak: float = 1.0
     momentum: float = 0.0
     clip_sigmas: float = 10.0
-    level_steps: tuple = (0.7, 1.0, 1.7)
-    slow_from: int | None = None
-    mode_switch: float = 0.3
 
 
 def _priors(pmf: np.ndarray, n_ctx: int) -> np.ndarray:
@@ -218,8 +185,8 @@ class CodecTable:
         The mean face (keyframes are coded relative to it; concealment decays to it).
     clip : ndarray of float32, shape (n_params,)
         The encoder clips ``|x - mean|`` to this; the decoder refuses frames beyond it.
-    prior_delta : ndarray of uint16, shape (N_LEVELS, n_params, N_DELTA_CTX)
-        Initial P(bit = 0) (1/32768 units) of the delta-frame contexts of each level.
+    prior_delta : ndarray of uint16, shape (n_params, N_DELTA_CTX)
+        Initial P(bit = 0) (1/32768 units) of the delta-frame contexts.
     prior_intra : ndarray of uint16, shape (n_params, N_INTRA_CTX)
         The same for keyframes.
     offset : float
@@ -237,22 +204,6 @@ class CodecTable:
     momentum_k : ndarray of float32, shape (n_params,), optional
         Per-parameter momentum added to ``momentum`` (zeros when omitted): a smooth,
         strongly moving coordinate is predicted better by extrapolating its last step.
-    level_steps : ndarray of float32, shape (N_LEVELS,), optional
-        Step multiplier of each coding level (default ``TableSettings().level_steps``).
-    slow_from : int, optional
-        First coordinate coded on the anchor only (default ``n_params``: none).
-    mode_switch : float
-        The encoder's rate-distortion weight of the per-bundle full-update flag.
-    anchor : ndarray of float16, shape (K, ANCHOR_LAGS * n_params, n_params), optional
-        Fitted anchor predictors for horizons ``1 .. K`` (``K <= MAX_FIT_BUNDLE``; none
-        when omitted: the momentum extrapolation).
-    interp : ndarray of float32, shape (7, 6, 8), optional
-        Interpolator weights (:func:`vsynth.codec.predict.fit_interp`; straight lines when
-        omitted).
-    prior_last : ndarray of uint16, shape (N_LEVELS, n_params, N_LAST_CTX), optional
-        Priors of the "last nonzero" flags (one half when omitted).
-    prior_flags : ndarray of uint16, shape (N_FLAG_CTX,), optional
-        Priors of the frame and bundle flags (one half when omitted).
     """
 
     model_id: str
@@ -269,36 +220,21 @@ class CodecTable:
     info: dict = field(default_factory=dict)
     intra_shift: np.ndarray | None = None
     momentum_k: np.ndarray | None = None
-    level_steps: np.ndarray | None = None
-    slow_from: int | None = None
-    mode_switch: float = 0.3
-    anchor: np.ndarray | None = None
-    interp: np.ndarray | None = None
-    prior_last: np.ndarray | None = None
-    prior_flags: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if self.intra_shift is None:
+            object.__setattr__(self, "intra_shift", np.zeros(np.shape(self.steps)[:1], np.uint8))
+        if self.momentum_k is None:
+            object.__setattr__(self, "momentum_k", np.zeros(np.shape(self.steps)[:1],
+                                                            np.float32))
         n = np.asarray(self.steps).shape[0] if np.ndim(self.steps) == 1 else -1
-        self._defaults(max(n, 0))
         checks = [
             (isinstance(self.model_id, str) and 0 < len(self.model_id) <= 200,
              "model_id must be a non-empty string of at most 200 characters"),
             (n > 0, "steps must be a non-empty 1-D array"),
             (np.shape(self.mean) == (n,), "mean must have shape (n_params,)"),
             (np.shape(self.clip) == (n,), "clip must have shape (n_params,)"),
-            (np.shape(self.prior_delta) == (N_LEVELS, n, N_DELTA_CTX),
-             "prior_delta has the wrong shape"),
-            (np.shape(self.prior_last) == (N_LEVELS, n, N_LAST_CTX),
-             "prior_last has the wrong shape"),
-            (np.shape(self.prior_flags) == (N_FLAG_CTX,), "prior_flags has the wrong shape"),
-            (np.shape(self.level_steps) == (N_LEVELS,), "level_steps must be 3 numbers"),
-            (np.ndim(self.anchor) == 3 and np.shape(self.anchor)[1:] == (ANCHOR_LAGS * n, n)
-             and np.shape(self.anchor)[0] <= MAX_FIT_BUNDLE, "anchor has the wrong shape"),
-            (np.shape(self.interp) == _INTERP_SHAPE, "interp has the wrong shape"),
-            (isinstance(self.slow_from, (int, np.integer)) and 1 <= self.slow_from <= n,
-             "slow_from must be in 1..n_params"),
-            (np.isfinite(self.mode_switch) and self.mode_switch >= 0,
-             "mode_switch must be finite and non-negative"),
+            (np.shape(self.prior_delta) == (n, N_DELTA_CTX), "prior_delta has the wrong shape"),
             (np.shape(self.prior_intra) == (n, N_INTRA_CTX), "prior_intra has the wrong shape"),
             (np.shape(self.intra_shift) == (n,), "intra_shift must have shape (n_params,)"),
             (np.shape(self.momentum_k) == (n,), "momentum_k must have shape (n_params,)"),
@@ -309,33 +245,12 @@ class CodecTable:
         for ok, msg in checks:
             if not ok:
                 raise CodecError(f"codec table: {msg}")
-        for name, dt in _ARRAYS.items():
+        for name, dt in (("steps", np.float32), ("mean", np.float32), ("clip", np.float32),
+                         ("prior_delta", np.uint16), ("prior_intra", np.uint16),
+                         ("intra_shift", np.uint8), ("momentum_k", np.float32)):
             a = np.ascontiguousarray(getattr(self, name), dtype=dt)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
-        object.__setattr__(self, "slow_from", int(self.slow_from))
-        object.__setattr__(self, "mode_switch", float(self.mode_switch))
-        self._check_values()
-        object.__setattr__(self, "_hash", self._compute_hash())
-
-    def _defaults(self, n: int) -> None:
-        """Fill the optional fields a table built without training data leaves out."""
-        levels = N_LEVELS
-        half = PRIOR_ONE // 2
-        fill = {"intra_shift": lambda: np.zeros(n, np.uint8),
-                "momentum_k": lambda: np.zeros(n, np.float32),
-                "level_steps": lambda: np.asarray(TableSettings().level_steps, np.float32),
-                "slow_from": lambda: n,
-                "anchor": lambda: np.zeros((0, ANCHOR_LAGS * n, n), np.float16),
-                "interp": default_interp,
-                "prior_last": lambda: np.full((levels, n, N_LAST_CTX), half, np.uint16),
-                "prior_flags": lambda: np.full(N_FLAG_CTX, half, np.uint16)}
-        for name, make in fill.items():
-            if getattr(self, name) is None:
-                object.__setattr__(self, name, make())
-
-    def _check_values(self) -> None:
-        """Refuse values a corrupt or hostile table could carry (NaN, huge weights)."""
         if not (np.all(np.isfinite(self.steps)) and np.all(self.steps > 0)
                 and np.all(np.isfinite(self.mean)) and np.all(np.isfinite(self.clip))
                 and np.all(self.clip > 0)):
@@ -345,17 +260,11 @@ class CodecTable:
             raise CodecError("codec table: momentum outside [-1, 1]")
         if self.intra_shift.max(initial=0) > 24:
             raise CodecError("codec table: intra_shift above 24")
-        for name in ("prior_delta", "prior_intra", "prior_last", "prior_flags"):
+        for name in ("prior_delta", "prior_intra"):
             p = getattr(self, name)
-            if p.size and (p.min() < 1 or p.max() > PRIOR_ONE - 1):
+            if p.min() < 1 or p.max() > PRIOR_ONE - 1:
                 raise CodecError(f"codec table: {name} outside [1, {PRIOR_ONE - 1}]")
-        if not np.all((self.level_steps > 0) & (self.level_steps <= 16)):
-            raise CodecError("codec table: level_steps outside (0, 16]")
-        for name in ("anchor", "interp"):
-            a = getattr(self, name).astype(np.float64)
-            # A predictor weight beyond +-64 amplifies decoded noise a hundredfold: corrupt.
-            if not (np.all(np.isfinite(a)) and np.all(np.abs(a) <= 64.0)):
-                raise CodecError(f"codec table: {name} weights not finite or beyond +-64")
+        object.__setattr__(self, "_hash", self._compute_hash())
 
     @property
     def n_params(self) -> int:
@@ -367,8 +276,7 @@ class CodecTable:
     def build(cls, model_id: str, param_std: np.ndarray,
               settings: TableSettings = TableSettings(), *, weights: np.ndarray | None = None,
               mean: np.ndarray | None = None, delta_std: np.ndarray | None = None,
-              momentum_k: np.ndarray | None = None, step_exponent: int | None = None,
-              anchor: np.ndarray | None = None, interp: np.ndarray | None = None
+              momentum_k: np.ndarray | None = None, step_exponent: int | None = None
               ) -> CodecTable:
         """Build the table for a bitrate target, deterministically.
 
@@ -393,10 +301,6 @@ class CodecTable:
             Use the global step ``D = 2**(step_exponent / STEP_GRID)`` instead of the
             finest one whose modelled rate meets the target (how
             :func:`~vsynth.codec.coder.fit_table` tries steps on a track).
-        anchor : ndarray, shape (K, ANCHOR_LAGS * n_params, n_params), optional
-            Fitted anchor predictors (:func:`vsynth.codec.predict.fit_anchor`).
-        interp : ndarray, shape (7, 6, 8), optional
-            Fitted interpolators (:func:`vsynth.codec.predict.fit_interp`).
 
         Returns
         -------
@@ -452,12 +356,8 @@ class CodecTable:
             e = hi
         s = steps_for(e).astype(np.float64)
         err_var = np.minimum(((1.0 - o.offset) * s) ** 2 / 3.0, std ** 2)
-        levels = np.asarray(o.level_steps, np.float64)
-        if levels.shape != (N_LEVELS,):
-            raise CodecError(f"level_steps must be {N_LEVELS} numbers")
-        pd = np.stack([_priors(quantised_gaussian_pmf(np.sqrt(dstd ** 2 + err_var), s * g,
-                                                      o.offset), N_DELTA_CTX)
-                       for g in levels])
+        pd = _priors(quantised_gaussian_pmf(np.sqrt(dstd ** 2 + err_var), s, o.offset),
+                     N_DELTA_CTX)
         shifts, hpmf = _intra_model(std, s, o.offset)
         pi = _priors(hpmf, N_INTRA_CTX)
         info = {"bitrate_target": float(o.bitrate), "bits_per_frame_target": target,
@@ -469,32 +369,26 @@ class CodecTable:
                    mean=mean.astype(np.float32), clip=(o.clip_sigmas * std).astype(np.float32),
                    prior_delta=pd, prior_intra=pi, offset=float(o.offset), leak=float(o.leak),
                    momentum=float(o.momentum), keyframe_interval=int(o.keyframe_interval),
-                   info=info, intra_shift=shifts, momentum_k=momentum_k,
-                   level_steps=levels,
-                   slow_from=n if o.slow_from is None else min(int(o.slow_from), n),
-                   mode_switch=float(o.mode_switch), anchor=anchor, interp=interp)
+                   info=info, intra_shift=shifts, momentum_k=momentum_k)
 
     # --- persistence ----------------------------------------------------------------------
 
     def to_entries(self) -> tuple[dict, dict[str, np.ndarray]]:
         """Return ``(header, arrays)``: a JSON-able dict and plain arrays for a model file.
 
-        Arrays are named ``codec_<field>`` for ``steps``, ``mean``, ``clip``,
-        ``prior_delta``, ``prior_intra``, ``intra_shift``, ``momentum_k``, ``level_steps``,
-        ``anchor`` (float16), ``interp``, ``prior_last``, ``prior_flags``.
+        Arrays are named ``codec_steps``, ``codec_mean``, ``codec_clip``,
+        ``codec_prior_delta``, ``codec_prior_intra``, ``codec_intra_shift``,
+        ``codec_momentum_k``.
         """
-        header = {"codec_version": CODEC_VERSION, **self._meta(),
+        header = {"codec_version": CODEC_VERSION, "model_id": self.model_id,
+                  "fps": float(self.fps), "offset": float(self.offset),
+                  "leak": float(self.leak), "momentum": float(self.momentum),
+                  "keyframe_interval": int(self.keyframe_interval),
                   "n_params": self.n_params, "info": dict(self.info), "hash": self.hash}
-        arrays = {f"codec_{k}": np.array(getattr(self, k)) for k in _ARRAYS}
+        arrays = {f"codec_{k}": np.array(getattr(self, k))
+                  for k in ("steps", "mean", "clip", "prior_delta", "prior_intra",
+                            "intra_shift", "momentum_k")}
         return header, arrays
-
-    def _meta(self) -> dict:
-        """The scalar fields (JSON-able), as stored and hashed."""
-        return {"model_id": self.model_id, "fps": float(self.fps),
-                "offset": float(self.offset), "leak": float(self.leak),
-                "momentum": float(self.momentum),
-                "keyframe_interval": int(self.keyframe_interval),
-                "slow_from": int(self.slow_from), "mode_switch": float(self.mode_switch)}
 
     @classmethod
     def from_entries(cls, header: dict, arrays: dict[str, np.ndarray]) -> CodecTable:
@@ -503,12 +397,14 @@ class CodecTable:
             if header.get("codec_version") != CODEC_VERSION:
                 raise CodecError(f"codec table version {header.get('codec_version')!r} is "
                                  f"not supported (this vsynth reads {CODEC_VERSION})")
-            given = {k: arrays[f"codec_{k}"] for k in _REQUIRED}
-            t = cls(model_id=header["model_id"], fps=header["fps"], **given,
+            t = cls(model_id=header["model_id"], fps=header["fps"],
+                    steps=arrays["codec_steps"], mean=arrays["codec_mean"],
+                    clip=arrays["codec_clip"], prior_delta=arrays["codec_prior_delta"],
+                    prior_intra=arrays["codec_prior_intra"],
+                    intra_shift=arrays["codec_intra_shift"],
                     momentum_k=arrays.get("codec_momentum_k"), offset=header["offset"],
                     leak=header["leak"], momentum=header["momentum"],
                     keyframe_interval=header["keyframe_interval"],
-                    slow_from=header["slow_from"], mode_switch=header["mode_switch"],
                     info=dict(header.get("info", {})))
         except KeyError as e:
             raise CodecError(f"codec table: missing entry {e}") from e
@@ -537,13 +433,15 @@ class CodecTable:
 
     def _compute_hash(self) -> str:
         h = hashlib.sha256()
-        meta = {"codec_version": CODEC_VERSION, **self._meta()}
+        meta = {"codec_version": CODEC_VERSION, "model_id": self.model_id,
+                "fps": float(self.fps), "offset": float(self.offset), "leak": float(self.leak),
+                "momentum": float(self.momentum),
+                "keyframe_interval": int(self.keyframe_interval)}
         h.update(json.dumps(meta, sort_keys=True, separators=(",", ":")).encode())
-        for name in _ARRAYS:
+        for name in ("steps", "mean", "clip", "prior_delta", "prior_intra", "intra_shift",
+                     "momentum_k"):
             a = getattr(self, name)
             h.update(name.encode())
-            # the shape too: an anchor of K horizons must not hash like another K
-            h.update(repr(a.shape).encode())
             h.update(a.astype(a.dtype.newbyteorder("<")).tobytes())
         return h.hexdigest()[:16]
 

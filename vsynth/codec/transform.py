@@ -39,7 +39,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vsynth.codec.coder import measure_bits, train_priors
-from vsynth.codec.predict import fit_anchor, fit_interp
 from vsynth.codec.table import CodecTable, TableSettings
 from vsynth.errors import CodecError
 
@@ -53,9 +52,7 @@ POSE_STD = (0.05, 0.05, 8.0, 8.0)
 #: Spread of the photometric ``(alpha, beta)`` when no tracks were measured.
 PHOTO_STD = (5.0, 10.0)
 _KEYS = ("origin", "matrix", "z_std", "z_delta_std", "build")
-_PRIOR_KEYS = ("prior_delta", "prior_intra", "prior_last", "prior_flags")
-#: Fitted predictors of the hierarchical bundle (:mod:`vsynth.codec.predict`).
-_PREDICTOR_KEYS = ("anchor", "interp")
+_PRIOR_KEYS = ("prior_delta", "prior_intra")
 #: Per-coordinate momentum: fitted on the training tracks, kept where the open-loop
 #: prediction gain exceeds this (dB), and shrunk by MOMENTUM_SHRINK (the closed loop
 #: predicts from quantised frames, whose last step is noisier than the track's).
@@ -109,16 +106,12 @@ class CodingDesign:
     momentum : bool
         Fit a per-coordinate momentum (least squares of each coordinate's step on its
         previous step, kept where it gains at least ``MOMENTUM_MIN_GAIN_DB``, shrunk by
-        ``MOMENTUM_SHRINK``); the anchor's predictor beyond the fitted horizons.
-    predictors : bool
-        Fit the bundle's anchor predictors and interpolators
-        (:func:`~vsynth.codec.predict.fit_anchor`, :func:`~vsynth.codec.predict.fit_interp`).
+        ``MOMENTUM_SHRINK``).
     """
 
     metric: str = "full"
     basis: str = "klt"
     momentum: bool = True
-    predictors: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,17 +132,12 @@ class StreamCoding:
         The :class:`~vsynth.codec.table.TableSettings` given (``bitrate`` is the
         rate-model target), and ``bitrate_requested``, the payload rate it was calibrated
         for.
-    priors : tuple of four uint16 ndarrays, optional
-        Context priors trained on tracks (:meth:`trained`; the table's ``prior_delta``,
-        ``prior_intra``, ``prior_last``, ``prior_flags``) that replace the table's
+    priors : tuple of two uint16 ndarrays, optional
+        Context priors trained on tracks (:meth:`trained`) that replace the table's
         Gaussian-model ones; they belong to this build (a coding with other settings
         drops them).
     momentum : ndarray, shape (n_params,), optional
         Per-coordinate momentum of the predictor (the table's ``momentum_k``).
-    anchor : ndarray of float16, shape (K, 2 n_params, n_params), optional
-        Fitted anchor predictors (the table's ``anchor``).
-    interp : ndarray of float32, shape (7, 6, 8), optional
-        Fitted interpolators (the table's ``interp``).
     """
 
     table: CodecTable
@@ -160,8 +148,6 @@ class StreamCoding:
     build: dict = field(default_factory=dict)
     priors: tuple | None = None
     momentum: np.ndarray | None = None
-    anchor: np.ndarray | None = None
-    interp: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_inv", np.linalg.inv(self.matrix))
@@ -187,14 +173,9 @@ class StreamCoding:
         return h.hexdigest()[:8]
 
     # --- construction ----------------------------------------------------------------------
-    def _predictors(self) -> dict:
-        """The fitted pieces a rebuilt coding keeps (:meth:`_make`'s keywords)."""
-        return {"momentum": self.momentum, "anchor": self.anchor, "interp": self.interp}
-
     @classmethod
     def _make(cls, model_id: str, origin, matrix, z_std, z_dstd, build: dict,
-              priors: tuple | None = None, momentum: np.ndarray | None = None,
-              anchor: np.ndarray | None = None, interp: np.ndarray | None = None
+              priors: tuple | None = None, momentum: np.ndarray | None = None
               ) -> StreamCoding:
         origin, matrix = np.asarray(origin, np.float64), np.asarray(matrix, np.float64)
         z_std, z_dstd = np.asarray(z_std, np.float64), np.asarray(z_dstd, np.float64)
@@ -215,28 +196,19 @@ class StreamCoding:
             if momentum.shape != (n,) or not np.all(np.abs(momentum) <= 1.0):
                 raise CodecError("stream coding: momentum must be n_params numbers in "
                                  "[-1, 1]")
-        settings = TableSettings(**{k: tuple(v) if isinstance(v, list) else v
-                                    for k, v in build.items() if k != "bitrate_requested"})
+        settings = TableSettings(**{k: v for k, v in build.items() if k != "bitrate_requested"})
         table = CodecTable.build(f"{model_id}:{cls._digest(origin, matrix)}", z_std, settings,
-                                 delta_std=z_dstd, momentum_k=momentum, anchor=anchor,
-                                 interp=interp)
+                                 delta_std=z_dstd, momentum_k=momentum)
         if priors is not None:
-            table = cls._with_priors(table, priors)
-            priors = tuple(getattr(table, k) for k in _PRIOR_KEYS)
-        return cls(table, origin, matrix, z_std, z_dstd, dict(build), priors, momentum,
-                   table.anchor if anchor is not None else None,
-                   table.interp if interp is not None else None)
-
-    @staticmethod
-    def _with_priors(table: CodecTable, priors: tuple) -> CodecTable:
-        """``table`` with stored priors (checked against the table's own shapes)."""
-        arr = {k: np.asarray(p) for k, p in zip(_PRIOR_KEYS, priors, strict=True)}
-        for k, a in arr.items():
-            if a.shape != getattr(table, k).shape:
-                raise CodecError(f"stream coding: stored priors {k} have the wrong shape")
-            if a.dtype.kind not in "iu":
-                raise CodecError(f"stream coding: stored priors {k} are not integers")
-        return dataclasses.replace(table, info=dict(table.info, priors_trained=True), **arr)
+            pd, pi = (np.asarray(p) for p in priors)
+            if pd.shape != table.prior_delta.shape or pi.shape != table.prior_intra.shape:
+                raise CodecError("stream coding: stored priors have the wrong shape")
+            if pd.dtype.kind not in "iu" or pi.dtype.kind not in "iu":
+                raise CodecError("stream coding: stored priors are not integers")
+            table = dataclasses.replace(table, prior_delta=pd, prior_intra=pi,
+                                        info=dict(table.info, priors_trained=True))
+            priors = (table.prior_delta, table.prior_intra)
+        return cls(table, origin, matrix, z_std, z_dstd, dict(build), priors, momentum)
 
     @classmethod
     def plain(cls, model_id: str, origin: np.ndarray, param_std: np.ndarray,
@@ -311,21 +283,18 @@ class StreamCoding:
         if floor_std is not None:
             z_std = np.maximum(z_std, np.sqrt((np.asarray(floor_std) ** 2) @ (F ** 2)))
         z_dstd = np.sqrt(np.mean(dz ** 2, axis=0))
-        zs = [a @ B for a in u]
-        fitted = {"anchor": fit_anchor(zs), "interp": fit_interp(zs)} if design.predictors \
-            else {}
         mom = None
         if design.momentum:
-            zl = [a for a in zs if len(a) >= 3]
-            d1 = np.concatenate([np.diff(a, axis=0)[1:] for a in zl])
-            d0 = np.concatenate([np.diff(a, axis=0)[:-1] for a in zl])
+            zs = [a @ B for a in u if len(a) >= 3]
+            d1 = np.concatenate([np.diff(a, axis=0)[1:] for a in zs])
+            d0 = np.concatenate([np.diff(a, axis=0)[:-1] for a in zs])
             m = np.sum(d1 * d0, axis=0) / np.maximum(np.sum(d0 ** 2, axis=0), 1e-300)
             with np.errstate(divide="ignore", invalid="ignore"):
                 gain = 10 * np.log10(np.var(d1, axis=0) / np.var(d1 - m * d0, axis=0))
             keep = np.isfinite(gain) & (gain > MOMENTUM_MIN_GAIN_DB)
             mom = np.round(np.clip(np.where(keep, m * MOMENTUM_SHRINK, 0.0), 0.0, 0.9), 4)
         build = {"bitrate": float(bitrate), "fps": float(fps), **build_kw}
-        return cls._make(model_id, origin, F, z_std, z_dstd, build, momentum=mom, **fitted)
+        return cls._make(model_id, origin, F, z_std, z_dstd, build, momentum=mom)
 
     def with_build(self, **changes) -> StreamCoding:
         """The same map with other table settings (e.g. ``bitrate``);
@@ -333,21 +302,18 @@ class StreamCoding:
         base = self.table.model_id.rsplit(":", 1)[0]
         build = {**self.build, **changes}
         return self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
-                          build, self.priors if build == self.build else None,
-                          **self._predictors())
+                          build, self.priors if build == self.build else None, self.momentum)
 
-    def trained(self, tracks: list[np.ndarray], weight: float = 8.0, bundle: int = 6
-                ) -> StreamCoding:
+    def trained(self, tracks: list[np.ndarray], weight: float = 8.0) -> StreamCoding:
         """This coding with context priors trained on ``tracks`` (each (n_frames,
-        n_params) parameters, coded from a keyframe as a clip is, in bundles of
-        ``bundle``); see :func:`~vsynth.codec.coder.train_priors`."""
+        n_params) parameters, coded from a keyframe as a clip is); see
+        :func:`~vsynth.codec.coder.train_priors`."""
         base = self.table.model_id.rsplit(":", 1)[0]
         plain = self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
-                           self.build, None, **self._predictors())   # Gaussian-model priors
-        t = train_priors(plain.table, [self.forward(x) for x in tracks], weight, bundle)
+                           self.build, None, self.momentum)   # the Gaussian-model priors
+        t = train_priors(plain.table, [self.forward(x) for x in tracks], weight)
         return self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
-                          self.build, tuple(getattr(t, k) for k in _PRIOR_KEYS),
-                          **self._predictors())
+                          self.build, (t.prior_delta, t.prior_intra), self.momentum)
 
     def at_rate(self, bitrate: float) -> StreamCoding:
         """This coding with the calibrated rate-model target rescaled to ``bitrate``
@@ -371,7 +337,7 @@ class StreamCoding:
 
         def make(target: float) -> StreamCoding:
             c = self.with_build(bitrate=float(target), bitrate_requested=float(bitrate))
-            return c if train is None else c.trained(train, bundle=bundle)
+            return c if train is None else c.trained(train)
 
         def measured(target: float) -> float:
             t = make(target).table
@@ -403,9 +369,6 @@ class StreamCoding:
                f"{EXTRAS_PREFIX}build": np.frombuffer(meta, np.uint8).copy()}
         if self.momentum is not None:
             out[f"{EXTRAS_PREFIX}momentum"] = np.array(self.momentum)
-        for k, a in self._predictors().items():
-            if k != "momentum" and a is not None:
-                out[f"{EXTRAS_PREFIX}{k}"] = np.array(a)   # float16 / float32, as the table
         if self.priors is not None:
             out.update({f"{EXTRAS_PREFIX}{k}": np.array(p)
                         for k, p in zip(_PRIOR_KEYS, self.priors, strict=True)})
@@ -456,11 +419,10 @@ class StreamCoding:
         if fps is not None and float(fps) != float(build.get("fps", 25.0)):
             build["fps"] = float(fps)     # other steps: the stored priors do not apply
             priors = None
-        get = extras.get if hasattr(extras, "get") else (lambda k: None)
-        fitted = {k: get(f"{EXTRAS_PREFIX}{k}") for k in ("momentum", *_PREDICTOR_KEYS)}
+        mom = extras.get(f"{EXTRAS_PREFIX}momentum") if hasattr(extras, "get") else None
         try:
             c = cls._make(model_id, arr["origin"], arr["matrix"], arr["z_std"],
-                          arr["z_delta_std"], build, priors, **fitted)
+                          arr["z_delta_std"], build, priors, mom)
         except (TypeError, ValueError) as e:
             raise CodecError(f"model {model_id}: bad stream coding ({e})") from e
         return c if bitrate is None else c.at_rate(bitrate)

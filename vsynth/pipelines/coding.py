@@ -57,9 +57,6 @@ class CodingOptions:
         Tracks (spread over all of them) coded to calibrate the rate.
     quant_offset : float
         Quantiser rounding offset.
-    slow_from : int, optional
-        Codec coordinates from this one on (the KLT's slow tail) are coded on each
-        bundle's anchor only (:class:`~vsynth.codec.TableSettings`); None: every frame.
     """
 
     bitrate: float = 1300.0
@@ -68,7 +65,6 @@ class CodingOptions:
     keyframe_interval: int = 25
     calibrate_tracks: int = 30
     quant_offset: float = 0.25
-    slow_from: int | None = 20
 
 
 def fit_coding(model: FaceModel, tracks: list[np.ndarray], bitrate: float = 1300.0,
@@ -131,8 +127,7 @@ def fit_file(model_path: str | os.PathLike | None, track_paths, out: str | os.Pa
     step = max(1, len(tracks) // max(1, o.calibrate_tracks))
     c = fit_coding(model, tracks, o.bitrate, o.fps, bundle=o.bundle,
                    calibrate_tracks=tracks[::step][:o.calibrate_tracks],
-                   keyframe_interval=o.keyframe_interval, offset=o.quant_offset,
-                   slow_from=o.slow_from)
+                   keyframe_interval=o.keyframe_interval, offset=o.quant_offset)
     model.extras.update(c.to_extras())
     model.save(out, float16=float16)
     return {"model_id": model.model_id, "table_model_id": c.table.model_id,

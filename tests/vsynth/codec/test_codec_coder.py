@@ -34,13 +34,9 @@ def test_decoder_reproduces_encoder_reference_exactly(table, track):
 
 
 def test_error_bounded_by_dead_zone(table, track):
-    """Every coordinate is coded in every frame (no slow ones): the error is within the
-    dead zone of the frame's level step, the anchor's (the last frame) the finest."""
-    y, _, _, masks = _code(table, track)
-    dz = (1 - table.offset) * table.steps
-    assert np.all(np.abs(y - track) <= dz * table.level_steps.max() + 1e-5)
-    anchors = [i + 3 for i in range(0, len(track), 4) if not masks[i // 4] & 1]
-    assert np.all(np.abs(y - track)[anchors] <= dz * table.level_steps[0] + 1e-5)
+    y, _, _, _ = _code(table, track)
+    bound = (1 - table.offset) * table.steps + 1e-5
+    assert np.all(np.abs(y - track) <= bound)
 
 
 def test_keyframes_at_interval_and_on_request(std):
