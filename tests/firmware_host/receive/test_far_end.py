@@ -101,7 +101,8 @@ def test_a_perfect_link_conceals_nothing_after_the_first_frame(still_model, bund
     pb = s["playout"]
     assert pb["good"] >= 60
     assert pb["held"] == pb["interpolated"] == pb["decaying"] == pb["late"] == 0, pb
-    assert s["render_skipped"] == 0
+    # Whether this machine renders every tick in time (``render_skipped``) is CPU, not the
+    # link: the far-end bench measures it (repeat_frac), a test cannot promise it.
 
 
 def test_the_far_end_is_a_whole_frame_like_the_camera(still_model, grid_dir):
