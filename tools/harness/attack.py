@@ -42,6 +42,7 @@ import time
 import numpy as np
 
 from firmware_host.link import open_link
+from tools.harness.ports import free_port
 from vsynth.codec import (
     PACKET_VERSION,
     Authenticator,
@@ -108,14 +109,6 @@ def _wait(pred, timeout: float, step: float = 0.01) -> bool:
     return pred()
 
 
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def _flip(p: bytes, rng) -> bytes:
     b = bytearray(p)
     i = int(rng.integers(len(b)))
@@ -163,7 +156,7 @@ def attack_receiver(start_receiver, table, key: bytes, n_forged: int = 300,
     ``udp://127.0.0.1:port?listen=1`` in a thread; ``stop()`` stops it. The genuine
     senders bundle ``bundle`` frames a packet.
     """
-    port = _free_port()
+    port = free_port()
     rng = np.random.default_rng(1)
     pipe, stop = start_receiver(port)
     tx = PacedSender(table, port, key, bundle=bundle)

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tools.harness.ports import free_port
+
 __all__ = ["Case", "CASES", "base_config", "run_case", "error_line", "toml_text"]
 
 REPO = Path(__file__).resolve().parents[2]
@@ -189,14 +191,6 @@ def toml_text(values: dict) -> str:
     return "\n".join(out) + "\n"
 
 
-def _free_port(kind=socket.SOCK_DGRAM) -> int:
-    s = socket.socket(socket.AF_INET, kind)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def base_config(daemon: str, folder: Path, clip: Path) -> dict:
     """A working configuration of ``daemon`` in ``folder`` (its key made there): UDP on
     loopback, the bundled model, a ``file://`` camera of ``clip``, nothing recorded."""
@@ -205,11 +199,11 @@ def base_config(daemon: str, folder: Path, clip: Path) -> dict:
         _key(folder, os.urandom(32).hex() + "\n", 0o600)
     common = {"key_file": str(key), "reopen_interval": 0.5}
     if daemon == "receive":
-        return {"link": {"url": f"udp://127.0.0.1:{_free_port()}?listen=1", **common},
+        return {"link": {"url": f"udp://127.0.0.1:{free_port()}?listen=1", **common},
                 "output": {"url": "null:", "width": 180, "height": 144},
                 "record": {"params": "", "display": ""}, "pipeline": {"stats_file": ""}}
     return {"camera": {"url": f"file://{clip}?loop=1", "usb_vendor": -1, "usb_product": -1},
-            "link": {"url": f"udp://127.0.0.1:{_free_port()}", **common},
+            "link": {"url": f"udp://127.0.0.1:{free_port()}", **common},
             "record": {"params": "", "frames": ""}, "pipeline": {"stats_file": ""}}
 
 
@@ -265,7 +259,7 @@ def run_case(case: Case, folder: Path, clip: Path, start_s: float = 6.0,
         error lines the start logged; ``check_s``: seconds the check took.
     """
     folder.mkdir(parents=True, exist_ok=True)
-    port = _free_port(socket.SOCK_STREAM)
+    port = free_port(socket.SOCK_STREAM)
     (folder / "port").write_text(str(port))
     subs = {"dir": str(folder), "port": port, "clip": str(clip)}
     cfg = folder / "base.toml"

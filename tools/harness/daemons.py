@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -23,6 +22,7 @@ from pathlib import Path
 
 from firmware_host.daemon.keyfile import create_key_file, read_key_file
 from tools.harness.badconfigs import base_config, toml_text
+from tools.harness.ports import free_port
 from tools.harness.ptyline import Line
 from tools.harness.udpproxy import UdpProxy
 
@@ -68,14 +68,6 @@ def _toml(values: dict) -> str:
     return "\n".join(out) + "\n"
 
 
-def _port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def _spawn(kind: str, folder: Path, overrides: dict) -> subprocess.Popen:
     cfg = folder / f"{kind}.toml"
     cfg.write_text(_toml(overrides))
@@ -109,7 +101,7 @@ def run_daemons(folder: Path, model: Path, camera: str, frames: int, link: Link 
         rx_url = f"serial://{line.b_link}?baud={link.baud}"
         tx_url = f"serial://{line.a_link}?baud={link.baud}"
     else:
-        port = _port()
+        port = free_port()
         rx_url, tx_url = f"udp://@:{port}", f"udp://127.0.0.1:{port}"
         if link.loss or link.outage:
             proxy = UdpProxy(port, link.loss, link.outage)
