@@ -34,7 +34,8 @@ class LinkKeeper:
     url : str
     reopen_interval : float
     opener : callable, optional
-        ``opener(url) -> Link`` (default :func:`firmware_host.link.open_link`).
+        ``opener(url, crc=crc) -> Link`` (default :func:`firmware_host.link.open_link`):
+        it frames as the keeper was told (an authenticated line carries no CRC).
     on_connect : callable, optional
         Called with no arguments after every successful (re)open.
     missing_timeout : float
@@ -48,7 +49,7 @@ class LinkKeeper:
         self._down_since = time.monotonic()
         self.url = url
         self.reopen_interval = reopen_interval
-        self._open = opener or functools.partial(open_link, crc=crc)
+        self._open = functools.partial(opener or open_link, crc=crc)
         self.on_connect = on_connect
         self.link = None
         self._next_try = 0.0

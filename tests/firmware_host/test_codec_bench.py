@@ -75,9 +75,10 @@ def test_every_byte_is_counted_as_the_serial_link_frames_it(box):
                      (params[30:], np.ones(30, bool), np.zeros((30, 68, 2)))])
     assert len(s.decoded) == n and (s.index_of >= 0).all() and s.cuts == [30]
     pairs = s.packets()
-    # what the line carries is the real framing of each packet (+ the link's resync zero)
-    assert pairs[0][0] == b"\x00" + frame(pairs[0][1])
-    assert all(w == frame(p) for w, p in pairs[1:])
+    # what the line carries is the daemons' framing of each packet (+ the link's resync
+    # zero): authenticated packets carry no CRC, their tags check them
+    assert pairs[0][0] == b"\x00" + frame(pairs[0][1], crc=False)
+    assert all(w == frame(p, crc=False) for w, p in pairs[1:])
     kinds = [peek(p)[0] for _, p in pairs]
     assert kinds[0] == Kind.HELLO and kinds[-1] == Kind.STATUS and Kind.FRAMES in kinds
     r = s.rates()
@@ -91,6 +92,7 @@ def test_every_byte_is_counted_as_the_serial_link_frames_it(box):
     assert sum(c["serial_bps"] for c in parts.values()) == pytest.approx(r["serial_bps"])
     assert parts["frames_tag"]["bytes"] == 4 * r["frames_packets"]
     assert parts["control_tag"]["bytes"] == 16 * r["control_packets"]
+    assert parts["crc"]["bytes"] == 0
 
 
 def test_the_bench_chooses_only_clips_the_model_never_learned_from(bundled, grid_dir):

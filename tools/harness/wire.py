@@ -111,11 +111,11 @@ def _opener(port: _Port, sent: list[bytes]):
     """``link_opener`` for a daemon: the real link code, its serial device ``port``;
     every packet handed to the link is appended to ``sent``."""
 
-    def open_(url: str):
+    def open_(url: str, crc: bool = True):
         if not url.startswith("serial:"):
             raise ValueError(f"the wire harness runs serial links only, not {url!r}")
         with mock.patch.object(serial_link.serial, "Serial", lambda *a, **k: port):
-            link = open_link(url)
+            link = open_link(url, crc=crc)
         send = link.send
 
         def kept(packet: bytes) -> None:
