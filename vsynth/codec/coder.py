@@ -193,6 +193,17 @@ def _code_frame(table: CodecTable, st: _State, key: bool, coder, x: np.ndarray |
     return recon
 
 
+def _code_bundle(table: CodecTable, st: _State, x: np.ndarray, key: bool
+                 ) -> tuple[bytes, np.ndarray]:
+    """Range-code the frames ``x`` (n, n_params) from state ``st`` (updated), the first one
+    a keyframe when ``key``; returns the bytes and the reconstruction (n, n_params)."""
+    enc = RangeEncoder()
+    out = np.empty(x.shape, dtype=np.float32)
+    for i in range(x.shape[0]):
+        out[i] = _code_frame(table, st, key and i == 0, enc, x[i])
+    return enc.finish(), out
+
+
 class FrameEncoder:
     """Code parameter frames into range-coded bundles.
 
@@ -205,7 +216,8 @@ class FrameEncoder:
     Frames are clipped to ``mean +- clip`` and must be finite (NaN/inf raise
     :class:`~vsynth.errors.CodecError`).  A keyframe is sent first, every
     ``table.keyframe_interval`` frames (rounded up to the next bundle start: only the first
-    frame of a bundle is ever a keyframe), and after :meth:`request_keyframe`.
+    frame of a bundle is ever a keyframe), after :meth:`request_keyframe`, and wherever
+    a bundle codes in fewer bytes as a keyframe than predicted (a cut, a tracker jump).
     """
 
     def __init__(self, table: CodecTable, history: int = 64) -> None:
@@ -279,27 +291,31 @@ class FrameEncoder:
             self._recover = None
             self._st = st.copy()
             back = first - 1 - last
-        enc = RangeEncoder()
-        keymask = 0
-        out = np.empty(x.shape, dtype=np.float32)
-        for i in range(x.shape[0]):
-            # Keyframes only start bundles: a receiver that lost the previous packet can
-            # decode a bundle only from its first frame.
-            key = i == 0 and (self._want_key or self._since_key is None
-                              or self._since_key + 1 >= t.keyframe_interval)
-            if key:
-                keymask |= 1 << i
-                self._want_key = False
-                self._since_key = 0
-            else:
-                self._since_key += 1
-            out[i] = _code_frame(t, self._st, key, enc, x[i])
+        due = self._want_key or self._since_key is None or \
+            self._since_key + 1 >= t.keyframe_interval
+        st = self._st.copy()
+        data, out = _code_bundle(t, st, x, due)
+        key = due
+        if not due:
+            # A cut or a tracker jump: a keyframe is then cheaper than the prediction
+            # (and ends any error the prediction would carry).
+            st_key = self._st.copy()
+            data_key, out_key = _code_bundle(t, st_key, x, True)
+            if len(data_key) < len(data):
+                st, data, out, key = st_key, data_key, out_key, True
+        self._st = st
+        keymask = 1 if key else 0
+        if key:
+            self._want_key = False
+            self._since_key = x.shape[0] - 1
+        else:
+            self._since_key += x.shape[0]
         self.last_back = 0 if keymask & 1 else back
         self.next_index = first + x.shape[0]
         self._history[self.next_index - 1] = self._st.copy()
         while len(self._history) > self._history_len:
             self._history.popitem(last=False)
-        return keymask, enc.finish(), out
+        return keymask, data, out
 
 
 class FrameDecoder:

@@ -12,6 +12,7 @@ from vsynth.codec import (
     fit_table,
     measure_bits,
 )
+from vsynth.codec.coder import _code_bundle
 from vsynth.errors import CodecError
 
 
@@ -50,6 +51,23 @@ def test_keyframes_at_interval_and_on_request(std):
         km, _, _ = enc.encode(x[i])
         keys.append(km)
     assert [i for i, k in enumerate(keys) if k] == [0, 10, 20, 25, 35]
+
+
+def test_a_cut_at_a_bundle_start_is_a_keyframe_and_smooth_motion_is_not(std):
+    table = CodecTable.build("m", std, TableSettings(bitrate=1300, keyframe_interval=1000))
+    a = smooth_trajectory(std, 48, seed=3)
+    b = smooth_trajectory(std, 48, seed=4) + 1.5 * std     # another scene from frame 48
+    x = np.concatenate([a, b])
+    y, ref, sizes, masks = _code(table, x, bundle=6)
+    assert [i * 6 for i, m in enumerate(masks) if m] == [0, 48]
+    assert np.array_equal(y, ref)
+    # the keyframe is what the encoder chose because it was cheaper than predicting
+    enc = FrameEncoder(table)
+    for i in range(0, 48, 6):
+        enc.encode(x[i:i + 6])
+    st = enc._st.copy()
+    predicted = len(_code_bundle(table, st, x[48:54], False)[0])
+    assert sizes[8] < predicted
 
 
 def test_delta_without_reference_refused_then_keyframe_recovers(table, track):
