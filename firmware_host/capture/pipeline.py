@@ -111,7 +111,9 @@ class CapturePipeline:
         lk = settings.link
         self.packetiser = Packetiser(parts.coding.table, auth=parts.auth, bundle=lk.bundle,
                                      hello_interval=lk.hello_interval,
-                                     timestamps=lk.timestamps, still_rate=lk.still_rate)
+                                     timestamps=lk.timestamps, still_rate=lk.still_rate,
+                                     keyframe_interval=max(1, round(
+                                         lk.keyframe_refresh * parts.coding.table.fps)))
         self.session_still = SessionStill() if lk.still_rate > 0 else None
         self._stills: list[bytes] = []  # blobs of the newest still not yet handed over
         self.link.on_connect = self._connected

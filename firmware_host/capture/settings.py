@@ -61,6 +61,10 @@ class CaptureLinkSettings(LinkSettings):
                           maxval=MAX_WIRE_BUNDLE)
     hello_interval: float = setting(2.0, "time without a packet sent before a keepalive "
                                          "HELLO (none while frames flow)", above=0, unit="s")
+    keyframe_refresh: float = setting(30.0, "time between keyframes nothing asked for (a "
+                                            "cut, a jump or the receiver's request sends "
+                                            "one at once; a one-way link: 2)", above=0,
+                                      unit="s")
     timestamps: bool = setting(False, "a 16-bit timestamp in every FRAMES packet (2 bytes; "
                                       "latency measurement when both ends share a clock)")
     still_rate: float = setting(8000.0, "rate of the fresh still of the session sent once "

@@ -210,18 +210,25 @@ class FrameEncoder:
     Parameters
     ----------
     table : CodecTable
+    history : int
+        Bundle-end states kept for :meth:`recover_from`.
+    keyframe_interval : int, optional
+        Frames between keyframes that nothing else asked for (default the table's, which
+        its rate model assumed; a sender sets its own refresh).
 
     Notes
     -----
     Frames are clipped to ``mean +- clip`` and must be finite (NaN/inf raise
     :class:`~vsynth.errors.CodecError`).  A keyframe is sent first, every
-    ``table.keyframe_interval`` frames (rounded up to the next bundle start: only the first
+    ``keyframe_interval`` frames (rounded up to the next bundle start: only the first
     frame of a bundle is ever a keyframe), after :meth:`request_keyframe`, and wherever
     a bundle codes in fewer bytes as a keyframe than predicted (a cut, a tracker jump).
     """
 
-    def __init__(self, table: CodecTable, history: int = 64) -> None:
+    def __init__(self, table: CodecTable, history: int = 64,
+                 keyframe_interval: int | None = None) -> None:
         self.table = table
+        self.keyframe_interval = int(keyframe_interval or table.keyframe_interval)
         self._st = _State(table)
         self._since_key = None  # frames since the last keyframe; None = never
         self._want_key = True
@@ -292,7 +299,7 @@ class FrameEncoder:
             self._st = st.copy()
             back = first - 1 - last
         due = self._want_key or self._since_key is None or \
-            self._since_key + 1 >= t.keyframe_interval
+            self._since_key + 1 >= self.keyframe_interval
         st = self._st.copy()
         data, out = _code_bundle(t, st, x, due)
         key = due

@@ -65,6 +65,9 @@ class Packetiser:
         receiver then measures latency when both share a clock).
     still_rate : float
         Bit/s of STILL packets while a fresh still (:meth:`send_still`) is on its way.
+    keyframe_interval : int, optional
+        Frames between keyframes nothing asked for (default the table's; see
+        :class:`~vsynth.codec.coder.FrameEncoder`).
 
     Notes
     -----
@@ -79,7 +82,7 @@ class Packetiser:
     def __init__(self, table: CodecTable, auth: Authenticator | None = None, bundle: int = 6,
                  hello_interval: float = 2.0, clock: Callable[[], float] = time.monotonic,
                  request_holdoff: float = 0.3, timestamps: bool = False,
-                 still_rate: float = 8000.0) -> None:
+                 still_rate: float = 8000.0, keyframe_interval: int | None = None) -> None:
         if not 1 <= bundle <= MAX_WIRE_BUNDLE:
             raise ValueError(f"bundle must be 1..{MAX_WIRE_BUNDLE}")
         self.table = table
@@ -90,7 +93,7 @@ class Packetiser:
         self.timestamps = timestamps
         self.still_rate = still_rate
         self.still: StillSender | None = None
-        self.encoder = FrameEncoder(table)
+        self.encoder = FrameEncoder(table, keyframe_interval=keyframe_interval)
         self.session = new_session_id()
         self.seq = 0                       # control packets' counter, from 0 per session
         self.nonce = NO_NONCE              # the receiver challenge the next HELLO answers

@@ -136,6 +136,14 @@ def test_rate_target_met_on_synthetic_tracks(std, rho, order, limit):
     assert measure_bits(t, x[400:], bundle=4) <= limit * 1.05   # held-out half
 
 
+def test_a_sender_sets_its_own_keyframe_refresh(std):
+    t = CodecTable.build("m", std, TableSettings(keyframe_interval=10))
+    x = smooth_trajectory(std, 40, seed=2)
+    enc = FrameEncoder(t, keyframe_interval=30)
+    keys = [i for i in range(40) if enc.encode(x[i])[0]]
+    assert keys == [0, 30]
+
+
 def test_periodic_keyframes_start_bundles(std):
     t = CodecTable.build("m", std, TableSettings(keyframe_interval=5))
     x = smooth_trajectory(std, 40, seed=2)
