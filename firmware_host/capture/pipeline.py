@@ -113,7 +113,8 @@ class CapturePipeline:
                                      hello_interval=lk.hello_interval,
                                      timestamps=lk.timestamps, still_rate=lk.still_rate,
                                      keyframe_interval=max(1, round(
-                                         lk.keyframe_refresh * parts.coding.table.fps)))
+                                         lk.keyframe_refresh * parts.coding.table.fps)),
+                                     jump_scale=parts.coding.z_delta_std)
         self.session_still = SessionStill() if lk.still_rate > 0 else None
         self._stills: list[bytes] = []  # blobs of the newest still not yet handed over
         self.link.on_connect = self._connected
@@ -313,7 +314,7 @@ class CapturePipeline:
                  queued_at_exit=len(self.queue), packets=self.packetiser.stats["packets"],
                  packet_bytes=self.packetiser.stats["packet_bytes"],
                  keyframe_requests=self.packetiser.stats["keyframe_requests"],
-                 still_packets=self.packetiser.stats["still_packets"],
+                 jumps=self.packetiser.stats["jumps"], still_packets=self.packetiser.stats["still_packets"],
                  still_bytes=self.packetiser.stats["still_bytes"],
                  stills_acked=self.packetiser.stats["stills_acked"],
                  frame_index=self.packetiser.frame_index, link=self.link.stats,

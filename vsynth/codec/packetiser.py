@@ -37,9 +37,14 @@ from vsynth.codec.still import StillSender
 from vsynth.codec.table import CODEC_VERSION, CodecTable
 from vsynth.errors import CodecError
 
-__all__ = ["Packetiser"]
+__all__ = ["Packetiser", "JUMP"]
 
 log = logging.getLogger(__name__)
+
+#: A jump, in frame-to-frame steps (``jump_scale``) of one coordinate: above every step
+#: within the bundled speaker's training clips (at most 9.2 in 5920 steps of 80 clips),
+#: below a cut between two of his clips (19 and more).
+JUMP = 12.0
 
 
 class Packetiser:
@@ -68,6 +73,11 @@ class Packetiser:
     keyframe_interval : int, optional
         Frames between keyframes nothing asked for (default the table's; see
         :class:`~vsynth.codec.coder.FrameEncoder`).
+    jump_scale : ndarray, shape (n_params,), optional
+        A frame-to-frame step of each coordinate (e.g. the coding's ``z_delta_std``): a
+        frame more than :data:`JUMP` of them from the one before (a cut, a tracker jump)
+        ends the bundle before it and starts the next one, which the encoder then makes a
+        keyframe (default: bundles are never split).
 
     Notes
     -----
@@ -82,7 +92,8 @@ class Packetiser:
     def __init__(self, table: CodecTable, auth: Authenticator | None = None, bundle: int = 6,
                  hello_interval: float = 2.0, clock: Callable[[], float] = time.monotonic,
                  request_holdoff: float = 0.3, timestamps: bool = False,
-                 still_rate: float = 8000.0, keyframe_interval: int | None = None) -> None:
+                 still_rate: float = 8000.0, keyframe_interval: int | None = None,
+                 jump_scale: np.ndarray | None = None) -> None:
         if not 1 <= bundle <= MAX_WIRE_BUNDLE:
             raise ValueError(f"bundle must be 1..{MAX_WIRE_BUNDLE}")
         self.table = table
@@ -94,6 +105,8 @@ class Packetiser:
         self.still_rate = still_rate
         self.still: StillSender | None = None
         self.encoder = FrameEncoder(table, keyframe_interval=keyframe_interval)
+        self.jump_scale = None if jump_scale is None else \
+            np.maximum(np.asarray(jump_scale, np.float32).reshape(-1), 1e-6)
         self.session = new_session_id()
         self.seq = 0                       # control packets' counter, from 0 per session
         self.nonce = NO_NONCE              # the receiver challenge the next HELLO answers
@@ -112,7 +125,7 @@ class Packetiser:
         self.stats = {"packets": 0, "frames": 0, "payload_bytes": 0, "packet_bytes": 0,
                       "keyframe_requests": 0, "recoveries": 0, "bad_replies": 0,
                       "challenges": 0, "hello_requests": 0, "hellos": 0, "still_packets": 0,
-                      "still_bytes": 0, "stills_acked": 0}
+                      "still_bytes": 0, "stills_acked": 0, "jumps": 0}
         self._replay = ReplayWindow()
 
     def _emit(self, data: bytes, ctx: bytes) -> bytes:
@@ -161,7 +174,12 @@ class Packetiser:
         clock, e.g. the camera's; default now); return the packets now due (possibly
         none). A FRAMES packet carries the timestamp of its last frame."""
         out = [self.hello()] if self._last_hello is None else []
-        self._pending.append(np.asarray(frame, dtype=np.float32).reshape(-1))
+        frame = np.asarray(frame, dtype=np.float32).reshape(-1)
+        if self._pending and self.jump_scale is not None and \
+                np.max(np.abs(frame - self._pending[-1]) / self.jump_scale) > JUMP:
+            out.extend(self.flush())
+            self.stats["jumps"] += 1
+        self._pending.append(frame)
         self._taken = self.clock() if timestamp is None else timestamp
         self.frame_index += 1
         if len(self._pending) >= self.bundle:

@@ -287,3 +287,27 @@ def test_frames_carry_the_timestamp_of_their_last_frame(table, track):
         ev += r.feed(frame(p))
     stamps = [e.timestamp_ms for e in ev if isinstance(e, FramesEvent)]
     assert stamps == [990_040, 990_120, 1_000_500]
+
+
+def test_a_cut_ends_the_bundle_and_the_next_one_starts_with_a_keyframe(std, track):
+    table = CodecTable.build("test-model-1", std, TableSettings(keyframe_interval=1000))
+    x = np.concatenate([track[:15], track[200:215] + 2.0 * std])     # a cut at frame 15
+    s = Packetiser(table, bundle=6, jump_scale=0.2 * std)
+    r = Depacketiser(table)
+    events = _run(s, r, x)
+    bundles = [(e.first_index, len(e.frames)) for e in events if isinstance(e, FramesEvent)]
+    assert bundles == [(0, 6), (6, 6), (12, 3), (15, 6), (21, 6), (27, 3)]
+    assert s.stats["jumps"] == 1 and len(_frames(events)) == 30
+    keys = [unpack_packet(p).payload.keymask for p in _packets_of(table, x, 0.2 * std)]
+    assert keys == [1, 0, 0, 1, 0, 0]
+    # without a scale to measure jumps by, bundles are never split
+    plain = Packetiser(table, bundle=6)
+    assert [len(e.frames) for e in _run(plain, Depacketiser(table), x)
+            if isinstance(e, FramesEvent)] == [6] * 5
+
+
+def _packets_of(table, x, scale):
+    """The FRAMES packets (unauthenticated) a sender makes of ``x``."""
+    s = Packetiser(table, bundle=6, jump_scale=scale)
+    out = [p for f in x for p in s.push(f)] + s.flush()
+    return [p for p in out if p[0] & 0x80]
