@@ -311,18 +311,17 @@ class FrameEncoder:
             if len(data_key) < len(data):
                 st, data, out, key = st_key, data_key, out_key, True
         self._st = st
-        keymask = 1 if key else 0
         if key:
             self._want_key = False
             self._since_key = x.shape[0] - 1
         else:
             self._since_key += x.shape[0]
-        self.last_back = 0 if keymask & 1 else back
+        self.last_back = 0 if key else back
         self.next_index = first + x.shape[0]
         self._history[self.next_index - 1] = self._st.copy()
         while len(self._history) > self._history_len:
             self._history.popitem(last=False)
-        return keymask, data, out
+        return int(key), data, out
 
 
 class FrameDecoder:
