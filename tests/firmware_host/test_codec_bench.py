@@ -67,10 +67,13 @@ def test_the_bench_table_is_the_bundled_models_and_the_daemons(box, bundled, tmp
 
 
 def test_every_byte_is_counted_as_the_serial_link_frames_it(box):
-    mean = box.capture.coding.inverse(box.capture.coding.table.mean[None])[0]
+    c = box.capture.coding
     rng = np.random.default_rng(0)
     n = 60
-    params = mean + 0.02 * rng.standard_normal((n, len(mean))).astype(np.float32)
+    # motion the model makes (half a typical step a frame), and another scene from frame 30
+    z = c.table.mean + 0.5 * c.z_delta_std * rng.standard_normal((n, len(c.z_std)))
+    z[30:] += c.z_std
+    params = c.inverse(z)
     s = box.session([(params[:30], np.ones(30, bool), np.zeros((30, 68, 2))),
                      (params[30:], np.ones(30, bool), np.zeros((30, 68, 2)))])
     assert len(s.decoded) == n and (s.index_of >= 0).all() and s.cuts == [30]
@@ -79,6 +82,9 @@ def test_every_byte_is_counted_as_the_serial_link_frames_it(box):
     # zero): authenticated packets carry no CRC, their tags check them
     assert pairs[0][0] == b"\x00" + frame(pairs[0][1], crc=False)
     assert all(w == frame(p, crc=False) for w, p in pairs[1:])
+    firsts = [unpack_packet(p[: len(p) - tag_length(p)]).payload.first_index
+              for _, p in pairs if peek(p)[0] == Kind.FRAMES]
+    assert 30 in firsts                 # the sender split its bundle at the cut
     kinds = [peek(p)[0] for _, p in pairs]
     assert kinds[0] == Kind.HELLO and kinds[-1] == Kind.STATUS and Kind.FRAMES in kinds
     r = s.rates()

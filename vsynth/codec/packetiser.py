@@ -74,7 +74,8 @@ class Packetiser:
         Frames between keyframes nothing asked for (default the table's; see
         :class:`~vsynth.codec.coder.FrameEncoder`).
     jump_scale : ndarray, shape (n_params,), optional
-        A frame-to-frame step of each coordinate (e.g. the coding's ``z_delta_std``): a
+        A frame-to-frame step of each coordinate (positive; e.g. the coding's
+        ``z_delta_std``): a
         frame more than :data:`JUMP` of them from the one before (a cut, a tracker jump)
         ends the bundle before it and starts the next one, which the encoder then makes a
         keyframe (default: bundles are never split).
@@ -106,7 +107,9 @@ class Packetiser:
         self.still: StillSender | None = None
         self.encoder = FrameEncoder(table, keyframe_interval=keyframe_interval)
         self.jump_scale = None if jump_scale is None else \
-            np.maximum(np.asarray(jump_scale, np.float32).reshape(-1), 1e-6)
+            np.asarray(jump_scale, np.float32).ravel()
+        if self.jump_scale is not None and not np.all(self.jump_scale > 0):
+            raise ValueError("jump_scale must be positive")
         self.session = new_session_id()
         self.seq = 0                       # control packets' counter, from 0 per session
         self.nonce = NO_NONCE              # the receiver challenge the next HELLO answers
