@@ -121,13 +121,48 @@ class Done:
     cpu: float = 0.0
     lost_workers: int = 0
     tries: int = 1
+    peak_rss_mb: float | None = None
+
+
+def reset_peak_rss() -> bool:
+    """Start a new peak-RSS window for this process (Linux: ``/proc/self/clear_refs``);
+    ``False`` where that is not possible (the peak is then the process's lifetime peak)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory (MiB) since :func:`reset_peak_rss`, or since it
+    started where the window cannot be reset."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def run_task(fn, args):
-    """Run one task single-threaded on a worker; returns ``(value, worker, wall, cpu)``."""
+    """Run one task single-threaded on a worker.
+
+    Returns
+    -------
+    tuple
+        ``(value, worker, wall_s, cpu_s, peak_rss_mb)``: the peak is the worker process's
+        resident memory at its highest while the task ran (what a box must have free).
+    """
     import cv2
 
     cv2.setNumThreads(1)
+    reset_peak_rss()
     t0, c0 = time.perf_counter(), time.process_time()
     try:
         from threadpoolctl import threadpool_limits
@@ -136,8 +171,22 @@ def run_task(fn, args):
     else:
         with threadpool_limits(1):
             value = fn(*args)
-    return (value, f"{socket.gethostname()}:{os.getpid()}", time.perf_counter() - t0,
-            time.process_time() - c0)
+    wall, cpu, peak = time.perf_counter() - t0, time.process_time() - c0, peak_rss_mb()
+    release_memory()
+    return (value, f"{socket.gethostname()}:{os.getpid()}", wall, cpu, round(peak, 1))
+
+
+def release_memory() -> None:
+    """Hand the heap a finished task freed back to the system (glibc keeps it otherwise),
+    so that one task's peak is not carried into the next task's on the same worker."""
+    import ctypes
+    import gc
+
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc
+        pass
 
 
 def _error_text(e: BaseException) -> str:
@@ -203,7 +252,7 @@ class LocalBackend:
 
     def _collect(self, fut, q: _Queued) -> None:
         try:
-            value, worker, wall, cpu = fut.result()
+            value, worker, wall, cpu, rss = fut.result()
         except BrokenProcessPool:
             self._restart([q])
         except Exception as e:
@@ -213,7 +262,8 @@ class LocalBackend:
                 self._done.append(Done(q.task.id, error=_error_text(e), lost_workers=q.lost,
                                        tries=q.tries))
         else:
-            self._done.append(Done(q.task.id, value, None, worker, wall, cpu, q.lost, q.tries))
+            self._done.append(Done(q.task.id, value, None, worker, wall, cpu, q.lost, q.tries,
+                                   rss))
 
     def _restart(self, lost: list[_Queued]) -> None:
         """A worker died and took the pool with it: run every task that was running again."""
@@ -331,12 +381,12 @@ class DaskBackend:
         tid = self._ids.pop(fut.key)
         deaths = self.client.run_on_scheduler(_task_deaths, key=fut.key)
         try:
-            value, worker, wall, cpu = fut.result()
+            value, worker, wall, cpu, rss = fut.result()
         except Exception as e:
             return Done(tid, error=_error_text(e), lost_workers=deaths)
         finally:
             fut.release()
-        return Done(tid, value, None, worker, wall, cpu, deaths)
+        return Done(tid, value, None, worker, wall, cpu, deaths, peak_rss_mb=rss)
 
     def close(self) -> None:
         self.client.close()

@@ -4,8 +4,10 @@
 calibrates tracking and chooses the model's still on the same frames, so every model file
 can track, and be drawn whole at the far end, straight away; :func:`calibrate_corpus`
 first chooses and labels the frames of a corpus; :func:`refine_file` re-fits a model's
-appearance on its tracked frames (:func:`vsynth.model.refine_model`) and calibrates
-again; :func:`still_file` chooses a model's still anew (``vsynth model still``).
+appearance on its tracked frames (:func:`vsynth.model.refine_from_textures`; the speaker
+build samples each clip's textures as a job of its own, :func:`textures_file`, and fits on
+them, :func:`refine_from_files`) and calibrates again; :func:`still_file` chooses a
+model's still anew (``vsynth model still``).
 """
 
 from __future__ import annotations
@@ -22,23 +24,26 @@ from vsynth.corpus import list_clips
 from vsynth.errors import VsynthError
 from vsynth.evaluate.sheet import write_png
 from vsynth.fit import FaceDetector, calibrate_fitter, load_track, make_fitter
+from vsynth.geometry import ImagePyramid
 from vsynth.model import (
     DEFAULT_REFERENCE_PIXELS,
     DetailOptions,
     FaceModel,
     build_face_model,
     load_model,
-    refine_model,
+    refine_from_textures,
 )
 from vsynth.model.build import Components
 from vsynth.model.still import attach_still, choose_still, still_from_frames
+from vsynth.npzfile import load_npz, save_npz
 from vsynth.paths import default_model_path
 from vsynth.pipelines.track import ClipTracker
 from vsynth.progress import progress
 from vsynth.video import iter_frames, read_clip
 
 __all__ = ["Labelling", "RefineOptions", "Components", "build_from_folder",
-           "calibrate_corpus", "calibrate_on_labelled", "tracked_frames", "refine_file",
+           "calibrate_corpus", "calibrate_on_labelled", "refine_file",
+           "refine_selection", "clip_textures", "textures_file", "refine_from_files",
            "still_file", "model_info"]
 
 log = logging.getLogger(__name__)
@@ -138,42 +143,6 @@ def calibrate_corpus(corpus: str | os.PathLike, out: str | os.PathLike,
                           provenance=provenance, reference_pixels=reference_pixels)
 
 
-def tracked_frames(corpus, tracks_dir: Path, model_id: str, n_frames: int
-                   ) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
-    """Up to ``n_frames`` converged tracked frames spread evenly over a corpus's clips.
-
-    Returns
-    -------
-    images : list of ndarray (H, W, 3) uint8
-    landmarks : ndarray, shape (n, n_points, 2)
-    groups : list of str
-        The clip of each frame.
-    """
-    clips, tracks = [], []
-    for c in list_clips(corpus):
-        p = tracks_dir / f"{c.name}.npz"
-        if p.is_file():
-            clips.append(c)
-            tracks.append(load_track(p, model_id))
-    total = sum(int(t.converged.sum()) for t in tracks)
-    if not total:
-        raise FileNotFoundError(f"{tracks_dir}: no tracks of model {model_id} for the clips "
-                                f"of {corpus}")
-    stride = max(1, total // max(1, n_frames))
-    images, lms, groups, seen = [], [], [], 0
-    for clip, tr in progress(list(zip(clips, tracks, strict=True)), desc="reading frames",
-                             unit="clip"):
-        for i, frame in enumerate(iter_frames(clip.video)):
-            if i >= tr.n_frames or not tr.converged[i]:
-                continue
-            if seen % stride == 0:
-                images.append(frame)
-                lms.append(tr.landmarks[i])
-                groups.append(clip.name)
-            seen += 1
-    return images, np.stack(lms), groups
-
-
 @dataclass(frozen=True)
 class RefineOptions:
     """How :func:`refine_file` refines.
@@ -193,25 +162,148 @@ class RefineOptions:
     exemplars: int = 1000
 
 
-def refine_file(model_path, corpus, tracks, labelled, out,
-                options: RefineOptions = RefineOptions(), detector: str | None = None,
-                float16: bool = False) -> FaceModel:
-    """Refine a model on its tracked frames of a corpus, re-calibrate tracking on the
-    ``labelled`` folder and save it to ``out``; returns the refined model."""
-    o = options
+def refine_selection(counts, n_frames: int) -> tuple[int, dict[str, int]]:
+    """Which tracked frames refinement uses: every ``stride``-th converged frame counted
+    over the clips in order, so about ``n_frames`` spread evenly over every clip.
+
+    Parameters
+    ----------
+    counts : sequence of (str, int)
+        Each clip's name and number of converged frames, in corpus order.
+    n_frames : int
+
+    Returns
+    -------
+    stride : int
+    offsets : dict of str to int
+        The converged frames before each clip (where its count starts).
+    """
+    total = sum(c for _, c in counts)
+    stride = max(1, total // max(1, n_frames))
+    offsets, seen = {}, 0
+    for name, c in counts:
+        offsets[name] = seen
+        seen += c
+    return stride, offsets
+
+
+def clip_textures(model: FaceModel, video, track, stride: int, offset: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The textures of one clip's chosen tracked frames (see :func:`refine_selection`),
+    decoded one frame at a time.
+
+    Returns
+    -------
+    textures : ndarray, shape (n, n_pixels, channels), float32
+    landmarks : ndarray, shape (n, n_points, 2), float64
+    """
+    textures, lms, seen = [], [], offset
+    for i, frame in enumerate(iter_frames(video)):
+        if i >= track.n_frames or not track.converged[i]:
+            continue
+        if seen % stride == 0:
+            lm = np.asarray(track.landmarks[i], np.float64)
+            textures.append(model.frame.sample(ImagePyramid(frame), lm))
+            lms.append(lm)
+        seen += 1
+    n_pts, ch = model.shape.n_points, model.appearance.channels
+    if not textures:
+        return (np.zeros((0, model.frame.n_pixels, ch), np.float32),
+                np.zeros((0, n_pts, 2)))
+    return np.stack(textures), np.stack(lms)
+
+
+def textures_file(model_path, video, track_path, out, stride: int, offset: int) -> dict:
+    """:func:`clip_textures` of one clip, saved to ``out`` (``vsynth.refine_textures``,
+    atomically) for :func:`refine_from_files`; returns ``{"frames": n}``."""
     model = load_model(model_path)
-    images, landmarks, groups = tracked_frames(Path(corpus), Path(tracks), model.model_id,
-                                               o.frames)
-    refined, report = refine_model(model, images, landmarks, groups,
-                                   n_appearance=o.components,
-                                   detail=DetailOptions(n_exemplars=o.exemplars))
-    del images
+    track = load_track(track_path, model.model_id)
+    textures, lms = clip_textures(model, video, track, stride, offset)
+    save_npz(out, {"kind": TEXTURES_KIND, "format_version": 1, "model_id": model.model_id,
+                   "clip": Path(video).stem, "stride": stride, "offset": offset},
+             {"textures": textures, "landmarks": lms}, compress=False)
+    return {"frames": len(textures)}
+
+
+TEXTURES_KIND = "vsynth.refine_textures"
+
+
+def _gather(files) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The textures, landmarks and clip names of :func:`textures_file` outputs ``files``
+    ((name, path) in corpus order), in one preallocated float32 array."""
+    sizes = []
+    for _, f in files:
+        with np.load(f, allow_pickle=False) as z:
+            sizes.append(z["landmarks"].shape)
+    textures = lms = None
+    groups, at = [], 0
+    for (name, f), (n, *_) in zip(files, sizes, strict=True):
+        if not n:
+            continue
+        _, arrays = load_npz(f, TEXTURES_KIND, (1,))
+        if textures is None:
+            total = sum(s[0] for s in sizes)
+            textures = np.empty((total, *arrays["textures"].shape[1:]), np.float32)
+            lms = np.empty((total, *arrays["landmarks"].shape[1:]))
+        textures[at:at + n] = arrays["textures"]
+        lms[at:at + n] = arrays["landmarks"]
+        groups += [name] * n
+        at += n
+    if textures is None:
+        raise VsynthError("no tracked frames to refine on")
+    return textures, lms, groups
+
+
+def refine_from_files(model_path, texture_files, labelled, out,
+                      options: RefineOptions = RefineOptions(), detector: str | None = None,
+                      float16: bool = False) -> FaceModel:
+    """Refine a model on its clips' textures (:func:`textures_file` outputs, ``(name,
+    path)`` in corpus order), re-calibrate tracking on ``labelled`` and save it to ``out``."""
+    model = load_model(model_path)
+    textures, landmarks, groups = _gather(texture_files)
+    return _refine_and_save(model, textures, landmarks, groups, labelled, out, options,
+                            detector, float16)
+
+
+def _refine_and_save(model, textures, landmarks, groups, labelled, out, options, detector,
+                     float16) -> FaceModel:
+    o = options
+    refined, report = refine_from_textures(model, textures, landmarks, groups,
+                                           n_appearance=o.components,
+                                           detail=DetailOptions(n_exemplars=o.exemplars))
+    del textures
     _, lab_images, lab_shapes = read_labelled(Path(labelled))
     calibrate_on_labelled(refined, lab_images, lab_shapes, detector)
     refined.save(Path(out), float16=float16)
     log.info("wrote %s (model id %s, refined from %s on %d frames)", out,
              refined.model_id, model.model_id, report["frames"])
     return refined
+
+
+def refine_file(model_path, corpus, tracks, labelled, out,
+                options: RefineOptions = RefineOptions(), detector: str | None = None,
+                float16: bool = False) -> FaceModel:
+    """Refine a model on its tracked frames of a corpus, re-calibrate tracking on the
+    ``labelled`` folder and save it to ``out``; returns the refined model.
+
+    The same frames and arithmetic as the speaker build's per-clip texture jobs and its
+    refine job (:func:`textures_file`, :func:`refine_from_files`): the same model."""
+    model = load_model(model_path)
+    clips = [(c, Path(tracks) / f"{c.name}.npz") for c in list_clips(Path(corpus))]
+    found = [(c, load_track(p, model.model_id)) for c, p in clips if p.is_file()]
+    if not found:
+        raise FileNotFoundError(f"{tracks}: no tracks of model {model.model_id} for the clips "
+                                f"of {corpus}")
+    stride, offsets = refine_selection([(c.name, int(t.converged.sum())) for c, t in found],
+                                       options.frames)
+    parts = [(c.name, *clip_textures(model, c.video, t, stride, offsets[c.name]))
+             for c, t in progress(found, desc="sampling frames", unit="clip")]
+    groups = [n for n, tex, _ in parts for _ in range(len(tex))]
+    textures = np.concatenate([tex for _, tex, _ in parts])
+    landmarks = np.concatenate([lm for _, _, lm in parts])
+    del parts
+    return _refine_and_save(model, textures, landmarks, groups, labelled, out, options,
+                            detector, float16)
 
 
 def still_file(model_path, out, labelled=None, videos=(), png=None,

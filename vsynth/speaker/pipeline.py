@@ -33,7 +33,8 @@ from vsynth.paths import MANIFEST
 from vsynth.progress import progress
 from vsynth.speaker.hashing import file_sha256
 
-__all__ = ["BuildOptions", "Build", "Job", "Stage", "run_build", "FORMAT_VERSION"]
+__all__ = ["BuildOptions", "Build", "Job", "Stage", "run_build", "memory_report",
+           "FORMAT_VERSION"]
 
 log = logging.getLogger("vsynth.speaker")
 
@@ -201,7 +202,8 @@ def _write_manifest(build: Build, stages, backend, t0: float, final: bool) -> No
          "settings": asdict(build.options),
          "backend": {"kind": backend.kind, "workers": backend.workers,
                      "address": backend.address},
-         "stages": res, "failures": failures, "requeued": requeued,
+         "stages": res, "memory": memory_report(res), "failures": failures,
+         "requeued": requeued,
          "timings": {"build_s": round(time.perf_counter() - t0, 3),
                      "finished": datetime.datetime.now(datetime.UTC).isoformat(
                          timespec="seconds") if final else None},
@@ -324,6 +326,8 @@ def _record(build: Build, run: _StageRun, job: Job, done) -> None:
     error = done.error or value.get("error")
     r = {"key": job.key, "seconds": round(done.seconds, 3), "cpu_s": round(done.cpu, 3),
          "worker": done.worker}
+    if done.peak_rss_mb is not None:
+        r["peak_rss_mb"] = done.peak_rss_mb
     if done.lost_workers:
         r["lost_workers"] = done.lost_workers
         log.warning("%s: re-run after %d worker(s) died", done.id, done.lost_workers)
@@ -344,6 +348,20 @@ def _record(build: Build, run: _StageRun, job: Job, done) -> None:
     build.records[run.stage.name][job.item] = r
 
 
+def _stage_peak(records: dict[str, dict]) -> float | None:
+    """The highest worker peak RSS (MiB) of a stage's jobs, as recorded when they ran."""
+    peaks = [r["peak_rss_mb"] for r in records.values() if "peak_rss_mb" in r]
+    return max(peaks) if peaks else None
+
+
+def memory_report(results: dict[str, dict]) -> dict:
+    """Each finished stage's peak worker RSS (MiB) and the highest of them."""
+    per_stage = {s: r["peak_rss_mb"] for s, r in results.items()
+                 if r.get("peak_rss_mb") is not None}
+    return {"peak_rss_mb_per_stage": per_stage,
+            "peak_rss_mb_max": max(per_stage.values()) if per_stage else None}
+
+
 def _finish(build: Build, run: _StageRun, blocked: dict) -> None:
     run.bar.close()
     st = run.stage
@@ -354,7 +372,8 @@ def _finish(build: Build, run: _StageRun, blocked: dict) -> None:
         return
     summary = st.finish(build)
     summary.update(jobs=len(records), ran=len(run.jobs), reused=run.reused, failed=failed,
-                   wall_s=round(time.perf_counter() - run.t0, 3), cpu_s=round(run.cpu, 3))
+                   wall_s=round(time.perf_counter() - run.t0, 3), cpu_s=round(run.cpu, 3),
+                   peak_rss_mb=_stage_peak(records))
     if st.per_clip:
         summary["ran_items"] = sorted(run.jobs)
     build.results[st.name] = summary

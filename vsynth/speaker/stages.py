@@ -14,6 +14,7 @@ import functools
 import logging
 from pathlib import Path
 
+from vsynth.pipelines.model import refine_selection
 from vsynth.speaker import tasks
 from vsynth.speaker.hashing import file_sha256, job_key
 from vsynth.speaker.pipeline import Build, Job, Stage
@@ -126,23 +127,56 @@ def plan_draft(b: Build) -> list[Job]:
     return _track_jobs(b, clips, b.drafts, b.base_model, b.results["model"]["model_id"])
 
 
+def plan_textures(b: Build) -> list[Job]:
+    """One job a drafted clip: the textures of its share of the refinement's frames
+    (every ``stride``-th converged frame counted over the clips in corpus order)."""
+    if not b.options.refine:
+        return []
+    done = b.done("draft")
+    drafted = [c for c in b.clips if c.name in done]
+    counts = [(c.name, done[c.name]["info"]["frames"] - done[c.name]["info"]["lost"])
+              for c in drafted]
+    stride, offsets = refine_selection(counts, b.options.refine_options["frames"])
+    model_id = b.results["model"]["model_id"]
+    folder = b.out / "build" / "textures"
+    folder.mkdir(parents=True, exist_ok=True)
+    _drop_orphans(folder, ".npz", {c.name for c in drafted})
+    jobs = []
+    for c in drafted:
+        out, track = folder / f"{c.name}.npz", b.drafts / f"{c.name}.npz"
+        key = job_key("textures/1", model_id, sorted(done[c.name]["outputs"].values()),
+                      b.sha(c.video), stride, offsets[c.name])
+        jobs.append(Job(c.name, key, tasks.sample_textures,
+                        (str(b.base_model), str(c.video), str(track), str(out), stride,
+                         offsets[c.name]), (out,)))
+    return jobs
+
+
+def finish_textures(b: Build) -> dict:
+    return {"clips": len(b.done("textures")),
+            "frames": sum(r["info"]["frames"] for r in b.done("textures").values())}
+
+
 def plan_refine(b: Build) -> list[Job]:
     o = b.options
     if not o.refine:
         return []
     det, det_sha = _detector(b)
-    key = job_key("refine/1", b.results["model"]["model_id"], _hashes(b, "draft"), det_sha,
-                  o.refine_options)
+    done = b.done("textures")
+    files = [(c.name, str(b.out / "build" / "textures" / f"{c.name}.npz"))
+             for c in b.clips if c.name in done]
+    key = job_key("refine/2", b.results["model"]["model_id"], _hashes(b, "textures"),
+                  det_sha, o.refine_options)
     return [Job("refine", key, tasks.refine_model,
-                (str(b.base_model), str(b.corpus), str(b.drafts), str(b.calibration),
-                 str(b.refined), det, o.refine_options), (b.refined,))]
+                (str(b.base_model), files, str(b.calibration), str(b.refined), det,
+                 o.refine_options), (b.refined,))]
 
 
 def finish_refine(b: Build) -> dict:
     if not b.options.refine:
         return {"refined": False}
     return {"refined": True, "model_id": _info(b, "refine")["model_id"],
-            "clips": len(b.done("draft"))}
+            "clips": len(b.done("textures"))}
 
 
 def plan_track(b: Build) -> list[Job]:
@@ -255,7 +289,9 @@ STAGES = [
     Stage("align", plan_align, finish_align, per_clip=True),
     Stage("draft", plan_draft, functools.partial(finish_track, stage="draft"),
           after=("model",), priority=1, per_clip=True),
-    Stage("refine", plan_refine, finish_refine, after=("model", "draft"), priority=10),
+    Stage("textures", plan_textures, finish_textures, after=("model", "draft"), priority=1,
+          per_clip=True),
+    Stage("refine", plan_refine, finish_refine, after=("model", "textures"), priority=10),
     Stage("track", plan_track, finish_track, after=("refine",), priority=1, per_clip=True),
     Stage("codebook", plan_codebook, finish_codebook, after=("refine", "track", "align"),
           priority=10),

@@ -23,13 +23,18 @@ from vsynth.model import Components, load_model
 from vsynth.npzfile import atomic_path
 from vsynth.pipelines.codebook import MIN_LEARN_SENTENCES, build_file, learn_file
 from vsynth.pipelines.coding import CodingOptions, fit_file
-from vsynth.pipelines.model import RefineOptions, build_from_folder, refine_file
+from vsynth.pipelines.model import (
+    RefineOptions,
+    build_from_folder,
+    refine_from_files,
+    textures_file,
+)
 from vsynth.pipelines.track import TrackerSetup, track_clip
 from vsynth.speaker.hashing import file_sha256, npz_content_id
 from vsynth.speech.batch import Clip, align_clip
 
-__all__ = ["calibrate", "build_model", "refine_model", "track", "align", "build_codebook",
-           "learn_codebook", "fit_coding"]
+__all__ = ["calibrate", "build_model", "sample_textures", "refine_model", "track", "align",
+           "build_codebook", "learn_codebook", "fit_coding"]
 
 log = logging.getLogger(__name__)
 
@@ -65,12 +70,21 @@ def build_model(folder: str, out: str, detector: str | None, options: dict) -> d
 
 
 @_data_errors_returned
-def refine_model(model: str, corpus: str, tracks: str, labelled: str, out: str,
+def sample_textures(model: str, video: str, track: str, out: str, stride: int,
+                    offset: int) -> dict:
+    """The textures of one clip's chosen tracked frames, for refining the model (the
+    per-clip half of ``vsynth model refine``)."""
+    return textures_file(model, video, track, out, stride, offset)
+
+
+@_data_errors_returned
+def refine_model(model: str, textures: list, labelled: str, out: str,
                  detector: str | None, options: dict) -> dict:
-    """Refine the model on its tracked frames, add the detail bank (``vsynth model refine``);
-    ``options`` are :class:`~vsynth.pipelines.model.RefineOptions` fields."""
-    return {"model_id": refine_file(model, corpus, tracks, labelled, out,
-                                    RefineOptions(**options), detector).model_id}
+    """Refine the model on its clips' textures (``textures``: [name, path] in corpus
+    order), add the detail bank (the fit of ``vsynth model refine``); ``options`` are
+    :class:`~vsynth.pipelines.model.RefineOptions` fields."""
+    return {"model_id": refine_from_files(model, [tuple(t) for t in textures], labelled, out,
+                                          RefineOptions(**options), detector).model_id}
 
 
 def track(video: str, out: str, model: str, model_id: str, detector: str | None,
