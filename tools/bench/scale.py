@@ -16,8 +16,9 @@ list-scheduled on the workers: what the pipeline allows on an idle machine, sinc
 clock on a shared one swings with other people's load), ``identical`` (model id, codebook
 id, coding table and every track file's bytes agree), ``resume_s``, ``resume_redone``
 (clips re-tracked; the target is exactly the deleted ones, ``resume_exact``), the CPU
-seconds of each build (children's user + system time), per-stage wall times, and the load
-average before and after.
+seconds of each build (children's user + system time), per-stage wall times, the load
+average before and after, and memory: ``peak_rss_mb_per_stage`` (each stage's highest
+worker peak RSS in MiB, imports included, over both builds) and ``peak_rss_mb_max``.
 """
 
 from __future__ import annotations
@@ -112,6 +113,15 @@ def scheduled_speedup(m: dict, workers: int) -> float:
     return total / max(done_at.values())
 
 
+def stage_peaks(*manifests: dict) -> dict:
+    """Each stage's highest worker peak RSS (MiB) over the builds' manifests."""
+    out: dict = {}
+    for m in manifests:
+        for s, v in m.get("memory", {}).get("peak_rss_mb_per_stage", {}).items():
+            out[s] = max(out.get(s, 0.0), v)
+    return out
+
+
 def stage_walls(m: dict) -> dict:
     return {s: v["wall_s"] for s, v in m["stages"].items()}
 
@@ -138,6 +148,7 @@ def main() -> int:
     r_resume = build(a.corpus, dask, ["--dask", f"local:{a.workers}"], extra)
     mr = r_resume["manifest"]
     redone = mr["stages"]["track"]["ran_items"]
+    peaks = stage_peaks(ml, md)
     out = {
         "clips": ml["clips"],
         "workers": a.workers,
@@ -153,6 +164,8 @@ def main() -> int:
         "resume_ran": {s: v["ran"] for s, v in mr["stages"].items()},
         "local_1_cpu_s": round(r_local["cpu"], 2),
         "dask_cpu_s": round(r_dask["cpu"], 2),
+        "peak_rss_mb_per_stage": peaks,
+        "peak_rss_mb_max": max(peaks.values()) if peaks else None,
         "failures": len(ml["failures"]),
         "model_id": ml["model_id"],
         "codebook_id": ml["codebook_id"],

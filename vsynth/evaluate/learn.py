@@ -51,7 +51,9 @@ from vsynth.synth.lips import closure_geometry
 
 __all__ = ["validation_split", "DEFAULT_GRID", "QUICK_GRID", "GAINS", "STRENGTHS", "SMOOTHINGS",
            "OFFSET_RIDGES",
-           "CHECK_EVERY", "CRITERION", "Choice", "choose", "learn", "train_final"]
+           "CHECK_EVERY", "CRITERION", "Choice", "choose", "learn", "train_final", "Part",
+           "split_sentences", "evaluator", "units_part", "search_part", "best_search",
+           "learned_tail", "combine", "with_info"]
 
 log = logging.getLogger(__name__)
 
@@ -264,6 +266,138 @@ def _choose_post(ev: Evaluator, lm: LearnedModel, label: str, gains, strengths,
     return g, st, summary
 
 
+@dataclass
+class Part:
+    """One piece of the validation search, run on its own (a task of the speaker build).
+
+    Attributes
+    ----------
+    rows : list of dict
+        The validation rows it scored, in the order the whole search scores them.
+    result : dict
+        JSON-able: what it chose (its best score and label, a unit-selection setting, the
+        learned model's settings, ...).
+    model : LearnedModel, optional
+        The model it chose (trained on the fit sentences), or trained on every sentence
+        (a tail: :func:`learned_tail`).
+    """
+
+    rows: list
+    result: dict
+    model: LearnedModel | None = None
+
+
+def split_sentences(sentences: Sequence[EvalSentence]
+                    ) -> tuple[list[EvalSentence], list[EvalSentence]]:
+    """The fit and validation sentences of :func:`validation_split`."""
+    fit_i, val_i = validation_split([s.name for s in sentences])
+    fit = [sentences[i] for i in fit_i]
+    val = [sentences[i] for i in val_i]
+    if not fit or not val:
+        raise ValueError("too few sentences to split off validation")
+    return fit, val
+
+
+def evaluator(face: FaceModel, sentences: Sequence[EvalSentence], fps: float = 25.0
+              ) -> Evaluator:
+    """The validation evaluator every part scores with: fit sentences in its codebook."""
+    fit, val = split_sentences(sentences)
+    return Evaluator(face, fit, val, pixel_every=0, fps=fps)
+
+
+def _table(sentences) -> Choice:
+    fit, val = split_sentences(sentences)
+    return Choice([s.name for s in fit], [s.name for s in val])
+
+
+def units_part(face: FaceModel, sentences: Sequence[EvalSentence],
+               unit_settings: Sequence[Setting] | None = None, fps: float = 25.0,
+               ev: Evaluator | None = None) -> Part:
+    """The unit-selection sweep and smoothing on validation: ``result`` has the chosen
+    ``unit_selection`` setting, its ``score`` and ``mode``."""
+    ev = ev or evaluator(face, sentences, fps)
+    table = _table(sentences)
+    t0 = time.process_time()
+    best = _choose_unit_selection(ev, unit_settings if unit_settings is not None
+                                  else default_settings(pixel_contexts=()), table)
+    score = best["summary"][CRITERION]["mean"]
+    log.info("validation: unit selection %s, %s %.3f (%.0f s CPU)", best["setting"]["label"],
+             CRITERION, score, time.process_time() - t0)
+    return Part(table.rows, {"unit_selection": table.unit_selection, "score": score,
+                             "mode": best["setting"]["mode"]})
+
+
+def search_part(face: FaceModel, sentences: Sequence[EvalSentence], config: LearnedConfig,
+                fps: float = 25.0, ev: Evaluator | None = None) -> Part:
+    """One configuration of a learned-model grid trained on the fit sentences and scored
+    on validation (networks every CHECK_EVERY epochs): ``result`` has its best ``score``
+    and ``label``, ``model`` the model at that epoch."""
+    ev = ev or evaluator(face, sentences, fps)
+    table = _table(sentences)
+    fit, _ = split_sentences(sentences)
+    score, label, lm = _choose_network(ev, fit, (config,), fps, table)
+    return Part(table.rows, {"score": score, "label": label}, lm)
+
+
+def best_search(parts: Sequence[Part]) -> Part:
+    """The best of a grid's :func:`search_part` results, in grid order (the first of
+    equal scores), as the whole search picks it."""
+    best = None
+    for p in parts:
+        if best is None or p.result["score"] > best.result["score"]:
+            best = p
+    return best
+
+
+def learned_tail(face: FaceModel, sentences: Sequence[EvalSentence], searched: Sequence[Part],
+                 phone_map: np.ndarray, fps: float = 25.0, gains: Sequence[float] = GAINS,
+                 strengths: Sequence[float] = STRENGTHS, ev: Evaluator | None = None
+                 ) -> Part:
+    """After the grid (``searched``, its parts in grid order): the best configuration's
+    closure, take-mean ridge, gain and closure strength on validation (an audio-only
+    model: its gain alone, as :func:`~vsynth.evaluate.learn_audio.choose_audio`), then that
+    choice trained on every sentence. ``result`` is the choice's ``learned`` record, ``model``
+    the model trained on every sentence (its ``info`` not yet set)."""
+    ev = ev or evaluator(face, sentences, fps)
+    table = _table(sentences)
+    fit, _ = split_sentences(sentences)
+    best = best_search(searched)
+    label, lm, ridge = best.result["label"], best.model, None
+    if lm.config.phones:  # an audio-only model has no phones: no closure, no take mean
+        lm = _with_closure(lm, face, fit, fps)
+        ridge, lm = _choose_offset(ev, fit, lm, label, fps, table)
+    g, st, summary = _choose_post(ev, lm, label, gains,
+                                  strengths if lm.config.phones else (0.0,), table)
+    lm = replace(lm, gain=g, closure=dict(lm.closure, strength=st))
+    learned = {"label": label, "config": lm.config.to_dict(), "gain": g,
+               "closure_strength": st, "offset_ridge": ridge,
+               "score": summary[CRITERION]["mean"]}
+    return Part(table.rows, learned, train_chosen(face, sentences, learned, phone_map, fps))
+
+
+def combine(sentences: Sequence[EvalSentence], units: Part, searched: Sequence[Part],
+            tail: Part) -> Choice:
+    """The whole search's :class:`Choice` from its parts."""
+    choice = _table(sentences)
+    choice.rows = units.rows + [r for p in searched for r in p.rows] + tail.rows
+    choice.unit_selection = units.result["unit_selection"]
+    choice.learned = tail.result
+    us_score, score = units.result["score"], tail.result["score"]
+    choice.default_mode = "learned" if score > us_score + TIE else units.result["mode"]
+    log.info("validation: learned %s gain %.2f closure %.2f -> %s %.3f; unit selection %.3f;"
+             " default mode %s", tail.result["label"], tail.result["gain"],
+             tail.result["closure_strength"], CRITERION, score, us_score, choice.default_mode)
+    return choice
+
+
+def with_info(lm: LearnedModel, sentences: Sequence[EvalSentence], choice: Choice
+              ) -> LearnedModel:
+    """The final model carrying its choice (:func:`train_final`'s ``info``)."""
+    lm.info = {"trained_on": [s.name for s in sentences], "default_mode": choice.default_mode,
+               "choice": choice.to_dict(full=False)}
+    return lm
+
+
 def choose(face: FaceModel, sentences: Sequence[EvalSentence],
            grid: Sequence[LearnedConfig] = DEFAULT_GRID,
            unit_settings: Sequence[Setting] | None = None, fps: float = 25.0,
@@ -273,12 +407,7 @@ def choose(face: FaceModel, sentences: Sequence[EvalSentence],
 
     Returns the choice and the chosen learned model as trained on the fit sentences.
     """
-    names = [s.name for s in sentences]
-    fit_i, val_i = validation_split(names)
-    fit = [sentences[i] for i in fit_i]
-    val = [sentences[i] for i in val_i]
-    if not fit or not val:
-        raise ValueError("too few sentences to split off validation")
+    fit, val = split_sentences(sentences)
     choice = Choice([s.name for s in fit], [s.name for s in val])
     ev = Evaluator(face, fit, val, pixel_every=0, fps=fps)
     t0 = time.process_time()

@@ -9,25 +9,42 @@ codebook's sentences, every setting chosen on validation sentences split from th
 
 from __future__ import annotations
 
+import json
 import logging
 import os
+import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from vsynth.codebook import Codebook, add_sentences, build_codebook, load_codebook
 from vsynth.errors import VsynthError
-from vsynth.evaluate.learn import DEFAULT_GRID, QUICK_GRID, learn
-from vsynth.evaluate.learn_audio import AUDIO_GRID, QUICK_AUDIO_GRID, learn_audio
+from vsynth.evaluate.learn import (
+    CRITERION,
+    DEFAULT_GRID,
+    QUICK_GRID,
+    Part,
+    combine,
+    learned_tail,
+    search_part,
+    units_part,
+    with_info,
+)
+from vsynth.evaluate.learn_audio import AUDIO_GRID, QUICK_AUDIO_GRID
 from vsynth.evaluate.protocol import EvalSentence, with_acoustics
 from vsynth.fit import load_track
 from vsynth.model import load_model
-from vsynth.npzfile import atomic_path
+from vsynth.npzfile import atomic_path, load_npz, save_npz
 from vsynth.paths import default_codebook_path
 from vsynth.speech import phones_from_textgrid
+from vsynth.speech.acoustic import recording_acoustics
+from vsynth.synth.learned import LearnedModel
 from vsynth.video import iter_frames
 
 __all__ = ["load_sentences", "build_file", "add_file", "learn_file", "MIN_LEARN_SENTENCES",
+           "learn_grids", "search_names", "tail_names", "save_part", "load_part",
+           "acoustics_file", "learn_part_file", "assemble_file",
            "codebook_info", "similarity_matrix", "plot_similarity"]
 
 log = logging.getLogger(__name__)
@@ -161,19 +178,67 @@ def add_file(codebook, tracks, alignments, model, out=None, max_lost: float = 0.
     return skipped
 
 
-def learn_file(codebook, model_path, out, grid: str = "full", float16: bool = False,
-               audio_dir: str | os.PathLike | dict | None = None,
-               keep_learned: bool = False) -> dict:
-    """Train the learned model on a codebook file's sentences and write the codebook with
-    it (``vsynth codebook learn``; also a stage of ``vsynth speaker build``).
+LEARN_PART_KIND = "vsynth.learn_part"
+#: The phone-driven model's name among the learned models' grids (:func:`learn_grids`).
+PHONES = "phones"
 
-    ``grid`` is ``"full"`` or ``"quick"`` (:data:`vsynth.evaluate.learn.QUICK_GRID`). With
-    ``audio_dir``, the folder of the sentences' recordings (``NAME.wav`` or the corpus's
-    ``NAME.mpg``), the audio-driven models are trained and stored too
-    (:func:`vsynth.evaluate.learn_audio.learn_audio`); ``audio_dir`` may also map each
-    sentence name to its file. ``keep_learned`` keeps the codebook's phone-driven model
-    as it is and trains only the audio models. Returns the codebook's ``learned`` summary
-    (with ``audio_models``)."""
+
+def learn_grids(grid: str = "full", audio: bool = True) -> dict[str, tuple]:
+    """The grids searched on validation, by model: the phone-driven model's
+    (:data:`PHONES`) and, with ``audio``, each audio model's; ``grid`` is ``"full"`` or
+    ``"quick"``."""
+    quick = grid == "quick"
+    out = {PHONES: QUICK_GRID if quick else DEFAULT_GRID}
+    if audio:
+        out.update(QUICK_AUDIO_GRID if quick else AUDIO_GRID)
+    return out
+
+
+def search_names(grid: str = "full", audio: bool = True, phones: bool = True) -> list[str]:
+    """The independent parts of the validation search, in the order the whole search runs
+    them: ``units`` (unit selection; with ``phones``), then ``MODEL.I``, configuration I of
+    a model's grid. Each is a task of the speaker build (:func:`learn_part_file`)."""
+    names = ["units"] if phones else []
+    for model, g in learn_grids(grid, audio).items():
+        if model != PHONES or phones:
+            names += [f"{model}.{i}" for i in range(len(g))]
+    return names
+
+
+def tail_names(audio: bool = True, phones: bool = True) -> list[str]:
+    """The parts that follow a model's grid (one a model: its best configuration's
+    closure, take mean, gain, then trained on every sentence)."""
+    return ([PHONES] if phones else []) + (list(AUDIO_GRID) if audio else [])
+
+
+def _plain(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(f"{type(x).__name__} is not JSON-able")
+
+
+def save_part(path: str | os.PathLike, part: Part) -> None:
+    """Write a validation-search part (``vsynth.learn_part``, atomically)."""
+    header = {"kind": LEARN_PART_KIND, "format_version": 1,
+              "rows": part.rows, "result": part.result, "model": None}
+    arrays = {}
+    if part.model is not None:
+        header["model"], arrays = part.model.to_record()
+    header = json.loads(json.dumps(header, default=_plain))
+    save_npz(path, header, arrays)
+
+
+def load_part(path: str | os.PathLike) -> Part:
+    """Read :func:`save_part`'s file."""
+    header, arrays = load_npz(path, LEARN_PART_KIND, (1,))
+    model = (None if header["model"] is None
+             else LearnedModel.from_record(header["model"], arrays, str(path)))
+    return Part(header["rows"], header["result"], model)
+
+
+def _load_for_learning(codebook, model_path):
     model = load_model(model_path)
     cb = load_codebook(codebook, model.model_id).bind(model)
     sentences = [EvalSentence(cb.names[s], cb.params[cb.offsets[s]:cb.offsets[s + 1]],
@@ -181,30 +246,129 @@ def learn_file(codebook, model_path, out, grid: str = "full", float16: bool = Fa
     if len(sentences) < MIN_LEARN_SENTENCES:
         raise VsynthError(f"{codebook}: {len(sentences)} sentences are too few to train on "
                           f"and validate (need at least {MIN_LEARN_SENTENCES})")
-    if keep_learned:
-        if cb.learned is None or audio_dir is None:
-            raise VsynthError(f"{codebook}: keeping the learned model needs one, and the "
-                              "recordings to train the audio models from")
-        default_mode = cb.learned["header"].get("info", {}).get("default_mode")
-    else:
-        lm, choice = learn(model, sentences, cb.phone_map,
-                           QUICK_GRID if grid == "quick" else DEFAULT_GRID, fps=cb.fps)
-        header, arrays = lm.to_record()
+    return model, cb, sentences
+
+
+def _heard(sentences, acoustics: dict) -> list[EvalSentence]:
+    """The sentences with their acoustic frames, from :func:`acoustics_file` outputs
+    (name -> path)."""
+    out = []
+    for s in sentences:
+        if s.name not in acoustics:
+            raise VsynthError(f"{s.name}: no acoustic frames (its recording was not heard)")
+        _, a = load_npz(acoustics[s.name], ACOUSTICS_KIND, (1,))
+        out.append(replace(s, acoustic=a["acoustic"]))
+    return out
+
+
+ACOUSTICS_KIND = "vsynth.acoustics"
+
+
+def acoustics_file(recording: str | os.PathLike, out: str | os.PathLike) -> dict:
+    """The acoustic frames of one recording (what the audio models hear,
+    :func:`vsynth.evaluate.protocol.with_acoustics`), saved to ``out``."""
+    a = recording_acoustics(Path(recording))
+    save_npz(out, {"kind": ACOUSTICS_KIND, "format_version": 1,
+                   "recording": Path(recording).name}, {"acoustic": a})
+    return {"frames": len(a)}
+
+
+def _run_part(model, cb, sentences, heard, name: str, grid: str, searched=()) -> Part:
+    grids = learn_grids(grid)
+    base, _, index = name.partition(".")
+    if name != "units" and base not in grids:
+        raise VsynthError(f"{name!r}: not a part of the validation search")
+    said = sentences if base in ("units", PHONES) else heard
+    if said is None:
+        raise VsynthError(f"{name}: the audio models need the recordings")
+    if name == "units":
+        return units_part(model, sentences, fps=cb.fps)
+    if index:
+        return search_part(model, said, grids[base][int(index)], cb.fps)
+    return learned_tail(model, said, [load_part(p) for p in searched], cb.phone_map, cb.fps)
+
+
+def learn_part_file(codebook, model_path, name: str, out, grid: str = "full",
+                    acoustics: dict | None = None, searched=()) -> dict:
+    """One part of :func:`learn_file`'s validation search (a task of the speaker build),
+    saved to ``out`` (:func:`save_part`).
+
+    ``name`` is one of :func:`search_names` or :func:`tail_names`; a tail reads its
+    model's ``searched`` part files (in grid order). ``acoustics`` maps each sentence to
+    its :func:`acoustics_file` (the audio models' parts). Returns ``{"score": ...}``."""
+    model, cb, sentences = _load_for_learning(codebook, model_path)
+    heard = _heard(sentences, acoustics) if acoustics is not None else None
+    part = _run_part(model, cb, sentences, heard, name, grid, searched)
+    save_part(out, part)
+    return {"score": part.result.get("score")}
+
+
+def assemble_file(codebook, model_path, out, parts: dict, float16: bool = False) -> dict:
+    """The codebook with the learned models of a finished validation search: ``parts``
+    maps each part's name (:func:`search_names`, :func:`tail_names`) to its file. Without
+    the phone-driven parts the codebook's own learned model is kept. Returns the
+    codebook's ``learned`` summary (with ``audio_models``)."""
+    model, cb, sentences = _load_for_learning(codebook, model_path)
+    default_mode = None
+    if PHONES in parts:
+        grid = sorted((n for n in parts if n.startswith(PHONES + ".")),
+                      key=lambda n: int(n.partition(".")[2]))
+        tail = load_part(parts[PHONES])
+        choice = combine(sentences, load_part(parts["units"]),
+                         [load_part(parts[n]) for n in grid], tail)
+        header, arrays = with_info(tail.model, sentences, choice).to_record()
         cb.learned = {"header": header, "arrays": arrays}
         default_mode = choice.default_mode
     cb.audio = {}
-    if audio_dir is not None:
-        heard = with_acoustics(sentences, audio_dir=audio_dir)
-        models, _ = learn_audio(model, heard, cb.phone_map,
-                                QUICK_AUDIO_GRID if grid == "quick" else AUDIO_GRID, cb.fps)
-        for name, m in models.items():
-            h, a = m.to_record()
+    for name in AUDIO_GRID:
+        if name in parts:
+            tail = load_part(parts[name])
+            tail.model.info = {"trained_on": [s.name for s in sentences], "name": name,
+                               "choice": {"criterion": CRITERION, "learned": tail.result}}
+            h, a = tail.model.to_record()
             cb.audio[name] = {"header": h, "arrays": a}
     cb.save(out, float16=float16)
     log.info("wrote %s: learned model on %d sentences; default mode %s; audio models %s", out,
              len(sentences), default_mode, sorted(cb.audio) or "none")
     info = cb.info()
     return dict(info["learned"], audio_models=info["audio_models"])
+
+
+def learn_file(codebook, model_path, out, grid: str = "full", float16: bool = False,
+               audio_dir: str | os.PathLike | dict | None = None,
+               keep_learned: bool = False) -> dict:
+    """Train the learned model on a codebook file's sentences and write the codebook with
+    it (``vsynth codebook learn``).
+
+    ``grid`` is ``"full"`` or ``"quick"`` (:data:`vsynth.evaluate.learn.QUICK_GRID`). With
+    ``audio_dir``, the folder of the sentences' recordings (``NAME.wav`` or the corpus's
+    ``NAME.mpg``), the audio-driven models are trained and stored too
+    (:mod:`vsynth.evaluate.learn_audio`); ``audio_dir`` may also map each sentence name to
+    its file. ``keep_learned`` keeps the codebook's phone-driven model as it is and trains
+    only the audio models. Returns the codebook's ``learned`` summary (with
+    ``audio_models``).
+
+    The search runs part by part (:func:`search_names`, :func:`tail_names`), each part
+    saved and read back as the speaker build's tasks save and read theirs, so the two
+    make the same codebook."""
+    model, cb, sentences = _load_for_learning(codebook, model_path)
+    if keep_learned and (cb.learned is None or audio_dir is None):
+        raise VsynthError(f"{codebook}: keeping the learned model needs one, and the "
+                          "recordings to train the audio models from")
+    audio, phones = audio_dir is not None, not keep_learned
+    heard = with_acoustics(sentences, audio_dir=audio_dir) if audio else None
+    with tempfile.TemporaryDirectory(prefix="vsynth-learn-") as tmp:
+        parts = {}
+        for name in search_names(grid, audio, phones):
+            parts[name] = Path(tmp) / f"{name}.npz"
+            save_part(parts[name], _run_part(model, cb, sentences, heard, name, grid))
+        for name in tail_names(audio, phones):
+            searched = [parts[n] for n in search_names(grid, audio, phones)
+                        if n.partition(".")[0] == name]
+            parts[name] = Path(tmp) / f"{name}.npz"
+            save_part(parts[name], _run_part(model, cb, sentences, heard, name, grid,
+                                             searched))
+        return assemble_file(codebook, model_path, out, parts, float16)
 
 
 def codebook_info(path: str | os.PathLike | None) -> dict:

@@ -14,6 +14,7 @@ import functools
 import logging
 from pathlib import Path
 
+from vsynth.pipelines.codebook import MIN_LEARN_SENTENCES, PHONES, search_names, tail_names
 from vsynth.pipelines.model import refine_selection
 from vsynth.speaker import tasks
 from vsynth.speaker.hashing import file_sha256, job_key
@@ -232,18 +233,102 @@ def finish_codebook(b: Build) -> dict:
     return {k: i[k] for k in ("codebook_id", "sentences", "units", "fps", "skipped")}
 
 
-# ---- learn: the learned synthesis model, trained on the codebook's sentences ---------
+# ---- learn: the learned synthesis models, chosen on validation sentences -------------
+def _learning(b: Build) -> bool:
+    """Whether the build trains the learned models (asked, and sentences enough)."""
+    return b.options.learn and b.results["codebook"]["sentences"] >= MIN_LEARN_SENTENCES
+
+
+def plan_acoustics(b: Build) -> list[Job]:
+    """One job a clip: its recording's acoustic frames (for the audio models). They need
+    nothing else, so they run beside calibration; none for a corpus too small to learn."""
+    if not b.options.learn or len(b.clips) < MIN_LEARN_SENTENCES:
+        return []
+    folder = b.out / "build" / "acoustics"
+    folder.mkdir(parents=True, exist_ok=True)
+    _drop_orphans(folder, ".npz", {c.name for c in b.clips})
+    return [Job(c.name, job_key("acoustics/1", b.sha(c.video)), tasks.acoustics,
+                (str(c.video), str(folder / f"{c.name}.npz")), (folder / f"{c.name}.npz",))
+            for c in b.clips]
+
+
+def finish_acoustics(b: Build) -> dict:
+    return {"clips": len(b.done("acoustics"))}
+
+
+def _acoustics(b: Build) -> tuple[dict, list]:
+    """The codebook's sentences' acoustic files (name -> path) and their hashes."""
+    names = set(_info(b, "codebook").get("names", []))
+    done = {n: r for n, r in b.done("acoustics").items() if n in names}
+    files = {n: str(b.out / "build" / "acoustics" / f"{n}.npz") for n in sorted(done)}
+    return files, sorted((n, sorted(r["outputs"].values())) for n, r in done.items())
+
+
+def _part_file(b: Build, name: str) -> Path:
+    return b.out / "build" / "learn" / f"{name}.npz"
+
+
+def _part_jobs(b: Build, names, stage: str, searched: dict) -> list[Job]:
+    o = b.options
+    model, model_id = tracking_model(b)
+    files, hashes = _acoustics(b)
+    jobs = []
+    for name in names:
+        audio = name.partition(".")[0] not in ("units", PHONES)
+        before = searched.get(name, [])
+        key = job_key(f"{stage}/1", name, model_id, b.results["codebook"]["codebook_id"],
+                      o.learn_grid, hashes if audio else None,
+                      [(n, _outputs(b, "search", n)) for n in before])
+        jobs.append(Job(name, key, tasks.learn_part,
+                        (str(b.base_codebook), str(model), name, str(_part_file(b, name)),
+                         o.learn_grid, files if audio else None,
+                         [str(_part_file(b, n)) for n in before]), (_part_file(b, name),)))
+    return jobs
+
+
+def _outputs(b: Build, stage: str, item: str) -> list:
+    return sorted(b.done(stage).get(item, {}).get("outputs", {}).values())
+
+
+def plan_search(b: Build) -> list[Job]:
+    """One job an independent part of the validation search: the unit-selection sweep,
+    and each configuration of each learned model's grid."""
+    if not _learning(b):
+        return []
+    (b.out / "build" / "learn").mkdir(parents=True, exist_ok=True)
+    return _part_jobs(b, search_names(b.options.learn_grid), "search", {})
+
+
+def plan_tails(b: Build) -> list[Job]:
+    """One job a learned model: its best configuration's closure, take mean and gain,
+    then trained on every sentence."""
+    if not _learning(b):
+        return []
+    grid = search_names(b.options.learn_grid)
+    searched = {t: [n for n in grid if n.partition(".")[0] == t] for t in tail_names()}
+    return _part_jobs(b, tail_names(), "tails", searched)
+
+
+def finish_parts(b: Build, stage: str) -> dict:
+    return {"parts": len(b.done(stage)),
+            "scores": {n: r["info"].get("score") for n, r in sorted(b.done(stage).items())}}
+
+
 def plan_learn(b: Build) -> list[Job]:
     o = b.options
     model, model_id = tracking_model(b)
-    # The audio-driven models hear the clips' own recordings: their videos are inputs.
-    recordings = {c.name: str(c.video) for c in b.clips}
-    key = job_key("learn/2", model_id, b.results["codebook"]["codebook_id"], o.learn,
-                  o.learn_grid, o.float16, sorted((n, b.sha(Path(v)))
-                                                  for n, v in recordings.items()))
+    parts = {}
+    if _learning(b):
+        parts = {n: str(_part_file(b, n)) for n in search_names(o.learn_grid) + tail_names()}
+    elif o.learn:
+        log.warning("%d sentences are too few to train the learned synthesis model on (%d "
+                    "needed): the codebook has unit selection only",
+                    b.results["codebook"]["sentences"], MIN_LEARN_SENTENCES)
+    key = job_key("learn/3", model_id, b.results["codebook"]["codebook_id"], o.learn,
+                  o.learn_grid, o.float16, sorted(_hashes(b, "search") + _hashes(b, "tails")))
     return [Job("learn", key, tasks.learn_codebook,
-                (str(b.base_codebook), str(model), str(b.codebook), o.learn, o.learn_grid,
-                 o.float16, recordings), (b.codebook,))]
+                (str(b.base_codebook), str(model), str(b.codebook), o.float16, parts or None),
+                (b.codebook,))]
 
 
 def finish_learn(b: Build) -> dict:
@@ -295,6 +380,12 @@ STAGES = [
     Stage("track", plan_track, finish_track, after=("refine",), priority=1, per_clip=True),
     Stage("codebook", plan_codebook, finish_codebook, after=("refine", "track", "align"),
           priority=10),
-    Stage("learn", plan_learn, finish_learn, after=("refine", "codebook"), priority=10),
+    Stage("acoustics", plan_acoustics, finish_acoustics, per_clip=True),
+    Stage("search", plan_search, functools.partial(finish_parts, stage="search"),
+          after=("refine", "codebook", "acoustics"), priority=10),
+    Stage("tails", plan_tails, functools.partial(finish_parts, stage="tails"),
+          after=("search",), priority=10),
+    Stage("learn", plan_learn, finish_learn, after=("refine", "codebook", "tails"),
+          priority=10),
     Stage("coding", plan_coding, finish_coding, after=("refine", "track"), priority=10),
 ]

@@ -21,7 +21,12 @@ from vsynth.errors import VsynthError
 from vsynth.fit import load_track
 from vsynth.model import Components, load_model
 from vsynth.npzfile import atomic_path
-from vsynth.pipelines.codebook import MIN_LEARN_SENTENCES, build_file, learn_file
+from vsynth.pipelines.codebook import (
+    acoustics_file,
+    assemble_file,
+    build_file,
+    learn_part_file,
+)
 from vsynth.pipelines.coding import CodingOptions, fit_file
 from vsynth.pipelines.model import (
     RefineOptions,
@@ -34,7 +39,7 @@ from vsynth.speaker.hashing import file_sha256, npz_content_id
 from vsynth.speech.batch import Clip, align_clip
 
 __all__ = ["calibrate", "build_model", "sample_textures", "refine_model", "track", "align",
-           "build_codebook", "learn_codebook", "fit_coding"]
+           "build_codebook", "acoustics", "learn_part", "learn_codebook", "fit_coding"]
 
 log = logging.getLogger(__name__)
 
@@ -114,20 +119,31 @@ def build_codebook(tracks: str, alignments: str, model: str, out: str, max_lost:
 
 
 @_data_errors_returned
-def learn_codebook(codebook: str, model: str, out: str, learn: bool, grid: str,
-                   float16: bool, recordings: dict | None = None) -> dict:
+def acoustics(video: str, out: str) -> dict:
+    """The acoustic frames of one clip's recording, which the audio models hear."""
+    return acoustics_file(video, out)
+
+
+@_data_errors_returned
+def learn_part(codebook: str, model: str, name: str, out: str, grid: str,
+               acoustics: dict | None, searched: list) -> dict:
+    """One part of the learned models' validation search (``vsynth codebook learn`` does
+    them all in turn): a unit-selection sweep, one configuration of a grid, or a model's
+    tail (``searched``: its grid's part files)."""
+    return learn_part_file(codebook, model, name, out, grid, acoustics, searched)
+
+
+@_data_errors_returned
+def learn_codebook(codebook: str, model: str, out: str, float16: bool,
+                   parts: dict | None) -> dict:
     """The speaker's codebook: with the learned synthesis model and the audio-driven
-    models (``vsynth codebook learn``, hearing ``recordings``: clip name -> its video)
-    when asked and there are sentences enough, else the built codebook as it is."""
+    models of the validation search's ``parts`` (name -> file) when it ran, else the
+    built codebook as it is."""
     n = load_codebook(codebook).n_sentences
-    if learn and n >= MIN_LEARN_SENTENCES:
-        learned = learn_file(codebook, model, out, grid, float16, recordings)
+    if parts:
+        learned = assemble_file(codebook, model, out, parts, float16)
     else:
         learned = None
-        if learn:
-            log.warning("%d sentences are too few to train the learned synthesis model on "
-                        "(%d needed): the codebook has unit selection only", n,
-                        MIN_LEARN_SENTENCES)
         tmp, final = atomic_path(out, ".npz")
         shutil.copyfile(codebook, tmp)
         os.replace(tmp, final)

@@ -7,6 +7,7 @@ import numpy as np
 from tests.vsynth.synth_fixtures import PHONE_SEQS, sentence, small_model
 from vsynth.cli import EXIT_DATA, main
 from vsynth.codebook import build_codebook, load_codebook
+from vsynth.speaker.hashing import npz_content_id
 from vsynth.speech import write_textgrid
 
 
@@ -52,6 +53,25 @@ def test_learn_refuses_a_codebook_too_small_or_corrupt(tmp_path):
                  str(tmp_path / "m.npz")]) == EXIT_DATA
 
 
+def _learn_as_the_build_does(tasks, tmp_path, names) -> dict:
+    """The speaker build's learn tasks run one after another: each clip's acoustic frames,
+    then every part of the quick validation search; returns the part files by name."""
+    from vsynth.pipelines.codebook import PHONES, search_names, tail_names
+
+    heard = {n: str(tmp_path / "acoustics" / f"{n}.npz") for n in names}
+    for n in names:
+        assert "error" not in tasks.acoustics(str(tmp_path / "rec" / f"{n}.wav"), heard[n])
+    grid, parts = search_names("quick"), {}
+    for name in grid + tail_names():
+        parts[name] = str(tmp_path / "parts" / f"{name}.npz")
+        audio = name.partition(".")[0] not in ("units", PHONES)
+        searched = [parts[n] for n in grid if n.partition(".")[0] == name]
+        r = tasks.learn_part(str(tmp_path / "cb.npz"), str(tmp_path / "m.npz"), name,
+                             parts[name], "quick", heard if audio else None, searched)
+        assert "error" not in r, r
+    return parts
+
+
 def test_learn_with_recordings_stores_audio_models_that_say_hears(tmp_path, capsys):
     import wave
 
@@ -79,15 +99,12 @@ def test_learn_with_recordings_stores_audio_models_that_say_hears(tmp_path, caps
     cb = load_codebook(tmp_path / "heard.npz", model.model_id)
     assert sorted(cb.audio) == ["audio", "audio_phones"] and cb.learned is not None
     assert cb.audio["audio"]["header"]["config"]["phones"] is False
-    # the speaker build's task trains the same models from the clips it names
-    rec = {n: str(tmp_path / "rec" / f"{n}.wav") for n, _, _ in sents}
+    # the speaker build's tasks, part by part, make the very same codebook
+    parts = _learn_as_the_build_does(tasks, tmp_path, [n for n, _, _ in sents])
     out = tasks.learn_codebook(str(tmp_path / "cb.npz"), str(tmp_path / "m.npz"),
-                               str(tmp_path / "built.npz"), True, "quick", False, rec)
+                               str(tmp_path / "built.npz"), False, parts)
     assert sorted(out["learned"]["audio_models"]) == ["audio", "audio_phones"]
-    built = load_codebook(tmp_path / "built.npz", model.model_id)
-    for name in cb.audio:  # deterministic: the same recordings, the same models
-        for k, v in cb.audio[name]["arrays"].items():
-            np.testing.assert_array_equal(v, built.audio[name]["arrays"][k], err_msg=k)
+    assert npz_content_id(tmp_path / "built.npz") == npz_content_id(tmp_path / "heard.npz")
     # say hears a recording with no transcript
     assert main(["say", "--audio", str(tmp_path / "rec" / "s03.wav"), "-m",
                  str(tmp_path / "m.npz"), "--codebook", str(tmp_path / "heard.npz"), "--still",

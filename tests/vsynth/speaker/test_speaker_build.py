@@ -85,8 +85,9 @@ def test_deleting_tracks_redoes_only_those(speaker_copy, small_corpus):
     assert not stale.exists()
     assert rc == 1  # the corrupt clip's failure stands (its input is unchanged)
     ran = {s: v["ran"] for s, v in m["stages"].items()}
-    assert ran == {"calibrate": 0, "model": 0, "draft": 0, "textures": 0, "refine": 0, "align": 0,
-                   "track": 2, "codebook": 0, "learn": 0, "coding": 0}
+    assert ran == {"calibrate": 0, "model": 0, "draft": 0, "textures": 0, "refine": 0,
+                   "align": 0, "acoustics": 0, "track": 2, "codebook": 0, "search": 0,
+                   "tails": 0, "learn": 0, "coding": 0}
     assert m["stages"]["track"]["ran_items"] == gone
     assert _files(speaker_copy / "tracks", "*.npz") == before  # byte-identical again
     assert [f["clip"] for f in m["failures"] if f["stage"] == "track"] == [CORRUPT]
