@@ -17,7 +17,8 @@ import numpy as np
 from vsynth.errors import UsageError, VideoError, missing_file
 from vsynth.npzfile import atomic_path
 
-__all__ = ["read_frames", "read_clip", "iter_frames", "video_info", "VideoWriter",
+__all__ = ["read_frames", "read_clip", "stream_clip", "clip_fps", "iter_frames", "video_info",
+           "VideoWriter",
            "write_video", "CONTAINERS"]
 
 #: Output containers by file extension: (PyAV format, video codec, pixel format, audio
@@ -121,6 +122,48 @@ def read_clip(path: str | os.PathLike, min_frames: int = 1) -> tuple[np.ndarray,
         raise VideoError(f"{path}: truncated or empty stream: {len(frames)} frames decoded, "
                          f"expected at least {min_frames}")
     return np.stack(frames), fps
+
+
+def clip_fps(path: str | os.PathLike) -> float:
+    """A clip's frame rate, as :func:`read_clip` reads it."""
+    with _video_stream(path) as (_, s):
+        return float(s.average_rate or s.guessed_rate or 25)
+
+
+def stream_clip(path: str | os.PathLike, min_frames: int = 1) -> Iterator[np.ndarray]:
+    """:func:`read_clip`'s frames one at a time, checked as they are decoded, so a whole
+    clip is never held (tracking an hour of video holds one frame, not 28 GB).
+
+    Yields
+    ------
+    frame : ndarray, shape (H, W, 3), uint8, BGR, C-contiguous
+
+    Raises
+    ------
+    VideoError
+        As :func:`read_clip`, when the gap or the shortfall is reached (frames already
+        yielded stay yielded: the caller keeps nothing it made of a clip that failed).
+    """
+    path = Path(path)
+    n, prev = 0, None
+    with _video_stream(path) as (c, s):
+        fps = float(s.average_rate or s.guessed_rate or 25)
+        tb = float(s.time_base) if s.time_base else None
+        for fr in c.decode(s):
+            if tb and prev is not None and fr.pts is not None:
+                d = (fr.pts - prev) * tb * fps
+                if d > 1.5 or d <= 0:
+                    raise VideoError(f"{path}: corrupt stream: frames missing or out of order "
+                                     f"after frame {n - 1} (t = {prev * tb:.2f} s, next frame "
+                                     f"{d:.1f} frame periods later)")
+            prev = fr.pts
+            n += 1
+            yield np.ascontiguousarray(fr.to_ndarray(format="bgr24"))
+    if not n:
+        raise VideoError(f"{path}: no frames decoded")
+    if n < max(1, min_frames):
+        raise VideoError(f"{path}: truncated or empty stream: {n} frames decoded, "
+                         f"expected at least {min_frames}")
 
 
 def video_info(path: str | os.PathLike) -> dict:

@@ -110,3 +110,21 @@ def test_dask_workers_that_cannot_do_the_work_are_refused(tmp_path):
             assert "cannot see" in str(e.value) and "not-shared" in str(e.value)
         finally:
             b.close()
+
+
+def hold(mb: int) -> int:
+    """Touch ``mb`` MiB for a moment, then free it."""
+    import numpy as np
+
+    a = np.ones(mb * 2**20 // 8)
+    return int(a[-1])
+
+
+def test_each_task_reports_its_own_peak_memory(backend):
+    # a big task, then small ones on the same workers: each peak is the task's own
+    out = _run_all(backend, [Task("big", hold, (400,))])
+    small = _run_all(backend, [Task(f"small{i}", hold, (1,)) for i in range(2)])
+    big = out["big"].peak_rss_mb
+    assert big is not None and big > 400
+    assert all(d.peak_rss_mb < big - 300 for d in small.values()), \
+        (big, [d.peak_rss_mb for d in small.values()])

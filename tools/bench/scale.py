@@ -2,13 +2,15 @@
 """How ``vsynth speaker build`` scales: one local worker vs a Dask cluster, and resuming.
 
     python tools/bench/scale.py --corpus DIR --workers 2 [--out /tmp/vsynth-scale]
-        [-- BUILD OPTION ...]
+        [--external] [-- BUILD OPTION ...]
 
 Builds a speaker from DIR three times, each as a user would run it (a fresh
 ``python -m vsynth.cli speaker build`` process, so start-up, cluster start, hashing and
 every stage count): with the local backend and one worker; on a Dask LocalCluster of
-``--workers`` single-threaded workers; then again on the cluster after deleting a quarter
-of the cluster build's tracks (every 4th clip). Options after ``--`` go to every build.
+``--workers`` single-threaded workers (``--external``: on separate ``dask worker``
+processes, started before the timing, as on a cluster); then again on the cluster after
+deleting a quarter of the cluster build's tracks (every 4th clip). Options after ``--``
+go to every build.
 
 Prints one JSON object as its last line: ``clips``, ``local_1_s``, ``dask_s``, ``speedup``
 (local_1_s / dask_s), ``speedup_scheduled`` (the one-worker build's measured task CPU times
@@ -24,6 +26,7 @@ worker peak RSS in MiB, imports included, over both builds) and ``peak_rss_mb_ma
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import resource
@@ -131,6 +134,10 @@ def main() -> int:
     ap.add_argument("--corpus", required=True, type=Path)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("/tmp/vsynth-scale"))
+    ap.add_argument("--external", action="store_true",
+                    help="run the Dask builds on separate `dask scheduler` and `dask worker` "
+                         "processes (tools/harness/dask_cluster.py, started before the "
+                         "timing) instead of a LocalCluster started by each build")
     ap.add_argument("extra", nargs=argparse.REMAINDER, help="-- then speaker build options")
     a = ap.parse_args()
     extra = a.extra[1:] if a.extra[:1] == ["--"] else a.extra
@@ -139,19 +146,29 @@ def main() -> int:
         shutil.rmtree(d, ignore_errors=True)
     load0 = os.getloadavg()
     r_local = build(a.corpus, local, ["-j", "1"], extra)
-    r_dask = build(a.corpus, dask, ["--dask", f"local:{a.workers}"], extra)
-    ml, md = r_local["manifest"], r_dask["manifest"]
-    tracked = sorted(md["stages"]["track"]["ran_items"])
-    deleted = tracked[::4]
-    for n in deleted:
-        (dask / "tracks" / f"{n}.npz").unlink()
-    r_resume = build(a.corpus, dask, ["--dask", f"local:{a.workers}"], extra)
+    with contextlib.ExitStack() as stack:
+        if a.external:
+            from tools.harness.dask_cluster import external_cluster
+
+            cluster = stack.enter_context(external_cluster(a.workers))
+            backend = ["--scheduler", cluster.address]
+        else:
+            backend = ["--dask", f"local:{a.workers}"]
+        r_dask = build(a.corpus, dask, backend, extra)
+        md = r_dask["manifest"]
+        tracked = sorted(md["stages"]["track"]["ran_items"])
+        deleted = tracked[::4]
+        for n in deleted:
+            (dask / "tracks" / f"{n}.npz").unlink()
+        r_resume = build(a.corpus, dask, backend, extra)
+    ml = r_local["manifest"]
     mr = r_resume["manifest"]
     redone = mr["stages"]["track"]["ran_items"]
     peaks = stage_peaks(ml, md)
     out = {
         "clips": ml["clips"],
         "workers": a.workers,
+        "dask_backend": "external dask worker processes" if a.external else "LocalCluster",
         "local_1_s": round(r_local["wall"], 2),
         "dask_s": round(r_dask["wall"], 2),
         "speedup": round(r_local["wall"] / r_dask["wall"], 3),

@@ -52,8 +52,9 @@ from vsynth.synth.lips import closure_geometry
 __all__ = ["validation_split", "DEFAULT_GRID", "QUICK_GRID", "GAINS", "STRENGTHS", "SMOOTHINGS",
            "OFFSET_RIDGES",
            "CHECK_EVERY", "CRITERION", "Choice", "choose", "learn", "train_final", "Part",
-           "split_sentences", "evaluator", "units_part", "search_part", "best_search",
-           "learned_tail", "combine", "with_info"]
+           "split_sentences", "evaluator", "UNIT_PARTS", "sweep_part", "units_part",
+           "search_part", "best_search",
+           "learned_post", "learned_final", "finished", "combine", "with_info"]
 
 log = logging.getLogger(__name__)
 
@@ -310,19 +311,39 @@ def _table(sentences) -> Choice:
     return Choice([s.name for s in fit], [s.name for s in val])
 
 
-def units_part(face: FaceModel, sentences: Sequence[EvalSentence],
-               unit_settings: Sequence[Setting] | None = None, fps: float = 25.0,
-               ev: Evaluator | None = None) -> Part:
-    """The unit-selection sweep and smoothing on validation: ``result`` has the chosen
-    ``unit_selection`` setting, its ``score`` and ``mode``."""
+#: The unit-selection sweep is scored in this many parts (contiguous runs of settings).
+UNIT_PARTS = 4
+
+
+def sweep_part(face: FaceModel, sentences: Sequence[EvalSentence], index: int,
+               parts: int = UNIT_PARTS, unit_settings: Sequence[Setting] | None = None,
+               fps: float = 25.0, ev: Evaluator | None = None) -> Part:
+    """Part ``index`` of ``parts`` of the unit-selection sweep scored on validation: its
+    ``rows`` are the sweep's rows (``setting``, ``summary``) of that run of settings."""
+    ev = ev or evaluator(face, sentences, fps)
+    settings = list(unit_settings if unit_settings is not None
+                    else default_settings(pixel_contexts=()))
+    bounds = np.linspace(0, len(settings), parts + 1).round().astype(int)
+    mine = settings[bounds[index]:bounds[index + 1]]
+    rows = ev.run(mine)["settings"] if mine else []
+    return Part([{"setting": r["setting"], "summary": r["summary"]} for r in rows], {})
+
+
+def units_part(face: FaceModel, sentences: Sequence[EvalSentence], swept: Sequence[Part],
+               fps: float = 25.0, ev: Evaluator | None = None) -> Part:
+    """The best of the sweep's parts (``swept``, in order), then its smoothing, on
+    validation: ``result`` has the chosen ``unit_selection`` setting, its ``score`` and
+    ``mode``; ``rows`` the whole sweep's and the smoothings'."""
     ev = ev or evaluator(face, sentences, fps)
     table = _table(sentences)
-    t0 = time.process_time()
-    best = _choose_unit_selection(ev, unit_settings if unit_settings is not None
-                                  else default_settings(pixel_contexts=()), table)
+    us = {"settings": [r for p in swept for r in p.rows]}
+    for r in us["settings"]:
+        _record(table, r, r["setting"]["kind"])
+    best = _best_smoothing(ev, best_setting(us, CRITERION), table)
+    table.unit_selection = dict(best["setting"], score=best["summary"][CRITERION]["mean"])
     score = best["summary"][CRITERION]["mean"]
-    log.info("validation: unit selection %s, %s %.3f (%.0f s CPU)", best["setting"]["label"],
-             CRITERION, score, time.process_time() - t0)
+    log.info("validation: unit selection %s, %s %.3f", best["setting"]["label"], CRITERION,
+             score)
     return Part(table.rows, {"unit_selection": table.unit_selection, "score": score,
                              "mode": best["setting"]["mode"]})
 
@@ -349,15 +370,14 @@ def best_search(parts: Sequence[Part]) -> Part:
     return best
 
 
-def learned_tail(face: FaceModel, sentences: Sequence[EvalSentence], searched: Sequence[Part],
-                 phone_map: np.ndarray, fps: float = 25.0, gains: Sequence[float] = GAINS,
+def learned_post(face: FaceModel, sentences: Sequence[EvalSentence], searched: Sequence[Part],
+                 fps: float = 25.0, gains: Sequence[float] = GAINS,
                  strengths: Sequence[float] = STRENGTHS, ev: Evaluator | None = None
                  ) -> Part:
     """After the grid (``searched``, its parts in grid order): the best configuration's
     closure, take-mean ridge, gain and closure strength on validation (an audio-only
-    model: its gain alone, as :func:`~vsynth.evaluate.learn_audio.choose_audio`), then that
-    choice trained on every sentence. ``result`` is the choice's ``learned`` record, ``model``
-    the model trained on every sentence (its ``info`` not yet set)."""
+    model: its gain alone, as :func:`~vsynth.evaluate.learn_audio.choose_audio`).
+    ``result`` is the choice's ``learned`` record."""
     ev = ev or evaluator(face, sentences, fps)
     table = _table(sentences)
     fit, _ = split_sentences(sentences)
@@ -368,11 +388,37 @@ def learned_tail(face: FaceModel, sentences: Sequence[EvalSentence], searched: S
         ridge, lm = _choose_offset(ev, fit, lm, label, fps, table)
     g, st, summary = _choose_post(ev, lm, label, gains,
                                   strengths if lm.config.phones else (0.0,), table)
-    lm = replace(lm, gain=g, closure=dict(lm.closure, strength=st))
     learned = {"label": label, "config": lm.config.to_dict(), "gain": g,
                "closure_strength": st, "offset_ridge": ridge,
                "score": summary[CRITERION]["mean"]}
-    return Part(table.rows, learned, train_chosen(face, sentences, learned, phone_map, fps))
+    return Part(table.rows, learned)
+
+
+def learned_final(face: FaceModel, sentences: Sequence[EvalSentence],
+                  searched: Sequence[Part], phone_map: np.ndarray, fps: float = 25.0) -> Part:
+    """The grid's best configuration (with its best epochs) trained on every sentence,
+    with its closure geometry: :func:`train_chosen` before the take mean, gain and closure
+    strength that :func:`learned_post` chooses beside it (:func:`finished`)."""
+    config = best_search(searched).model.config.to_dict()
+    lm = train_learned(_speech(sentences), LearnedConfig.from_dict(config), fps, face.n_shape,
+                       phone_map)
+    return Part([], {"config": config}, _with_closure(lm, face, sentences, fps))
+
+
+def finished(final: Part, post: Part, sentences: Sequence[EvalSentence],
+             fps: float = 25.0) -> LearnedModel:
+    """:func:`learned_final`'s model with :func:`learned_post`'s take mean, gain and
+    closure strength: what :func:`train_chosen` makes of the choice."""
+    chosen, lm = post.result, final.model
+    if chosen["config"] != final.result["config"]:
+        raise ValueError("the final model was trained with another configuration than the "
+                         "one chosen")
+    ridge = chosen.get("offset_ridge")
+    if ridge is not None:
+        lm.offset = fit_offset([(s.params, s.phones) for s in sentences], fps, ridge)
+    lm.gain = chosen["gain"]
+    lm.closure["strength"] = chosen["closure_strength"]
+    return lm
 
 
 def combine(sentences: Sequence[EvalSentence], units: Part, searched: Sequence[Part],

@@ -24,10 +24,14 @@ from vsynth.evaluate.learn import (
     CRITERION,
     DEFAULT_GRID,
     QUICK_GRID,
+    UNIT_PARTS,
     Part,
     combine,
-    learned_tail,
+    finished,
+    learned_final,
+    learned_post,
     search_part,
+    sweep_part,
     units_part,
     with_info,
 )
@@ -43,7 +47,9 @@ from vsynth.synth.learned import LearnedModel
 from vsynth.video import iter_frames
 
 __all__ = ["load_sentences", "build_file", "add_file", "learn_file", "MIN_LEARN_SENTENCES",
-           "learn_grids", "search_names", "tail_names", "save_part", "load_part",
+           "learn_grids", "search_names", "tail_names", "learned_models", "searched_by",
+           "part_model", "hears",
+           "save_part", "load_part",
            "acoustics_file", "learn_part_file", "assemble_file",
            "codebook_info", "similarity_matrix", "plot_similarity"]
 
@@ -196,9 +202,10 @@ def learn_grids(grid: str = "full", audio: bool = True) -> dict[str, tuple]:
 
 def search_names(grid: str = "full", audio: bool = True, phones: bool = True) -> list[str]:
     """The independent parts of the validation search, in the order the whole search runs
-    them: ``units`` (unit selection; with ``phones``), then ``MODEL.I``, configuration I of
-    a model's grid. Each is a task of the speaker build (:func:`learn_part_file`)."""
-    names = ["units"] if phones else []
+    them: ``units.I``, part I of the unit-selection sweep (with ``phones``), then
+    ``MODEL.I``, configuration I of a model's grid. Each is a task of the speaker build
+    (:func:`learn_part_file`)."""
+    names = [f"units.{i}" for i in range(UNIT_PARTS)] if phones else []
     for model, g in learn_grids(grid, audio).items():
         if model != PHONES or phones:
             names += [f"{model}.{i}" for i in range(len(g))]
@@ -206,9 +213,36 @@ def search_names(grid: str = "full", audio: bool = True, phones: bool = True) ->
 
 
 def tail_names(audio: bool = True, phones: bool = True) -> list[str]:
-    """The parts that follow a model's grid (one a model: its best configuration's
-    closure, take mean, gain, then trained on every sentence)."""
+    """The parts that follow the search: ``units`` (the sweep's best and its smoothing),
+    and for each learned model ``post.MODEL`` (its best configuration's closure, take
+    mean and gain on validation) and ``final.MODEL`` (that configuration trained on every
+    sentence). The tails of ``MODEL`` read its search parts ``MODEL.I``
+    (:func:`searched_by`)."""
+    models = learned_models(audio, phones)
+    return (["units"] if phones else []) + [f"{k}.{m}" for m in models
+                                            for k in ("post", "final")]
+
+
+def learned_models(audio: bool = True, phones: bool = True) -> list[str]:
+    """The learned models a search trains: the phone-driven one and the audio ones."""
     return ([PHONES] if phones else []) + (list(AUDIO_GRID) if audio else [])
+
+
+def part_model(name: str) -> str:
+    """The model a part belongs to: ``units``, or a learned model's name."""
+    head, _, tail = name.partition(".")
+    return tail if head in ("post", "final") else head
+
+
+def hears(name: str) -> bool:
+    """Whether a part trains or scores an audio model (it needs the acoustic frames)."""
+    return part_model(name) not in ("units", PHONES)
+
+
+def searched_by(tail: str, names) -> list[str]:
+    """The search parts of ``names`` (in order) that the tail ``tail`` reads."""
+    model = part_model(tail)
+    return [n for n in names if n.partition(".")[0] == model and n != tail]
 
 
 def _plain(x):
@@ -275,17 +309,22 @@ def acoustics_file(recording: str | os.PathLike, out: str | os.PathLike) -> dict
 
 def _run_part(model, cb, sentences, heard, name: str, grid: str, searched=()) -> Part:
     grids = learn_grids(grid)
-    base, _, index = name.partition(".")
-    if name != "units" and base not in grids:
+    head, _, tail = name.partition(".")
+    kind, base = (head, tail) if head in ("post", "final") else ("search", head)
+    if base != "units" and base not in grids:
         raise VsynthError(f"{name!r}: not a part of the validation search")
-    said = sentences if base in ("units", PHONES) else heard
+    said = heard if hears(name) else sentences
     if said is None:
         raise VsynthError(f"{name}: the audio models need the recordings")
-    if name == "units":
-        return units_part(model, sentences, fps=cb.fps)
-    if index:
-        return search_part(model, said, grids[base][int(index)], cb.fps)
-    return learned_tail(model, said, [load_part(p) for p in searched], cb.phone_map, cb.fps)
+    before = [load_part(p) for p in searched]
+    if base == "units":
+        return (sweep_part(model, said, int(tail), fps=cb.fps) if tail
+                else units_part(model, said, before, fps=cb.fps))
+    if kind == "post":
+        return learned_post(model, said, before, cb.fps)
+    if kind == "final":
+        return learned_final(model, said, before, cb.phone_map, cb.fps)
+    return search_part(model, said, grids[base][int(tail)], cb.fps)
 
 
 def learn_part_file(codebook, model_path, name: str, out, grid: str = "full",
@@ -310,22 +349,22 @@ def assemble_file(codebook, model_path, out, parts: dict, float16: bool = False)
     codebook's ``learned`` summary (with ``audio_models``)."""
     model, cb, sentences = _load_for_learning(codebook, model_path)
     default_mode = None
-    if PHONES in parts:
-        grid = sorted((n for n in parts if n.startswith(PHONES + ".")),
-                      key=lambda n: int(n.partition(".")[2]))
-        tail = load_part(parts[PHONES])
+    if f"post.{PHONES}" in parts:
+        post = load_part(parts[f"post.{PHONES}"])
         choice = combine(sentences, load_part(parts["units"]),
-                         [load_part(parts[n]) for n in grid], tail)
-        header, arrays = with_info(tail.model, sentences, choice).to_record()
+                         [load_part(parts[n]) for n in searched_by(PHONES, parts)], post)
+        lm = finished(load_part(parts[f"final.{PHONES}"]), post, sentences, cb.fps)
+        header, arrays = with_info(lm, sentences, choice).to_record()
         cb.learned = {"header": header, "arrays": arrays}
         default_mode = choice.default_mode
     cb.audio = {}
     for name in AUDIO_GRID:
-        if name in parts:
-            tail = load_part(parts[name])
-            tail.model.info = {"trained_on": [s.name for s in sentences], "name": name,
-                               "choice": {"criterion": CRITERION, "learned": tail.result}}
-            h, a = tail.model.to_record()
+        if f"post.{name}" in parts:
+            post = load_part(parts[f"post.{name}"])
+            lm = finished(load_part(parts[f"final.{name}"]), post, sentences, cb.fps)
+            lm.info = {"trained_on": [s.name for s in sentences], "name": name,
+                       "choice": {"criterion": CRITERION, "learned": post.result}}
+            h, a = lm.to_record()
             cb.audio[name] = {"header": h, "arrays": a}
     cb.save(out, float16=float16)
     log.info("wrote %s: learned model on %d sentences; default mode %s; audio models %s", out,
@@ -363,8 +402,7 @@ def learn_file(codebook, model_path, out, grid: str = "full", float16: bool = Fa
             parts[name] = Path(tmp) / f"{name}.npz"
             save_part(parts[name], _run_part(model, cb, sentences, heard, name, grid))
         for name in tail_names(audio, phones):
-            searched = [parts[n] for n in search_names(grid, audio, phones)
-                        if n.partition(".")[0] == name]
+            searched = [parts[n] for n in searched_by(name, search_names(grid, audio, phones))]
             parts[name] = Path(tmp) / f"{name}.npz"
             save_part(parts[name], _run_part(model, cb, sentences, heard, name, grid,
                                              searched))

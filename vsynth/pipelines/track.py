@@ -38,7 +38,7 @@ from vsynth.fit import (
 from vsynth.model import FaceModel, load_model
 from vsynth.parallel import process_pool
 from vsynth.progress import progress
-from vsynth.video import read_clip, write_video
+from vsynth.video import clip_fps, read_clip, stream_clip, write_video
 
 __all__ = ["TrackerSetup", "ClipTracker", "clip_tracker", "track_clip", "TrackOptions",
            "track_videos", "calibrate_model_file", "write_overlay"]
@@ -98,7 +98,10 @@ class ClipTracker:
         """
         name = Path(video).stem
         try:
-            frames, fps = read_clip(video, min_frames)
+            if overlay is None:  # one frame at a time
+                fps, frames = clip_fps(video), stream_clip(video, min_frames)
+            else:                # the overlay draws on the frames again
+                frames, fps = read_clip(video, min_frames)
             track = Track.from_steps(self.tracker.track(frames), fps, self.model.model_id,
                                      str(video), self.tracker.fitter.name)
             save_track(out_path, track)

@@ -14,7 +14,14 @@ import functools
 import logging
 from pathlib import Path
 
-from vsynth.pipelines.codebook import MIN_LEARN_SENTENCES, PHONES, search_names, tail_names
+from vsynth.pipelines.codebook import (
+    MIN_LEARN_SENTENCES,
+    hears,
+    learned_models,
+    search_names,
+    searched_by,
+    tail_names,
+)
 from vsynth.pipelines.model import refine_selection
 from vsynth.speaker import tasks
 from vsynth.speaker.hashing import file_sha256, job_key
@@ -268,50 +275,74 @@ def _part_file(b: Build, name: str) -> Path:
     return b.out / "build" / "learn" / f"{name}.npz"
 
 
-def _part_jobs(b: Build, names, stage: str, searched: dict) -> list[Job]:
-    o = b.options
-    model, model_id = tracking_model(b)
-    files, hashes = _acoustics(b)
-    jobs = []
-    for name in names:
-        audio = name.partition(".")[0] not in ("units", PHONES)
-        before = searched.get(name, [])
-        key = job_key(f"{stage}/1", name, model_id, b.results["codebook"]["codebook_id"],
-                      o.learn_grid, hashes if audio else None,
-                      [(n, _outputs(b, "search", n)) for n in before])
-        jobs.append(Job(name, key, tasks.learn_part,
-                        (str(b.base_codebook), str(model), name, str(_part_file(b, name)),
-                         o.learn_grid, files if audio else None,
-                         [str(_part_file(b, n)) for n in before]), (_part_file(b, name),)))
-    return jobs
-
-
 def _outputs(b: Build, stage: str, item: str) -> list:
     return sorted(b.done(stage).get(item, {}).get("outputs", {}).values())
 
 
-def plan_search(b: Build) -> list[Job]:
-    """One job an independent part of the validation search: the unit-selection sweep,
-    and each configuration of each learned model's grid."""
+def _part_jobs(b: Build, model: str, stage: str, names, searched: dict) -> list[Job]:
+    """The jobs of the search parts or the tails ``names`` of one model (``units`` or a
+    learned model); ``searched``: each tail's search parts (of stage search-MODEL)."""
     if not _learning(b):
         return []
+    o = b.options
+    m, model_id = tracking_model(b)
+    files, hashes = _acoustics(b) if hears(model) else (None, None)
     (b.out / "build" / "learn").mkdir(parents=True, exist_ok=True)
-    return _part_jobs(b, search_names(b.options.learn_grid), "search", {})
+    jobs = []
+    for name in names:
+        before = searched.get(name, [])
+        key = job_key(f"{stage}/1", name, model_id, b.results["codebook"]["codebook_id"],
+                      o.learn_grid, hashes,
+                      [(n, _outputs(b, f"search-{model}", n)) for n in before])
+        jobs.append(Job(name, key, tasks.learn_part,
+                        (str(b.base_codebook), str(m), name, str(_part_file(b, name)),
+                         o.learn_grid, files, [str(_part_file(b, n)) for n in before]),
+                        (_part_file(b, name),)))
+    return jobs
 
 
-def plan_tails(b: Build) -> list[Job]:
-    """One job a learned model: its best configuration's closure, take mean and gain,
-    then trained on every sentence."""
-    if not _learning(b):
-        return []
-    grid = search_names(b.options.learn_grid)
-    searched = {t: [n for n in grid if n.partition(".")[0] == t] for t in tail_names()}
-    return _part_jobs(b, tail_names(), "tails", searched)
+def _model_search(model: str, b: Build) -> list[str]:
+    return searched_by(model, search_names(b.options.learn_grid))
+
+
+def plan_search(b: Build, model: str) -> list[Job]:
+    """One job a part of a model's validation search: a quarter of the unit-selection
+    sweep, or one configuration of a learned model's grid."""
+    return _part_jobs(b, model, f"search-{model}", _model_search(model, b), {})
+
+
+def plan_tails(b: Build, model: str) -> list[Job]:
+    """Unit selection: the sweep's best and its smoothing. A learned model: its best
+    configuration's closure, take mean and gain on validation, and beside that the
+    configuration trained on every sentence."""
+    names = ["units"] if model == "units" else [f"post.{model}", f"final.{model}"]
+    grid = _model_search(model, b)
+    return _part_jobs(b, model, f"tail-{model}", names, {n: grid for n in names})
 
 
 def finish_parts(b: Build, stage: str) -> dict:
     return {"parts": len(b.done(stage)),
             "scores": {n: r["info"].get("score") for n, r in sorted(b.done(stage).items())}}
+
+
+def _learn_stages() -> list[Stage]:
+    """A search stage and a tail stage for unit selection and for each learned model, so
+    that each model's tail starts once its own grid is done."""
+    out = []
+    for model in ["units", *learned_models()]:
+        audio = hears(model)
+        out += [Stage(f"search-{model}", functools.partial(plan_search, model=model),
+                      functools.partial(finish_parts, stage=f"search-{model}"),
+                      after=("refine", "codebook") + (("acoustics",) if audio else ()),
+                      priority=10),
+                Stage(f"tail-{model}", functools.partial(plan_tails, model=model),
+                      functools.partial(finish_parts, stage=f"tail-{model}"),
+                      after=(f"search-{model}",), priority=10)]
+    return out
+
+
+_TAILS = tuple(f"tail-{m}" for m in ["units", *learned_models()])
+_PARTS = tuple(f"{k}-{m}" for m in ["units", *learned_models()] for k in ("search", "tail"))
 
 
 def plan_learn(b: Build) -> list[Job]:
@@ -325,7 +356,7 @@ def plan_learn(b: Build) -> list[Job]:
                     "needed): the codebook has unit selection only",
                     b.results["codebook"]["sentences"], MIN_LEARN_SENTENCES)
     key = job_key("learn/3", model_id, b.results["codebook"]["codebook_id"], o.learn,
-                  o.learn_grid, o.float16, sorted(_hashes(b, "search") + _hashes(b, "tails")))
+                  o.learn_grid, o.float16, sorted(h for st in _PARTS for h in _hashes(b, st)))
     return [Job("learn", key, tasks.learn_codebook,
                 (str(b.base_codebook), str(model), str(b.codebook), o.float16, parts or None),
                 (b.codebook,))]
@@ -381,11 +412,8 @@ STAGES = [
     Stage("codebook", plan_codebook, finish_codebook, after=("refine", "track", "align"),
           priority=10),
     Stage("acoustics", plan_acoustics, finish_acoustics, per_clip=True),
-    Stage("search", plan_search, functools.partial(finish_parts, stage="search"),
-          after=("refine", "codebook", "acoustics"), priority=10),
-    Stage("tails", plan_tails, functools.partial(finish_parts, stage="tails"),
-          after=("search",), priority=10),
-    Stage("learn", plan_learn, finish_learn, after=("refine", "codebook", "tails"),
+    *_learn_stages(),
+    Stage("learn", plan_learn, finish_learn, after=("refine", "codebook", *_TAILS),
           priority=10),
     Stage("coding", plan_coding, finish_coding, after=("refine", "track"), priority=10),
 ]

@@ -34,7 +34,7 @@ from vsynth.pipelines.model import (
     refine_from_files,
     textures_file,
 )
-from vsynth.pipelines.track import TrackerSetup, track_clip
+from vsynth.pipelines.track import TrackerSetup, clip_tracker, track_clip
 from vsynth.speaker.hashing import file_sha256, npz_content_id
 from vsynth.speech.batch import Clip, align_clip
 
@@ -42,6 +42,16 @@ __all__ = ["calibrate", "build_model", "sample_textures", "refine_model", "track
            "build_codebook", "acoustics", "learn_part", "learn_codebook", "fit_coding"]
 
 log = logging.getLogger(__name__)
+
+
+def _tracker_freed(fn):
+    """Drop this worker's cached tracker before ``fn``: a stage that tracks no more
+    should not carry the tracker's model and precomputed maps in its peak memory."""
+    @functools.wraps(fn)
+    def run(*args):
+        clip_tracker.cache_clear()
+        return fn(*args)
+    return run
 
 
 def _data_errors_returned(fn):
@@ -83,6 +93,7 @@ def sample_textures(model: str, video: str, track: str, out: str, stride: int,
 
 
 @_data_errors_returned
+@_tracker_freed
 def refine_model(model: str, textures: list, labelled: str, out: str,
                  detector: str | None, options: dict) -> dict:
     """Refine the model on its clips' textures (``textures``: [name, path] in corpus
@@ -110,6 +121,7 @@ def align(name: str, media: str, align_file: str | None, out_dir: str,
 
 
 @_data_errors_returned
+@_tracker_freed
 def build_codebook(tracks: str, alignments: str, model: str, out: str, max_lost: float,
                    nu: float | None, float16: bool) -> dict:
     """Build the codebook from the tracks and alignments (``vsynth codebook build``)."""
@@ -125,6 +137,7 @@ def acoustics(video: str, out: str) -> dict:
 
 
 @_data_errors_returned
+@_tracker_freed
 def learn_part(codebook: str, model: str, name: str, out: str, grid: str,
                acoustics: dict | None, searched: list) -> dict:
     """One part of the learned models' validation search (``vsynth codebook learn`` does
@@ -134,6 +147,7 @@ def learn_part(codebook: str, model: str, name: str, out: str, grid: str,
 
 
 @_data_errors_returned
+@_tracker_freed
 def learn_codebook(codebook: str, model: str, out: str, float16: bool,
                    parts: dict | None) -> dict:
     """The speaker's codebook: with the learned synthesis model and the audio-driven
@@ -151,6 +165,7 @@ def learn_codebook(codebook: str, model: str, out: str, float16: bool,
 
 
 @_data_errors_returned
+@_tracker_freed
 def fit_coding(model: str, tracks: list[str], out: str, options: dict) -> dict:
     """Fit the stream coding and write the speaker's model with it (``vsynth codec fit``);
     ``options`` are :class:`CodingOptions` fields and ``float16``."""

@@ -56,18 +56,17 @@ def test_learn_refuses_a_codebook_too_small_or_corrupt(tmp_path):
 def _learn_as_the_build_does(tasks, tmp_path, names) -> dict:
     """The speaker build's learn tasks run one after another: each clip's acoustic frames,
     then every part of the quick validation search; returns the part files by name."""
-    from vsynth.pipelines.codebook import PHONES, search_names, tail_names
+    from vsynth.pipelines.codebook import hears, search_names, searched_by, tail_names
 
     heard = {n: str(tmp_path / "acoustics" / f"{n}.npz") for n in names}
     for n in names:
         assert "error" not in tasks.acoustics(str(tmp_path / "rec" / f"{n}.wav"), heard[n])
-    grid, parts = search_names("quick"), {}
-    for name in grid + tail_names():
+    grid, tails, parts = search_names("quick"), tail_names(), {}
+    for name in grid + tails:
         parts[name] = str(tmp_path / "parts" / f"{name}.npz")
-        audio = name.partition(".")[0] not in ("units", PHONES)
-        searched = [parts[n] for n in grid if n.partition(".")[0] == name]
+        searched = [parts[n] for n in searched_by(name, grid)] if name in tails else []
         r = tasks.learn_part(str(tmp_path / "cb.npz"), str(tmp_path / "m.npz"), name,
-                             parts[name], "quick", heard if audio else None, searched)
+                             parts[name], "quick", heard if hears(name) else None, searched)
         assert "error" not in r, r
     return parts
 

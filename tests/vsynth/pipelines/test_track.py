@@ -1,7 +1,9 @@
-"""Tracking clips: one tracker a process and setup, failures reported, clips read whole."""
+"""Tracking clips: one tracker a process and setup, failures reported, clips read whole or
+streamed a frame at a time."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from vsynth.corpus import list_clips
@@ -44,3 +46,15 @@ def test_read_clip_refuses_a_truncated_clip(grid_dir):
     assert frames.ndim == 4 and frames.shape[-1] == 3 and fps == 25
     with pytest.raises(VideoError, match="truncated"):
         read_clip(video, min_frames=len(frames) + 1)
+
+
+def test_stream_clip_yields_read_clips_frames_and_refuses_as_it_does(grid_dir):
+    from vsynth.video import clip_fps, stream_clip
+
+    video = list_clips(grid_dir)[0].video
+    frames, fps = read_clip(video)
+    streamed = list(stream_clip(video))
+    assert clip_fps(video) == fps and len(streamed) == len(frames)
+    assert all(np.array_equal(a, b) for a, b in zip(streamed, frames, strict=True))
+    with pytest.raises(VideoError, match="truncated"):
+        list(stream_clip(video, min_frames=len(frames) + 1))

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from tests.vsynth.speaker.conftest import CLIPS, CORRUPT, build
+from vsynth.speaker.stages import STAGES
 
 pytest.importorskip("distributed", reason="the Dask backend needs the dask extra")
 
@@ -49,6 +50,13 @@ def test_local_build_makes_a_speaker_and_lists_the_corrupt_clip(local_speaker):
         assert rec["outputs"] and rec["worker"] and rec["seconds"] > 0
     assert not (out / "tracks" / f"{CORRUPT}.npz").exists()
     assert m["stages"]["track"]["failed"] == 1 and m["stages"]["track"]["tracked"] == 4
+    # every stage that ran reports its workers' peak memory, and the build the highest
+    peaks = m["memory"]["peak_rss_mb_per_stage"]
+    ran = {s for s, v in m["stages"].items() if v["ran"]}
+    assert ran >= {"calibrate", "model", "draft", "textures", "refine", "track", "codebook"}
+    assert set(peaks) == ran and all(50 < v < 4096 for v in peaks.values()), peaks
+    assert m["memory"]["peak_rss_mb_max"] == max(peaks.values())
+    assert peaks["refine"] == max(r["peak_rss_mb"] for r in m["items"]["refine"].values())
     assert not m["complete"] and m["timings"]["finished"]
 
 
@@ -85,9 +93,8 @@ def test_deleting_tracks_redoes_only_those(speaker_copy, small_corpus):
     assert not stale.exists()
     assert rc == 1  # the corrupt clip's failure stands (its input is unchanged)
     ran = {s: v["ran"] for s, v in m["stages"].items()}
-    assert ran == {"calibrate": 0, "model": 0, "draft": 0, "textures": 0, "refine": 0,
-                   "align": 0, "acoustics": 0, "track": 2, "codebook": 0, "search": 0,
-                   "tails": 0, "learn": 0, "coding": 0}
+    assert set(ran) == {s.name for s in STAGES}
+    assert {s: n for s, n in ran.items() if n} == {"track": 2}
     assert m["stages"]["track"]["ran_items"] == gone
     assert _files(speaker_copy / "tracks", "*.npz") == before  # byte-identical again
     assert [f["clip"] for f in m["failures"] if f["stage"] == "track"] == [CORRUPT]
@@ -128,6 +135,54 @@ def test_recalibrate_relabels_but_keeps_the_edited_pts(speaker_copy, small_corpu
     after = {p.name: p.read_bytes() for p in (speaker_copy / "calibration").glob("*.pts")}
     assert {k: v for k, v in after.items() if k != labelled[0].name} == \
         {k: v for k, v in before.items() if k != labelled[0].name}  # proposed again alike
+
+
+def test_external_dask_workers_build_the_same_speaker_through_a_kill_in_refinement(
+        local_speaker, small_corpus, tmp_path):
+    """`dask worker` processes started apart from the build (as on a cluster): the same
+    model, codebook, coding and tracks as the local pool, though a worker is killed while
+    it samples a clip's textures or fits the refined model (its nanny restarts it)."""
+    from distributed import Client
+
+    from tools.harness.dask_cluster import executing, external_cluster
+
+    local, _, ml = local_speaker
+    out = tmp_path / "cluster"
+    result = {}
+    with external_cluster(workers=2) as cluster, Client(cluster.address) as client:
+        def run():
+            result["rc"], result["m"] = build(small_corpus, out, "--scheduler",
+                                              cluster.address)
+
+        t = threading.Thread(target=run)
+        t.start()
+        killed = _kill_one(client, ("textures:", "refine:"), t, executing)
+        t.join(300)
+    assert killed, "no refinement task was seen running"
+    m = result["m"]
+    assert result["rc"] == 1 and m["backend"]["address"] == cluster.address
+    for k in ("model_id", "codebook_id", "coding_table"):
+        assert m[k] == ml[k], k
+    assert _files(out / "tracks", "*.npz") == _files(local / "tracks", "*.npz")
+    assert m["failures"] == ml["failures"]
+    stage, _, rest = killed.partition(":")
+    requeued = {(r["stage"], r["clip"]): r["lost_workers"] for r in m["requeued"]}
+    assert requeued.get((stage, rest.rsplit("-", 1)[0]), 0) >= 1, (killed, m["requeued"])
+
+
+def _kill_one(client, prefixes, thread, executing, timeout=120.0):
+    """Kill the first worker seen running a task whose key starts with one of
+    ``prefixes`` (``executing``: what ``client.run`` asks each worker); returns that
+    task's key (None if none was seen)."""
+    deadline = time.monotonic() + timeout
+    while thread.is_alive() and time.monotonic() < deadline:
+        for pid, keys in client.run(executing).values():
+            hit = next((k for k in keys if k.startswith(prefixes)), None)
+            if hit:
+                os.kill(pid, signal.SIGKILL)
+                return hit
+        time.sleep(0.02)
+    return None
 
 
 def _executing(dask_worker):
