@@ -31,3 +31,18 @@ def test_variance_choice_and_orthonormality(shape):
     np.testing.assert_allclose(pca.components @ pca.components.T, np.eye(pca.n_components),
                                atol=1e-8)
     assert fit_pca(X, n_components=3).n_components == 3
+
+
+def test_the_blocked_fit_of_some_rows_matches_the_plain_fit():
+    from vsynth.model.pca import fit_pca_rows
+
+    rng = np.random.default_rng(3)
+    X = (rng.normal(size=(300, 900)) * np.linspace(4, 0.1, 900)).astype(np.float32)
+    rows = np.arange(0, 300, 3)
+    a = fit_pca(X[rows], variance=0.9, dtype=np.float32)
+    b = fit_pca_rows(X, rows, variance=0.9, dtype=np.float32, block=32)  # 4 blocks, uneven
+    assert b.n_components == a.n_components
+    np.testing.assert_allclose(b.mean, a.mean, atol=1e-6)
+    np.testing.assert_allclose(b.variances, a.variances, rtol=1e-5)
+    np.testing.assert_allclose(np.abs((a.components * b.components).sum(1)), 1, atol=1e-5)
+    assert abs(b.total_variance - a.total_variance) < 1e-9 * a.total_variance
