@@ -2,13 +2,15 @@
 """How ``vsynth speaker build`` scales: one local worker vs a Dask cluster, and resuming.
 
     python tools/bench/scale.py --corpus DIR --workers 2 [--out /tmp/vsynth-scale]
-        [-- BUILD OPTION ...]
+        [--external] [-- BUILD OPTION ...]
 
 Builds a speaker from DIR three times, each as a user would run it (a fresh
 ``python -m vsynth.cli speaker build`` process, so start-up, cluster start, hashing and
 every stage count): with the local backend and one worker; on a Dask LocalCluster of
-``--workers`` single-threaded workers; then again on the cluster after deleting a quarter
-of the cluster build's tracks (every 4th clip). Options after ``--`` go to every build.
+``--workers`` single-threaded workers (``--external``: on separate ``dask worker``
+processes, started before the timing, as on a cluster); then again on the cluster after
+deleting a quarter of the cluster build's tracks (every 4th clip). Options after ``--``
+go to every build.
 
 Prints one JSON object as its last line: ``clips``, ``local_1_s``, ``dask_s``, ``speedup``
 (local_1_s / dask_s), ``speedup_scheduled`` (the one-worker build's measured task CPU times
@@ -16,13 +18,15 @@ list-scheduled on the workers: what the pipeline allows on an idle machine, sinc
 clock on a shared one swings with other people's load), ``identical`` (model id, codebook
 id, coding table and every track file's bytes agree), ``resume_s``, ``resume_redone``
 (clips re-tracked; the target is exactly the deleted ones, ``resume_exact``), the CPU
-seconds of each build (children's user + system time), per-stage wall times, and the load
-average before and after.
+seconds of each build (children's user + system time), per-stage wall times, the load
+average before and after, and memory: ``peak_rss_mb_per_stage`` (each stage's highest
+worker peak RSS in MiB, imports included, over both builds) and ``peak_rss_mb_max``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import resource
@@ -112,6 +116,15 @@ def scheduled_speedup(m: dict, workers: int) -> float:
     return total / max(done_at.values())
 
 
+def stage_peaks(*manifests: dict) -> dict:
+    """Each stage's highest worker peak RSS (MiB) over the builds' manifests."""
+    out: dict = {}
+    for m in manifests:
+        for s, v in m.get("memory", {}).get("peak_rss_mb_per_stage", {}).items():
+            out[s] = max(out.get(s, 0.0), v)
+    return out
+
+
 def stage_walls(m: dict) -> dict:
     return {s: v["wall_s"] for s, v in m["stages"].items()}
 
@@ -121,6 +134,10 @@ def main() -> int:
     ap.add_argument("--corpus", required=True, type=Path)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("/tmp/vsynth-scale"))
+    ap.add_argument("--external", action="store_true",
+                    help="run the Dask builds on separate `dask scheduler` and `dask worker` "
+                         "processes (tools/harness/dask_cluster.py, started before the "
+                         "timing) instead of a LocalCluster started by each build")
     ap.add_argument("extra", nargs=argparse.REMAINDER, help="-- then speaker build options")
     a = ap.parse_args()
     extra = a.extra[1:] if a.extra[:1] == ["--"] else a.extra
@@ -129,18 +146,29 @@ def main() -> int:
         shutil.rmtree(d, ignore_errors=True)
     load0 = os.getloadavg()
     r_local = build(a.corpus, local, ["-j", "1"], extra)
-    r_dask = build(a.corpus, dask, ["--dask", f"local:{a.workers}"], extra)
-    ml, md = r_local["manifest"], r_dask["manifest"]
-    tracked = sorted(md["stages"]["track"]["ran_items"])
-    deleted = tracked[::4]
-    for n in deleted:
-        (dask / "tracks" / f"{n}.npz").unlink()
-    r_resume = build(a.corpus, dask, ["--dask", f"local:{a.workers}"], extra)
+    with contextlib.ExitStack() as stack:
+        if a.external:
+            from tools.harness.dask_cluster import external_cluster
+
+            cluster = stack.enter_context(external_cluster(a.workers))
+            backend = ["--scheduler", cluster.address]
+        else:
+            backend = ["--dask", f"local:{a.workers}"]
+        r_dask = build(a.corpus, dask, backend, extra)
+        md = r_dask["manifest"]
+        tracked = sorted(md["stages"]["track"]["ran_items"])
+        deleted = tracked[::4]
+        for n in deleted:
+            (dask / "tracks" / f"{n}.npz").unlink()
+        r_resume = build(a.corpus, dask, backend, extra)
+    ml = r_local["manifest"]
     mr = r_resume["manifest"]
     redone = mr["stages"]["track"]["ran_items"]
+    peaks = stage_peaks(ml, md)
     out = {
         "clips": ml["clips"],
         "workers": a.workers,
+        "dask_backend": "external dask worker processes" if a.external else "LocalCluster",
         "local_1_s": round(r_local["wall"], 2),
         "dask_s": round(r_dask["wall"], 2),
         "speedup": round(r_local["wall"] / r_dask["wall"], 3),
@@ -153,6 +181,8 @@ def main() -> int:
         "resume_ran": {s: v["ran"] for s, v in mr["stages"].items()},
         "local_1_cpu_s": round(r_local["cpu"], 2),
         "dask_cpu_s": round(r_dask["cpu"], 2),
+        "peak_rss_mb_per_stage": peaks,
+        "peak_rss_mb_max": max(peaks.values()) if peaks else None,
         "failures": len(ml["failures"]),
         "model_id": ml["model_id"],
         "codebook_id": ml["codebook_id"],

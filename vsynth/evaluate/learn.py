@@ -51,7 +51,10 @@ from vsynth.synth.lips import closure_geometry
 
 __all__ = ["validation_split", "DEFAULT_GRID", "QUICK_GRID", "GAINS", "STRENGTHS", "SMOOTHINGS",
            "OFFSET_RIDGES",
-           "CHECK_EVERY", "CRITERION", "Choice", "choose", "learn", "train_final"]
+           "CHECK_EVERY", "CRITERION", "Choice", "choose", "learn", "train_final", "Part",
+           "split_sentences", "evaluator", "UNIT_PARTS", "sweep_part", "units_part",
+           "search_part", "best_search",
+           "learned_post", "learned_final", "finished", "combine", "with_info"]
 
 log = logging.getLogger(__name__)
 
@@ -264,6 +267,183 @@ def _choose_post(ev: Evaluator, lm: LearnedModel, label: str, gains, strengths,
     return g, st, summary
 
 
+@dataclass
+class Part:
+    """One piece of the validation search, run on its own (a task of the speaker build).
+
+    Attributes
+    ----------
+    rows : list of dict
+        The validation rows it scored, in the order the whole search scores them.
+    result : dict
+        JSON-able: what it chose (its best score and label, a unit-selection setting, the
+        learned model's settings, ...).
+    model : LearnedModel, optional
+        The model it chose (trained on the fit sentences), or trained on every sentence
+        (a tail: :func:`learned_tail`).
+    """
+
+    rows: list
+    result: dict
+    model: LearnedModel | None = None
+
+
+def split_sentences(sentences: Sequence[EvalSentence]
+                    ) -> tuple[list[EvalSentence], list[EvalSentence]]:
+    """The fit and validation sentences of :func:`validation_split`."""
+    fit_i, val_i = validation_split([s.name for s in sentences])
+    fit = [sentences[i] for i in fit_i]
+    val = [sentences[i] for i in val_i]
+    if not fit or not val:
+        raise ValueError("too few sentences to split off validation")
+    return fit, val
+
+
+def evaluator(face: FaceModel, sentences: Sequence[EvalSentence], fps: float = 25.0
+              ) -> Evaluator:
+    """The validation evaluator every part scores with: fit sentences in its codebook."""
+    fit, val = split_sentences(sentences)
+    return Evaluator(face, fit, val, pixel_every=0, fps=fps)
+
+
+def _table(sentences) -> Choice:
+    fit, val = split_sentences(sentences)
+    return Choice([s.name for s in fit], [s.name for s in val])
+
+
+#: The unit-selection sweep is scored in this many parts (contiguous runs of settings).
+UNIT_PARTS = 4
+
+
+def sweep_part(face: FaceModel, sentences: Sequence[EvalSentence], index: int,
+               parts: int = UNIT_PARTS, unit_settings: Sequence[Setting] | None = None,
+               fps: float = 25.0, ev: Evaluator | None = None) -> Part:
+    """Part ``index`` of ``parts`` of the unit-selection sweep scored on validation: its
+    ``rows`` are the sweep's rows (``setting``, ``summary``) of that run of settings."""
+    ev = ev or evaluator(face, sentences, fps)
+    settings = list(unit_settings if unit_settings is not None
+                    else default_settings(pixel_contexts=()))
+    bounds = np.linspace(0, len(settings), parts + 1).round().astype(int)
+    mine = settings[bounds[index]:bounds[index + 1]]
+    rows = ev.run(mine)["settings"] if mine else []
+    return Part([{"setting": r["setting"], "summary": r["summary"]} for r in rows], {})
+
+
+def units_part(face: FaceModel, sentences: Sequence[EvalSentence], swept: Sequence[Part],
+               fps: float = 25.0, ev: Evaluator | None = None) -> Part:
+    """The best of the sweep's parts (``swept``, in order), then its smoothing, on
+    validation: ``result`` has the chosen ``unit_selection`` setting, its ``score`` and
+    ``mode``; ``rows`` the whole sweep's and the smoothings'."""
+    ev = ev or evaluator(face, sentences, fps)
+    table = _table(sentences)
+    us = {"settings": [r for p in swept for r in p.rows]}
+    for r in us["settings"]:
+        _record(table, r, r["setting"]["kind"])
+    best = _best_smoothing(ev, best_setting(us, CRITERION), table)
+    table.unit_selection = dict(best["setting"], score=best["summary"][CRITERION]["mean"])
+    score = best["summary"][CRITERION]["mean"]
+    log.info("validation: unit selection %s, %s %.3f", best["setting"]["label"], CRITERION,
+             score)
+    return Part(table.rows, {"unit_selection": table.unit_selection, "score": score,
+                             "mode": best["setting"]["mode"]})
+
+
+def search_part(face: FaceModel, sentences: Sequence[EvalSentence], config: LearnedConfig,
+                fps: float = 25.0, ev: Evaluator | None = None) -> Part:
+    """One configuration of a learned-model grid trained on the fit sentences and scored
+    on validation (networks every CHECK_EVERY epochs): ``result`` has its best ``score``
+    and ``label``, ``model`` the model at that epoch."""
+    ev = ev or evaluator(face, sentences, fps)
+    table = _table(sentences)
+    fit, _ = split_sentences(sentences)
+    score, label, lm = _choose_network(ev, fit, (config,), fps, table)
+    return Part(table.rows, {"score": score, "label": label}, lm)
+
+
+def best_search(parts: Sequence[Part]) -> Part:
+    """The best of a grid's :func:`search_part` results, in grid order (the first of
+    equal scores), as the whole search picks it."""
+    best = None
+    for p in parts:
+        if best is None or p.result["score"] > best.result["score"]:
+            best = p
+    return best
+
+
+def learned_post(face: FaceModel, sentences: Sequence[EvalSentence], searched: Sequence[Part],
+                 fps: float = 25.0, gains: Sequence[float] = GAINS,
+                 strengths: Sequence[float] = STRENGTHS, ev: Evaluator | None = None
+                 ) -> Part:
+    """After the grid (``searched``, its parts in grid order): the best configuration's
+    closure, take-mean ridge, gain and closure strength on validation (an audio-only
+    model: its gain alone, as :func:`~vsynth.evaluate.learn_audio.choose_audio`).
+    ``result`` is the choice's ``learned`` record."""
+    ev = ev or evaluator(face, sentences, fps)
+    table = _table(sentences)
+    fit, _ = split_sentences(sentences)
+    best = best_search(searched)
+    label, lm, ridge = best.result["label"], best.model, None
+    if lm.config.phones:  # an audio-only model has no phones: no closure, no take mean
+        lm = _with_closure(lm, face, fit, fps)
+        ridge, lm = _choose_offset(ev, fit, lm, label, fps, table)
+    g, st, summary = _choose_post(ev, lm, label, gains,
+                                  strengths if lm.config.phones else (0.0,), table)
+    learned = {"label": label, "config": lm.config.to_dict(), "gain": g,
+               "closure_strength": st, "offset_ridge": ridge,
+               "score": summary[CRITERION]["mean"]}
+    return Part(table.rows, learned)
+
+
+def learned_final(face: FaceModel, sentences: Sequence[EvalSentence],
+                  searched: Sequence[Part], phone_map: np.ndarray, fps: float = 25.0) -> Part:
+    """The grid's best configuration (with its best epochs) trained on every sentence,
+    with its closure geometry: :func:`train_chosen` before the take mean, gain and closure
+    strength that :func:`learned_post` chooses beside it (:func:`finished`)."""
+    config = best_search(searched).model.config.to_dict()
+    lm = train_learned(_speech(sentences), LearnedConfig.from_dict(config), fps, face.n_shape,
+                       phone_map)
+    return Part([], {"config": config}, _with_closure(lm, face, sentences, fps))
+
+
+def finished(final: Part, post: Part, sentences: Sequence[EvalSentence],
+             fps: float = 25.0) -> LearnedModel:
+    """:func:`learned_final`'s model with :func:`learned_post`'s take mean, gain and
+    closure strength: what :func:`train_chosen` makes of the choice."""
+    chosen, lm = post.result, final.model
+    if chosen["config"] != final.result["config"]:
+        raise ValueError("the final model was trained with another configuration than the "
+                         "one chosen")
+    ridge = chosen.get("offset_ridge")
+    if ridge is not None:
+        lm.offset = fit_offset([(s.params, s.phones) for s in sentences], fps, ridge)
+    lm.gain = chosen["gain"]
+    lm.closure["strength"] = chosen["closure_strength"]
+    return lm
+
+
+def combine(sentences: Sequence[EvalSentence], units: Part, searched: Sequence[Part],
+            tail: Part) -> Choice:
+    """The whole search's :class:`Choice` from its parts."""
+    choice = _table(sentences)
+    choice.rows = units.rows + [r for p in searched for r in p.rows] + tail.rows
+    choice.unit_selection = units.result["unit_selection"]
+    choice.learned = tail.result
+    us_score, score = units.result["score"], tail.result["score"]
+    choice.default_mode = "learned" if score > us_score + TIE else units.result["mode"]
+    log.info("validation: learned %s gain %.2f closure %.2f -> %s %.3f; unit selection %.3f;"
+             " default mode %s", tail.result["label"], tail.result["gain"],
+             tail.result["closure_strength"], CRITERION, score, us_score, choice.default_mode)
+    return choice
+
+
+def with_info(lm: LearnedModel, sentences: Sequence[EvalSentence], choice: Choice
+              ) -> LearnedModel:
+    """The final model carrying its choice (:func:`train_final`'s ``info``)."""
+    lm.info = {"trained_on": [s.name for s in sentences], "default_mode": choice.default_mode,
+               "choice": choice.to_dict(full=False)}
+    return lm
+
+
 def choose(face: FaceModel, sentences: Sequence[EvalSentence],
            grid: Sequence[LearnedConfig] = DEFAULT_GRID,
            unit_settings: Sequence[Setting] | None = None, fps: float = 25.0,
@@ -273,12 +453,7 @@ def choose(face: FaceModel, sentences: Sequence[EvalSentence],
 
     Returns the choice and the chosen learned model as trained on the fit sentences.
     """
-    names = [s.name for s in sentences]
-    fit_i, val_i = validation_split(names)
-    fit = [sentences[i] for i in fit_i]
-    val = [sentences[i] for i in val_i]
-    if not fit or not val:
-        raise ValueError("too few sentences to split off validation")
+    fit, val = split_sentences(sentences)
     choice = Choice([s.name for s in fit], [s.name for s in val])
     ev = Evaluator(face, fit, val, pixel_every=0, fps=fps)
     t0 = time.process_time()

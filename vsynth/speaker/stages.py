@@ -14,6 +14,15 @@ import functools
 import logging
 from pathlib import Path
 
+from vsynth.pipelines.codebook import (
+    MIN_LEARN_SENTENCES,
+    hears,
+    learned_models,
+    search_names,
+    searched_by,
+    tail_names,
+)
+from vsynth.pipelines.model import refine_selection
 from vsynth.speaker import tasks
 from vsynth.speaker.hashing import file_sha256, job_key
 from vsynth.speaker.pipeline import Build, Job, Stage
@@ -126,23 +135,56 @@ def plan_draft(b: Build) -> list[Job]:
     return _track_jobs(b, clips, b.drafts, b.base_model, b.results["model"]["model_id"])
 
 
+def plan_textures(b: Build) -> list[Job]:
+    """One job a drafted clip: the textures of its share of the refinement's frames
+    (every ``stride``-th converged frame counted over the clips in corpus order)."""
+    if not b.options.refine:
+        return []
+    done = b.done("draft")
+    drafted = [c for c in b.clips if c.name in done]
+    counts = [(c.name, done[c.name]["info"]["frames"] - done[c.name]["info"]["lost"])
+              for c in drafted]
+    stride, offsets = refine_selection(counts, b.options.refine_options["frames"])
+    model_id = b.results["model"]["model_id"]
+    folder = b.out / "build" / "textures"
+    folder.mkdir(parents=True, exist_ok=True)
+    _drop_orphans(folder, ".npz", {c.name for c in drafted})
+    jobs = []
+    for c in drafted:
+        out, track = folder / f"{c.name}.npz", b.drafts / f"{c.name}.npz"
+        key = job_key("textures/1", model_id, sorted(done[c.name]["outputs"].values()),
+                      b.sha(c.video), stride, offsets[c.name])
+        jobs.append(Job(c.name, key, tasks.sample_textures,
+                        (str(b.base_model), str(c.video), str(track), str(out), stride,
+                         offsets[c.name]), (out,)))
+    return jobs
+
+
+def finish_textures(b: Build) -> dict:
+    return {"clips": len(b.done("textures")),
+            "frames": sum(r["info"]["frames"] for r in b.done("textures").values())}
+
+
 def plan_refine(b: Build) -> list[Job]:
     o = b.options
     if not o.refine:
         return []
     det, det_sha = _detector(b)
-    key = job_key("refine/1", b.results["model"]["model_id"], _hashes(b, "draft"), det_sha,
-                  o.refine_options)
+    done = b.done("textures")
+    files = [(c.name, str(b.out / "build" / "textures" / f"{c.name}.npz"))
+             for c in b.clips if c.name in done]
+    key = job_key("refine/2", b.results["model"]["model_id"], _hashes(b, "textures"),
+                  det_sha, o.refine_options)
     return [Job("refine", key, tasks.refine_model,
-                (str(b.base_model), str(b.corpus), str(b.drafts), str(b.calibration),
-                 str(b.refined), det, o.refine_options), (b.refined,))]
+                (str(b.base_model), files, str(b.calibration), str(b.refined), det,
+                 o.refine_options), (b.refined,))]
 
 
 def finish_refine(b: Build) -> dict:
     if not b.options.refine:
         return {"refined": False}
     return {"refined": True, "model_id": _info(b, "refine")["model_id"],
-            "clips": len(b.done("draft"))}
+            "clips": len(b.done("textures"))}
 
 
 def plan_track(b: Build) -> list[Job]:
@@ -198,18 +240,126 @@ def finish_codebook(b: Build) -> dict:
     return {k: i[k] for k in ("codebook_id", "sentences", "units", "fps", "skipped")}
 
 
-# ---- learn: the learned synthesis model, trained on the codebook's sentences ---------
+# ---- learn: the learned synthesis models, chosen on validation sentences -------------
+def _learning(b: Build) -> bool:
+    """Whether the build trains the learned models (asked, and sentences enough)."""
+    return b.options.learn and b.results["codebook"]["sentences"] >= MIN_LEARN_SENTENCES
+
+
+def plan_acoustics(b: Build) -> list[Job]:
+    """One job a clip: its recording's acoustic frames (for the audio models). They need
+    nothing else, so they run beside calibration; none for a corpus too small to learn."""
+    if not b.options.learn or len(b.clips) < MIN_LEARN_SENTENCES:
+        return []
+    folder = b.out / "build" / "acoustics"
+    folder.mkdir(parents=True, exist_ok=True)
+    _drop_orphans(folder, ".npz", {c.name for c in b.clips})
+    return [Job(c.name, job_key("acoustics/1", b.sha(c.video)), tasks.acoustics,
+                (str(c.video), str(folder / f"{c.name}.npz")), (folder / f"{c.name}.npz",))
+            for c in b.clips]
+
+
+def finish_acoustics(b: Build) -> dict:
+    return {"clips": len(b.done("acoustics"))}
+
+
+def _acoustics(b: Build) -> tuple[dict, list]:
+    """The codebook's sentences' acoustic files (name -> path) and their hashes."""
+    names = set(_info(b, "codebook").get("names", []))
+    done = {n: r for n, r in b.done("acoustics").items() if n in names}
+    files = {n: str(b.out / "build" / "acoustics" / f"{n}.npz") for n in sorted(done)}
+    return files, sorted((n, sorted(r["outputs"].values())) for n, r in done.items())
+
+
+def _part_file(b: Build, name: str) -> Path:
+    return b.out / "build" / "learn" / f"{name}.npz"
+
+
+def _outputs(b: Build, stage: str, item: str) -> list:
+    return sorted(b.done(stage).get(item, {}).get("outputs", {}).values())
+
+
+def _part_jobs(b: Build, model: str, stage: str, names, searched: dict) -> list[Job]:
+    """The jobs of the search parts or the tails ``names`` of one model (``units`` or a
+    learned model); ``searched``: each tail's search parts (of stage search-MODEL)."""
+    if not _learning(b):
+        return []
+    o = b.options
+    m, model_id = tracking_model(b)
+    files, hashes = _acoustics(b) if hears(model) else (None, None)
+    (b.out / "build" / "learn").mkdir(parents=True, exist_ok=True)
+    jobs = []
+    for name in names:
+        before = searched.get(name, [])
+        key = job_key(f"{stage}/1", name, model_id, b.results["codebook"]["codebook_id"],
+                      o.learn_grid, hashes,
+                      [(n, _outputs(b, f"search-{model}", n)) for n in before])
+        jobs.append(Job(name, key, tasks.learn_part,
+                        (str(b.base_codebook), str(m), name, str(_part_file(b, name)),
+                         o.learn_grid, files, [str(_part_file(b, n)) for n in before]),
+                        (_part_file(b, name),)))
+    return jobs
+
+
+def _model_search(model: str, b: Build) -> list[str]:
+    return searched_by(model, search_names(b.options.learn_grid))
+
+
+def plan_search(b: Build, model: str) -> list[Job]:
+    """One job a part of a model's validation search: a quarter of the unit-selection
+    sweep, or one configuration of a learned model's grid."""
+    return _part_jobs(b, model, f"search-{model}", _model_search(model, b), {})
+
+
+def plan_tails(b: Build, model: str) -> list[Job]:
+    """Unit selection: the sweep's best and its smoothing. A learned model: its best
+    configuration's closure, take mean and gain on validation, and beside that the
+    configuration trained on every sentence."""
+    names = ["units"] if model == "units" else [f"post.{model}", f"final.{model}"]
+    grid = _model_search(model, b)
+    return _part_jobs(b, model, f"tail-{model}", names, {n: grid for n in names})
+
+
+def finish_parts(b: Build, stage: str) -> dict:
+    return {"parts": len(b.done(stage)),
+            "scores": {n: r["info"].get("score") for n, r in sorted(b.done(stage).items())}}
+
+
+def _learn_stages() -> list[Stage]:
+    """A search stage and a tail stage for unit selection and for each learned model, so
+    that each model's tail starts once its own grid is done."""
+    out = []
+    for model in ["units", *learned_models()]:
+        audio = hears(model)
+        out += [Stage(f"search-{model}", functools.partial(plan_search, model=model),
+                      functools.partial(finish_parts, stage=f"search-{model}"),
+                      after=("refine", "codebook") + (("acoustics",) if audio else ()),
+                      priority=10),
+                Stage(f"tail-{model}", functools.partial(plan_tails, model=model),
+                      functools.partial(finish_parts, stage=f"tail-{model}"),
+                      after=(f"search-{model}",), priority=10)]
+    return out
+
+
+_TAILS = tuple(f"tail-{m}" for m in ["units", *learned_models()])
+_PARTS = tuple(f"{k}-{m}" for m in ["units", *learned_models()] for k in ("search", "tail"))
+
+
 def plan_learn(b: Build) -> list[Job]:
     o = b.options
     model, model_id = tracking_model(b)
-    # The audio-driven models hear the clips' own recordings: their videos are inputs.
-    recordings = {c.name: str(c.video) for c in b.clips}
-    key = job_key("learn/2", model_id, b.results["codebook"]["codebook_id"], o.learn,
-                  o.learn_grid, o.float16, sorted((n, b.sha(Path(v)))
-                                                  for n, v in recordings.items()))
+    parts = {}
+    if _learning(b):
+        parts = {n: str(_part_file(b, n)) for n in search_names(o.learn_grid) + tail_names()}
+    elif o.learn:
+        log.warning("%d sentences are too few to train the learned synthesis model on (%d "
+                    "needed): the codebook has unit selection only",
+                    b.results["codebook"]["sentences"], MIN_LEARN_SENTENCES)
+    key = job_key("learn/3", model_id, b.results["codebook"]["codebook_id"], o.learn,
+                  o.learn_grid, o.float16, sorted(h for st in _PARTS for h in _hashes(b, st)))
     return [Job("learn", key, tasks.learn_codebook,
-                (str(b.base_codebook), str(model), str(b.codebook), o.learn, o.learn_grid,
-                 o.float16, recordings), (b.codebook,))]
+                (str(b.base_codebook), str(model), str(b.codebook), o.float16, parts or None),
+                (b.codebook,))]
 
 
 def finish_learn(b: Build) -> dict:
@@ -255,10 +405,15 @@ STAGES = [
     Stage("align", plan_align, finish_align, per_clip=True),
     Stage("draft", plan_draft, functools.partial(finish_track, stage="draft"),
           after=("model",), priority=1, per_clip=True),
-    Stage("refine", plan_refine, finish_refine, after=("model", "draft"), priority=10),
+    Stage("textures", plan_textures, finish_textures, after=("model", "draft"), priority=1,
+          per_clip=True),
+    Stage("refine", plan_refine, finish_refine, after=("model", "textures"), priority=10),
     Stage("track", plan_track, finish_track, after=("refine",), priority=1, per_clip=True),
     Stage("codebook", plan_codebook, finish_codebook, after=("refine", "track", "align"),
           priority=10),
-    Stage("learn", plan_learn, finish_learn, after=("refine", "codebook"), priority=10),
+    Stage("acoustics", plan_acoustics, finish_acoustics, per_clip=True),
+    *_learn_stages(),
+    Stage("learn", plan_learn, finish_learn, after=("refine", "codebook", *_TAILS),
+          priority=10),
     Stage("coding", plan_coding, finish_coding, after=("refine", "track"), priority=10),
 ]

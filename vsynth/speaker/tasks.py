@@ -21,17 +21,37 @@ from vsynth.errors import VsynthError
 from vsynth.fit import load_track
 from vsynth.model import Components, load_model
 from vsynth.npzfile import atomic_path
-from vsynth.pipelines.codebook import MIN_LEARN_SENTENCES, build_file, learn_file
+from vsynth.pipelines.codebook import (
+    acoustics_file,
+    assemble_file,
+    build_file,
+    learn_part_file,
+)
 from vsynth.pipelines.coding import CodingOptions, fit_file
-from vsynth.pipelines.model import RefineOptions, build_from_folder, refine_file
-from vsynth.pipelines.track import TrackerSetup, track_clip
+from vsynth.pipelines.model import (
+    RefineOptions,
+    build_from_folder,
+    refine_from_files,
+    textures_file,
+)
+from vsynth.pipelines.track import TrackerSetup, clip_tracker, track_clip
 from vsynth.speaker.hashing import file_sha256, npz_content_id
 from vsynth.speech.batch import Clip, align_clip
 
-__all__ = ["calibrate", "build_model", "refine_model", "track", "align", "build_codebook",
-           "learn_codebook", "fit_coding"]
+__all__ = ["calibrate", "build_model", "sample_textures", "refine_model", "track", "align",
+           "build_codebook", "acoustics", "learn_part", "learn_codebook", "fit_coding"]
 
 log = logging.getLogger(__name__)
+
+
+def _tracker_freed(fn):
+    """Drop this worker's cached tracker before ``fn``: a stage that tracks no more
+    should not carry the tracker's model and precomputed maps in its peak memory."""
+    @functools.wraps(fn)
+    def run(*args):
+        clip_tracker.cache_clear()
+        return fn(*args)
+    return run
 
 
 def _data_errors_returned(fn):
@@ -65,12 +85,22 @@ def build_model(folder: str, out: str, detector: str | None, options: dict) -> d
 
 
 @_data_errors_returned
-def refine_model(model: str, corpus: str, tracks: str, labelled: str, out: str,
+def sample_textures(model: str, video: str, track: str, out: str, stride: int,
+                    offset: int) -> dict:
+    """The textures of one clip's chosen tracked frames, for refining the model (the
+    per-clip half of ``vsynth model refine``)."""
+    return textures_file(model, video, track, out, stride, offset)
+
+
+@_data_errors_returned
+@_tracker_freed
+def refine_model(model: str, textures: list, labelled: str, out: str,
                  detector: str | None, options: dict) -> dict:
-    """Refine the model on its tracked frames, add the detail bank (``vsynth model refine``);
-    ``options`` are :class:`~vsynth.pipelines.model.RefineOptions` fields."""
-    return {"model_id": refine_file(model, corpus, tracks, labelled, out,
-                                    RefineOptions(**options), detector).model_id}
+    """Refine the model on its clips' textures (``textures``: [name, path] in corpus
+    order), add the detail bank (the fit of ``vsynth model refine``); ``options`` are
+    :class:`~vsynth.pipelines.model.RefineOptions` fields."""
+    return {"model_id": refine_from_files(model, [tuple(t) for t in textures], labelled, out,
+                                          RefineOptions(**options), detector).model_id}
 
 
 def track(video: str, out: str, model: str, model_id: str, detector: str | None,
@@ -91,6 +121,7 @@ def align(name: str, media: str, align_file: str | None, out_dir: str,
 
 
 @_data_errors_returned
+@_tracker_freed
 def build_codebook(tracks: str, alignments: str, model: str, out: str, max_lost: float,
                    nu: float | None, float16: bool) -> dict:
     """Build the codebook from the tracks and alignments (``vsynth codebook build``)."""
@@ -100,20 +131,33 @@ def build_codebook(tracks: str, alignments: str, model: str, out: str, max_lost:
 
 
 @_data_errors_returned
-def learn_codebook(codebook: str, model: str, out: str, learn: bool, grid: str,
-                   float16: bool, recordings: dict | None = None) -> dict:
+def acoustics(video: str, out: str) -> dict:
+    """The acoustic frames of one clip's recording, which the audio models hear."""
+    return acoustics_file(video, out)
+
+
+@_data_errors_returned
+@_tracker_freed
+def learn_part(codebook: str, model: str, name: str, out: str, grid: str,
+               acoustics: dict | None, searched: list) -> dict:
+    """One part of the learned models' validation search (``vsynth codebook learn`` does
+    them all in turn): a unit-selection sweep, one configuration of a grid, or a model's
+    tail (``searched``: its grid's part files)."""
+    return learn_part_file(codebook, model, name, out, grid, acoustics, searched)
+
+
+@_data_errors_returned
+@_tracker_freed
+def learn_codebook(codebook: str, model: str, out: str, float16: bool,
+                   parts: dict | None) -> dict:
     """The speaker's codebook: with the learned synthesis model and the audio-driven
-    models (``vsynth codebook learn``, hearing ``recordings``: clip name -> its video)
-    when asked and there are sentences enough, else the built codebook as it is."""
+    models of the validation search's ``parts`` (name -> file) when it ran, else the
+    built codebook as it is."""
     n = load_codebook(codebook).n_sentences
-    if learn and n >= MIN_LEARN_SENTENCES:
-        learned = learn_file(codebook, model, out, grid, float16, recordings)
+    if parts:
+        learned = assemble_file(codebook, model, out, parts, float16)
     else:
         learned = None
-        if learn:
-            log.warning("%d sentences are too few to train the learned synthesis model on "
-                        "(%d needed): the codebook has unit selection only", n,
-                        MIN_LEARN_SENTENCES)
         tmp, final = atomic_path(out, ".npz")
         shutil.copyfile(codebook, tmp)
         os.replace(tmp, final)
@@ -121,6 +165,7 @@ def learn_codebook(codebook: str, model: str, out: str, learn: bool, grid: str,
 
 
 @_data_errors_returned
+@_tracker_freed
 def fit_coding(model: str, tracks: list[str], out: str, options: dict) -> dict:
     """Fit the stream coding and write the speaker's model with it (``vsynth codec fit``);
     ``options`` are :class:`CodingOptions` fields and ``float16``."""
