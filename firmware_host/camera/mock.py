@@ -1,14 +1,20 @@
 """``mock://`` -- a paced camera playing real corpus clips, with injectable faults.
 
-``mock://?clips=DIR&n=2&fps=25&format=MJPG`` plays the first ``n`` clips of the corpus
-folder ``DIR`` (``DIR/video/*`` or ``DIR/*`` video files; default ``$VSYNTH_MOCK_CLIPS``)
-in a loop at their own size (or scaled to ``width`` x ``height``), one frame every
+``mock://?clips=DIR&n=2&fps=25&format=MJPG`` plays ``n`` clips of the corpus folder
+``DIR`` (``DIR/video/*`` or ``DIR/*`` video files, sorted; default ``$VSYNTH_MOCK_CLIPS``),
+from its ``first``-th (0 by default), in a loop at their own size (or scaled to ``width``
+x ``height``), one frame every
 ``1/fps`` seconds of the monotonic clock. Like a UVC camera it delivers encoded buffers:
 ``format=MJPG`` (JPEG at ``quality``, default 85), ``YUYV`` (packed 4:2:2) or ``BGR``
 (decoded images); the clips are encoded once when first opened, so reading costs nothing
 and the consumer pays the decode. Like a real device it keeps producing frames whether or
 not anyone reads them: :meth:`MockCamera.read` returns the newest and counts the ones
 skipped.
+
+The camera's microphone is ``mock://`` of :mod:`firmware_host.audio`: opened with the same
+``clips``, ``first``, ``n`` and ``session``, it plays the clips' sound on the camera's
+timeline (:func:`device_epoch`), as a UVC camera's USB audio shares its clock. ``session``
+is any label: another label is another device, with a time line of its own.
 
 Faults, on a timeline in seconds from the device's *epoch* (the first time this URL was
 opened in the process, so they survive reopening):
@@ -58,9 +64,11 @@ from vsynth.errors import VsynthError
 from vsynth.npzfile import load_npz, save_npz
 from vsynth.video import iter_frames
 
-__all__ = ["MockCamera", "clip_paths", "reset_mock_devices"]
+__all__ = ["MockCamera", "clip_paths", "reset_mock_devices", "device_epoch",
+           "mock_device"]
 
 _EPOCHS: dict[str, float] = {}
+_DEVICES: dict[tuple, float] = {}
 _CLIPS: dict[tuple, list] = {}
 _LOCK = threading.Lock()
 
@@ -69,17 +77,33 @@ def reset_mock_devices() -> None:
     """Forget every mock device's epoch (tests)."""
     with _LOCK:
         _EPOCHS.clear()
+        _DEVICES.clear()
 
 
-def clip_paths(folder: str | os.PathLike, n: int) -> list[Path]:
-    """The first ``n`` clips of a corpus folder (``video/*`` or ``*`` video files), sorted."""
+def device_epoch(url: str, device: tuple, start: float = 0.0) -> float:
+    """The epoch (``time.monotonic()`` of its frame or sample 0) of the mock device opened
+    as ``url``: fixed at the first opening of that URL in the process, and shared by every
+    URL of the same ``device`` (the camera and its microphone: clips, first, n, session)
+    opened while the other is known. ``start`` shifts a new epoch."""
+    with _LOCK:
+        if url not in _EPOCHS:
+            _EPOCHS[url] = _DEVICES.get(device, time.monotonic() + start)
+        _DEVICES.setdefault(device, _EPOCHS[url])
+        return _EPOCHS[url]
+
+
+def clip_paths(folder: str | os.PathLike, n: int, first: int = 0) -> list[Path]:
+    """``n`` clips of a corpus folder (``video/*`` or ``*`` video files), sorted, from the
+    ``first``-th on."""
     d = Path(folder)
     d = d / "video" if (d / "video").is_dir() else d
     paths = sorted(p for p in d.glob("*") if p.suffix.lower() in VIDEO_SUFFIXES) \
         if d.is_dir() else []
     if not paths:
         raise CameraMissing(f"mock camera: no clips ({', '.join(VIDEO_SUFFIXES)}) in {d}")
-    return paths[:max(1, n)]
+    if first >= len(paths):
+        raise CameraMissing(f"mock camera: clip {first} asked for, {d} has {len(paths)}")
+    return paths[first:first + max(1, n)]
 
 
 def _load(paths: list[Path], size: tuple[int, int] | None, fmt: str, quality: int
@@ -142,6 +166,11 @@ def _disk_cache(key: tuple, paths: list[Path], value=None):
     return None
 
 
+def mock_device(folder: str, options: dict) -> tuple:
+    """What names one mock device (a camera and its microphone): the clips and session."""
+    return (str(Path(folder).resolve()), options["first"], options["n"], options["session"])
+
+
 def _ints(text: str) -> set[int]:
     return {int(x) for x in text.split(",") if x.strip()}
 
@@ -153,6 +182,8 @@ class MockCamera(Camera):
     OPTIONS = {
         "clips": Spec(str, "", "corpus folder (default $VSYNTH_MOCK_CLIPS)"),
         "n": Spec(int, 2, "clips played", minval=1),
+        "first": Spec(int, 0, "the first clip played (0: the first by name)", minval=0),
+        "session": Spec(str, "", "a label: another label is another device (own epoch)"),
         "width": Spec(int, 0, "scale the clips to this width (with height)", minval=1),
         "height": Spec(int, 0, "scale the clips to this height (with width)", minval=1),
         "fps": Spec(float, 25.0, "frame rate", above=0),
@@ -181,7 +212,7 @@ class MockCamera(Camera):
         if not folder:
             return
         try:
-            clip_paths(folder, o["n"])
+            clip_paths(folder, o["n"], o["first"])
         except CameraMissing as e:
             raise ValueError(str(e)) from None
 
@@ -207,9 +238,9 @@ class MockCamera(Camera):
             raise CameraMissing("mock camera: no clips folder (clips=DIR or "
                                 "$VSYNTH_MOCK_CLIPS)")
         self.frames, (self.height, self.width) = _load(    # cached after the first open
-            clip_paths(folder, o["n"]), (w, h) if w else None, self.format, o["quality"])
-        with _LOCK:
-            self.epoch = _EPOCHS.setdefault(url.url, time.monotonic() + o["start"])
+            clip_paths(folder, o["n"], o["first"]), (w, h) if w else None, self.format,
+            o["quality"])
+        self.epoch = device_epoch(url.url, mock_device(folder, o), o["start"])
         t = self._t()
         if t < self.missing or self._in(self.unplug, t):
             raise CameraMissing(f"mock camera {url.url}: no device (t = {t:.2f} s)")

@@ -1,0 +1,62 @@
+"""Measuring a recording's A/V offset from what it holds: a flash in the picture and a
+click in the sound made at the same instant (a clapperboard).
+
+:func:`sync_clip` writes such a clip (grey frames, white from ``flash_at`` on; silence, a
+1 kHz burst from the same instant), for the mock camera and microphone to play;
+:func:`flash_time` and :func:`click_time` find the two onsets in a recording and
+:func:`av_offset` subtracts them (positive: the sound is late).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from vsynth.speech.audio import load_audio
+from vsynth.video import VideoWriter, read_frames, video_info
+
+__all__ = ["sync_clip", "flash_time", "click_time", "av_offset"]
+
+
+def sync_clip(path: str | Path, seconds: float = 3.0, flash_at: float = 1.0,
+              fps: float = 25.0, rate: int = 16000, size: tuple[int, int] = (288, 360)
+              ) -> Path:
+    """Write a click-and-flash clip (H.264 + AAC) to ``path``; ``size`` is (H, W)."""
+    n = int(round(seconds * fps))
+    audio = np.zeros(int(round(seconds * rate)), np.float32)
+    k = int(round(flash_at * rate))
+    t = np.arange(len(audio) - k) / rate
+    audio[k:] = 0.8 * np.sin(2 * np.pi * 1000 * t) * (t < 0.2)
+    with VideoWriter(path, fps, audio=audio, sample_rate=rate) as w:
+        for i in range(n):
+            w.write(np.full((*size, 3), 230 if i >= flash_at * fps - 1e-9 else 40, np.uint8))
+    return Path(path)
+
+
+def flash_time(frames: np.ndarray, fps: float) -> float:
+    """Seconds from the first frame to the first frame brighter than the midpoint of the
+    darkest and brightest frames; ``frames`` (n_frames, H, W, 3)."""
+    level = np.asarray(frames, np.float32).mean(axis=(1, 2, 3))
+    mid = (level.min() + level.max()) / 2
+    if level.max() - level.min() < 20:
+        raise ValueError("no flash in the picture")
+    return float(np.argmax(level > mid)) / fps
+
+
+def click_time(audio: np.ndarray, rate: int) -> float:
+    """Seconds from the first sample to the first one louder than half the loudest;
+    ``audio`` (n_samples,)."""
+    a = np.abs(np.asarray(audio, np.float32))
+    if a.max() <= 0:
+        raise ValueError("no click in the sound")
+    return float(np.argmax(a > a.max() / 2)) / rate
+
+
+def av_offset(video: str | Path, sound: str | Path | None = None, rate: int = 16000
+              ) -> float:
+    """The click's time minus the flash's, in seconds, in a recording (the sound from
+    ``sound`` if given, else the video's own)."""
+    frames = read_frames(video)
+    fps = video_info(video)["fps"] or 25.0
+    return click_time(load_audio(sound or video, rate), rate) - flash_time(frames, fps)
