@@ -189,7 +189,8 @@ class MockCamera(Camera):
         "fps": Spec(float, 25.0, "frame rate", above=0),
         "format": Spec(fourcc, "MJPG", "what the device sends", choices=tuple(FORMATS)),
         "quality": Spec(int, 85, "JPEG quality", minval=1, maxval=100),
-        "start": Spec(float, 0.0, "seconds the device's epoch is shifted by"),
+        "start": Spec(float, 0.0, "seconds the device's epoch is shifted by (> 0: its first "
+                                  "frame comes that long after the opening)"),
         "missing": Spec(float, 0.0, "seconds not plugged in at first", minval=0),
         "unplug_at": Spec(float, -1.0, "seconds when it vanishes (-1: never)"),
         "unplug_for": Spec(float, 0.0, "seconds it stays away", minval=0),
@@ -242,7 +243,7 @@ class MockCamera(Camera):
             o["quality"])
         self.epoch = device_epoch(url.url, mock_device(folder, o), o["start"])
         t = self._t()
-        if t < self.missing or self._in(self.unplug, t):
+        if (self.missing and t < self.missing) or self._in(self.unplug, t):
             raise CameraMissing(f"mock camera {url.url}: no device (t = {t:.2f} s)")
         self._last: int | None = None
         self._gone = False

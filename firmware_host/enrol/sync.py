@@ -5,6 +5,11 @@ click in the sound made at the same instant (a clapperboard).
 1 kHz burst from the same instant), for the mock camera and microphone to play;
 :func:`flash_time` and :func:`click_time` find the two onsets in a recording and
 :func:`av_offset` subtracts them (positive: the sound is late).
+
+A recording of a clip whose own sound and picture are in sync (a corpus clip the mock
+devices played) needs no clapperboard: :func:`source_offset` finds where in the clip the
+take's picture and its sound start (the best-matching frames, the peak of the circular
+cross-correlation of the sounds) and subtracts those.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import numpy as np
 from vsynth.speech.audio import load_audio
 from vsynth.video import VideoWriter, read_frames, video_info
 
-__all__ = ["sync_clip", "flash_time", "click_time", "av_offset"]
+__all__ = ["sync_clip", "flash_time", "click_time", "av_offset", "source_offset"]
 
 
 def sync_clip(path: str | Path, seconds: float = 3.0, flash_at: float = 1.0,
@@ -60,3 +65,48 @@ def av_offset(video: str | Path, sound: str | Path | None = None, rate: int = 16
     frames = read_frames(video)
     fps = video_info(video)["fps"] or 25.0
     return click_time(load_audio(sound or video, rate), rate) - flash_time(frames, fps)
+
+
+def _gray(frames: np.ndarray, size: tuple[int, int] = (45, 36)) -> np.ndarray:
+    """Frames (n, H, W, 3) as small float grey images (n, 36, 45), for matching."""
+    import cv2  # noqa: here: only frame matching needs OpenCV
+    return np.stack([cv2.resize(cv2.cvtColor(f, cv2.COLOR_BGR2GRAY), size,
+                                interpolation=cv2.INTER_AREA) for f in frames]
+                    ).astype(np.float32)
+
+
+def source_offset(take_video: str | Path, take_sound: str | Path, source: str | Path,
+                  rate: int = 16000, match: int = 5) -> dict:
+    """The A/V offset of a take of a looping, in-sync source clip, from what it holds.
+
+    The take's first ``match`` frames are matched against every rotation of the source's
+    frames (the take's picture starts at source frame ``k``: time ``v = k / fps``); its
+    sound's start in the source (``a``) is the peak of the circular cross-correlation of
+    the two sounds, each as long as the source's loop. A source event at time ``T`` is at
+    ``T - v`` in the take's picture and ``T - a`` in its sound.
+
+    Returns
+    -------
+    dict
+        ``offset_s`` (``v - a``: positive, the sound is late), ``video_start_s`` (``v``),
+        ``audio_start_s`` (``a``).
+    """
+    src, take = read_frames(source), read_frames(take_video)
+    fps = video_info(source)["fps"] or 25.0
+    n = len(src)
+    g_src, g_take = _gray(src), _gray(take[:match])
+    err = [float(np.mean([np.mean((g_take[j] - g_src[(k + j) % n]) ** 2)
+                          for j in range(len(g_take))])) for k in range(n)]
+    v = int(np.argmin(err)) / fps
+    loop = int(round(n / fps * rate))
+    a_src = np.zeros(loop, np.float32)
+    s = load_audio(source, rate)[:loop]
+    a_src[:len(s)] = s
+    a_take = np.zeros(loop, np.float32)
+    t = load_audio(take_sound, rate)[:loop]
+    a_take[:len(t)] = t
+    xc = np.fft.irfft(np.fft.rfft(a_src) * np.conj(np.fft.rfft(a_take)), loop)
+    a = int(np.argmax(xc)) / rate
+    # both starts lie on the loop: take the difference nearest zero
+    d = (v - a + n / fps / 2) % (n / fps) - n / fps / 2
+    return {"offset_s": float(d), "video_start_s": v, "audio_start_s": a}

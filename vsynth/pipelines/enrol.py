@@ -221,7 +221,7 @@ def _install(work: Path, model: Path, install: Path, summary: dict) -> dict:
 
 def process_session(session: str | os.PathLike, model: str | os.PathLike,
                     work: str | os.PathLike, install: str | os.PathLike,
-                    options: EnrolOptions = EnrolOptions(), names: list[str] | None = None,
+                    options: EnrolOptions | None = None, names: list[str] | None = None,
                     base_codebook: str | os.PathLike | None = None) -> dict:
     """Make and install the speaker of a session's takes (see the module docstring).
 
@@ -233,7 +233,7 @@ def process_session(session: str | os.PathLike, model: str | os.PathLike,
         The wearer's face model (``tools/box/calibrate_on_box.py``).
     work, install : path
         Working folder; the installed speaker folder.
-    options : EnrolOptions
+    options : EnrolOptions, optional
     names : list of str, optional
         The takes to use (default every complete take of the session).
     base_codebook : path, optional
@@ -255,7 +255,7 @@ def process_session(session: str | os.PathLike, model: str | os.PathLike,
         raise VsynthError(f"{session}: no complete takes (NAME.mp4 + .wav + .txt)")
     work.mkdir(parents=True, exist_ok=True)
     state = _State(work)
-    o = options
+    o = options or EnrolOptions()
     out = {"takes": len(names), "seconds": {}, "reused": [], "options": asdict(o)}
     bar = progress(total=len(STEPS), desc="enrol", unit="step")
     for step in STEPS:
