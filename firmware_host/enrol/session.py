@@ -57,8 +57,8 @@ def line_keys(stream) -> Callable[[str], str]:
 
 def terminal_keys() -> Callable[[str], str]:
     """One key press on the terminal, without Enter (Enter itself is '')."""
-    import termios  # noqa: here: only an interactive terminal session needs it
-    import tty  # noqa: here: only an interactive terminal session needs it
+    import termios  # here: only an interactive terminal session needs it
+    import tty  # here: only an interactive terminal session needs it
 
     def ask(question: str) -> str:
         print(question, file=sys.stderr, flush=True)

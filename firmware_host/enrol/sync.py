@@ -69,18 +69,19 @@ def av_offset(video: str | Path, sound: str | Path | None = None, rate: int = 16
 
 def _gray(frames: np.ndarray, size: tuple[int, int] = (45, 36)) -> np.ndarray:
     """Frames (n, H, W, 3) as small float grey images (n, 36, 45), for matching."""
-    import cv2  # noqa: here: only frame matching needs OpenCV
+    import cv2  # here: only frame matching needs OpenCV
     return np.stack([cv2.resize(cv2.cvtColor(f, cv2.COLOR_BGR2GRAY), size,
                                 interpolation=cv2.INTER_AREA) for f in frames]
                     ).astype(np.float32)
 
 
 def source_offset(take_video: str | Path, take_sound: str | Path, source: str | Path,
-                  rate: int = 16000, match: int = 5) -> dict:
+                  rate: int = 16000, match: int | None = None) -> dict:
     """The A/V offset of a take of a looping, in-sync source clip, from what it holds.
 
-    The take's first ``match`` frames are matched against every rotation of the source's
-    frames (the take's picture starts at source frame ``k``: time ``v = k / fps``); its
+    The take's first ``match`` frames (default all, at most the source's length: the
+    quiet frames before speech alone are ambiguous) are matched against every rotation
+    of the source's frames (the take's picture starts at source frame ``k``: time ``v = k / fps``); its
     sound's start in the source (``a``) is the peak of the circular cross-correlation of
     the two sounds, each as long as the source's loop. A source event at time ``T`` is at
     ``T - v`` in the take's picture and ``T - a`` in its sound.
@@ -94,7 +95,7 @@ def source_offset(take_video: str | Path, take_sound: str | Path, source: str | 
     src, take = read_frames(source), read_frames(take_video)
     fps = video_info(source)["fps"] or 25.0
     n = len(src)
-    g_src, g_take = _gray(src), _gray(take[:match])
+    g_src, g_take = _gray(src), _gray(take[:min(match or n, n)])
     err = [float(np.mean([np.mean((g_take[j] - g_src[(k + j) % n]) ** 2)
                           for j in range(len(g_take))])) for k in range(n)]
     v = int(np.argmin(err)) / fps
