@@ -42,9 +42,11 @@ FIRMWARE = {
     "__init__": set(),
     "urls": set(),
     "camera": {"urls"},
+    "audio": {"urls", "camera"},
     "link": {"urls"},
     "recording": set(),
     "daemon": {"urls", "camera", "link"},
+    "enrol": {"urls", "camera", "audio"},
     "capture": {"urls", "camera", "link", "recording", "daemon"},
     "receive": {"urls", "camera", "link", "recording", "daemon"},
 }
