@@ -21,7 +21,7 @@ Examples::
     tools/box/enrol.py --camera "v4l2:///dev/vsynth-camera" --mic "alsa://hw:1" \\
         -m /var/lib/vsynth/cal/model.npz -o /var/lib/vsynth/enrol
     tools/box/enrol.py --corpus ../shared/data/grid_s1 --count 5 --auto \\
-        -m vsynth/data/default_model.npz -o work/enrol \\
+        -o work/enrol \\
         --camera "mock://?clips=$PWD/../shared/data/grid_s1&first={index}&n=1&session={take}" \\
         --mic "mock://?clips=$PWD/../shared/data/grid_s1&first={index}&n=1&session={take}"
 
@@ -45,6 +45,7 @@ from firmware_host.enrol.session import line_keys, run_session, terminal_keys  #
 from vsynth.corpus import list_clips  # noqa: E402
 from vsynth.errors import VsynthError  # noqa: E402
 from vsynth.logs import setup_logging  # noqa: E402
+from vsynth.paths import default_model_path, model_path  # noqa: E402
 from vsynth.pipelines.enrol import EnrolOptions, process_session  # noqa: E402
 from vsynth.speech import read_align  # noqa: E402
 from vsynth.speech.batch import grid_transcript  # noqa: E402
@@ -75,7 +76,9 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--camera", help="camera URL (may hold {index} and {take})")
     p.add_argument("--mic", help="microphone URL: alsa://hw:CARD, file://PATH, mock://...")
-    p.add_argument("-m", "--model", required=True, help="the wearer's face model")
+    p.add_argument("-m", "--model",
+                   help="the wearer's face model, or a speaker folder (default: the bundled "
+                        "speaker's, a GRID speaker: for trying enrolment on the mock only)")
     p.add_argument("-o", "--out", required=True, type=Path, help="enrolment folder")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--prompts", type=Path, help="prompt list (NAME<TAB>words lines)")
@@ -103,10 +106,18 @@ def main(argv=None) -> int:
     if a.count < 1 or a.seconds <= 0 or a.jobs < 1:
         log.error("--count, --seconds and --jobs must be positive")
         return 2
+    try:
+        a.model = str(model_path(a.model))
+    except (VsynthError, OSError) as e:
+        log.error("%s", e)
+        return 2
     if not Path(a.model).is_file():
         log.error("%s: no such face model (make one with tools/box/calibrate_on_box.py)",
                   a.model)
         return 2
+    if a.model == str(default_model_path()):
+        log.warning("no -m: enrolling with the bundled speaker's face model (a GRID "
+                    "speaker); a wearer needs their own (tools/box/calibrate_on_box.py)")
     try:
         prompts = (corpus_prompts(a.corpus) if a.corpus else load_prompts(a.prompts))
     except (VsynthError, OSError) as e:

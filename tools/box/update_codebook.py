@@ -8,9 +8,10 @@ A *session folder* holds, per recorded sentence ``NAME``:
   ".../NAME.params.npz"`` (files ``NAME.params.STAMP.npz``, joined), or else one video,
   ``[record] frames = ".../NAME.mp4"`` (``NAME.STAMP.mp4``: the UTC start time counts as
   ``NAME`` here), which is tracked;
-* the sound: ``NAME.wav`` (or ``.flac``), else the video's own audio track. The box
-  records no audio: record the sentence's audio so that it starts with the recording,
-  or bring videos with sound.
+* the sound: ``NAME.wav`` (or ``.flac``), else the video's own audio track. The capture
+  service records no audio: record the sentence's audio so that it starts with the
+  recording, or bring videos with sound; ``tools/box/enrol.py`` records takes of picture
+  and sound in sync (its session folder suits this tool too).
 
 Steps: (0) the session laid out as links, ``WORK/corpus/speech`` (sound and words) and
 ``WORK/corpus/video`` (videos to track); (1) ``vsynth align WORK/corpus/speech -o
