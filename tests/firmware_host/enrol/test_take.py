@@ -111,3 +111,47 @@ def test_one_key_retakes(sync_corpus, tmp_path):
     again = run_session([("s1", "sync")], cam_url, mic_url, tmp_path, 1.0,
                         line_keys(io.StringIO("")))
     assert again.resumed == ["s1"] and again.recorded == []
+
+
+class _FakeAlsa:
+    """What ``av.open('hw:1', format='alsa')`` gives: a stream of stereo s16 frames at
+    44.1 kHz stamped with the wall clock (as FFmpeg's ALSA input stamps them)."""
+
+    def __init__(self, wall0: float, n: int = 10, samples: int = 441):
+        from fractions import Fraction
+
+        import av
+
+        self.streams = type("S", (), {"audio": [object()]})()
+        self.frames = []
+        for i in range(n):
+            a = np.full((1, 2 * samples), 1000 * (i + 1), np.int16)     # packed stereo
+            f = av.AudioFrame.from_ndarray(a, format="s16", layout="stereo")
+            f.sample_rate = 44100
+            f.time_base = Fraction(1, 1_000_000)
+            f.pts = int(round((wall0 + i * samples / 44100) * 1e6))
+            self.frames.append(f)
+
+    def decode(self, stream):
+        yield from self.frames
+
+    def close(self):
+        pass
+
+
+def test_alsa_microphone_stamps_on_the_monotonic_clock():
+    import time
+
+    from firmware_host.audio.alsa import AlsaMicrophone
+
+    wall0 = time.time() - 0.5                 # the device captured these half a second ago
+    u = MICROPHONES.parse("alsa://hw:1?rate=16000&channels=2")
+    mic = AlsaMicrophone(u, opener=lambda *a, **k: _FakeAlsa(wall0))
+    chunks = [mic.read(2.0) for _ in range(3)]
+    mic.close()
+    mono_then = time.monotonic() - (time.time() - wall0)
+    assert abs(chunks[0].timestamp - mono_then) < 0.05
+    assert chunks[0].rate == 16000 and chunks[0].samples.dtype == np.int16
+    assert [c.index for c in chunks[1:]] == [sum(len(c.samples) for c in chunks[:k])
+                                             for k in (1, 2)]
+    assert abs(np.median(chunks[1].samples) - 2000) <= 2     # stereo averaged to mono
