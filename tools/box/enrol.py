@@ -116,8 +116,8 @@ def main(argv=None) -> int:
                   a.model)
         return 2
     if a.model == str(default_model_path()):
-        log.warning("no -m: enrolling with the bundled speaker's face model (a GRID "
-                    "speaker); a wearer needs their own (tools/box/calibrate_on_box.py)")
+        log.warning("enrolling with the bundled speaker's face model (a GRID speaker's); "
+                    "a wearer needs their own (tools/box/calibrate_on_box.py)")
     try:
         prompts = (corpus_prompts(a.corpus) if a.corpus else load_prompts(a.prompts))
     except (VsynthError, OSError) as e:
