@@ -79,9 +79,10 @@ def source_offset(take_video: str | Path, take_sound: str | Path, source: str | 
                   rate: int = 16000, match: int | None = None) -> dict:
     """The A/V offset of a take of a looping, in-sync source clip, from what it holds.
 
-    The take's first ``match`` frames (default all, at most the source's length: the
-    quiet frames before speech alone are ambiguous) are matched against every rotation
-    of the source's frames (the take's picture starts at source frame ``k``: time ``v = k / fps``); its
+    Each of the take's first ``match`` frames (default all, at most the source's length:
+    the quiet frames before speech alone are ambiguous) is matched to its nearest source
+    frame, and the commonest shift between the two frame numbers says where the take's
+    picture starts (source frame ``k``: time ``v = k / fps``); its
     sound's start in the source (``a``) is the peak of the circular cross-correlation of
     the two sounds, each as long as the source's loop. A source event at time ``T`` is at
     ``T - v`` in the take's picture and ``T - a`` in its sound.
@@ -96,9 +97,11 @@ def source_offset(take_video: str | Path, take_sound: str | Path, source: str | 
     fps = video_info(source)["fps"] or 25.0
     n = len(src)
     g_src, g_take = _gray(src), _gray(take[:min(match or n, n)])
-    err = [float(np.mean([np.mean((g_take[j] - g_src[(k + j) % n]) ** 2)
-                          for j in range(len(g_take))])) for k in range(n)]
-    v = int(np.argmin(err)) / fps
+    # each take frame's best source frame, as a shift; the commonest shift wins (frames a
+    # loaded recorder dropped are repeats, matched to an earlier frame: a minority)
+    shifts = [(int(np.argmin(((g_src - g) ** 2).mean(axis=(1, 2)))) - j) % n
+              for j, g in enumerate(g_take)]
+    v = float(np.bincount(shifts, minlength=n).argmax()) / fps
     loop = int(round(n / fps * rate))
     a_src = np.zeros(loop, np.float32)
     s = load_audio(source, rate)[:loop]

@@ -126,9 +126,10 @@ def record_take(camera: Camera, mic: Microphone, seconds: float, timeout: float 
     """
     fps = float(camera.fps)
     n = max(1, int(round(seconds * fps)))
-    mic.drain()                      # sound from before the take: not wanted
+    # sound queued before the first frame is kept: place_sound cuts it at the first
+    # frame's time, so a late first frame (a loaded box) costs no sound at the start
+    chunks: list[AudioChunk] = mic.drain()
     frames: list[Frame] = []
-    chunks: list[AudioChunk] = []
     while True:
         try:
             f = camera.read(timeout)
