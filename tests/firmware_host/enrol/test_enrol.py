@@ -105,3 +105,29 @@ def test_say_uses_the_enrolled_codebook(enrolment, tmp_path):
     assert len(runs["enrolled"]) > 25
     n = min(len(runs["enrolled"]), len(runs["bundled"]))
     assert not np.allclose(runs["enrolled"][:n], runs["bundled"][:n], atol=1e-3)
+
+
+def test_source_offset_sees_through_dropped_frames(grid_dir, tmp_path):
+    """A take that started 3 frames into its clip and repeated 19 dropped frames, with its
+    sound in sync: measured in sync, starting at 0.12 s (the whole-take rotation match
+    this replaced said 120 ms)."""
+    from firmware_host.enrol.sync import source_offset
+    from firmware_host.enrol.take import write_wav
+    from vsynth.speech.audio import load_audio, to_int16
+    from vsynth.video import read_frames, write_video
+
+    src = grid_dir / "video" / "sbwb3s.mpg"
+    frames = read_frames(src)
+    n = len(frames)
+    # the source frame of each frame of a real take on a loaded machine (bench run):
+    # 3 frames late, every dropped frame the one before repeated
+    idx = [3, 4, 5, 6, 7, 7, 9, 9, 11, 12, 13, 13, 13, 13, 17, 18, 18, 20, 20, 22, 23, 24,
+           25, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 37, 38, 39, 40, 42, 42, 43, 44,
+           46, 47, 47, 47, 47, 51, 51, 51, 53, 54, 54, 56, 57, 59, 59, 60, 61, 61, 62, 62,
+           62, 62, 62, 67, 69, 70, 70, 70, 70, 74, 74, 74, 74]
+    assert len(idx) == n
+    write_video(tmp_path / "take.mp4", [frames[i] for i in idx], 25.0)
+    sound = to_int16(load_audio(src, 16000))[:n * 640]
+    write_wav(tmp_path / "take.wav", np.roll(sound, -3 * 640), 16000)
+    off = source_offset(tmp_path / "take.mp4", tmp_path / "take.wav", src)
+    assert off["video_start_s"] == pytest.approx(0.12) and abs(off["offset_s"]) < 0.002
