@@ -250,7 +250,15 @@ def process_session(session: str | os.PathLike, model: str | os.PathLike,
         When no take could be aligned and tracked.
     """
     session, model, work, install = map(Path, (session, model, work, install))
-    names = session_takes(session) if names is None else list(names)
+    complete = session_takes(session)
+    if names is None:
+        names = complete
+    else:
+        missing = [n for n in names if n not in set(complete)]
+        if missing:
+            log.warning("%d of the %d takes asked for are not recorded (e.g. %s): left out",
+                        len(missing), len(names), missing[0])
+        names = [n for n in names if n in set(complete)]
     if not names:
         raise VsynthError(f"{session}: no complete takes (NAME.mp4 + .wav + .txt)")
     work.mkdir(parents=True, exist_ok=True)
