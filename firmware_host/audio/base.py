@@ -10,6 +10,7 @@ first sample. Audio and picture of one recording are put side by side by those s
 
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -104,6 +105,18 @@ class Microphone(Backend, ABC):
 
     def close(self) -> None:
         self.closed = True
+
+    def _wait_until(self, due: float, timeout: float) -> None:
+        """Sleep until ``due`` (``time.monotonic()`` s), or, when that is more than
+        ``timeout`` away, for ``timeout`` and raise :class:`MicrophoneTimeout`."""
+        wait = due - time.monotonic()
+        if wait > timeout:
+            if timeout > 0:
+                time.sleep(timeout)
+            self.stats["timeouts"] += 1
+            raise MicrophoneTimeout(f"{type(self).__name__}: no chunk for {timeout:.2f} s")
+        if wait > 0:
+            time.sleep(wait)
 
     def info(self) -> dict:
         """What the microphone is (for logs)."""

@@ -17,7 +17,6 @@ from firmware_host.audio.base import (
     Microphone,
     MicrophoneGone,
     MicrophoneMissing,
-    MicrophoneTimeout,
 )
 from firmware_host.urls import DeviceURL, Spec
 from vsynth.errors import VsynthError
@@ -60,14 +59,7 @@ class FileMicrophone(Microphone):
             raise MicrophoneGone(f"file microphone: end of file after {i} samples")
         if self._t0 is None:
             self._t0 = time.monotonic()
-        wait = self._t0 + (i + n) / self.rate - time.monotonic()
-        if wait > timeout:
-            if timeout > 0:
-                time.sleep(timeout)
-            self.stats["timeouts"] += 1
-            raise MicrophoneTimeout(f"file microphone: no chunk for {timeout:.2f} s")
-        if wait > 0:
-            time.sleep(wait)
+        self._wait_until(self._t0 + (i + n) / self.rate, timeout)
         self._i += n
         idx = np.arange(i, i + n)
         part = (self.sound[idx % len(self.sound)] if self.loop

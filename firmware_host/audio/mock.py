@@ -29,7 +29,6 @@ from firmware_host.audio.base import (
     Microphone,
     MicrophoneGone,
     MicrophoneMissing,
-    MicrophoneTimeout,
 )
 from firmware_host.camera.mock import clip_paths, device_epoch, mock_device
 from firmware_host.urls import DeviceURL, Spec
@@ -120,15 +119,7 @@ class MockMicrophone(Microphone):
         if self.closed:
             raise MicrophoneGone("mock microphone: closed")
         i, n = self._i, self.chunk
-        due = self.epoch + (i + n) / self.rate      # its last sample has been captured
-        wait = due - time.monotonic()
-        if wait > timeout:
-            if timeout > 0:
-                time.sleep(timeout)
-            self.stats["timeouts"] += 1
-            raise MicrophoneTimeout(f"mock microphone: no chunk for {timeout:.2f} s")
-        if wait > 0:
-            time.sleep(wait)
+        self._wait_until(self.epoch + (i + n) / self.rate, timeout)  # its last sample
         self._i += n
         idx = (np.arange(i, i + n) - self.lag) % len(self.sound)
         return self._chunk(self.sound[idx], self.epoch + i / self.rate, i)

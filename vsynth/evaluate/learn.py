@@ -413,6 +413,13 @@ def finished(final: Part, post: Part, sentences: Sequence[EvalSentence],
     if chosen["config"] != final.result["config"]:
         raise ValueError("the final model was trained with another configuration than the "
                          "one chosen")
+    return _apply_choice(lm, chosen, sentences, fps)
+
+
+def _apply_choice(lm: LearnedModel, chosen: dict, sentences: Sequence[EvalSentence],
+                  fps: float) -> LearnedModel:
+    """``lm`` with a validation choice's take mean (``offset_ridge``), gain and closure
+    strength."""
     ridge = chosen.get("offset_ridge")
     if ridge is not None:
         lm.offset = fit_offset([(s.params, s.phones) for s in sentences], fps, ridge)
@@ -483,13 +490,7 @@ def train_chosen(face: FaceModel, sentences: Sequence[EvalSentence], chosen: dic
     trained on every sentence."""
     cfg = LearnedConfig.from_dict(chosen["config"])
     lm = train_learned(_speech(sentences), cfg, fps, face.n_shape, phone_map)
-    lm = _with_closure(lm, face, sentences, fps)
-    ridge = chosen.get("offset_ridge")
-    if ridge is not None:
-        lm.offset = fit_offset([(s.params, s.phones) for s in sentences], fps, ridge)
-    lm.gain = chosen["gain"]
-    lm.closure["strength"] = chosen["closure_strength"]
-    return lm
+    return _apply_choice(_with_closure(lm, face, sentences, fps), chosen, sentences, fps)
 
 
 def train_final(face: FaceModel, sentences: Sequence[EvalSentence], choice: Choice,
