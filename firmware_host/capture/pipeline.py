@@ -91,13 +91,6 @@ class CaptureParts:
     frame_recorder: FrameRecorder | None = None
 
 
-def jump_scale(coding) -> np.ndarray:
-    """Each codec coordinate's frame-to-frame step (n_params,) that a cut is measured in:
-    the coding's own, at least 1% of the coordinate's spread (some never moved in the
-    tracks the coding was fitted on)."""
-    return np.maximum(coding.z_delta_std, 0.01 * coding.z_std)
-
-
 class CapturePipeline:
     """camera -> tracker -> packetiser -> link, with accounting, STATUS, HELLO and watchdog.
 
@@ -121,7 +114,7 @@ class CapturePipeline:
                                      timestamps=lk.timestamps, still_rate=lk.still_rate,
                                      keyframe_interval=max(1, round(
                                          lk.keyframe_refresh * parts.coding.table.fps)),
-                                     jump_scale=jump_scale(parts.coding))
+                                     jump_scale=parts.coding.jump_scale)
         self.session_still = SessionStill() if lk.still_rate > 0 else None
         self._stills: list[bytes] = []  # blobs of the newest still not yet handed over
         self.link.on_connect = self._connected

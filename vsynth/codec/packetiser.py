@@ -75,7 +75,7 @@ class Packetiser:
         :class:`~vsynth.codec.coder.FrameEncoder`).
     jump_scale : ndarray, shape (n_params,), optional
         A frame-to-frame step of each coordinate (positive; e.g. the coding's
-        ``z_delta_std``): a
+        ``jump_scale``): a
         frame more than :data:`JUMP` of them from the one before (a cut, a tracker jump)
         ends the bundle before it and starts the next one, which the encoder then makes a
         keyframe (default: bundles are never split).

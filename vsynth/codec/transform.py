@@ -157,6 +157,13 @@ class StreamCoding:
         return int(self.origin.size)
 
     # --- the map ---------------------------------------------------------------------------
+    @property
+    def jump_scale(self) -> np.ndarray:
+        """Each coordinate's frame-to-frame step (n_params,) that a cut is measured in: the
+        coding's own, at least 1% of the coordinate's spread (some never moved in the
+        tracks the coding was fitted on); see :class:`~vsynth.codec.Packetiser`."""
+        return np.maximum(self.z_delta_std, 0.01 * self.z_std)
+
     def forward(self, x: np.ndarray) -> np.ndarray:
         """Parameters (..., n_params) -> codec coordinates (..., n_params) float32."""
         return ((np.asarray(x, np.float64) - self.origin) @ self.matrix).astype(np.float32)
