@@ -49,12 +49,13 @@ def calibrate_fitter(fitter: AAMFitter, images, shapes, detector: FaceDetector |
     """
     model = fitter.model
     detector = detector if detector is not None else FaceDetector()
-    init_map, n_det = learn_init_map(detector, images, shapes, model)
+    boxes = [detector.detect(im) for im in images]  # once: detection is most of the cost
+    init_map, n_det = learn_init_map(detector, images, shapes, model, boxes)
     model.extras[init_map_key(detector.kind)] = init_map
     good, bad = [], []
-    for im, pts in zip(images, shapes, strict=True):
-        pose = detector(im, model)
-        start = pose if pose is not None else np.asarray(pts, np.float64)
+    for im, pts, box in zip(images, shapes, boxes, strict=True):
+        start = (np.asarray(pts, np.float64) if box is None
+                 else detector.initial_pose(box, model))
         good.append(fitter.fit(im, start).residual)
         bad.append(fitter.fit(blank_face(im, pts), np.asarray(pts, np.float64)).residual)
     good, bad = np.array(good), np.array(bad)

@@ -152,12 +152,23 @@ def _pose_from_map(box, mean: np.ndarray, m) -> np.ndarray:
     return np.array([a, b, cx - (a * c[0] - b * c[1]), cy - (b * c[0] + a * c[1])])
 
 
-def learn_init_map(detector: FaceDetector, images, shapes, model) -> tuple[np.ndarray, int]:
+def learn_init_map(detector: FaceDetector, images, shapes, model,
+                   boxes: list | None = None) -> tuple[np.ndarray, int]:
     """Learn the box-to-pose map of ``detector`` on labelled images.
 
     For each image where a face is found, the pose of the mean shape fitted to the labels
     gives a scale, a rotation and a centroid; the map is their least-squares relation to
     the box: ``scale = k_s w``, ``angle = theta``, ``centroid = box centre + (u, v) w``.
+
+    Parameters
+    ----------
+    detector : FaceDetector
+    images : sequence of ndarray
+    shapes : sequence of ndarray, each (68, 2)
+        The labels.
+    model : FaceModel
+    boxes : list of (ndarray (4,) or None), optional
+        ``detector.detect`` of each image, when the caller has them already.
 
     Returns
     -------
@@ -168,8 +179,8 @@ def learn_init_map(detector: FaceDetector, images, shapes, model) -> tuple[np.nd
     """
     mean = model.shape.mean
     rows = []
-    for im, pts in zip(images, shapes, strict=True):
-        box = detector.detect(im)
+    boxes = [detector.detect(im) for im in images] if boxes is None else boxes
+    for box, pts in zip(boxes, shapes, strict=True):
         if box is None:
             continue
         pts = np.asarray(pts, np.float64)
