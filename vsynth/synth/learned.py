@@ -472,9 +472,9 @@ def train_learned(sentences: Sequence[TrainSentence], config: LearnedConfig, fps
         raise ValueError(f"unknown learned-model kind {config.kind!r}")
     pmap = np.arange(N_PHONES) if phone_map is None else np.asarray(phone_map, np.int64)
     typical = typical_durations(sentences)
-    X = np.concatenate([model_features(config, s[1], len(s[0]), fps, pmap, typical,
-                                       s[2] if len(s) > 2 else None)
-                        for s in sentences]).astype(np.float64)
+    inputs = (model_features(config, s[1], len(s[0]), fps, pmap, typical,
+                             s[2] if len(s) > 2 else None) for s in sentences)
+    Z, x_mean, x_scale = _standardised_inputs(inputs, sum(len(s[0]) for s in sentences))
     devs = [training_targets(s[0]) for s in sentences]
     basis, w = _output_basis(np.concatenate(devs), n_shape, config.appearance_weight,
                              config.components)
@@ -482,9 +482,6 @@ def train_learned(sentences: Sequence[TrainSentence], config: LearnedConfig, fps
     z_scale = float(np.concatenate(codes).std(0).max()) or 1.0
     V = config.output_window
     Y = np.concatenate([stack_windows(c / z_scale, V) for c in codes])
-    x_mean, x_scale = X.mean(0), X.std(0)
-    x_scale = np.where(x_scale > 1e-6, x_scale, 1.0)  # constant columns stay at zero
-    Z = ((X - x_mean) / x_scale).astype(np.float32)
     model = LearnedModel(config, float(fps), pmap, typical, x_mean.astype(np.float32),
                          x_scale.astype(np.float32), [], basis, w, z_scale)
     log.info("learned %s: %d frames, %d features, %d outputs (%d components x %d frames)",
@@ -503,11 +500,50 @@ def train_learned(sentences: Sequence[TrainSentence], config: LearnedConfig, fps
     return model
 
 
+#: Rows a block of the inputs is widened to float64 in (so a fit never holds a float64
+#: copy of all its inputs: at 300 sentences and an audio window they are 200 MB).
+_BLOCK = 4096
+
+
+def _standardised_inputs(blocks, n_rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The sentences' input blocks (an iterable of (n_i, F) arrays, ``n_rows`` rows in
+    all) stacked as float32, then standardised in place.
+
+    Returns
+    -------
+    Z : ndarray, (sum n_i, F) float32
+    mean, scale : ndarray, (F,) float64
+        The columns' mean and standard deviation (1 for a constant column, which stays
+        at zero).
+    """
+    Z, at = None, 0
+    for b in blocks:
+        if Z is None:
+            Z = np.empty((n_rows, b.shape[1]), np.float32)
+        Z[at:at + len(b)] = b
+        at += len(b)
+    if at != n_rows:
+        raise ValueError(f"inputs of {at} frames for {n_rows} targets")
+    mean = sum(Z[i:i + _BLOCK].sum(0, dtype=np.float64) for i in range(0, len(Z), _BLOCK))
+    mean = mean / len(Z)
+    var = sum(((Z[i:i + _BLOCK] - mean) ** 2).sum(0) for i in range(0, len(Z), _BLOCK))
+    scale = np.sqrt(var / len(Z))
+    scale = np.where(scale > 1e-6, scale, 1.0)  # constant columns stay at zero
+    for i in range(0, len(Z), _BLOCK):
+        Z[i:i + _BLOCK] = (Z[i:i + _BLOCK] - mean) / scale
+    return Z, mean, scale
+
+
 def _ridge(Z: np.ndarray, Y: np.ndarray, alpha: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """One linear layer by ridge regression on standardised inputs (intercept unpenalised)."""
-    Zd = Z.astype(np.float64)
+    """One linear layer by ridge regression on standardised inputs (intercept unpenalised);
+    the normal equations are summed in float64 blocks of rows."""
     ym = Y.mean(0)
-    G = Zd.T @ Zd
-    G[np.diag_indices_from(G)] += alpha * len(Zd)
-    W = np.linalg.solve(G, Zd.T @ (Y - ym))
+    G = np.zeros((Z.shape[1], Z.shape[1]))
+    B = np.zeros((Z.shape[1], Y.shape[1]))
+    for i in range(0, len(Z), _BLOCK):
+        z = Z[i:i + _BLOCK].astype(np.float64)
+        G += z.T @ z
+        B += z.T @ (Y[i:i + _BLOCK] - ym)
+    G[np.diag_indices_from(G)] += alpha * len(Z)
+    W = np.linalg.solve(G, B)
     return [(W.astype(np.float32), ym.astype(np.float32))]
