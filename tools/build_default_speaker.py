@@ -9,8 +9,8 @@ The recipe: 100 dlib-labelled calibration frames from every 8th clip -> model; d
 of the training clips (``tools/split_corpus.py``'s train half, so the benches' test clips
 stay unseen) -> the model refined on them with its mouth detail bank; every clip tracked
 with the refined model and force-aligned; the codebook; the stream coding (keyframe every
-50 frames) fitted on every usable track outside the 10 clips ``tools/bench/codec.py`` holds
-out; model and codebook stored as float16. WORK is the speaker folder (resumable:
+50 frames) fitted on the usable tracks of the train half only (the clips the model learned
+from), so the clips the benches play to the codec are new to the coding too; model and codebook stored as float16. WORK is the speaker folder (resumable:
 re-running redoes only what changed). ``--install`` copies its model and codebook into
 vsynth/data/, where ``vsynth say`` finds them. Further arguments go to ``vsynth speaker
 build`` (e.g. ``-j 2``, ``--dask local:2``). Deterministic: every job runs single-threaded
@@ -39,11 +39,6 @@ def split_test(names: list[str], every: int = 5, offset: int = 1) -> list[str]:
     return names[offset::every]
 
 
-def codec_heldout(names: list[str], n: int = 10, offset: int = 7) -> list[str]:
-    """The clips tools/bench/codec.py measures on (its --clips 10 --offset 7 defaults)."""
-    return names[offset:: max(1, len(names) // n)][:n]
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--corpus", required=True, type=Path, help="GRID s1 folder")
@@ -54,7 +49,7 @@ def main() -> int:
     names = clip_names(args.corpus)
     argv = ["speaker", "build", str(args.corpus), "-o", str(args.work), "--frames", "100",
             "--every", "8", "--keyframe-interval", "50", "--float16",
-            "--refine-exclude", *split_test(names), "--coding-exclude", *codec_heldout(names),
+            "--refine-exclude", *split_test(names), "--coding-exclude", *split_test(names),
             *(["--detector", args.detector] if args.detector else []), *extra]
     print("+ vsynth", " ".join(argv), file=sys.stderr, flush=True)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(

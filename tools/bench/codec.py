@@ -22,8 +22,8 @@ spread evenly from ``--offset``, played back to back (>= 30 s).  ``--clip`` name
 instead; one the model learned from is refused (exit 2).  ``heldout_overlap`` counts
 session clips the model learned from (0).  ``coding_fit_overlap``: session clips the
 bundled model's stream coding may have been fitted on, by its build recipe
-(``tools/build_default_speaker.py`` keeps only its ``codec_heldout`` clips out; the model
-does not record its coding's clips); None for another model.
+(``tools/build_default_speaker.py`` fits it on the train half only: 0 when the session
+is in the test half; the model does not record its coding's clips); None for another model.
 
 **Every byte counts.**  ``serial_bps``: every byte the capture box writes to the serial
 line in the session, 8N1 (10 line bits a byte) -- the HELLO sent when the link opens, the
@@ -187,8 +187,8 @@ def coding_fit_overlap(held: list[str], names: list[str], model_path: Path) -> i
     if Path(model_path).resolve() != Path(default_model_path()).resolve():
         return None
     sys.path.insert(0, str(ROOT / "tools"))
-    from build_default_speaker import codec_heldout
-    kept_out = set(codec_heldout(names))
+    from build_default_speaker import split_test
+    kept_out = set(split_test(names))
     return sum(c not in kept_out for c in held)
 
 
