@@ -10,9 +10,10 @@ of the training clips (``tools/split_corpus.py``'s train half, so the benches' t
 stay unseen) -> the model refined on them with its mouth detail bank; every clip tracked
 with the refined model and force-aligned; the codebook; the stream coding (keyframe every
 50 frames) fitted on the usable tracks of the train half only (the clips the model learned
-from), so the clips the benches play to the codec are new to the coding too; model and codebook stored as float16. WORK is the speaker folder (resumable:
-re-running redoes only what changed). ``--install`` copies its model and codebook into
-vsynth/data/, where ``vsynth say`` finds them. Further arguments go to ``vsynth speaker
+from), so the clips the benches play to the codec are new to the coding too; model and
+codebook stored as float16. WORK is the speaker folder (resumable: re-running redoes only
+what changed). ``--install`` copies its model and codebook into vsynth/data/, where
+``vsynth say`` finds them. Further arguments go to ``vsynth speaker
 build`` (e.g. ``-j 2``, ``--dask local:2``). Deterministic: every job runs single-threaded
 with fixed seeds.
 """
