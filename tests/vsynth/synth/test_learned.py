@@ -203,3 +203,31 @@ def test_close_lips_reaches_the_target_smoothly():
                                   speech)
     far = close_lips(speech, gap, [("sil", 0.0, 1.2)], 25.0, direction, 1.0, 1.0)
     np.testing.assert_array_equal(far, speech)  # no bilabial, no change
+
+
+def test_blocked_inputs_and_ridge_equal_the_whole_array_arithmetic():
+    """Training holds its inputs as float32 and sums in blocks of rows; over several blocks
+    it gives what standardising and solving the whole float64 array gives."""
+    from vsynth.synth import learned
+
+    rng = np.random.default_rng(3)
+    n = 2 * learned._BLOCK + 123
+    X = rng.normal(3.0, 2.0, (n, 7)).astype(np.float32).astype(np.float64)
+    X[:, 4] = 5.0                                   # a constant column stays at zero
+    Y = X[:, :3] @ rng.normal(size=(3, 2)) + rng.normal(0, 0.1, (n, 2))
+    parts = np.array_split(X, 37)
+    Z, mean, scale = learned._standardised_inputs(iter(parts), n)
+    assert Z.dtype == np.float32 and Z.shape == X.shape
+    want_scale = np.where(X.std(0) > 1e-6, X.std(0), 1.0)
+    np.testing.assert_allclose(mean, X.mean(0), rtol=1e-12)
+    np.testing.assert_allclose(scale, want_scale, rtol=1e-10)
+    np.testing.assert_allclose(Z, (X - X.mean(0)) / want_scale, atol=1e-6)
+    assert not Z[:, 4].any()
+    (W, b), = learned._ridge(Z, Y, 1e-3)
+    Zd = Z.astype(np.float64)
+    G = Zd.T @ Zd + 1e-3 * n * np.eye(7)
+    np.testing.assert_allclose(W, np.linalg.solve(G, Zd.T @ (Y - Y.mean(0))), rtol=1e-5,
+                               atol=1e-6)
+    np.testing.assert_allclose(b, Y.mean(0), rtol=1e-6)
+    with pytest.raises(ValueError, match="frames"):
+        learned._standardised_inputs(iter(parts), n + 1)
