@@ -9,6 +9,8 @@ from vsynth.fit import (
     FITTERS,
     FaceDetector,
     blank_face,
+    calibrate_fitter,
+    learn_init_map,
     make_fitter,
 )
 from vsynth.geometry import inter_ocular
@@ -105,6 +107,30 @@ def test_detector_map_beats_the_raw_box(fit_data):
             out.append(_err(L, truth))
     assert np.median(learned) < 0.08
     assert np.median(learned) < np.median(raw)
+
+
+class _CountingDetector(FaceDetector):
+    def __init__(self):
+        super().__init__()
+        self.calls = 0
+
+    def detect(self, image):
+        self.calls += 1
+        return super().detect(image)
+
+
+def test_calibration_detects_each_image_once(fit_data):
+    """Detection is most of a calibration's cost: each labelled image is detected once,
+    and the map is the one learned from detecting them afresh."""
+    ims, shapes = fit_data.train_images[:8], fit_data.train_shapes[:8]
+    model = type(fit_data.model)(fit_data.model.shape, fit_data.model.appearance,
+                                 fit_data.model.combined, fit_data.model.settings, {})
+    det = _CountingDetector()
+    summary = calibrate_fitter(make_fitter(model), ims, shapes, det)
+    assert det.calls == len(ims)
+    again, n = learn_init_map(FaceDetector(), ims, shapes, model)
+    np.testing.assert_array_equal(summary["init_map"], again)
+    assert summary["n_detected"] == n
 
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
