@@ -30,7 +30,7 @@ from firmware_host.audio.base import (
     MicrophoneGone,
     MicrophoneMissing,
 )
-from firmware_host.camera.mock import clip_paths, device_epoch, mock_device
+from firmware_host.camera.mock import DEVICE_OPTIONS, clip_paths, device_epoch, mock_device
 from firmware_host.urls import DeviceURL, Spec
 from vsynth.errors import VsynthError
 from vsynth.speech.audio import load_audio, to_int16
@@ -73,10 +73,7 @@ class MockMicrophone(Microphone):
 
     FORM = "mock://?clips=DIR"
     OPTIONS = {
-        "clips": Spec(str, "", "corpus folder (default $VSYNTH_MOCK_CLIPS)"),
-        "n": Spec(int, 2, "clips played", minval=1),
-        "first": Spec(int, 0, "the first clip played", minval=0),
-        "session": Spec(str, "", "a label: another label is another device (own epoch)"),
+        **DEVICE_OPTIONS,
         "rate": Spec(int, 16000, "samples per second", minval=8000, maxval=96000,
                      unit="Hz"),
         "chunk": Spec(float, 0.02, "seconds a chunk", above=0, maxval=1, unit="s"),

@@ -166,6 +166,16 @@ def _disk_cache(key: tuple, paths: list[Path], value=None):
     return None
 
 
+#: The options that name one mock device (:func:`mock_device`), the camera's and its
+#: microphone's alike.
+DEVICE_OPTIONS = {
+    "clips": Spec(str, "", "corpus folder (default $VSYNTH_MOCK_CLIPS)"),
+    "n": Spec(int, 2, "clips played", minval=1),
+    "first": Spec(int, 0, "the first clip played (0: the first by name)", minval=0),
+    "session": Spec(str, "", "a label: another label is another device (own epoch)"),
+}
+
+
 def mock_device(folder: str, options: dict) -> tuple:
     """What names one mock device (a camera and its microphone): the clips and session."""
     return (str(Path(folder).resolve()), options["first"], options["n"], options["session"])
@@ -180,10 +190,7 @@ class MockCamera(Camera):
 
     FORM = "mock://?clips=DIR"
     OPTIONS = {
-        "clips": Spec(str, "", "corpus folder (default $VSYNTH_MOCK_CLIPS)"),
-        "n": Spec(int, 2, "clips played", minval=1),
-        "first": Spec(int, 0, "the first clip played (0: the first by name)", minval=0),
-        "session": Spec(str, "", "a label: another label is another device (own epoch)"),
+        **DEVICE_OPTIONS,
         "width": Spec(int, 0, "scale the clips to this width (with height)", minval=1),
         "height": Spec(int, 0, "scale the clips to this height (with width)", minval=1),
         "fps": Spec(float, 25.0, "frame rate", above=0),
