@@ -18,8 +18,7 @@ from vsynth.errors import UsageError, VideoError, missing_file
 from vsynth.npzfile import atomic_path
 
 __all__ = ["read_frames", "read_clip", "stream_clip", "clip_fps", "iter_frames", "video_info",
-           "VideoWriter",
-           "write_video", "CONTAINERS"]
+           "VideoWriter", "write_video", "encode_picture", "decode_picture", "CONTAINERS"]
 
 #: Output containers by file extension: (PyAV format, video codec, pixel format, audio
 #: codec or None). H.264 in MP4/MOV/MKV plays everywhere; WebM is VP9 (+ Opus); GIF uses
@@ -344,3 +343,44 @@ def write_video(path, frames, fps: float = 25.0, **kw) -> Path:
         for f in frames:
             w.write(f)
     return Path(path)
+
+
+def encode_picture(image: np.ndarray, crf: int, preset: int = 4) -> bytes:
+    """``image`` (H, W, 3) uint8 BGR as one AV1 intra frame (SVT-AV1, raw OBUs, no
+    container): a still picture in about a quarter fewer bytes than WebP at the same
+    PSNR-Y. ``crf`` 0-63, higher for fewer bytes. One thread, intra only: 11-17 MB and
+    about 70 ms for 360x288 at ``preset`` 4."""
+    os.environ.setdefault("SVT_LOG", "1")       # errors only: else a banner on stderr
+    h, w = image.shape[:2]
+    cc = av.CodecContext.create("libsvtav1", "w")
+    cc.width, cc.height, cc.pix_fmt = w, h, "yuv420p"
+    cc.time_base = Fraction(1, 25)
+    cc.options = {"crf": str(int(crf)), "preset": str(int(preset)),
+                  "svtav1-params": "lp=1:keyint=1"}
+    frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image, np.uint8), format="bgr24")
+    return b"".join(bytes(p) for p in cc.encode(frame.reformat(format="yuv420p"))
+                    + cc.encode(None))
+
+
+def decode_picture(data: bytes, max_pixels: int) -> np.ndarray:
+    """The picture of :func:`encode_picture`'s bytes, (H, W, 3) uint8 BGR.
+
+    Raises
+    ------
+    VideoError
+        If ``data`` is not an AV1 picture, or its sequence header declares more than
+        ``max_pixels`` (checked before anything is decoded).
+    """
+    cc = av.CodecContext.create("libdav1d", "r")
+    try:
+        packets = cc.parse(bytes(data))
+        if cc.width * cc.height > max_pixels:
+            raise VideoError(f"an AV1 picture of {cc.width}x{cc.height} (at most "
+                             f"{max_pixels} pixels)")
+        cc.options = {"max_pixels": str(int(max_pixels))}   # dav1d's own bound as well
+        frames = [f for p in packets for f in cc.decode(p)] + list(cc.decode(None))
+    except av.error.FFmpegError as e:
+        raise VideoError(f"not an AV1 picture ({e})") from e
+    if not frames:
+        raise VideoError("not an AV1 picture (nothing decoded)")
+    return np.ascontiguousarray(frames[0].to_ndarray(format="bgr24"))

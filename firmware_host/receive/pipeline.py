@@ -170,7 +170,8 @@ class ReceivePipeline:
         """The sender's still of this session: the picture's background from now on."""
         try:
             blob = unpack_blob(ev.blob, self.model.n_params)
-            still = Still(decode_still_image(blob.image, "the sender's still"), blob.params)
+            still = Still(decode_still_image(blob.image, "the sender's still", blob.fmt),
+                          blob.params)
         except VsynthError as e:
             self.stats["bad_stills"] += 1
             log.warning("the sender's still is unusable (keeping the old one): %s", e)

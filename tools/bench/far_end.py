@@ -58,6 +58,7 @@ from vsynth.evaluate.stream.compare import interpolate_rate  # noqa: E402
 from vsynth.evaluate.stream.videocodec import SETTINGS, encode_psnr  # noqa: E402
 from vsynth.model import load_model  # noqa: E402
 from vsynth.model.provenance import held_out  # noqa: E402
+from vsynth.model.still import decode_still_image, encode_still  # noqa: E402
 from vsynth.paths import default_model_path  # noqa: E402
 from vsynth.video import iter_frames  # noqa: E402
 
@@ -67,9 +68,9 @@ UDP_IP_HEADER = 28                     # bytes an IPv4 + UDP datagram adds
 STATE_GOOD, STATE_INTERP, STATE_HELD, STATE_DECAY = 1, 2, 3, 4   # receive.pipeline.STATES
 #: The codecs the far end is compared with: quality sweeps (coarsest first) and, below
 #: their floors, rate targets (bit/s).
-CODECS = {"x264-veryslow": ((51, 45, 39, 33), (4000, 8000)),
-          "x265-slow": ((51, 45, 39, 33), (4000, 8000)),
-          "svtav1-p10": ((63, 55, 47, 39), (4000, 8000))}
+CODECS = {"x264-veryslow": ((51, 45, 39, 33), (2000, 4000, 8000)),
+          "x265-slow": ((51, 45, 39, 33), (2000, 4000, 8000)),
+          "svtav1-p10": ((63, 55, 47, 39), (2000, 4000, 8000))}
 QUICK_CODECS = {"x264-veryfast": ((51, 45, 39), (4000,))}
 
 
@@ -423,12 +424,11 @@ def still_baseline(run, camera: Camera) -> float | None:
     if m is None:
         return None
     still = camera.image(int(m.group(1)))
-    octave, quality = STILL_STEPS[-1]                    # the sharp one, as the sender sends
+    octave, crf = STILL_STEPS[-1]                        # the sharp one, as the sender sends
     half = cv2.resize(still, (SIZE[1] >> octave, SIZE[0] >> octave),
                       interpolation=cv2.INTER_AREA)
-    ok, buf = cv2.imencode(".webp", half, [cv2.IMWRITE_WEBP_QUALITY, quality])
-    shown = cv2.resize(cv2.imdecode(buf, cv2.IMREAD_COLOR), SIZE[::-1],
-                       interpolation=cv2.INTER_LINEAR)
+    sent_still = decode_still_image(encode_still(half, "av1", crf), fmt="av1")
+    shown = cv2.resize(sent_still, SIZE[::-1], interpolation=cv2.INTER_LINEAR)
     _, sent = load_stream(run.folder / "sent.npz")
     return float(np.median([psnr_y(shown, camera.image(s)) for s in sent["seq"]]))
 

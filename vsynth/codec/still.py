@@ -11,8 +11,8 @@ counted on its own.
 
 The still travels as one msgpack map, the *blob*::
 
-    {"fmt": "webp" | "png" | "jpeg", "params": bin (n_params float32, little-endian),
-     "image": bin}
+    {"fmt": "av1" | "webp" | "png" | "jpeg", "params": bin (n_params float32,
+     little-endian), "image": bin}
 
 This module moves bytes only; encoding and decoding the image is the caller's
 (:func:`vsynth.model.still.encode_still`, :func:`~vsynth.model.still.decode_still_image`).
@@ -31,7 +31,7 @@ from vsynth.errors import CodecError
 
 __all__ = ["StillBlob", "pack_blob", "unpack_blob", "StillSender", "StillAssembler"]
 
-_FORMATS = ("webp", "png", "jpeg")
+_FORMATS = ("av1", "webp", "png", "jpeg")
 #: The smallest chunk worth a packet's overhead (bytes), but for a still's last one.
 MIN_CHUNK = 64
 

@@ -7,7 +7,7 @@ where the model is built (:func:`choose_still`: neutral, eyes open, mouth closed
 where it usually is) and travels in the model file as two extras, so both ends of a link
 have it without configuration:
 
-``still_image``   the frame, encoded (PNG or WebP bytes, uint8 (n,)), at the size of the
+``still_image``   the frame, encoded (PNG bytes, uint8 (n,)), at the size of the
                   model's training images
 ``still_params``  its parameters, float32 (n_params,), pose in that image's pixels
 
@@ -23,8 +23,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from vsynth.errors import ModelError
+from vsynth.errors import ModelError, VideoError
 from vsynth.geometry import IBUG68
+from vsynth.video import decode_picture, encode_picture
 
 __all__ = ["Still", "choose_still", "still_from_frames", "still_of", "attach_still",
            "encode_still", "flatten_face", "decode_still_image", "MAX_STILL_PIXELS"]
@@ -134,21 +135,26 @@ def flatten_face(image: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
 
 
 def encode_still(image: np.ndarray, fmt: str = "png", quality: int = 90) -> np.ndarray:
-    """``image`` (H, W, 3) uint8 encoded as PNG (lossless) or WebP at ``quality``;
-    returns the bytes as uint8 (n,)."""
+    """``image`` (H, W, 3) uint8 encoded as PNG (lossless), WebP at ``quality`` (0-100,
+    higher is better) or one AV1 intra frame at CRF ``quality`` (0-63, *lower* is better;
+    :func:`vsynth.video.encode_picture`); returns the bytes as uint8 (n,)."""
+    if fmt == "av1":
+        return np.frombuffer(encode_picture(image, quality), np.uint8)
     if fmt == "png":
         ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 9])
     elif fmt == "webp":
         ok, buf = cv2.imencode(".webp", image, [cv2.IMWRITE_WEBP_QUALITY, int(quality)])
     else:
-        raise ValueError(f"still format {fmt!r}: png or webp")
+        raise ValueError(f"still format {fmt!r}: png, webp or av1")
     if not ok:
         raise ValueError("the still could not be encoded")
     return buf.reshape(-1)
 
 
-def decode_still_image(data: np.ndarray | bytes, what: str = "still") -> np.ndarray:
-    """Decode an encoded still (PNG, WebP or JPEG bytes) to (H, W, 3) uint8 BGR.
+def decode_still_image(data: np.ndarray | bytes, what: str = "still",
+                       fmt: str | None = None) -> np.ndarray:
+    """Decode an encoded still to (H, W, 3) uint8 BGR: PNG, WebP or JPEG bytes (found from
+    the bytes), or an AV1 picture if ``fmt`` is ``"av1"``.
 
     Raises
     ------
@@ -158,7 +164,13 @@ def decode_still_image(data: np.ndarray | bytes, what: str = "still") -> np.ndar
     """
     buf = np.frombuffer(bytes(data), np.uint8) if not isinstance(data, np.ndarray) \
         else np.ascontiguousarray(data, np.uint8).reshape(-1)
-    img = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
+    if fmt == "av1":
+        try:
+            img = decode_picture(buf.tobytes(), MAX_STILL_PIXELS)
+        except VideoError as e:
+            raise ModelError(f"{what}: {e}") from None
+    else:
+        img = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
     if img is None or img.ndim != 3 or img.shape[2] != 3:
         raise ModelError(f"{what}: not an image")
     if img.shape[0] * img.shape[1] > MAX_STILL_PIXELS:
