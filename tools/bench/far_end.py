@@ -11,8 +11,9 @@ times in a row (a clip looped is one take of the speaker, as a worn camera sees 
 next clip is a cut): clips of ``--corpus`` (default ``DATA/grid_s1``, scaled 2x) that the
 model (default: the bundled speaker) was never labelled, refined or validated on. A
 corpus the model was not built from (e.g. the close-ups of ``tools/make_closeup.py``) gets
-a model calibrated as ``vsynth calibrate`` does on every 8th clip, into ``--out``; the
-session is then made of the other clips.
+a model calibrated on every 8th clip as the box calibrates a wearer
+(``tools/box/calibrate_on_box.py``: labels, model, refinement, stream coding), into
+``--out``; the session is then made of the other clips.
 
 Runs, each a session: UDP on loopback as shipped (``perfect``); the same with no fresh
 still, the model's stored still alone (``stored``); a pty serial pair paced at 19200
@@ -87,12 +88,22 @@ def choose_model(a) -> tuple[Path, list[str]]:
     if a.model or a.corpus.resolve().name == "grid_s1":
         path = Path(a.model) if a.model else default_model_path()
         return path, held_out(load_model(path), names)
-    from vsynth.pipelines.model import Labelling, calibrate_corpus
+    sys.path.insert(0, str(ROOT / "tools" / "box"))
+    from calibrate_on_box import calibrate_clips
 
-    path = a.out / "calibration" / "model.npz"
+    work = a.out / "box-calibration"
+    path = work / "model.npz"
     if not path.is_file():
-        _log(f"calibrating a model on every 8th clip of {a.corpus} into {path.parent}")
-        calibrate_corpus(a.corpus, path.parent, Labelling(every=8), model_out=path)
+        _log(f"calibrating a model on every 8th clip of {a.corpus} into {work}, as "
+             "tools/box/calibrate_on_box.py does")
+        clips = work / "clips" / "video"
+        clips.mkdir(parents=True, exist_ok=True)
+        for c in list_clips(a.corpus)[::8]:
+            link = clips / c.video.name
+            if not link.exists():
+                link.symlink_to(c.video.resolve())
+        if calibrate_clips(clips.parent, work, path, detector=a.detector):
+            raise SystemExit(f"the calibration in {work} failed")
     return path, held_out(load_model(path), names)
 
 
@@ -344,6 +355,8 @@ def main(argv=None) -> int:
     ap.add_argument("--data", type=Path, required=True, help="the shared data folder")
     ap.add_argument("--corpus", type=Path, help="clips to play (default DATA/grid_s1)")
     ap.add_argument("--model", help="the face model (default: the bundled speaker)")
+    ap.add_argument("--detector", help="YuNet .onnx for a calibration (default: the Haar "
+                    "cascade, as the box ships)")
     ap.add_argument("--clips", type=int, default=10, help="held-out clips a session (10)")
     ap.add_argument("--loops", type=int, default=3,
                     help="times each clip plays in a row: one take (3)")

@@ -14,9 +14,15 @@
    fitting algorithm;
 4. *refine*: tracks the captured clips with that model and re-fits its appearance on every
    tracked frame, with the exemplar detail that keeps the lips and teeth sharp
-   (``vsynth model refine``), then calibrates tracking again. The model is written to
-   ``--model`` (default ``OUT/model.npz``) for ``[model] path`` in
-   ``/etc/vsynth/capture.toml`` (and the receiver's ``receive.toml``).
+   (``vsynth model refine``), then calibrates tracking again;
+5. *stream coding*: tracks the clips again with the refined model and fits the link's
+   stream coding on those tracks (``vsynth codec fit``): without it the link codes each
+   parameter on its own, which on a 720x576 close-up costs about 3 dB of the far end's
+   whole-frame PSNR-Y at the same rate.
+
+The model is written to ``--model`` (default ``OUT/model.npz``) for ``[model] path`` in
+``/etc/vsynth/capture.toml`` (and the receiver's ``receive.toml``). Steps 2-5 run on any
+folder of clips as :func:`calibrate_clips`.
 
 Stop ``vsynth-capture`` first (it owns the camera). Example::
 
@@ -34,7 +40,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-__all__ = ["capture_video", "label_frames", "calibrate_tracker", "main"]
+__all__ = ["capture_video", "label_frames", "calibrate_tracker", "calibrate_clips", "main"]
 
 log = logging.getLogger("vsynth.box.calibrate")
 
@@ -137,39 +143,49 @@ def main(argv=None) -> int:
         if n < a.frames:
             log.error("only %d frames captured; need at least %d", n, a.frames)
             return 1
+    return calibrate_clips(corpus, out, Path(a.model) if a.model else out / "model.npz",
+                           a.frames, a.algorithm, a.detector, a.label_only)
+
+
+def calibrate_clips(corpus: Path, out: Path, model_path: Path, frames: int = 100,
+                    algorithm: str = "project-out-ic", detector: str | None = None,
+                    label_only: bool = False) -> int:
+    """Steps 2-5 (see the module docstring) on the clips of ``corpus`` (``video/``): labels
+    in ``out/labels``, tracks in ``out/tracks``, the model in ``model_path``. Returns an
+    exit code."""
     from vsynth.calibrate import read_labelled
     from vsynth.cli import main as vsynth_main
     from vsynth.model import load_model
 
-    labels = out / "labels"
-    model_path = Path(a.model) if a.model else out / "model.npz"
-    args = ["calibrate", str(corpus), "-o", str(labels), "--frames", str(a.frames),
+    labels, tracks = out / "labels", out / "tracks"
+    args = ["calibrate", str(corpus), "-o", str(labels), "--frames", str(frames),
             "--every", "1", "--model", str(model_path)]
-    if a.label_only:
+    if label_only:
         args.append("--label-only")
     code = vsynth_main(["-v", *args])  # keeps this tool's INFO level
-    if code or a.label_only:
+    if code or label_only:
         return code
     _, images, shapes = read_labelled(labels)
+    det = ["--detector", detector] if detector else []
+    track = ["track", str(corpus), "-m", str(model_path), "-o", str(tracks),
+             "--algorithm", algorithm, "--force", *det]
     for step in ("build", "refine"):
         model = load_model(model_path)
-        s = calibrate_tracker(model, images, shapes, a.algorithm, a.detector)
+        s = calibrate_tracker(model, images, shapes, algorithm, detector)
         model.save(model_path)
         log.info("tracker calibrated (%s): failure threshold %.3f, detector found %d/%d "
                  "faces; model %s written to %s", step, s["threshold"], s["n_detected"],
                  len(images), model.model_id, model_path)
+        if vsynth_main(track) > 1:
+            return 1
         if step == "refine":
             break
-        det = ["--detector", a.detector] if a.detector else []
-        tracks = out / "tracks"
-        if vsynth_main(["track", str(corpus), "-m", str(model_path), "-o", str(tracks),
-                        "--algorithm", a.algorithm, "--force", *det]) > 1:
-            return 1
         if vsynth_main(["model", "refine", str(model_path), "--corpus", str(corpus),
                         "--tracks", str(tracks), "--labelled", str(labels), "-o",
                         str(model_path), *det]):
             return 1
-    return 0
+    return vsynth_main(["-v", "codec", "fit", *map(str, sorted(tracks.glob("*.npz"))),
+                        "-m", str(model_path), "-o", str(model_path)])
 
 
 if __name__ == "__main__":
