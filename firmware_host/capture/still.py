@@ -105,8 +105,9 @@ class SessionStill:
         try:
             images = [frame.decode(o) for o, _ in STEPS]
             small = _grey(frame.decode(CHECK_OCTAVE))
-        except CorruptFrame as e:        # it decoded once; give up on a still rather than fail
+        except CorruptFrame as e:        # it decoded once; take the next frames instead
             log.warning("the session's still did not decode: %s", e)
+            self._want = self.recut_candidates
             return None
         outside = head_region(landmarks * (small.shape[0] / frame.height), small.shape) < 0.05
         off = self._off(small, outside)

@@ -11,9 +11,10 @@ times in a row (a clip looped is one take of the speaker, as a worn camera sees 
 next clip is a cut): clips of ``--corpus`` (default ``DATA/grid_s1``, scaled 2x) that the
 model (default: the bundled speaker) was never labelled, refined or validated on. A
 corpus the model was not built from (e.g. the close-ups of ``tools/make_closeup.py``) gets
-a model calibrated on every 8th clip as the box calibrates a wearer
-(``tools/box/calibrate_on_box.py``: labels, model, refinement, stream coding), into
-``--out``; the session is then made of the other clips.
+a model calibrated on every 4th clip (GRID-length clips: about the 20 s the box records
+by default) as the box calibrates a wearer (``tools/box/calibrate_on_box.py``: labels,
+model, refinement, stream coding), into ``--out``; the session is then made of the other
+clips.
 
 Runs, each a session: UDP on loopback as shipped (``perfect``); the same with no fresh
 still, the model's stored still alone (``stored``); a pty serial pair paced at 19200
@@ -94,11 +95,11 @@ def choose_model(a) -> tuple[Path, list[str]]:
     work = a.out / "box-calibration"
     path = work / "model.npz"
     if not path.is_file():
-        _log(f"calibrating a model on every 8th clip of {a.corpus} into {work}, as "
+        _log(f"calibrating a model on every 4th clip of {a.corpus} into {work}, as "
              "tools/box/calibrate_on_box.py does")
         clips = work / "clips" / "video"
         clips.mkdir(parents=True, exist_ok=True)
-        for c in list_clips(a.corpus)[::8]:
+        for c in list_clips(a.corpus)[::4]:
             link = clips / c.video.name
             if not link.exists():
                 link.symlink_to(c.video.resolve())

@@ -70,3 +70,11 @@ def test_a_new_scene_takes_a_new_still_coarse_first_only_when_far(scene):
     assert _offer(ss, other, params, lm, 4) is None
     assert len(_offer(ss, other, params, lm, 5)) == 2       # coarse, then sharp
     assert ss.stills == 3
+
+
+def test_a_still_that_does_not_decode_is_taken_from_the_next_frames(scene):
+    model, frame, params, lm, _ = scene
+    ss = SessionStill(candidates=1, recut_candidates=1)
+    broken = Frame(b"not a jpeg", 0, 0.0, format="MJPG", width=720, height=576)
+    assert ss.add(broken, params, lm) is None and ss.stills == 0
+    assert len(_offer(ss, frame, params, lm, 1)) == 2 and ss.stills == 1
