@@ -30,7 +30,6 @@ from firmware_host.daemon.service import (
 )
 from firmware_host.recording import FrameRecorder, Retention, StreamRecorder
 from vsynth.codec import coding_for_model
-from vsynth.model.still import still_of
 
 __all__ = ["main", "build_pipeline", "finish", "CAPTURE"]
 
@@ -58,10 +57,8 @@ def build_pipeline(settings: CaptureSettings, stop: threading.Event, notifier: N
     frames = FrameRecorder(rec.frames, coding.table.fps, rec.frames_every,
                            segment_s=rec.segment_s, retention=keep) if rec.frames else None
     link = keep_link(settings.link, link_opener, auth is not None)
-    still = still_of(model)                 # it decodes: load_face_model checked it
     return CapturePipeline(settings, CaptureParts(tracker, coding, camera, link, notifier,
-                                                  stop, auth, recorder, frames,
-                                                  still.image if still else None))
+                                                  stop, auth, recorder, frames))
 
 
 def finish(pipe: CapturePipeline, settings: CaptureSettings) -> tuple[dict, bool]:

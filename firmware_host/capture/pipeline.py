@@ -78,8 +78,6 @@ class CaptureParts:
         Tracked parameters and what the receiver decodes of them.
     frame_recorder : FrameRecorder, optional
         The camera's frames.
-    model_still : ndarray, shape (H, W, 3), uint8, optional
-        The model file's still: what the receiver shows before a fresh still arrives.
     """
 
     tracker: object
@@ -91,7 +89,6 @@ class CaptureParts:
     auth: Authenticator | None = None
     recorder: StreamRecorder | None = None
     frame_recorder: FrameRecorder | None = None
-    model_still: np.ndarray | None = None
 
 
 class CapturePipeline:
@@ -118,8 +115,7 @@ class CapturePipeline:
                                      keyframe_interval=max(1, round(
                                          lk.keyframe_refresh * parts.coding.table.fps)),
                                      jump_scale=parts.coding.jump_scale)
-        self.session_still = SessionStill(parts.model_still) if lk.still_rate > 0 \
-            else None
+        self.session_still = SessionStill() if lk.still_rate > 0 else None
         self._stills: list[bytes] = []  # blobs of the newest still not yet handed over
         self.link.on_connect = self._connected
         self.stats = {"taken": 0, "processed": 0, "coded": 0, "tracking_lost": 0,

@@ -5,20 +5,15 @@ receiver starts with it. The sender then takes a still of today: among its first
 ``candidates`` tracked frames the most restful one (:func:`vsynth.model.still.choose_still`),
 decoded at half the camera's size, the inside of the face blurred flat (the receiver draws
 the face there) and encoded as one AV1 intra frame; with the frame's parameters it becomes
-the blob the packetiser trickles to the receiver (:mod:`vsynth.codec.still`). When the
-picture the receiver shows now (the model's still, later the last one sent) is far from
-the scene, the same frame goes first at a quarter of the camera's size (about a third of
-the bytes), so that the scene is roughly right within about a second and sharp a few
-seconds later; when it is near, the coarse step would buy nothing and is not sent.
+the blob the packetiser trickles to the receiver (:mod:`vsynth.codec.still`). The same frame
+goes first at a quarter of the camera's size (about a third of the bytes), so that a scene
+the stored or the last still does not show is roughly right within about a second, and
+sharp a few seconds later.
 
 The CRFs match the PSNR-Y of the WebP qualities used before, in fewer bytes (frames of 12
 clips the bundled model learned from, 720x576): half size at CRF 34 is 1.9 KB and
 37.6 dB (WebP quality 30: 2.5 KB, 37.6 dB), a quarter at CRF 39 0.7 KB and 34.5 dB (WebP
 quality 20: 0.95 KB, 34.3 dB). A still costs one encoder of about 15 MB for about 70 ms.
-
-"Far" is a mean difference outside the head of more than :data:`COARSE_GREY` grey levels
-at 1/8 size. Between those training clips, all of one studio, the backdrop differs by 2-4
-grey; a different scene differs by about 20; the coarse step's own error is 2.5.
 
 A still goes stale when what lies around the head changes: the camera moves, the light
 changes, another scene begins (a cut). Every ``check_every`` frames the frame is compared
@@ -44,10 +39,10 @@ __all__ = ["SessionStill"]
 
 log = logging.getLogger("vsynth.capture")
 
-#: The still is sent as (octave, AV1 CRF): at 1 / 2**octave of the camera's size (180x144,
-#: then 360x288 of 720x576), the coarse first only when the receiver's picture is more
-#: than COARSE_GREY off; compared with the camera at 1 / 2**CHECK_OCTAVE (90x72).
-STEPS, CHECK_OCTAVE, COARSE_GREY = ((2, 39), (1, 34)), 3, 8.0
+#: The still is sent as (octave, AV1 CRF) for each of STEPS in turn, at 1 / 2**octave of
+#: the camera's size (180x144, then 360x288 of 720x576), and compared with the camera at
+#: 1 / 2**CHECK_OCTAVE (90x72).
+STEPS, CHECK_OCTAVE = ((2, 39), (1, 34)), 3
 
 
 def _grey(image: np.ndarray) -> np.ndarray:
@@ -59,25 +54,21 @@ class SessionStill:
 
     Parameters
     ----------
-    shown : ndarray, shape (H, W, 3), uint8, optional
-        What the receiver shows before the first fresh still (the model file's still);
-        None: unknown, so the coarse step is sent.
     candidates : int
         Converged frames the first still is chosen among (25: the first second).
     check_every, stale_grey, stale_checks, recut_candidates
         When a still is stale and how fast a new one is taken (see the module docstring).
     """
 
-    def __init__(self, shown: np.ndarray | None = None, candidates: int = 25,
-                 check_every: int = 5, stale_grey: float = 3.0, stale_checks: int = 2,
+    def __init__(self, candidates: int = 25, check_every: int = 5,
+                 stale_grey: float = 3.0, stale_checks: int = 2,
                  recut_candidates: int = 5) -> None:
         self.candidates = int(candidates)
         self.check_every, self.stale_grey = int(check_every), float(stale_grey)
         self.stale_checks, self.recut_candidates = int(stale_checks), int(recut_candidates)
         self._frames: list[tuple[Frame, np.ndarray, np.ndarray]] = []
         self._want = self.candidates        # frames still to collect (0: a still is out)
-        # what the receiver shows, luma (at CHECK_OCTAVE once a still is sent)
-        self._small = None if shown is None else _grey(shown)
+        self._small: np.ndarray | None = None  # the still at CHECK_OCTAVE, luma
         self._outside: np.ndarray | None = None
         self._seen = 0
         self._stale = 0
@@ -86,8 +77,8 @@ class SessionStill:
     def add(self, frame: Frame, params: np.ndarray, landmarks: np.ndarray
             ) -> list[bytes] | None:
         """Offer a converged frame (its camera buffer, parameters and landmarks in camera
-        pixels); when a new still is ready, its blobs to send in turn (coarse, if it is
-        worth sending, then sharp), else None."""
+        pixels); when a new still is ready, its blobs to send in turn (coarse, then
+        sharp), else None."""
         self._seen += 1
         if not self._want:
             if self._seen % self.check_every == 0 and self._is_stale(frame):
@@ -109,30 +100,19 @@ class SessionStill:
             log.warning("the session's still did not decode: %s", e)
             self._want = self.recut_candidates
             return None
-        outside = head_region(landmarks * (small.shape[0] / frame.height), small.shape) < 0.05
-        off = self._off(small, outside)
-        steps = list(zip(images, STEPS, strict=True))[0 if off > COARSE_GREY else 1:]
         blobs = []
-        for image, (_, crf) in steps:
+        for image, (_, crf) in zip(images, STEPS, strict=True):
             scale = image.shape[0] / frame.height
             data = encode_still(flatten_face(image, landmarks * scale), "av1", crf)
             blobs.append(pack_blob(StillBlob("av1", params, data.tobytes())))
-        self._small, self._outside, self._stale = small, outside, 0
+        k = small.shape[0] / frame.height
+        self._small, self._stale = small, 0
+        self._outside = head_region(landmarks * k, small.shape) < 0.05
         self.stills += 1
-        log.info("still of the session: frame %d, %s bytes (the receiver's picture was "
-                 "%.1f grey off)", frame.seq, " then ".join(
-                     f"{im.shape[1]}x{im.shape[0]} {len(b)}"
-                     for (im, _), b in zip(steps, blobs, strict=True)), off)
+        log.info("still of the session: frame %d, %s bytes", frame.seq, " then ".join(
+            f"{im.shape[1]}x{im.shape[0]} {len(b)}" for im, b in zip(images, blobs,
+                                                                    strict=True)))
         return blobs
-
-    def _off(self, small: np.ndarray, outside: np.ndarray) -> float:
-        """Mean grey difference outside the head between ``small`` (luma at
-        CHECK_OCTAVE) and what the receiver shows now (inf: not known)."""
-        if self._small is None or not outside.any():
-            return float("inf")
-        shown = self._small if self._small.shape == small.shape else cv2.resize(
-            self._small, small.shape[::-1], interpolation=cv2.INTER_AREA)
-        return float(np.abs(small - shown)[outside].mean())
 
     def _is_stale(self, frame: Frame) -> bool:
         """Whether the scene around the head has moved away from the still's."""

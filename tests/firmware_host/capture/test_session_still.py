@@ -1,5 +1,5 @@
-"""The session's still: AV1 steps, the coarse one only when the receiver's picture is far
-off, a new still when the scene around the head changes."""
+"""The session's still: AV1 steps, coarse then sharp, a new still when the scene around the
+head changes, the next frames when a chosen one does not decode."""
 
 import cv2
 import numpy as np
@@ -19,9 +19,9 @@ def scene():
     landmarks in the frame's pixels."""
     model = load_model(default_model_path())
     still = still_of(model)
-    h, w = still.image.shape[:2]
+    h = still.image.shape[0]
     frame = cv2.resize(still.image, (720, 576), interpolation=cv2.INTER_CUBIC)
-    return model, frame, still.params, model.landmarks(still.params) * (576 / h), still
+    return model, frame, still.params, model.landmarks(still.params) * (576 / h)
 
 
 def _stills(model, blobs):
@@ -38,8 +38,8 @@ def psnr_y(a, b):
     return 10 * np.log10(255 ** 2 / np.mean((ya - yb) ** 2))
 
 
-def test_with_nothing_known_the_coarse_step_goes_first(scene):
-    model, frame, params, lm, _ = scene
+def test_the_coarse_step_goes_first_then_the_sharp_one(scene):
+    model, frame, params, lm = scene
     blobs = _offer(SessionStill(candidates=1), frame, params, lm)
     assert [unpack_blob(b, model.n_params).fmt for b in blobs] == ["av1", "av1"]
     coarse, sharp = _stills(model, blobs)
@@ -51,29 +51,19 @@ def test_with_nothing_known_the_coarse_step_goes_first(scene):
     assert psnr_y(sharp[top], half[top]) > 35.0
 
 
-def test_a_receiver_showing_the_same_scene_gets_the_sharp_step_alone(scene):
-    model, frame, params, lm, still = scene
-    blobs = _offer(SessionStill(still.image, candidates=1), frame, params, lm)
-    assert len(blobs) == 1 and _stills(model, blobs)[0].shape == (288, 360, 3)
-
-
-def test_a_new_scene_takes_a_new_still_coarse_first_only_when_far(scene):
-    model, frame, params, lm, still = scene
-    ss = SessionStill(still.image, candidates=1, check_every=1, stale_checks=1,
-                      recut_candidates=1)
-    assert len(_offer(ss, frame, params, lm)) == 1
-    lighter = cv2.add(frame, np.full_like(frame, 5))        # 5 grey: stale, yet near
-    assert _offer(ss, lighter, params, lm, 1) is None       # found stale
-    assert len(_offer(ss, lighter, params, lm, 2)) == 1     # the sharp step alone
-    assert _offer(ss, lighter, params, lm, 3) is None       # fresh again: nothing
-    other = np.ascontiguousarray(frame[:, ::-1] // 3)       # another scene entirely
-    assert _offer(ss, other, params, lm, 4) is None
-    assert len(_offer(ss, other, params, lm, 5)) == 2       # coarse, then sharp
-    assert ss.stills == 3
+def test_a_changed_scene_takes_a_new_still(scene):
+    model, frame, params, lm = scene
+    ss = SessionStill(candidates=1, check_every=1, stale_checks=1, recut_candidates=1)
+    assert len(_offer(ss, frame, params, lm)) == 2
+    assert _offer(ss, frame, params, lm, 1) is None         # the same scene: fresh
+    lighter = cv2.add(frame, np.full_like(frame, 5))        # 5 grey around the head
+    assert _offer(ss, lighter, params, lm, 2) is None       # found stale
+    assert len(_offer(ss, lighter, params, lm, 3)) == 2     # coarse, then sharp
+    assert _offer(ss, lighter, params, lm, 4) is None and ss.stills == 2
 
 
 def test_a_still_that_does_not_decode_is_taken_from_the_next_frames(scene):
-    model, frame, params, lm, _ = scene
+    _, frame, params, lm = scene
     ss = SessionStill(candidates=1, recut_candidates=1)
     broken = Frame(b"not a jpeg", 0, 0.0, format="MJPG", width=720, height=576)
     assert ss.add(broken, params, lm) is None and ss.stills == 0

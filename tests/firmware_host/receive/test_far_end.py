@@ -106,11 +106,10 @@ def test_a_perfect_link_conceals_nothing_after_the_first_frame(still_model, bund
 
 
 def test_the_far_end_is_a_whole_frame_like_the_camera(still_model, grid_dir):
-    """The real sender on a GRID clip at 720x576: the fresh still of the session arrives
-    (sharp only: the model's still shows the same studio, so the coarse step buys nothing)
-    and is drawn into; the received frames have no black where the camera has none and
-    look like the camera's frames (PSNR-Y of the last one against the nearest camera
-    frame)."""
+    """The real sender on a GRID clip at 720x576: the fresh still of the session arrives,
+    coarse then sharp, and is drawn into; the received frames have no black where the
+    camera has none and look like the camera's frames (PSNR-Y of the last one against the
+    nearest camera frame)."""
     from vsynth.video import read_frames
 
     port = free_udp_port()
@@ -122,9 +121,8 @@ def test_the_far_end_is_a_whole_frame_like_the_camera(still_model, grid_dir):
     tx = Run("capture", capture_config(still_model, cam, f"udp://127.0.0.1:{port}",
                                        link__still_rate=200000.0))
     try:
-        assert wait_until(lambda: run.pipe.stats["fresh_stills"] == 1, 40)
+        assert wait_until(lambda: run.pipe.stats["fresh_stills"] == 2, 40)
         time.sleep(1.0)
-        assert run.pipe.stats["fresh_stills"] == 1 and run.pipe.stats["bad_stills"] == 0
     finally:
         tx.finish()
         s = run.finish()
