@@ -11,8 +11,13 @@ counted on its own.
 
 The still travels as one msgpack map, the *blob*::
 
-    {"fmt": "av1" | "webp" | "png" | "jpeg", "params": bin (n_params float32,
+    {"fmt": "av1" | "webp" | "png" | "jpeg", "params": bin (n_params float16,
      little-endian), "image": bin}
+
+Half precision is enough for where the receiver puts the still's head: a pose of a few
+hundred pixels is kept to 1/8 pixel and the scale to 5e-4 (a fifth of a pixel across a
+400-pixel face), and it halves what the parameters cost (256 of a coarse still's 900
+bytes for 128 parameters, not 512).
 
 This module moves bytes only; encoding and decoding the image is the caller's
 (:func:`vsynth.model.still.encode_still`, :func:`~vsynth.model.still.decode_still_image`).
@@ -39,7 +44,7 @@ MIN_CHUNK = 64
 @dataclass(frozen=True)
 class StillBlob:
     """A still as it travels: the encoded image, its format and the face's parameters
-    (n_params,) float32."""
+    (n_params,) float32 (float16 on the wire)."""
 
     fmt: str
     params: np.ndarray
@@ -51,7 +56,7 @@ def pack_blob(blob: StillBlob) -> bytes:
     if blob.fmt not in _FORMATS:
         raise CodecError(f"still format {blob.fmt!r} (one of {', '.join(_FORMATS)})")
     data = msgpack.packb({"fmt": blob.fmt,
-                          "params": np.asarray(blob.params, "<f4").tobytes(),
+                          "params": np.asarray(blob.params, "<f2").tobytes(),
                           "image": bytes(blob.image)}, use_bin_type=True)
     if len(data) > MAX_STILL_BYTES:
         raise CodecError(f"a still of {len(data)} bytes (at most {MAX_STILL_BYTES})")
@@ -77,10 +82,10 @@ def unpack_blob(data: bytes, n_params: int) -> StillBlob:
         raise CodecError("still: expected the keys fmt, params, image")
     fmt, params, image = w["fmt"], w["params"], w["image"]
     if fmt not in _FORMATS or type(params) is not bytes or type(image) is not bytes \
-            or not image or len(params) != 4 * n_params:
-        raise CodecError(f"still: a {fmt!r:.12} image with {len(params) // 4} parameters "
+            or not image or len(params) != 2 * n_params:
+        raise CodecError(f"still: a {fmt!r:.12} image with {len(params) // 2} parameters "
                          f"(expected one of {', '.join(_FORMATS)} and {n_params})")
-    p = np.frombuffer(params, "<f4").astype(np.float32)
+    p = np.frombuffer(params, "<f2").astype(np.float32)
     if not np.all(np.isfinite(p)):
         raise CodecError("still: parameters are not finite")
     return StillBlob(fmt, p, image)

@@ -55,6 +55,19 @@ def test_blob_round_trip_and_refusals():
         pack_blob(StillBlob("png", np.zeros(1, np.float32), bytes(MAX_STILL_BYTES)))
 
 
+def test_a_blobs_parameters_travel_in_half_precision_close_enough_to_place_the_head():
+    pose = np.array([3.79, 0.098, 153.8, 403.7], np.float32)     # scale, rotation, pixels
+    rest = np.random.default_rng(1).normal(0, 10, 124).astype(np.float32)
+    b = StillBlob("av1", np.r_[pose, rest], b"picture")
+    data = pack_blob(b)
+    assert len(data) < 2 * b.params.size + 40                      # 2 bytes a parameter
+    back = unpack_blob(data, b.params.size).params
+    assert back.dtype == np.float32
+    assert np.abs(back[2:4] - pose[2:4]).max() <= 0.125           # 1/8 pixel up to 512
+    assert np.abs(back[:2] / pose[:2] - 1).max() <= 5e-4
+    assert np.abs(back[4:] - rest).max() <= 0.02
+
+
 def test_the_sender_paces_its_chunks_by_the_rate():
     data = bytes(range(256)) * 12                   # 3072 bytes
     s = StillSender(data, rate=4000.0, overhead=24, passes=1)
