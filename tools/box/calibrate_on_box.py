@@ -17,8 +17,8 @@
    (``vsynth model refine``), then calibrates tracking again;
 5. *stream coding*: tracks the clips again with the refined model and fits the link's
    stream coding on those tracks (``vsynth codec fit``): without it the link codes each
-   parameter on its own, which on a 720x576 close-up costs about 3 dB of the far end's
-   whole-frame PSNR-Y at the same rate.
+   parameter on its own, and on a 720x576 close-up that coding loses about 3 dB of the
+   far end's whole-frame PSNR-Y.
 
 The model is written to ``--model`` (default ``OUT/model.npz``) for ``[model] path`` in
 ``/etc/vsynth/capture.toml`` (and the receiver's ``receive.toml``). Steps 2-5 run on any
