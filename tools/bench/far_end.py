@@ -97,31 +97,31 @@ def choose_model(a) -> tuple[Path, list[str]]:
     if not path.is_file():
         _log(f"calibrating a model on every 4th clip of {a.corpus} into {work}, as "
              "tools/box/calibrate_on_box.py does")
-        clips = work / "clips" / "video"
-        clips.mkdir(parents=True, exist_ok=True)
-        for c in list_clips(a.corpus)[::4]:
-            link = clips / c.video.name
-            if not link.exists():
-                link.symlink_to(c.video.resolve())
-        if calibrate_clips(clips.parent, work, path, detector=a.detector):
+        clips = link_corpus(work / "clips", {c.video.name: c.video
+                                             for c in list_clips(a.corpus)[::4]})
+        if calibrate_clips(clips, work, path, detector=a.detector):
             raise SystemExit(f"the calibration in {work} failed")
     return path, held_out(load_model(path), names)
+
+
+def link_corpus(folder: Path, videos: dict[str, Path]) -> Path:
+    """``folder`` as a corpus of links (``video/NAME`` to each of ``videos``), anew."""
+    d = folder / "video"
+    d.mkdir(parents=True, exist_ok=True)
+    for old in d.iterdir():
+        old.unlink()
+    for name, src in videos.items():
+        (d / name).symlink_to(src.resolve())
+    return folder
 
 
 def session_corpus(out: Path, corpus: Path, names: list[str], loops: int) -> Path:
     """A corpus folder of links to the session's clips, each ``loops`` times in a row (the
     mock camera plays them in name order): a clip looped is one continuous take of the
     speaker, as a worn camera sees it; the change to the next clip is a cut."""
-    d = out / "session" / "video"
-    d.mkdir(parents=True, exist_ok=True)
-    for old in d.iterdir():
-        old.unlink()
     by_name = {c.name: c.video for c in list_clips(corpus)}
-    for i, n in enumerate(names):
-        for k in range(loops):
-            src = by_name[n]
-            (d / f"{i:03d}-{k}-{src.name}").symlink_to(src.resolve())
-    return d.parent
+    return link_corpus(out / "session", {f"{i:03d}-{k}-{by_name[n].name}": by_name[n]
+                                         for i, n in enumerate(names) for k in range(loops)})
 
 
 class Camera:
