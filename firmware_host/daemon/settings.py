@@ -14,6 +14,7 @@ from firmware_host.daemon.checks import (
 )
 from firmware_host.daemon.config import DEFAULT_KEY_FILE, setting
 from firmware_host.link import LINKS
+from vsynth.codec import LINK_BITRATE
 from vsynth.logs import LEVELS
 
 __all__ = ["LinkSettings", "ModelSettings", "RecordSettings", "PipelineSettings",
@@ -37,7 +38,7 @@ class LinkSettings:
                                                  "packets can be forged")
     allow_insecure_key_mode: bool = setting(False, "accept a key file its group or others "
                                                    "may read (only a warning)")
-    bitrate: float = setting(1300.0, "target payload rate (the model's stored stream "
+    bitrate: float = setting(LINK_BITRATE, "target payload rate (the model's stored stream "
                                      "coding is rescaled to it; both ends alike)",
                              minval=50, maxval=1e6, unit="bit/s")
 

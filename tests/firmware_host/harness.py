@@ -19,6 +19,7 @@ from firmware_host.receive.sink import FrameSink
 from firmware_host.recording import load_stream
 from tools.harness.synthetic import smooth_trajectory
 from vsynth.codec import (
+    LINK_BITRATE,
     Authenticator,
     Depacketiser,
     FramesEvent,
@@ -122,7 +123,7 @@ class Run:
 class Watcher:
     """A UDP endpoint decoding everything the sender sends (STATUS codes, frames)."""
 
-    def __init__(self, model_path, bitrate=1300.0):
+    def __init__(self, model_path, bitrate=LINK_BITRATE):
         self.coding = coding_for_model(load_model(model_path), bitrate)
         self.table = self.coding.table
         self.depacketiser = Depacketiser(self.table, auth=Authenticator(TEST_KEY, "receiver"))
@@ -190,7 +191,7 @@ class TrajectorySender:
     :class:`vsynth.codec.Packetiser` and sent over UDP at ``fps`` from a thread (cheap
     enough to drive a receiver in tests that are about its outputs)."""
 
-    def __init__(self, model_path, port, key=None, fps=25.0, bitrate=1300.0, seed=0,
+    def __init__(self, model_path, port, key=None, fps=25.0, bitrate=LINK_BITRATE, seed=0,
                  bundle=6):
         table = coding_for_model(load_model(model_path), bitrate).table
         self.frames = table.mean + smooth_trajectory(table.clip / 3, 2000, seed=seed)

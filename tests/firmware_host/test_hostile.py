@@ -38,10 +38,10 @@ from .harness import TEST_KEY, Run, free_udp_port, receive_config, wait_until
 
 @pytest.fixture(scope="module")
 def table(box_model):
-    from vsynth.codec import coding_for_model
+    from vsynth.codec import LINK_BITRATE, coding_for_model
     from vsynth.model import load_model
 
-    return coding_for_model(load_model(box_model), 1300.0).table
+    return coding_for_model(load_model(box_model), LINK_BITRATE).table
 
 
 @pytest.fixture(scope="module")

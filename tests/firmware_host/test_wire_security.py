@@ -25,6 +25,7 @@ from firmware_host.receive import daemon as receive
 from firmware_host.receive.sessions import SessionFile
 from tools.harness.attack import PacedSender, restart_with_clock_behind
 from vsynth.codec import (
+    LINK_BITRATE,
     Authenticator,
     Depacketiser,
     Kind,
@@ -42,7 +43,7 @@ from .harness import TEST_KEY, Run, free_udp_port, receive_config, wait_until
 def table(box_model):
     from vsynth.model import load_model
 
-    return coding_for_model(load_model(box_model), 1300.0).table
+    return coding_for_model(load_model(box_model), LINK_BITRATE).table
 
 
 def UdpSender(table, port, key=TEST_KEY):

@@ -87,7 +87,7 @@ from vsynth.evaluate.stream.videocodec import SETTINGS as VIDEO_SETTINGS  # noqa
 from vsynth.evaluate.stream.videocodec import CodecSetting  # noqa: E402
 
 #: ``link.bitrate`` values of the rate/loss curve (the x axis is the serial rate each gives).
-CURVE = (120, 200, 300, 420, 550, 700, 850, 1000, 1150, 1300, 1500, 1750, 2000)
+CURVE = (120, 200, 300, 420, 550, 700, 850, 1000, 1050, 1300, 1500, 1750, 2000)
 CURVE_RANGE = (600.0, 3000.0)        # serial bit/s the curve spans
 LINES = (1800.0, 1200.0)             # a 2400-baud link with 25 % headroom; a 1200-baud one
 TARGET_LOSS = 0.5
@@ -719,7 +719,8 @@ def main(argv=None) -> int:
     from vsynth.video import read_frames
     h, w = read_frames(a.data / "video" / f"{held[0]}.mpg")[0].shape[:2]
     bg = cv2.resize(bg, (w, h)) if bg.shape[:2] != (h, w) else bg
-    curve = () if a.no_curve else (CURVE[::3] + (1300,) if a.quick else CURVE)
+    op = box.capture_settings.link.bitrate
+    curve = () if a.no_curve else (CURVE[::3] + (op,) if a.quick else CURVE)
     ours = stream_sessions(box, held, a.tracks, a.data, bg, curve)
     codec_res = run_codecs(a, held, a.tracks, a.codec_settings, model_path, model.model_id)
     codecs = summarise_codecs(codec_res, ours["psnr_face_db"], ours["psnr_face_db_3s"])

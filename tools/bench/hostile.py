@@ -61,7 +61,7 @@ from tools.harness.attack import (  # noqa: E402
 )
 from tools.harness.badconfigs import CASES, run_case  # noqa: E402
 from tools.harness.daemons import Receiver  # noqa: E402
-from vsynth.codec import coding_for_model  # noqa: E402
+from vsynth.codec import LINK_BITRATE, coding_for_model  # noqa: E402
 from vsynth.model import load_model  # noqa: E402
 from vsynth.paths import default_model_path  # noqa: E402
 
@@ -235,7 +235,7 @@ def main(argv=None) -> int:
         ap.error(f"{a.data}/grid_s1/video has no clips")
     out = a.out or Path(tempfile.mkdtemp(prefix="vsynth-hostile-"))
     out.mkdir(parents=True, exist_ok=True)
-    table = coding_for_model(load_model(default_model_path()), 1300.0).table
+    table = coding_for_model(load_model(default_model_path()), LINK_BITRATE).table
     key = bytes(range(64, 96))
     parts = a.only.split(",")
     res: dict = {}

@@ -436,7 +436,7 @@ def challenge_replay(table, key: bytes, loss: float = 0.1, every_s: float = 0.35
 def main(argv: list[str] | None = None) -> int:
     """``python -m tools.harness.attack flood PORT RATE SECONDS``: a flood from a process of
     its own (the count sent is printed as JSON)."""
-    from vsynth.codec import coding_for_model  # only the flood process needs a table
+    from vsynth.codec import LINK_BITRATE, coding_for_model  # only the flood process needs a table
     from vsynth.model import load_model
     from vsynth.paths import default_model_path
 
@@ -446,7 +446,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("rate", type=float)
     ap.add_argument("seconds", type=float)
     a = ap.parse_args(argv)
-    table = coding_for_model(load_model(default_model_path()), 1300.0).table
+    table = coding_for_model(load_model(default_model_path()), LINK_BITRATE).table
     print(json.dumps({"sent": flood(a.port, a.rate, a.seconds, table)}), flush=True)
     return 0
 

@@ -25,7 +25,7 @@ order:
 
 Wiring (sketch)::
 
-    coding = coding_for_model(model, bitrate=1300)   # both ends, from the model file
+    coding = coding_for_model(model, bitrate=1050)   # both ends, from the model file
     table = coding.table                             # its hash travels in HELLO
 
     # capture box                                  # receiver
@@ -48,6 +48,7 @@ garbage.
 from vsynth.codec.auth import Authenticator, AuthError, ReplayWindow, parse_key, tag_length
 from vsynth.codec.coder import (
     MAX_BUNDLE,
+    TRAIN_BUNDLE,
     FrameDecoder,
     FrameEncoder,
     encode_track,
@@ -88,13 +89,13 @@ from vsynth.codec.playout import PlayoutBuffer, PlayoutState
 from vsynth.codec.ratelimit import RateLimiter
 from vsynth.codec.session import context
 from vsynth.codec.still import StillBlob, pack_blob, unpack_blob
-from vsynth.codec.table import CODEC_VERSION, CodecTable, TableSettings
+from vsynth.codec.table import CODEC_VERSION, LINK_BITRATE, CodecTable, TableSettings
 from vsynth.codec.transform import CodingDesign, StreamCoding, coding_for_model
 
 __all__ = [
-    "CODEC_VERSION", "CodecTable", "TableSettings", "StreamCoding", "CodingDesign",
-    "coding_for_model", "FrameEncoder", "FrameDecoder", "encode_track", "measure_bits",
-    "fit_table", "MAX_BUNDLE",
+    "CODEC_VERSION", "LINK_BITRATE", "TRAIN_BUNDLE", "CodecTable", "TableSettings",
+    "StreamCoding", "CodingDesign", "coding_for_model", "FrameEncoder", "FrameDecoder",
+    "encode_track", "measure_bits", "fit_table", "MAX_BUNDLE",
     "PACKET_VERSION", "MAX_PACKET", "MAX_WIRE_BUNDLE", "NO_NONCE", "STATUS_CODES", "Kind",
     "Packet", "Hello", "Frames", "KeyframeRequest", "Status", "Challenge",
     "PacketVersionError", "pack_packet", "unpack_packet", "peek", "sanitise",

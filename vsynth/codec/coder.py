@@ -1,27 +1,36 @@
-"""Frame coding: closed-loop temporal prediction, dead-zone quantisation, range coding.
+"""Frame coding: closed-loop temporal transform coding, dead-zone quantisation, range coding.
 
-A keyframe codes ``x - mean``; a delta frame codes ``x - pred`` with
-``pred = mean + leak * (prev - mean) + m_k * (prev - prev2)`` (``m_k`` the table's momentum
-per parameter) where ``prev`` and
-``prev2`` are the previous *decoded* frames, so encoder and decoder stay in lock-step and
-the reconstruction error never exceeds the dead zone.  The quantised residual ``q`` of each
-parameter is binarised as zero flag, sign, unary magnitude (up to 14) and an Elias-gamma
-escape (keyframes first split off ``table.intra_shift`` raw low bits), each binary decision
-coded by :mod:`vsynth.codec.rangecoder` with an adaptive
-context of its own parameter:
+A keyframe codes ``x - mean`` frame by frame.  The other frames of a bundle are coded
+together, as one block: with ``prev`` and ``prev2`` the last two *decoded* frames (so
+encoder and decoder stay in lock-step), the ``m`` frames are predicted as
+
+    ``pred_i = mean + leak * (prev - mean) + g_i * (prev - prev2)``,
+    ``g_i = m_k + m_k**2 + ... + m_k**(i+1)``  (``m_k`` the table's momentum),
+
+and the residual block ``x - pred`` (m, n_params) is transformed along time by the
+orthonormal DST-VII of length ``m`` (the transform of a drift from a known frame).  Its
+coefficients are quantised with the parameter's step: the transform is orthonormal, so a
+coefficient's error costs the frames the same squared error, while the high temporal
+frequencies that tracking jitter leaves small become zeros.  Every quantised coefficient
+``q`` is binarised as zero flag, sign, unary magnitude (up to 14) and an Elias-gamma
+escape (keyframes first split off ``table.intra_shift`` raw low bits), each binary
+decision coded by :mod:`vsynth.codec.rangecoder` with an adaptive context of its own
+parameter:
 
 ======================  ===================================================
-delta-frame contexts    zero flag | previous q of this parameter zero or not, and
-                        how many residuals of this frame were nonzero before it
-                        (0, 1, 2-4, >= 5: frames with motion move many coordinates);
+delta-block contexts    zero flag | the previous q of this parameter (the lower
+                        coefficient; for coefficient 0, the last block's) zero or not,
+                        and the coefficient's band (0, 1, 2, >= 3);
                         sign | previous q zero, positive, negative;
                         "|q| > m" for m = 1, 2, 3 and m >= 4
 keyframe contexts       zero flag, sign, "|q| > m" (m = 1, 2, 3, >= 4)
 ======================  ===================================================
 
-Contexts start from the table's priors at every keyframe and adapt across the frames and
-packets of a group of pictures (a lost packet breaks the prediction chain anyway, so this
-costs no robustness).  One packet's frames are one range-coded byte string.
+A block is coded parameter by parameter, its coefficients from the lowest.  Contexts
+start from the table's priors at every keyframe and adapt across the blocks and packets
+of a group of pictures (a lost packet breaks the prediction chain anyway, so this costs
+no robustness).  One packet's frames are one range-coded byte string; the block length is
+the packet's frame count, so a sender's bundle size is part of what it sends.
 
 Loss recovery without a keyframe: the encoder keeps its state after each of the last
 ``history`` bundles.  When a receiver reports the last frame it decoded
@@ -33,6 +42,7 @@ receiver, whose state is still the one after that frame, can decode it.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections import OrderedDict
 
 import numpy as np
@@ -40,7 +50,7 @@ import numpy as np
 from vsynth.codec.quantise import quantise
 from vsynth.codec.rangecoder import PROB_BITS, RangeDecoder, RangeEncoder
 from vsynth.codec.table import (
-    N_ACTIVITY,
+    N_BAND,
     N_DELTA_CTX,
     N_INTRA_CTX,
     PRIOR_ONE,
@@ -52,16 +62,19 @@ from vsynth.codec.table import (
 from vsynth.errors import CodecError
 
 __all__ = ["FrameEncoder", "FrameDecoder", "encode_track", "measure_bits", "train_priors",
-           "fit_table", "MAX_BUNDLE", "MAX_BACK"]
+           "fit_table", "MAX_BUNDLE", "MAX_BACK", "TRAIN_BUNDLE"]
 
 MAX_BUNDLE = 64
 MAX_BACK = 4096     # furthest reference (in frames) a bundle may name
 _UNARY = 14
 _MAX_GAMMA = 30
-#: Zero-flag context offset by the number of nonzero residuals already coded in the frame
-#: (0, 1, 2-4, >= 5): frames with motion move many coordinates at once.
-_ACTIVITY = (0, 2, 4, 4, 4, 6)
-_SIGN = 2 * N_ACTIVITY       # then 3 sign contexts, then 4 magnitude contexts
+#: A bundle is sent as a keyframe when that takes under this share of the predicted
+#: bundle's bytes: a keyframe also restarts the adaptive contexts, so a near tie is not
+#: worth one (held-out GRID: bundles at cuts 0.56-0.86, all others 0.97 and above).
+KEY_SAVING = 0.9
+#: The bundles the context priors are trained with: the shipped sender's (6 frames a packet)
+TRAIN_BUNDLE = 6
+_SIGN = 2 * N_BAND       # then 3 sign contexts, then 4 magnitude contexts
 _MAG = _SIGN + 3
 _PRIOR_SHIFT = PROB_BITS - 15   # table priors are in 1/32768 units
 
@@ -92,10 +105,27 @@ class _State:
         return s
 
 
-def _predict(table: CodecTable, st: _State) -> np.ndarray:
-    m = table.mean.astype(np.float64)
+@functools.lru_cache(maxsize=MAX_BUNDLE)
+def _dst7(m: int) -> np.ndarray:
+    """The orthonormal DST-VII of length ``m`` (m, m): row ``f`` is frequency ``f``.
+
+    The transform for a block predicted from the frame before it (the KLT of a random
+    walk from a known start, AV1's ADST): its lowest basis rises from about zero at that
+    frame, so a slow drift is one coefficient and the block joins the previous one.
+    """
+    f = np.arange(m)[:, None]
+    i = np.arange(m)[None, :]
+    t = 2.0 / np.sqrt(2 * m + 1) * np.sin(np.pi * (2 * f + 1) * (i + 1) / (2 * m + 1))
+    t.setflags(write=False)
+    return t
+
+
+def _predict(table: CodecTable, st: _State, m: int) -> np.ndarray:
+    """Prediction (m, n_params) of the ``m`` frames after the state's last one."""
+    mean = table.mean.astype(np.float64)
     mom = table.momentum + table.momentum_k.astype(np.float64)
-    return m + table.leak * (st.prev - m) + mom * (st.prev - st.prev2)
+    g = np.cumsum(mom[None, :] ** np.arange(1, m + 1)[:, None], axis=0)
+    return mean + table.leak * (st.prev - mean) + g * (st.prev - st.prev2)
 
 
 def _key_reset(table: CodecTable, st: _State) -> None:
@@ -148,49 +178,70 @@ def _get(dec: RangeDecoder, probs: list, z: int, s: int, mb: int, shift: int = 0
     return -a if neg else a
 
 
-def _code_frame(table: CodecTable, st: _State, key: bool, coder, x: np.ndarray | None):
-    """Encode (``x`` given) or decode one frame with ``coder``; updates ``st``."""
+def _code_key(table: CodecTable, st: _State, coder, x: np.ndarray | None) -> np.ndarray:
+    """Encode (``x`` given) or decode a keyframe with ``coder``; resets and updates ``st``."""
     n = table.n_params
     steps = table.steps.astype(np.float64)
-    if key:
-        _key_reset(table, st)
-        pred = table.mean.astype(np.float64)
-    else:
-        pred = _predict(table, st)
+    _key_reset(table, st)
+    pred = table.mean.astype(np.float64)
+    q = quantise(x - pred, steps, table.offset).tolist() if x is not None else [0] * n
+    probs, nc, sh = st.pi, N_INTRA_CTX, table.intra_shift.tolist()
+    for k in range(n):
+        b = k * nc
+        if x is not None:
+            _put(coder, probs, b, b + 1, b + 2, q[k], sh[k])
+        else:
+            q[k] = _get(coder, probs, b, b + 1, b + 2, sh[k])
+    recon = pred + np.asarray(q, dtype=np.float64) * steps
+    st.prev, st.prev2, st.valid = recon, recon.copy(), True
+    return recon[None, :]
+
+
+def _code_block(table: CodecTable, st: _State, coder, x: np.ndarray | None,
+                m: int) -> np.ndarray:
+    """Encode (``x`` (m, n_params) given) or decode ``m`` delta frames as one block of
+    temporal DST-VII coefficients with ``coder``; updates ``st``, returns the frames."""
+    n = table.n_params
+    steps = table.steps.astype(np.float64)
+    pred = _predict(table, st, m)
+    T = _dst7(m)
     if x is not None:
-        q = quantise(x - pred, steps, table.offset).tolist()
+        q = quantise(T @ (x - pred), steps, table.offset).T.tolist()   # (n, m)
     else:
-        q = [0] * n
-    if key:
-        probs, nc, sh = st.pi, N_INTRA_CTX, table.intra_shift.tolist()
-        for k in range(n):
-            b = k * nc
-            if x is not None:
-                _put(coder, probs, b, b + 1, b + 2, q[k], sh[k])
-            else:
-                q[k] = _get(coder, probs, b, b + 1, b + 2, sh[k])
-        prev_q = [0] * n
-    else:
-        probs, nc, pq = st.pd, N_DELTA_CTX, st.prev_q
-        nz = 0      # nonzero residuals so far in this frame
-        for k in range(n):
-            b = k * nc
-            p = pq[k]
-            z = b + (1 if p else 0) + _ACTIVITY[nz if nz < 5 else 5]
+        q = [[0] * m for _ in range(n)]
+    probs, pq = st.pd, st.prev_q
+    for k in range(n):
+        b = k * N_DELTA_CTX
+        p = pq[k]
+        row = q[k]
+        for f in range(m):
+            z = b + (1 if p else 0) + 2 * (f if f < N_BAND else N_BAND - 1)
             s = b + _SIGN + (0 if not p else (1 if p > 0 else 2))
             if x is not None:
-                _put(coder, probs, z, s, b + _MAG, q[k])
+                _put(coder, probs, z, s, b + _MAG, row[f])
             else:
-                q[k] = _get(coder, probs, z, s, b + _MAG)
-            if q[k]:
-                nz += 1
-        prev_q = q
-    recon = pred + np.asarray(q, dtype=np.float64) * steps
-    st.prev2 = recon.copy() if key else st.prev
-    st.prev = recon
-    st.prev_q = list(prev_q)
+                row[f] = _get(coder, probs, z, s, b + _MAG)
+            p = row[f]
+    qa = np.asarray(q, dtype=np.float64).T           # (m, n)
+    recon = pred + T.T @ (qa * steps)
+    st.prev2 = recon[-2] if m > 1 else st.prev
+    st.prev = recon[-1]
+    st.prev_q = [int(v) for v in qa[0]]
     st.valid = True
     return recon
+
+
+def _code_frames(table: CodecTable, st: _State, coder, x: np.ndarray | None, n: int,
+                 key: bool) -> np.ndarray:
+    """Encode (``x`` (n, n_params) given) or decode a bundle of ``n`` frames, the first a
+    keyframe when ``key``; updates ``st`` and returns the frames (n, n_params)."""
+    parts = []
+    if key:
+        parts.append(_code_key(table, st, coder, None if x is None else x[0]))
+    m = n - len(parts)
+    if m:
+        parts.append(_code_block(table, st, coder, None if x is None else x[len(parts):], m))
+    return np.concatenate(parts) if len(parts) > 1 else parts[0]
 
 
 def _code_bundle(table: CodecTable, st: _State, x: np.ndarray, key: bool
@@ -198,10 +249,8 @@ def _code_bundle(table: CodecTable, st: _State, x: np.ndarray, key: bool
     """Range-code the frames ``x`` (n, n_params) from state ``st`` (updated), the first one
     a keyframe when ``key``; returns the bytes and the reconstruction (n, n_params)."""
     enc = RangeEncoder()
-    out = np.empty(x.shape, dtype=np.float32)
-    for i in range(x.shape[0]):
-        out[i] = _code_frame(table, st, key and i == 0, enc, x[i])
-    return enc.finish(), out
+    out = _code_frames(table, st, enc, x, x.shape[0], key)
+    return enc.finish(), out.astype(np.float32)
 
 
 class FrameEncoder:
@@ -222,7 +271,8 @@ class FrameEncoder:
     :class:`~vsynth.errors.CodecError`).  A keyframe is sent first, every
     ``keyframe_interval`` frames (rounded up to the next bundle start: only the first
     frame of a bundle is ever a keyframe), after :meth:`request_keyframe`, and wherever
-    a bundle codes in fewer bytes as a keyframe than predicted (a cut, a tracker jump).
+    a bundle codes in clearly fewer bytes as a keyframe than predicted (``KEY_SAVING``: a
+    cut, a tracker jump).
     """
 
     def __init__(self, table: CodecTable, history: int = 64,
@@ -256,22 +306,29 @@ class FrameEncoder:
         self._recover = (last_index, st)
         return True
 
-    def encode(self, frames: np.ndarray) -> tuple[int, bytes, np.ndarray]:
+    def encode(self, frames: np.ndarray, max_bytes: int | None = None
+               ) -> tuple[int, bytes, np.ndarray]:
         """Code a bundle of consecutive frames.
 
         Parameters
         ----------
         frames : ndarray, shape (n, n_params) or (n_params,)
             ``1 <= n <= MAX_BUNDLE``.
+        max_bytes : int, optional
+            When the bundle codes in more bytes, its first half is coded instead (again
+            until it fits or is one frame): a packet never outgrows its limit, whatever
+            the motion.
 
         Returns
         -------
         keymask : int
-            Bit ``i`` set when frame ``i`` of the bundle is a keyframe.
+            1 when the bundle's first frame is a keyframe, else 0.
         data : bytes
             The range-coded frames.
-        decoded : ndarray of float32, shape (n, n_params)
-            What the decoder will reconstruct (the closed-loop reference).
+        decoded : ndarray of float32, shape (k, n_params)
+            What the decoder will reconstruct (the closed-loop reference) of the first
+            ``k <= n`` frames, the ones coded (``k < n`` only under ``max_bytes``: the
+            caller codes the others next).
 
         Notes
         -----
@@ -300,28 +357,37 @@ class FrameEncoder:
             back = first - 1 - last
         due = self._want_key or self._since_key is None or \
             self._since_key + 1 >= self.keyframe_interval
-        st = self._st.copy()
-        data, out = _code_bundle(t, st, x, due)
-        key = due
-        if not due:
-            # A cut or a tracker jump: a keyframe is then cheaper than the prediction
-            # (and ends any error the prediction would carry).
-            st_key = self._st.copy()
-            data_key, out_key = _code_bundle(t, st_key, x, True)
-            if len(data_key) < len(data):
-                st, data, out, key = st_key, data_key, out_key, True
+        n = x.shape[0]
+        st, data, out, key = self._code(x, due)
+        while max_bytes is not None and len(data) > max_bytes and n > 1:
+            n = (n + 1) // 2
+            st, data, out, key = self._code(x[:n], due)
         self._st = st
         if key:
             self._want_key = False
-            self._since_key = x.shape[0] - 1
+            self._since_key = n - 1
         else:
-            self._since_key += x.shape[0]
+            self._since_key += n
         self.last_back = 0 if key else back
-        self.next_index = first + x.shape[0]
+        self.next_index = first + n
         self._history[self.next_index - 1] = self._st.copy()
         while len(self._history) > self._history_len:
             self._history.popitem(last=False)
         return int(key), data, out
+
+    def _code(self, x: np.ndarray, due: bool) -> tuple[_State, bytes, np.ndarray, bool]:
+        """Code ``x`` from the current state (left unchanged): the new state, the bytes,
+        the reconstruction and whether it is a keyframe."""
+        st = self._st.copy()
+        data, out = _code_bundle(self.table, st, x, due)
+        if not due:
+            # A cut or a tracker jump: a keyframe is then clearly cheaper than the
+            # prediction (and ends any error the prediction would carry).
+            st_key = self._st.copy()
+            data_key, out_key = _code_bundle(self.table, st_key, x, True)
+            if len(data_key) < KEY_SAVING * len(data):
+                return st_key, data_key, out_key, True
+        return st, data, out, due
 
 
 class FrameDecoder:
@@ -383,8 +449,9 @@ class FrameDecoder:
         t = self.table
         if not (isinstance(n, int) and 1 <= n <= MAX_BUNDLE):
             raise CodecError(f"bundle frame count {n!r} outside 1..{MAX_BUNDLE}")
-        if not (isinstance(keymask, int) and 0 <= keymask < (1 << n)):
-            raise CodecError(f"keyframe mask {keymask!r} does not fit {n} frames")
+        if keymask not in (0, 1) or isinstance(keymask, bool):
+            raise CodecError(f"keyframe mask {keymask!r}: only a bundle's first frame can "
+                             "be a keyframe")
         if not keymask & 1 and not self._st.valid:
             raise CodecError("delta frames without a reference: waiting for a keyframe")
         if first_index is not None and not self.can_decode(keymask, first_index, back):
@@ -396,12 +463,12 @@ class FrameDecoder:
         out = np.empty((n, t.n_params), dtype=np.float32)
         lo = t.mean.astype(np.float64) - t.clip - t.steps
         hi = t.mean.astype(np.float64) + t.clip + t.steps
-        for i in range(n):
-            r = _code_frame(t, st, bool(keymask >> i & 1), dec, None)
-            if not (np.all(r >= lo) and np.all(r <= hi)):
-                raise CodecError(f"frame {i} of the bundle decodes outside the model's "
-                                 "range: corrupt data")
-            out[i] = r
+        r = _code_frames(t, st, dec, None, n, bool(keymask & 1))
+        bad = ~np.all((r >= lo) & (r <= hi), axis=1)
+        if bad.any():
+            raise CodecError(f"frame {int(np.argmax(bad))} of the bundle decodes outside "
+                             "the model's range: corrupt data")
+        out[:] = r
         if dec.pos < dec.n:
             raise CodecError(f"{dec.n - dec.pos} unread bytes after the coded frames: "
                              "corrupt data")
@@ -455,10 +522,12 @@ class _Counter:
         pass
 
 
-def train_priors(table: CodecTable, frames, weight: float = 8.0) -> CodecTable:
+def train_priors(table: CodecTable, frames, weight: float = 8.0,
+                 bundle: int = TRAIN_BUNDLE) -> CodecTable:
     """A copy of ``table`` whose context priors are fitted to ``frames``.
 
-    The frames are coded with the table's steps and keyframe interval and every context's
+    The frames are coded in bundles of ``bundle`` with the table's steps and keyframe
+    interval (rounded up to a bundle start, as a sender does) and every context's
     decisions counted; the prior becomes ``(n0 + weight p) / (n + weight)`` with ``p`` the
     table's (model) prior, so rarely visited contexts keep the model value.
 
@@ -469,6 +538,8 @@ def train_priors(table: CodecTable, frames, weight: float = 8.0) -> CodecTable:
         One track, or several (each starts with a keyframe, as a clip does).
     weight : float
         Pseudo-count of the model prior.
+    bundle : int
+        Frames a bundle (the block length the priors learn).
 
     Returns
     -------
@@ -484,8 +555,12 @@ def train_priors(table: CodecTable, frames, weight: float = 8.0) -> CodecTable:
             raise CodecError(f"frames must have shape (n, {table.n_params})")
         x = np.clip(x, m - c, m + c)
         st = _State(table)
-        for i in range(x.shape[0]):
-            _code_frame(table, st, i % table.keyframe_interval == 0, cnt, x[i])
+        since = None
+        for i in range(0, x.shape[0], bundle):
+            b = x[i:i + bundle]
+            key = since is None or since + 1 >= table.keyframe_interval
+            since = len(b) - 1 if key else since + len(b)
+            _code_frames(table, st, cnt, b, len(b), key)
         n_frames += x.shape[0]
 
     def fit(prior: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -494,7 +569,7 @@ def train_priors(table: CodecTable, frames, weight: float = 8.0) -> CodecTable:
         return np.clip(np.rint(p0 * PRIOR_ONE), 64, PRIOR_ONE - 64).astype(
             np.uint16).reshape(prior.shape)
 
-    info = dict(table.info, priors_trained_on=int(n_frames))
+    info = dict(table.info, priors_trained_on=int(n_frames), priors_bundle=int(bundle))
     return dataclasses.replace(table, prior_delta=fit(table.prior_delta, cnt.delta),
                                prior_intra=fit(table.prior_intra, cnt.intra), info=info)
 

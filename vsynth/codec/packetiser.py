@@ -19,6 +19,7 @@ import numpy as np
 from vsynth.codec.auth import Authenticator, AuthError, ReplayWindow
 from vsynth.codec.coder import FrameEncoder
 from vsynth.codec.packet import (
+    MAX_PACKET,
     MAX_WIRE_BUNDLE,
     NO_NONCE,
     Frames,
@@ -45,6 +46,9 @@ log = logging.getLogger(__name__)
 #: within the bundled speaker's training clips (at most 9.2 in 5920 steps of 80 clips),
 #: below a cut between two of his clips (19 and more).
 JUMP = 12.0
+#: Coded bytes a FRAMES packet may carry: MAX_PACKET less its header (at most 7 bytes) and
+#: room to spare.
+_FRAMES_DATA_MAX = MAX_PACKET - 24
 
 
 class Packetiser:
@@ -116,8 +120,8 @@ class Packetiser:
         self.frame_index = 0
         self._pending: list[np.ndarray] = []
         self._taken = 0.0                  # timestamp of the last frame pushed
-        self.last_first_index: int | None = None   # the last FRAMES packet's frames, as
-        self.last_decoded: np.ndarray | None = None  # the receiver will decode them
+        self.last_first_index: int | None = None   # the last flush's frames, as the
+        self.last_decoded: np.ndarray | None = None  # receiver will decode them
         self._last_hello: float | None = None
         self._last_sent: float | None = None
         self.request_holdoff = request_holdoff
@@ -201,16 +205,21 @@ class Packetiser:
             return []
         frames = np.stack(self._pending)
         self._pending = []
-        first = self.encoder.next_index
-        keymask, data, decoded = self.encoder.encode(frames)
-        self.last_first_index = first
-        self.last_decoded = decoded
-        self.stats["frames"] += len(frames)
-        self.stats["payload_bytes"] += len(data)
-        ts = (to_ms(self._taken) & 0xFFFF) if self.timestamps else None
-        pkt = Packet(Kind.FRAMES, first, Frames(first, len(frames), keymask & 1,
-                                                self.encoder.last_back, data), ts)
-        out = [self._emit(pack_packet(pkt), context(self.session, first))]
+        out, sent = [], []
+        self.last_first_index = self.encoder.next_index
+        while len(frames):
+            first = self.encoder.next_index
+            keymask, data, decoded = self.encoder.encode(frames, max_bytes=_FRAMES_DATA_MAX)
+            n = len(decoded)        # fewer than pushed only when they would overflow a packet
+            sent.append(decoded)
+            self.stats["frames"] += n
+            self.stats["payload_bytes"] += len(data)
+            ts = (to_ms(self._taken) & 0xFFFF) if self.timestamps else None
+            pkt = Packet(Kind.FRAMES, first, Frames(first, n, keymask & 1,
+                                                    self.encoder.last_back, data), ts)
+            out.append(self._emit(pack_packet(pkt), context(self.session, first)))
+            frames = frames[n:]
+        self.last_decoded = np.concatenate(sent)
         # A still's chunk goes right behind the frames, when its bucket allows: on a
         # serial line it is through before the next frames are due, never delaying them.
         chunk = self.still.due(self.clock()) if self.still is not None else None

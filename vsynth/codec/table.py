@@ -35,15 +35,19 @@ from vsynth.codec.quantise import gaussian_rate, quantised_gaussian_pmf
 from vsynth.errors import CodecError, FormatError
 from vsynth.npzfile import load_npz, save_npz
 
-__all__ = ["CODEC_VERSION", "N_ACTIVITY", "N_DELTA_CTX", "N_INTRA_CTX", "PRIOR_ONE",
+__all__ = ["CODEC_VERSION", "LINK_BITRATE", "N_BAND", "N_DELTA_CTX", "N_INTRA_CTX", "PRIOR_ONE",
            "STEP_GRID", "STEP_LIMIT", "CodecTable", "TableSettings"]
 
-CODEC_VERSION = 2   # 2: 15-bit probabilities, zero flags | frame activity, momentum_k
-N_ACTIVITY = 4    # nonzero residuals already coded in the frame: 0, 1, 2-4, >= 5
-#: zero | (previous q zero or not) x activity (8), sign | previous q 0/+/- (3),
+CODEC_VERSION = 3   # 3: delta bundles coded as temporal DCT coefficients
+N_BAND = 4    # DCT coefficient bands of a delta bundle: 0 (the mean), 1, 2, >= 3
+#: zero | (previous q zero or not) x band (8), sign | previous q 0/+/- (3),
 #: |q| > 1, > 2, > 3, >= 4 (4)
-N_DELTA_CTX = 2 * N_ACTIVITY + 7
+N_DELTA_CTX = 2 * N_BAND + 7
 N_INTRA_CTX = 6   # zero, sign, |q|>1, >2, >3, >=4
+#: The link's payload rate (bit/s) the shipped configs ask for and the bundled speaker's
+#: stream coding is fitted at (the lowest whose PSNR loss on 10 training clips is at most
+#: 0.45 dB: 0.40 dB).
+LINK_BITRATE = 1050.0
 STEP_GRID = 16    # steps per octave of the global step D
 STEP_LIMIT = 1024  # global step exponents searched: -STEP_LIMIT .. STEP_LIMIT
 PRIOR_ONE = 1 << 15   # priors are P(bit = 0) in 1/32768 units (the range coder's)
@@ -73,7 +77,7 @@ class TableSettings:
         ``clip = clip_sigmas * param_std``.
     """
 
-    bitrate: float = 1300.0
+    bitrate: float = LINK_BITRATE
     fps: float = 25.0
     rho: float = 0.95
     offset: float = 0.4
@@ -93,7 +97,7 @@ def _priors(pmf: np.ndarray, n_ctx: int) -> np.ndarray:
     stop[:, 3] = pmf[:, 4:].sum(axis=1) / np.maximum(tail[:, 4:].sum(axis=1), 1e-300)
     p_zero = pmf[:, 0]
     if n_ctx == N_DELTA_CTX:
-        cols = [*([p_zero] * (2 * N_ACTIVITY)), *([np.full(n, 0.5)] * 3), *stop.T]
+        cols = [*([p_zero] * (2 * N_BAND)), *([np.full(n, 0.5)] * 3), *stop.T]
     else:
         cols = [p_zero, np.full(n, 0.5), *stop.T]
     p = np.stack(cols, axis=1)

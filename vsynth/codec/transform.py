@@ -38,8 +38,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vsynth.codec.coder import measure_bits, train_priors
-from vsynth.codec.table import CodecTable, TableSettings
+from vsynth.codec.coder import TRAIN_BUNDLE, measure_bits, train_priors
+from vsynth.codec.table import LINK_BITRATE, CodecTable, TableSettings
 from vsynth.errors import CodecError
 
 __all__ = ["StreamCoding", "CodingDesign", "coding_for_model", "model_spread",
@@ -219,7 +219,7 @@ class StreamCoding:
 
     @classmethod
     def plain(cls, model_id: str, origin: np.ndarray, param_std: np.ndarray,
-              bitrate: float = 1300.0, fps: float = 25.0, **build_kw) -> StreamCoding:
+              bitrate: float = LINK_BITRATE, fps: float = 25.0, **build_kw) -> StreamCoding:
         """Per-parameter coding: identity map, spreads ``param_std``, frame-to-frame
         spreads from the table's default correlation model (``rho``)."""
         origin = np.asarray(origin, np.float64)
@@ -232,7 +232,7 @@ class StreamCoding:
     @classmethod
     def from_metric(cls, model_id: str, origin: np.ndarray, G: np.ndarray,
                     tracks: list[np.ndarray], floor_std: np.ndarray | None = None,
-                    bitrate: float = 1300.0, fps: float = 25.0,
+                    bitrate: float = LINK_BITRATE, fps: float = 25.0,
                     design: CodingDesign = CodingDesign(), **build_kw) -> StreamCoding:
         """Fit the map on training tracks, given the model's image metric.
 
@@ -311,27 +311,33 @@ class StreamCoding:
         return self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
                           build, self.priors if build == self.build else None, self.momentum)
 
-    def trained(self, tracks: list[np.ndarray], weight: float = 8.0) -> StreamCoding:
+    def trained(self, tracks: list[np.ndarray], weight: float = 8.0,
+                bundle: int = TRAIN_BUNDLE) -> StreamCoding:
         """This coding with context priors trained on ``tracks`` (each (n_frames,
-        n_params) parameters, coded from a keyframe as a clip is); see
-        :func:`~vsynth.codec.coder.train_priors`."""
+        n_params) parameters, coded from a keyframe as a clip is, in bundles of
+        ``bundle``); see :func:`~vsynth.codec.coder.train_priors`."""
         base = self.table.model_id.rsplit(":", 1)[0]
         plain = self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
                            self.build, None, self.momentum)   # the Gaussian-model priors
-        t = train_priors(plain.table, [self.forward(x) for x in tracks], weight)
+        t = train_priors(plain.table, [self.forward(x) for x in tracks], weight, bundle)
         return self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
                           self.build, (t.prior_delta, t.prior_intra), self.momentum)
 
     def at_rate(self, bitrate: float) -> StreamCoding:
         """This coding with the calibrated rate-model target rescaled to ``bitrate``
-        (payload bit/s); itself when ``bitrate`` is the one it was calibrated for."""
+        (payload bit/s); itself when ``bitrate`` is the one it was calibrated for.
+
+        Trained priors are kept: they only start the adaptive contexts, and at a
+        neighbouring step they start them far closer than the Gaussian model's."""
         req = float(self.build.get("bitrate_requested", self.build["bitrate"]))
         if float(bitrate) == req:
             return self
-        return self.with_build(bitrate=self.build["bitrate"] * float(bitrate) / req,
-                               bitrate_requested=float(bitrate))
+        build = {**self.build, "bitrate": self.build["bitrate"] * float(bitrate) / req,
+                 "bitrate_requested": float(bitrate)}
+        return self._make(self.table.model_id.rsplit(":", 1)[0], self.origin, self.matrix,
+                          self.z_std, self.z_delta_std, build, self.priors, self.momentum)
 
-    def calibrated(self, tracks: list[np.ndarray], bitrate: float, bundle: int = 4,
+    def calibrated(self, tracks: list[np.ndarray], bitrate: float, bundle: int = TRAIN_BUNDLE,
                    iterations: int = 7, train: list[np.ndarray] | None = None
                    ) -> StreamCoding:
         """This coding with the rate-model target bisected (in ``log2``) so that the
@@ -344,7 +350,7 @@ class StreamCoding:
 
         def make(target: float) -> StreamCoding:
             c = self.with_build(bitrate=float(target), bitrate_requested=float(bitrate))
-            return c if train is None else c.trained(train)
+            return c if train is None else c.trained(train, bundle=bundle)
 
         def measured(target: float) -> float:
             t = make(target).table
@@ -448,7 +454,7 @@ def coding_for_model(model, bitrate: float | None = None, fps: float | None = No
     The stream coding stored in the model's extras when it carries one (rescaled to
     ``bitrate`` when given and different from the one it was calibrated for), otherwise
     the plain per-parameter coding (:meth:`StreamCoding.plain` with :func:`model_spread`)
-    at ``bitrate`` (default 1300 bit/s).  Deterministic: the same model file and
+    at ``bitrate`` (default ``LINK_BITRATE``).  Deterministic: the same model file and
     arguments give the same table hash.
 
     Parameters
@@ -467,5 +473,5 @@ def coding_for_model(model, bitrate: float | None = None, fps: float | None = No
     if StreamCoding.in_extras(model.extras):
         return StreamCoding.from_model(model, bitrate, fps)
     return StreamCoding.plain(model.model_id, model.mean_params(), model_spread(model),
-                              bitrate=1300.0 if bitrate is None else float(bitrate),
+                              bitrate=LINK_BITRATE if bitrate is None else float(bitrate),
                               fps=25.0 if fps is None else float(fps))

@@ -1,7 +1,7 @@
 """``vsynth codec``: measure the face-parameter codec on a track, fit or show a model's coding.
 
-    vsynth codec rate TRACK.npz [--key params] [--bitrate 1300] [--fps 25] [--bundle 6]
-    vsynth codec fit TRACK.npz... [-m MODEL] -o MODEL_OUT [--bitrate 1300]
+    vsynth codec rate TRACK.npz [--key params] [--bitrate 1050] [--fps 25] [--bundle 6]
+    vsynth codec fit TRACK.npz... [-m MODEL] -o MODEL_OUT [--bitrate 1050]
     vsynth codec info [-m MODEL]
 
 ``rate`` takes the parameter standard deviations from the track itself unless ``--std``
@@ -35,10 +35,11 @@ __all__ = ["register"]
 
 def run_rate(args) -> int:
     # here, not at the top: --help stays free of numpy
-    from vsynth.pipelines.coding import TableSettings, measure_rate
+    from vsynth.pipelines.coding import LINK_BITRATE, TableSettings, measure_rate
 
+    bitrate = LINK_BITRATE if args.bitrate is None else args.bitrate
     m = measure_rate(args.track, args.key, args.std, args.model_id,
-                     TableSettings(bitrate=args.bitrate, fps=args.fps,
+                     TableSettings(bitrate=bitrate, fps=args.fps,
                                    keyframe_interval=args.keyframe_interval), args.bundle)
     t = m["table"]
     print(f"frames {m['frames']}, parameters {m['params']}, {t.fps:g} fps, table {t.hash}")
@@ -53,9 +54,10 @@ def run_rate(args) -> int:
 
 def run_fit(args) -> int:
     # here, not at the top: --help stays free of numpy
-    from vsynth.pipelines.coding import CodingOptions, fit_file
+    from vsynth.pipelines.coding import LINK_BITRATE, CodingOptions, fit_file
 
-    options = CodingOptions(args.bitrate, args.fps, args.bundle, args.keyframe_interval,
+    bitrate = LINK_BITRATE if args.bitrate is None else args.bitrate
+    options = CodingOptions(bitrate, args.fps, args.bundle, args.keyframe_interval,
                             args.calibrate_tracks, args.quant_offset)
     print(json.dumps(fit_file(args.model, args.tracks, args.out, options, args.float16)))
     return 0
@@ -75,8 +77,9 @@ def register(subparsers) -> None:
     sub = p.add_subparsers(dest="codec_command", metavar="ACTION", required=True)
 
     def common(q: argparse.ArgumentParser) -> None:
-        q.add_argument("--bitrate", type=float_range(50, 1e6), default=1300.0,
-                       help="payload target in bit/s (default 1300)")
+        q.add_argument("--bitrate", type=float_range(50, 1e6),
+                       help="payload target in bit/s (default: the shipped link rate, "
+                            "vsynth.codec.LINK_BITRATE)")
         q.add_argument("--fps", type=float_range(1, 120), default=25.0)
         q.add_argument("--bundle", type=int_range(1, 8), default=6,
                        help="frames a packet, 1 to 8 (default 6: 200 ms at 25 fps)")

@@ -87,9 +87,11 @@ def register(sub) -> None:
                    help="settings searched on validation sentences: full (minutes of CPU "
                         "on a few hundred sentences) or quick")
     g = b.add_argument_group("stream coding (vsynth codec fit)")
-    g.add_argument("--bitrate", type=float, default=1300.0, help="payload bit/s (1300)")
+    g.add_argument("--bitrate", type=float,
+                   help="payload bit/s (default: the shipped link rate)")
     g.add_argument("--keyframe-interval", type=int, default=25, help="frames (25)")
-    g.add_argument("--bundle", type=int, default=4, help="frames a packet (4)")
+    g.add_argument("--bundle", type=int,
+                   help="frames a packet (default: the shipped sender's, 6)")
     g.add_argument("--calibrate-tracks", type=int, default=30,
                    help="tracks coded to calibrate the rate (30)")
     g.add_argument("--quant-offset", type=float, default=0.25)
@@ -106,6 +108,7 @@ def register(sub) -> None:
 def run_build(args) -> int:
     # here, not at the top: --help stays free of numpy
     from vsynth.speaker.build import BuildOptions, build_speaker
+    from vsynth.speaker.pipeline import LINK_BITRATE, TRAIN_BUNDLE  # the link's, as above
 
     options = BuildOptions(
         frames=args.frames, every=args.every, stride=args.stride, seed=args.seed,
@@ -119,7 +122,8 @@ def run_build(args) -> int:
         refine_exclude=sorted(args.refine_exclude),
         algorithm=args.algorithm, min_frames=args.min_frames, constrain=args.constrain,
         max_lost=args.max_lost, nu=args.nu,
-        coding={"bitrate": args.bitrate, "bundle": args.bundle,
+        coding={"bitrate": LINK_BITRATE if args.bitrate is None else args.bitrate,
+                "bundle": TRAIN_BUNDLE if args.bundle is None else args.bundle,
                 "keyframe_interval": args.keyframe_interval,
                 "calibrate_tracks": args.calibrate_tracks, "quant_offset": args.quant_offset},
         coding_exclude=sorted(args.coding_exclude), learn=not args.no_learn,

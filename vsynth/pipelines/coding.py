@@ -26,7 +26,8 @@ from vsynth.codec import (
     fit_table,
     frame,
 )
-from vsynth.codec.table import TableSettings
+from vsynth.codec.coder import TRAIN_BUNDLE
+from vsynth.codec.table import LINK_BITRATE, TableSettings
 from vsynth.codec.transform import CodingDesign, model_spread
 from vsynth.errors import CodecError
 from vsynth.fit import load_track
@@ -34,8 +35,8 @@ from vsynth.model import FaceModel, load_model
 from vsynth.paths import default_model_path
 from vsynth.render.sensitivity import render_jacobian, render_metric
 
-__all__ = ["CodingOptions", "TableSettings", "fit_coding", "fit_file", "measure_rate",
-           "coding_info"]
+__all__ = ["CodingOptions", "LINK_BITRATE", "TableSettings", "fit_coding", "fit_file",
+           "measure_rate", "coding_info"]
 
 log = logging.getLogger(__name__)
 
@@ -59,17 +60,17 @@ class CodingOptions:
         Quantiser rounding offset.
     """
 
-    bitrate: float = 1300.0
+    bitrate: float = LINK_BITRATE
     fps: float = 25.0
-    bundle: int = 4
+    bundle: int = TRAIN_BUNDLE
     keyframe_interval: int = 25
     calibrate_tracks: int = 30
     quant_offset: float = 0.25
 
 
-def fit_coding(model: FaceModel, tracks: list[np.ndarray], bitrate: float = 1300.0,
+def fit_coding(model: FaceModel, tracks: list[np.ndarray], bitrate: float = LINK_BITRATE,
                fps: float = 25.0, design: CodingDesign = CodingDesign(),
-               G: np.ndarray | None = None, bundle: int = 4,
+               G: np.ndarray | None = None, bundle: int = TRAIN_BUNDLE,
                calibrate_tracks: list[np.ndarray] | None = None, **build_kw) -> StreamCoding:
     """Fit the stream coding of ``model`` on training tracks.
 

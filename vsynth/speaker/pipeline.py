@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import vsynth
+from vsynth.codec import LINK_BITRATE, TRAIN_BUNDLE
 from vsynth.corpus import list_clips
 from vsynth.errors import VsynthError
 from vsynth.npzfile import atomic_write_bytes, is_temporary
@@ -64,7 +65,8 @@ class BuildOptions:
     constrain: bool = False        # align phones inside the .align word spans
     max_lost: float = 0.2
     nu: float | None = None
-    coding: dict = field(default_factory=lambda: {"bitrate": 1300.0, "bundle": 4,
+    coding: dict = field(default_factory=lambda: {"bitrate": LINK_BITRATE,
+                                                  "bundle": TRAIN_BUNDLE,
                                                   "keyframe_interval": 25,
                                                   "calibrate_tracks": 30,
                                                   "quant_offset": 0.25})

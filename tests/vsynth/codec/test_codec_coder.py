@@ -35,9 +35,16 @@ def test_decoder_reproduces_encoder_reference_exactly(table, track):
 
 
 def test_error_bounded_by_dead_zone(table, track):
-    y, _, _, _ = _code(table, track)
+    # every DCT coefficient's error is below the dead zone, and the transform is
+    # orthonormal: a block's RMS error over its frames is below it too, for every parameter
+    y, _, _, masks = _code(table, track, bundle=4)
     bound = (1 - table.offset) * table.steps + 1e-5
-    assert np.all(np.abs(y - track) <= bound)
+    err = (y - track).astype(np.float64)
+    for i, km in enumerate(masks):
+        blk = err[4 * i + km:4 * i + 4]     # a keyframe is coded apart from its block
+        assert np.all(np.sqrt(np.mean(blk ** 2, axis=0)) <= bound)
+        if km:
+            assert np.all(np.abs(err[4 * i]) <= bound)
 
 
 def test_keyframes_at_interval_and_on_request(std):
@@ -131,9 +138,12 @@ def test_rate_target_met_on_synthetic_tracks(std, rho, order, limit):
     """1300 bit/s at 25 fps = 52 bits a frame, measured (not modelled)."""
     x = smooth_trajectory(std, 800, rho=rho, order=order, seed=11)
     t = CodecTable.build("m", std, TableSettings(bitrate=1300, rho=rho))
-    assert measure_bits(t, x, bundle=4) <= limit * 1.1   # model-chosen steps, +-10%
+    # the Gaussian rate model (of per-frame residuals, not of DCT blocks) only starts
+    # the search: it overshoots by at most 20 % (smooth tracks code in fewer bits)
+    assert measure_bits(t, x, bundle=4) <= limit * 1.2
     t = fit_table("m", std, x[:400], TableSettings(bitrate=1300))
-    assert measure_bits(t, x[400:], bundle=4) <= limit * 1.05   # held-out half
+    # the measured fit meets the target on the held-out half, and uses it
+    assert limit * 0.85 <= measure_bits(t, x[400:], bundle=4) <= limit * 1.05
 
 
 def test_a_sender_sets_its_own_keyframe_refresh(std):
@@ -151,3 +161,23 @@ def test_periodic_keyframes_start_bundles(std):
     masks = [enc.encode(x[i:i + 2])[0] for i in range(0, 40, 2)]
     assert all(m in (0, 1) for m in masks)          # never a keyframe mid-bundle
     assert [i for i, m in enumerate(masks) if m] == [0, 3, 6, 9, 12, 15, 18]
+
+
+def test_a_bundle_over_the_byte_limit_codes_its_first_half(table, track):
+    enc, dec = FrameEncoder(table), FrameDecoder(table)
+    km, data, ref = enc.encode(track[:6])
+    full = len(data)
+    enc2 = FrameEncoder(table)
+    km2, data2, ref2 = enc2.encode(track[:6], max_bytes=full - 1)
+    assert km2 == 1 and len(ref2) == 3 and len(data2) <= full - 1
+    assert enc2.next_index == 3
+    np.testing.assert_array_equal(dec.decode(km2, 3, data2, 0, 0), ref2)
+    km3, data3, ref3 = enc2.encode(track[3:6])          # the rest, predicted from frame 2
+    np.testing.assert_array_equal(dec.decode(km3, 3, data3, 3, enc2.last_back), ref3)
+
+
+def test_only_a_bundles_first_frame_can_be_a_keyframe(table, track):
+    enc, dec = FrameEncoder(table), FrameDecoder(table)
+    km, data, ref = enc.encode(track[:4])
+    with pytest.raises(CodecError, match="first frame"):
+        dec.decode(0b11, 4, data)

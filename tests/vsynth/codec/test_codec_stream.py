@@ -311,3 +311,30 @@ def _packets_of(table, x, scale):
     s = Packetiser(table, bundle=6, jump_scale=scale)
     out = [p for f in x for p in s.push(f)] + s.flush()
     return [p for p in out if p[0] & 0x80]
+
+
+def test_motion_too_large_for_one_packet_goes_as_shorter_bundles():
+    """64 coordinates swinging over their whole range at fine steps: the bundles are split
+    so that no packet outgrows MAX_PACKET, and the receiver decodes every frame the sender
+    coded."""
+    from tools.harness.synthetic import smooth_trajectory
+    from vsynth.codec import MAX_PACKET
+    table = CodecTable.build("m", np.ones(64), TableSettings(bitrate=20000.0))
+    x = table.mean + smooth_trajectory(table.clip / 2, 120, seed=5)
+    s, r = Packetiser(table, auth=Authenticator(KEY, "sender"), bundle=8), \
+        Depacketiser(table, auth=Authenticator(KEY, "receiver"))
+    sizes, refs, events = [], {}, []
+    for f in x:
+        for p in s.push(f):
+            sizes.append(len(p))
+            events += r.feed(frame(p))
+        if s.last_decoded is not None:
+            refs.update({s.last_first_index + j: g for j, g in enumerate(s.last_decoded)})
+        for q in r.replies():
+            for p in s.handle(q):
+                events += r.feed(frame(p))
+    got = _frames(events)
+    bundles = [len(e.frames) for e in events if isinstance(e, FramesEvent)]
+    assert max(sizes) <= MAX_PACKET and len(bundles) > len(x) / 8 and min(bundles) < 8
+    assert set(got) == set(refs) and len(got) >= 110
+    assert all(np.array_equal(got[i], refs[i]) for i in got)

@@ -113,11 +113,16 @@ def test_trained_priors_are_stored_and_cut_the_rate():
     np.testing.assert_array_equal(t.table.steps, c.table.steps)
     m = _Model(t.to_extras())
     assert coding_for_model(m).table.hash == t.table.hash
-    # Other settings: the stored priors do not apply, the Gaussian ones are used.
-    assert coding_for_model(m, bitrate=700.0).priors is None
-    assert t.with_build(offset=0.2).priors is None
     x = _tracks(seed=30, n=1)[0]
     assert measure_bits(t.table, t.forward(x)) < measure_bits(c.table, c.forward(x))
+    # Another link rate keeps them (they start the adaptive contexts closer than the
+    # Gaussian model's); other settings drop them.
+    r = coding_for_model(m, bitrate=700.0)
+    assert r.priors is not None and r.build["bitrate_requested"] == 700.0
+    g = t.with_build(bitrate=r.build["bitrate"])
+    assert g.priors is None and np.array_equal(g.table.steps, r.table.steps)
+    assert measure_bits(r.table, r.forward(x)) < measure_bits(g.table, g.forward(x))
+    assert t.with_build(offset=0.2).priors is None
     bad = dict(t.to_extras(), stream_prior_delta=np.ones((2, 2), np.uint16))
     with pytest.raises(CodecError, match="priors"):
         StreamCoding.from_extras("m0", bad)

@@ -16,7 +16,7 @@ sys.path.insert(0, str(REPO / "tools"))
 from make_closeup import make_clip  # noqa: E402
 
 from vsynth.calibrate import DlibLabeller, label_videos, read_labelled  # noqa: E402
-from vsynth.codec import coding_for_model  # noqa: E402
+from vsynth.codec import LINK_BITRATE, coding_for_model  # noqa: E402
 from vsynth.corpus import list_clips  # noqa: E402
 from vsynth.fit import FaceDetector, Tracker, calibrate_fitter, make_fitter  # noqa: E402
 from vsynth.geometry import ImagePyramid, read_landmarks  # noqa: E402
@@ -120,8 +120,8 @@ def test_box_calibration_on_closeup_recordings(closeup, tmp_path, yunet_path):
     model = load_model(tmp_path / "cal" / "model.npz")
     assert model.settings["image_size"] == [576, 720]
     assert model.appearance.detail is not None and "fit_failure_threshold" in model.extras
-    coding = coding_for_model(model, 1300.0)
-    assert coding.build.get("bitrate_requested") == 1300.0       # fitted, not the plain one
+    coding = coding_for_model(model, LINK_BITRATE)
+    assert coding.build.get("bitrate_requested") == LINK_BITRATE       # fitted, not the plain one
     assert coding.table.model_id.startswith(model.model_id)     # ... for the refined model
     ref = np.load(out / "reference" / f"{names[3]}.npy")
     video = read_frames(out / "video" / f"{names[3]}.mp4")[:25]

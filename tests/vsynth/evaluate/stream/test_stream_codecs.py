@@ -80,11 +80,12 @@ def test_channel_bursts_and_bit_errors():
         runs.append((np.mean(lost), np.mean(edges[1::2] - edges[::2])))
     assert abs(runs[0][0] - 0.2) < 0.02 and abs(runs[1][0] - 0.2) < 0.03
     assert runs[0][1] < 1.5 and 3.0 < runs[1][1] < 5.0      # mean run length ~ burst
-    dec, _ = code_track(c, x, bundle=4)
     shown, st = lossy_playout(c, x, Channel(ber=1e-3, seed=3), bundle=4)
     assert st["crc_errors"] > 0 and np.all(np.isfinite(shown))
-    ok = np.all(np.isclose(shown, dec, atol=1e-5), axis=1)
-    assert ok.mean() > 0.3      # most frames still decode; the rest are concealed
+    # most frames still decode (after a loss, from the recovered reference: not the
+    # frames a lossless link would have decoded); the rest are concealed
+    assert st["good"] > 0.5 * len(x)
+    assert st["interpolated"] + st["held"] + st["decaying"] > 0
 
 
 class _Sink:
