@@ -121,11 +121,22 @@ def _dst7(m: int) -> np.ndarray:
 
 
 def _predict(table: CodecTable, st: _State, m: int) -> np.ndarray:
-    """Prediction (m, n_params) of the ``m`` frames after the state's last one."""
+    """Prediction (m, n_params) of the ``m`` frames after the state's last one.
+
+    Plain float64 products and sums (no ``pow``, no BLAS) here and in the reconstruction,
+    so a receiver on any machine rebuilds the sender's frames bit for bit.
+    """
     mean = table.mean.astype(np.float64)
     mom = table.momentum + table.momentum_k.astype(np.float64)
-    g = np.cumsum(mom[None, :] ** np.arange(1, m + 1)[:, None], axis=0)
-    return mean + table.leak * (st.prev - mean) + g * (st.prev - st.prev2)
+    base = mean + table.leak * (st.prev - mean)
+    step = st.prev - st.prev2
+    out = np.empty((m, mean.size))
+    g, power = np.zeros_like(mom), np.ones_like(mom)
+    for i in range(m):
+        power = power * mom
+        g = g + power
+        out[i] = base + g * step
+    return out
 
 
 def _key_reset(table: CodecTable, st: _State) -> None:
@@ -223,7 +234,9 @@ def _code_block(table: CodecTable, st: _State, coder, x: np.ndarray | None,
                 row[f] = _get(coder, probs, z, s, b + _MAG)
             p = row[f]
     qa = np.asarray(q, dtype=np.float64).T           # (m, n)
-    recon = pred + T.T @ (qa * steps)
+    recon = pred.copy()
+    for f in range(m):              # frequency by frequency (see _predict)
+        recon += T[f][:, None] * (qa[f] * steps)[None, :]
     st.prev2 = recon[-2] if m > 1 else st.prev
     st.prev = recon[-1]
     st.prev_q = [int(v) for v in qa[0]]
