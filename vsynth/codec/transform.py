@@ -58,9 +58,14 @@ _PRIOR_KEYS = ("prior_delta", "prior_intra")
 #: predicts from quantised frames, whose last step is noisier than the track's).
 MOMENTUM_MIN_GAIN_DB = 0.25
 MOMENTUM_SHRINK = 0.75
-#: Build settings a stored coding may carry (anything else is refused): the table's, and
-#: the payload rate its bitrate target was calibrated for.
-_BUILD_KEYS = {f.name for f in dataclasses.fields(TableSettings)} | {"bitrate_requested"}
+#: Build settings a stored coding may carry (anything else is refused): the table's, the
+#: payload rate its bitrate target was calibrated for, and the measured rate curve.
+_BUILD_KEYS = {f.name for f in dataclasses.fields(TableSettings)} | {"bitrate_requested",
+                                                                     "rate_curve"}
+#: Rate-model targets (times the calibrated one) at which :meth:`StreamCoding.calibrated`
+#: measures the payload rate with the final priors, for :meth:`StreamCoding.at_rate`.
+RATE_CURVE_FACTORS = (0.3, 0.45, 0.6, 0.75, 0.9, 1.0, 1.15, 1.35, 1.7, 2.2, 3.0)
+_MAX_CURVE = 32
 
 
 def _fix_signs(b: np.ndarray) -> np.ndarray:
@@ -198,12 +203,21 @@ class StreamCoding:
         bad = sorted(set(build) - _BUILD_KEYS)
         if bad:
             raise CodecError(f"stream coding: unknown build settings {bad}")
+        curve = build.get("rate_curve")
+        if curve is not None:
+            c = np.asarray(curve, dtype=np.float64) if isinstance(curve, list) else None
+            if c is None or c.ndim != 2 or c.shape[1] != 2 or not 2 <= len(c) <= _MAX_CURVE \
+                    or not np.all(np.isfinite(c)) or not np.all(c > 0) \
+                    or not np.all(np.diff(c[:, 0]) > 0):
+                raise CodecError("stream coding: rate_curve must be 2 to 32 [target, bit/s] "
+                                 "pairs of positive numbers, targets increasing")
         if momentum is not None:
             momentum = np.asarray(momentum, np.float64)
             if momentum.shape != (n,) or not np.all(np.abs(momentum) <= 1.0):
                 raise CodecError("stream coding: momentum must be n_params numbers in "
                                  "[-1, 1]")
-        settings = TableSettings(**{k: v for k, v in build.items() if k != "bitrate_requested"})
+        settings = TableSettings(**{k: v for k, v in build.items()
+                                    if k not in ("bitrate_requested", "rate_curve")})
         table = CodecTable.build(f"{model_id}:{cls._digest(origin, matrix)}", z_std, settings,
                                  delta_std=z_dstd, momentum_k=momentum)
         if priors is not None:
@@ -304,12 +318,15 @@ class StreamCoding:
         return cls._make(model_id, origin, F, z_std, z_dstd, build, momentum=mom)
 
     def with_build(self, **changes) -> StreamCoding:
-        """The same map with other table settings (e.g. ``bitrate``);
-        trained priors are kept only when nothing changes."""
+        """The same map with other table settings (e.g. ``bitrate``); trained priors and
+        the measured rate curve are kept only when nothing changes."""
         base = self.table.model_id.rsplit(":", 1)[0]
         build = {**self.build, **changes}
+        if build == self.build:
+            return self
+        build.pop("rate_curve", None)
         return self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
-                          build, self.priors if build == self.build else None, self.momentum)
+                          build, None, self.momentum)
 
     def trained(self, tracks: list[np.ndarray], weight: float = 8.0,
                 bundle: int = TRAIN_BUNDLE) -> StreamCoding:
@@ -324,16 +341,27 @@ class StreamCoding:
                           self.build, (t.prior_delta, t.prior_intra), self.momentum)
 
     def at_rate(self, bitrate: float) -> StreamCoding:
-        """This coding with the calibrated rate-model target rescaled to ``bitrate``
-        (payload bit/s); itself when ``bitrate`` is the one it was calibrated for.
+        """This coding at another payload rate (bit/s); itself when ``bitrate`` is the one
+        it was calibrated for.
 
-        Trained priors are kept: they only start the adaptive contexts, and at a
+        The rate-model target is read off the measured rate curve (log-log between its
+        points; beyond its ends, and without one, the calibrated target scaled by the
+        rate).  Trained priors are kept: they only start the adaptive contexts, and at a
         neighbouring step they start them far closer than the Gaussian model's."""
         req = float(self.build.get("bitrate_requested", self.build["bitrate"]))
         if float(bitrate) == req:
             return self
-        build = {**self.build, "bitrate": self.build["bitrate"] * float(bitrate) / req,
-                 "bitrate_requested": float(bitrate)}
+        target = self.build["bitrate"] * float(bitrate) / req
+        curve = np.asarray(self.build.get("rate_curve", []), dtype=np.float64)
+        if len(curve):
+            t, r = np.log(curve[:, 0]), np.log(np.maximum.accumulate(curve[:, 1]))
+            x = np.log(float(bitrate))
+            if r[0] <= x <= r[-1]:
+                target = float(np.exp(np.interp(x, r, t)))
+            else:
+                end = 0 if x < r[0] else -1
+                target = float(curve[end, 0] * bitrate / np.exp(r[end]))
+        build = {**self.build, "bitrate": target, "bitrate_requested": float(bitrate)}
         return self._make(self.table.model_id.rsplit(":", 1)[0], self.origin, self.matrix,
                           self.z_std, self.z_delta_std, build, self.priors, self.momentum)
 
@@ -367,7 +395,16 @@ class StreamCoding:
                 lo = mid
             else:
                 hi = mid
-        return make(float(2 ** lo))
+        best = make(float(2 ** lo))
+        # The rate at other targets with these priors (what at_rate gives a link)
+        curve = []
+        for f in RATE_CURVE_FACTORS:
+            t = best.table if f == 1.0 else best.at_rate(bitrate * f).table
+            rate = sum(measure_bits(t, x, bundle=bundle) * len(x) for x in zt) / n * fps
+            curve.append([round(float(t.info["bitrate_target"]), 3), round(rate, 1)])
+        build = {**best.build, "rate_curve": curve}
+        return self._make(self.table.model_id.rsplit(":", 1)[0], self.origin, self.matrix,
+                          self.z_std, self.z_delta_std, build, best.priors, self.momentum)
 
     # --- persistence -----------------------------------------------------------------------
     def to_extras(self) -> dict[str, np.ndarray]:
@@ -430,8 +467,9 @@ class StreamCoding:
         if all(f"{EXTRAS_PREFIX}{k}" in extras for k in _PRIOR_KEYS):
             priors = tuple(np.asarray(extras[f"{EXTRAS_PREFIX}{k}"]) for k in _PRIOR_KEYS)
         if fps is not None and float(fps) != float(build.get("fps", 25.0)):
-            build["fps"] = float(fps)     # other steps: the stored priors do not apply
-            priors = None
+            build["fps"] = float(fps)     # other steps: the stored priors and rates do not
+            priors = None                 # apply
+            build.pop("rate_curve", None)
         mom = extras.get(f"{EXTRAS_PREFIX}momentum") if hasattr(extras, "get") else None
         try:
             c = cls._make(model_id, arr["origin"], arr["matrix"], arr["z_std"],

@@ -103,6 +103,11 @@ def test_bad_extras_are_refused():
     bad = dict(ex, stream_build=np.frombuffer(b'{"bitrate": 1, "evil": 2}', np.uint8))
     with pytest.raises(CodecError, match="unknown build"):
         StreamCoding.from_extras("m0", bad)
+    for curve in ('[[2, 1], [1, 2]]', '[[1, -1], [2, 2]]', '"x"', '[[1, 2]]'):
+        bad = dict(ex, stream_build=np.frombuffer(
+            f'{{"bitrate": 1, "rate_curve": {curve}}}'.encode(), np.uint8))
+        with pytest.raises(CodecError, match="rate_curve"):
+            StreamCoding.from_extras("m0", bad)
 
 
 def test_trained_priors_are_stored_and_cut_the_rate():

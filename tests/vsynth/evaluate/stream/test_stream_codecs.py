@@ -117,3 +117,21 @@ def test_calibrated_meets_the_rate():
     assert 300.0 < bps <= 400.0
     assert c2.build["bitrate_requested"] == 400.0
     assert c2.with_build(bitrate=c2.build["bitrate"]).table.hash == c2.table.hash
+
+
+def test_another_link_rate_follows_the_measured_rate_curve():
+    """at_rate reads the rate-model target off the curve measured at calibration: a link
+    asking for twice or half the calibrated rate gets about that, where scaling the
+    Gaussian model's target would not."""
+    from vsynth.codec import measure_bits
+    c, std = _coding()
+    train = [smooth_trajectory(std, 200, rho=0.95, order=2, seed=s) for s in (4, 5)]
+    c2 = c.calibrated(train, 400.0, bundle=6)
+    assert len(c2.build["rate_curve"]) >= 8
+    x = smooth_trajectory(std, 400, rho=0.95, order=2, seed=9)      # unseen
+    for want in (200.0, 800.0):
+        r = c2.at_rate(want)
+        bps = measure_bits(r.table, r.forward(x), bundle=6) * 25.0
+        assert 0.75 * want < bps < 1.25 * want, (want, bps)
+    # any other change drops the curve (it no longer describes the coding)
+    assert "rate_curve" not in c2.with_build(offset=0.3).build
