@@ -317,28 +317,28 @@ class StreamCoding:
         build = {"bitrate": float(bitrate), "fps": float(fps), **build_kw}
         return cls._make(model_id, origin, F, z_std, z_dstd, build, momentum=mom)
 
+    def _rebuilt(self, build: dict, priors: tuple | None) -> StreamCoding:
+        """The same map with ``build`` settings and ``priors`` (None: the Gaussian ones)."""
+        return self._make(self.table.model_id.rsplit(":", 1)[0], self.origin, self.matrix,
+                          self.z_std, self.z_delta_std, build, priors, self.momentum)
+
     def with_build(self, **changes) -> StreamCoding:
         """The same map with other table settings (e.g. ``bitrate``); trained priors and
         the measured rate curve are kept only when nothing changes."""
-        base = self.table.model_id.rsplit(":", 1)[0]
         build = {**self.build, **changes}
         if build == self.build:
             return self
         build.pop("rate_curve", None)
-        return self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
-                          build, None, self.momentum)
+        return self._rebuilt(build, None)
 
     def trained(self, tracks: list[np.ndarray], weight: float = 8.0,
                 bundle: int = TRAIN_BUNDLE) -> StreamCoding:
         """This coding with context priors trained on ``tracks`` (each (n_frames,
         n_params) parameters, coded from a keyframe as a clip is, in bundles of
         ``bundle``); see :func:`~vsynth.codec.coder.train_priors`."""
-        base = self.table.model_id.rsplit(":", 1)[0]
-        plain = self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
-                           self.build, None, self.momentum)   # the Gaussian-model priors
+        plain = self._rebuilt(self.build, None)   # the Gaussian-model priors
         t = train_priors(plain.table, [self.forward(x) for x in tracks], weight, bundle)
-        return self._make(base, self.origin, self.matrix, self.z_std, self.z_delta_std,
-                          self.build, (t.prior_delta, t.prior_intra), self.momentum)
+        return self._rebuilt(self.build, (t.prior_delta, t.prior_intra))
 
     def at_rate(self, bitrate: float) -> StreamCoding:
         """This coding at another payload rate (bit/s); itself when ``bitrate`` is the one
@@ -361,9 +361,8 @@ class StreamCoding:
             else:
                 end = 0 if x < r[0] else -1
                 target = float(curve[end, 0] * bitrate / np.exp(r[end]))
-        build = {**self.build, "bitrate": target, "bitrate_requested": float(bitrate)}
-        return self._make(self.table.model_id.rsplit(":", 1)[0], self.origin, self.matrix,
-                          self.z_std, self.z_delta_std, build, self.priors, self.momentum)
+        return self._rebuilt({**self.build, "bitrate": target,
+                              "bitrate_requested": float(bitrate)}, self.priors)
 
     def calibrated(self, tracks: list[np.ndarray], bitrate: float, bundle: int = TRAIN_BUNDLE,
                    iterations: int = 7, train: list[np.ndarray] | None = None
@@ -402,9 +401,7 @@ class StreamCoding:
             t = best.table if f == 1.0 else best.at_rate(bitrate * f).table
             rate = sum(measure_bits(t, x, bundle=bundle) * len(x) for x in zt) / n * fps
             curve.append([round(float(t.info["bitrate_target"]), 3), round(rate, 1)])
-        build = {**best.build, "rate_curve": curve}
-        return self._make(self.table.model_id.rsplit(":", 1)[0], self.origin, self.matrix,
-                          self.z_std, self.z_delta_std, build, best.priors, self.momentum)
+        return self._rebuilt({**best.build, "rate_curve": curve}, best.priors)
 
     # --- persistence -----------------------------------------------------------------------
     def to_extras(self) -> dict[str, np.ndarray]:
