@@ -38,8 +38,8 @@ from vsynth.npzfile import load_npz, save_npz
 __all__ = ["CODEC_VERSION", "LINK_BITRATE", "N_BAND", "N_DELTA_CTX", "N_INTRA_CTX", "PRIOR_ONE",
            "STEP_GRID", "STEP_LIMIT", "CodecTable", "TableSettings"]
 
-CODEC_VERSION = 3   # 3: delta bundles coded as temporal DCT coefficients
-N_BAND = 4    # DCT coefficient bands of a delta bundle: 0 (the mean), 1, 2, >= 3
+CODEC_VERSION = 3   # 3: delta bundles coded as temporal DST-VII coefficients
+N_BAND = 4    # coefficient bands of a delta block: 0 (the slowest), 1, 2, >= 3
 #: zero | (previous q zero or not) x band (8), sign | previous q 0/+/- (3),
 #: |q| > 1, > 2, > 3, >= 4 (4)
 N_DELTA_CTX = 2 * N_BAND + 7

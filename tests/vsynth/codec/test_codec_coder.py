@@ -35,7 +35,7 @@ def test_decoder_reproduces_encoder_reference_exactly(table, track):
 
 
 def test_error_bounded_by_dead_zone(table, track):
-    # every DCT coefficient's error is below the dead zone, and the transform is
+    # every transform coefficient's error is below the dead zone, and the transform is
     # orthonormal: a block's RMS error over its frames is below it too, for every parameter
     y, _, _, masks = _code(table, track, bundle=4)
     bound = (1 - table.offset) * table.steps + 1e-5
@@ -138,7 +138,7 @@ def test_rate_target_met_on_synthetic_tracks(std, rho, order, limit):
     """1300 bit/s at 25 fps = 52 bits a frame, measured (not modelled)."""
     x = smooth_trajectory(std, 800, rho=rho, order=order, seed=11)
     t = CodecTable.build("m", std, TableSettings(bitrate=1300, rho=rho))
-    # the Gaussian rate model (of per-frame residuals, not of DCT blocks) only starts
+    # the Gaussian rate model (of per-frame residuals, not of blocks) only starts
     # the search: it overshoots by at most 20 % (smooth tracks code in fewer bits)
     assert measure_bits(t, x, bundle=4) <= limit * 1.2
     t = fit_table("m", std, x[:400], TableSettings(bitrate=1300))
