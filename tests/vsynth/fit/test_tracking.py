@@ -101,12 +101,15 @@ def test_cli_error_messages_name_the_clip(fit_data, tmp_path, caplog):
     trunc = tmp_path / "cut.mpg"
     trunc.write_bytes(data[: len(data) // 2])
     corrupt = tmp_path / "noise.mpg"
-    corrupt.write_bytes(os.urandom(5000))
+    corrupt.write_bytes(np.random.default_rng(5).bytes(5000))   # the same noise every run
     rc = main(["track", str(trunc), str(corrupt), "-m", str(fit_data.model_path),
                "-o", str(tmp_path / "t"), "--min-frames", "74", "-j", "1"])
     assert rc == 1
     text = caplog.text
-    assert "cut.mpg: truncated" in text and "noise.mpg: cannot decode" in text
+    # noise is refused either as undecodable or, when FFmpeg takes it for some container,
+    # as one without a video stream: both name the clip
+    assert "cut.mpg: truncated" in text
+    assert "noise.mpg: cannot decode" in text or "noise.mpg: no video stream" in text
 
 
 def test_overlay_video(fit_data, clip, tmp_path):
