@@ -70,7 +70,7 @@ _UNARY = 14
 _MAX_GAMMA = 30
 #: A bundle is sent as a keyframe when that takes under this share of the predicted
 #: bundle's bytes: a keyframe also restarts the adaptive contexts, so a near tie is not
-#: worth one (held-out GRID: bundles at cuts 0.56-0.86, all others 0.97 and above).
+#: worth one (held-out GRID: bundles at cuts 0.31-0.64, all others 0.98 and above).
 KEY_SAVING = 0.9
 #: The bundles the context priors are trained with: the shipped sender's (6 frames a packet)
 TRAIN_BUNDLE = 6
@@ -248,13 +248,13 @@ def _code_frames(table: CodecTable, st: _State, coder, x: np.ndarray | None, n: 
                  key: bool) -> np.ndarray:
     """Encode (``x`` (n, n_params) given) or decode a bundle of ``n`` frames, the first a
     keyframe when ``key``; updates ``st`` and returns the frames (n, n_params)."""
-    parts = []
-    if key:
-        parts.append(_code_key(table, st, coder, None if x is None else x[0]))
-    m = n - len(parts)
-    if m:
-        parts.append(_code_block(table, st, coder, None if x is None else x[len(parts):], m))
-    return np.concatenate(parts) if len(parts) > 1 else parts[0]
+    if not key:
+        return _code_block(table, st, coder, x, n)
+    first = _code_key(table, st, coder, None if x is None else x[0])
+    if n == 1:
+        return first
+    return np.concatenate([first, _code_block(table, st, coder,
+                                              None if x is None else x[1:], n - 1)])
 
 
 def _code_bundle(table: CodecTable, st: _State, x: np.ndarray, key: bool

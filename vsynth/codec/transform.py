@@ -379,9 +379,11 @@ class StreamCoding:
             c = self.with_build(bitrate=float(target), bitrate_requested=float(bitrate))
             return c if train is None else c.trained(train, bundle=bundle)
 
-        def measured(target: float) -> float:
-            t = make(target).table
+        def rate(t: CodecTable) -> float:
             return sum(measure_bits(t, x, bundle=bundle) * len(x) for x in zt) / n * fps
+
+        def measured(target: float) -> float:
+            return rate(make(target).table)
 
         lo, hi = np.log2(bitrate) - 1.0, np.log2(bitrate) + 1.5
         while measured(2 ** lo) > bitrate and lo > -10:
@@ -399,8 +401,7 @@ class StreamCoding:
         curve = []
         for f in RATE_CURVE_FACTORS:
             t = best.table if f == 1.0 else best.at_rate(bitrate * f).table
-            rate = sum(measure_bits(t, x, bundle=bundle) * len(x) for x in zt) / n * fps
-            curve.append([round(float(t.info["bitrate_target"]), 3), round(rate, 1)])
+            curve.append([round(float(t.info["bitrate_target"]), 3), round(rate(t), 1)])
         return self._rebuilt({**best.build, "rate_curve": curve}, best.priors)
 
     # --- persistence -----------------------------------------------------------------------

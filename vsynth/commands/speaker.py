@@ -107,8 +107,8 @@ def register(sub) -> None:
 
 def run_build(args) -> int:
     # here, not at the top: --help stays free of numpy
+    from vsynth.codec import LINK_BITRATE, TRAIN_BUNDLE  # the shipped link's defaults
     from vsynth.speaker.build import BuildOptions, build_speaker
-    from vsynth.speaker.pipeline import LINK_BITRATE, TRAIN_BUNDLE  # the link's, as above
 
     options = BuildOptions(
         frames=args.frames, every=args.every, stride=args.stride, seed=args.seed,
