@@ -83,11 +83,12 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
+from vsynth.codec import QUANT_OFFSET  # noqa: E402
 from vsynth.evaluate.stream.videocodec import SETTINGS as VIDEO_SETTINGS  # noqa: E402
 from vsynth.evaluate.stream.videocodec import CodecSetting  # noqa: E402
 
 #: ``link.bitrate`` values of the rate/loss curve (the x axis is the serial rate each gives).
-CURVE = (120, 200, 300, 420, 550, 700, 850, 1000, 1050, 1300, 1500, 1750, 2000)
+CURVE = (120, 200, 300, 420, 550, 700, 850, 1000, 1100, 1300, 1500, 1750, 2000)
 CURVE_RANGE = (600.0, 3000.0)        # serial bit/s the curve spans
 LINES = (1800.0, 1200.0)             # a 2400-baud link with 25 % headroom; a 1200-baud one
 TARGET_LOSS = 0.5
@@ -661,7 +662,7 @@ def parse_args(argv=None):
     g.add_argument("--calibrate-tracks", type=int, default=20,
                    help="training tracks the rate calibration codes")
     g.add_argument("--keyframe-interval", type=int, default=750)
-    g.add_argument("--quant-offset", type=float, default=0.25)
+    g.add_argument("--quant-offset", type=float, default=QUANT_OFFSET)
     g.add_argument("--target-loss", type=float, default=TARGET_LOSS)
     g.add_argument("--quality-clips", type=int, default=8)
     a = ap.parse_args(argv)

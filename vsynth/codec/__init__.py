@@ -25,7 +25,7 @@ order:
 
 Wiring (sketch)::
 
-    coding = coding_for_model(model, bitrate=1050)   # both ends, from the model file
+    coding = coding_for_model(model, bitrate=1100)   # both ends, from the model file
     table = coding.table                             # its hash travels in HELLO
 
     # capture box                                  # receiver
@@ -89,11 +89,11 @@ from vsynth.codec.playout import PlayoutBuffer, PlayoutState
 from vsynth.codec.ratelimit import RateLimiter
 from vsynth.codec.session import context
 from vsynth.codec.still import StillBlob, pack_blob, unpack_blob
-from vsynth.codec.table import CODEC_VERSION, LINK_BITRATE, CodecTable, TableSettings
+from vsynth.codec.table import CODEC_VERSION, LINK_BITRATE, QUANT_OFFSET, CodecTable, TableSettings
 from vsynth.codec.transform import CodingDesign, StreamCoding, coding_for_model
 
 __all__ = [
-    "CODEC_VERSION", "LINK_BITRATE", "TRAIN_BUNDLE", "CodecTable", "TableSettings",
+    "CODEC_VERSION", "LINK_BITRATE", "QUANT_OFFSET", "TRAIN_BUNDLE", "CodecTable", "TableSettings",
     "StreamCoding", "CodingDesign", "coding_for_model", "FrameEncoder", "FrameDecoder",
     "encode_track", "measure_bits", "fit_table", "MAX_BUNDLE",
     "PACKET_VERSION", "MAX_PACKET", "MAX_WIRE_BUNDLE", "NO_NONCE", "STATUS_CODES", "Kind",

@@ -11,7 +11,9 @@ and the residual block ``x - pred`` (m, n_params) is transformed along time by t
 orthonormal DST-VII of length ``m`` (the transform of a drift from a known frame).  Its
 coefficients are quantised with the parameter's step: the transform is orthonormal, so a
 coefficient's error costs the frames the same squared error, while the high temporal
-frequencies that tracking jitter leaves small become zeros.  Every quantised coefficient
+frequencies that tracking jitter leaves small become zeros.  The dead zone narrows with
+the band (:data:`BAND_ROUNDING`, an encoder choice the decoder never sees), so the lips'
+small fast motions are not zeroed with the jitter.  Every quantised coefficient
 ``q`` is binarised as zero flag, sign, unary magnitude (up to 14) and an Elias-gamma
 escape (keyframes first split off ``table.intra_shift`` raw low bits), each binary
 decision coded by :mod:`vsynth.codec.rangecoder` with an adaptive context of its own
@@ -72,6 +74,12 @@ _MAX_GAMMA = 30
 #: bundle's bytes: a keyframe also restarts the adaptive contexts, so a near tie is not
 #: worth one (held-out GRID: bundles at cuts 0.31-0.64, all others 0.98 and above).
 KEY_SAVING = 0.9
+#: Rounding offset added per band of a delta block (up to plain rounding, 0.5): the dead
+#: zone that removes tracking jitter from the slow bands would also zero the small fast
+#: motions of the lips, and the far end's mouth would move less than the camera's
+#: (training clips at equal payload: mouth motion 0.84 -> 0.91 of the camera's on
+#: close-ups, 0.88 -> 0.98 on GRID, for 0.04 dB of face PSNR).
+BAND_ROUNDING = 0.1
 #: The bundles the context priors are trained with: the shipped sender's (6 frames a packet)
 TRAIN_BUNDLE = 6
 _SIGN = 2 * N_BAND       # then 3 sign contexts, then 4 magnitude contexts
@@ -217,7 +225,8 @@ def _code_block(table: CodecTable, st: _State, coder, x: np.ndarray | None,
     pred = _predict(table, st, m)
     T = _dst7(m)
     if x is not None:
-        q = quantise(T @ (x - pred), steps, table.offset).T.tolist()   # (n, m)
+        offset = np.minimum(0.5, table.offset + BAND_ROUNDING * np.arange(m))[:, None]
+        q = quantise(T @ (x - pred), steps, offset).T.tolist()   # (n, m)
     else:
         q = [[0] * m for _ in range(n)]
     probs, pq = st.pd, st.prev_q

@@ -23,7 +23,7 @@ def quantise(residual: np.ndarray, steps: np.ndarray, offset: float) -> np.ndarr
     residual : ndarray, shape (..., n_params)
     steps : ndarray, shape (n_params,)
         Positive step sizes.
-    offset : float
+    offset : float or ndarray broadcasting against ``residual``
         Rounding offset in ``(0, 0.5]``.
 
     Returns

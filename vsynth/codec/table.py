@@ -35,8 +35,8 @@ from vsynth.codec.quantise import gaussian_rate, quantised_gaussian_pmf
 from vsynth.errors import CodecError, FormatError
 from vsynth.npzfile import load_npz, save_npz
 
-__all__ = ["CODEC_VERSION", "LINK_BITRATE", "N_BAND", "N_DELTA_CTX", "N_INTRA_CTX", "PRIOR_ONE",
-           "STEP_GRID", "STEP_LIMIT", "CodecTable", "TableSettings"]
+__all__ = ["CODEC_VERSION", "LINK_BITRATE", "QUANT_OFFSET", "N_BAND", "N_DELTA_CTX",
+           "N_INTRA_CTX", "PRIOR_ONE", "STEP_GRID", "STEP_LIMIT", "CodecTable", "TableSettings"]
 
 CODEC_VERSION = 3   # 3: delta bundles coded as temporal DST-VII coefficients
 N_BAND = 4    # coefficient bands of a delta block: 0 (the slowest), 1, 2, >= 3
@@ -46,8 +46,12 @@ N_DELTA_CTX = 2 * N_BAND + 7
 N_INTRA_CTX = 6   # zero, sign, |q|>1, >2, >3, >=4
 #: The link's payload rate (bit/s) the shipped configs ask for and the bundled speaker's
 #: stream coding is fitted at (the lowest whose PSNR loss on 10 training clips is at most
-#: 0.45 dB: 0.40 dB).
-LINK_BITRATE = 1050.0
+#: 0.45 dB: 0.43 dB; 1050 gave 0.46).
+LINK_BITRATE = 1100.0
+#: The quantiser's rounding offset a stream coding is fitted with (its dead zone, in the
+#: slowest band of a block; :data:`vsynth.codec.coder.BAND_ROUNDING` narrows it in faster
+#: bands).
+QUANT_OFFSET = 0.3
 STEP_GRID = 16    # steps per octave of the global step D
 STEP_LIMIT = 1024  # global step exponents searched: -STEP_LIMIT .. STEP_LIMIT
 PRIOR_ONE = 1 << 15   # priors are P(bit = 0) in 1/32768 units (the range coder's)

@@ -1,7 +1,7 @@
 """``vsynth codec``: measure the face-parameter codec on a track, fit or show a model's coding.
 
-    vsynth codec rate TRACK.npz [--key params] [--bitrate 1050] [--fps 25] [--bundle 6]
-    vsynth codec fit TRACK.npz... [-m MODEL] -o MODEL_OUT [--bitrate 1050]
+    vsynth codec rate TRACK.npz [--key params] [--bitrate 1100] [--fps 25] [--bundle 6]
+    vsynth codec fit TRACK.npz... [-m MODEL] -o MODEL_OUT [--bitrate 1100]
     vsynth codec info [-m MODEL]
 
 ``rate`` takes the parameter standard deviations from the track itself unless ``--std``
@@ -54,11 +54,12 @@ def run_rate(args) -> int:
 
 def run_fit(args) -> int:
     # here, not at the top: --help stays free of numpy
-    from vsynth.pipelines.coding import LINK_BITRATE, CodingOptions, fit_file
+    from vsynth.pipelines.coding import LINK_BITRATE, QUANT_OFFSET, CodingOptions, fit_file
 
     bitrate = LINK_BITRATE if args.bitrate is None else args.bitrate
+    offset = QUANT_OFFSET if args.quant_offset is None else args.quant_offset
     options = CodingOptions(bitrate, args.fps, args.bundle, args.keyframe_interval,
-                            args.calibrate_tracks, args.quant_offset)
+                            args.calibrate_tracks, offset)
     print(json.dumps(fit_file(args.model, args.tracks, args.out, options, args.float16)))
     return 0
 
@@ -103,8 +104,9 @@ def register(subparsers) -> None:
                    help="output model file")
     f.add_argument("--calibrate-tracks", type=positive_int, default=30,
                    help="tracks coded to calibrate the rate (30)")
-    f.add_argument("--quant-offset", type=float_range(0, 0.5), default=0.25,
-                   help="quantiser rounding offset (default 0.25)")
+    f.add_argument("--quant-offset", type=float_range(0, 0.5),
+                   help="quantiser rounding offset, its dead zone in a block's slowest band "
+                        "(default: the shipped one, vsynth.codec.QUANT_OFFSET)")
     f.add_argument("--float16", action="store_true",
                    help="store the appearance basis as float16 (as the bundled model)")
     common(f)

@@ -94,7 +94,8 @@ def register(sub) -> None:
                    help="frames a packet (default: the shipped sender's, 6)")
     g.add_argument("--calibrate-tracks", type=int, default=30,
                    help="tracks coded to calibrate the rate (30)")
-    g.add_argument("--quant-offset", type=float, default=0.25)
+    g.add_argument("--quant-offset", type=float,
+                   help="quantiser rounding offset (default: the shipped one)")
     g.add_argument("--coding-exclude", nargs="+", default=[], metavar="CLIP",
                    help="clips kept out of the coding fit (e.g. a benchmark's held-out set)")
     b.add_argument("--float16", action="store_true",
@@ -107,7 +108,7 @@ def register(sub) -> None:
 
 def run_build(args) -> int:
     # here, not at the top: --help stays free of numpy
-    from vsynth.codec import LINK_BITRATE, TRAIN_BUNDLE  # the shipped link's defaults
+    from vsynth.codec import LINK_BITRATE, QUANT_OFFSET, TRAIN_BUNDLE  # the link's defaults
     from vsynth.speaker.build import BuildOptions, build_speaker
 
     options = BuildOptions(
@@ -125,7 +126,8 @@ def run_build(args) -> int:
         coding={"bitrate": LINK_BITRATE if args.bitrate is None else args.bitrate,
                 "bundle": TRAIN_BUNDLE if args.bundle is None else args.bundle,
                 "keyframe_interval": args.keyframe_interval,
-                "calibrate_tracks": args.calibrate_tracks, "quant_offset": args.quant_offset},
+                "calibrate_tracks": args.calibrate_tracks,
+                "quant_offset": QUANT_OFFSET if args.quant_offset is None else args.quant_offset},
         coding_exclude=sorted(args.coding_exclude), learn=not args.no_learn,
         learn_grid=args.learn_grid, float16=args.float16)
     m = build_speaker(args.corpus, args.out, options, args.jobs, args.dask, args.scheduler)

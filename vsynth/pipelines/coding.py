@@ -27,7 +27,7 @@ from vsynth.codec import (
     frame,
 )
 from vsynth.codec.coder import TRAIN_BUNDLE
-from vsynth.codec.table import LINK_BITRATE, TableSettings
+from vsynth.codec.table import LINK_BITRATE, QUANT_OFFSET, TableSettings
 from vsynth.codec.transform import CodingDesign, model_spread
 from vsynth.errors import CodecError
 from vsynth.fit import load_track
@@ -35,8 +35,8 @@ from vsynth.model import FaceModel, load_model
 from vsynth.paths import default_model_path
 from vsynth.render.sensitivity import render_jacobian, render_metric
 
-__all__ = ["CodingOptions", "LINK_BITRATE", "TableSettings", "fit_coding", "fit_file",
-           "measure_rate", "coding_info"]
+__all__ = ["CodingOptions", "LINK_BITRATE", "QUANT_OFFSET", "TableSettings", "fit_coding",
+           "fit_file", "measure_rate", "coding_info"]
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +65,7 @@ class CodingOptions:
     bundle: int = TRAIN_BUNDLE
     keyframe_interval: int = 25
     calibrate_tracks: int = 30
-    quant_offset: float = 0.25
+    quant_offset: float = QUANT_OFFSET
 
 
 def fit_coding(model: FaceModel, tracks: list[np.ndarray], bitrate: float = LINK_BITRATE,

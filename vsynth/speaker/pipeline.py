@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import vsynth
-from vsynth.codec import LINK_BITRATE, TRAIN_BUNDLE
+from vsynth.codec import LINK_BITRATE, QUANT_OFFSET, TRAIN_BUNDLE
 from vsynth.corpus import list_clips
 from vsynth.errors import VsynthError
 from vsynth.npzfile import atomic_write_bytes, is_temporary
@@ -69,7 +69,7 @@ class BuildOptions:
                                                   "bundle": TRAIN_BUNDLE,
                                                   "keyframe_interval": 25,
                                                   "calibrate_tracks": 30,
-                                                  "quant_offset": 0.25})
+                                                  "quant_offset": QUANT_OFFSET})
     coding_exclude: list[str] = field(default_factory=list)  # clips kept out of the fit
     learn: bool = True             # train the learned synthesis model (vsynth codebook learn)
     learn_grid: str = "full"       # its settings searched on validation: full or quick

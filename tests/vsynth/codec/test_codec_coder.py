@@ -12,7 +12,7 @@ from vsynth.codec import (
     fit_table,
     measure_bits,
 )
-from vsynth.codec.coder import _code_bundle
+from vsynth.codec.coder import _code_bundle, _dst7
 from vsynth.errors import CodecError
 
 
@@ -45,6 +45,19 @@ def test_error_bounded_by_dead_zone(table, track):
         assert np.all(np.sqrt(np.mean(blk ** 2, axis=0)) <= bound)
         if km:
             assert np.all(np.abs(err[4 * i]) <= bound)
+
+
+@pytest.mark.parametrize("band, kept", [(0, False), (1, False), (2, True), (4, True)])
+def test_faster_bands_round_nearer(std, band, kept):
+    # a coefficient of 0.55 steps falls in the slowest band's dead zone (offset 0.3) but
+    # survives in the faster bands (offsets 0.4, 0.5): the lips' small fast motions
+    t = CodecTable.build("m", std, TableSettings(offset=0.3, keyframe_interval=1000))
+    x = np.repeat(t.mean[None, :].astype(np.float64), 6, axis=0)
+    x[1:, 0] += 0.55 * t.steps[0] * _dst7(5)[band]      # one coefficient of the delta block
+    km, _, ref = FrameEncoder(t).encode(x.astype(np.float32))
+    assert km == 1
+    moved = np.abs(ref[1:, 0] - ref[0, 0]).max() > 0.1 * t.steps[0]
+    assert moved == kept
 
 
 def test_keyframes_at_interval_and_on_request(std):
