@@ -149,12 +149,13 @@ def test_watchdog_expires_when_the_pipeline_hangs(box_model, mock_base, tmp_path
         mgr.close()
 
 
-def _send_receive(box_model, mock_base, tmp_path, rx_url, tx_url, **link):
-    """Receiver on ``rx_url``, sender of 90 mock frames to ``tx_url`` (both recording);
-    returns the sender's and receiver's stats and (common, mismatched) recorded frames."""
+def _send_receive(box_model, mock_base, tmp_path, rx_url, tx_url, frames=90, **link):
+    """Receiver on ``rx_url``, sender of ``frames`` mock frames to ``tx_url`` (both
+    recording); returns the sender's and receiver's stats and (common, mismatched) recorded
+    frames."""
     rx = Run("receive", receive_config(box_model, rx_url, record__params=str(tmp_path / "rx.npz"),
                                        **link))
-    tx = Run("capture", capture_config(box_model, mock_base, tx_url, pipeline__max_frames=90,
+    tx = Run("capture", capture_config(box_model, mock_base, tx_url, pipeline__max_frames=frames,
                                        record__params=str(tmp_path / "tx.npz"), **link))
     assert tx.wait(180)
     st = tx.finish()
@@ -262,7 +263,7 @@ def test_serial_bit_errors(box_model, mock_base, tmp_path):
     try:
         st, sr, (common, mismatch) = _send_receive(
             box_model, mock_base, tmp_path, f"serial://{ln.b_link}?baud=19200",
-            f"serial://{ln.a_link}?baud=19200")
+            f"serial://{ln.a_link}?baud=19200", frames=150)   # room for a HELLO hit
     finally:
         ln.close()
     assert ln.flips > 0
