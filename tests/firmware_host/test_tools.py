@@ -96,3 +96,17 @@ def test_calibration_capture_step(mock_base, tmp_path):
     assert time.monotonic() - t0 < 60 and 1 <= n <= 30     # fewer on a loaded machine
     frames = read_frames(tmp_path / "video" / "capture.mp4")
     assert frames.shape[1:] == (576, 720, 3) and len(frames) == n     # the camera's own size
+
+
+def test_a_rerun_in_the_same_folder_scores_its_own_recordings(tmp_path):
+    # readers of a recording's base concatenate every stamped file of it: a bench rerun
+    # into the same folder must not find the last run's session before its own
+    from tools.harness.daemons import clear_recordings
+
+    old = ["sent.20261224T073722Z.npz", "display.20261224T073719Z.npz",
+           "received.20261224T073719Z.mp4", "received.20261224T073719Z-1.mp4"]
+    kept = ["link.key", "capture.toml", "receive.json"]
+    for n in old + kept:
+        (tmp_path / n).write_bytes(b"x")
+    clear_recordings(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(kept)

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from firmware_host.daemon.keyfile import create_key_file, read_key_file
+from firmware_host.recording.names import recordings
 from tools.harness.badconfigs import base_config, toml_text
 from tools.harness.ports import free_port
 from tools.harness.ptyline import Line
@@ -78,6 +79,19 @@ def _spawn(kind: str, folder: Path, overrides: dict) -> subprocess.Popen:
                             stderr=open(folder / f"{kind}.log", "w"))
 
 
+#: What a run records in its folder (the recorders stamp each file's name).
+RECORDED = ("sent.npz", "display.npz", "received.mp4")
+
+
+def clear_recordings(folder: Path) -> None:
+    """Delete an earlier run's recordings from ``folder``: a reader of a recording's base
+    concatenates every file recorded for it, so a rerun in the same folder would score
+    both sessions back to back."""
+    for base in RECORDED:
+        for p in recordings(folder / base):
+            p.unlink()
+
+
 def run_daemons(folder: Path, model: Path, camera: str, frames: int, link: Link = Link(),
                 capture: dict | None = None, receive: dict | None = None) -> DaemonRun:
     """Run the receiver, then the sender for ``frames`` camera frames, into ``folder``.
@@ -92,6 +106,7 @@ def run_daemons(folder: Path, model: Path, camera: str, frames: int, link: Link 
         With the end of both logs, when a daemon fails or hangs.
     """
     folder.mkdir(parents=True, exist_ok=True)
+    clear_recordings(folder)
     key = folder / "link.key"
     if not key.exists():
         create_key_file(key)
