@@ -98,7 +98,8 @@ def run_daemons(folder: Path, model: Path, camera: str, frames: int, link: Link 
 
     ``capture`` / ``receive`` are further overrides, section -> key -> value. The sender
     records its parameter stream to ``folder/sent.npz``, the receiver its display to
-    ``folder/display.npz`` and its output to ``folder/received.mp4``.
+    ``folder/display.npz`` and its output to ``folder/received.mp4`` (an earlier run's
+    recordings there are deleted first: :func:`clear_recordings`).
 
     Raises
     ------
