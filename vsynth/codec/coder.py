@@ -482,7 +482,6 @@ class FrameDecoder:
                              f"{self.last_index}: waiting for a keyframe or recovery")
         st = self._st.copy()
         dec = RangeDecoder(data)
-        out = np.empty((n, t.n_params), dtype=np.float32)
         lo = t.mean.astype(np.float64) - t.clip - t.steps
         hi = t.mean.astype(np.float64) + t.clip + t.steps
         r = _code_frames(t, st, dec, None, n, bool(keymask & 1))
@@ -490,7 +489,6 @@ class FrameDecoder:
         if bad.any():
             raise CodecError(f"frame {int(np.argmax(bad))} of the bundle decodes outside "
                              "the model's range: corrupt data")
-        out[:] = r
         if dec.pos < dec.n:
             raise CodecError(f"{dec.n - dec.pos} unread bytes after the coded frames: "
                              "corrupt data")
@@ -499,7 +497,7 @@ class FrameDecoder:
             self.last_index = first_index + n - 1
         elif self.last_index is not None:
             self.last_index += n
-        return out
+        return r.astype(np.float32)
 
 
 def encode_track(table: CodecTable, frames: np.ndarray, bundle: int = 4

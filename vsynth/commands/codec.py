@@ -24,6 +24,7 @@ import json
 
 from vsynth.commands.options import (
     float_range,
+    given,
     input_file,
     int_range,
     output_file,
@@ -35,11 +36,10 @@ __all__ = ["register"]
 
 def run_rate(args) -> int:
     # here, not at the top: --help stays free of numpy
-    from vsynth.pipelines.coding import LINK_BITRATE, TableSettings, measure_rate
+    from vsynth.pipelines.coding import TableSettings, measure_rate
 
-    bitrate = LINK_BITRATE if args.bitrate is None else args.bitrate
     m = measure_rate(args.track, args.key, args.std, args.model_id,
-                     TableSettings(bitrate=bitrate, fps=args.fps,
+                     TableSettings(**given(bitrate=args.bitrate), fps=args.fps,
                                    keyframe_interval=args.keyframe_interval), args.bundle)
     t = m["table"]
     print(f"frames {m['frames']}, parameters {m['params']}, {t.fps:g} fps, table {t.hash}")
@@ -54,12 +54,12 @@ def run_rate(args) -> int:
 
 def run_fit(args) -> int:
     # here, not at the top: --help stays free of numpy
-    from vsynth.pipelines.coding import LINK_BITRATE, QUANT_OFFSET, CodingOptions, fit_file
+    from vsynth.pipelines.coding import CodingOptions, fit_file
 
-    bitrate = LINK_BITRATE if args.bitrate is None else args.bitrate
-    offset = QUANT_OFFSET if args.quant_offset is None else args.quant_offset
-    options = CodingOptions(bitrate, args.fps, args.bundle, args.keyframe_interval,
-                            args.calibrate_tracks, offset)
+    options = CodingOptions(**given(
+        bitrate=args.bitrate, fps=args.fps, bundle=args.bundle,
+        keyframe_interval=args.keyframe_interval, calibrate_tracks=args.calibrate_tracks,
+        quant_offset=args.quant_offset))
     print(json.dumps(fit_file(args.model, args.tracks, args.out, options, args.float16)))
     return 0
 

@@ -32,7 +32,7 @@ from vsynth.errors import EXIT_OK, EXIT_PARTIAL, OutputError, UsageError, missin
 __all__ = ["positive_float", "positive_int", "nonnegative_float", "nonnegative_int",
            "int_range", "float_range", "fraction", "frame_dim", "port", "input_file",
            "input_dir", "input_path", "output_file", "output_dir", "output_path", "VIDEO", "IMAGE",
-           "check_paths", "has_outputs", "partial_failure"]
+           "check_paths", "has_outputs", "partial_failure", "given"]
 
 log = logging.getLogger("vsynth")
 
@@ -198,6 +198,11 @@ def _check_output(name: str, p: Path, want: str, mkdir: bool) -> None:
         raise UsageError(f"{name} {p}: {parent} is not a folder")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OutputError(f"{name} {p}: cannot write in {parent}: permission denied")
+
+
+def given(**values) -> dict:
+    """The options the user gave (``None``: not given, so the callee's default applies)."""
+    return {k: v for k, v in values.items() if v is not None}
 
 
 # ---- results -------------------------------------------------------------------------

@@ -8,6 +8,8 @@ import logging
 import sys
 from pathlib import Path
 
+from vsynth.commands.options import given
+
 log = logging.getLogger("vsynth.speaker")
 
 DESCRIPTION = """\
@@ -108,8 +110,8 @@ def register(sub) -> None:
 
 def run_build(args) -> int:
     # here, not at the top: --help stays free of numpy
-    from vsynth.codec import LINK_BITRATE, QUANT_OFFSET, TRAIN_BUNDLE  # the link's defaults
     from vsynth.speaker.build import BuildOptions, build_speaker
+    from vsynth.speaker.pipeline import coding_defaults  # here too: it imports the coding pipeline
 
     options = BuildOptions(
         frames=args.frames, every=args.every, stride=args.stride, seed=args.seed,
@@ -123,11 +125,9 @@ def run_build(args) -> int:
         refine_exclude=sorted(args.refine_exclude),
         algorithm=args.algorithm, min_frames=args.min_frames, constrain=args.constrain,
         max_lost=args.max_lost, nu=args.nu,
-        coding={"bitrate": LINK_BITRATE if args.bitrate is None else args.bitrate,
-                "bundle": TRAIN_BUNDLE if args.bundle is None else args.bundle,
-                "keyframe_interval": args.keyframe_interval,
-                "calibrate_tracks": args.calibrate_tracks,
-                "quant_offset": QUANT_OFFSET if args.quant_offset is None else args.quant_offset},
+        coding={**coding_defaults(), **given(
+            bitrate=args.bitrate, bundle=args.bundle, keyframe_interval=args.keyframe_interval,
+            calibrate_tracks=args.calibrate_tracks, quant_offset=args.quant_offset)},
         coding_exclude=sorted(args.coding_exclude), learn=not args.no_learn,
         learn_grid=args.learn_grid, float16=args.float16)
     m = build_speaker(args.corpus, args.out, options, args.jobs, args.dask, args.scheduler)

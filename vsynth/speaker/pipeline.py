@@ -25,22 +25,29 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import vsynth
-from vsynth.codec import LINK_BITRATE, QUANT_OFFSET, TRAIN_BUNDLE
 from vsynth.corpus import list_clips
 from vsynth.errors import VsynthError
 from vsynth.npzfile import atomic_write_bytes, is_temporary
 from vsynth.parallel import Task
 from vsynth.paths import MANIFEST
+from vsynth.pipelines.coding import CodingOptions
 from vsynth.progress import progress
 from vsynth.speaker.hashing import file_sha256
 
 __all__ = ["BuildOptions", "Build", "Job", "Stage", "run_build", "memory_report",
-           "FORMAT_VERSION"]
+           "coding_defaults", "FORMAT_VERSION"]
 
 log = logging.getLogger("vsynth.speaker")
 
 KIND, FORMAT_VERSION = "vsynth.speaker", 1
 CHECKPOINT_S = 5.0
+
+
+def coding_defaults() -> dict:
+    """The stream coding settings a build fits with unless told otherwise: the
+    :class:`~vsynth.pipelines.coding.CodingOptions` defaults, but its frame rate (the
+    build's tracks give it)."""
+    return {k: v for k, v in asdict(CodingOptions()).items() if k != "fps"}
 
 
 @dataclass
@@ -65,11 +72,7 @@ class BuildOptions:
     constrain: bool = False        # align phones inside the .align word spans
     max_lost: float = 0.2
     nu: float | None = None
-    coding: dict = field(default_factory=lambda: {"bitrate": LINK_BITRATE,
-                                                  "bundle": TRAIN_BUNDLE,
-                                                  "keyframe_interval": 25,
-                                                  "calibrate_tracks": 30,
-                                                  "quant_offset": QUANT_OFFSET})
+    coding: dict = field(default_factory=coding_defaults)
     coding_exclude: list[str] = field(default_factory=list)  # clips kept out of the fit
     learn: bool = True             # train the learned synthesis model (vsynth codebook learn)
     learn_grid: str = "full"       # its settings searched on validation: full or quick
