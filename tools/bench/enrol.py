@@ -19,7 +19,8 @@ from scratch for ``--timed`` (100) sentences, the other sizes reusing the alignm
 tracks already made (their codebook and learning are redone). Every installed speaker is
 scored on the held-out sentences with the synthesis bench's own scoring
 (:class:`vsynth.evaluate.protocol.Evaluator`: each sentence synthesised in the installed
-codebook's default mode from its forced-aligned phones; ``corr_mouth3`` is the mean
+codebook's default mode, as ``say`` resolves ``auto``, from its forced-aligned phones;
+``corr_mouth3`` is the mean
 correlation of the three mouth parameters, ``corr_mouth3_mean``). A size larger than the
 corpus's non-held-out clips is measured at what there is (say so in ``sizes_run``).
 
@@ -56,8 +57,7 @@ from vsynth.model import load_model  # noqa: E402
 from vsynth.paths import codebook_path  # noqa: E402
 from vsynth.pipelines.track import TrackOptions, track_videos  # noqa: E402
 from vsynth.speech.batch import align_corpus, find_clips  # noqa: E402
-from vsynth.synth import SynthesisOptions  # noqa: E402
-from vsynth.synth.learned import LearnedModel  # noqa: E402
+from vsynth.synth import Synthesiser, SynthesisOptions  # noqa: E402
 
 log = logging.getLogger("bench.enrol")
 
@@ -161,27 +161,19 @@ def enrol(work: Path, names: list[str], prompts: dict, model: Path, jobs: int, g
 
 
 def score(model, speaker: Path, test: list) -> dict:
-    """The installed speaker's default mode on the held-out sentences."""
+    """The installed speaker's default mode (as ``say`` resolves ``auto``) on the held-out
+    sentences."""
     cb = load_codebook(codebook_path(speaker), model.model_id).bind(model)
     train = [EvalSentence(cb.names[s], cb.params[cb.offsets[s]:cb.offsets[s + 1]],
                           cb.sentence_phones(s)) for s in range(cb.n_sentences)]
     ev = Evaluator(model, train, test, pixel_every=0)
-    mode, setting = "unit selection", None
-    if cb.learned is not None:
-        lm = LearnedModel.from_record(cb.learned["header"], cb.learned["arrays"])
-        mode = lm.info.get("default_mode") or "learned"
-        if mode == "learned":
-            setting = Setting("learned", "learned", SynthesisOptions(), learned=lm)
-        else:
-            us = (lm.info.get("choice") or {}).get("unit_selection")
-            setting = Setting.from_description(us, pixels=False) if us else None
-    if setting is None:
-        m = mode if mode in SynthesisOptions.MODES and mode not in ("auto", "learned",
-                                                                   "unit selection") \
-            else "separate"
-        setting = Setting(m, "synth", SynthesisOptions(mode=m), pixels=False)
+    syn = Synthesiser(model, cb)
+    options = syn.resolve(SynthesisOptions())
+    learned = options.mode in ("learned", "blend")
+    setting = Setting(options.mode, options.mode if learned else "synth", options,
+                      pixels=False, learned=syn.learned if learned else None)
     r = ev.run([setting])["settings"][0]["summary"]
-    return {"mode": setting.describe()["mode"], "kind": setting.kind,
+    return {"mode": options.mode, "kind": setting.kind,
             "corr_mouth3_mean": round(float(r["corr_mouth3_mean"]["mean"]), 4),
             "corr_mouth3_speech": round(float(r["corr_mouth3_mean_speech"]["mean"]), 4),
             "rms_landmarks_mouth_px": round(float(r["rms_landmarks_mouth_px"]["mean"]), 3)}

@@ -57,7 +57,9 @@ def register(sub) -> None:
     p.add_argument("--phones", type=input_file,
                    help="take timed phones from a TextGrid or HTK .lab file")
     p.add_argument("--mode", default=d.mode, choices=d.MODES,
-                   help=f"driving mode (default {d.mode})")
+                   help=f"driving mode (default {d.mode}: the codebook's choice on validation, "
+                        "with its own --n, --context and --smoothing; blend: unit selection "
+                        "and the learned model mixed at the codebook's chosen weight)")
     p.add_argument("--n", type=positive_int, default=d.n_best,
                    help=f"units blended per phone (default {d.n_best})")
     p.add_argument("--context", type=nonnegative_int, default=d.context,

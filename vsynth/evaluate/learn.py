@@ -14,7 +14,10 @@ from the fit sentences only, every setting is chosen:
   landmark error; then its output ``gain`` and lip
   ``closure`` strength, by how close the mouth's amplitude ratio and bilabial gap ratio come
   to 1 (:func:`_post_score`);
-- the default mode: learned when it beats the best unit selection by more than
+- the blend of the two (:data:`BLEND_WEIGHTS`, the learned model's share), by
+  :data:`CRITERION`;
+- the default mode: of the best unit selection, the learned model and the best blend, in
+  that order, each replaces the one before when it beats it by more than
   :data:`~vsynth.evaluate.protocol.TIE`.
 
 The chosen learned configuration is then trained again on every training sentence (fit and
@@ -54,7 +57,8 @@ __all__ = ["validation_split", "DEFAULT_GRID", "QUICK_GRID", "GAINS", "STRENGTHS
            "CHECK_EVERY", "CRITERION", "Choice", "choose", "learn", "train_final", "Part",
            "split_sentences", "evaluator", "UNIT_PARTS", "sweep_part", "units_part",
            "search_part", "best_search",
-           "learned_post", "learned_final", "finished", "combine", "with_info"]
+           "learned_post", "learned_final", "finished", "combine", "with_info",
+           "BLEND_WEIGHTS", "blend_part"]
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +76,8 @@ STRENGTHS = (0.0, 0.25, 0.5, 0.75, 1.0)
 OFFSET_RIDGES = (None, 1e-2, 1e-1, 1.0)
 #: Smoothing-spline penalties tried for the best unit-selection setting.
 SMOOTHINGS = (0.0, 0.5, 1.0, 2.0)
+#: The learned model's shares tried for the blend of unit selection and the learned model.
+BLEND_WEIGHTS = (0.25, 0.5, 0.75)
 
 #: The learned-model grid searched on validation.
 DEFAULT_GRID = (
@@ -84,9 +90,11 @@ DEFAULT_GRID = (
     LearnedConfig(kind="mlp", epochs=40, output_window=4),
     LearnedConfig(kind="mlp", epochs=40, features=FeatureSpec(frame_window=3)),
 )
-#: A small grid for tests and quick looks.
+#: A small grid for enrolment on the box, tests and quick looks: ridge regression, and the
+#: network the whole grid chose for a 100-sentence enrolment (its narrower frame window
+#: suits a few minutes of speech).
 QUICK_GRID = (LearnedConfig(kind="ridge", ridge=1e-2),
-              LearnedConfig(kind="mlp", hidden=(32,), epochs=10, dropout=0.0))
+              LearnedConfig(kind="mlp", epochs=40, features=FeatureSpec(frame_window=3)))
 
 
 def validation_split(names: Sequence[str], every: int = VALIDATION_EVERY,
@@ -115,6 +123,8 @@ class Choice:
         The chosen unit-selection setting (:meth:`Setting.describe`).
     learned : dict
         ``config`` (with the chosen epochs), ``gain``, ``closure_strength``.
+    blend : dict
+        ``weight`` (the learned model's share) and ``score`` of the best blend.
     default_mode : str
     """
 
@@ -123,6 +133,7 @@ class Choice:
     rows: list = field(default_factory=list)
     unit_selection: dict = field(default_factory=dict)
     learned: dict = field(default_factory=dict)
+    blend: dict = field(default_factory=dict)
     default_mode: str = "separate"
 
     def summary_of(self, label: str) -> dict:
@@ -136,7 +147,22 @@ class Choice:
             | {"summary": {m: r["summary"][m]["mean"] for m in _KEEP}} for r in self.rows]
         return {"criterion": CRITERION, "fit": self.fit, "validation": self.validation,
                 "unit_selection": self.unit_selection, "learned": self.learned,
-                "default_mode": self.default_mode, "rows": rows}
+                "blend": self.blend, "default_mode": self.default_mode, "rows": rows}
+
+    def choose_default(self) -> str:
+        """Set and return the default mode: unit selection, replaced by the learned model
+        and then by the blend each time one beats the mode before by more than TIE."""
+        mode, best = self.unit_selection["mode"], self.unit_selection["score"]
+        for m, score in (("learned", self.learned["score"]), ("blend", self.blend["score"])):
+            if score > best + TIE:
+                mode, best = m, score
+        self.default_mode = mode
+        log.info("validation: unit selection %.3f, learned %s %.3f (gain %.2f closure "
+                 "%.2f), blend at %.2f %.3f: default mode %s", self.unit_selection["score"],
+                 self.learned["label"], self.learned["score"], self.learned["gain"],
+                 self.learned["closure_strength"], self.blend["weight"],
+                 self.blend["score"], mode)
+        return mode
 
 
 #: Validation metrics kept in a choice's record.
@@ -265,6 +291,20 @@ def _choose_post(ev: Evaluator, lm: LearnedModel, label: str, gains, strengths,
             post.append((round(_post_score(summary), 4), float(g), float(st), summary))
     _, g, st, summary = min(post, key=lambda x: x[:3])
     return g, st, summary
+
+
+def _choose_blend(ev: Evaluator, units: dict, lm: LearnedModel, choice: Choice) -> dict:
+    """The learned model's share of :data:`BLEND_WEIGHTS` whose blend with the chosen
+    unit selection (``units``, :meth:`Setting.describe`) scores best on validation (ties:
+    the first): ``{"weight", "score"}``."""
+    best = None
+    for w in BLEND_WEIGHTS:
+        m = replace(lm, info={"choice": {"unit_selection": units, "blend": {"weight": w}}})
+        summary = _record(choice, ev.run([Setting(f"blend_w{w:g}", "blend", learned=m)]
+                                         )["settings"][0], "blend")
+        if best is None or summary[CRITERION]["mean"] > best["score"]:
+            best = {"weight": float(w), "score": summary[CRITERION]["mean"]}
+    return best
 
 
 @dataclass
@@ -428,18 +468,31 @@ def _apply_choice(lm: LearnedModel, chosen: dict, sentences: Sequence[EvalSenten
     return lm
 
 
+def blend_part(face: FaceModel, sentences: Sequence[EvalSentence], units: Part,
+               searched: Sequence[Part], post: Part, fps: float = 25.0,
+               ev: Evaluator | None = None) -> Part:
+    """After unit selection's tail (``units``) and the learned model's (``post``, of the
+    grid ``searched``): the learned model as ``post`` chose it, trained on the fit
+    sentences, blended with the chosen unit selection at each of :data:`BLEND_WEIGHTS`
+    on validation. ``result`` is the choice's ``blend`` record."""
+    ev = ev or evaluator(face, sentences, fps)
+    table = _table(sentences)
+    fit, _ = split_sentences(sentences)
+    lm = _apply_choice(_with_closure(best_search(searched).model, face, fit, fps),
+                       post.result, fit, fps)
+    return Part(table.rows, _choose_blend(ev, units.result["unit_selection"], lm, table))
+
+
 def combine(sentences: Sequence[EvalSentence], units: Part, searched: Sequence[Part],
-            tail: Part) -> Choice:
+            tail: Part, blend: Part) -> Choice:
     """The whole search's :class:`Choice` from its parts."""
     choice = _table(sentences)
-    choice.rows = units.rows + [r for p in searched for r in p.rows] + tail.rows
+    choice.rows = (units.rows + [r for p in searched for r in p.rows] + tail.rows
+                   + blend.rows)
     choice.unit_selection = units.result["unit_selection"]
     choice.learned = tail.result
-    us_score, score = units.result["score"], tail.result["score"]
-    choice.default_mode = "learned" if score > us_score + TIE else units.result["mode"]
-    log.info("validation: learned %s gain %.2f closure %.2f -> %s %.3f; unit selection %.3f;"
-             " default mode %s", tail.result["label"], tail.result["gain"],
-             tail.result["closure_strength"], CRITERION, score, us_score, choice.default_mode)
+    choice.blend = blend.result
+    choice.choose_default()
     return choice
 
 
@@ -474,13 +527,12 @@ def choose(face: FaceModel, sentences: Sequence[EvalSentence],
     ridge, lm = _choose_offset(ev, fit, lm, label, fps, choice)
     g, st, summary = _choose_post(ev, lm, label, gains, strengths, choice)
     lm = replace(lm, gain=g, closure=dict(lm.closure, strength=st))
-    score = summary[CRITERION]["mean"]
     choice.learned = {"label": label, "config": lm.config.to_dict(), "gain": g,
-                      "closure_strength": st, "offset_ridge": ridge, "score": score}
-    choice.default_mode = "learned" if score > us_score + TIE else best_us["setting"]["mode"]
-    log.info("validation: learned %s gain %.2f closure %.2f -> %s %.3f; unit selection %.3f;"
-             " default mode %s (%.0f s CPU)", label, g, st, CRITERION, score, us_score,
-             choice.default_mode, time.process_time() - t0)
+                      "closure_strength": st, "offset_ridge": ridge,
+                      "score": summary[CRITERION]["mean"]}
+    choice.blend = _choose_blend(ev, choice.unit_selection, lm, choice)
+    choice.choose_default()
+    log.info("validation took %.0f s CPU", time.process_time() - t0)
     return choice, lm
 
 

@@ -120,7 +120,7 @@ class Setting:
     """One row of the evaluation: the synthesiser with ``options``, or a baseline."""
 
     label: str
-    kind: str = "synth"  # synth | learned | audio | phone_mean | dominance | oracle
+    kind: str = "synth"  # synth | learned | blend | audio | phone_mean | dominance | oracle
     options: SynthesisOptions = field(default_factory=SynthesisOptions)
     pixels: bool = True
     learned: LearnedModel | None = field(default=None, compare=False, repr=False)
@@ -131,7 +131,7 @@ class Setting:
              "context": o.context, "decay": o.decay, "smoothing": o.smoothing,
              "centre": o.centre, "overlap": o.overlap, "pose_offset": o.pose_offset}
         if self.learned is not None:
-            d.update(mode="audio" if self.kind == "audio" else "learned",
+            d.update(mode=self.kind if self.kind in ("audio", "blend") else "learned",
                      learned=self.learned.config.to_dict(),
                      gain=self.learned.gain, closure=dict(self.learned.closure))
         return d
@@ -139,10 +139,7 @@ class Setting:
     @classmethod
     def from_description(cls, d: dict, pixels: bool = True) -> Setting:
         """A unit-selection or baseline setting back from :meth:`describe`."""
-        o = SynthesisOptions(mode=d["mode"], n_best=d["n"], context=d["context"],
-                             decay=d["decay"], smoothing=d["smoothing"], centre=d["centre"],
-                             overlap=d["overlap"], pose_offset=d["pose_offset"])
-        return cls(d["label"], d["kind"], o, pixels)
+        return cls(d["label"], d["kind"], SynthesisOptions.from_record(d), pixels)
 
 
 #: A track with more than this share of frames the tracker lost is not used.
@@ -397,9 +394,9 @@ class Evaluator:
             return self.synth.audio_trajectory(
                 acoustic, n_frames, phones if lm.config.phones else None, rest, lm,
                 replace(o, mode="learned"))[:, 6:]
-        if setting.kind == "learned":
+        if setting.kind in ("learned", "blend"):  # blend: as the model's info records
             syn = Synthesiser(self.model, self.cb, learned=setting.learned)
-            return syn.trajectory(phones, replace(o, mode="learned"), rest=rest,
+            return syn.trajectory(phones, replace(o, mode=setting.kind), rest=rest,
                                   exclude=exclude)[:, 6:]
         if setting.kind in ("synth", "oracle"):
             sel = None

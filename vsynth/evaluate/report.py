@@ -305,10 +305,12 @@ def _validation_section(val: dict, plots: dict) -> list[str]:
                 else f"ridge {le['offset_ridge']:g}") + ", by the mouth landmark error; output "
              f"gain {le['gain']:.2f} and closure strength {le['closure_strength']:.2f}, "
              "chosen to bring the amplitude and bilabial gap ratios closest to 1;",
-             f"- default mode (what `vsynth say` uses): **{val['default_mode']}** — "
-             + ("the learned model beat the best unit selection on validation by more than "
-                f"{TIE}." if val["default_mode"] == "learned" else
-                f"the learned model did not beat unit selection by more than {TIE}."), ""]
+             f"- blend of the two: the learned model's share "
+             f"{_fmt(val.get('blend', {}).get('weight'))} "
+             f"({_fmt(val.get('blend', {}).get('score'))});",
+             f"- default mode (what `vsynth say` uses): **{val['default_mode']}** — of unit "
+             f"selection, the learned model and the blend, in that order, each replaces the "
+             f"one before when it beats it on validation by more than {TIE}.", ""]
     vrows = [r for r in val["rows"]
              if r["kind"] in ("synth", "synth_smoothing", "phone_mean", "dominance")]
     vrows = sorted(vrows, key=lambda r: -np.nan_to_num(

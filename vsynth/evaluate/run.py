@@ -201,16 +201,18 @@ def evaluate_corpus(model, train, test, out_dir, sweep: Sweep = Sweep(), grid=DE
     log.info("chosen on validation and trained in %.0f s CPU", time.process_time() - t0)
     chosen_us = Setting.from_description(choice.unit_selection)
     chosen = [chosen_us, Setting("learned", "learned", base, learned=learned)]
+    blend = Setting("blend", "blend", base, learned=learned)  # as learned.info records it
     heard = [Setting(name, "audio", base, learned=lm) for name, lm in audio_models.items()]
     raws = [_raw(st) for st in chosen[1:] + heard]
     rest = [s for s in swept if s.label not in {c.label for c in chosen} and
             not s.label.startswith("baseline_")] if sweep.on_test else []
-    settings = baselines + chosen + heard + raws + rest + diagnostics(base)
+    settings = baselines + chosen + [blend] + heard + raws + rest + diagnostics(base)
     res = ev.run(settings, _progress("heldout"))
-    timing = {"learned": time_synthesis(ev, chosen[1]),
+    timing = {"learned": time_synthesis(ev, chosen[1]), "blend": time_synthesis(ev, blend),
               chosen_us.label: time_synthesis(ev, chosen_us)}
     timing.update({st.label: time_audio_synthesis(ev, st) for st in heard})
-    default = "learned" if choice.default_mode == "learned" else chosen_us.label
+    default = (choice.default_mode if choice.default_mode in ("learned", "blend")
+               else chosen_us.label)
     rows = {r["setting"]["label"]: r for r in res["settings"]}
     line = summary_line(res, rows[default], rows[chosen_us.label], timing[default])
     line["mode"] = choice.default_mode
@@ -230,7 +232,7 @@ def evaluate_corpus(model, train, test, out_dir, sweep: Sweep = Sweep(), grid=DE
     if heard:
         everything["sheets"] += _lipsync_sheets(ev, out, chosen[1], heard)
     sent = next((s for s in test if s.name == report.video), test[0])
-    syn = ev.synthetic_track(chosen[1] if default == "learned" else chosen_us, sent)
+    syn = ev.synthetic_track(next(st for st in [*chosen, blend] if st.label == default), sent)
     side_by_side(out / f"side_by_side_{sent.name}.mp4", model, sent.params, syn, ev.cb.fps)
     everything["video"] = str(out / f"side_by_side_{sent.name}.mp4")
     lm_header, lm_arrays = learned.to_record()

@@ -26,6 +26,7 @@ from vsynth.evaluate.learn import (
     QUICK_GRID,
     UNIT_PARTS,
     Part,
+    blend_part,
     combine,
     finished,
     learned_final,
@@ -345,14 +346,17 @@ def learn_part_file(codebook, model_path, name: str, out, grid: str = "full",
 def assemble_file(codebook, model_path, out, parts: dict, float16: bool = False) -> dict:
     """The codebook with the learned models of a finished validation search: ``parts``
     maps each part's name (:func:`search_names`, :func:`tail_names`) to its file. Without
-    the phone-driven parts the codebook's own learned model is kept. Returns the
-    codebook's ``learned`` summary (with ``audio_models``)."""
+    the phone-driven parts the codebook's own learned model is kept. The blend of unit
+    selection and the learned model is scored here, on validation, once both tails are
+    known (:func:`~vsynth.evaluate.learn.blend_part`). Returns the codebook's ``learned``
+    summary (with ``audio_models``)."""
     model, cb, sentences = _load_for_learning(codebook, model_path)
     default_mode = None
     if f"post.{PHONES}" in parts:
-        post = load_part(parts[f"post.{PHONES}"])
-        choice = combine(sentences, load_part(parts["units"]),
-                         [load_part(parts[n]) for n in searched_by(PHONES, parts)], post)
+        post, units = load_part(parts[f"post.{PHONES}"]), load_part(parts["units"])
+        searched = [load_part(parts[n]) for n in searched_by(PHONES, parts)]
+        blend = blend_part(model, sentences, units, searched, post, cb.fps)
+        choice = combine(sentences, units, searched, post, blend)
         lm = finished(load_part(parts[f"final.{PHONES}"]), post, sentences, cb.fps)
         header, arrays = with_info(lm, sentences, choice).to_record()
         cb.learned = {"header": header, "arrays": arrays}

@@ -1,5 +1,5 @@
 """Synthesis: unit selection, time warping, blending, smoothing, the three driving modes,
-and the learned mode (a sliding-window regression from phones).
+the learned mode (a sliding-window regression from phones) and the blend of the two.
 
 The names below load on first use (PEP 562), so ``vsynth.synth.options`` can be imported
 without pulling in the model and codebook layers.

@@ -6,10 +6,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-__all__ = ["SynthesisOptions", "SYNTH_MODES", "FALLBACK_MODE"]
+__all__ = ["SynthesisOptions", "SYNTH_MODES", "UNIT_MODES", "FALLBACK_MODE"]
 
-#: Every ``--mode``: ``auto``, the paper's three driving modes, the learned model.
-SYNTH_MODES = ("auto", "shape", "separate", "combined", "learned")
+#: Every ``--mode``: ``auto``, the paper's three driving modes, the learned model, and the
+#: blend of unit selection and the learned model.
+SYNTH_MODES = ("auto", "shape", "separate", "combined", "learned", "blend")
+#: The driving modes of unit selection.
+UNIT_MODES = ("shape", "separate", "combined")
 #: What ``auto`` means for a codebook that records no choice.
 FALLBACK_MODE = "separate"
 
@@ -57,3 +60,12 @@ class SynthesisOptions:
     centre: bool = True
     overlap: float = 0.5
     pose_offset: bool = True
+
+    @classmethod
+    def from_record(cls, d: dict) -> SynthesisOptions:
+        """Options back from a recorded setting (a codebook's validation choice, with the
+        keys of :meth:`vsynth.evaluate.protocol.Setting.describe`: ``n`` is ``n_best``)."""
+        return cls(mode=d["mode"], n_best=int(d["n"]), context=int(d["context"]),
+                   decay=float(d["decay"]), smoothing=float(d["smoothing"]),
+                   centre=bool(d["centre"]), overlap=float(d["overlap"]),
+                   pose_offset=bool(d["pose_offset"]))

@@ -5,10 +5,14 @@
 - ``combined``: the combined parameters ``c`` are synthesised (eq. 1 gives ``bs``, ``ba``).
 - ``learned``: not unit selection: the codebook's learned model predicts ``bs`` and ``ba``
   from a window of phone features (:mod:`vsynth.synth.learned`).
+- ``blend``: the weighted mean of unit selection and the learned model (two predictors
+  whose errors differ; :meth:`Synthesiser.blend_setting` gives the weight and the
+  unit-selection setting the codebook's validation chose).
 - audio-driven (:meth:`Synthesiser.audio_trajectory`): the codebook's audio model
   predicts them from the recording's acoustic features, with its phones when it has them.
 - ``auto``: the mode the codebook records as best on validation sentences (written with
-  its learned model by ``vsynth codebook learn``), else ``separate``.
+  its learned model by ``vsynth codebook learn``), with the unit-selection setting (n, C,
+  smoothing) validation chose for it; else ``separate``.
 
 Only the face's non-rigid parameters are synthesised; the head pose and photometric values
 come from ``rest`` (by default the codebook's background frame), so the head keeps still,
@@ -34,10 +38,14 @@ from vsynth.synth.concatenate import (
 )
 from vsynth.synth.learned import LearnedModel
 from vsynth.synth.lips import close_lips, lip_gap
-from vsynth.synth.options import FALLBACK_MODE, SYNTH_MODES, SynthesisOptions
+from vsynth.synth.options import FALLBACK_MODE, SYNTH_MODES, UNIT_MODES, SynthesisOptions
 from vsynth.synth.select import Selection, select_units
 
-__all__ = ["Synthesiser", "SynthesisOptions", "SYNTH_MODES", "FALLBACK_MODE"]
+__all__ = ["Synthesiser", "SynthesisOptions", "SYNTH_MODES", "FALLBACK_MODE", "BLEND_WEIGHT"]
+
+#: The learned model's share in ``blend`` for a codebook whose validation chose none.
+BLEND_WEIGHT = 0.5
+
 
 class Synthesiser:
     """Synthesise face trajectories from timed phones with a model and its codebook."""
@@ -142,6 +150,33 @@ class Synthesiser:
         mode = lm.info.get("default_mode") if lm is not None else None
         return mode if mode in SYNTH_MODES and mode != "auto" else FALLBACK_MODE
 
+    def _recorded_units(self) -> SynthesisOptions | None:
+        """The unit-selection setting the codebook's validation chose, or None."""
+        lm = self.learned
+        d = ((lm.info.get("choice") or {}).get("unit_selection") if lm is not None else None)
+        return SynthesisOptions.from_record(d) if d and d.get("mode") in UNIT_MODES else None
+
+    def resolve(self, options: SynthesisOptions) -> SynthesisOptions:
+        """``auto`` made concrete: the recorded default mode, and for a unit-selection
+        default the recorded setting itself (what validation scored). Other modes are
+        returned as they are."""
+        if options.mode != "auto":
+            return options
+        mode, units = self.default_mode(), self._recorded_units()
+        if units is not None and units.mode == mode:
+            return units
+        return replace(options, mode=mode)
+
+    def blend_setting(self, options: SynthesisOptions = SynthesisOptions()
+                      ) -> tuple[SynthesisOptions, float]:
+        """The unit-selection setting and the learned model's weight of ``blend``: the
+        codebook's validation choice, else ``options`` in :data:`FALLBACK_MODE` and
+        :data:`BLEND_WEIGHT`."""
+        lm = self.learned
+        units = self._recorded_units() or replace(options, mode=FALLBACK_MODE)
+        blend = (lm.info.get("choice") or {}).get("blend") if lm is not None else None
+        return units, float(blend["weight"]) if blend else BLEND_WEIGHT
+
     def trajectory(self, phones: Sequence[tuple[str, float, float]],
                    options: SynthesisOptions = SynthesisOptions(),
                    rest: np.ndarray | None = None, exclude=frozenset(),
@@ -163,10 +198,15 @@ class Synthesiser:
             raise VsynthError(f"unknown mode {options.mode!r} (use one of {SYNTH_MODES})")
         if not phones:
             raise VsynthError("nothing to synthesise: no phones")
-        if options.mode == "auto":
-            options = replace(options, mode=self.default_mode())
+        options = self.resolve(options)
         if options.mode == "learned":
             return self._learned_trajectory(phones, options, rest, exclude)
+        if options.mode == "blend":
+            units, w = self.blend_setting(options)
+            out = self._learned_trajectory(phones, units, rest, exclude)
+            out[:, 6:] *= w
+            out[:, 6:] += (1 - w) * self.trajectory(phones, units, rest, exclude)[:, 6:]
+            return out
         if options.n_best < 1 or options.context < 0:
             raise VsynthError("n_best must be >= 1 and context >= 0")
         cb, m = self.codebook, self.model

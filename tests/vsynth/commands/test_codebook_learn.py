@@ -21,22 +21,28 @@ def test_learn_stores_a_model_that_say_uses(tmp_path, capsys):
                  "--grid", "quick", "-o", str(tmp_path / "learned.npz")]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["trained_on_sentences"] == 15
-    assert summary["default_mode"] in ("learned", "shape", "separate", "combined")
+    assert summary["default_mode"] in ("learned", "blend", "shape", "separate", "combined")
     cb = load_codebook(tmp_path / "learned.npz", model.model_id)
     assert cb.learned is not None and cb.n_sentences == 15
     assert load_codebook(tmp_path / "cb.npz").learned is None  # -o left the input alone
     phones = sents[0][2]
     write_textgrid(tmp_path / "p.TextGrid", [("x", phones[0][1], phones[-1][2])], phones)
-    modes = sorted({"learned", "auto", "separate", summary["default_mode"]})
+    modes = sorted({"learned", "auto", "blend", "separate", summary["default_mode"]})
+    # auto is the recorded choice with its settings: a unit-selection mode at its n, C, ...
+    us = cb.learned["header"]["info"]["choice"]["unit_selection"]
+    recorded = ["--n", str(us["n"]), "--context", str(us["context"]), "--smoothing",
+                str(us["smoothing"])]
     for mode in modes:
         assert main(["say", "--phones", str(tmp_path / "p.TextGrid"), "--mode", mode,
                      "-m", str(tmp_path / "m.npz"), "--codebook", str(tmp_path / "learned.npz"),
-                     "--still", "--params", str(tmp_path / f"t_{mode}.npz")]) == 0
+                     "--still", "--params", str(tmp_path / f"t_{mode}.npz")]
+                    + (recorded if mode == summary["default_mode"] == us["mode"] else [])) == 0
     got = {}
     for m in modes:
         with np.load(tmp_path / f"t_{m}.npz", allow_pickle=False) as z:
             got[m] = z["params"]
     assert not np.allclose(got["learned"], got["separate"])
+    assert not np.allclose(got["blend"], got["learned"])
     np.testing.assert_array_equal(got["auto"], got[summary["default_mode"]])
 
 

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from tests.vsynth.synth_fixtures import eval_sentences
-from vsynth.evaluate.learn import QUICK_GRID, choose, validation_split
+from vsynth.evaluate.learn import BLEND_WEIGHTS, QUICK_GRID, Choice, choose, validation_split
 from vsynth.evaluate.metrics import amplitude_ratio, av_lag, bilabial_gap_ratio
-from vsynth.evaluate.protocol import EvalSentence, Sweep, default_settings
+from vsynth.evaluate.protocol import TIE, EvalSentence, Sweep, default_settings
 from vsynth.evaluate.run import ReportOptions, evaluate_corpus
 from vsynth.synth.lips import lip_gap
 
@@ -47,7 +47,7 @@ def test_validation_never_touches_the_test_sentences(model, corpus, tmp_path):
     assert set(res["heldout"]["sentences"]) == test_ids == set(res["test"])
     assert set(res["train"]) == train_ids
     # The learned model was trained on the training sentences only.
-    assert line["sentences"] == 4 and line["mode"] in ("learned", "separate")
+    assert line["sentences"] == 4 and line["mode"] in ("learned", "blend", "separate")
     for key in ("corr_mouth3_mean", "corr_shape5_mean", "rms_landmarks_mouth_px",
                 "baseline_phone_mean_pose_rms_landmarks_mouth_px",
                 "unit_selection_corr_mouth3_mean", "mouth_amplitude_ratio",
@@ -58,6 +58,30 @@ def test_validation_never_touches_the_test_sentences(model, corpus, tmp_path):
     assert "Chosen on validation" in report and "sheet_s00.png" in report
     assert (tmp_path / "sheet_s00.png").stat().st_size > 1000
     assert (tmp_path / "lips_heldout.png").is_file()
+
+
+@pytest.mark.parametrize("learned, blend, mode", [
+    (0.70 + TIE / 2, 0.70 + 1.5 * TIE, "blend"),   # blend beats the tie with unit selection
+    (0.70 + 2 * TIE, 0.70 + 2.5 * TIE, "learned"),  # blend within a tie of learned
+    (0.70 + 2 * TIE, 0.70 + 3.5 * TIE, "blend"),
+    (0.70 - TIE, 0.70 + TIE / 2, "combined"),        # neither beats unit selection
+])
+def test_the_default_mode_needs_to_beat_the_simpler_one(learned, blend, mode):
+    c = Choice([], [], unit_selection={"mode": "combined", "score": 0.70},
+               learned={"label": "l", "score": learned, "gain": 1.0, "closure_strength": 0.0},
+               blend={"weight": 0.5, "score": blend})
+    assert c.choose_default() == mode == c.default_mode
+
+
+def test_validation_chooses_a_blend_weight(model, corpus):
+    choice, _ = choose(model, corpus[4:], QUICK_GRID[:1],
+                       default_settings([1, 2], ["separate"], [1]))
+    assert choice.blend["weight"] in BLEND_WEIGHTS
+    scored = [r for r in choice.rows if r["kind"] == "blend"]
+    assert len(scored) == len(BLEND_WEIGHTS)
+    assert choice.blend["score"] == max(r["summary"]["corr_mouth3_mean"]["mean"]
+                                        for r in scored)
+    assert choice.to_dict(full=False)["blend"] == choice.blend
 
 
 def test_amplitude_ratio_and_lag_on_known_signals():

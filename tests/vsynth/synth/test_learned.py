@@ -7,7 +7,7 @@ from tests.vsynth.synth_fixtures import PHONE_SEQS, phone_value, sentence
 from vsynth.codebook import build_codebook, load_codebook
 from vsynth.errors import CodebookError, VsynthError
 from vsynth.npzfile import load_npz, save_npz
-from vsynth.synth import Synthesiser, SynthesisOptions, n_frames_for
+from vsynth.synth import FALLBACK_MODE, Synthesiser, SynthesisOptions, n_frames_for
 from vsynth.synth.features import FeatureSpec, frame_phones, phone_features
 from vsynth.synth.learned import (
     LearnedConfig,
@@ -124,6 +124,45 @@ def test_auto_follows_the_recorded_choice(model, codebook, ridge):
     phones = codebook.sentence_phones(0)
     np.testing.assert_array_equal(syn.trajectory(phones),
                                   syn.trajectory(phones, SynthesisOptions(mode="learned")))
+
+
+#: A recorded unit-selection setting (the keys of Setting.describe), not the defaults.
+_UNITS = {"label": "combined_C2_n3", "kind": "synth", "mode": "combined", "n": 3,
+          "context": 2, "decay": 1.0, "smoothing": 1.0, "centre": True, "overlap": 0.5,
+          "pose_offset": True}
+
+
+def test_auto_uses_the_recorded_unit_selection_setting(model, codebook, ridge):
+    lm = LearnedModel(**{**ridge.__dict__, "info": {
+        "default_mode": "combined", "choice": {"unit_selection": _UNITS}}})
+    syn = Synthesiser(model, codebook, learned=lm)
+    phones = codebook.sentence_phones(0)
+    recorded = SynthesisOptions(mode="combined", n_best=3, context=2, smoothing=1.0)
+    np.testing.assert_array_equal(syn.trajectory(phones), syn.trajectory(phones, recorded))
+    assert not np.array_equal(syn.trajectory(phones),
+                              syn.trajectory(phones, SynthesisOptions(mode="combined")))
+
+
+def test_blend_mixes_the_recorded_unit_selection_and_the_learned_model(model, codebook, ridge):
+    lm = LearnedModel(**{**ridge.__dict__, "info": {
+        "default_mode": "blend", "choice": {"unit_selection": _UNITS,
+                                            "blend": {"weight": 0.25}}}})
+    syn = Synthesiser(model, codebook, learned=lm)
+    phones = codebook.sentence_phones(0)
+    rest = codebook.params[3]
+    units = syn.trajectory(phones, SynthesisOptions(mode="combined", n_best=3, context=2,
+                                                    smoothing=1.0), rest)
+    learned = syn.trajectory(phones, SynthesisOptions(mode="learned"), rest)
+    got = syn.trajectory(phones, rest=rest)
+    np.testing.assert_allclose(got[:, 6:], 0.75 * units[:, 6:] + 0.25 * learned[:, 6:],
+                               atol=1e-5)
+    np.testing.assert_array_equal(got[:, :6], units[:, :6])
+    # a codebook that chose no blend: half and half, unit selection in the fallback mode
+    plain = Synthesiser(model, codebook, learned=ridge)
+    fall = plain.trajectory(phones, SynthesisOptions(mode=FALLBACK_MODE), rest)
+    np.testing.assert_allclose(plain.trajectory(phones, SynthesisOptions(mode="blend"), rest
+                                                )[:, 6:], 0.5 * (fall + learned)[:, 6:],
+                               atol=1e-5)
 
 
 def _new_timing(labels, seed):

@@ -159,8 +159,8 @@ def make_clips(corpus: str | os.PathLike, k: int, modes: Sequence[str] | None, s
         if k > len(held):
             raise VsynthError(f"{corpus}: {len(sentences)} usable clips the codebook lacks and "
                               f"{len(held)} it holds: too few for {k}")
-        learned = [m for m in modes if m == "learned"
-                   or (m == "auto" and syn.default_mode() == "learned")]
+        learned = [m for m in modes if m in ("learned", "blend")  # both use the learned model
+                   or (m == "auto" and syn.default_mode() in ("learned", "blend"))]
         if learned and explicit:
             raise VsynthError(f"{corpus}: too few clips the codebook lacks, and the learned "
                               "mode was trained on the others; give recordings the codebook "
