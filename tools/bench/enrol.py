@@ -20,9 +20,11 @@ tracks already made (their codebook and learning are redone). Every installed sp
 scored on the held-out sentences with the synthesis bench's own scoring
 (:class:`vsynth.evaluate.protocol.Evaluator`: each sentence synthesised in the installed
 codebook's default mode, as ``say`` resolves ``auto``, from its forced-aligned phones;
-``corr_mouth3`` is the mean
-correlation of the three mouth parameters, ``corr_mouth3_mean``). A size larger than the
-corpus's non-held-out clips is measured at what there is (say so in ``sizes_run``).
+``corr_mouth3`` is the mean correlation of the three mouth parameters,
+``corr_mouth3_mean``). ``audio_corr_mouth3`` scores the wearer's voice-driven face the
+same way: the installed audio model (with the phones) driven by each held-out
+recording, as ``say --audio FILE --text ...``. A size larger than the corpus's
+non-held-out clips is measured at what there is (say so in ``sizes_run``).
 
 The A/V offset of every take is measured from what it holds, against the source clip
 (:func:`firmware_host.enrol.sync.source_offset`); ``av_offset_ms`` is the largest.
@@ -52,7 +54,13 @@ from firmware_host.enrol.session import run_session  # noqa: E402
 from firmware_host.enrol.sync import source_offset  # noqa: E402
 from firmware_host.enrol.take import take_files  # noqa: E402
 from vsynth.codebook import load_codebook  # noqa: E402
-from vsynth.evaluate.protocol import EvalSentence, Evaluator, Setting, load_sentences  # noqa: E402
+from vsynth.evaluate.protocol import (  # noqa: E402
+    EvalSentence,
+    Evaluator,
+    Setting,
+    load_sentences,
+    with_acoustics,
+)
 from vsynth.model import load_model  # noqa: E402
 from vsynth.paths import codebook_path  # noqa: E402
 from vsynth.pipelines.track import TrackOptions, track_videos  # noqa: E402
@@ -161,8 +169,9 @@ def enrol(work: Path, names: list[str], prompts: dict, model: Path, jobs: int, g
 
 
 def score(model, speaker: Path, test: list) -> dict:
-    """The installed speaker's default mode (as ``say`` resolves ``auto``) on the held-out
-    sentences."""
+    """The installed speaker on the held-out sentences: its default mode (as ``say``
+    resolves ``auto``) from their phones, and its audio-driven mode (as ``say --audio FILE
+    --text ...``: with the phones when it has that model) from their recordings."""
     cb = load_codebook(codebook_path(speaker), model.model_id).bind(model)
     train = [EvalSentence(cb.names[s], cb.params[cb.offsets[s]:cb.offsets[s + 1]],
                           cb.sentence_phones(s)) for s in range(cb.n_sentences)]
@@ -170,13 +179,19 @@ def score(model, speaker: Path, test: list) -> dict:
     syn = Synthesiser(model, cb)
     options = syn.resolve(SynthesisOptions())
     learned = options.mode in ("learned", "blend")
-    setting = Setting(options.mode, options.mode if learned else "synth", options,
-                      pixels=False, learned=syn.learned if learned else None)
-    r = ev.run([setting])["settings"][0]["summary"]
-    return {"mode": options.mode, "kind": setting.kind,
-            "corr_mouth3_mean": round(float(r["corr_mouth3_mean"]["mean"]), 4),
-            "corr_mouth3_speech": round(float(r["corr_mouth3_mean_speech"]["mean"]), 4),
-            "rms_landmarks_mouth_px": round(float(r["rms_landmarks_mouth_px"]["mean"]), 3)}
+    settings = [Setting(options.mode, options.mode if learned else "synth", options,
+                        pixels=False, learned=syn.learned if learned else None)]
+    if cb.audio:
+        settings.append(Setting("audio", "audio", pixels=False,
+                                learned=syn.audio_model(with_phones=True)))
+    rows = [r["summary"] for r in ev.run(settings)["settings"]]
+    out = {"mode": options.mode, "kind": settings[0].kind,
+           "corr_mouth3_mean": round(float(rows[0]["corr_mouth3_mean"]["mean"]), 4),
+           "corr_mouth3_speech": round(float(rows[0]["corr_mouth3_mean_speech"]["mean"]), 4),
+           "rms_landmarks_mouth_px": round(float(rows[0]["rms_landmarks_mouth_px"]["mean"]), 3)}
+    if cb.audio:
+        out["audio_corr_mouth3_mean"] = round(float(rows[1]["corr_mouth3_mean"]["mean"]), 4)
+    return out
 
 
 def plot(curve: dict, png: Path, note: str) -> None:
@@ -193,7 +208,11 @@ def plot(curve: dict, png: Path, note: str) -> None:
             label="corr_mouth3 (whole sentence)")
     ax.plot(ns, [curve[str(n)]["corr_mouth3_speech"] for n in ns], "s--",
             label="corr_mouth3 (speech frames)")
-    ax.axhline(0.70, color="grey", lw=0.8, ls=":", label="target at 100 (0.70)")
+    voiced = [n for n in ns if curve[str(n)].get("audio_corr_mouth3_mean") is not None]
+    if voiced:
+        ax.plot(voiced, [curve[str(n)]["audio_corr_mouth3_mean"] for n in voiced], "^-.",
+                label="corr_mouth3, driven by the recording (say --audio)")
+    ax.axhline(0.70, color="grey", lw=0.8, ls=":", label="target at 100 (0.70, text)")
     ax.set_xscale("log")
     ax.minorticks_off()
     ax.set_xticks(ns, [str(n) for n in ns])
@@ -233,7 +252,7 @@ def main(argv=None) -> int:
     timed = min(a.timed, len(order))
     a.work.mkdir(parents=True, exist_ok=True)
     model = load_model(a.model)
-    test = references(a.corpus, held, a.model, a.work, a.jobs)
+    test = with_acoustics(references(a.corpus, held, a.model, a.work, a.jobs))
     prompts = dict(corpus_prompts(a.corpus))
     offsets, runs, curve = {}, {}, {}
     # the timed size first (from scratch), then the smaller ones reusing it, then larger
@@ -261,6 +280,9 @@ def main(argv=None) -> int:
                                                 for k, v in curve.items()},
             "mode_by_sentences": {k: v["mode"] for k, v in curve.items()},
             "corr_mouth3_at_100": curve.get("100", {}).get("corr_mouth3_mean"),
+            "audio_corr_mouth3_by_sentences": {k: v.get("audio_corr_mouth3_mean")
+                                               for k, v in curve.items()},
+            "audio_corr_mouth3_at_100": curve.get("100", {}).get("audio_corr_mouth3_mean"),
             "grid": a.grid, "jobs": a.jobs, "model_id": model.model_id,
             "load_average": [round(x, 2) for x in os.getloadavg()]}
     if a.png:

@@ -272,7 +272,8 @@ def _learned_info(rec: dict) -> dict:
             "validation": {"criterion": choice.get("criterion"),
                            "learned": (choice.get("learned") or {}).get("score"),
                            "unit_selection": {k: (choice.get("unit_selection") or {}).get(k)
-                                              for k in ("label", "score")}}}
+                                              for k in ("label", "score")},
+                           "blend": choice.get("blend")}}
 
 
 def _audio_records(header: dict, arrays: dict, path) -> dict:

@@ -254,7 +254,7 @@ _COLS = [("corr_mouth3_mean", "mouth-3 mean r"), ("corr_mouth1", "m1 r"),
          ("rms_landmarks_mouth_px", "lm mouth px"), ("rms_pixels_mouth", "pix mouth"),
          ("mouth_amplitude_ratio", "amplitude ratio"), ("bilabial_gap_ratio", "bilabial gap ratio"),
          ("av_lag_ms", "lag ms")]
-_KEY_ROWS = ("learned", "baseline_phone_mean_pose", "baseline_phone_mean",
+_KEY_ROWS = ("learned", "blend", "baseline_phone_mean_pose", "baseline_phone_mean",
              "oracle_separate_C1_n10")
 
 

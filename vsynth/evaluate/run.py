@@ -200,16 +200,16 @@ def evaluate_corpus(model, train, test, out_dir, sweep: Sweep = Sweep(), grid=DE
     audio_models = train_audio(model, train, audio_chosen, ev.cb.phone_map) if hears else {}
     log.info("chosen on validation and trained in %.0f s CPU", time.process_time() - t0)
     chosen_us = Setting.from_description(choice.unit_selection)
-    chosen = [chosen_us, Setting("learned", "learned", base, learned=learned)]
-    blend = Setting("blend", "blend", base, learned=learned)  # as learned.info records it
+    # the blend as learned.info records it (train_final: the choice's weight and units)
+    chosen = [chosen_us, Setting("learned", "learned", base, learned=learned),
+              Setting("blend", "blend", base, learned=learned)]
     heard = [Setting(name, "audio", base, learned=lm) for name, lm in audio_models.items()]
-    raws = [_raw(st) for st in chosen[1:] + heard]
+    raws = [_raw(st) for st in chosen[1:2] + heard]
     rest = [s for s in swept if s.label not in {c.label for c in chosen} and
             not s.label.startswith("baseline_")] if sweep.on_test else []
-    settings = baselines + chosen + [blend] + heard + raws + rest + diagnostics(base)
+    settings = baselines + chosen + heard + raws + rest + diagnostics(base)
     res = ev.run(settings, _progress("heldout"))
-    timing = {"learned": time_synthesis(ev, chosen[1]), "blend": time_synthesis(ev, blend),
-              chosen_us.label: time_synthesis(ev, chosen_us)}
+    timing = {st.label: time_synthesis(ev, st) for st in chosen}
     timing.update({st.label: time_audio_synthesis(ev, st) for st in heard})
     default = (choice.default_mode if choice.default_mode in ("learned", "blend")
                else chosen_us.label)
@@ -232,7 +232,7 @@ def evaluate_corpus(model, train, test, out_dir, sweep: Sweep = Sweep(), grid=DE
     if heard:
         everything["sheets"] += _lipsync_sheets(ev, out, chosen[1], heard)
     sent = next((s for s in test if s.name == report.video), test[0])
-    syn = ev.synthetic_track(next(st for st in [*chosen, blend] if st.label == default), sent)
+    syn = ev.synthetic_track(next(st for st in chosen if st.label == default), sent)
     side_by_side(out / f"side_by_side_{sent.name}.mp4", model, sent.params, syn, ev.cb.fps)
     everything["video"] = str(out / f"side_by_side_{sent.name}.mp4")
     lm_header, lm_arrays = learned.to_record()
@@ -247,15 +247,18 @@ def evaluate_corpus(model, train, test, out_dir, sweep: Sweep = Sweep(), grid=DE
 def _machine_test(model, train, ev: Evaluator, choice, learned_fit, audio_fit: dict,
                   chosen: list[Setting], heard: list[Setting]) -> dict:
     """:func:`~vsynth.evaluate.machine_test.machine_turing_test` of unit selection, the
-    learned mode and each audio model: trained on the validation sentences (synthesised
-    by the fit-trained models), tested on the held-out ones."""
+    learned mode, their blend and each audio model: trained on the validation sentences
+    (synthesised by the fit-trained models), tested on the held-out ones."""
     fit_i, val_i = validation_split([s.name for s in train])
     val_ev = Evaluator(model, [train[i] for i in fit_i], [train[i] for i in val_i],
                        pixel_every=0)
-    us = chosen[0]
+    us, learned, blend = chosen
+    blend_fit = replace(learned_fit, info={"choice": {"unit_selection": choice.unit_selection,
+                                                      "blend": choice.blend}})
     modes = {"unit_selection": (us, us),
-             "text": (Setting("learned", "learned", us.options, learned=learned_fit),
-                      chosen[1])}
+             "learned": (Setting("learned", "learned", us.options, learned=learned_fit),
+                         learned),
+             "blend": (Setting("blend", "blend", us.options, learned=blend_fit), blend)}
     for st in heard:
         modes[st.label] = (Setting(st.label, "audio", st.options,
                                    learned=audio_fit[st.label]), st)
@@ -295,7 +298,10 @@ def extra_line(rows: dict, default: str, unit_label: str, timing: dict, everythi
         "bilabial_gap_ratio_raw": _mean(rows, raw, "bilabial_gap_ratio"),
         "audio_mouth_amplitude_ratio_raw": _mean(rows, "audio_raw", "mouth_amplitude_ratio"),
         "audio_bilabial_gap_ratio_raw": _mean(rows, "audio_raw", "bilabial_gap_ratio"),
-        "discriminator_acc_text": acc("text"),
+        "discriminator_acc_text": acc(default if default in ("learned", "blend")
+                                      else "unit_selection"),
+        "discriminator_acc_learned": acc("learned"),
+        "discriminator_acc_blend": acc("blend"),
         "discriminator_acc_audio": acc("audio"),
         "discriminator_acc_audio_phones": acc("audio_phones"),
         "discriminator_acc_unit_selection": acc("unit_selection"),
@@ -317,10 +323,10 @@ def _repeatability(ev: Evaluator, train, chosen: list[Setting]) -> dict:
 
 
 def _sheets(ev: Evaluator, out: Path, chosen: list[Setting], k: int) -> list[str]:
-    """Contact sheets of ``k`` test sentences (evenly spaced): learned, then unit selection
-    in each driving mode at the chosen n and C."""
+    """Contact sheets of ``k`` test sentences (evenly spaced): learned, the blend, then unit
+    selection in each driving mode at the chosen n and C."""
     us = chosen[0].options
-    rows = [chosen[1]] + [Setting(f"{m}_C{us.context}_n{us.n_best}", "synth",
+    rows = chosen[1:] + [Setting(f"{m}_C{us.context}_n{us.n_best}", "synth",
                                   replace(us, mode=m)) for m in MODES]
     paths = []
     step = max(1, len(ev.tests) // max(k, 1))
