@@ -269,7 +269,7 @@ class Talker:
             save_npz(params_out, {"kind": "vsynth.trajectory", "format_version": 1,
                                   "model_id": self.model.model_id, "fps": cb.fps,
                                   "mode": ("audio" if timing.timing_source == "sound"
-                                           else self.options.mode),
+                                           else self.synthesiser.resolve(self.options).mode),
                                   "still": bool(self.still),
                                   "phones": [list(p) for p in phones],
                                   **timing.provenance()},

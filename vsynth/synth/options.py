@@ -6,13 +6,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-__all__ = ["SynthesisOptions", "SYNTH_MODES", "UNIT_MODES", "FALLBACK_MODE"]
+__all__ = ["SynthesisOptions", "SYNTH_MODES", "FALLBACK_MODE"]
 
 #: Every ``--mode``: ``auto``, the paper's three driving modes, the learned model, and the
 #: blend of unit selection and the learned model.
 SYNTH_MODES = ("auto", "shape", "separate", "combined", "learned", "blend")
-#: The driving modes of unit selection.
-UNIT_MODES = ("shape", "separate", "combined")
 #: What ``auto`` means for a codebook that records no choice.
 FALLBACK_MODE = "separate"
 

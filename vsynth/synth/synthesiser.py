@@ -26,7 +26,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from vsynth.codebook import Codebook
+from vsynth.codebook import MODES, Codebook
 from vsynth.errors import VsynthError
 from vsynth.model import FaceModel
 from vsynth.synth.concatenate import (
@@ -38,7 +38,7 @@ from vsynth.synth.concatenate import (
 )
 from vsynth.synth.learned import LearnedModel
 from vsynth.synth.lips import close_lips, lip_gap
-from vsynth.synth.options import FALLBACK_MODE, SYNTH_MODES, UNIT_MODES, SynthesisOptions
+from vsynth.synth.options import FALLBACK_MODE, SYNTH_MODES, SynthesisOptions
 from vsynth.synth.select import Selection, select_units
 
 __all__ = ["Synthesiser", "SynthesisOptions", "SYNTH_MODES", "FALLBACK_MODE", "BLEND_WEIGHT"]
@@ -154,7 +154,7 @@ class Synthesiser:
         """The unit-selection setting the codebook's validation chose, or None."""
         lm = self.learned
         d = ((lm.info.get("choice") or {}).get("unit_selection") if lm is not None else None)
-        return SynthesisOptions.from_record(d) if d and d.get("mode") in UNIT_MODES else None
+        return SynthesisOptions.from_record(d) if d and d.get("mode") in MODES else None
 
     def resolve(self, options: SynthesisOptions) -> SynthesisOptions:
         """``auto`` made concrete: the recorded default mode, and for a unit-selection
