@@ -65,7 +65,7 @@ from vsynth.model import load_model  # noqa: E402
 from vsynth.paths import codebook_path  # noqa: E402
 from vsynth.pipelines.track import TrackOptions, track_videos  # noqa: E402
 from vsynth.speech.batch import align_corpus, find_clips  # noqa: E402
-from vsynth.synth import Synthesiser, SynthesisOptions  # noqa: E402
+from vsynth.synth import LEARNED_MODES, Synthesiser, SynthesisOptions  # noqa: E402
 
 log = logging.getLogger("bench.enrol")
 
@@ -178,19 +178,22 @@ def score(model, speaker: Path, test: list) -> dict:
     ev = Evaluator(model, train, test, pixel_every=0)
     syn = Synthesiser(model, cb)
     options = syn.resolve(SynthesisOptions())
-    learned = options.mode in ("learned", "blend")
+    learned = options.mode in LEARNED_MODES
     settings = [Setting(options.mode, options.mode if learned else "synth", options,
                         pixels=False, learned=syn.learned if learned else None)]
     if cb.audio:
         settings.append(Setting("audio", "audio", pixels=False,
                                 learned=syn.audio_model(with_phones=True)))
     rows = [r["summary"] for r in ev.run(settings)["settings"]]
+
+    def mean(row, key, digits=4):
+        return round(float(row[key]["mean"]), digits)
     out = {"mode": options.mode, "kind": settings[0].kind,
-           "corr_mouth3_mean": round(float(rows[0]["corr_mouth3_mean"]["mean"]), 4),
-           "corr_mouth3_speech": round(float(rows[0]["corr_mouth3_mean_speech"]["mean"]), 4),
-           "rms_landmarks_mouth_px": round(float(rows[0]["rms_landmarks_mouth_px"]["mean"]), 3)}
+           "corr_mouth3_mean": mean(rows[0], "corr_mouth3_mean"),
+           "corr_mouth3_speech": mean(rows[0], "corr_mouth3_mean_speech"),
+           "rms_landmarks_mouth_px": mean(rows[0], "rms_landmarks_mouth_px", 3)}
     if cb.audio:
-        out["audio_corr_mouth3_mean"] = round(float(rows[1]["corr_mouth3_mean"]["mean"]), 4)
+        out["audio_corr_mouth3_mean"] = mean(rows[1], "corr_mouth3_mean")
     return out
 
 

@@ -73,7 +73,7 @@ from vsynth.fit import load_track
 from vsynth.model import FaceModel
 from vsynth.speech import phones_from_textgrid, read_textgrid
 from vsynth.speech.acoustic import N_EXTRA, recording_acoustics
-from vsynth.synth import FALLBACK_MODE, Synthesiser, SynthesisOptions
+from vsynth.synth import FALLBACK_MODE, LEARNED_MODES, Synthesiser, SynthesisOptions
 from vsynth.synth.concatenate import pooled_mean, pose_mean
 from vsynth.synth.learned import LearnedModel
 from vsynth.synth.lips import lip_gap
@@ -394,7 +394,7 @@ class Evaluator:
             return self.synth.audio_trajectory(
                 acoustic, n_frames, phones if lm.config.phones else None, rest, lm,
                 replace(o, mode="learned"))[:, 6:]
-        if setting.kind in ("learned", "blend"):  # blend: as the model's info records
+        if setting.kind in LEARNED_MODES:  # blend: as the model's info records
             syn = Synthesiser(self.model, self.cb, learned=setting.learned)
             return syn.trajectory(phones, replace(o, mode=setting.kind), rest=rest,
                                   exclude=exclude)[:, 6:]

@@ -50,7 +50,7 @@ from vsynth.evaluate.report import (
 from vsynth.evaluate.sheet import contact_sheet, write_png
 from vsynth.speech import load_audio
 from vsynth.speech.acoustic import RATE, acoustic_frames
-from vsynth.synth import Synthesiser, SynthesisOptions
+from vsynth.synth import LEARNED_MODES, Synthesiser, SynthesisOptions
 from vsynth.video import read_frames
 
 __all__ = ["evaluate_corpus", "ReportOptions", "diagnostics", "rewrite_report",
@@ -211,8 +211,7 @@ def evaluate_corpus(model, train, test, out_dir, sweep: Sweep = Sweep(), grid=DE
     res = ev.run(settings, _progress("heldout"))
     timing = {st.label: time_synthesis(ev, st) for st in chosen}
     timing.update({st.label: time_audio_synthesis(ev, st) for st in heard})
-    default = (choice.default_mode if choice.default_mode in ("learned", "blend")
-               else chosen_us.label)
+    default = choice.default_mode if choice.default_mode in LEARNED_MODES else chosen_us.label
     rows = {r["setting"]["label"]: r for r in res["settings"]}
     line = summary_line(res, rows[default], rows[chosen_us.label], timing[default])
     line["mode"] = choice.default_mode
@@ -298,8 +297,7 @@ def extra_line(rows: dict, default: str, unit_label: str, timing: dict, everythi
         "bilabial_gap_ratio_raw": _mean(rows, raw, "bilabial_gap_ratio"),
         "audio_mouth_amplitude_ratio_raw": _mean(rows, "audio_raw", "mouth_amplitude_ratio"),
         "audio_bilabial_gap_ratio_raw": _mean(rows, "audio_raw", "bilabial_gap_ratio"),
-        "discriminator_acc_text": acc(default if default in ("learned", "blend")
-                                      else "unit_selection"),
+        "discriminator_acc_text": acc(default if default in LEARNED_MODES else "unit_selection"),
         "discriminator_acc_learned": acc("learned"),
         "discriminator_acc_blend": acc("blend"),
         "discriminator_acc_audio": acc("audio"),

@@ -10,10 +10,12 @@ import importlib
 _WHERE = {"concatenate_units": "concatenate", "n_frames_for": "concatenate",
           "smooth": "concatenate", "Selection": "select", "select_units": "select",
           "target_contexts": "select", "SynthesisOptions": "options",
-          "SYNTH_MODES": "options", "FALLBACK_MODE": "options", "Synthesiser": "synthesiser"}
+          "SYNTH_MODES": "options", "LEARNED_MODES": "options", "FALLBACK_MODE": "options",
+          "Synthesiser": "synthesiser"}
 
 __all__ = ["concatenate_units", "n_frames_for", "smooth", "Selection", "select_units",
-           "target_contexts", "SynthesisOptions", "Synthesiser", "SYNTH_MODES", "FALLBACK_MODE"]
+           "target_contexts", "SynthesisOptions", "Synthesiser", "SYNTH_MODES", "LEARNED_MODES",
+           "FALLBACK_MODE"]
 
 
 def __getattr__(name: str):

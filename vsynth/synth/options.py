@@ -6,11 +6,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-__all__ = ["SynthesisOptions", "SYNTH_MODES", "FALLBACK_MODE"]
+__all__ = ["SynthesisOptions", "SYNTH_MODES", "LEARNED_MODES", "FALLBACK_MODE"]
 
 #: Every ``--mode``: ``auto``, the paper's three driving modes, the learned model, and the
 #: blend of unit selection and the learned model.
 SYNTH_MODES = ("auto", "shape", "separate", "combined", "learned", "blend")
+#: The modes that need the codebook's learned model.
+LEARNED_MODES = ("learned", "blend")
 #: What ``auto`` means for a codebook that records no choice.
 FALLBACK_MODE = "separate"
 

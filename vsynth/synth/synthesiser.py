@@ -150,10 +150,14 @@ class Synthesiser:
         mode = lm.info.get("default_mode") if lm is not None else None
         return mode if mode in SYNTH_MODES and mode != "auto" else FALLBACK_MODE
 
+    def _recorded(self, key: str) -> dict | None:
+        """Part ``key`` of the validation choice the learned model records, or None."""
+        lm = self.learned
+        return (lm.info.get("choice") or {}).get(key) if lm is not None else None
+
     def _recorded_units(self) -> SynthesisOptions | None:
         """The unit-selection setting the codebook's validation chose, or None."""
-        lm = self.learned
-        d = ((lm.info.get("choice") or {}).get("unit_selection") if lm is not None else None)
+        d = self._recorded("unit_selection")
         return SynthesisOptions.from_record(d) if d and d.get("mode") in MODES else None
 
     def resolve(self, options: SynthesisOptions) -> SynthesisOptions:
@@ -172,9 +176,8 @@ class Synthesiser:
         """The unit-selection setting and the learned model's weight of ``blend``: the
         codebook's validation choice, else ``options`` in :data:`FALLBACK_MODE` and
         :data:`BLEND_WEIGHT`."""
-        lm = self.learned
         units = self._recorded_units() or replace(options, mode=FALLBACK_MODE)
-        blend = (lm.info.get("choice") or {}).get("blend") if lm is not None else None
+        blend = self._recorded("blend")
         return units, float(blend["weight"]) if blend else BLEND_WEIGHT
 
     def trajectory(self, phones: Sequence[tuple[str, float, float]],

@@ -20,7 +20,7 @@ from vsynth.model import load_model
 from vsynth.paths import default_codebook_path, default_model_path
 from vsynth.render import Renderer
 from vsynth.speech.batch import Clip, align_clip
-from vsynth.synth import Synthesiser, SynthesisOptions
+from vsynth.synth import LEARNED_MODES, Synthesiser, SynthesisOptions
 from vsynth.video import read_frames, video_info
 
 from .study import MODE_RE, SentenceClips
@@ -159,8 +159,8 @@ def make_clips(corpus: str | os.PathLike, k: int, modes: Sequence[str] | None, s
         if k > len(held):
             raise VsynthError(f"{corpus}: {len(sentences)} usable clips the codebook lacks and "
                               f"{len(held)} it holds: too few for {k}")
-        learned = [m for m in modes if m in ("learned", "blend")  # both use the learned model
-                   or (m == "auto" and syn.default_mode() in ("learned", "blend"))]
+        learned = [m for m in modes if m in LEARNED_MODES
+                   or (m == "auto" and syn.default_mode() in LEARNED_MODES)]
         if learned and explicit:
             raise VsynthError(f"{corpus}: too few clips the codebook lacks, and the learned "
                               "mode was trained on the others; give recordings the codebook "
