@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import socket
 import tempfile
 import threading
@@ -33,11 +35,12 @@ from vsynth.model import load_model
 #: The link key every in-process pipeline of the tests shares (authentication is on by
 #: default; a test wanting none sets link__key_file="" and link__allow_unauthenticated).
 TEST_KEY = bytes(range(100, 132))
-KEY_FILE = os.path.join(tempfile.mkdtemp(prefix="vsynth-test-key-"), "link.key")
-if not os.path.exists(KEY_FILE):
-    fd = os.open(KEY_FILE, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    os.write(fd, TEST_KEY.hex().encode())
-    os.close(fd)
+_KEY_DIR = tempfile.mkdtemp(prefix="vsynth-test-key-")
+atexit.register(shutil.rmtree, _KEY_DIR, ignore_errors=True)
+KEY_FILE = os.path.join(_KEY_DIR, "link.key")
+fd = os.open(KEY_FILE, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+os.write(fd, TEST_KEY.hex().encode())
+os.close(fd)
 
 
 def wait_until(pred, timeout: float, step: float = 0.02) -> bool:

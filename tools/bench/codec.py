@@ -563,28 +563,28 @@ def attacks(box) -> dict:
     from firmware_host.receive import daemon as receive
     from firmware_host.receive.sink import FrameSink
     from tools.harness.attack import attack_receiver
-    d = Path(tempfile.mkdtemp(prefix="vsynth-attack-"))
-    create_key_file(d / "link.key")
-    key = read_key_file(d / "link.key")
     base = box.receive_settings
+    with tempfile.TemporaryDirectory(prefix="vsynth-attack-") as tmp:
+        key_file = Path(tmp) / "link.key"
+        create_key_file(key_file)
 
-    def start(port):
-        cfg = dc_replace(base, link=dc_replace(base.link), output=dc_replace(base.output))
-        cfg.link.url, cfg.link.key_file = f"udp://127.0.0.1:{port}?listen=1", str(d / "link.key")
-        cfg.output.width, cfg.output.height = 180, 144
-        stop = threading.Event()
-        pipe = receive.build_pipeline(cfg, stop, Notifier({}), output=FrameSink())
-        t = threading.Thread(target=pipe.run, daemon=True)
-        t.start()
+        def start(port):
+            cfg = dc_replace(base, link=dc_replace(base.link), output=dc_replace(base.output))
+            cfg.link.url, cfg.link.key_file = f"udp://127.0.0.1:{port}?listen=1", str(key_file)
+            cfg.output.width, cfg.output.height = 180, 144
+            stop = threading.Event()
+            pipe = receive.build_pipeline(cfg, stop, Notifier({}), output=FrameSink())
+            t = threading.Thread(target=pipe.run, daemon=True)
+            t.start()
 
-        def halt():
-            stop.set()
-            t.join(10)
-            receive.finish(pipe, cfg)
-        return pipe, halt
+            def halt():
+                stop.set()
+                t.join(10)
+                receive.finish(pipe, cfg)
+            return pipe, halt
 
-    return attack_receiver(start, box.capture.coding.table, key,
-                           bundle=box.capture_settings.link.bundle)
+        return attack_receiver(start, box.capture.coding.table, read_key_file(key_file),
+                               bundle=box.capture_settings.link.bundle)
 
 
 # --- the former measurement: a refitted coding ------------------------------------------------

@@ -15,10 +15,15 @@ from the fit sentences only, every setting is chosen:
   ``closure`` strength, by how close the mouth's amplitude ratio and bilabial gap ratio come
   to 1 (:func:`_post_score`);
 - the blend of the two (:data:`BLEND_WEIGHTS`, the learned model's share), by
-  :data:`CRITERION`;
-- the default mode: of the best unit selection, the learned model and the best blend, in
-  that order, each replaces the one before when it beats it by more than
-  :data:`~vsynth.evaluate.protocol.TIE`.
+  :data:`CRITERION` cross-validated over every fold of the split (:func:`cross_validate`);
+- the default mode: of the chosen unit selection, learned model and best blend, in that
+  order, each replaces the one before when its cross-validated score beats that one's by
+  more than :data:`~vsynth.evaluate.protocol.TIE`.
+
+The searches use one fold (a fifth of the sentences validate); the last two choices, between
+three fixed settings, use all :data:`VALIDATION_EVERY` folds (every sentence validates
+once, the learned model trained again on each fold's fit sentences): at a hundred
+sentences one fold of twenty cannot tell settings a few thousandths apart.
 
 The chosen learned configuration is then trained again on every training sentence (fit and
 validation), with the chosen epochs, gain and closure, and carries the whole choice in its
@@ -58,7 +63,7 @@ __all__ = ["validation_split", "DEFAULT_GRID", "QUICK_GRID", "GAINS", "STRENGTHS
            "split_sentences", "evaluator", "UNIT_PARTS", "sweep_part", "units_part",
            "search_part", "best_search",
            "learned_post", "learned_final", "finished", "combine", "with_info",
-           "BLEND_WEIGHTS", "blend_part"]
+           "BLEND_WEIGHTS", "blend_part", "cross_validate"]
 
 log = logging.getLogger(__name__)
 
@@ -124,7 +129,8 @@ class Choice:
     learned : dict
         ``config`` (with the chosen epochs), ``gain``, ``closure_strength``.
     blend : dict
-        ``weight`` (the learned model's share) and ``score`` of the best blend.
+        ``weight`` (the learned model's share) and ``score`` of the best blend, and ``cv``
+        (:func:`cross_validate`), the scores the default mode is chosen by.
     default_mode : str
     """
 
@@ -151,15 +157,17 @@ class Choice:
 
     def choose_default(self) -> str:
         """Set and return the default mode: unit selection, replaced by the learned model
-        and then by the blend each time one beats the mode before by more than TIE."""
-        mode, best = self.unit_selection["mode"], self.unit_selection["score"]
-        for m, score in (("learned", self.learned["score"]), ("blend", self.blend["score"])):
+        and then by the blend each time one's cross-validated score beats the mode
+        before's by more than TIE."""
+        cv = self.blend["cv"]
+        mode, best = self.unit_selection["mode"], cv["unit_selection"]
+        for m, score in (("learned", cv["learned"]), ("blend", self.blend["score"])):
             if score > best + TIE:
                 mode, best = m, score
         self.default_mode = mode
-        log.info("validation: unit selection %.3f, learned %s %.3f (gain %.2f closure "
-                 "%.2f), blend at %.2f %.3f: default mode %s", self.unit_selection["score"],
-                 self.learned["label"], self.learned["score"], self.learned["gain"],
+        log.info("cross-validated: unit selection %.3f, learned %s %.3f (gain %.2f closure "
+                 "%.2f), blend at %.2f %.3f: default mode %s", cv["unit_selection"],
+                 self.learned["label"], cv["learned"], self.learned["gain"],
                  self.learned["closure_strength"], self.blend["weight"],
                  self.blend["score"], mode)
         return mode
@@ -293,18 +301,63 @@ def _choose_post(ev: Evaluator, lm: LearnedModel, label: str, gains, strengths,
     return g, st, summary
 
 
-def _choose_blend(ev: Evaluator, units: dict, lm: LearnedModel, choice: Choice) -> dict:
-    """The learned model's share of :data:`BLEND_WEIGHTS` whose blend with the chosen
-    unit selection (``units``, :meth:`Setting.describe`) scores best on validation (ties:
-    the first): ``{"weight", "score"}``."""
-    best = None
-    for w in BLEND_WEIGHTS:
-        m = replace(lm, info={"choice": {"unit_selection": units, "blend": {"weight": w}}})
-        summary = _record(choice, ev.run([Setting(f"blend_w{w:g}", "blend", learned=m)]
-                                         )["settings"][0], "blend")
-        if best is None or summary[CRITERION]["mean"] > best["score"]:
-            best = {"weight": float(w), "score": summary[CRITERION]["mean"]}
-    return best
+def _fold_scores(face: FaceModel, sentences: Sequence[EvalSentence], units: dict,
+                 learned: dict, fold: int, fps: float, lm: LearnedModel | None = None,
+                 choice: Choice | None = None) -> dict:
+    """Validation means of fold ``fold`` (:func:`split_sentences`): unit selection
+    (``units``, :meth:`Setting.describe`), the learned model (``learned``, the choice's
+    record; trained on the fold's fit sentences unless ``lm`` is) and its blend at each of
+    :data:`BLEND_WEIGHTS`. ``choice`` records the blends' rows.
+
+    Returns ``{"n", "unit_selection", "learned", "blend"}``: the fold's validation
+    sentences and the three scores (``blend`` a list, one a weight).
+    """
+    fit, val = split_sentences(sentences, fold)
+    ev = Evaluator(face, fit, val, pixel_every=0, fps=fps)
+    if lm is None:
+        lm = train_learned(_speech(fit), LearnedConfig.from_dict(learned["config"]), fps,
+                           face.n_shape, ev.cb.phone_map)
+        lm = _apply_choice(_with_closure(lm, face, fit, fps), learned, fit, fps)
+    blends = [Setting(f"blend_w{w:g}", "blend", learned=replace(
+        lm, info={"choice": {"unit_selection": units, "blend": {"weight": w}}}))
+        for w in BLEND_WEIGHTS]
+    rows = ev.run([Setting.from_description(units, pixels=False),
+                   Setting(learned["label"], "learned", learned=lm), *blends])["settings"]
+    if choice is not None:
+        for r in rows[2:]:
+            _record(choice, r, "blend")
+    means = [r["summary"][CRITERION]["mean"] for r in rows]
+    log.info("fold %d of %d: unit selection %.3f, learned %.3f, blends %s", fold + 1,
+             VALIDATION_EVERY, means[0], means[1], " ".join(f"{m:.3f}" for m in means[2:]))
+    return {"n": len(val), "unit_selection": means[0], "learned": means[1],
+            "blend": means[2:]}
+
+
+def cross_validate(face: FaceModel, sentences: Sequence[EvalSentence], units: dict,
+                   learned: dict, lm: LearnedModel, choice: Choice, fps: float = 25.0
+                   ) -> dict:
+    """The blend's share of :data:`BLEND_WEIGHTS` that scores best over every fold of the
+    validation split (ties: the first), with the folds' scores of unit selection and the
+    learned model. ``lm`` is the learned model of the searches' fold (trained on its fit
+    sentences); the other folds train their own.
+
+    Returns ``{"weight", "score", "cv": {"folds", "unit_selection", "learned", "blend"}}``:
+    the means over all validation sentences (``blend`` maps each weight to its score).
+    """
+    folds = [_fold_scores(face, sentences, units, learned, k, fps,
+                          *((lm, choice) if k == VALIDATION_OFFSET else ()))
+             for k in range(VALIDATION_EVERY)]
+    n = np.array([f["n"] for f in folds], float)
+
+    def mean(values) -> float:
+        return float(np.dot(n, values) / n.sum())
+    blend = [mean([f["blend"][i] for f in folds]) for i in range(len(BLEND_WEIGHTS))]
+    best = int(np.argmax(blend))
+    return {"weight": float(BLEND_WEIGHTS[best]), "score": blend[best],
+            "cv": {"folds": len(folds),
+                   "unit_selection": mean([f["unit_selection"] for f in folds]),
+                   "learned": mean([f["learned"] for f in folds]),
+                   "blend": {f"{w:g}": b for w, b in zip(BLEND_WEIGHTS, blend, strict=True)}}}
 
 
 @dataclass
@@ -328,10 +381,11 @@ class Part:
     model: LearnedModel | None = None
 
 
-def split_sentences(sentences: Sequence[EvalSentence]
+def split_sentences(sentences: Sequence[EvalSentence], fold: int = VALIDATION_OFFSET
                     ) -> tuple[list[EvalSentence], list[EvalSentence]]:
-    """The fit and validation sentences of :func:`validation_split`."""
-    fit_i, val_i = validation_split([s.name for s in sentences])
+    """The fit and validation sentences of :func:`validation_split` (its ``offset``
+    ``fold``)."""
+    fit_i, val_i = validation_split([s.name for s in sentences], offset=fold)
     fit = [sentences[i] for i in fit_i]
     val = [sentences[i] for i in val_i]
     if not fit or not val:
@@ -469,18 +523,17 @@ def _apply_choice(lm: LearnedModel, chosen: dict, sentences: Sequence[EvalSenten
 
 
 def blend_part(face: FaceModel, sentences: Sequence[EvalSentence], units: Part,
-               searched: Sequence[Part], post: Part, fps: float = 25.0,
-               ev: Evaluator | None = None) -> Part:
+               searched: Sequence[Part], post: Part, fps: float = 25.0) -> Part:
     """After unit selection's tail (``units``) and the learned model's (``post``, of the
-    grid ``searched``): the learned model as ``post`` chose it, trained on the fit
-    sentences, blended with the chosen unit selection at each of :data:`BLEND_WEIGHTS`
-    on validation. ``result`` is the choice's ``blend`` record."""
-    ev = ev or evaluator(face, sentences, fps)
+    grid ``searched``): the chosen unit selection, the learned model as ``post`` chose it
+    and their blends at :data:`BLEND_WEIGHTS`, cross-validated (:func:`cross_validate`).
+    ``result`` is the choice's ``blend`` record."""
     table = _table(sentences)
     fit, _ = split_sentences(sentences)
     lm = _apply_choice(_with_closure(best_search(searched).model, face, fit, fps),
                        post.result, fit, fps)
-    return Part(table.rows, _choose_blend(ev, units.result["unit_selection"], lm, table))
+    return Part(table.rows, cross_validate(face, sentences, units.result["unit_selection"],
+                                           post.result, lm, table, fps))
 
 
 def combine(sentences: Sequence[EvalSentence], units: Part, searched: Sequence[Part],
@@ -530,7 +583,8 @@ def choose(face: FaceModel, sentences: Sequence[EvalSentence],
     choice.learned = {"label": label, "config": lm.config.to_dict(), "gain": g,
                       "closure_strength": st, "offset_ridge": ridge,
                       "score": summary[CRITERION]["mean"]}
-    choice.blend = _choose_blend(ev, choice.unit_selection, lm, choice)
+    choice.blend = cross_validate(face, sentences, choice.unit_selection, choice.learned, lm,
+                                  choice, fps)
     choice.choose_default()
     log.info("validation took %.0f s CPU", time.process_time() - t0)
     return choice, lm

@@ -290,6 +290,8 @@ def _images(plots: dict, names) -> list[str]:
 
 def _validation_section(val: dict, plots: dict) -> list[str]:
     us, le = val["unit_selection"], val["learned"]
+    blend = val.get("blend", {})
+    cv = blend.get("cv", {})
     lines = ["## Chosen on validation (the test sentences never enter)", "",
              f"The {len(val['fit']) + len(val['validation'])} training sentences were split "
              f"into {len(val['fit'])} fit and {len(val['validation'])} validation sentences "
@@ -306,11 +308,13 @@ def _validation_section(val: dict, plots: dict) -> list[str]:
              f"gain {le['gain']:.2f} and closure strength {le['closure_strength']:.2f}, "
              "chosen to bring the amplitude and bilabial gap ratios closest to 1;",
              f"- blend of the two: the learned model's share "
-             f"{_fmt(val.get('blend', {}).get('weight'))} "
-             f"({_fmt(val.get('blend', {}).get('score'))});",
+             f"{_fmt(blend.get('weight'))} ({_fmt(blend.get('score'))} over all "
+             f"{cv.get('folds')} folds of the split, each sentence validating once and the "
+             f"learned model trained again on each fold's fit sentences);",
              f"- default mode (what `vsynth say` uses): **{val['default_mode']}** — of unit "
-             f"selection, the learned model and the blend, in that order, each replaces the "
-             f"one before when it beats it on validation by more than {TIE}.", ""]
+             f"selection ({_fmt(cv.get('unit_selection'))} over the folds), the learned model "
+             f"({_fmt(cv.get('learned'))}) and the blend, in that order, each replaces the one "
+             f"before when it beats it by more than {TIE}.", ""]
     vrows = [r for r in val["rows"]
              if r["kind"] in ("synth", "synth_smoothing", "phone_mean", "dominance")]
     vrows = sorted(vrows, key=lambda r: -np.nan_to_num(

@@ -7,7 +7,15 @@ import numpy as np
 import pytest
 
 from tests.vsynth.synth_fixtures import eval_sentences
-from vsynth.evaluate.learn import BLEND_WEIGHTS, QUICK_GRID, Choice, choose, validation_split
+from vsynth.evaluate.learn import (
+    BLEND_WEIGHTS,
+    QUICK_GRID,
+    VALIDATION_EVERY,
+    VALIDATION_OFFSET,
+    Choice,
+    choose,
+    validation_split,
+)
 from vsynth.evaluate.metrics import amplitude_ratio, av_lag, bilabial_gap_ratio
 from vsynth.evaluate.protocol import TIE, EvalSentence, Sweep, default_settings
 from vsynth.evaluate.run import ReportOptions, evaluate_corpus
@@ -67,21 +75,31 @@ def test_validation_never_touches_the_test_sentences(model, corpus, tmp_path):
     (0.70 - TIE, 0.70 + TIE / 2, "combined"),        # neither beats unit selection
 ])
 def test_the_default_mode_needs_to_beat_the_simpler_one(learned, blend, mode):
-    c = Choice([], [], unit_selection={"mode": "combined", "score": 0.70},
-               learned={"label": "l", "score": learned, "gain": 1.0, "closure_strength": 0.0},
-               blend={"weight": 0.5, "score": blend})
+    # the searches' one-fold scores (0.9, 0.5) are not what the mode is chosen by
+    c = Choice([], [], unit_selection={"mode": "combined", "score": 0.9},
+               learned={"label": "l", "score": 0.5, "gain": 1.0, "closure_strength": 0.0},
+               blend={"weight": 0.5, "score": blend,
+                      "cv": {"unit_selection": 0.70, "learned": learned}})
     assert c.choose_default() == mode == c.default_mode
 
 
 def test_validation_chooses_a_blend_weight(model, corpus):
     choice, _ = choose(model, corpus[4:], QUICK_GRID[:1],
                        default_settings([1, 2], ["separate"], [1]))
-    assert choice.blend["weight"] in BLEND_WEIGHTS
-    scored = [r for r in choice.rows if r["kind"] == "blend"]
-    assert len(scored) == len(BLEND_WEIGHTS)
-    assert choice.blend["score"] == max(r["summary"]["corr_mouth3_mean"]["mean"]
-                                        for r in scored)
+    cv = choice.blend["cv"]
+    assert cv["folds"] == VALIDATION_EVERY
+    assert choice.blend["score"] == max(cv["blend"].values())
+    assert choice.blend["score"] == cv["blend"][f"{choice.blend['weight']:g}"]
+    # the searches' fold keeps its rows of every weight
+    assert len([r for r in choice.rows if r["kind"] == "blend"]) == len(BLEND_WEIGHTS)
     assert choice.to_dict(full=False)["blend"] == choice.blend
+
+
+def test_every_sentence_validates_in_one_fold():
+    names = [f"s{i:02d}" for i in range(23)]
+    folds = [validation_split(names, offset=k)[1] for k in range(VALIDATION_EVERY)]
+    assert sorted(i for f in folds for i in f) == list(range(len(names)))
+    assert validation_split(names)[1] == folds[VALIDATION_OFFSET]
 
 
 def test_amplitude_ratio_and_lag_on_known_signals():
