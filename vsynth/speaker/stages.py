@@ -355,7 +355,7 @@ def plan_learn(b: Build) -> list[Job]:
         log.warning("%d sentences are too few to train the learned synthesis model on (%d "
                     "needed): the codebook has unit selection only",
                     b.results["codebook"]["sentences"], MIN_LEARN_SENTENCES)
-    key = job_key("learn/4", model_id, b.results["codebook"]["codebook_id"], o.learn,
+    key = job_key("learn/5", model_id, b.results["codebook"]["codebook_id"], o.learn,
                   o.learn_grid, o.float16, sorted(h for st in _PARTS for h in _hashes(b, st)))
     return [Job("learn", key, tasks.learn_codebook,
                 (str(b.base_codebook), str(model), str(b.codebook), o.float16, parts or None),
