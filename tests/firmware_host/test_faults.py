@@ -226,7 +226,9 @@ def test_serial_port_vanishes_and_returns(box_model, mock_base, line, tmp_path):
     assert st["processed"] > 0 and st["link"]["dropped_down"] > 0   # tracked, not blocked
     assert sr["lost_frames"] > 0                      # the outage is a visible gap
     pb = sr["playout"]
-    assert pb["held"] + pb["decaying"] + pb["link_lost"] > 0     # the outage is concealed
+    # the outage is concealed: bridged when the playout buffer holds both sides of the gap
+    # (a loaded machine's deep buffer), held or faded otherwise
+    assert pb["interpolated"] + pb["held"] + pb["decaying"] + pb["link_lost"] > 0
     common, mismatch = received_matches_sent(tmp_path / "tx.npz", tmp_path / "rx.npz")
     assert mismatch == 0 and common > 20
     print(f"\nserial vanished for {time.monotonic() - t_gone:.1f} s: link {st['link']}")
