@@ -555,14 +555,10 @@ def attacks(box) -> dict:
     """The four attack figures against ``vsynth-receive``'s pipeline (the shipped
     ``receive.toml``, the link a UDP port) over UDP, the sender as the shipped one."""
     import tempfile
-    import threading
     from dataclasses import replace as dc_replace
 
     from firmware_host.daemon.keyfile import create_key_file, read_key_file
-    from firmware_host.daemon.notify import Notifier
-    from firmware_host.receive import daemon as receive
-    from firmware_host.receive.sink import FrameSink
-    from tools.harness.attack import attack_receiver
+    from tools.harness.attack import attack_receiver, threaded_receiver
     base = box.receive_settings
     with tempfile.TemporaryDirectory(prefix="vsynth-attack-") as tmp:
         key_file = Path(tmp) / "link.key"
@@ -570,18 +566,7 @@ def attacks(box) -> dict:
 
         def start(port):
             cfg = dc_replace(base, link=dc_replace(base.link), output=dc_replace(base.output))
-            cfg.link.url, cfg.link.key_file = f"udp://127.0.0.1:{port}?listen=1", str(key_file)
-            cfg.output.width, cfg.output.height = 180, 144
-            stop = threading.Event()
-            pipe = receive.build_pipeline(cfg, stop, Notifier({}), output=FrameSink())
-            t = threading.Thread(target=pipe.run, daemon=True)
-            t.start()
-
-            def halt():
-                stop.set()
-                t.join(10)
-                receive.finish(pipe, cfg)
-            return pipe, halt
+            return threaded_receiver(cfg, port, str(key_file), join_s=10)
 
         return attack_receiver(start, box.capture.coding.table, read_key_file(key_file),
                                bundle=box.capture_settings.link.bundle)

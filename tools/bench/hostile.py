@@ -49,15 +49,13 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from firmware_host.daemon.notify import Notifier  # noqa: E402
-from firmware_host.receive import daemon as receive  # noqa: E402
 from firmware_host.receive.settings import ReceiveSettings  # noqa: E402
-from firmware_host.receive.sink import FrameSink  # noqa: E402
 from tools.harness.attack import (  # noqa: E402
     PacedSender,
     attack_receiver,
     challenge_replay,
     forgery_freeze,
+    threaded_receiver,
 )
 from tools.harness.badconfigs import CASES, run_case  # noqa: E402
 from tools.harness.daemons import Receiver  # noqa: E402
@@ -92,20 +90,7 @@ def log_flood(out: Path, clip: Path, seconds: float) -> dict:
 
 def attack(table, key: bytes) -> dict:
     def start(port):
-        cfg = ReceiveSettings()
-        cfg.link.url = f"udp://127.0.0.1:{port}?listen=1"
-        cfg.link.key_file = str(_key_file(key))
-        cfg.output.width, cfg.output.height = 180, 144
-        stop = threading.Event()
-        pipe = receive.build_pipeline(cfg, stop, Notifier({}), output=FrameSink())
-        t = threading.Thread(target=pipe.run, daemon=True)
-        t.start()
-
-        def finish():
-            stop.set()
-            t.join(20)
-            receive.finish(pipe, cfg)
-        return pipe, finish
+        return threaded_receiver(ReceiveSettings(), port, str(_key_file(key)))
 
     res = attack_receiver(start, table, key)
     return {k: res[k] for k in ("forged_accepted", "replayed_accepted", "reply_hijacked",

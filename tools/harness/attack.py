@@ -57,8 +57,30 @@ from vsynth.codec import (
     peek,
 )
 
-__all__ = ["PacedSender", "attack_receiver", "flood", "forged_datagrams", "forgery_freeze",
-           "challenge_replay"]
+__all__ = ["PacedSender", "attack_receiver", "threaded_receiver", "flood", "forged_datagrams",
+           "forgery_freeze", "challenge_replay"]
+
+
+def threaded_receiver(cfg, port: int, key_file: str, join_s: float = 20.0):
+    """``vsynth-receive``'s pipeline of settings ``cfg`` listening on UDP ``port`` with
+    ``key_file``, run in a thread and drawing small frames into memory: ``(pipe, stop)``
+    as :func:`attack_receiver` wants them."""
+    # the receiver's daemon is imported here: the harness's senders need none of it
+    from firmware_host.daemon.notify import Notifier
+    from firmware_host.receive import daemon as receive
+    from firmware_host.receive.sink import FrameSink
+    cfg.link.url, cfg.link.key_file = f"udp://127.0.0.1:{port}?listen=1", key_file
+    cfg.output.width, cfg.output.height = 180, 144
+    halt = threading.Event()
+    pipe = receive.build_pipeline(cfg, halt, Notifier({}), output=FrameSink())
+    t = threading.Thread(target=pipe.run, daemon=True)
+    t.start()
+
+    def stop():
+        halt.set()
+        t.join(join_s)
+        receive.finish(pipe, cfg)
+    return pipe, stop
 
 
 class PacedSender(threading.Thread):
