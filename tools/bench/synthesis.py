@@ -20,11 +20,11 @@ closure rule (``*_raw``), the machine Turing test (``discriminator_acc_*``) and 
 within-take bound, from a second track of every test clip made with the other fitter
 (``--alt-algorithm``, cached in ``WORK/tracks_alt``) and from dlib's landmarks (cached in
 ``WORK/dlib``).
-It also prints ``test_clips_seen_by_model``: test clips the tracking model learned from
-(labelled, refined or validated on, :mod:`vsynth.model.provenance`; its pixel errors on them
-would be flattered), with a warning when not 0 -- the synthesis itself is scored on the
-corpora's own train/test split of tracks, which is what the bench is about, so they are
-not refused (``tools/split_corpus.py``'s test half is what the bundled model never saw).
+Test clips the tracking model learned from (labelled, refined or validated on,
+:mod:`vsynth.model.provenance`: their tracks, the synthesis's targets, and its pixel errors
+would be flattered) are skipped with a warning; ``test_clips_skipped_seen`` counts them and
+``heldout_overlap`` (0) says none is scored (``tools/split_corpus.py``'s test half is what
+the bundled model never saw).
 """
 
 from __future__ import annotations
@@ -204,6 +204,15 @@ def prepare_dlib(corpus: Path, work: Path) -> dict:
         return {}
 
 
+def held_out(names: list[str], seen: set[str]) -> tuple[list[str], list[str]]:
+    """The test clips the tracking model never learned from, and the skipped others."""
+    skipped = sorted(set(names) & seen)
+    if skipped:
+        log.warning("skipping %d test clips the tracking model learned from: %s",
+                    len(skipped), " ".join(skipped))
+    return [n for n in names if n not in seen], skipped
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--train", required=True, type=Path)
@@ -256,6 +265,10 @@ def main(argv=None) -> int:
     clash = set(tr) & set(te)
     if clash:
         raise SystemExit(f"train and test share sentences: {sorted(clash)[:5]}")
+    te, seen = held_out(te, clips_seen(model))
+    if not te:
+        raise SystemExit(f"{args.test}: every test clip is one the tracking model learned "
+                         "from; nothing is held out")
     train = load_sentences(args.work / "tracks", args.work / "align", tr, model.model_id)
     test = load_sentences(args.work / "tracks", args.work / "align", te, model.model_id)
     log.info("train %d sentences, test %d", len(train), len(test))
@@ -282,10 +295,8 @@ def main(argv=None) -> int:
                            None if args.no_audio else
                            QUICK_AUDIO_GRID if args.grid == "quick" else AUDIO_GRID,
                            alternative)
-    line["test_clips_seen_by_model"] = len(set(te) & clips_seen(model))
-    if line["test_clips_seen_by_model"]:
-        log.warning("%d test clips are clips the tracking model learned from",
-                    line["test_clips_seen_by_model"])
+    line["heldout_overlap"] = len(set(te) & clips_seen(model))
+    line["test_clips_skipped_seen"] = len(seen)
     print(json.dumps(line))
     return 0
 
