@@ -6,9 +6,11 @@ synthesis quality on held-out sentences against the number of enrolment sentence
         [--heldout 20] [-m MODEL] [-j 2] [--grid quick] [--png docs/enrol_curve.png]
 
 ``DIR`` is any GRID-layout corpus. ``--heldout`` of its clips (every 3rd of
-``tools/split_corpus.py``'s test half, which the bundled model never refined on) are
-held out: never recorded or enrolled, they are tracked and aligned from the corpus files
-as the references. The others, in a seeded random order, are played through the mock
+``tools/split_corpus.py``'s test half) are held out: never recorded or enrolled. Those the
+tracking model learned from (labelled, refined or validated on,
+:mod:`vsynth.model.provenance`) are skipped with a warning (``heldout_skipped_seen``;
+``heldout_overlap`` is 0); the others are tracked and aligned from the corpus files as the
+references. The others, in a seeded random order, are played through the mock
 camera and its microphone (``mock://?clips=...&first={index}&n=1``: each clip's picture
 and sound from its start, in real time, on one clock) and recorded by the enrolment
 session (``tools/box/enrol.py``'s takes) -- the nested subsets are the first ``N`` of that
@@ -25,6 +27,9 @@ codebook's default mode, as ``say`` resolves ``auto``, from its forced-aligned p
 same way: the installed audio model (with the phones) driven by each held-out
 recording, as ``say --audio FILE --text ...``. A size larger than the corpus's
 non-held-out clips is measured at what there is (say so in ``sizes_run``).
+
+``--score-only`` scores the speakers an earlier run installed in ``WORK`` again, without
+recording or enrolling (no timing or memory keys).
 
 The A/V offset of every take is measured from what it holds, against the source clip
 (:func:`firmware_host.enrol.sync.source_offset`); ``av_offset_ms`` is the largest.
@@ -62,6 +67,7 @@ from vsynth.evaluate.protocol import (  # noqa: E402
     with_acoustics,
 )
 from vsynth.model import load_model  # noqa: E402
+from vsynth.model.provenance import clips_seen  # noqa: E402
 from vsynth.paths import codebook_path  # noqa: E402
 from vsynth.pipelines.track import TrackOptions, track_videos  # noqa: E402
 from vsynth.speech.batch import align_corpus, find_clips  # noqa: E402
@@ -70,13 +76,19 @@ from vsynth.synth import LEARNED_MODES, Synthesiser, SynthesisOptions  # noqa: E
 log = logging.getLogger("bench.enrol")
 
 
-def split(names: list[str], n_heldout: int, seed: int) -> tuple[list[str], list[str]]:
-    """The held-out clips (every 3rd of the test half, names[1::5]) and the enrolment
-    order of the others (seeded shuffle)."""
-    held = names[1::5][::3][:n_heldout]
-    rest = [n for n in names if n not in set(held)]
+def split(names: list[str], n_heldout: int, seed: int, seen: set[str] = frozenset()
+          ) -> tuple[list[str], list[str], list[str]]:
+    """The held-out clips (every 3rd of the test half, names[1::5]) but those in ``seen``,
+    the enrolment order of the others (seeded shuffle), and the held-out clips skipped
+    (in ``seen``: neither enrolled nor scored, so the order does not depend on ``seen``)."""
+    candidates = names[1::5][::3][:n_heldout]
+    rest = [n for n in names if n not in set(candidates)]
     random.Random(seed).shuffle(rest)
-    return held, rest
+    skipped = [n for n in candidates if n in seen]
+    if skipped:
+        log.warning("skipping %d held-out clips the tracking model learned from: %s",
+                    len(skipped), " ".join(skipped))
+    return [n for n in candidates if n not in seen], rest, skipped
 
 
 def play_order(corpus: Path, order: list[str], folder: Path) -> Path:
@@ -197,6 +209,18 @@ def score(model, speaker: Path, test: list) -> dict:
     return out
 
 
+def curve_keys(curve: dict) -> dict:
+    """The learning curve's keys of the JSON line from each size's :func:`score`."""
+    return {"corr_mouth3_by_sentences": {k: v["corr_mouth3_mean"] for k, v in curve.items()},
+            "corr_mouth3_speech_by_sentences": {k: v["corr_mouth3_speech"]
+                                                for k, v in curve.items()},
+            "mode_by_sentences": {k: v["mode"] for k, v in curve.items()},
+            "corr_mouth3_at_100": curve.get("100", {}).get("corr_mouth3_mean"),
+            "audio_corr_mouth3_by_sentences": {k: v.get("audio_corr_mouth3_mean")
+                                               for k, v in curve.items()},
+            "audio_corr_mouth3_at_100": curve.get("100", {}).get("audio_corr_mouth3_mean")}
+
+
 def plot(curve: dict, png: Path, note: str) -> None:
     import matplotlib  # here: only the figure needs it
 
@@ -244,18 +268,28 @@ def main(argv=None) -> int:
     ap.add_argument("--grid", choices=("quick", "full"), default="quick")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--png", type=Path, help="draw the learning curve here")
+    ap.add_argument("--score-only", action="store_true",
+                    help="score the speakers an earlier run installed in --work again")
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(levelname)s %(name)s: %(message)s")
     names = sorted(p.stem for p in (a.corpus / "video").iterdir()
                    if p.suffix.lower() in (".mpg", ".mp4"))
-    held, order = split(names, a.heldout, a.seed)
+    model = load_model(a.model)
+    held, order, skipped = split(names, a.heldout, a.seed, clips_seen(model))
     want = sorted({int(x) for x in a.sizes.split(",")})
     sizes = sorted({min(n, len(order)) for n in want})
     timed = min(a.timed, len(order))
     a.work.mkdir(parents=True, exist_ok=True)
-    model = load_model(a.model)
     test = with_acoustics(references(a.corpus, held, a.model, a.work, a.jobs))
+    heldout = {"heldout": len(test), "heldout_overlap": len(set(held) & clips_seen(model)),
+               "heldout_skipped_seen": len(skipped)}
+    if a.score_only:
+        curve = {str(n): score(model, a.work / "runs" / str(n) / "speaker", test)
+                 for n in sizes}
+        print(json.dumps({"sentences": max(sizes), **heldout, "score_only": True,
+                          **curve_keys(curve), "model_id": model.model_id}))
+        return 0
     prompts = dict(corpus_prompts(a.corpus))
     offsets, runs, curve = {}, {}, {}
     # the timed size first (from scratch), then the smaller ones reusing it, then larger
@@ -269,7 +303,7 @@ def main(argv=None) -> int:
                           **{k: v for k, v in runs[n].items() if k != "folder"}}),
               flush=True)
     worst = max(abs(o["offset_s"]) for o in offsets.values())
-    line = {"sentences": max(sizes), "heldout": len(test), "sizes_asked": want,
+    line = {"sentences": max(sizes), **heldout, "sizes_asked": want,
             "sizes_run": sizes, "av_offset_ms": round(worst * 1000, 1),
             "av_offset_ms_mean": round(1000 * sum(abs(o["offset_s"]) for o in
                                                   offsets.values()) / len(offsets), 2),
@@ -278,15 +312,7 @@ def main(argv=None) -> int:
             "enrol_steps_s": runs[timed]["steps_s"],
             "peak_rss_mb": max(r["peak_rss_mb"] or 0 for r in runs.values()),
             "enrol_compute_s_by_sentences": {str(n): r["wall_s"] for n, r in runs.items()},
-            "corr_mouth3_by_sentences": {k: v["corr_mouth3_mean"] for k, v in curve.items()},
-            "corr_mouth3_speech_by_sentences": {k: v["corr_mouth3_speech"]
-                                                for k, v in curve.items()},
-            "mode_by_sentences": {k: v["mode"] for k, v in curve.items()},
-            "corr_mouth3_at_100": curve.get("100", {}).get("corr_mouth3_mean"),
-            "audio_corr_mouth3_by_sentences": {k: v.get("audio_corr_mouth3_mean")
-                                               for k, v in curve.items()},
-            "audio_corr_mouth3_at_100": curve.get("100", {}).get("audio_corr_mouth3_mean"),
-            "grid": a.grid, "jobs": a.jobs, "model_id": model.model_id,
+            **curve_keys(curve), "grid": a.grid, "jobs": a.jobs, "model_id": model.model_id,
             "load_average": [round(x, 2) for x in os.getloadavg()]}
     if a.png:
         plot(curve, a.png, f"{a.corpus.name}: {len(test)} held-out sentences, model "

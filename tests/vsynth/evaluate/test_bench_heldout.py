@@ -1,0 +1,30 @@
+"""The synthesis and enrolment benches score no clip the tracking model learned from."""
+
+import pytest
+
+from tools.bench import enrol, synthesis
+from vsynth.model import load_model
+from vsynth.model.provenance import clips_seen
+from vsynth.paths import default_model_path
+
+
+@pytest.fixture(scope="module")
+def seen():
+    return clips_seen(load_model(default_model_path()))
+
+
+def test_the_synthesis_bench_skips_test_clips_the_tracking_model_learned_from(seen):
+    learned = sorted(seen)[:3]
+    names = ["zz_never_seen_a", *learned, "zz_never_seen_b"]
+    kept, skipped = synthesis.held_out(names, seen)
+    assert kept == ["zz_never_seen_a", "zz_never_seen_b"]
+    assert skipped == learned
+
+
+def test_the_enrolment_bench_holds_out_no_clip_the_model_learned_from(seen):
+    names = sorted(seen)[:30] + [f"zz{i:03d}" for i in range(270)]
+    held, order, skipped = enrol.split(names, 20, 0, seen)
+    assert held and skipped and not set(held) & seen and set(skipped) <= seen
+    assert not set(held) & set(order) and not set(skipped) & set(order)
+    # the enrolment order (the recorded takes) does not depend on what is skipped
+    assert enrol.split(names, 20, 0)[1] == order
