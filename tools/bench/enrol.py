@@ -287,6 +287,9 @@ def main(argv=None) -> int:
     if a.score_only:
         curve = {str(n): score(model, a.work / "runs" / str(n) / "speaker", test)
                  for n in sizes}
+        if a.png:
+            plot(curve, a.png, f"{a.corpus.name}: {len(test)} held-out sentences, model "
+                               f"{model.model_id}, grid {a.grid}")
         print(json.dumps({"sentences": max(sizes), **heldout, "score_only": True,
                           **curve_keys(curve), "model_id": model.model_id}))
         return 0
