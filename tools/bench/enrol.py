@@ -10,7 +10,7 @@ synthesis quality on held-out sentences against the number of enrolment sentence
 tracking model learned from (labelled, refined or validated on,
 :mod:`vsynth.model.provenance`) are skipped with a warning (``heldout_skipped_seen``;
 ``heldout_overlap`` is 0); the others are tracked and aligned from the corpus files as the
-references. The others, in a seeded random order, are played through the mock
+references. The rest of the corpus, in a seeded random order, is played through the mock
 camera and its microphone (``mock://?clips=...&first={index}&n=1``: each clip's picture
 and sound from its start, in real time, on one clock) and recorded by the enrolment
 session (``tools/box/enrol.py``'s takes) -- the nested subsets are the first ``N`` of that
@@ -284,12 +284,13 @@ def main(argv=None) -> int:
     test = with_acoustics(references(a.corpus, held, a.model, a.work, a.jobs))
     heldout = {"heldout": len(test), "heldout_overlap": len(set(held) & clips_seen(model)),
                "heldout_skipped_seen": len(skipped)}
+    title = (f"{a.corpus.name}: {len(test)} held-out sentences, model {model.model_id}, "
+             f"grid {a.grid}")
     if a.score_only:
         curve = {str(n): score(model, a.work / "runs" / str(n) / "speaker", test)
                  for n in sizes}
         if a.png:
-            plot(curve, a.png, f"{a.corpus.name}: {len(test)} held-out sentences, model "
-                               f"{model.model_id}, grid {a.grid}")
+            plot(curve, a.png, title)
         print(json.dumps({"sentences": max(sizes), **heldout, "score_only": True,
                           **curve_keys(curve), "model_id": model.model_id}))
         return 0
@@ -318,8 +319,7 @@ def main(argv=None) -> int:
             **curve_keys(curve), "grid": a.grid, "jobs": a.jobs, "model_id": model.model_id,
             "load_average": [round(x, 2) for x in os.getloadavg()]}
     if a.png:
-        plot(curve, a.png, f"{a.corpus.name}: {len(test)} held-out sentences, model "
-                           f"{model.model_id}, grid {a.grid}")
+        plot(curve, a.png, title)
     print(json.dumps(line))
     return 0
 
