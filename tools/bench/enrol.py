@@ -276,13 +276,14 @@ def main(argv=None) -> int:
     names = sorted(p.stem for p in (a.corpus / "video").iterdir()
                    if p.suffix.lower() in (".mpg", ".mp4"))
     model = load_model(a.model)
-    held, order, skipped = split(names, a.heldout, a.seed, clips_seen(model))
+    learned_from = clips_seen(model)
+    held, order, skipped = split(names, a.heldout, a.seed, learned_from)
     want = sorted({int(x) for x in a.sizes.split(",")})
     sizes = sorted({min(n, len(order)) for n in want})
     timed = min(a.timed, len(order))
     a.work.mkdir(parents=True, exist_ok=True)
     test = with_acoustics(references(a.corpus, held, a.model, a.work, a.jobs))
-    heldout = {"heldout": len(test), "heldout_overlap": len(set(held) & clips_seen(model)),
+    heldout = {"heldout": len(test), "heldout_overlap": len(set(held) & learned_from),
                "heldout_skipped_seen": len(skipped)}
     title = (f"{a.corpus.name}: {len(test)} held-out sentences, model {model.model_id}, "
              f"grid {a.grid}")

@@ -265,7 +265,8 @@ def main(argv=None) -> int:
     clash = set(tr) & set(te)
     if clash:
         raise SystemExit(f"train and test share sentences: {sorted(clash)[:5]}")
-    te, seen = held_out(te, clips_seen(model))
+    learned_from = clips_seen(model)
+    te, skipped = held_out(te, learned_from)
     if not te:
         raise SystemExit(f"{args.test}: every test clip is one the tracking model learned "
                          "from; nothing is held out")
@@ -295,8 +296,8 @@ def main(argv=None) -> int:
                            None if args.no_audio else
                            QUICK_AUDIO_GRID if args.grid == "quick" else AUDIO_GRID,
                            alternative)
-    line["heldout_overlap"] = len(set(te) & clips_seen(model))
-    line["test_clips_skipped_seen"] = len(seen)
+    line["heldout_overlap"] = len(set(te) & learned_from)
+    line["test_clips_skipped_seen"] = len(skipped)
     print(json.dumps(line))
     return 0
 

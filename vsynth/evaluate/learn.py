@@ -303,17 +303,18 @@ def _choose_post(ev: Evaluator, lm: LearnedModel, label: str, gains, strengths,
 
 def _fold_scores(face: FaceModel, sentences: Sequence[EvalSentence], units: dict,
                  learned: dict, fold: int, fps: float, lm: LearnedModel | None = None,
-                 choice: Choice | None = None) -> dict:
+                 choice: Choice | None = None, ev: Evaluator | None = None) -> dict:
     """Validation means of fold ``fold`` (:func:`split_sentences`): unit selection
     (``units``, :meth:`Setting.describe`), the learned model (``learned``, the choice's
     record; trained on the fold's fit sentences unless ``lm`` is) and its blend at each of
-    :data:`BLEND_WEIGHTS`. ``choice`` records the blends' rows.
+    :data:`BLEND_WEIGHTS`. ``choice`` records the blends' rows; ``ev``, the fold's evaluator,
+    is built unless given.
 
     Returns ``{"n", "unit_selection", "learned", "blend"}``: the fold's validation
     sentences and the three scores (``blend`` a list, one a weight).
     """
     fit, val = split_sentences(sentences, fold)
-    ev = Evaluator(face, fit, val, pixel_every=0, fps=fps)
+    ev = ev or Evaluator(face, fit, val, pixel_every=0, fps=fps)
     if lm is None:
         lm = train_learned(_speech(fit), LearnedConfig.from_dict(learned["config"]), fps,
                            face.n_shape, ev.cb.phone_map)
@@ -334,18 +335,18 @@ def _fold_scores(face: FaceModel, sentences: Sequence[EvalSentence], units: dict
 
 
 def cross_validate(face: FaceModel, sentences: Sequence[EvalSentence], units: dict,
-                   learned: dict, lm: LearnedModel, choice: Choice, fps: float = 25.0
-                   ) -> dict:
+                   learned: dict, lm: LearnedModel, choice: Choice, fps: float = 25.0,
+                   ev: Evaluator | None = None) -> dict:
     """The blend's share of :data:`BLEND_WEIGHTS` that scores best over every fold of the
     validation split (ties: the first), with the folds' scores of unit selection and the
     learned model. ``lm`` is the learned model of the searches' fold (trained on its fit
-    sentences); the other folds train their own.
+    sentences; ``ev`` its evaluator, if one exists); the other folds train their own.
 
     Returns ``{"weight", "score", "cv": {"folds", "unit_selection", "learned", "blend"}}``:
     the means over all validation sentences (``blend`` maps each weight to its score).
     """
     folds = [_fold_scores(face, sentences, units, learned, k, fps,
-                          *((lm, choice) if k == VALIDATION_OFFSET else ()))
+                          *((lm, choice, ev) if k == VALIDATION_OFFSET else ()))
              for k in range(VALIDATION_EVERY)]
     n = np.array([f["n"] for f in folds], float)
 
@@ -584,7 +585,7 @@ def choose(face: FaceModel, sentences: Sequence[EvalSentence],
                       "closure_strength": st, "offset_ridge": ridge,
                       "score": summary[CRITERION]["mean"]}
     choice.blend = cross_validate(face, sentences, choice.unit_selection, choice.learned, lm,
-                                  choice, fps)
+                                  choice, fps, ev)
     choice.choose_default()
     log.info("validation took %.0f s CPU", time.process_time() - t0)
     return choice, lm
