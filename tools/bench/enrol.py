@@ -3,14 +3,14 @@
 synthesis quality on held-out sentences against the number of enrolment sentences.
 
     python tools/bench/enrol.py --corpus DIR [--work DIR] [--sizes 20,50,100,200,320]
-        [--heldout 20] [-m MODEL] [-j 2] [--grid quick] [--png docs/enrol_curve.png]
+        [--heldout 40] [-m MODEL] [-j 2] [--grid quick] [--png docs/enrol_curve.png]
 
-``DIR`` is any GRID-layout corpus. ``--heldout`` of its clips (every 3rd of
-``tools/split_corpus.py``'s test half) are held out: never recorded or enrolled. Those the
-tracking model learned from (labelled, refined or validated on,
-:mod:`vsynth.model.provenance`) are skipped with a warning (``heldout_skipped_seen``;
-``heldout_overlap`` is 0); the others are tracked and aligned from the corpus files as the
-references. The rest of the corpus, in a seeded random order, is played through the mock
+``DIR`` is any GRID-layout corpus. ``--heldout`` (40) of its clips are held out: never
+recorded or enrolled, and chosen, evenly spread by name, among those the tracking model
+never learned from (labelled, refined or validated on, :mod:`vsynth.model.provenance`;
+``heldout_overlap`` is 0, ``heldout_pool_unseen`` the clips there were to choose from).
+They are tracked and aligned from the corpus files as the references. The rest of the
+corpus, in a seeded random order, is played through the mock
 camera and its microphone (``mock://?clips=...&first={index}&n=1``: each clip's picture
 and sound from its start, in real time, on one clock) and recorded by the enrolment
 session (``tools/box/enrol.py``'s takes) -- the nested subsets are the first ``N`` of that
@@ -77,18 +77,21 @@ log = logging.getLogger("bench.enrol")
 
 
 def split(names: list[str], n_heldout: int, seed: int, seen: set[str] = frozenset()
-          ) -> tuple[list[str], list[str], list[str]]:
-    """The held-out clips (every 3rd of the test half, names[1::5]) but those in ``seen``,
-    the enrolment order of the others (seeded shuffle), and the held-out clips skipped
-    (in ``seen``: neither enrolled nor scored, so the order does not depend on ``seen``)."""
-    candidates = names[1::5][::3][:n_heldout]
-    rest = [n for n in names if n not in set(candidates)]
+          ) -> tuple[list[str], list[str]]:
+    """The held-out clips and the enrolment order of the others.
+
+    The held-out clips are ``n_heldout`` of those the tracking model never learned from
+    (not in ``seen``), evenly spread over them by name (all of them, with a warning, if
+    there are fewer); the others are enrolled in a seeded random order."""
+    unseen = [n for n in sorted(names) if n not in seen]
+    if len(unseen) < n_heldout:
+        log.warning("only %d clips the tracking model never learned from: all held out",
+                    len(unseen))
+    k = min(n_heldout, len(unseen))
+    held = [unseen[i * len(unseen) // k] for i in range(k)]
+    rest = [n for n in sorted(names) if n not in set(held)]
     random.Random(seed).shuffle(rest)
-    skipped = [n for n in candidates if n in seen]
-    if skipped:
-        log.warning("skipping %d held-out clips the tracking model learned from: %s",
-                    len(skipped), " ".join(skipped))
-    return [n for n in candidates if n not in seen], rest, skipped
+    return held, rest
 
 
 def play_order(corpus: Path, order: list[str], folder: Path) -> Path:
@@ -202,6 +205,8 @@ def score(model, speaker: Path, test: list) -> dict:
         return round(float(row[key]["mean"]), digits)
     out = {"mode": options.mode, "kind": settings[0].kind,
            "corr_mouth3_mean": mean(rows[0], "corr_mouth3_mean"),
+           "corr_mouth3_ci95": [round(float(rows[0]["corr_mouth3_mean"][k]), 4)
+                                for k in ("lo", "hi")],
            "corr_mouth3_speech": mean(rows[0], "corr_mouth3_mean_speech"),
            "rms_landmarks_mouth_px": mean(rows[0], "rms_landmarks_mouth_px", 3)}
     if cb.audio:
@@ -216,6 +221,7 @@ def curve_keys(curve: dict) -> dict:
                                                 for k, v in curve.items()},
             "mode_by_sentences": {k: v["mode"] for k, v in curve.items()},
             "corr_mouth3_at_100": curve.get("100", {}).get("corr_mouth3_mean"),
+            "corr_mouth3_at_100_ci95": curve.get("100", {}).get("corr_mouth3_ci95"),
             "audio_corr_mouth3_by_sentences": {k: v.get("audio_corr_mouth3_mean")
                                                for k, v in curve.items()},
             "audio_corr_mouth3_at_100": curve.get("100", {}).get("audio_corr_mouth3_mean")}
@@ -262,7 +268,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", default="20,50,100,200,320")
     ap.add_argument("--timed", type=int, default=100,
                     help="the size enrolled from scratch (its compute and memory)")
-    ap.add_argument("--heldout", type=int, default=20)
+    ap.add_argument("--heldout", type=int, default=40)
     ap.add_argument("-m", "--model", type=Path, default=ROOT / "vsynth/data/default_model.npz")
     ap.add_argument("-j", "--jobs", type=int, default=2)
     ap.add_argument("--grid", choices=("quick", "full"), default="quick")
@@ -277,14 +283,14 @@ def main(argv=None) -> int:
                    if p.suffix.lower() in (".mpg", ".mp4"))
     model = load_model(a.model)
     learned_from = clips_seen(model)
-    held, order, skipped = split(names, a.heldout, a.seed, learned_from)
+    held, order = split(names, a.heldout, a.seed, learned_from)
     want = sorted({int(x) for x in a.sizes.split(",")})
     sizes = sorted({min(n, len(order)) for n in want})
     timed = min(a.timed, len(order))
     a.work.mkdir(parents=True, exist_ok=True)
     test = with_acoustics(references(a.corpus, held, a.model, a.work, a.jobs))
     heldout = {"heldout": len(test), "heldout_overlap": len(set(held) & learned_from),
-               "heldout_skipped_seen": len(skipped)}
+               "heldout_pool_unseen": len(set(names) - learned_from)}
     title = (f"{a.corpus.name}: {len(test)} held-out sentences, model {model.model_id}, "
              f"grid {a.grid}")
     if a.score_only:

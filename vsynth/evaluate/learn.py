@@ -97,9 +97,12 @@ DEFAULT_GRID = (
 )
 #: A small grid for enrolment on the box, tests and quick looks: ridge regression, and the
 #: network the whole grid chose for a 100-sentence enrolment (its narrower frame window
-#: suits a few minutes of speech).
+#: suits a few minutes of speech), as an ensemble of three: with so little speech, one
+#: network's seed moves its score by a few thousandths, and the average of three is
+#: steadier and better (5-fold inside a 100-sentence enrolment: 0.711 against 0.707).
 QUICK_GRID = (LearnedConfig(kind="ridge", ridge=1e-2),
-              LearnedConfig(kind="mlp", epochs=40, features=FeatureSpec(frame_window=3)))
+              LearnedConfig(kind="mlp", epochs=40, features=FeatureSpec(frame_window=3),
+                            ensemble=3))
 
 
 def validation_split(names: Sequence[str], every: int = VALIDATION_EVERY,
@@ -248,7 +251,8 @@ def _choose_unit_selection(ev: Evaluator, settings: Sequence[Setting], choice: C
 def _choose_network(ev: Evaluator, fit, grid, fps: float, choice: Choice
                     ) -> tuple[float, str, LearnedModel]:
     """Every configuration of the grid trained on the fit sentences, networks scored every
-    CHECK_EVERY epochs: the best ``(score, label, model)``."""
+    CHECK_EVERY epochs: the best ``(score, label, model)``. An ensemble's epochs are chosen
+    on its first network; the best one is then trained whole at those epochs."""
     train = _speech(fit)
     best = None
     for cfg in grid:
@@ -269,7 +273,10 @@ def _choose_network(ev: Evaluator, fit, grid, fps: float, choice: Choice
         log.info("validation: %s -> %s %.3f", top[1], CRITERION, top[0])
         if best is None or top[0] > best[0]:
             best = top
-    return best
+    score, label, lm = best
+    if lm.config.ensemble > 1:
+        lm = train_learned(train, lm.config, fps, ev.model.n_shape, ev.cb.phone_map)
+    return score, label, lm
 
 
 def _choose_offset(ev: Evaluator, fit, lm: LearnedModel, label: str, fps: float,

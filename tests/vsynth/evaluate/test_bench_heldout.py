@@ -21,10 +21,13 @@ def test_the_synthesis_bench_skips_test_clips_the_tracking_model_learned_from(se
     assert skipped == learned
 
 
-def test_the_enrolment_bench_holds_out_no_clip_the_model_learned_from(seen):
+def test_the_enrolment_bench_holds_out_only_clips_the_model_never_learned_from(seen):
     names = sorted(seen)[:30] + [f"zz{i:03d}" for i in range(270)]
-    held, order, skipped = enrol.split(names, 20, 0, seen)
-    assert held and skipped and not set(held) & seen and set(skipped) <= seen
-    assert not set(held) & set(order) and not set(skipped) & set(order)
-    # the enrolment order (the recorded takes) does not depend on what is skipped
-    assert enrol.split(names, 20, 0)[1] == order
+    held, order = enrol.split(names, 20, 0, seen)
+    assert len(held) == 20 and not set(held) & seen
+    assert sorted(held + order) == sorted(names)
+    # spread over the unseen clips by name, not their first 20
+    assert held[0] == "zz000" and held[-1] > "zz250"
+    # fewer unseen clips than asked: all of them, and still none the model learned from
+    held, order = enrol.split(sorted(seen)[:30] + ["zz1", "zz2"], 20, 0, seen)
+    assert held == ["zz1", "zz2"] and len(order) == 30
