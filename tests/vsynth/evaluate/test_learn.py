@@ -2,6 +2,7 @@
 and a whole small run."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,11 +15,13 @@ from vsynth.evaluate.learn import (
     VALIDATION_OFFSET,
     Choice,
     choose,
+    split_sentences,
     validation_split,
 )
 from vsynth.evaluate.metrics import amplitude_ratio, av_lag, bilabial_gap_ratio
 from vsynth.evaluate.protocol import TIE, EvalSentence, Sweep, default_settings
 from vsynth.evaluate.run import ReportOptions, evaluate_corpus
+from vsynth.synth.learned import train_learned
 from vsynth.synth.lips import lip_gap
 
 
@@ -93,6 +96,18 @@ def test_validation_chooses_a_blend_weight(model, corpus):
     # the searches' fold keeps its rows of every weight
     assert len([r for r in choice.rows if r["kind"] == "blend"]) == len(BLEND_WEIGHTS)
     assert choice.to_dict(full=False)["blend"] == choice.blend
+
+
+def test_a_chosen_ensemble_is_trained_whole_at_its_chosen_epochs(model, corpus):
+    net = replace(QUICK_GRID[1], epochs=10, hidden=(32,), ensemble=2)
+    _, lm = choose(model, corpus[4:], (net,), default_settings([1], ["separate"], [1]),
+                   gains=(1.0,), strengths=(0.0,))
+    assert len(lm.members) == 2 and lm.config.epochs in (5, 10)
+    fit = [(np.asarray(s.params, np.float64)[:, 6:], s.phones)  # speech, as choose trains
+           for s in split_sentences(corpus[4:])[0]]
+    alone = train_learned(fit, lm.config, 25.0, model.n_shape, lm.phone_map)
+    for (a, _), (b, _) in zip(lm.members[1], alone.members[1], strict=True):
+        np.testing.assert_array_equal(a, b)  # the second network, at the chosen epochs
 
 
 def test_every_sentence_validates_in_one_fold():
