@@ -214,7 +214,9 @@ def test_serial_port_vanishes_and_returns(box_model, mock_base, line, tmp_path):
     line.vanish()
     t_gone = time.monotonic()
     assert wait_until(lambda: tx.pipe.link.stats["losses"] >= 1, 5, step=0.05)
-    time.sleep(1.0)
+    # retried while the port was gone (waited for, not slept on: a loaded machine's
+    # sender may take longer than a second to get round to its first retry)
+    assert wait_until(lambda: tx.pipe.link.stats["open_failures"] >= 1, 20, step=0.05)
     got_before = rx.pipe.stats["frames_received"]
     line.come_back()
     assert wait_until(lambda: rx.pipe.stats["frames_received"] > got_before + 10, 60, step=0.05)
@@ -222,7 +224,6 @@ def test_serial_port_vanishes_and_returns(box_model, mock_base, line, tmp_path):
     time.sleep(0.5)
     sr = rx.finish()
     assert st["link"]["losses"] >= 1 and st["link"]["opens"] >= 2
-    assert st["link"]["open_failures"] >= 1          # retried while the port was gone
     assert st["processed"] > 0 and st["link"]["dropped_down"] > 0   # tracked, not blocked
     assert sr["lost_frames"] > 0                      # the outage is a visible gap
     pb = sr["playout"]
