@@ -89,6 +89,20 @@ def test_say_lip_syncs_to_a_recording(tmp_path, grid_dir):
     assert abs(duration - 3.0) < 0.3  # the whole recording is covered
 
 
+def test_the_bundled_speaker_hears_a_recording_without_its_transcript(tmp_path, grid_dir,
+                                                                      speaker, caplog):
+    # the README's "the mouth follows the sound itself": the bundled codebook's audio model
+    _, cb = speaker
+    assert sorted(cb.audio) == ["audio", "audio_phones"]
+    clip = sorted((grid_dir / "video").glob("*.mpg"))[5]
+    params = tmp_path / "a.npz"
+    with caplog.at_level("INFO", "vsynth.pipelines.say"):
+        assert main(["say", "--audio", str(clip), "-o", str(tmp_path / "a.mp4"),
+                     "--params", str(params)]) == 0
+    assert "timing from sound" in caplog.text
+    assert len(load_npz(params, "vsynth.trajectory", (1,))[1]["params"]) == 75
+
+
 def _decode(path):
     """Video frames, mono audio and its sample rate, decoded from an MP4."""
     with av.open(str(path)) as c:
