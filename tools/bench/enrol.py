@@ -28,6 +28,9 @@ same way: the installed audio model (with the phones) driven by each held-out
 recording, as ``say --audio FILE --text ...``. A size larger than the corpus's
 non-held-out clips is measured at what there is (say so in ``sizes_run``).
 
+``corr_mouth3_step`` is each size's gain over the size before it, paired on the held-out
+sentences (the mean per-sentence difference and its 95% interval).
+
 ``--score-only`` scores the speakers an earlier run installed in ``WORK`` again, without
 recording or enrolling (no timing or memory keys).
 
@@ -49,6 +52,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools" / "box"))
@@ -59,6 +64,7 @@ from firmware_host.enrol.session import run_session  # noqa: E402
 from firmware_host.enrol.sync import source_offset  # noqa: E402
 from firmware_host.enrol.take import take_files  # noqa: E402
 from vsynth.codebook import load_codebook  # noqa: E402
+from vsynth.evaluate.metrics import mean_ci  # noqa: E402
 from vsynth.evaluate.protocol import (  # noqa: E402
     EvalSentence,
     Evaluator,
@@ -199,7 +205,8 @@ def score(model, speaker: Path, test: list) -> dict:
     if cb.audio:
         settings.append(Setting("audio", "audio", pixels=False,
                                 learned=syn.audio_model(with_phones=True)))
-    rows = [r["summary"] for r in ev.run(settings)["settings"]]
+    scored = ev.run(settings)["settings"]
+    rows = [r["summary"] for r in scored]
 
     def mean(row, key, digits=4):
         return round(float(row[key]["mean"]), digits)
@@ -208,15 +215,30 @@ def score(model, speaker: Path, test: list) -> dict:
            "corr_mouth3_ci95": [round(float(rows[0]["corr_mouth3_mean"][k]), 4)
                                 for k in ("lo", "hi")],
            "corr_mouth3_speech": mean(rows[0], "corr_mouth3_mean_speech"),
-           "rms_landmarks_mouth_px": mean(rows[0], "rms_landmarks_mouth_px", 3)}
+           "rms_landmarks_mouth_px": mean(rows[0], "rms_landmarks_mouth_px", 3),
+           "per_sentence": [round(float(x), 4)
+                            for x in scored[0]["per_sentence"]["corr_mouth3_mean"]]}
     if cb.audio:
         out["audio_corr_mouth3_mean"] = mean(rows[1], "corr_mouth3_mean")
+    return out
+
+
+def steps(curve: dict) -> dict:
+    """Each size's gain in ``corr_mouth3`` over the size before it, on the same held-out
+    sentences: the mean of the paired per-sentence differences and its 95% interval
+    (far narrower than either size's own, which holds how sentences differ)."""
+    ns = sorted(curve, key=int)
+    out = {}
+    for a, b in zip(ns, ns[1:], strict=False):
+        d = mean_ci(np.subtract(curve[b]["per_sentence"], curve[a]["per_sentence"]))
+        out[b] = {"gain": round(d["mean"], 4), "ci95": [round(d["lo"], 4), round(d["hi"], 4)]}
     return out
 
 
 def curve_keys(curve: dict) -> dict:
     """The learning curve's keys of the JSON line from each size's :func:`score`."""
     return {"corr_mouth3_by_sentences": {k: v["corr_mouth3_mean"] for k, v in curve.items()},
+            "corr_mouth3_step": steps(curve),
             "corr_mouth3_speech_by_sentences": {k: v["corr_mouth3_speech"]
                                                 for k, v in curve.items()},
             "mode_by_sentences": {k: v["mode"] for k, v in curve.items()},
