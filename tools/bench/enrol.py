@@ -89,13 +89,14 @@ def split(names: list[str], n_heldout: int, seed: int, seen: set[str] = frozense
     The held-out clips are ``n_heldout`` of those the tracking model never learned from
     (not in ``seen``), evenly spread over them by name (all of them, with a warning, if
     there are fewer); the others are enrolled in a seeded random order."""
-    unseen = [n for n in sorted(names) if n not in seen]
+    names = sorted(names)
+    unseen = [n for n in names if n not in seen]
     if len(unseen) < n_heldout:
         log.warning("only %d clips the tracking model never learned from: all held out",
                     len(unseen))
     k = min(n_heldout, len(unseen))
     held = [unseen[i * len(unseen) // k] for i in range(k)]
-    rest = [n for n in sorted(names) if n not in set(held)]
+    rest = sorted(set(names) - set(held))
     random.Random(seed).shuffle(rest)
     return held, rest
 

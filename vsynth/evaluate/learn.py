@@ -265,8 +265,9 @@ def _choose_network(ev: Evaluator, fit, grid, fps: float, choice: Choice
             lm = replace(lm, config=c)
             summary = _record(choice, _score(ev, c.label(), lm), "learned")
             checked.append((summary[CRITERION]["mean"], c.label(), lm))
-        lm = train_learned(train, cfg, fps, ev.model.n_shape, ev.cb.phone_map,
-                           on_epoch=check if cfg.kind == "mlp" else None)
+        # only the first network is checked: the others would be trained for nothing
+        lm = train_learned(train, replace(cfg, ensemble=1), fps, ev.model.n_shape,
+                           ev.cb.phone_map, on_epoch=check if cfg.kind == "mlp" else None)
         if cfg.kind == "ridge":
             check(0, lm)
         top = max(checked, key=lambda x: x[0])
