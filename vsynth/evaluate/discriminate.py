@@ -170,8 +170,8 @@ def _set(real: Sequence[np.ndarray], synth: Sequence[np.ndarray], fps: float):
 
 def discriminate(train_real: Sequence[np.ndarray], train_synth: Sequence[np.ndarray],
                  test_real: Sequence[np.ndarray], test_synth: Sequence[np.ndarray],
-                 fps: float = 25.0) -> dict:
-    """Train both classifiers on one set of sentences, test them on another.
+                 fps: float = 25.0, kinds: Sequence[str] = CLASSIFIERS) -> dict:
+    """Train the classifiers on one set of sentences, test them on another.
 
     Parameters
     ----------
@@ -180,6 +180,8 @@ def discriminate(train_real: Sequence[np.ndarray], train_synth: Sequence[np.ndar
     test_real, test_synth : sequence of ndarray, shape (n_frames_j, k)
         The same for the held-out sentences.
     fps : float
+    kinds : sequence of str
+        Which of :data:`CLASSIFIERS` (default both).
 
     Returns
     -------
@@ -193,12 +195,12 @@ def discriminate(train_real: Sequence[np.ndarray], train_synth: Sequence[np.ndar
     if len(Xtr) == 0 or len(Xte) == 0:
         raise ValueError("no 1 s windows to train or test on (sentences too short)")
     out = {}
-    for kind in CLASSIFIERS:
+    for kind in kinds:
         clf = fit_classifier(Xtr, ytr, kind)
         hit = clf.predict(Xte) == yte
         per = [float(hit[gte == i].mean()) for i in np.unique(gte)]
         out[kind] = {"accuracy": mean_ci(per), "per_sentence": per,
                      "train_accuracy": float((clf.predict(Xtr) == ytr).mean())}
-    best = max(CLASSIFIERS, key=lambda k: out[k]["accuracy"]["mean"])
+    best = max(kinds, key=lambda k: out[k]["accuracy"]["mean"])
     out["best"] = {"classifier": best, "accuracy": out[best]["accuracy"]}
     return out

@@ -12,7 +12,8 @@ same validation sentences split from the training sentences, every configuration
 grid trained on the fit sentences and scored by :data:`~vsynth.evaluate.learn.CRITERION`
 (networks every few epochs); then the take-mean model (``audio_phones`` only: the
 audio-only model has no phones to describe the take) and the output gain and lip closure
-(closure ``audio_phones`` only: without phones nothing says where a /p b m/ is). The
+(closure ``audio_phones`` only: without phones nothing says where a /p b m/ is) and the
+texture (:func:`~vsynth.evaluate.learn.choose_tail`). The
 chosen settings are trained again on every training sentence. Test sentences never enter.
 """
 
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import replace
 
 import numpy as np
 
@@ -30,9 +30,7 @@ from vsynth.evaluate.learn import (
     STRENGTHS,
     Choice,
     _choose_network,
-    _choose_offset,
-    _choose_post,
-    _with_closure,
+    choose_tail,
     train_chosen,
     validation_split,
 )
@@ -105,31 +103,28 @@ def choose_audio(face: FaceModel, sentences: Sequence[EvalSentence],
     chosen, models = {}, {}
     for name, grid in grids.items():
         _, label, lm = _choose_network(ev, fit, grid, fps, table)
-        ridge = None
-        if lm.config.phones:
-            lm = _with_closure(lm, face, fit, fps)
-            ridge, lm = _choose_offset(ev, fit, lm, label, fps, table)
-        g, st, summary = _choose_post(ev, lm, label, gains,
-                                      strengths if lm.config.phones else (0.0,), table)
-        lm = replace(lm, gain=g, closure=dict(lm.closure, strength=st))
-        chosen[name] = {"label": label, "config": lm.config.to_dict(), "gain": g,
-                        "closure_strength": st, "offset_ridge": ridge,
-                        "score": summary[CRITERION]["mean"]}
-        models[name] = lm
-        log.info("validation: %s -> %s gain %.2f closure %.2f, %s %.3f", name, label, g, st,
-                 CRITERION, chosen[name]["score"])
+        models[name], chosen[name] = choose_tail(ev, fit, lm, label, table, gains, strengths,
+                                                 fps)
+        log.info("validation: %s -> %s gain %.2f closure %.2f texture %s, %s %.3f", name,
+                 label, chosen[name]["gain"], chosen[name]["closure_strength"],
+                 chosen[name]["texture"], CRITERION, chosen[name]["score"])
     for r in table.rows:
         r["kind"] = "audio_" + r["kind"]
     return chosen, models, table.rows
 
 
 def train_audio(face: FaceModel, sentences: Sequence[EvalSentence], chosen: dict,
-                phone_map: np.ndarray, fps: float = 25.0) -> dict[str, LearnedModel]:
-    """Each chosen audio model trained on every sentence, its choice in ``info``."""
+                phone_map: np.ndarray, fps: float = 25.0, fitted: dict | None = None
+                ) -> dict[str, LearnedModel]:
+    """Each chosen audio model trained on every sentence, its choice in ``info``;
+    ``fitted`` (name -> :func:`choose_audio`'s model) gives the textures validation
+    fitted."""
     _need_acoustics(sentences)
     out = {}
     for name, c in chosen.items():
-        lm = train_chosen(face, sentences, c, phone_map, fps)
+        texture = (fitted or {}).get(name)
+        lm = train_chosen(face, sentences, c, phone_map, fps,
+                          None if texture is None else texture.texture)
         lm.info = {"trained_on": [s.name for s in sentences], "name": name,
                    "choice": {"criterion": CRITERION, "learned": c}}
         out[name] = lm
@@ -140,5 +135,5 @@ def learn_audio(face: FaceModel, sentences: Sequence[EvalSentence], phone_map: n
                 grids: dict = AUDIO_GRID, fps: float = 25.0) -> tuple[dict, dict]:
     """:func:`choose_audio` on validation, then :func:`train_audio` on every sentence:
     ``(models by name, chosen settings by name)``."""
-    chosen, _, _ = choose_audio(face, sentences, grids, fps)
-    return train_audio(face, sentences, chosen, phone_map, fps), chosen
+    chosen, fitted, _ = choose_audio(face, sentences, grids, fps)
+    return train_audio(face, sentences, chosen, phone_map, fps, fitted), chosen

@@ -133,7 +133,9 @@ class Setting:
         if self.learned is not None:
             d.update(mode=self.kind if self.kind in ("audio", "blend") else "learned",
                      learned=self.learned.config.to_dict(),
-                     gain=self.learned.gain, closure=dict(self.learned.closure))
+                     gain=self.learned.gain, closure=dict(self.learned.closure),
+                     texture=None if self.learned.texture is None else
+                     self.learned.texture.to_record()[0])
         return d
 
     @classmethod

@@ -123,8 +123,9 @@ def time_audio_synthesis(ev: Evaluator, setting: Setting, repeats: int = 3) -> f
 
 
 def _raw(setting: Setting) -> Setting:
-    """A learned setting before any output gain or closure rule (gain 1, no closure)."""
-    lm = replace(setting.learned, gain=1.0,
+    """A learned setting before any output gain, closure rule or texture (gain 1, no
+    closure, no texture)."""
+    lm = replace(setting.learned, gain=1.0, texture=None,
                  closure=dict(setting.learned.closure, strength=0.0))
     return Setting(f"{setting.label}_raw", setting.kind, setting.options, False, learned=lm)
 
@@ -197,7 +198,8 @@ def evaluate_corpus(model, train, test, out_dir, sweep: Sweep = Sweep(), grid=DE
                                            if hears else ({}, {}, []))
     ev = Evaluator(model, train, test, pixel_every)
     learned = train_final(model, train, choice, ev.cb.phone_map)
-    audio_models = train_audio(model, train, audio_chosen, ev.cb.phone_map) if hears else {}
+    audio_models = (train_audio(model, train, audio_chosen, ev.cb.phone_map, fitted=audio_fit)
+                    if hears else {})
     log.info("chosen on validation and trained in %.0f s CPU", time.process_time() - t0)
     chosen_us = Setting.from_description(choice.unit_selection)
     # the blend as learned.info records it (train_final: the choice's weight and units)

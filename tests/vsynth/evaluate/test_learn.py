@@ -177,3 +177,46 @@ def test_repeatability_of_identical_takes_at_other_timings_is_perfect():
     assert out["pairs"] >= 1
     assert out["take_mean"] > 0.97 and out["same_mean"] == pytest.approx(1.0)
     assert abs(out["noise_mean"]) < 0.5
+
+
+def test_the_texture_is_chosen_against_the_discriminator_within_its_budget(model):
+    """Real tracks that are a ridge model's own prediction plus a little fast jitter: the
+    prediction alone is told apart by its smoothness, and validation picks a texture the
+    discriminator finds harder, at a cost inside the budget."""
+    from vsynth.evaluate.learn import (
+        CRITERION,
+        TEXTURE_BUDGET,
+        _speech,
+        choose_tail,
+        evaluator,
+    )
+    from vsynth.evaluate.protocol import background_frame
+    from vsynth.synth import Synthesiser, SynthesisOptions
+    smooth = eval_sentences(model, 6)  # 30 sentences: 6 validate
+    fit, _ = split_sentences(smooth)
+    lm = train_learned(_speech(fit), QUICK_GRID[0], 25.0, model.n_shape)
+    syn = Synthesiser(model, evaluator(model, smooth).cb, learned=lm)
+    rng = np.random.default_rng(0)
+    sentences = []
+    for s in smooth:
+        P = s.params.copy()
+        pred = syn.trajectory(s.phones, SynthesisOptions(mode="learned"),
+                              rest=background_frame(P))
+        P[:, 6:] = pred[:len(P), 6:]
+        white = rng.standard_normal(P[:, 6:].shape) * P[:, 6:].std(0) * 0.3
+        P[:, 6:] += np.diff(white, axis=0, prepend=white[:1])  # fast, zero-mean motion
+        sentences.append(replace(s, params=P))
+    fit, _ = split_sentences(sentences)
+    ev = evaluator(model, sentences)
+    table = Choice([], [])
+    textured, record = choose_tail(ev, fit, lm, "ridge", table)
+    rows = [r for r in table.rows if r["kind"] == "learned_texture"]
+    base = next(r for r in table.rows if r["kind"] == "learned_post"
+                and r["label"].endswith(f"_g{record['gain']:g}_s{record['closure_strength']:g}"))
+    base = base["summary"][CRITERION]["mean"]
+    eligible = [r for r in rows if r["summary"][CRITERION]["mean"] >= base - TEXTURE_BUDGET]
+    assert record["texture"] is not None and textured.texture is not None
+    assert record["texture"]["accuracy"] == min(
+        r["summary"]["discriminator_accuracy"]["mean"] for r in eligible)
+    assert textured.texture.cutoff_hz == record["texture"]["cutoff_hz"]
+    assert textured.texture.strength == record["texture"]["strength"]

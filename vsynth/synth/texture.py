@@ -1,0 +1,163 @@
+"""Texture: the fast motion a regression averages away, restored as a stationary process.
+
+A learned model predicts the conditional mean of the speech parameters, and the mean of
+many plausible mouths is a smooth one: on held-out GRID sentences the synthetic mouth has
+a tenth to a hundredth of the real track's power above 6 Hz, and a fixed classifier tells
+the two apart from that roughness alone (:mod:`vsynth.evaluate.discriminate`). The same
+over-smoothing is known in statistical speech synthesis, where post-filters restore the
+natural variance or modulation spectrum. Here the missing part is modelled, not sharpened:
+the residual ``real - synthetic`` on validation sentences, high-passed at ``cutoff_hz``, is
+a stationary Gaussian process; its principal directions (``basis``) and each direction's
+power spectral density (``psd``, Welch, 1 s Hann segments) are stored, and
+:meth:`Texture.sample` draws a seeded realisation of it, scaled by ``strength``.
+
+What is added is uncorrelated with the true mouth, so it costs correlation (the share of
+the real power it adds); :mod:`vsynth.evaluate.learn` chooses the cut-off and strength on
+validation within a stated budget of that cost. Below the cut-off nothing is added.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Texture", "fit_texture", "texture_seed", "band_weight"]
+
+#: Width (Hz) of the linear ramp below the cut-off, where the added power rises from 0.
+RAMP_HZ = 1.0
+#: Variance share of the residual's high band the basis keeps.
+KEEP = 0.99
+
+
+def band_weight(f: np.ndarray, cutoff_hz: float) -> np.ndarray:
+    """The high-band power weight at frequencies ``f`` (Hz): 0 below the ramp, 1 from the
+    cut-off on."""
+    return np.clip((np.asarray(f) - cutoff_hz) / RAMP_HZ + 1.0, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class Texture:
+    """A stationary Gaussian model of the high band of a model's residual.
+
+    Attributes
+    ----------
+    basis : ndarray, shape (K, D)
+        Orthonormal principal directions of the high-band residual, in parameter units.
+    psd : ndarray, shape (K, n_bins)
+        One-sided power spectral density of the residual along each direction, at
+        ``n_bins`` frequencies evenly from 0 to ``fps / 2``.
+    fps : float
+    cutoff_hz : float
+        Nothing is added below ``cutoff_hz - RAMP_HZ``; everything from ``cutoff_hz`` on.
+    strength : float
+        Amplitude scale of what is added (1: the residual's own power).
+    """
+
+    basis: np.ndarray
+    psd: np.ndarray
+    fps: float
+    cutoff_hz: float
+    strength: float = 1.0
+
+    def sample(self, n_frames: int, seed: int = 0) -> np.ndarray:
+        """A realisation (n_frames, D), float64: white Gaussian noise shaped in the
+        frequency domain to each direction's weighted spectrum (deterministic for a
+        seed)."""
+        K, D = self.basis.shape
+        if n_frames < 2 or K == 0 or self.strength <= 0:
+            return np.zeros((max(n_frames, 0), D))
+        f = np.fft.rfftfreq(n_frames, 1.0 / self.fps)
+        grid = np.linspace(0.0, self.fps / 2, self.psd.shape[1])
+        power = np.stack([np.interp(f, grid, p) for p in self.psd])  # (K, F)
+        power *= band_weight(f, self.cutoff_hz)
+        w = np.random.default_rng(seed).standard_normal((n_frames, K))
+        x = np.fft.irfft(np.fft.rfft(w, axis=0) * np.sqrt(power.T), n_frames, axis=0)
+        # The shaped noise's variance is the mean over the two-sided spectrum of |H|^2;
+        # the target's is the integral of the one-sided density.
+        full = np.concatenate([power, power[:, 1:(n_frames + 1) // 2]], 1)
+        got = full.mean(1)
+        want = (power * (self.fps / n_frames)).sum(1) - 0.5 * power[:, 0] * self.fps / n_frames
+        if n_frames % 2 == 0:
+            want -= 0.5 * power[:, -1] * self.fps / n_frames
+        scale = np.sqrt(np.where(got > 0, want / np.maximum(got, 1e-300), 0.0))
+        return self.strength * (x * scale) @ self.basis
+
+    def with_strength(self, strength: float) -> Texture:
+        return Texture(self.basis, self.psd, self.fps, self.cutoff_hz, float(strength))
+
+    # ---- persistence ----------------------------------------------------------------
+    def to_record(self) -> tuple[dict, dict[str, np.ndarray]]:
+        return ({"fps": self.fps, "cutoff_hz": self.cutoff_hz, "strength": self.strength},
+                {"texture_basis": self.basis.astype(np.float32),
+                 "texture_psd": self.psd.astype(np.float32)})
+
+    @classmethod
+    def from_record(cls, header: dict, arrays: dict[str, np.ndarray]) -> Texture:
+        """Raises KeyError, TypeError or ValueError for a malformed record."""
+        basis = np.asarray(arrays["texture_basis"], np.float64)
+        psd = np.asarray(arrays["texture_psd"], np.float64)
+        t = cls(basis, psd, float(header["fps"]), float(header["cutoff_hz"]),
+                float(header["strength"]))
+        if (basis.ndim != 2 or psd.ndim != 2 or psd.shape[0] != basis.shape[0]
+                or psd.shape[1] < 2 or not (np.all(np.isfinite(basis)) and np.all(psd >= 0))
+                or not (t.fps > 0 and np.isfinite(t.cutoff_hz) and t.strength >= 0)):
+            raise ValueError("texture arrays or constants are inconsistent")
+        return t
+
+
+def fit_texture(residuals: Sequence[np.ndarray], fps: float, cutoff_hz: float,
+                segment_s: float = 1.0) -> Texture:
+    """Fit the high band of residuals ``real - synthetic``.
+
+    Parameters
+    ----------
+    residuals : sequence of ndarray, shape (n_frames_i, D)
+        One per validation sentence.
+    fps : float
+    cutoff_hz : float
+    segment_s : float
+        Welch segment length (s); half-overlapping Hann segments.
+
+    Returns
+    -------
+    Texture
+        At strength 1.
+    """
+    n = max(2, int(round(segment_s * fps)))
+    win = np.hanning(n + 2)[1:-1]
+    norm = fps * (win ** 2).sum()
+    D = residuals[0].shape[1]
+    S = np.zeros((n // 2 + 1, D, D))  # cross-spectral density, real part
+    count = 0
+    for r in residuals:
+        r = np.asarray(r, np.float64)
+        for s in range(0, len(r) - n + 1, max(1, n // 2)):
+            seg = r[s:s + n] - r[s:s + n].mean(0)
+            X = np.fft.rfft(seg * win[:, None], axis=0)
+            S += np.einsum("fi,fj->fij", X.conj(), X).real
+            count += 1
+    if count == 0:
+        raise ValueError(f"no residual is {n} frames long")
+    S *= 2.0 / (norm * count)  # one-sided density
+    S[0] /= 2.0
+    if n % 2 == 0:
+        S[-1] /= 2.0
+    f = np.fft.rfftfreq(n, 1.0 / fps)
+    C = np.einsum("f,fij->ij", band_weight(f, cutoff_hz), S) * (fps / n)  # high-band covariance
+    vals, vecs = np.linalg.eigh(C)
+    order = np.argsort(vals)[::-1]
+    vals, vecs = np.clip(vals[order], 0, None), vecs[:, order]
+    k = int(np.searchsorted(np.cumsum(vals) / max(vals.sum(), 1e-300), KEEP) + 1)
+    basis = vecs[:, :min(k, D)].T
+    psd = np.clip(np.einsum("ki,fij,kj->kf", basis, S, basis), 0, None)
+    return Texture(basis, psd, fps, float(cutoff_hz))
+
+
+def texture_seed(phones: Sequence[tuple[str, float, float]] | None, n_frames: int) -> int:
+    """A seed from what is said (and its length), so the same sentence gets the same
+    texture and different ones differ."""
+    text = " ".join(p for p, _, _ in phones) if phones else ""
+    return zlib.crc32(f"{n_frames}:{text}".encode())
