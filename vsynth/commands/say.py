@@ -66,6 +66,9 @@ def register(sub) -> None:
                    help=f"context width C, 1 = triphones (default {d.context})")
     p.add_argument("--smoothing", type=nonnegative_float, default=d.smoothing,
                    help=f"smoothing-spline penalty, 0 = off (default {d.smoothing})")
+    p.add_argument("--smooth", action="store_true",
+                   help="the learned model's smooth predicted mouth, without the fast motion "
+                        "that the codebook adds back")
     p.add_argument("--rate", type=float_range(0.25, 4), default=1.0,
                    help="speaking rate, 0.25 to 4; 2 = twice as fast (default 1.0)")
     p.add_argument("--voice", metavar="VOICE",
@@ -120,7 +123,7 @@ def run(args) -> int:
         m, c = speaker_files(args.speaker)
         model, codebook = model or m, codebook or c
     opts = SynthesisOptions(mode=args.mode, n_best=args.n, context=args.context,
-                            smoothing=args.smoothing)
+                            smoothing=args.smoothing, fast_motion=not args.smooth)
     talker = Talker.load(model, codebook, opts, args.still,
                          tuple(args.size) if args.size else None)
     talker.say(Utterance(args.text, args.text_opt, args.audio, args.phones, args.voice,

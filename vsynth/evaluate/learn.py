@@ -13,11 +13,11 @@ from the fit sentences only, every setting is chosen:
   model (:data:`OFFSET_RIDGES`; None: the codebook's pose-conditioned mean), by the mouth
   landmark error; then its output ``gain`` and lip
   ``closure`` strength, by how close the mouth's amplitude ratio and bilabial gap ratio come
-  to 1 (:func:`_post_score`); then its texture, the fast motion the regression averages
-  away (:mod:`vsynth.synth.texture`, fitted to the validation residual): the cut-off and
-  strength of :data:`TEXTURES` that a fixed discriminator (:mod:`vsynth.evaluate.discriminate`,
+  to 1 (:func:`_post_score`); then its fast motion, what the regression averages
+  away (:mod:`vsynth.synth.fast_motion`, fitted to the validation residual): the cut-off and
+  strength of :data:`FAST_MOTIONS` that a fixed discriminator (:mod:`vsynth.evaluate.discriminate`,
   two-fold over the validation sentences) tells least well from the real tracks, among
-  those that cost at most :data:`TEXTURE_BUDGET` of :data:`CRITERION`;
+  those that cost at most :data:`FAST_MOTION_BUDGET` of :data:`CRITERION`;
 - the blend of the two (:data:`BLEND_WEIGHTS`, the learned model's share), by
   :data:`CRITERION` cross-validated over every fold of the split (:func:`cross_validate`);
 - the default mode: of the chosen unit selection, learned model and best blend, in that
@@ -59,11 +59,11 @@ from vsynth.evaluate.protocol import (
     default_settings,
 )
 from vsynth.model import FaceModel
+from vsynth.synth.fast_motion import FastMotion, fit_fast_motion
 from vsynth.synth.features import FeatureSpec
 from vsynth.synth.learned import LearnedConfig, LearnedModel, fit_offset, train_learned
 from vsynth.synth.lips import closure_geometry
 from vsynth.synth.options import SynthesisOptions
-from vsynth.synth.texture import Texture, fit_texture
 
 __all__ = ["validation_split", "DEFAULT_GRID", "QUICK_GRID", "GAINS", "STRENGTHS", "SMOOTHINGS",
            "OFFSET_RIDGES",
@@ -91,15 +91,15 @@ OFFSET_RIDGES = (None, 1e-2, 1e-1, 1.0)
 SMOOTHINGS = (0.0, 0.5, 1.0, 2.0)
 #: The learned model's shares tried for the blend of unit selection and the learned model.
 BLEND_WEIGHTS = (0.25, 0.5, 0.75)
-#: Texture cut-offs (Hz) and strengths tried on validation.
-TEXTURES = tuple((fc, k) for fc in (4.0, 6.0, 8.0) for k in (0.5, 1.0))
-#: What the texture may cost of the validation CRITERION: a hundredth. Added motion the
+#: Fast-motion cut-offs (Hz) and strengths tried on validation.
+FAST_MOTIONS = tuple((fc, k) for fc in (4.0, 6.0, 8.0) for k in (0.5, 1.0))
+#: What the fast motion may cost of the validation CRITERION: a hundredth. Added motion the
 #: phones do not predict cannot raise a correlation with the real track; this is the price
 #: paid for a mouth that moves like a real one rather than like the mean of many.
-TEXTURE_BUDGET = 0.01
-#: The classifier the texture is chosen against (the stronger of the fixed family on
+FAST_MOTION_BUDGET = 0.01
+#: The classifier the fast motion is chosen against (the stronger of the fixed family on
 #: roughness) and the fewest validation sentences it is tried with.
-TEXTURE_CLASSIFIER, TEXTURE_MIN_SENTENCES = "mlp64", 6
+FAST_MOTION_CLASSIFIER, FAST_MOTION_MIN_SENTENCES = "mlp64", 6
 
 #: The learned-model grid searched on validation.
 DEFAULT_GRID = (
@@ -161,7 +161,7 @@ class Choice:
     learned: dict = field(default_factory=dict)
     blend: dict = field(default_factory=dict)
     default_mode: str = "separate"
-    texture: Texture | None = field(default=None, repr=False)  # the chosen one, fitted
+    fast_motion: FastMotion | None = field(default=None, repr=False)  # the chosen one, fitted
 
     def summary_of(self, label: str) -> dict:
         return next(r["summary"] for r in self.rows if r["label"] == label)
@@ -332,7 +332,7 @@ def choose_tail(ev: Evaluator, fit: Sequence[EvalSentence], lm: LearnedModel, la
                 ) -> tuple[LearnedModel, dict]:
     """After the grid, on validation: the chosen network's closure geometry and take-mean
     ridge (phone-driven models), its gain and closure strength (an audio-only model: its
-    gain alone) and its texture.
+    gain alone) and its fast motion.
 
     Returns ``(the model, trained on the fit sentences, with them all; the choice's
     learned record)``."""
@@ -343,37 +343,37 @@ def choose_tail(ev: Evaluator, fit: Sequence[EvalSentence], lm: LearnedModel, la
     g, st, summary = _choose_post(ev, lm, label, gains,
                                   strengths if lm.config.phones else (0.0,), choice)
     lm = replace(lm, gain=g, closure=dict(lm.closure, strength=st))
-    lm, texture, summary = _choose_texture(ev, lm, label, summary, choice)
+    lm, fast_motion, summary = _choose_fast_motion(ev, lm, label, summary, choice)
     return lm, {"label": label, "config": lm.config.to_dict(), "gain": g,
-                "closure_strength": st, "offset_ridge": ridge, "texture": texture,
+                "closure_strength": st, "offset_ridge": ridge, "fast_motion": fast_motion,
                 "score": summary[CRITERION]["mean"]}
 
 
-def _texture_accuracy(ev: Evaluator, real: list, synth: list) -> float:
-    """Held-out accuracy of :data:`TEXTURE_CLASSIFIER` telling real mouths from synthetic
+def _fast_motion_accuracy(ev: Evaluator, real: list, synth: list) -> float:
+    """Held-out accuracy of :data:`FAST_MOTION_CLASSIFIER` telling real mouths from synthetic
     ones, two-fold over the validation sentences (alternate sentences train and test)."""
     accs = []
     for a, b in ((0, 1), (1, 0)):
         r = discriminate(real[a::2], synth[a::2], real[b::2], synth[b::2], ev.cb.fps,
-                         kinds=(TEXTURE_CLASSIFIER,))
-        accs.append(r[TEXTURE_CLASSIFIER]["accuracy"]["mean"])
+                         kinds=(FAST_MOTION_CLASSIFIER,))
+        accs.append(r[FAST_MOTION_CLASSIFIER]["accuracy"]["mean"])
     return float(np.mean(accs))
 
 
-def _choose_texture(ev: Evaluator, lm: LearnedModel, label: str, summary: dict,
+def _choose_fast_motion(ev: Evaluator, lm: LearnedModel, label: str, summary: dict,
                     choice: Choice) -> tuple[LearnedModel, dict | None, dict]:
-    """The texture of :data:`TEXTURES` (fitted to ``lm``'s validation residual) that the
+    """The fast motion of :data:`FAST_MOTIONS` (fitted to ``lm``'s validation residual) that the
     discriminator tells least well from the real tracks, among those whose validation
-    CRITERION is within TEXTURE_BUDGET of ``lm``'s without one (``summary``); none when
+    CRITERION is within FAST_MOTION_BUDGET of ``lm``'s without one (``summary``); none when
     none helps or there are too few validation sentences.
 
-    Returns ``(lm with the texture, its record {cutoff_hz, strength, accuracy} or None,
+    Returns ``(lm with the fast motion, its record {cutoff_hz, strength, accuracy} or None,
     the chosen row's summary)``."""
-    if len(ev.tests) < TEXTURE_MIN_SENTENCES:
-        return replace(lm, texture=None), None, summary
+    if len(ev.tests) < FAST_MOTION_MIN_SENTENCES:
+        return replace(lm, fast_motion=None), None, summary
     kind = "audio" if lm.hears else "learned"
-    plain = replace(lm, texture=None)
-    smooth = Setting(label, kind, SynthesisOptions(texture=False), learned=plain)
+    plain = replace(lm, fast_motion=None)
+    smooth = Setting(label, kind, SynthesisOptions(fast_motion=False), learned=plain)
     real, synth, residual = [], [], []
     for s, excl in ev.tests:
         P = ev.synthetic_track(smooth, s, excl)
@@ -381,24 +381,24 @@ def _choose_texture(ev: Evaluator, lm: LearnedModel, label: str, summary: dict,
         real.append(ev.mouth.params(_landmarks(ev.model, s.params)))
         synth.append(ev.mouth.params(_landmarks(ev.model, P)))
     base = summary[CRITERION]["mean"]
-    best = (_texture_accuracy(ev, real, synth), None, plain, summary)
-    log.info("validation: %s without texture: %s %.3f, discriminator %.3f", label,
+    best = (_fast_motion_accuracy(ev, real, synth), None, plain, summary)
+    log.info("validation: %s without fast motion: %s %.3f, discriminator %.3f", label,
              CRITERION, base, best[0])
-    fitted: dict[float, Texture] = {}
-    for fc, k in TEXTURES:
-        fitted.setdefault(fc, fit_texture(residual, ev.cb.fps, fc))
-        m = replace(lm, texture=fitted[fc].with_strength(k))
-        st = Setting(f"{label}_tex{fc:g}_{k:g}", kind, learned=m)
+    fitted: dict[float, FastMotion] = {}
+    for fc, k in FAST_MOTIONS:
+        fitted.setdefault(fc, fit_fast_motion(residual, ev.cb.fps, fc))
+        m = replace(lm, fast_motion=fitted[fc].with_strength(k))
+        st = Setting(f"{label}_fm{fc:g}_{k:g}", kind, learned=m)
         row = ev.run([st])["settings"][0]
         mouths = [ev.mouth.params(_landmarks(ev.model, ev.synthetic_track(st, s, excl)))
                   for s, excl in ev.tests]
-        acc = _texture_accuracy(ev, real, mouths)
+        acc = _fast_motion_accuracy(ev, real, mouths)
         row["summary"]["discriminator_accuracy"] = {"mean": acc}
-        _record(choice, row, "learned_texture")
+        _record(choice, row, "learned_fast_motion")
         score = row["summary"][CRITERION]["mean"]
-        log.info("validation: texture %g Hz x %g: %s %.3f, discriminator %.3f", fc, k,
+        log.info("validation: fast motion %g Hz x %g: %s %.3f, discriminator %.3f", fc, k,
                  CRITERION, score, acc)
-        if score >= base - TEXTURE_BUDGET and acc < best[0]:
+        if score >= base - FAST_MOTION_BUDGET and acc < best[0]:
             best = (acc, {"cutoff_hz": fc, "strength": k, "accuracy": acc}, m,
                     row["summary"])
     return best[2], best[1], best[3]
@@ -407,10 +407,10 @@ def _choose_texture(ev: Evaluator, lm: LearnedModel, label: str, summary: dict,
 def _fold_scores(face: FaceModel, sentences: Sequence[EvalSentence], units: dict,
                  learned: dict, fold: int, fps: float, lm: LearnedModel | None = None,
                  choice: Choice | None = None, ev: Evaluator | None = None,
-                 texture: Texture | None = None) -> dict:
+                 fast_motion: FastMotion | None = None) -> dict:
     """Validation means of fold ``fold`` (:func:`split_sentences`): unit selection
     (``units``, :meth:`Setting.describe`), the learned model (``learned``, the choice's
-    record; trained on the fold's fit sentences unless ``lm`` is, with ``texture``, the
+    record; trained on the fold's fit sentences unless ``lm`` is, with ``fast_motion``, the
     searches' fold's, when the choice has one) and its blend at each of
     :data:`BLEND_WEIGHTS`. ``choice`` records the blends' rows; ``ev``, the fold's evaluator,
     is built unless given.
@@ -423,7 +423,7 @@ def _fold_scores(face: FaceModel, sentences: Sequence[EvalSentence], units: dict
     if lm is None:
         lm = train_learned(_speech(fit), LearnedConfig.from_dict(learned["config"]), fps,
                            face.n_shape, ev.cb.phone_map)
-        lm = _apply_choice(_with_closure(lm, face, fit, fps), learned, fit, fps, texture)
+        lm = _apply_choice(_with_closure(lm, face, fit, fps), learned, fit, fps, fast_motion)
     blends = [Setting(f"blend_w{w:g}", "blend", learned=replace(
         lm, info={"choice": {"unit_selection": units, "blend": {"weight": w}}}))
         for w in BLEND_WEIGHTS]
@@ -452,7 +452,7 @@ def cross_validate(face: FaceModel, sentences: Sequence[EvalSentence], units: di
     """
     folds = [_fold_scores(face, sentences, units, learned, k, fps,
                           *((lm, choice, ev) if k == VALIDATION_OFFSET else ()),
-                          texture=lm.texture)
+                          fast_motion=lm.fast_motion)
              for k in range(VALIDATION_EVERY)]
     n = np.array([f["n"] for f in folds], float)
 
@@ -578,7 +578,7 @@ def learned_post(face: FaceModel, sentences: Sequence[EvalSentence], searched: S
     """After the grid (``searched``, its parts in grid order): the best configuration's
     closure, take-mean ridge, gain and closure strength on validation (an audio-only
     model: its gain alone, as :func:`~vsynth.evaluate.learn_audio.choose_audio`).
-    ``result`` is the choice's ``learned`` record; ``model`` carries the chosen texture."""
+    ``result`` is the choice's ``learned`` record; ``model`` carries the chosen fast motion."""
     ev = ev or evaluator(face, sentences, fps)
     table = _table(sentences)
     fit, _ = split_sentences(sentences)
@@ -607,17 +607,17 @@ def finished(final: Part, post: Part, sentences: Sequence[EvalSentence],
     if chosen["config"] != final.result["config"]:
         raise ValueError("the final model was trained with another configuration than the "
                          "one chosen")
-    return _apply_choice(lm, chosen, sentences, fps, post.model.texture)
+    return _apply_choice(lm, chosen, sentences, fps, post.model.fast_motion)
 
 
 def _apply_choice(lm: LearnedModel, chosen: dict, sentences: Sequence[EvalSentence],
-                  fps: float, texture: Texture | None = None) -> LearnedModel:
+                  fps: float, fast_motion: FastMotion | None = None) -> LearnedModel:
     """``lm`` with a validation choice's take mean (``offset_ridge``), gain, closure
-    strength and texture (``texture``: the one validation fitted, needed when the choice
+    strength and fast motion (``fast_motion``: the one validation fitted, needed when the choice
     has one)."""
-    if chosen.get("texture") and texture is None:
-        raise ValueError("the choice has a texture: pass the one validation fitted")
-    lm.texture = texture if chosen.get("texture") else None
+    if chosen.get("fast_motion") and fast_motion is None:
+        raise ValueError("the choice has a fast motion: pass the one validation fitted")
+    lm.fast_motion = fast_motion if chosen.get("fast_motion") else None
     ridge = chosen.get("offset_ridge")
     if ridge is not None:
         lm.offset = fit_offset([(s.params, s.phones) for s in sentences], fps, ridge)
@@ -635,7 +635,7 @@ def blend_part(face: FaceModel, sentences: Sequence[EvalSentence], units: Part,
     table = _table(sentences)
     fit, _ = split_sentences(sentences)
     lm = _apply_choice(_with_closure(best_search(searched).model, face, fit, fps),
-                       post.result, fit, fps, post.model.texture)
+                       post.result, fit, fps, post.model.fast_motion)
     return Part(table.rows, cross_validate(face, sentences, units.result["unit_selection"],
                                            post.result, lm, table, fps))
 
@@ -681,7 +681,7 @@ def choose(face: FaceModel, sentences: Sequence[EvalSentence],
              best_us["setting"]["label"], CRITERION, us_score, time.process_time() - t0)
     _, label, lm = _choose_network(ev, fit, grid, fps, choice)
     lm, choice.learned = choose_tail(ev, fit, lm, label, choice, gains, strengths, fps)
-    choice.texture = lm.texture
+    choice.fast_motion = lm.fast_motion
     choice.blend = cross_validate(face, sentences, choice.unit_selection, choice.learned, lm,
                                   choice, fps, ev)
     choice.choose_default()
@@ -690,21 +690,21 @@ def choose(face: FaceModel, sentences: Sequence[EvalSentence],
 
 
 def train_chosen(face: FaceModel, sentences: Sequence[EvalSentence], chosen: dict,
-                 phone_map: np.ndarray, fps: float = 25.0, texture: Texture | None = None
+                 phone_map: np.ndarray, fps: float = 25.0, fast_motion: FastMotion | None = None
                  ) -> LearnedModel:
     """A validation choice (``config``, ``gain``, ``closure_strength``, ``offset_ridge``,
-    ``texture``: the fitted ``texture``) trained on every sentence."""
+    ``fast_motion``: the fitted ``fast_motion``) trained on every sentence."""
     cfg = LearnedConfig.from_dict(chosen["config"])
     lm = train_learned(_speech(sentences), cfg, fps, face.n_shape, phone_map)
     return _apply_choice(_with_closure(lm, face, sentences, fps), chosen, sentences, fps,
-                         texture)
+                         fast_motion)
 
 
 def train_final(face: FaceModel, sentences: Sequence[EvalSentence], choice: Choice,
                 phone_map: np.ndarray, fps: float = 25.0) -> LearnedModel:
     """The chosen configuration trained on every sentence, with the chosen gain and
     closure, carrying the choice in ``info``."""
-    lm = train_chosen(face, sentences, choice.learned, phone_map, fps, choice.texture)
+    lm = train_chosen(face, sentences, choice.learned, phone_map, fps, choice.fast_motion)
     lm.info = {"trained_on": [s.name for s in sentences], "default_mode": choice.default_mode,
                "choice": choice.to_dict(full=False)}
     return lm

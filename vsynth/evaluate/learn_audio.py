@@ -13,7 +13,7 @@ grid trained on the fit sentences and scored by :data:`~vsynth.evaluate.learn.CR
 (networks every few epochs); then the take-mean model (``audio_phones`` only: the
 audio-only model has no phones to describe the take) and the output gain and lip closure
 (closure ``audio_phones`` only: without phones nothing says where a /p b m/ is) and the
-texture (:func:`~vsynth.evaluate.learn.choose_tail`). The
+fast motion (:func:`~vsynth.evaluate.learn.choose_tail`). The
 chosen settings are trained again on every training sentence. Test sentences never enter.
 """
 
@@ -105,9 +105,9 @@ def choose_audio(face: FaceModel, sentences: Sequence[EvalSentence],
         _, label, lm = _choose_network(ev, fit, grid, fps, table)
         models[name], chosen[name] = choose_tail(ev, fit, lm, label, table, gains, strengths,
                                                  fps)
-        log.info("validation: %s -> %s gain %.2f closure %.2f texture %s, %s %.3f", name,
+        log.info("validation: %s -> %s gain %.2f closure %.2f fast motion %s, %s %.3f", name,
                  label, chosen[name]["gain"], chosen[name]["closure_strength"],
-                 chosen[name]["texture"], CRITERION, chosen[name]["score"])
+                 chosen[name]["fast_motion"], CRITERION, chosen[name]["score"])
     for r in table.rows:
         r["kind"] = "audio_" + r["kind"]
     return chosen, models, table.rows
@@ -117,14 +117,14 @@ def train_audio(face: FaceModel, sentences: Sequence[EvalSentence], chosen: dict
                 phone_map: np.ndarray, fps: float = 25.0, fitted: dict | None = None
                 ) -> dict[str, LearnedModel]:
     """Each chosen audio model trained on every sentence, its choice in ``info``;
-    ``fitted`` (name -> :func:`choose_audio`'s model) gives the textures validation
+    ``fitted`` (name -> :func:`choose_audio`'s model) gives the fast motions validation
     fitted."""
     _need_acoustics(sentences)
     out = {}
     for name, c in chosen.items():
-        texture = (fitted or {}).get(name)
+        at_fit = (fitted or {}).get(name)
         lm = train_chosen(face, sentences, c, phone_map, fps,
-                          None if texture is None else texture.texture)
+                          None if at_fit is None else at_fit.fast_motion)
         lm.info = {"trained_on": [s.name for s in sentences], "name": name,
                    "choice": {"criterion": CRITERION, "learned": c}}
         out[name] = lm

@@ -134,8 +134,8 @@ class Setting:
             d.update(mode=self.kind if self.kind in ("audio", "blend") else "learned",
                      learned=self.learned.config.to_dict(),
                      gain=self.learned.gain, closure=dict(self.learned.closure),
-                     texture=None if self.learned.texture is None else
-                     self.learned.texture.to_record()[0])
+                     fast_motion=None if self.learned.fast_motion is None else
+                     self.learned.fast_motion.to_record()[0])
         return d
 
     @classmethod

@@ -123,9 +123,9 @@ def time_audio_synthesis(ev: Evaluator, setting: Setting, repeats: int = 3) -> f
 
 
 def _raw(setting: Setting) -> Setting:
-    """A learned setting before any output gain, closure rule or texture (gain 1, no
-    closure, no texture)."""
-    lm = replace(setting.learned, gain=1.0, texture=None,
+    """A learned setting before any output gain, closure rule or fast motion (gain 1, no
+    closure, no fast motion)."""
+    lm = replace(setting.learned, gain=1.0, fast_motion=None,
                  closure=dict(setting.learned.closure, strength=0.0))
     return Setting(f"{setting.label}_raw", setting.kind, setting.options, False, learned=lm)
 

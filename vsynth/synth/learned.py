@@ -13,8 +13,9 @@ Adam (:mod:`vsynth.synth.mlp`), optionally an ensemble of networks that differ o
 their seed. After training, two constants are set on validation sentences
 (:mod:`vsynth.evaluate.learn`): ``gain``, which scales the predicted deviation (a
 regression shrinks towards the mean), and the lip closure at /p b m/
-(:func:`vsynth.synth.lips.close_lips`); and a :class:`~vsynth.synth.texture.Texture`, the
-fast motion the regression averages away, added back within a budget of correlation.
+(:func:`vsynth.synth.lips.close_lips`); and its fast motion
+(:class:`~vsynth.synth.fast_motion.FastMotion`), what the regression averages away, added
+back within a budget of correlation.
 
 A model is plain arrays and a JSON-able header (:meth:`LearnedModel.to_record`); the
 codebook stores it (:mod:`vsynth.codebook.store`).
@@ -32,6 +33,7 @@ from vsynth.errors import CodebookError
 from vsynth.speech import PHONES
 from vsynth.synth.audio_features import AudioSpec, audio_features, n_audio_features
 from vsynth.synth.concatenate import pose_features
+from vsynth.synth.fast_motion import FastMotion
 from vsynth.synth.features import (
     N_PHONES,
     N_VISEMES,
@@ -42,7 +44,6 @@ from vsynth.synth.features import (
     phone_ids,
 )
 from vsynth.synth.mlp import Training, forward, train_mlp
-from vsynth.synth.texture import Texture
 
 __all__ = ["LearnedConfig", "LearnedModel", "OffsetModel", "train_learned", "fit_offset",
            "take_features", "RECORD_VERSION", "READABLE_VERSIONS", "training_targets",
@@ -52,7 +53,7 @@ log = logging.getLogger(__name__)
 
 #: Version of the stored record (header ``version``); bump on any change of its meaning.
 #: 2 added the audio window (``config.audio``) and audio-only models (``config.phones``
-#: false); a version-1 record is a phone-driven version-2 record. 3 added the texture
+#: false); a version-1 record is a phone-driven version-2 record. 3 added the fast motion
 #: (optional: a version-2 record is a version-3 record without one).
 RECORD_VERSION = 3
 READABLE_VERSIONS = (1, 2, 3)
@@ -251,9 +252,9 @@ class LearnedModel:
     offset : OffsetModel, optional
         Places the deviations for a take (default: the synthesiser's pose-conditioned
         codebook mean).
-    texture : Texture, optional
+    fast_motion : FastMotion, optional
         Fast motion added to the placed parameters (None: none; see
-        :mod:`vsynth.synth.texture`).
+        :mod:`vsynth.synth.fast_motion`).
     info : dict
         How the model was trained and chosen (JSON-able): sentences, validation table.
     """
@@ -272,7 +273,7 @@ class LearnedModel:
     closure: dict = field(default_factory=lambda: {"strength": 0.0, "target": 0.0})
     closure_direction: np.ndarray | None = None
     offset: OffsetModel | None = None
-    texture: Texture | None = None
+    fast_motion: FastMotion | None = None
     info: dict = field(default_factory=dict)
 
     @property
@@ -309,7 +310,8 @@ class LearnedModel:
         header = {"version": RECORD_VERSION, "config": self.config.to_dict(),
                   "fps": self.fps, "z_scale": self.z_scale, "gain": self.gain,
                   "closure": dict(self.closure), "info": self.info,
-                  "texture": None if self.texture is None else self.texture.to_record()[0],
+                  "fast_motion": (None if self.fast_motion is None
+                                  else self.fast_motion.to_record()[0]),
                   "layers": [len(m) for m in self.members]}
         arrays = {"phone_map": self.phone_map, "typical": self.typical,
                   "x_mean": self.x_mean, "x_scale": self.x_scale, "basis": self.basis,
@@ -323,8 +325,8 @@ class LearnedModel:
             o = self.offset
             arrays.update(offset_mean=o.mean, offset_scale=o.scale, offset_coef=o.coef,
                           offset_intercept=o.intercept)
-        if self.texture is not None:
-            arrays.update(self.texture.to_record()[1])
+        if self.fast_motion is not None:
+            arrays.update(self.fast_motion.to_record()[1])
         return header, {k: np.asarray(v) for k, v in arrays.items()}
 
     @classmethod
@@ -359,8 +361,8 @@ class LearnedModel:
                     offset=None if "offset_coef" not in arrays else OffsetModel(
                         *(np.asarray(arrays[f"offset_{k}"], np.float64)
                           for k in ("mean", "scale", "coef", "intercept"))),
-                    texture=None if header.get("texture") is None else Texture.from_record(
-                        header["texture"], arrays),
+                    fast_motion=None if header.get("fast_motion") is None
+                    else FastMotion.from_record(header["fast_motion"], arrays),
                     info=dict(header.get("info", {})))
         except (KeyError, TypeError, ValueError) as e:
             raise CodebookError(f"{where}: inconsistent learned model "
@@ -392,7 +394,8 @@ class LearnedModel:
                       and self.offset.mean.shape == self.offset.scale.shape
                       == (4 + N_VISEMES,) and self.offset.intercept.shape == (D,)),
                    "offset model"),
-                  (self.texture is None or self.texture.basis.shape[1] == D, "texture"),
+                  (self.fast_motion is None or self.fast_motion.basis.shape[1] == D,
+                   "fast motion"),
                   (all(np.all(np.isfinite(a)) for mem in self.members for layer in mem
                        for a in layer) and np.all(np.isfinite(self.basis)), "finite weights"),
                   (self.fps > 0 and np.isfinite(self.gain) and self.z_scale > 0, "constants")]

@@ -48,9 +48,9 @@ class SynthesisOptions:
         (:func:`vsynth.synth.concatenate.pose_mean`) rather than at the pooled mean, so
         the face's non-speech offsets (head turn, jaw outline) agree with the head it is
         drawn on. Without ``rest`` the pooled mean is used.
-    texture : bool
-        Add a learned model's texture, the fast motion its regression averages away
-        (:mod:`vsynth.synth.texture`; False: the smooth predicted mean).
+    fast_motion : bool
+        Add a learned model's fast motion, what its regression averages away
+        (:mod:`vsynth.synth.fast_motion`; False: the smooth predicted mean).
     """
 
     MODES: ClassVar[tuple[str, ...]] = SYNTH_MODES
@@ -63,7 +63,7 @@ class SynthesisOptions:
     centre: bool = True
     overlap: float = 0.5
     pose_offset: bool = True
-    texture: bool = True
+    fast_motion: bool = True
 
     @classmethod
     def from_record(cls, d: dict) -> SynthesisOptions:

@@ -36,11 +36,11 @@ from vsynth.synth.concatenate import (
     pose_mean,
     smooth,
 )
+from vsynth.synth.fast_motion import motion_seed
 from vsynth.synth.learned import LearnedModel
 from vsynth.synth.lips import close_lips, lip_gap
 from vsynth.synth.options import FALLBACK_MODE, SYNTH_MODES, SynthesisOptions
 from vsynth.synth.select import Selection, select_units
-from vsynth.synth.texture import texture_seed
 
 __all__ = ["Synthesiser", "SynthesisOptions", "SYNTH_MODES", "FALLBACK_MODE", "BLEND_WEIGHT"]
 
@@ -112,8 +112,8 @@ class Synthesiser:
         """Full parameters (n, n_params): a learned model's deviations (n, D) placed at
         the take mean its offset model expects (when it has one and there are phones),
         or the codebook's pose-conditioned mean; lips closed at /p b m/ when the phones
-        place them; the model's texture added (``options.texture``); pose and photometric
-        values from ``rest``."""
+        place them; the model's fast motion added (``options.fast_motion``); pose and
+        photometric values from ``rest``."""
         cb, m = self.codebook, self.model
         L = m.layout
         if lm.n_speech != L["appearance"].stop - L["shape"].start:
@@ -131,8 +131,8 @@ class Synthesiser:
             gap = lip_gap(m.shape.instance(speech[:, :ns]))
             speech = close_lips(speech, gap, phones, cb.fps, lm.closure_direction,
                                 lm.closure["target"], lm.closure["strength"])
-        if lm.texture is not None and options.texture:
-            speech = speech + lm.texture.sample(n, texture_seed(phones, n))
+        if lm.fast_motion is not None and options.fast_motion:
+            speech = speech + lm.fast_motion.sample(n, motion_seed(phones, n))
         out = np.repeat((m.mean_params() if rest is None else rest)[None].astype(np.float32),
                         n, 0)
         out[:, L["shape"].start:L["appearance"].stop] = speech

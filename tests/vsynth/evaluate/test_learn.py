@@ -179,13 +179,13 @@ def test_repeatability_of_identical_takes_at_other_timings_is_perfect():
     assert abs(out["noise_mean"]) < 0.5
 
 
-def test_the_texture_is_chosen_against_the_discriminator_within_its_budget(model):
+def test_the_fast_motion_is_chosen_against_the_discriminator_within_its_budget(model):
     """Real tracks that are a ridge model's own prediction plus a little fast jitter: the
-    prediction alone is told apart by its smoothness, and validation picks a texture the
+    prediction alone is told apart by its smoothness, and validation picks a fast_motion the
     discriminator finds harder, at a cost inside the budget."""
     from vsynth.evaluate.learn import (
         CRITERION,
-        TEXTURE_BUDGET,
+        FAST_MOTION_BUDGET,
         _speech,
         choose_tail,
         evaluator,
@@ -209,14 +209,14 @@ def test_the_texture_is_chosen_against_the_discriminator_within_its_budget(model
     fit, _ = split_sentences(sentences)
     ev = evaluator(model, sentences)
     table = Choice([], [])
-    textured, record = choose_tail(ev, fit, lm, "ridge", table)
-    rows = [r for r in table.rows if r["kind"] == "learned_texture"]
+    moving, record = choose_tail(ev, fit, lm, "ridge", table)
+    rows = [r for r in table.rows if r["kind"] == "learned_fast_motion"]
     base = next(r for r in table.rows if r["kind"] == "learned_post"
                 and r["label"].endswith(f"_g{record['gain']:g}_s{record['closure_strength']:g}"))
     base = base["summary"][CRITERION]["mean"]
-    eligible = [r for r in rows if r["summary"][CRITERION]["mean"] >= base - TEXTURE_BUDGET]
-    assert record["texture"] is not None and textured.texture is not None
-    assert record["texture"]["accuracy"] == min(
+    eligible = [r for r in rows if r["summary"][CRITERION]["mean"] >= base - FAST_MOTION_BUDGET]
+    assert record["fast_motion"] is not None and moving.fast_motion is not None
+    assert record["fast_motion"]["accuracy"] == min(
         r["summary"]["discriminator_accuracy"]["mean"] for r in eligible)
-    assert textured.texture.cutoff_hz == record["texture"]["cutoff_hz"]
-    assert textured.texture.strength == record["texture"]["strength"]
+    assert moving.fast_motion.cutoff_hz == record["fast_motion"]["cutoff_hz"]
+    assert moving.fast_motion.strength == record["fast_motion"]["strength"]

@@ -272,16 +272,16 @@ def test_blocked_inputs_and_ridge_equal_the_whole_array_arithmetic():
         learned._standardised_inputs(iter(parts), n + 1)
 
 
-def test_a_texture_travels_with_the_model_and_moves_only_the_fast_motion(model, codebook,
-                                                                          ridge, tmp_path):
+def test_fast_motion_travels_with_the_model_and_moves_only_the_high_band(model, codebook,
+                                                                       ridge, tmp_path):
     from scipy.signal import welch
 
-    from vsynth.synth.texture import fit_texture
+    from vsynth.synth.fast_motion import fit_fast_motion
     rng = np.random.default_rng(0)
-    tex = fit_texture([rng.standard_normal((75, ridge.n_speech)) * 0.05 for _ in range(20)],
+    tex = fit_fast_motion([rng.standard_normal((75, ridge.n_speech)) * 0.05 for _ in range(20)],
                       25.0, cutoff_hz=6.0)
-    textured = LearnedModel(**{**ridge.__dict__, "texture": tex})
-    cb = _with_learned(load_codebook_copy(codebook, tmp_path), textured)
+    moving = LearnedModel(**{**ridge.__dict__, "fast_motion": tex})
+    cb = _with_learned(load_codebook_copy(codebook, tmp_path), moving)
     cb.save(tmp_path / "cb.npz")
     back = load_codebook(tmp_path / "cb.npz", model.model_id)
     phones = [(p, a * 3, b * 3) for p, a, b in codebook.sentence_phones(1)]  # a long one
@@ -289,9 +289,9 @@ def test_a_texture_travels_with_the_model_and_moves_only_the_fast_motion(model, 
     a = Synthesiser(model, cb).trajectory(phones, o)
     np.testing.assert_allclose(Synthesiser(model, back).trajectory(phones, o), a, atol=1e-4)
     smooth = Synthesiser(model, cb).trajectory(phones, SynthesisOptions(mode="learned",
-                                                                        texture=False))
+                                                                        fast_motion=False))
     plain = Synthesiser(model, cb, learned=ridge).trajectory(phones, o)
-    np.testing.assert_allclose(smooth, plain, atol=1e-5)  # texture=False: the smooth mean
+    np.testing.assert_allclose(smooth, plain, atol=1e-5)  # fast_motion=False: the smooth mean
     f, p = welch(a[:, 6:] - smooth[:, 6:], 25.0, nperseg=50, axis=0)
     assert p[f >= 6.0].sum() > 0 and p[f <= 4.0].sum() < 0.01 * p[f >= 6.0].sum()
     np.testing.assert_array_equal(a[:, :6], smooth[:, :6])  # pose and photometric untouched
@@ -304,20 +304,20 @@ def load_codebook_copy(codebook, tmp_path):
 
 
 @pytest.mark.parametrize("what", ["psd", "width"])
-def test_a_corrupt_texture_is_refused(model, codebook, ridge, tmp_path, what):
-    from vsynth.synth.texture import fit_texture
+def test_a_corrupt_fast_motion_is_refused(model, codebook, ridge, tmp_path, what):
+    from vsynth.synth.fast_motion import fit_fast_motion
     rng = np.random.default_rng(0)
-    tex = fit_texture([rng.standard_normal((75, ridge.n_speech)) for _ in range(5)], 25.0, 6.0)
+    tex = fit_fast_motion([rng.standard_normal((75, ridge.n_speech)) for _ in range(5)], 25.0, 6.0)
     good = tmp_path / "good.npz"
     _with_learned(load_codebook_copy(codebook, tmp_path),
-                  LearnedModel(**{**ridge.__dict__, "texture": tex})).save(good)
+                  LearnedModel(**{**ridge.__dict__, "fast_motion": tex})).save(good)
     bad = tmp_path / "bad.npz"
     if what == "psd":
-        _rewrite(good, bad, lambda h, a: a.__setitem__("learned__texture_psd",
-                                                      -a["learned__texture_psd"]))
+        _rewrite(good, bad, lambda h, a: a.__setitem__("learned__fast_motion_psd",
+                                                      -a["learned__fast_motion_psd"]))
     else:
-        _rewrite(good, bad, lambda h, a: a.__setitem__("learned__texture_basis",
-                                                      a["learned__texture_basis"][:, :3]))
+        _rewrite(good, bad, lambda h, a: a.__setitem__("learned__fast_motion_basis",
+                                                      a["learned__fast_motion_basis"][:, :3]))
     with pytest.raises(CodebookError):
         cb = load_codebook(bad, model.model_id)
         Synthesiser(model, cb).trajectory(codebook.sentence_phones(0),

@@ -1,10 +1,10 @@
-"""Texture: the residual's high band, restored as a seeded stationary process."""
+"""Fast motion: the residual's high band, restored as a seeded stationary process."""
 
 import numpy as np
 import pytest
 from scipy.signal import welch
 
-from vsynth.synth.texture import RAMP_HZ, Texture, fit_texture, texture_seed
+from vsynth.synth.fast_motion import RAMP_HZ, FastMotion, fit_fast_motion, motion_seed
 
 FPS = 25.0
 
@@ -25,9 +25,9 @@ def _psd(x):
     return f, p
 
 
-def test_texture_restores_the_high_band_and_adds_nothing_below_it():
+def test_fast_motion_restores_the_high_band_and_adds_nothing_below_it():
     res = _residuals()
-    tex = fit_texture(res, FPS, cutoff_hz=6.0)
+    tex = fit_fast_motion(res, FPS, cutoff_hz=6.0)
     x = tex.sample(20000, seed=1)
     f, got = _psd(x)
     _, want = _psd(np.concatenate(res))
@@ -41,34 +41,34 @@ def test_texture_restores_the_high_band_and_adds_nothing_below_it():
 
 
 def test_strength_scales_the_amplitude_and_zero_adds_nothing():
-    tex = fit_texture(_residuals(), FPS, cutoff_hz=4.0)
+    tex = fit_fast_motion(_residuals(), FPS, cutoff_hz=4.0)
     a = tex.sample(500, seed=3)
     np.testing.assert_allclose(tex.with_strength(0.5).sample(500, seed=3), 0.5 * a)
     assert not tex.with_strength(0.0).sample(500, seed=3).any()
     assert tex.sample(1).shape == (1, 3) and tex.sample(0).shape == (0, 3)
 
 
-def test_the_same_sentence_gets_the_same_texture_and_another_another():
-    tex = fit_texture(_residuals(), FPS, cutoff_hz=6.0)
+def test_the_same_sentence_gets_the_same_fast_motion_and_another_another():
+    tex = fit_fast_motion(_residuals(), FPS, cutoff_hz=6.0)
     p = [("sil", 0.0, 0.3), ("B", 0.3, 0.4), ("sil", 0.4, 0.8)]
     q = [("sil", 0.0, 0.3), ("M", 0.3, 0.4), ("sil", 0.4, 0.8)]
-    s = texture_seed(p, 20)
-    np.testing.assert_array_equal(tex.sample(20, s), tex.sample(20, texture_seed(p, 20)))
-    assert s != texture_seed(q, 20) and s != texture_seed(p, 21)
-    assert texture_seed(None, 20) == texture_seed(None, 20)
+    s = motion_seed(p, 20)
+    np.testing.assert_array_equal(tex.sample(20, s), tex.sample(20, motion_seed(p, 20)))
+    assert s != motion_seed(q, 20) and s != motion_seed(p, 21)
+    assert motion_seed(None, 20) == motion_seed(None, 20)
 
 
 def test_record_round_trips_and_a_bad_one_is_refused():
-    tex = fit_texture(_residuals(), FPS, cutoff_hz=6.0).with_strength(0.75)
+    tex = fit_fast_motion(_residuals(), FPS, cutoff_hz=6.0).with_strength(0.75)
     header, arrays = tex.to_record()
-    back = Texture.from_record(header, arrays)
+    back = FastMotion.from_record(header, arrays)
     np.testing.assert_allclose(back.sample(40, 2), tex.sample(40, 2), rtol=1e-5, atol=1e-6)
-    for change in ({"texture_psd": -arrays["texture_psd"]},
-                   {"texture_basis": arrays["texture_basis"][:, :1, None]},
-                   {"texture_psd": arrays["texture_psd"][:1]}):
+    for change in ({"fast_motion_psd": -arrays["fast_motion_psd"]},
+                   {"fast_motion_basis": arrays["fast_motion_basis"][:, :1, None]},
+                   {"fast_motion_psd": arrays["fast_motion_psd"][:1]}):
         with pytest.raises(ValueError):
-            Texture.from_record(header, {**arrays, **change})
+            FastMotion.from_record(header, {**arrays, **change})
     with pytest.raises(ValueError):
-        Texture.from_record(dict(header, strength=-1.0), arrays)
+        FastMotion.from_record(dict(header, strength=-1.0), arrays)
     with pytest.raises(ValueError):
-        fit_texture([np.zeros((10, 3))], FPS, 6.0)  # shorter than one segment
+        fit_fast_motion([np.zeros((10, 3))], FPS, 6.0)  # shorter than one segment

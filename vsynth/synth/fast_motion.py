@@ -1,4 +1,4 @@
-"""Texture: the fast motion a regression averages away, restored as a stationary process.
+"""Fast motion: what a regression averages away, restored as a stationary process.
 
 A learned model predicts the conditional mean of the speech parameters, and the mean of
 many plausible mouths is a smooth one: on held-out GRID sentences the synthetic mouth has
@@ -9,7 +9,7 @@ natural variance or modulation spectrum. Here the missing part is modelled, not 
 the residual ``real - synthetic`` on validation sentences, high-passed at ``cutoff_hz``, is
 a stationary Gaussian process; its principal directions (``basis``) and each direction's
 power spectral density (``psd``, Welch, 1 s Hann segments) are stored, and
-:meth:`Texture.sample` draws a seeded realisation of it, scaled by ``strength``.
+:meth:`FastMotion.sample` draws a seeded realisation of it, scaled by ``strength``.
 
 What is added is uncorrelated with the true mouth, so it costs correlation (the share of
 the real power it adds); :mod:`vsynth.evaluate.learn` chooses the cut-off and strength on
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Texture", "fit_texture", "texture_seed", "band_weight"]
+__all__ = ["FastMotion", "fit_fast_motion", "motion_seed", "band_weight"]
 
 #: Width (Hz) of the linear ramp below the cut-off, where the added power rises from 0.
 RAMP_HZ = 1.0
@@ -39,7 +39,7 @@ def band_weight(f: np.ndarray, cutoff_hz: float) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class Texture:
+class FastMotion:
     """A stationary Gaussian model of the high band of a model's residual.
 
     Attributes
@@ -85,31 +85,31 @@ class Texture:
         scale = np.sqrt(np.where(got > 0, want / np.maximum(got, 1e-300), 0.0))
         return self.strength * (x * scale) @ self.basis
 
-    def with_strength(self, strength: float) -> Texture:
-        return Texture(self.basis, self.psd, self.fps, self.cutoff_hz, float(strength))
+    def with_strength(self, strength: float) -> FastMotion:
+        return FastMotion(self.basis, self.psd, self.fps, self.cutoff_hz, float(strength))
 
     # ---- persistence ----------------------------------------------------------------
     def to_record(self) -> tuple[dict, dict[str, np.ndarray]]:
         return ({"fps": self.fps, "cutoff_hz": self.cutoff_hz, "strength": self.strength},
-                {"texture_basis": self.basis.astype(np.float32),
-                 "texture_psd": self.psd.astype(np.float32)})
+                {"fast_motion_basis": self.basis.astype(np.float32),
+                 "fast_motion_psd": self.psd.astype(np.float32)})
 
     @classmethod
-    def from_record(cls, header: dict, arrays: dict[str, np.ndarray]) -> Texture:
+    def from_record(cls, header: dict, arrays: dict[str, np.ndarray]) -> FastMotion:
         """Raises KeyError, TypeError or ValueError for a malformed record."""
-        basis = np.asarray(arrays["texture_basis"], np.float64)
-        psd = np.asarray(arrays["texture_psd"], np.float64)
+        basis = np.asarray(arrays["fast_motion_basis"], np.float64)
+        psd = np.asarray(arrays["fast_motion_psd"], np.float64)
         t = cls(basis, psd, float(header["fps"]), float(header["cutoff_hz"]),
                 float(header["strength"]))
         if (basis.ndim != 2 or psd.ndim != 2 or psd.shape[0] != basis.shape[0]
                 or psd.shape[1] < 2 or not (np.all(np.isfinite(basis)) and np.all(psd >= 0))
                 or not (t.fps > 0 and np.isfinite(t.cutoff_hz) and t.strength >= 0)):
-            raise ValueError("texture arrays or constants are inconsistent")
+            raise ValueError("fast-motion arrays or constants are inconsistent")
         return t
 
 
-def fit_texture(residuals: Sequence[np.ndarray], fps: float, cutoff_hz: float,
-                segment_s: float = 1.0) -> Texture:
+def fit_fast_motion(residuals: Sequence[np.ndarray], fps: float, cutoff_hz: float,
+                segment_s: float = 1.0) -> FastMotion:
     """Fit the high band of residuals ``real - synthetic``.
 
     Parameters
@@ -123,7 +123,7 @@ def fit_texture(residuals: Sequence[np.ndarray], fps: float, cutoff_hz: float,
 
     Returns
     -------
-    Texture
+    FastMotion
         At strength 1.
     """
     n = max(2, int(round(segment_s * fps)))
@@ -153,11 +153,11 @@ def fit_texture(residuals: Sequence[np.ndarray], fps: float, cutoff_hz: float,
     k = int(np.searchsorted(np.cumsum(vals) / max(vals.sum(), 1e-300), KEEP) + 1)
     basis = vecs[:, :min(k, D)].T
     psd = np.clip(np.einsum("ki,fij,kj->kf", basis, S, basis), 0, None)
-    return Texture(basis, psd, fps, float(cutoff_hz))
+    return FastMotion(basis, psd, fps, float(cutoff_hz))
 
 
-def texture_seed(phones: Sequence[tuple[str, float, float]] | None, n_frames: int) -> int:
+def motion_seed(phones: Sequence[tuple[str, float, float]] | None, n_frames: int) -> int:
     """A seed from what is said (and its length), so the same sentence gets the same
-    texture and different ones differ."""
+    fast motion and different ones differ."""
     text = " ".join(p for p, _, _ in phones) if phones else ""
     return zlib.crc32(f"{n_frames}:{text}".encode())
