@@ -1,9 +1,11 @@
 """Fast motion: what a regression averages away, restored as a stationary process.
 
 A learned model predicts the conditional mean of the speech parameters, and the mean of
-many plausible mouths is a smooth one: on held-out GRID sentences the synthetic mouth has
-a tenth to a hundredth of the real track's power above 6 Hz, and a fixed classifier tells
-the two apart from that roughness alone (:mod:`vsynth.evaluate.discriminate`). The same
+many plausible mouths is a smooth one: on GRID sentences it never learned from, the
+synthetic mouth has a tenth to a twentieth of the real track's power at 8 Hz (the three
+mouth parameters), a thirtieth to an eightieth at 12 Hz, and a fixed classifier tells the
+two apart mostly by that roughness (:mod:`vsynth.evaluate.discriminate`: the perceptron
+0.90, logistic regression, which cannot see roughness, 0.54). The same
 over-smoothing is known in statistical speech synthesis, where post-filters restore the
 natural variance or modulation spectrum. Here the missing part is modelled, not sharpened:
 the residual ``real - synthetic`` on validation sentences, high-passed at ``cutoff_hz``, is
