@@ -13,11 +13,12 @@ from the fit sentences only, every setting is chosen:
   model (:data:`OFFSET_RIDGES`; None: the codebook's pose-conditioned mean), by the mouth
   landmark error; then its output ``gain`` and lip
   ``closure`` strength, by how close the mouth's amplitude ratio and bilabial gap ratio come
-  to 1 (:func:`_post_score`); then its fast motion, what the regression averages
-  away (:mod:`vsynth.synth.fast_motion`, fitted to the validation residual): the cut-off and
-  strength of :data:`FAST_MOTIONS` that a fixed discriminator (:mod:`vsynth.evaluate.discriminate`,
-  two-fold over the validation sentences) tells least well from the real tracks, among
-  those that cost at most :data:`FAST_MOTION_BUDGET` of :data:`CRITERION`;
+  to 1 (:func:`_post_score`); then its fast motion, what the regression averages away
+  (:mod:`vsynth.synth.fast_motion`, fitted to the validation residual): the cut-off and
+  strength of :data:`FAST_MOTIONS` that a fixed discriminator
+  (:mod:`vsynth.evaluate.discriminate`, two-fold over the validation sentences) tells
+  least well from the real tracks, among those that cost at most
+  :data:`FAST_MOTION_BUDGET` of :data:`CRITERION`;
 - the blend of the two (:data:`BLEND_WEIGHTS`, the learned model's share), by
   :data:`CRITERION` cross-validated over every fold of the split (:func:`cross_validate`);
 - the default mode: of the chosen unit selection, learned model and best blend, in that
@@ -361,9 +362,9 @@ def _fast_motion_accuracy(ev: Evaluator, real: list, synth: list) -> float:
 
 
 def _choose_fast_motion(ev: Evaluator, lm: LearnedModel, label: str, summary: dict,
-                    choice: Choice) -> tuple[LearnedModel, dict | None, dict]:
-    """The fast motion of :data:`FAST_MOTIONS` (fitted to ``lm``'s validation residual) that the
-    discriminator tells least well from the real tracks, among those whose validation
+                        choice: Choice) -> tuple[LearnedModel, dict | None, dict]:
+    """The fast motion of :data:`FAST_MOTIONS` (fitted to ``lm``'s validation residual) that
+    the discriminator tells least well from the real tracks, among those whose validation
     CRITERION is within FAST_MOTION_BUDGET of ``lm``'s without one (``summary``); none when
     none helps or there are too few validation sentences.
 
@@ -578,7 +579,8 @@ def learned_post(face: FaceModel, sentences: Sequence[EvalSentence], searched: S
     """After the grid (``searched``, its parts in grid order): the best configuration's
     closure, take-mean ridge, gain and closure strength on validation (an audio-only
     model: its gain alone, as :func:`~vsynth.evaluate.learn_audio.choose_audio`).
-    ``result`` is the choice's ``learned`` record; ``model`` carries the chosen fast motion."""
+    ``result`` is the choice's ``learned`` record; ``model``, trained on the fit
+    sentences, carries the chosen fast motion."""
     ev = ev or evaluator(face, sentences, fps)
     table = _table(sentences)
     fit, _ = split_sentences(sentences)
@@ -607,14 +609,19 @@ def finished(final: Part, post: Part, sentences: Sequence[EvalSentence],
     if chosen["config"] != final.result["config"]:
         raise ValueError("the final model was trained with another configuration than the "
                          "one chosen")
-    return _apply_choice(lm, chosen, sentences, fps, post.model.fast_motion)
+    return _apply_choice(lm, chosen, sentences, fps, _fitted(post))
+
+
+def _fitted(post: Part) -> FastMotion | None:
+    """The fast motion a tail part (:func:`learned_post`) fitted, if any."""
+    return None if post.model is None else post.model.fast_motion
 
 
 def _apply_choice(lm: LearnedModel, chosen: dict, sentences: Sequence[EvalSentence],
                   fps: float, fast_motion: FastMotion | None = None) -> LearnedModel:
     """``lm`` with a validation choice's take mean (``offset_ridge``), gain, closure
-    strength and fast motion (``fast_motion``: the one validation fitted, needed when the choice
-    has one)."""
+    strength and fast motion (``fast_motion``: the one validation fitted, needed when the
+    choice has one)."""
     if chosen.get("fast_motion") and fast_motion is None:
         raise ValueError("the choice has a fast motion: pass the one validation fitted")
     lm.fast_motion = fast_motion if chosen.get("fast_motion") else None
@@ -635,7 +642,7 @@ def blend_part(face: FaceModel, sentences: Sequence[EvalSentence], units: Part,
     table = _table(sentences)
     fit, _ = split_sentences(sentences)
     lm = _apply_choice(_with_closure(best_search(searched).model, face, fit, fps),
-                       post.result, fit, fps, post.model.fast_motion)
+                       post.result, fit, fps, _fitted(post))
     return Part(table.rows, cross_validate(face, sentences, units.result["unit_selection"],
                                            post.result, lm, table, fps))
 
