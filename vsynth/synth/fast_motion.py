@@ -76,16 +76,11 @@ class FastMotion:
         power = np.stack([np.interp(f, grid, p) for p in self.psd])  # (K, F)
         power *= band_weight(f, self.cutoff_hz)
         w = np.random.default_rng(seed).standard_normal((n_frames, K))
-        x = np.fft.irfft(np.fft.rfft(w, axis=0) * np.sqrt(power.T), n_frames, axis=0)
-        # The shaped noise's variance is the mean over the two-sided spectrum of |H|^2;
-        # the target's is the integral of the one-sided density.
-        full = np.concatenate([power, power[:, 1:(n_frames + 1) // 2]], 1)
-        got = full.mean(1)
-        want = (power * (self.fps / n_frames)).sum(1) - 0.5 * power[:, 0] * self.fps / n_frames
-        if n_frames % 2 == 0:
-            want -= 0.5 * power[:, -1] * self.fps / n_frames
-        scale = np.sqrt(np.where(got > 0, want / np.maximum(got, 1e-300), 0.0))
-        return self.strength * (x * scale) @ self.basis
+        # Unit white noise has a one-sided density of 2 / fps: shaped by sqrt(psd) and
+        # scaled by sqrt(fps / 2), its density is the psd.
+        x = np.fft.irfft(np.fft.rfft(w, axis=0) * np.sqrt(power.T * self.fps / 2), n_frames,
+                         axis=0)
+        return self.strength * x @ self.basis
 
     def with_strength(self, strength: float) -> FastMotion:
         return FastMotion(self.basis, self.psd, self.fps, self.cutoff_hz, float(strength))
@@ -111,7 +106,7 @@ class FastMotion:
 
 
 def fit_fast_motion(residuals: Sequence[np.ndarray], fps: float, cutoff_hz: float,
-                segment_s: float = 1.0) -> FastMotion:
+                    segment_s: float = 1.0) -> FastMotion:
     """Fit the high band of residuals ``real - synthetic``.
 
     Parameters
@@ -148,7 +143,7 @@ def fit_fast_motion(residuals: Sequence[np.ndarray], fps: float, cutoff_hz: floa
     if n % 2 == 0:
         S[-1] /= 2.0
     f = np.fft.rfftfreq(n, 1.0 / fps)
-    C = np.einsum("f,fij->ij", band_weight(f, cutoff_hz), S) * (fps / n)  # high-band covariance
+    C = np.einsum("f,fij->ij", band_weight(f, cutoff_hz), S) * (fps / n)  # high-band cov.
     vals, vecs = np.linalg.eigh(C)
     order = np.argsort(vals)[::-1]
     vals, vecs = np.clip(vals[order], 0, None), vecs[:, order]
