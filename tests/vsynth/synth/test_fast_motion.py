@@ -27,8 +27,8 @@ def _psd(x):
 
 def test_fast_motion_restores_the_high_band_and_adds_nothing_below_it():
     res = _residuals()
-    tex = fit_fast_motion(res, FPS, cutoff_hz=6.0)
-    x = tex.sample(20000, seed=1)
+    fm = fit_fast_motion(res, FPS, cutoff_hz=6.0)
+    x = fm.sample(20000, seed=1)
     f, got = _psd(x)
     _, want = _psd(np.concatenate(res))
     high, low = f >= 7.0, f <= 6.0 - RAMP_HZ - 0.5
@@ -41,28 +41,28 @@ def test_fast_motion_restores_the_high_band_and_adds_nothing_below_it():
 
 
 def test_strength_scales_the_amplitude_and_zero_adds_nothing():
-    tex = fit_fast_motion(_residuals(), FPS, cutoff_hz=4.0)
-    a = tex.sample(500, seed=3)
-    np.testing.assert_allclose(tex.with_strength(0.5).sample(500, seed=3), 0.5 * a)
-    assert not tex.with_strength(0.0).sample(500, seed=3).any()
-    assert tex.sample(1).shape == (1, 3) and tex.sample(0).shape == (0, 3)
+    fm = fit_fast_motion(_residuals(), FPS, cutoff_hz=4.0)
+    a = fm.sample(500, seed=3)
+    np.testing.assert_allclose(fm.with_strength(0.5).sample(500, seed=3), 0.5 * a)
+    assert not fm.with_strength(0.0).sample(500, seed=3).any()
+    assert fm.sample(1).shape == (1, 3) and fm.sample(0).shape == (0, 3)
 
 
 def test_the_same_sentence_gets_the_same_fast_motion_and_another_another():
-    tex = fit_fast_motion(_residuals(), FPS, cutoff_hz=6.0)
+    fm = fit_fast_motion(_residuals(), FPS, cutoff_hz=6.0)
     p = [("sil", 0.0, 0.3), ("B", 0.3, 0.4), ("sil", 0.4, 0.8)]
     q = [("sil", 0.0, 0.3), ("M", 0.3, 0.4), ("sil", 0.4, 0.8)]
     s = motion_seed(p, 20)
-    np.testing.assert_array_equal(tex.sample(20, s), tex.sample(20, motion_seed(p, 20)))
+    np.testing.assert_array_equal(fm.sample(20, s), fm.sample(20, motion_seed(p, 20)))
     assert s != motion_seed(q, 20) and s != motion_seed(p, 21)
     assert motion_seed(None, 20) == motion_seed(None, 20)
 
 
 def test_record_round_trips_and_a_bad_one_is_refused():
-    tex = fit_fast_motion(_residuals(), FPS, cutoff_hz=6.0).with_strength(0.75)
-    header, arrays = tex.to_record()
+    fm = fit_fast_motion(_residuals(), FPS, cutoff_hz=6.0).with_strength(0.75)
+    header, arrays = fm.to_record()
     back = FastMotion.from_record(header, arrays)
-    np.testing.assert_allclose(back.sample(40, 2), tex.sample(40, 2), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(back.sample(40, 2), fm.sample(40, 2), rtol=1e-5, atol=1e-6)
     for change in ({"fast_motion_psd": -arrays["fast_motion_psd"]},
                    {"fast_motion_basis": arrays["fast_motion_basis"][:, :1, None]},
                    {"fast_motion_psd": arrays["fast_motion_psd"][:1]}):

@@ -278,9 +278,9 @@ def test_fast_motion_travels_with_the_model_and_moves_only_the_high_band(model, 
 
     from vsynth.synth.fast_motion import fit_fast_motion
     rng = np.random.default_rng(0)
-    tex = fit_fast_motion([rng.standard_normal((75, ridge.n_speech)) * 0.05 for _ in range(20)],
+    fm = fit_fast_motion([rng.standard_normal((75, ridge.n_speech)) * 0.05 for _ in range(20)],
                       25.0, cutoff_hz=6.0)
-    moving = LearnedModel(**{**ridge.__dict__, "fast_motion": tex})
+    moving = LearnedModel(**{**ridge.__dict__, "fast_motion": fm})
     cb = _with_learned(load_codebook_copy(codebook, tmp_path), moving)
     cb.save(tmp_path / "cb.npz")
     back = load_codebook(tmp_path / "cb.npz", model.model_id)
@@ -307,10 +307,10 @@ def load_codebook_copy(codebook, tmp_path):
 def test_a_corrupt_fast_motion_is_refused(model, codebook, ridge, tmp_path, what):
     from vsynth.synth.fast_motion import fit_fast_motion
     rng = np.random.default_rng(0)
-    tex = fit_fast_motion([rng.standard_normal((75, ridge.n_speech)) for _ in range(5)], 25.0, 6.0)
+    fm = fit_fast_motion([rng.standard_normal((75, ridge.n_speech)) for _ in range(5)], 25.0, 6.0)
     good = tmp_path / "good.npz"
     _with_learned(load_codebook_copy(codebook, tmp_path),
-                  LearnedModel(**{**ridge.__dict__, "fast_motion": tex})).save(good)
+                  LearnedModel(**{**ridge.__dict__, "fast_motion": fm})).save(good)
     bad = tmp_path / "bad.npz"
     if what == "psd":
         _rewrite(good, bad, lambda h, a: a.__setitem__("learned__fast_motion_psd",
