@@ -375,12 +375,15 @@ def _choose_fast_motion(ev: Evaluator, lm: LearnedModel, label: str, summary: di
     kind = "audio" if lm.hears else "learned"
     plain = replace(lm, fast_motion=None)
     smooth = Setting(label, kind, SynthesisOptions(fast_motion=False), learned=plain)
+
+    def mouth(P: np.ndarray) -> np.ndarray:
+        return ev.mouth.params(_landmarks(ev.model, P))
     real, synth, residual = [], [], []
     for s, excl in ev.tests:
         P = ev.synthetic_track(smooth, s, excl)
         residual.append(np.asarray(s.params, np.float64)[:, 6:] - P[:, 6:])
-        real.append(ev.mouth.params(_landmarks(ev.model, s.params)))
-        synth.append(ev.mouth.params(_landmarks(ev.model, P)))
+        real.append(mouth(s.params))
+        synth.append(mouth(P))
     base = summary[CRITERION]["mean"]
     best = (_fast_motion_accuracy(ev, real, synth), None, plain, summary)
     log.info("validation: %s without fast motion: %s %.3f, discriminator %.3f", label,
@@ -390,10 +393,9 @@ def _choose_fast_motion(ev: Evaluator, lm: LearnedModel, label: str, summary: di
         fitted.setdefault(fc, fit_fast_motion(residual, ev.cb.fps, fc))
         m = replace(lm, fast_motion=fitted[fc].with_strength(k))
         st = Setting(f"{label}_fm{fc:g}_{k:g}", kind, learned=m)
-        row = ev.run([st])["settings"][0]
-        mouths = [ev.mouth.params(_landmarks(ev.model, ev.synthetic_track(st, s, excl)))
-                  for s, excl in ev.tests]
-        acc = _fast_motion_accuracy(ev, real, mouths)
+        tracks: dict = {}
+        row = ev.run([st], tracks=tracks)["settings"][0]
+        acc = _fast_motion_accuracy(ev, real, [mouth(P) for P in tracks[st.label]])
         row["summary"]["discriminator_accuracy"] = {"mean": acc}
         _record(choice, row, "learned_fast_motion")
         score = row["summary"][CRITERION]["mean"]

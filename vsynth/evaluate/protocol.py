@@ -543,8 +543,10 @@ class Evaluator:
                 "rms_pixels_mouth": float(np.sqrt(mo_sse / max(mo_n, 1)))}
 
     # ---- a run ----------------------------------------------------------------------
-    def run(self, settings: Sequence[Setting], report=None) -> dict:
-        """Per-sentence metrics and summaries of every setting.
+    def run(self, settings: Sequence[Setting], report=None, tracks: dict | None = None
+            ) -> dict:
+        """Per-sentence metrics and summaries of every setting (``tracks``, if given,
+        receives each setting's synthetic tracks by label, in test order).
 
         Returns
         -------
@@ -557,6 +559,8 @@ class Evaluator:
             cache = self._real(sent)
             for st in settings:
                 syn = self.synthetic_track(st, sent, excl)
+                if tracks is not None:
+                    tracks.setdefault(st.label, []).append(syn)
                 m = self.metrics(sent.params, syn, cache, pixels=st.pixels,
                                  phones=sent.phones, fps=self.cb.fps)
                 for k in METRICS:
