@@ -15,10 +15,11 @@ from the fit sentences only, every setting is chosen:
   ``closure`` strength, by how close the mouth's amplitude ratio and bilabial gap ratio come
   to 1 (:func:`_post_score`); then its fast motion, what the regression averages away
   (:mod:`vsynth.synth.fast_motion`, fitted to the validation residual): the cut-off and
-  strength of :data:`FAST_MOTIONS` that a fixed discriminator
-  (:mod:`vsynth.evaluate.discriminate`, two-fold over the validation sentences) tells
-  least well from the real tracks, among those that cost at most
-  :data:`FAST_MOTION_BUDGET` of :data:`CRITERION`;
+  strength of :data:`FAST_MOTIONS`, among those that cost at most
+  :data:`FAST_MOTION_BUDGET` of :data:`CRITERION`, by the one-standard-error rule: the
+  best :data:`CRITERION` of those a fixed discriminator (:mod:`vsynth.evaluate.discriminate`,
+  two-fold over the validation sentences) tells from the real tracks no better, beyond
+  one standard error, than the hardest of them;
 - the blend of the two (:data:`BLEND_WEIGHTS`, the learned model's share), by
   :data:`CRITERION` cross-validated over every fold of the split (:func:`cross_validate`);
 - the default mode: of the chosen unit selection, learned model and best blend, in that
@@ -61,7 +62,7 @@ from vsynth.evaluate.protocol import (
 )
 from vsynth.model import FaceModel
 from vsynth.synth.fast_motion import FastMotion, fit_fast_motion
-from vsynth.synth.features import FeatureSpec
+from vsynth.synth.features import FeatureSpec, speech_frames
 from vsynth.synth.learned import LearnedConfig, LearnedModel, fit_offset, train_learned
 from vsynth.synth.lips import closure_geometry
 from vsynth.synth.options import SynthesisOptions
@@ -350,23 +351,31 @@ def choose_tail(ev: Evaluator, fit: Sequence[EvalSentence], lm: LearnedModel, la
                 "score": summary[CRITERION]["mean"]}
 
 
-def _fast_motion_accuracy(ev: Evaluator, real: list, synth: list) -> float:
+def _fast_motion_accuracy(ev: Evaluator, real: list, synth: list) -> tuple[float, float]:
     """Held-out accuracy of :data:`FAST_MOTION_CLASSIFIER` telling real mouths from synthetic
-    ones, two-fold over the validation sentences (alternate sentences train and test)."""
-    accs = []
+    ones, two-fold over the validation sentences (alternate sentences train and test).
+
+    Returns ``(mean, standard error)`` over the validation sentences (each tested once)."""
+    per = []
     for a, b in ((0, 1), (1, 0)):
         r = discriminate(real[a::2], synth[a::2], real[b::2], synth[b::2], ev.cb.fps,
                          kinds=(FAST_MOTION_CLASSIFIER,))
-        accs.append(r[FAST_MOTION_CLASSIFIER]["accuracy"]["mean"])
-    return float(np.mean(accs))
+        per.extend(r[FAST_MOTION_CLASSIFIER]["per_sentence"])
+    return float(np.mean(per)), float(np.std(per, ddof=1) / np.sqrt(len(per)))
 
 
 def _choose_fast_motion(ev: Evaluator, lm: LearnedModel, label: str, summary: dict,
                         choice: Choice) -> tuple[LearnedModel, dict | None, dict]:
-    """The fast motion of :data:`FAST_MOTIONS` (fitted to ``lm``'s validation residual) that
-    the discriminator tells least well from the real tracks, among those whose validation
-    CRITERION is within FAST_MOTION_BUDGET of ``lm``'s without one (``summary``); none when
-    none helps or there are too few validation sentences.
+    """The fast motion of :data:`FAST_MOTIONS` (fitted to ``lm``'s validation residual, its
+    amplitude following the phones' speech and pauses) chosen by the one-standard-error
+    rule: of the options whose validation CRITERION is within FAST_MOTION_BUDGET of
+    ``lm``'s without one (``summary``), the one the discriminator tells least well from
+    the real tracks sets a bar, its accuracy plus its standard error; of the options
+    under that bar, none included, the one with the best CRITERION is taken (the
+    discriminator's accuracy on a few validation sentences is noisy: an option no
+    better than the best beyond that noise, but cheaper, is as good a choice; none, when
+    no fast motion helps beyond it). None also when there are too few validation
+    sentences.
 
     Returns ``(lm with the fast motion, its record {cutoff_hz, strength, accuracy} or None,
     the chosen row's summary)``."""
@@ -374,37 +383,53 @@ def _choose_fast_motion(ev: Evaluator, lm: LearnedModel, label: str, summary: di
         return replace(lm, fast_motion=None), None, summary
     kind = "audio" if lm.hears else "learned"
     plain = replace(lm, fast_motion=None)
-    smooth = Setting(label, kind, SynthesisOptions(fast_motion=False), learned=plain)
+    smooth = Setting(f"{label}_fm_none", kind, SynthesisOptions(fast_motion=False),
+                     learned=plain)
 
     def mouth(P: np.ndarray) -> np.ndarray:
         return ev.mouth.params(_landmarks(ev.model, P))
-    real, synth, residual = [], [], []
+    real, synth, residual, speech = [], [], [], []
     for s, excl in ev.tests:
         P = ev.synthetic_track(smooth, s, excl)
         residual.append(np.asarray(s.params, np.float64)[:, 6:] - P[:, 6:])
+        speech.append(speech_frames(s.phones, len(P), ev.cb.fps))
         real.append(mouth(s.params))
         synth.append(mouth(P))
     base = summary[CRITERION]["mean"]
-    best = (_fast_motion_accuracy(ev, real, synth), None, plain, summary)
-    log.info("validation: %s without fast motion: %s %.3f, discriminator %.3f", label,
-             CRITERION, base, best[0])
+    acc, se = _fast_motion_accuracy(ev, real, synth)
+    summary = dict(summary, discriminator_accuracy={"mean": acc, "se": se})
+    _record(choice, {"setting": smooth.describe(), "summary": summary}, "learned_fast_motion")
+    options = [(acc, se, base, None, plain, summary)]
+    log.info("validation: %s without fast motion: %s %.3f, discriminator %.3f (se %.3f)",
+             label, CRITERION, base, acc, se)
     fitted: dict[float, FastMotion] = {}
     for fc, k in FAST_MOTIONS:
-        fitted.setdefault(fc, fit_fast_motion(residual, ev.cb.fps, fc))
+        fitted.setdefault(fc, fit_fast_motion(residual, ev.cb.fps, fc,
+                                              speech=speech if lm.config.phones else None))
         m = replace(lm, fast_motion=fitted[fc].with_strength(k))
         st = Setting(f"{label}_fm{fc:g}_{k:g}", kind, learned=m)
         tracks: dict = {}
         row = ev.run([st], tracks=tracks)["settings"][0]
-        acc = _fast_motion_accuracy(ev, real, [mouth(P) for P in tracks[st.label]])
-        row["summary"]["discriminator_accuracy"] = {"mean": acc}
+        acc, se = _fast_motion_accuracy(ev, real, [mouth(P) for P in tracks[st.label]])
+        row["summary"]["discriminator_accuracy"] = {"mean": acc, "se": se}
         _record(choice, row, "learned_fast_motion")
         score = row["summary"][CRITERION]["mean"]
-        log.info("validation: fast motion %g Hz x %g: %s %.3f, discriminator %.3f", fc, k,
-                 CRITERION, score, acc)
-        if score >= base - FAST_MOTION_BUDGET and acc < best[0]:
-            best = (acc, {"cutoff_hz": fc, "strength": k, "accuracy": acc}, m,
-                    row["summary"])
-    return best[2], best[1], best[3]
+        log.info("validation: fast motion %g Hz x %g: %s %.3f, discriminator %.3f (se %.3f)",
+                 fc, k, CRITERION, score, acc, se)
+        if score >= base - FAST_MOTION_BUDGET:
+            options.append((acc, se, score, {"cutoff_hz": fc, "strength": k,
+                                             "accuracy": acc}, m, row["summary"]))
+    _, _, _, record, m, row = options[one_se_choice([o[:3] for o in options])]
+    return m, record, row
+
+
+def one_se_choice(options: Sequence[tuple[float, float, float]]) -> int:
+    """The one-standard-error rule over ``(accuracy, its standard error, score)`` options:
+    the index of the best score among those whose accuracy is at most the lowest one's
+    plus that one's standard error (the first of equal scores)."""
+    hardest = min(options, key=lambda o: o[0])
+    under = [i for i, o in enumerate(options) if o[0] <= hardest[0] + hardest[1]]
+    return max(under, key=lambda i: (options[i][2], -i))
 
 
 def _fold_scores(face: FaceModel, sentences: Sequence[EvalSentence], units: dict,

@@ -16,8 +16,9 @@ import logging
 import numpy as np
 
 from vsynth.evaluate.discriminate import discriminate
-from vsynth.evaluate.metrics import correlation, mean_ci, speech_frames
+from vsynth.evaluate.metrics import correlation, mean_ci
 from vsynth.evaluate.protocol import Evaluator, Setting, _landmarks
+from vsynth.synth.features import speech_frames
 
 __all__ = ["machine_turing_test", "within_take"]
 

@@ -18,14 +18,12 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from vsynth.codebook import frame_times
 from vsynth.geometry import IBUG68, apply_similarity, fit_similarity, generalised_procrustes
-from vsynth.speech import SILENCES
 from vsynth.synth.lips import BILABIALS, INNER_LIPS, bilabial_spans, lip_gap
 
 __all__ = ["correlation", "rms_points", "rms_pixels", "mean_ci", "MouthBasis", "MOUTH",
            "INNER_LIPS", "BILABIALS", "lip_gap", "amplitude_ratio", "bilabial_gap_ratio",
-           "av_lag", "speech_frames"]
+           "av_lag"]
 
 #: iBUG indices of the mouth (outer and inner lips, 48-67).
 MOUTH = IBUG68["mouth"]
@@ -54,31 +52,6 @@ def correlation(real: np.ndarray, synth: np.ndarray) -> np.ndarray:
         r = (a * b).sum(0) / den
     r[~(den > 1e-12 * max(1.0, float(np.abs(den).max(initial=0))))] = np.nan
     return np.clip(r, -1.0, 1.0)
-
-
-def speech_frames(phones, n_frames: int, fps: float) -> np.ndarray:
-    """Which frames are speech: their sample time falls inside a phone that is not a
-    pause (``sil``, ``sp``).
-
-    Half of a GRID clip is silence; a metric over whole sentences partly rewards telling
-    speech from silence, so every metric is also taken over these frames only.
-
-    Parameters
-    ----------
-    phones : sequence of (label, start_s, end_s)
-    n_frames : int
-    fps : float
-
-    Returns
-    -------
-    mask : ndarray, shape (n_frames,), bool
-    """
-    t = frame_times(n_frames, fps)
-    mask = np.zeros(n_frames, bool)
-    for label, a, b in phones:
-        if label not in SILENCES:
-            mask |= (t >= a) & (t < b)
-    return mask
 
 
 def rms_points(real: np.ndarray, synth: np.ndarray, index=None) -> float:

@@ -67,7 +67,6 @@ from vsynth.evaluate.metrics import (
     mean_ci,
     rms_pixels,
     rms_points,
-    speech_frames,
 )
 from vsynth.fit import load_track
 from vsynth.model import FaceModel
@@ -75,6 +74,7 @@ from vsynth.speech import phones_from_textgrid, read_textgrid
 from vsynth.speech.acoustic import N_EXTRA, recording_acoustics
 from vsynth.synth import FALLBACK_MODE, LEARNED_MODES, Synthesiser, SynthesisOptions
 from vsynth.synth.concatenate import pooled_mean, pose_mean
+from vsynth.synth.features import speech_frames
 from vsynth.synth.learned import LearnedModel
 from vsynth.synth.lips import lip_gap
 

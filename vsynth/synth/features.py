@@ -30,10 +30,10 @@ import numpy as np
 
 from vsynth.codebook import frame_times
 from vsynth.errors import SpeechError
-from vsynth.speech import PHONES, VISEME_CLASSES, VISEMES
+from vsynth.speech import PHONES, SILENCES, VISEME_CLASSES, VISEMES
 
-__all__ = ["FeatureSpec", "frame_phones", "phone_features", "phone_ids", "VISEME_OF", "N_PHONES",
-           "N_VISEMES"]
+__all__ = ["FeatureSpec", "frame_phones", "phone_features", "phone_ids", "speech_frames",
+           "VISEME_OF", "N_PHONES", "N_VISEMES"]
 
 N_PHONES = len(PHONES)
 _VISEME_NAMES = list(VISEME_CLASSES)
@@ -97,6 +97,31 @@ def frame_phones(phones: Sequence[tuple[str, float, float]], n_frames: int, fps:
     k = np.minimum(np.searchsorted(ends, t, side="right"), len(phones) - 1)
     dur = np.maximum(ends[k] - starts[k], 1e-6)
     return k, np.clip((t - starts[k]) / dur, 0.0, 1.0)
+
+
+def speech_frames(phones, n_frames: int, fps: float) -> np.ndarray:
+    """Which frames are speech: their sample time falls inside a phone that is not a
+    pause (``sil``, ``sp``).
+
+    Half of a GRID clip is silence; a metric over whole sentences partly rewards telling
+    speech from silence, so every metric is also taken over these frames only.
+
+    Parameters
+    ----------
+    phones : sequence of (label, start_s, end_s)
+    n_frames : int
+    fps : float
+
+    Returns
+    -------
+    mask : ndarray, shape (n_frames,), bool
+    """
+    t = frame_times(n_frames, fps)
+    mask = np.zeros(n_frames, bool)
+    for label, a, b in phones:
+        if label not in SILENCES:
+            mask |= (t >= a) & (t < b)
+    return mask
 
 
 def phone_ids(phones: Sequence[tuple[str, float, float]]) -> np.ndarray:

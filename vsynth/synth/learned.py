@@ -54,9 +54,10 @@ log = logging.getLogger(__name__)
 #: Version of the stored record (header ``version``); bump on any change of its meaning.
 #: 2 added the audio window (``config.audio``) and audio-only models (``config.phones``
 #: false); a version-1 record is a phone-driven version-2 record. 3 added the fast motion
-#: (optional: a version-2 record is a version-3 record without one).
-RECORD_VERSION = 3
-READABLE_VERSIONS = (1, 2, 3)
+#: (optional: a version-2 record is a version-3 record without one). 4 made its amplitude
+#: follow speech (``speech_gain``, ``pause_gain``; a version-3 one is stationary: both 1).
+RECORD_VERSION = 4
+READABLE_VERSIONS = (1, 2, 3, 4)
 
 #: One training sentence: speech parameters (n_frames, D), its phones and, for a model
 #: with an audio window, its acoustic frames (n_acoustic, n_mels + 3).

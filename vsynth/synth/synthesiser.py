@@ -37,6 +37,7 @@ from vsynth.synth.concatenate import (
     smooth,
 )
 from vsynth.synth.fast_motion import motion_seed
+from vsynth.synth.features import speech_frames
 from vsynth.synth.learned import LearnedModel
 from vsynth.synth.lips import close_lips, lip_gap
 from vsynth.synth.options import FALLBACK_MODE, SYNTH_MODES, SynthesisOptions
@@ -112,7 +113,8 @@ class Synthesiser:
         """Full parameters (n, n_params): a learned model's deviations (n, D) placed at
         the take mean its offset model expects (when it has one and there are phones),
         or the codebook's pose-conditioned mean; lips closed at /p b m/ when the phones
-        place them; the model's fast motion added (``options.fast_motion``); pose and
+        place them; the model's fast motion added (``options.fast_motion``), following the
+        phones' speech and pauses when there are phones; pose and
         photometric values from ``rest``."""
         cb, m = self.codebook, self.model
         L = m.layout
@@ -132,7 +134,8 @@ class Synthesiser:
             speech = close_lips(speech, gap, phones, cb.fps, lm.closure_direction,
                                 lm.closure["target"], lm.closure["strength"])
         if lm.fast_motion is not None and options.fast_motion:
-            speech = speech + lm.fast_motion.sample(n, motion_seed(phones, n))
+            active = speech_frames(phones, n, cb.fps) if phones else None
+            speech = speech + lm.fast_motion.sample(n, motion_seed(phones, n), active)
         out = np.repeat((m.mean_params() if rest is None else rest)[None].astype(np.float32),
                         n, 0)
         out[:, L["shape"].start:L["appearance"].stop] = speech

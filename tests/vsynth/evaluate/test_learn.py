@@ -180,12 +180,13 @@ def test_repeatability_of_identical_takes_at_other_timings_is_perfect():
 
 
 def test_the_fast_motion_is_chosen_against_the_discriminator_within_its_budget(model):
-    """Real tracks that are a ridge model's own prediction plus a little fast jitter: the
-    prediction alone is told apart by its smoothness, and validation picks a fast_motion the
-    discriminator finds harder, at a cost inside the budget."""
+    """Real tracks that are a ridge model's own prediction plus a little fast jitter: every
+    option (none among them) is scored on validation, and the choice is the one the
+    one-standard-error rule makes of their scores, inside the budget."""
     from vsynth.evaluate.learn import (
         CRITERION,
         FAST_MOTION_BUDGET,
+        FAST_MOTIONS,
         _speech,
         choose_tail,
         evaluator,
@@ -211,12 +212,32 @@ def test_the_fast_motion_is_chosen_against_the_discriminator_within_its_budget(m
     table = Choice([], [])
     moving, record = choose_tail(ev, fit, lm, "ridge", table)
     rows = [r for r in table.rows if r["kind"] == "learned_fast_motion"]
-    base = next(r for r in table.rows if r["kind"] == "learned_post"
-                and r["label"].endswith(f"_g{record['gain']:g}_s{record['closure_strength']:g}"))
-    base = base["summary"][CRITERION]["mean"]
+    plain = rows[0]
+    assert plain["label"].endswith("_fm_none") and len(rows) == 1 + len(FAST_MOTIONS)
+    base = plain["summary"][CRITERION]["mean"]
     eligible = [r for r in rows if r["summary"][CRITERION]["mean"] >= base - FAST_MOTION_BUDGET]
-    assert record["fast_motion"] is not None and moving.fast_motion is not None
-    assert record["fast_motion"]["accuracy"] == min(
-        r["summary"]["discriminator_accuracy"]["mean"] for r in eligible)
-    assert moving.fast_motion.cutoff_hz == record["fast_motion"]["cutoff_hz"]
-    assert moving.fast_motion.strength == record["fast_motion"]["strength"]
+    # The one-standard-error rule: the best score among the eligible options (none
+    # included) the discriminator finds no easier, beyond a standard error, than the
+    # hardest one.
+    acc = {r["label"]: r["summary"]["discriminator_accuracy"] for r in eligible}
+    hardest = min(acc.values(), key=lambda a: a["mean"])
+    under = [r for r in eligible if acc[r["label"]]["mean"] <= hardest["mean"] + hardest["se"]]
+    chosen = max(under, key=lambda r: r["summary"][CRITERION]["mean"])
+    assert record["score"] == chosen["summary"][CRITERION]["mean"]
+    if chosen is plain:
+        assert record["fast_motion"] is None and moving.fast_motion is None
+    else:
+        assert record["fast_motion"]["accuracy"] == acc[chosen["label"]]["mean"]
+        assert moving.fast_motion.cutoff_hz == record["fast_motion"]["cutoff_hz"]
+        assert moving.fast_motion.strength == record["fast_motion"]["strength"]
+
+
+def test_the_one_standard_error_rule_prefers_the_better_score_within_the_noise():
+    from vsynth.evaluate.learn import one_se_choice
+    # (accuracy, standard error, score): the hardest is 1 (0.55 +- 0.03); 2 is within
+    # its error and scores better; 0 (none) is not within it.
+    assert one_se_choice([(0.63, 0.03, 0.676), (0.55, 0.03, 0.667), (0.57, 0.04, 0.671),
+                          (0.60, 0.02, 0.675)]) == 2
+    # None of them helps beyond the noise: the best score, no fast motion, is kept.
+    assert one_se_choice([(0.60, 0.05, 0.70), (0.58, 0.05, 0.69)]) == 0
+    assert one_se_choice([(0.6, 0.0, 0.7), (0.6, 0.0, 0.7)]) == 0  # the first of equals

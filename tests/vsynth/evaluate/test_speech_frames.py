@@ -5,8 +5,8 @@ import pytest
 
 from tests.vsynth.synth_fixtures import eval_sentences
 from vsynth.evaluate.machine_test import within_take
-from vsynth.evaluate.metrics import speech_frames
 from vsynth.evaluate.protocol import SPEECH_METRICS, Evaluator, _landmarks
+from vsynth.synth.features import speech_frames
 
 PHONES = [("sil", 0.0, 0.3), ("B", 0.3, 0.4), ("IH", 0.4, 0.6), ("sp", 0.6, 0.7),
           ("N", 0.7, 0.8), ("sil", 0.8, 1.2)]

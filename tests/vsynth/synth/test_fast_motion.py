@@ -1,10 +1,17 @@
-"""Fast motion: the residual's high band, restored as a seeded stationary process."""
+"""Fast motion: the residual's high band, restored as a seeded process whose amplitude follows
+speech."""
 
 import numpy as np
 import pytest
 from scipy.signal import welch
 
-from vsynth.synth.fast_motion import RAMP_HZ, FastMotion, fit_fast_motion, motion_seed
+from vsynth.synth.fast_motion import (
+    RAMP_HZ,
+    FastMotion,
+    fit_fast_motion,
+    motion_seed,
+    speech_envelope,
+)
 
 FPS = 25.0
 
@@ -68,7 +75,39 @@ def test_record_round_trips_and_a_bad_one_is_refused():
                    {"fast_motion_psd": arrays["fast_motion_psd"][:1]}):
         with pytest.raises(ValueError):
             FastMotion.from_record(header, {**arrays, **change})
-    with pytest.raises(ValueError):
-        FastMotion.from_record(dict(header, strength=-1.0), arrays)
+    for bad in ({"strength": -1.0}, {"pause_gain": -0.5}, {"speech_gain": float("nan")}):
+        with pytest.raises(ValueError):
+            FastMotion.from_record(dict(header, **bad), arrays)
+    old = {k: v for k, v in header.items() if k not in ("speech_gain", "pause_gain")}
+    assert FastMotion.from_record(old, arrays).pause_gain == 1.0  # a version-3 record
     with pytest.raises(ValueError):
         fit_fast_motion([np.zeros((10, 3))], FPS, 6.0)  # shorter than one segment
+
+
+def test_the_amplitude_follows_speech_as_the_residual_did():
+    """Residuals three times as strong in speech as in pauses: the fitted gains say so,
+    and a draw over a speech mask has that contrast; without a mask it is stationary."""
+    masks = [np.arange(75) % 50 < 25 for _ in range(80)]
+    res = [r * np.where(m, 3.0, 1.0)[:, None] for r, m in zip(_residuals(), masks, strict=True)]
+    fm = fit_fast_motion(res, FPS, cutoff_hz=4.0, speech=masks)
+    assert 2.5 < fm.speech_gain / fm.pause_gain < 3.5
+    assert FastMotion.from_record(*fm.to_record()).speech_gain == pytest.approx(
+        fm.speech_gain, rel=1e-6)
+    speech = np.arange(20000) % 500 < 250
+    inside = speech_envelope(speech, FPS) == 1.0
+    outside = speech_envelope(speech, FPS) == 0.0
+    x = fm.sample(20000, seed=5, speech=speech)
+    ratio = np.sqrt((x[inside] ** 2).mean() / (x[outside] ** 2).mean())
+    assert 2.5 < ratio < 3.5
+    flat = fm.sample(20000, seed=5)
+    assert np.sqrt((flat[inside] ** 2).mean() / (flat[outside] ** 2).mean()) == \
+        pytest.approx(1.0, abs=0.1)
+    stationary = fit_fast_motion(res, FPS, cutoff_hz=4.0)
+    assert stationary.speech_gain == stationary.pause_gain == 1.0
+
+
+def test_the_envelope_crossfades_between_pause_and_speech():
+    speech = np.r_[np.zeros(20, bool), np.ones(20, bool), np.zeros(20, bool)]
+    e = speech_envelope(speech, FPS)
+    assert e.shape == (60,) and e[0] == 0.0 and e[30] == 1.0 and e[-1] == 0.0
+    assert np.all(np.diff(e[:30]) >= 0) and 0.0 < e[19] < 1.0 and 0.0 < e[20] < 1.0
