@@ -297,6 +297,28 @@ def test_fast_motion_travels_with_the_model_and_moves_only_the_high_band(model, 
     np.testing.assert_array_equal(a[:, :6], smooth[:, :6])  # pose and photometric untouched
 
 
+def test_the_synthesisers_fast_motion_is_stiller_in_pauses(model, codebook, ridge, tmp_path):
+    """A fast motion fitted with speech three times as strong as pauses: the synthesiser
+    adds it by the sentence's own phones, so the mouth moves less in its pauses."""
+    from vsynth.synth.fast_motion import fit_fast_motion
+    from vsynth.synth.features import speech_frames
+    rng = np.random.default_rng(1)
+    masks = [np.arange(75) % 40 < 20 for _ in range(20)]
+    res = [rng.standard_normal((75, ridge.n_speech)) * np.where(m, 0.15, 0.05)[:, None]
+           for m in masks]
+    fm = fit_fast_motion(res, 25.0, cutoff_hz=4.0, speech=masks)
+    cb = _with_learned(load_codebook_copy(codebook, tmp_path),
+                       LearnedModel(**{**ridge.__dict__, "fast_motion": fm}))
+    phones = [(p, a * 3, b * 3) for p, a, b in codebook.sentence_phones(1)]
+    added = (Synthesiser(model, cb).trajectory(phones, SynthesisOptions(mode="learned"))
+             - Synthesiser(model, cb).trajectory(phones, SynthesisOptions(
+                 mode="learned", fast_motion=False)))[:, 6:]
+    speech = speech_frames(phones, len(added), 25.0)
+    assert speech.any() and (~speech).sum() > 10
+    rms = [np.sqrt((added[m] ** 2).mean()) for m in (speech, ~speech)]
+    assert rms[0] > 1.8 * rms[1]
+
+
 def load_codebook_copy(codebook, tmp_path):
     path = tmp_path / "plain.npz"
     codebook.save(path)
