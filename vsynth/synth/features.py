@@ -103,8 +103,9 @@ def speech_frames(phones, n_frames: int, fps: float) -> np.ndarray:
     """Which frames are speech: their sample time falls inside a phone that is not a
     pause (``sil``, ``sp``).
 
-    Half of a GRID clip is silence; a metric over whole sentences partly rewards telling
-    speech from silence, so every metric is also taken over these frames only.
+    Half of a GRID clip is silence: every metric is also taken over these frames only
+    (a whole-sentence one partly rewards telling speech from silence), and the fast
+    motion is louder in them than in pauses.
 
     Parameters
     ----------
