@@ -1,7 +1,7 @@
-"""Byte-stream framing: COBS, a CRC-16/CCITT and a zero delimiter.
+"""Byte-stream framing: COBS/R, a CRC-16 and a zero delimiter.
 
 A frame on the wire is ``COBS(packet + crc16_be(packet)) + b"\\x00"`` where the CRC is
-``binascii.crc_hqx(packet, 0xFFFF)`` (CRC-16/CCITT-FALSE) -- or, on an authenticated link,
+``binascii.crc_hqx(packet, 0xFFFF) ^ 0xFFFF`` (CRC-16/GENIBUS) -- or, on an authenticated link,
 ``COBS(packet) + b"\\x00"``: every packet then ends in an HMAC tag
 (:mod:`vsynth.codec.auth`) that refuses a corrupted packet far more surely than 16 bits of
 CRC, so the CRC would be two bytes a packet for nothing (both ends frame alike: the
@@ -10,6 +10,18 @@ inside a frame, so after any corruption the :class:`Deframer` resynchronises at 
 zero byte.  Frames longer than ``max_packet`` are refused by the sender and skipped by the
 receiver (which then discards bytes up to the next delimiter), so memory stays bounded
 whatever arrives.  Datagram links carry packets without framing.
+
+COBS is the reduced variant (COBS/R): when a frame's last byte is at least its final
+block's length code, that byte takes the code's place and the frame is a byte shorter
+(the decoder knows it by a code that runs past the frame's end).  A FRAMES packet ends in
+a tag byte, over its final block's length about 85% of the time: 0.85 bytes saved of
+every packet's two bytes of framing.
+
+Why the CRC's final XOR: a body that ends in a zero byte (a CRC whose low byte is 0, one
+packet in 256) is coded with a last block of its own, ``01``; a single bit error that
+turns it into the delimiter leaves the body one zero shorter.  Without the final XOR
+(CRC-16/CCITT-FALSE) that shorter body *always* passes the check (the CRC's register
+shifted by the lost byte is the CRC of the shortened packet); with it, only by chance.
 """
 
 from __future__ import annotations
@@ -23,20 +35,24 @@ __all__ = ["cobs_encode", "cobs_decode", "crc16", "frame", "Deframer", "max_fram
 
 
 def crc16(data: bytes) -> int:
-    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) of ``data``."""
-    return binascii.crc_hqx(data, 0xFFFF)
+    """CRC-16/GENIBUS (poly 0x1021, init 0xFFFF, final XOR 0xFFFF) of ``data``."""
+    return binascii.crc_hqx(data, 0xFFFF) ^ 0xFFFF
 
 
 def cobs_encode(data: bytes) -> bytes:
-    """Consistent Overhead Byte Stuffing: the result contains no zero byte."""
+    """Consistent Overhead Byte Stuffing, reduced (COBS/R): the result has no zero byte."""
     out = bytearray()
+    last = 0        # where the final block's length code is
     for chunk in bytes(data).split(b"\x00"):
         while len(chunk) >= 254:
             out.append(255)
             out += chunk[:254]
             chunk = chunk[254:]
+        last = len(out)
         out.append(len(chunk) + 1)
         out += chunk
+    if len(out) - last > 1 and out[-1] >= out[last]:
+        out[last] = out.pop()       # the last byte stands in for the length code
     return bytes(out)
 
 
@@ -49,12 +65,13 @@ def cobs_decode(data: bytes) -> bytes:
         if c == 0:
             raise CodecError(f"COBS: zero byte at offset {i}")
         j = i + c
-        if j > n:
-            raise CodecError(f"COBS: block at offset {i} runs past the end of the frame")
-        block = data[i + 1:j]
+        block = data[i + 1:min(j, n)]
         if 0 in block:
             raise CodecError("COBS: zero byte inside a block")
         out += block
+        if j > n:                   # the reduced final block: its code was its last byte
+            out.append(c)
+            break
         i = j
         if c < 255 and i < n:
             out.append(0)

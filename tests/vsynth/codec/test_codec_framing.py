@@ -19,8 +19,30 @@ def test_cobs_roundtrip(data):
     assert len(enc) <= len(data) + len(data) // 254 + 1
 
 
-def test_crc_is_ccitt_false():
-    assert crc16(b"123456789") == 0x29B1
+def test_crc_is_genibus():
+    assert crc16(b"123456789") == 0xD64E
+
+
+def test_a_frame_that_loses_its_trailing_zero_fails_the_crc():
+    # a body ending in 0 (a CRC whose low byte is 0) is coded with a last block "01"; a bit
+    # error turning it into the delimiter shortens the body by that zero
+    rng = random.Random(3)
+    tried = 0
+    while tried < 300:
+        p = rng.randbytes(rng.randint(1, 60))
+        if crc16(p) & 0xFF:
+            continue
+        tried += 1
+        f = frame(p)
+        assert f.endswith(b"\x01\x00")
+        assert Deframer().feed(b"\x00" + f[:-2] + b"\x00\x00") == []
+
+
+def test_cobs_r_drops_a_byte_when_the_last_is_at_least_its_block_code():
+    assert cobs_encode(b"\x11\x22\x33") == b"\x33\x11\x22"     # 0x33 >= code 4
+    assert cobs_encode(b"\x11\x22\x02") == b"\x04\x11\x22\x02"  # 0x02 < code 4: plain COBS
+    for d in (b"\x11\x22\x33", b"\x11\x22\x02", b"\x05\x00\x07", b"\x00", b""):
+        assert cobs_decode(cobs_encode(d)) == d
 
 
 @settings(max_examples=100, deadline=None, derandomize=True)
