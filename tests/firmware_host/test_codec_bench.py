@@ -130,3 +130,24 @@ def test_a_codec_whose_lowest_point_beats_us_is_flagged_clamped():
     # a rate target the encoder missed (more bits, a worse picture) is no operating point
     missed = pts + [{"bps": 5000.0, "psnr_face_db": 20.0}]
     assert bench.crossing(missed, "psnr_face_db", 34.5, above=True) == (r, False)
+
+
+def test_the_link_rate_rule_scores_training_clips_only(bundled, grid_dir, tmp_path, capsys):
+    # the shipped link rate is set on clips the coding was fitted on, never the bench's
+    import json
+
+    from tools import link_rate
+    from tools.build_default_speaker import split_test
+    from vsynth.pipelines.track import TrackerSetup, track_clip
+    names = bench.clip_names(grid_dir)
+    train = [n for n in names if n not in set(split_test(names))]
+    picked = train[3::len(train) // 2][:2]
+    for n in picked:
+        r = track_clip(TrackerSetup(str(default_model_path()), bundled.model_id),
+                       str(grid_dir / "video" / f"{n}.mpg"), str(tmp_path / f"{n}.npz"))
+        assert not r["error"]
+    assert link_rate.main(["--data", str(grid_dir), "--tracks", str(tmp_path), "--clips", "2",
+                           "--rates", "1050", "--target-loss", "5"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["clips"] == picked and out["chosen"] == 1050.0
+    assert 0 < out["rates"][0]["psnr_loss_db"] < 5 and out["rates"][0]["payload_bps"] > 0

@@ -88,7 +88,7 @@ from vsynth.evaluate.stream.videocodec import SETTINGS as VIDEO_SETTINGS  # noqa
 from vsynth.evaluate.stream.videocodec import CodecSetting  # noqa: E402
 
 #: ``link.bitrate`` values of the rate/loss curve (the x axis is the serial rate each gives).
-CURVE = (120, 200, 300, 420, 550, 700, 850, 1000, 1100, 1300, 1500, 1750, 2000)
+CURVE = (120, 200, 300, 420, 550, 700, 850, 1000, 1050, 1100, 1300, 1500, 1750, 2000)
 CURVE_RANGE = (600.0, 3000.0)        # serial bit/s the curve spans
 LINES = (1800.0, 1200.0)             # a 2400-baud link with 25 % headroom; a 1200-baud one
 TARGET_LOSS = 0.5

@@ -25,7 +25,7 @@ order:
 
 Wiring (sketch)::
 
-    coding = coding_for_model(model, bitrate=1100)   # both ends, from the model file
+    coding = coding_for_model(model, bitrate=1050)   # both ends, from the model file
     table = coding.table                             # its hash travels in HELLO
 
     # capture box                                  # receiver

@@ -10,10 +10,13 @@ encoder and decoder stay in lock-step), the ``m`` frames are predicted as
 and the residual block ``x - pred`` (m, n_params) is transformed along time by the
 orthonormal DST-VII of length ``m`` (the transform of a drift from a known frame).  Its
 coefficients are quantised with the parameter's step: the transform is orthonormal, so a
-coefficient's error costs the frames the same squared error, while the high temporal
-frequencies that tracking jitter leaves small become zeros.  The dead zone narrows with
-the band (:data:`BAND_ROUNDING`, an encoder choice the decoder never sees), so the lips'
-small fast motions are not zeroed with the jitter.  Every quantised coefficient
+coefficient's error costs the frames the same squared error.  The encoder chooses each
+level by rate-distortion optimisation (:data:`RDO_LAMBDA`, an encoder choice the decoder
+never sees): of the rounded level, the next one towards zero and zero, the one with the
+least squared error plus ``lambda`` step**2 per bit it costs in its contexts as they
+stand.  So a small coefficient is kept where it is cheap (a coordinate that is moving
+anyway, like the lips in speech) and zeroed where it would be a costly surprise (tracking
+jitter in a still coordinate).  Every quantised coefficient
 ``q`` is binarised as zero flag, sign, unary magnitude (up to 14) and an Elias-gamma
 escape (keyframes first split off ``table.intra_shift`` raw low bits), each binary
 decision coded by :mod:`vsynth.codec.rangecoder` with an adaptive context of its own
@@ -45,12 +48,13 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from collections import OrderedDict
 
 import numpy as np
 
 from vsynth.codec.quantise import quantise
-from vsynth.codec.rangecoder import PROB_BITS, RangeDecoder, RangeEncoder
+from vsynth.codec.rangecoder import PROB_BITS, PROB_ONE, SHIFT, RangeDecoder, RangeEncoder
 from vsynth.codec.table import (
     N_BAND,
     N_DELTA_CTX,
@@ -74,12 +78,14 @@ _MAX_GAMMA = 30
 #: bundle's bytes: a keyframe also restarts the adaptive contexts, so a near tie is not
 #: worth one (held-out GRID: bundles at cuts 0.31-0.64, all others 0.98 and above).
 KEY_SAVING = 0.9
-#: Rounding offset added per band of a delta block (up to plain rounding, 0.5): the dead
-#: zone that removes tracking jitter from the slow bands would also zero the small fast
-#: motions of the lips, and the far end's mouth would move less than the camera's
-#: (training clips at equal payload: mouth motion 0.84 -> 0.91 of the camera's on
-#: close-ups, 0.88 -> 0.98 on GRID, for 0.04 dB of face PSNR).
-BAND_ROUNDING = 0.1
+#: Lagrange multipliers of the delta blocks' level choice, in squared steps per bit, per
+#: band (0, 1, 2, >= 3).  Smaller in the faster bands: a small fast coefficient that
+#: survives is mostly the lips' motion, and zeroing it would make the far end's mouth
+#: move less than the camera's.  On 32 training clips at equal face PSNR loss, against
+#: plain rounding with a dead zone: 0.15 in every band saves 10% of the payload but the
+#: mouth moves 0.90 as much as the camera's (0.96 unquantised); these save 7.5% at 0.935,
+#: with a truer mouth (mouth-box PSNR 36.6 against 36.3 dB at the same payload).
+RDO_LAMBDA = (0.15, 0.10, 0.07, 0.05)
 #: The bundles the context priors are trained with: the shipped sender's (6 frames a packet)
 TRAIN_BUNDLE = 6
 _SIGN = 2 * N_BAND       # then 3 sign contexts, then 4 magnitude contexts
@@ -174,6 +180,41 @@ def _put(enc: RangeEncoder, probs: list, z: int, s: int, mb: int, q: int,
     enc.bypass(v, nb - 1)
 
 
+#: Bits of a binary decision coded with probability ``i / PROB_ONE``.
+_BITS = [0.0] + [-math.log2(i / PROB_ONE) for i in range(1, PROB_ONE)]
+
+
+def _cost(probs: list, z: int, s: int, mb: int, q: int) -> float:
+    """Bits :func:`_put` would spend on ``q`` with these contexts (no shift), unchanged."""
+    p = probs[z]
+    if not q:
+        return _BITS[p]
+    c = _BITS[PROB_ONE - p] + _BITS[PROB_ONE - probs[s] if q < 0 else probs[s]]
+    a = -q if q < 0 else q
+    for m in range(1, _UNARY + 1):
+        p = probs[mb + (m if m < 4 else 4) - 1]
+        if a <= m:
+            return c + _BITS[p]
+        c += _BITS[PROB_ONE - p]
+    return c + 2 * (a - _UNARY).bit_length() - 1
+
+
+def _choose(probs: list, z: int, s: int, mb: int, c: float, lam: float) -> int:
+    """The level for a coefficient of ``c`` steps: the least squared error (in steps**2)
+    plus ``lam`` times its bits, among the rounded level, the next one towards zero and
+    zero."""
+    a = math.floor(abs(c) + 0.5)
+    if not a:
+        return 0
+    sign = 1 if c > 0 else -1
+    best, best_j = 0, c * c + lam * _BITS[probs[z]]
+    for b in (a, a - 1) if a > 1 else (a,):
+        j = (abs(c) - b) ** 2 + lam * _cost(probs, z, s, mb, sign * b)
+        if j < best_j:
+            best, best_j = sign * b, j
+    return best
+
+
 def _get(dec: RangeDecoder, probs: list, z: int, s: int, mb: int, shift: int = 0) -> int:
     if not dec.bit(probs, z):
         return 0
@@ -224,20 +265,19 @@ def _code_block(table: CodecTable, st: _State, coder, x: np.ndarray | None,
     steps = table.steps.astype(np.float64)
     pred = _predict(table, st, m)
     T = _dst7(m)
-    if x is not None:
-        offset = np.minimum(0.5, table.offset + BAND_ROUNDING * np.arange(m))[:, None]
-        q = quantise(T @ (x - pred), steps, offset).T.tolist()   # (n, m)
-    else:
-        q = [[0] * m for _ in range(n)]
+    # (n, m): the coefficients in steps to choose levels for, or the levels decoded
+    q = ((T @ (x - pred)) / steps).T.tolist() if x is not None else [[0] * m for _ in range(n)]
     probs, pq = st.pd, st.prev_q
     for k in range(n):
         b = k * N_DELTA_CTX
         p = pq[k]
         row = q[k]
         for f in range(m):
-            z = b + (1 if p else 0) + 2 * (f if f < N_BAND else N_BAND - 1)
+            band = f if f < N_BAND else N_BAND - 1
+            z = b + (1 if p else 0) + 2 * band
             s = b + _SIGN + (0 if not p else (1 if p > 0 else 2))
             if x is not None:
+                row[f] = _choose(probs, z, s, b + _MAG, row[f], RDO_LAMBDA[band])
                 _put(coder, probs, z, s, b + _MAG, row[f])
             else:
                 row[f] = _get(coder, probs, z, s, b + _MAG)
@@ -528,7 +568,8 @@ def measure_bits(table: CodecTable, frames: np.ndarray, bundle: int = 4) -> floa
 
 
 class _Counter:
-    """Stands in for a range encoder and counts the decisions of each context."""
+    """Stands in for a range encoder and counts the decisions of each context (adapting
+    the contexts as the encoder does, so the levels chosen are the encoder's)."""
 
     def __init__(self, n_delta: int, n_intra: int) -> None:
         self.n_delta = n_delta
@@ -537,6 +578,8 @@ class _Counter:
 
     def bit(self, probs: list, i: int, bit: int) -> None:
         (self.delta if len(probs) == self.n_delta else self.intra)[i, bit] += 1
+        p = probs[i]
+        probs[i] = p - (p >> SHIFT) if bit else p + ((PROB_ONE - p) >> SHIFT)
 
     def bypass(self, value: int, nbits: int) -> None:
         pass

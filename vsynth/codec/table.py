@@ -45,12 +45,13 @@ N_BAND = 4    # coefficient bands of a delta block: 0 (the slowest), 1, 2, >= 3
 N_DELTA_CTX = 2 * N_BAND + 7
 N_INTRA_CTX = 6   # zero, sign, |q|>1, >2, >3, >=4
 #: The link's payload rate (bit/s) the shipped configs ask for and the bundled speaker's
-#: stream coding is fitted at (the lowest whose PSNR loss on 10 training clips is at most
-#: 0.45 dB: 0.43 dB; 1050 gave 0.46).
-LINK_BITRATE = 1100.0
-#: The quantiser's rounding offset a stream coding is fitted with (its dead zone, in the
-#: slowest band of a block; :data:`vsynth.codec.coder.BAND_ROUNDING` narrows it in faster
-#: bands).
+#: stream coding is fitted at: the lowest multiple of 50 whose face PSNR loss on 32 of the
+#: coding's training clips is at most 0.5 dB (``tools/link_rate.py``: 0.461 dB at 985
+#: bit/s of payload; 1000 gave 0.506).
+LINK_BITRATE = 1050.0
+#: The quantiser's rounding offset a stream coding is fitted with: the keyframes' dead
+#: zone and the rate model's (a delta block's levels are chosen by rate and distortion,
+#: :data:`vsynth.codec.coder.RDO_LAMBDA`).
 QUANT_OFFSET = 0.3
 STEP_GRID = 16    # steps per octave of the global step D
 STEP_LIMIT = 1024  # global step exponents searched: -STEP_LIMIT .. STEP_LIMIT

@@ -1,7 +1,7 @@
 """``vsynth codec``: measure the face-parameter codec on a track, fit or show a model's coding.
 
-    vsynth codec rate TRACK.npz [--key params] [--bitrate 1100] [--fps 25] [--bundle 6]
-    vsynth codec fit TRACK.npz... [-m MODEL] -o MODEL_OUT [--bitrate 1100]
+    vsynth codec rate TRACK.npz [--key params] [--bitrate 1050] [--fps 25] [--bundle 6]
+    vsynth codec fit TRACK.npz... [-m MODEL] -o MODEL_OUT [--bitrate 1050]
     vsynth codec info [-m MODEL]
 
 ``rate`` takes the parameter standard deviations from the track itself unless ``--std``
@@ -105,8 +105,8 @@ def register(subparsers) -> None:
     f.add_argument("--calibrate-tracks", type=positive_int, default=30,
                    help="tracks coded to calibrate the rate (30)")
     f.add_argument("--quant-offset", type=float_range(0, 0.5),
-                   help="quantiser rounding offset, its dead zone in a block's slowest band "
-                        "(default: the shipped one, vsynth.codec.QUANT_OFFSET)")
+                   help="quantiser rounding offset: the keyframes' dead zone and the rate "
+                        "model's (default: the shipped one, vsynth.codec.QUANT_OFFSET)")
     f.add_argument("--float16", action="store_true",
                    help="store the appearance basis as float16 (as the bundled model)")
     common(f)

@@ -12,7 +12,9 @@ from vsynth.codec import (
     fit_table,
     measure_bits,
 )
+from vsynth.codec import coder
 from vsynth.codec.coder import _code_bundle, _dst7
+from vsynth.codec.rangecoder import PROB_ONE
 from vsynth.errors import CodecError
 
 
@@ -34,30 +36,66 @@ def test_decoder_reproduces_encoder_reference_exactly(table, track):
     assert np.array_equal(y, ref)
 
 
-def test_error_bounded_by_dead_zone(table, track):
-    # every transform coefficient's error is below the dead zone, and the transform is
-    # orthonormal: a block's RMS error over its frames is below it too, for every parameter
+def test_without_rdo_every_coefficient_rounds(table, track, monkeypatch):
+    # lambda 0 is plain rounding: every transform coefficient's error is below half a step,
+    # and the transform is orthonormal, so a block's RMS error over its frames is too
+    monkeypatch.setattr(coder, "RDO_LAMBDA", (0.0,) * 4)
     y, _, _, masks = _code(table, track, bundle=4)
-    bound = (1 - table.offset) * table.steps + 1e-5
     err = (y - track).astype(np.float64)
     for i, km in enumerate(masks):
         blk = err[4 * i + km:4 * i + 4]     # a keyframe is coded apart from its block
-        assert np.all(np.sqrt(np.mean(blk ** 2, axis=0)) <= bound)
+        assert np.all(np.sqrt(np.mean(blk ** 2, axis=0)) <= 0.5 * table.steps + 1e-5)
         if km:
-            assert np.all(np.abs(err[4 * i]) <= bound)
+            assert np.all(np.abs(err[4 * i]) <= (1 - table.offset) * table.steps + 1e-5)
 
 
-@pytest.mark.parametrize("band, kept", [(0, False), (1, False), (2, True), (4, True)])
-def test_faster_bands_round_nearer(std, band, kept):
-    # a coefficient of 0.55 steps falls in the slowest band's dead zone (offset 0.3) but
-    # survives in the faster bands (offsets 0.4, 0.5): the lips' small fast motions
+def _rd(probs, c, q, lam):
+    return (abs(c) - abs(q)) ** 2 + lam * coder._cost(probs, 0, 1, 2, q)
+
+
+@pytest.mark.parametrize("c", [0.3, 0.6, 0.9, -1.2, 1.6, 2.4, -3.5, 20.2])
+@pytest.mark.parametrize("p_zero", [0.5, 0.9, 0.99])
+def test_the_level_chosen_has_the_least_rate_distortion_cost(c, p_zero):
+    # contexts: zero flag, sign, then the magnitude's four (the layout _put codes with)
+    probs = [int(p_zero * PROB_ONE), PROB_ONE // 2] + [PROB_ONE // 2] * 4
+    a = int(np.floor(abs(c) + 0.5))
+    options = {0, int(np.sign(c)) * a, int(np.sign(c)) * max(a - 1, 0)}
+    q = coder._choose(probs, 0, 1, 2, c, 0.15)
+    assert q in options
+    assert _rd(probs, c, q, 0.15) <= min(_rd(probs, c, o, 0.15) for o in options) + 1e-12
+    assert coder._choose(probs, 0, 1, 2, c, 0.0) == int(np.sign(c)) * a   # plain rounding
+
+
+def test_a_costly_surprise_is_zeroed_where_expected_motion_is_kept():
+    # the same coefficient of 0.8 steps: kept where the contexts expect nonzeros, zeroed
+    # in a coordinate whose zero flag is nearly always 0 (tracking jitter in a still one)
+    moving = [PROB_ONE // 2, PROB_ONE // 2] + [PROB_ONE * 3 // 4] * 4
+    still = [PROB_ONE - 200] + moving[1:]
+    assert coder._choose(moving, 0, 1, 2, 0.8, 0.15) == 1
+    assert coder._choose(still, 0, 1, 2, 0.8, 0.15) == 0
+
+
+def test_faster_bands_keep_smaller_coefficients(std, monkeypatch):
+    # the smallest coefficient of a band that survives coding, with the shipped lambdas and
+    # with band 0's in every band: the faster bands keep smaller ones (the lips' small fast
+    # motions), the slowest band is unchanged
     t = CodecTable.build("m", std, TableSettings(offset=0.3, keyframe_interval=1000))
-    x = np.repeat(t.mean[None, :].astype(np.float64), 6, axis=0)
-    x[1:, 0] += 0.55 * t.steps[0] * _dst7(5)[band]      # one coefficient of the delta block
-    km, _, ref = FrameEncoder(t).encode(x.astype(np.float32))
-    assert km == 1
-    moved = np.abs(ref[1:, 0] - ref[0, 0]).max() > 0.1 * t.steps[0]
-    assert moved == kept
+
+    def smallest(band: int) -> float:
+        for amp in np.arange(0.5, 2.0, 0.02):
+            x = np.repeat(t.mean[None, :].astype(np.float64), 6, axis=0)
+            x[1:, 0] += amp * t.steps[0] * _dst7(5)[band]   # one coefficient of the block
+            km, _, ref = FrameEncoder(t).encode(x.astype(np.float32))
+            assert km == 1
+            if np.abs(ref[1:, 0] - ref[0, 0]).max() > 0.1 * t.steps[0]:
+                return amp
+        raise AssertionError("never kept")
+
+    shipped = [smallest(b) for b in (0, 1, 2, 4)]
+    monkeypatch.setattr(coder, "RDO_LAMBDA", (coder.RDO_LAMBDA[0],) * 4)
+    uniform = [smallest(b) for b in (0, 1, 2, 4)]
+    assert shipped[0] == uniform[0]
+    assert all(s < u for s, u in zip(shipped[1:], uniform[1:], strict=True))
 
 
 def test_keyframes_at_interval_and_on_request(std):
