@@ -217,8 +217,10 @@ def test_the_lips_follow_the_voice_within_one_frame(tmp_path, speaker):
     """Each lip closure the voice times (/p b m/ between two vowels) is where the output's
     mouth is most closed between the middles of those vowels, within one frame (40 ms) of
     the voice's phone; with the phones taken three frames late, three in four are not (so
-    the check can tell). Measured: 0 of 13 closures missed in each of four runs; 12 or
-    13 of 13 with the phones late."""
+    the check can tell). The Piper voice draws its timing afresh at every run, and the
+    fast motion rides on it, so this is a rate: measured, 1 of 156 closures missed over 12
+    runs of the three texts (the fast motion that follows speech, 6 Hz x 0.5); 12 or 13
+    of 13 a run with the phones late. Two runs here: at most 2 of 26 may miss."""
     from vsynth.speech import VOWELS
 
     model, cb = speaker
@@ -226,7 +228,7 @@ def test_the_lips_follow_the_voice_within_one_frame(tmp_path, speaker):
     texts = ["Bob may buy a big map, maybe.", "A puppy above the happy hippo.",
              "My mother bought a bigger map of the old city."]
     n = missed = missed_late = 0
-    for k, text in enumerate(texts):
+    for k, text in enumerate(texts * 2):
         params = tmp_path / f"l{k}.npz"
         assert main(["say", text, "--params", str(params)]) == 0
         header, arrays = load_npz(params, "vsynth.trajectory", (1,))
@@ -243,8 +245,8 @@ def test_the_lips_follow_the_voice_within_one_frame(tmp_path, speaker):
             n += 1
             missed += not s - frame <= t <= e + frame
             missed_late += not s + 2 * frame <= t <= e + 4 * frame
-    assert n >= 10
-    assert missed == 0
+    assert n >= 20
+    assert missed <= 2
     assert missed_late >= 0.75 * n
 
 
