@@ -9,10 +9,10 @@ from vsynth.codec import (
     FrameDecoder,
     FrameEncoder,
     TableSettings,
+    coder,
     fit_table,
     measure_bits,
 )
-from vsynth.codec import coder
 from vsynth.codec.coder import _code_bundle, _dst7
 from vsynth.codec.rangecoder import PROB_ONE
 from vsynth.errors import CodecError
