@@ -53,6 +53,7 @@ def main(argv=None) -> int:
     from vsynth.paths import default_codebook_path, default_model_path
     from vsynth.pipelines.stream import load_clips
     from vsynth.render import Renderer
+    from vsynth.video import read_frames
 
     model = load_model(a.model or default_model_path())
     names = sorted(p.stem for p in (a.data / "video").glob("*.mpg"))
@@ -62,9 +63,9 @@ def main(argv=None) -> int:
     missing = [n for n in chosen_clips if not (a.tracks / f"{n}.npz").is_file()]
     if missing:
         raise SystemExit(f"no track in {a.tracks} of: {' '.join(missing)}")
+    # the receiver draws the face over the speaker's own background, at the video's size
     bg = np.load(default_codebook_path(), allow_pickle=False)["background"]
-    clips = load_clips(chosen_clips, a.data, a.tracks, None)
-    h, w = clips[0].size
+    h, w = read_frames(a.data / "video" / f"{chosen_clips[0]}.mpg")[0].shape[:2]
     bg = cv2.resize(bg, (w, h)) if bg.shape[:2] != (h, w) else bg
     clips = load_clips(chosen_clips, a.data, a.tracks, bg)
     renderer, refs, rows = Renderer(model, size=(h, w)), {}, []
