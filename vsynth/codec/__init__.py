@@ -12,7 +12,7 @@ order:
 ``packet``     the wire format: 2-byte FRAMES headers, versioned control packets
 ``auth``       :class:`Authenticator` (session-bound truncated HMAC-SHA256 tags),
                :class:`ReplayWindow`
-``framing``    COBS + CRC-16 framing for byte streams, :class:`Deframer`
+``framing``    COBS/R + CRC-16 framing for byte streams, :class:`Deframer`
 ``session``    what both ends share: session ids, the handshake, the tags' context
 ``packetiser`` :class:`Packetiser` -- the sending side: frames -> packets, HELLO, replies
 ``depacketiser`` :class:`Depacketiser` -- the receiving side: packets -> frames and
