@@ -41,7 +41,10 @@ reports; it is not in the stream's rate.
 are rendered over the speaker's own background (shipped with the model) and compared with
 the source video in the model's face region: ``psnr_loss_db`` against the unquantised
 track's rendering; ``stream_frozen_mouth_frac`` is our mouth's frozen share under the
-criterion the codecs get (:mod:`vsynth.evaluate.stream.metrics`).  The ``*_3s`` figures:
+criterion the codecs get (:mod:`vsynth.evaluate.stream.metrics`);
+``stream_mouth_motion_ratio`` how much our mouth moves against the camera's (mean
+frame-to-frame change in the mouth box), beside the unquantised track's own
+(``unquantised_mouth_motion_ratio``: what the coding can at best keep).  The ``*_3s`` figures:
 every clip as a session of its own.
 
 **Fair codecs.**  The session is encoded with one keyframe by each setting at its CRF
@@ -438,6 +441,8 @@ def stream_sessions(box, held: list[str], tracks: Path, data: Path, bg, curve) -
     """The shipped box over the held-out session and each clip alone, every byte counted,
     and the quality of what the receiver decoded; the rate/loss curve over ``curve``
     ``link.bitrate`` values."""
+    from vsynth.evaluate.stream.metrics import motion_summary
+    from vsynth.evaluate.stream.ratequality import clip_quality
     from vsynth.pipelines.stream import load_clips
     from vsynth.render import Renderer
     model = box.model
@@ -450,6 +455,9 @@ def stream_sessions(box, held: list[str], tracks: Path, data: Path, bg, curve) -
     s = box.session(replay)
     rates = s.rates()
     q = session_quality(model, renderer, clips, coding, s, refs)
+    unq = [clip_quality(model, renderer, c, c.params, refs[c.name]) for c in clips]
+    q["unquantised_mouth_motion_ratio"] = motion_summary(
+        [u["motion"] for u in unq], [u["source_motion"] for u in unq])["mouth_motion_ratio"]
     _log(f"stream session ({time.time() - t0:.0f} s): {s.seconds:.1f} s, serial "
          f"{rates['serial_bps']:.0f} bit/s, loss {q['psnr_loss_db']:.3f} dB")
     per = [box.session([r]) for r in replay]
@@ -749,6 +757,8 @@ def main(argv=None) -> int:
         "coding_fit_overlap": coding_fit_overlap(held, names, model_path),
         "udp_bps": ours["udp_bps"], "back_serial_bps": ours["back_serial_bps"],
         "stream_frozen_mouth_frac": ours["mouth_frozen_frac"],
+        "stream_mouth_motion_ratio": ours["mouth_motion_ratio"],
+        "unquantised_mouth_motion_ratio": ours["unquantised_mouth_motion_ratio"],
         "codec_floor_clamped": clamped,
         "serial_bps_at_0p5db": serial_at_loss(ours["curve"], TARGET_LOSS),
         "keyframes": {k: ours["keyframes"][k] for k in ("keyframes", "cuts_with_keyframe",
