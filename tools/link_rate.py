@@ -28,7 +28,6 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-import numpy as np  # noqa: E402
 
 from tools.build_default_speaker import split_test  # noqa: E402
 
@@ -45,15 +44,12 @@ def main(argv=None) -> int:
     ap.add_argument("--rates", default=",".join(map(str, RATES)), metavar="B,...")
     a = ap.parse_args(argv)
 
-    import cv2
-
     from vsynth.codec import TRAIN_BUNDLE, coding_for_model
     from vsynth.evaluate.stream import evaluate_coding
     from vsynth.model import load_model
-    from vsynth.paths import default_codebook_path, default_model_path
-    from vsynth.pipelines.stream import load_clips
+    from vsynth.paths import default_model_path
+    from vsynth.pipelines.stream import load_clips, speaker_background
     from vsynth.render import Renderer
-    from vsynth.video import read_frames
 
     model = load_model(a.model or default_model_path())
     names = sorted(p.stem for p in (a.data / "video").glob("*.mpg"))
@@ -63,12 +59,9 @@ def main(argv=None) -> int:
     missing = [n for n in chosen_clips if not (a.tracks / f"{n}.npz").is_file()]
     if missing:
         raise SystemExit(f"no track in {a.tracks} of: {' '.join(missing)}")
-    # the receiver draws the face over the speaker's own background, at the video's size
-    bg = np.load(default_codebook_path(), allow_pickle=False)["background"]
-    h, w = read_frames(a.data / "video" / f"{chosen_clips[0]}.mpg")[0].shape[:2]
-    bg = cv2.resize(bg, (w, h)) if bg.shape[:2] != (h, w) else bg
+    bg = speaker_background(a.data / "video" / f"{chosen_clips[0]}.mpg")
     clips = load_clips(chosen_clips, a.data, a.tracks, bg)
-    renderer, refs, rows = Renderer(model, size=(h, w)), {}, []
+    renderer, refs, rows = Renderer(model, size=clips[0].size), {}, []
     for b in (float(x) for x in a.rates.split(",")):
         r = evaluate_coding(model, clips, coding_for_model(model, bitrate=b),
                             bundle=TRAIN_BUNDLE, wire_bundles=(), refs=refs, renderer=renderer)

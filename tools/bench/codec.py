@@ -441,8 +441,7 @@ def stream_sessions(box, held: list[str], tracks: Path, data: Path, bg, curve) -
     """The shipped box over the held-out session and each clip alone, every byte counted,
     and the quality of what the receiver decoded; the rate/loss curve over ``curve``
     ``link.bitrate`` values."""
-    from vsynth.evaluate.stream.metrics import motion_summary
-    from vsynth.evaluate.stream.ratequality import clip_quality
+    from vsynth.evaluate.stream.metrics import motion_summary, mouth_motion
     from vsynth.pipelines.stream import load_clips
     from vsynth.render import Renderer
     model = box.model
@@ -455,9 +454,10 @@ def stream_sessions(box, held: list[str], tracks: Path, data: Path, bg, curve) -
     s = box.session(replay)
     rates = s.rates()
     q = session_quality(model, renderer, clips, coding, s, refs)
-    unq = [clip_quality(model, renderer, c, c.params, refs[c.name]) for c in clips]
+    # the unquantised rendering is already in refs (the loss is measured against it)
     q["unquantised_mouth_motion_ratio"] = motion_summary(
-        [u["motion"] for u in unq], [u["source_motion"] for u in unq])["mouth_motion_ratio"]
+        [mouth_motion(refs[c.name]["y"], c.mouth_box) for c in clips],
+        [refs[c.name]["source_motion"] for c in clips])["mouth_motion_ratio"]
     _log(f"stream session ({time.time() - t0:.0f} s): {s.seconds:.1f} s, serial "
          f"{rates['serial_bps']:.0f} bit/s, loss {q['psnr_loss_db']:.3f} dB")
     per = [box.session([r]) for r in replay]
@@ -679,8 +679,8 @@ def main(argv=None) -> int:
     from vsynth.model import load_model
     from vsynth.model.provenance import clips_seen
     from vsynth.npzfile import atomic_write_bytes
-    from vsynth.paths import default_codebook_path
     from vsynth.paths import model_path as resolve_model
+    from vsynth.pipelines.stream import speaker_background
     t_start = time.time()
     model_path = Path(a.model) if a.model else Path(resolve_model(
         load_settings([a.capture_config], CaptureSettings).model.path))
@@ -707,12 +707,7 @@ def main(argv=None) -> int:
     _log(f"tables: measured {measured}, the shipped daemons' {shipped_hashes}: shipped "
          f"{str(shipped).lower()}")
     ensure_tracks(held, a.data, a.tracks, model_path, model.model_id, a.jobs)
-    bg = np.load(default_codebook_path(), allow_pickle=False)["background"]
-    import cv2
-
-    from vsynth.video import read_frames
-    h, w = read_frames(a.data / "video" / f"{held[0]}.mpg")[0].shape[:2]
-    bg = cv2.resize(bg, (w, h)) if bg.shape[:2] != (h, w) else bg
+    bg = speaker_background(a.data / "video" / f"{held[0]}.mpg")
     op = box.capture_settings.link.bitrate
     curve = () if a.no_curve else (CURVE[::3] + (op,) if a.quick else CURVE)
     ours = stream_sessions(box, held, a.tracks, a.data, bg, curve)

@@ -27,13 +27,13 @@ from vsynth.evaluate.stream.ratequality import (
 )
 from vsynth.fit import load_track
 from vsynth.model import load_model
-from vsynth.paths import default_model_path
+from vsynth.paths import default_codebook_path, default_model_path
 from vsynth.pipelines.coding import fit_coding
 from vsynth.render import Renderer
 from vsynth.render.sensitivity import luma, render_jacobian, render_metric
 from vsynth.video import read_frames
 
-__all__ = ["load_clips", "run_stream", "IMPAIRMENTS"]
+__all__ = ["load_clips", "speaker_background", "run_stream", "IMPAIRMENTS"]
 
 #: Link impairments the stream is measured under: (packet loss, mean burst length, bit
 #: error rate of the framed serial stream).
@@ -44,6 +44,16 @@ IMPAIRMENTS = ((0.05, 1, 0.0), (0.1, 1, 0.0), (0.2, 1, 0.0),
 
 def _log(*a) -> None:
     print(*a, file=sys.stderr, flush=True)
+
+
+def speaker_background(video: Path) -> np.ndarray:
+    """The bundled speaker's background (shipped with its codebook: what a receiver draws
+    the face into) at the frame size of ``video``: (H, W, 3) uint8."""
+    import cv2
+
+    bg = np.load(default_codebook_path(), allow_pickle=False)["background"]
+    h, w = read_frames(video)[0].shape[:2]
+    return cv2.resize(bg, (w, h)) if bg.shape[:2] != (h, w) else bg
 
 
 def load_clips(names: list[str], data: Path, tracks: Path,
